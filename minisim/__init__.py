@@ -1,0 +1,3 @@
+"""minisim: a discrete-event simulator of the social robot Mini learning to keep itself well."""
+
+__version__ = "0.1.0"
