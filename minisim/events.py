@@ -1,0 +1,173 @@
+"""The records a run emits, and the bus that hands them to subscribers.
+
+Every process reports what happened as one of these records on one :class:`Bus`; subscribers
+(the summary, a progress display, later the MCAP writer) are plain callables. A run without
+subscribers pays one truth test per would-be record: emitters check ``if bus:`` before building
+anything. Times are integer ms of simulated time since the scenario's start; ``robot`` names the
+robot that lived it (``"robot"`` in shared mode, the learner id in twins mode, D-13).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import attrs
+
+
+@attrs.frozen(slots=True)
+class RunStarted:
+    t_ms: int
+    scenario: str
+    seed: int
+    mode: str
+    robots: tuple[str, ...]
+    learners: tuple[str, ...]
+
+
+@attrs.frozen(slots=True)
+class RunEnded:
+    t_ms: int
+    interrupted: bool
+
+
+@attrs.frozen(slots=True)
+class Presence:
+    """A person arrived (``present``) or left; ``count`` is how many are now with the robot."""
+
+    t_ms: int
+    robot: str
+    person: str
+    present: bool
+    count: int
+
+
+@attrs.frozen(slots=True)
+class Perception:
+    """What a sensor reports changed. ``truth`` is what is really there at that instant."""
+
+    t_ms: int
+    robot: str
+    sensor: str
+    perceived: bool
+    truth: bool
+
+    @property
+    def error(self) -> str:
+        """``"miss"``, ``"false"`` or ``""`` (correct)."""
+        if self.perceived == self.truth:
+            return ""
+        return "false" if self.perceived else "miss"
+
+
+@attrs.frozen(slots=True)
+class Music:
+    t_ms: int
+    robot: str
+    on: bool
+
+
+@attrs.frozen(slots=True)
+class Drives:
+    """The drives and stimuli at a change of slope, and their per-tick rates from here on.
+
+    Values and rates are in drive units (not fixed point). Between two of these records every
+    variable moves by ``rate`` per tick, clipped at its bounds (D-1).
+    """
+
+    t_ms: int
+    robot: str
+    values: tuple[float, ...]
+    rates: tuple[float, ...]
+
+
+@attrs.frozen(slots=True)
+class Decision:
+    """A decision point: motivations, the dominant one and the perceived state."""
+
+    t_ms: int
+    robot: str
+    motivations: tuple[float, ...]
+    dominant: int
+    state: int
+    wellbeing: float
+
+
+@attrs.frozen(slots=True)
+class BehaviourStarted:
+    t_ms: int
+    robot: str
+    behaviour: int
+    state: int
+    feasible: bool
+
+
+@attrs.frozen(slots=True)
+class BehaviourEnded:
+    """How a behaviour ended: ``outcome`` is ``"success"``, ``"failed"`` (its needs were missing
+    at the start) or ``"lost"`` (they were lost mid-way), D-6."""
+
+    t_ms: int
+    robot: str
+    behaviour: int
+    state: int
+    next_state: int
+    outcome: str
+    duration_ms: int
+    reward: float
+
+
+@attrs.frozen(slots=True)
+class LearnerStep:
+    t_ms: int
+    robot: str
+    learner: str
+    state: int
+    action: int
+    reward: float
+    next_state: int
+    q_before: float
+    q_after: float
+    alpha: float
+    temperature: float | None
+    planning_updates: int
+
+
+@attrs.frozen(slots=True)
+class Sample:
+    """A regular sample of the wellbeing (metrics.sample_ms)."""
+
+    t_ms: int
+    robot: str
+    wellbeing: float
+
+
+Record = (
+    RunStarted
+    | RunEnded
+    | Presence
+    | Perception
+    | Music
+    | Drives
+    | Decision
+    | BehaviourStarted
+    | BehaviourEnded
+    | LearnerStep
+    | Sample
+)
+
+
+class Bus(list):
+    """One stream of records: a list of subscribers, called in subscription order.
+
+    It is a list so that ``if bus:`` — asked before building any record — is a C-level truth test:
+    emitters check it ~10 times per behaviour, and a run nobody listens to pays only that.
+    """
+
+    __slots__ = ()
+
+    def subscribe(self, subscriber: Callable[[Record], None]) -> None:
+        self.append(subscriber)
+
+    def emit(self, record: Record) -> None:
+        for subscriber in self:
+            subscriber(record)
