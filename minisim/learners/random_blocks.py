@@ -1,0 +1,43 @@
+"""Uniform and normal draws served from blocks of the learner's own Generator.
+
+A scalar ``Generator.random()`` costs ~0.5 µs, most of it call overhead; drawing 1024 at a time and
+handing them out from a Python list costs ~70 ns each. The stream stays deterministic given the
+Generator's seed: blocks are drawn in the order the learner consumes them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+BLOCK = 1024
+
+
+class RandomBlocks:
+    """Serves ``uniform()`` in [0, 1) and ``normal()`` ~ N(0, 1) from blocks of ``rng``."""
+
+    __slots__ = ("_block", "_normals", "_rng", "_uniforms")
+
+    def __init__(self, rng: np.random.Generator, block: int = BLOCK) -> None:
+        if block < 1:
+            raise ValueError(f"block must be >= 1, got {block}")
+        self._rng = rng
+        self._block = block
+        # Lazily filled so that a learner that never draws normals never consumes them.
+        self._uniforms = iter(())
+        self._normals = iter(())
+
+    def uniform(self) -> float:
+        """Next uniform in [0, 1)."""
+        try:
+            return next(self._uniforms)
+        except StopIteration:
+            self._uniforms = iter(self._rng.random(self._block).tolist())
+            return next(self._uniforms)
+
+    def normal(self) -> float:
+        """Next standard normal."""
+        try:
+            return next(self._normals)
+        except StopIteration:
+            self._normals = iter(self._rng.standard_normal(self._block).tolist())
+            return next(self._normals)
