@@ -1,0 +1,161 @@
+"""Human-friendly times for scenario files: durations, times of day and daily intervals.
+
+Simulated time is kept in integer milliseconds (MODEL.md D-1), so every parser here returns an
+exact ``int`` number of ms and refuses what cannot be written as one (``"0.0001s"`` is 0.1 ms:
+rounding it silently would make two spellings of "nearly the same" time differ by a tick).
+Numbers are read as exact decimals, never through binary floats, so ``"0.2s"`` is 200 ms.
+Pure functions, no dependencies beyond the standard library; errors are ``ValueError`` whose
+message says what was expected, for :mod:`minisim.scenario` to pass on with the key path.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from decimal import Decimal
+from fractions import Fraction
+
+SECOND = 1000
+MINUTE = 60 * SECOND
+HOUR = 60 * MINUTE
+DAY = 24 * HOUR
+
+#: Units of a duration string, largest first (the order compound strings must follow).
+UNITS: dict[str, int] = {"d": DAY, "h": HOUR, "m": MINUTE, "s": SECOND, "ms": 1}
+
+DURATION_HELP = (
+    'a duration: a string like "250ms", "90s", "0.2s", "30m", "12h", "5d" or "1h30m" '
+    "(units ms, s, m, h, d), or a number of seconds"
+)
+TIME_OF_DAY_HELP = 'a time of day "HH:MM" (or "HH:MM:SS"), 00:00 to 23:59'
+INTERVAL_HELP = 'a daily interval "HH:MM-HH:MM" such as "08:15-09:00" or "22:30-06:45"'
+
+# "ms" before "m" so that "250ms" is not read as 250 minutes followed by garbage.
+_COMPONENT = re.compile(r"\s*(\d+(?:\.\d+)?|\.\d+)\s*(ms|d|h|m|s)")
+_TIME_OF_DAY = re.compile(r"(\d{1,2}):(\d{2})(?::(\d{2}))?")
+
+
+def _whole_ms(amount: Fraction, shown: str) -> int:
+    if amount.denominator != 1:
+        raise ValueError(
+            f"{shown} is {float(amount):g} ms: simulated time is kept in whole milliseconds "
+            "(D-1), so a duration must be a multiple of 1 ms"
+        )
+    return int(amount)
+
+
+def _unit_hint(text: str) -> str:
+    # "90" in quotes is the commonest slip: say so rather than only repeating the format.
+    if re.fullmatch(r"\s*(\d+(\.\d+)?|\.\d+)\s*", text):
+        return f' (a unit is missing: "{text.strip()}s"? a bare number of seconds has no quotes)'
+    return ""
+
+
+def _parse_duration_text(text: str) -> int:
+    shown = f'"{text}"'
+    pos, total, last_rank = 0, Fraction(0), -1
+    stripped = text.rstrip()
+    while pos < len(stripped):
+        match = _COMPONENT.match(stripped, pos)
+        if match is None:
+            raise ValueError(f"expected {DURATION_HELP}, found {shown}{_unit_hint(text)}")
+        number, unit = match.groups()
+        rank = list(UNITS).index(unit)
+        if rank <= last_rank:
+            raise ValueError(
+                f"expected {DURATION_HELP}, found {shown}: "
+                "in a compound duration each unit appears once, largest first"
+            )
+        total += Fraction(Decimal(number)) * UNITS[unit]
+        pos, last_rank = match.end(), rank
+    if last_rank < 0:
+        raise ValueError(f"expected {DURATION_HELP}, found {shown}")
+    return _whole_ms(total, shown)
+
+
+def parse_duration(value: object) -> int:
+    """Milliseconds of a duration string (``"1h30m"``) or of a number of seconds (``0.2``).
+
+    Negative durations are refused (none of a scenario's lengths can be negative); zero is
+    accepted here and rejected by callers that need a length.
+    """
+    if isinstance(value, str):
+        return _parse_duration_text(value)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"expected {DURATION_HELP}, found {value!r}")
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"expected {DURATION_HELP} (finite, not negative), found {value!r}")
+    # repr() of a float is the shortest decimal that reads back as it: 0.2 -> "0.2" -> 200 ms.
+    return _whole_ms(Fraction(Decimal(repr(value))) * SECOND, f"{value!r} s")
+
+
+def parse_time_of_day(text: object) -> int:
+    """Milliseconds after midnight of ``"HH:MM"`` or ``"HH:MM:SS"``.
+
+    A one-digit hour (``"7:05"``) is accepted since it cannot be misread; minutes and seconds need
+    two digits. ``"24:00"`` is refused: every time of day is in [00:00, 24:00), and an interval
+    ending at midnight is written ``"22:00-00:00"``.
+    """
+    if not isinstance(text, str):
+        raise ValueError(f"expected {TIME_OF_DAY_HELP}, found {text!r}")
+    match = _TIME_OF_DAY.fullmatch(text.strip())
+    if match is None:
+        raise ValueError(f'expected {TIME_OF_DAY_HELP}, found "{text}"')
+    hours, minutes, seconds = (int(g) if g else 0 for g in match.groups())
+    if hours == 24 and minutes == 0 and seconds == 0:
+        raise ValueError(
+            'expected a time of day before 24:00, found "24:00": write midnight as 00:00 '
+            '(an interval ending at midnight is "22:00-00:00")'
+        )
+    if hours > 23 or minutes > 59 or seconds > 59:
+        raise ValueError(f'expected {TIME_OF_DAY_HELP}, found "{text}" (out of range)')
+    return hours * HOUR + minutes * MINUTE + seconds * SECOND
+
+
+def parse_interval(text: object) -> tuple[int, int]:
+    """``(start_ms, end_ms)`` of a daily ``"HH:MM-HH:MM"`` interval, ``end > start``.
+
+    An interval crossing midnight ends on the next day (``end_ms`` past 24 h), so the pair is
+    always a plain half-open range; a zero-length interval is an error (start == end is more
+    likely a typo than "all day", and a whole-day presence needs no interval at all).
+    """
+    if not isinstance(text, str):
+        raise ValueError(f"expected {INTERVAL_HELP}, found {text!r}")
+    parts = text.split("-")
+    if len(parts) != 2:
+        raise ValueError(f'expected {INTERVAL_HELP}, found "{text}"')
+    try:
+        start, end = (parse_time_of_day(p) for p in parts)
+    except ValueError as err:
+        raise ValueError(f'in interval "{text}": {err}') from None
+    if end == start:
+        raise ValueError(f'expected {INTERVAL_HELP}, found "{text}", which has zero length')
+    return start, end + DAY if end < start else end
+
+
+def format_time_of_day(ms: int) -> str:
+    """``"HH:MM"`` (or ``"HH:MM:SS"``) of a time after midnight, taken modulo a day."""
+    ms %= DAY
+    hours, rest = divmod(ms, HOUR)
+    minutes, rest = divmod(rest, MINUTE)
+    seconds = rest // SECOND
+    return f"{hours:02d}:{minutes:02d}" + (f":{seconds:02d}" if seconds else "")
+
+
+def format_duration(ms: int) -> str:
+    """A readable duration such as ``"1h 30m"``, ``"2.5s"`` or ``"250ms"``.
+
+    Exact (no rounding), so :func:`parse_duration` reads it back to the same ``ms``.
+    """
+    if ms < 0:
+        return "-" + format_duration(-ms)
+    days, rest = divmod(ms, DAY)
+    hours, rest = divmod(rest, HOUR)
+    minutes, rest = divmod(rest, MINUTE)
+    parts = [f"{n}{u}" for n, u in ((days, "d"), (hours, "h"), (minutes, "m")) if n]
+    if rest and rest < SECOND:
+        parts.append(f"{rest}ms")
+    elif rest:
+        seconds, millis = divmod(rest, SECOND)
+        parts.append(f"{seconds}.{millis:03d}".rstrip("0").rstrip(".") + "s")
+    return " ".join(parts) or "0s"
