@@ -25,7 +25,7 @@ N_ACTIONS = len(BEHAVIOURS)
 
 
 def encode_state(motivation: int, user: bool, music: bool) -> int:
-    """State index of (dominant motivation, user perceived, music perceived): m*4 + user*2 + music."""
+    """Index of (dominant motivation, user perceived, music perceived): m*4 + user*2 + music."""
     return motivation * 4 + (2 if user else 0) + (1 if music else 0)
 
 
@@ -60,3 +60,6 @@ def _paper_action(state: int) -> str:
 
 #: The paper's optimal policy (Fig. 7, §VI-B; MODEL.md §9), as behaviour indices per state.
 PAPER_POLICY: tuple[int, ...] = tuple(BEHAVIOURS.index(_paper_action(s)) for s in range(N_STATES))
+
+#: The three learners of the paper, in the summary's order.
+LEARNER_IDS: tuple[str, ...] = ("q_learning", "q_lambda", "dyna_q_plus")

@@ -1,0 +1,121 @@
+"""The drive clock (MODEL.md §1, D-1): six fixed-point variables — the four drives and the two
+stimulus intensities — moving by a per-tick rate on the 0.2-s tick grid.
+
+Simulated time is integer milliseconds; tick k falls at ``k * tick_ms`` (k ≥ 1; t = 0 holds the
+initial values). **Order at an instant:** a tick at time t is applied *before* any other event at
+t, so a rate changed by an event at t takes effect from the next tick on. Both integrators obey it:
+
+- :class:`ExactClock` never wakes: each reader calls :meth:`sync`, which applies every tick up to
+  now in closed form (:func:`minisim.drives.advance`).
+- :class:`TickClock` is the reference: a SimPy process wakes on every tick, scheduled at SimPy's
+  URGENT priority so it runs before the NORMAL events of the same instant, and adds one tick's
+  rate with clipping. :meth:`sync` has nothing left to do.
+
+Callers change rates only right after ``sync()``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import simpy
+from simpy.events import URGENT, Timeout
+
+
+class _UrgentTimeout(Timeout):
+    """A timeout processed before the NORMAL events of its instant (SimPy's own Timeout, but
+    scheduled at URGENT priority)."""
+
+    def __init__(self, env: simpy.Environment, delay: int) -> None:
+        self.env = env
+        self.callbacks = []
+        self._value = None
+        self._delay = delay
+        self._ok = True
+        env.schedule(self, URGENT, delay)
+
+
+class ExactClock:
+    """Closed-form integration between events (D-1's default integrator)."""
+
+    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "_tick")
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        tick_ms: int,
+        initial: Sequence[int],
+        lo: Sequence[int],
+        hi: Sequence[int],
+    ) -> None:
+        self.env = env
+        self.tick_ms = tick_ms
+        self.values = list(initial)
+        self.rates = [0] * len(self.values)
+        self.lo = list(lo)
+        self.hi = list(hi)
+        self._tick = 0
+
+    @property
+    def ticks(self) -> int:
+        """How many ticks have been applied (the tick counter)."""
+        return self._tick
+
+    def sync(self) -> None:
+        """Apply every tick up to and including the current instant."""
+        now_tick = self.env.now // self.tick_ms
+        k = now_tick - self._tick
+        if k:
+            # drives.advance inlined: this runs at every event (test_drives checks the formula,
+            # test_simulation that both integrators agree).
+            v, r, lo, hi = self.values, self.rates, self.lo, self.hi
+            for i in range(len(v)):
+                ri = r[i]
+                if ri:
+                    x = v[i] + k * ri
+                    v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
+            self._tick = now_tick
+
+
+class TickClock(ExactClock):
+    """Reference integrator that wakes on every tick (``[model] integrator = "tick"``)."""
+
+    __slots__ = ()
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        tick_ms: int,
+        initial: Sequence[int],
+        lo: Sequence[int],
+        hi: Sequence[int],
+    ) -> None:
+        super().__init__(env, tick_ms, initial, lo, hi)
+        env.process(self._run())
+
+    def _run(self):
+        v, r, lo, hi = self.values, self.rates, self.lo, self.hi
+        n = len(v)
+        while True:
+            yield _UrgentTimeout(self.env, self.tick_ms)
+            for i in range(n):
+                x = v[i] + r[i]
+                v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
+            self._tick += 1
+
+    def sync(self) -> None:
+        # The process has already applied this instant's tick (URGENT runs first).
+        pass
+
+
+def make_clock(
+    kind: str,
+    env: simpy.Environment,
+    tick_ms: int,
+    initial: Sequence[int],
+    lo: Sequence[int],
+    hi: Sequence[int],
+) -> ExactClock:
+    """The integrator named by ``[model] integrator`` (D-1)."""
+    cls = {"exact": ExactClock, "tick": TickClock}[kind]
+    return cls(env, tick_ms, initial, lo, hi)

@@ -1,0 +1,264 @@
+"""The robot's body: its drive clock, what it perceives, and behaviour execution (SimPy).
+
+The robot knows nothing of learning: :meth:`Robot.execute` runs one behaviour to its end and
+returns how it went; the learner process (:mod:`minisim.agent`) decides what to run next. The
+household (people, sensors, the music player) calls the robot's ``on_*`` hooks; each hook brings
+the clock up to now before changing a rate (the order at an instant is documented in
+:mod:`minisim.clock`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator
+
+import attrs
+import simpy
+
+from minisim import drives as eq
+from minisim import events as ev
+from minisim.clock import ExactClock, make_clock
+from minisim.config import Model
+from minisim.household.music import MusicPlayer
+from minisim.household.perception import Sensor
+from minisim.seeding import Stream
+from minisim.spaces import BEHAVIOURS, STIMULI, encode_state
+
+SUCCESS, FAILED, LOST = "success", "failed", "lost"
+TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
+USER, MUSIC = STIMULI.index("user"), STIMULI.index("music")
+_F = eq.FIXED
+
+
+@attrs.frozen(slots=True)
+class Outcome:
+    """How one execution went (D-6); ``before``/``after``: the four deficits at start and end."""
+
+    behaviour: int
+    outcome: str
+    start_ms: int
+    duration_ms: int
+    before: tuple[float, ...]
+    after: tuple[float, ...]
+
+
+class Robot:
+    """One robot living in one household.
+
+    Variables 0-3 of the clock are the drives, 4-5 the user and music stimulus intensities.
+    """
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        model: Model,
+        durations: Stream,
+        bus: ev.Bus,
+        name: str = "robot",
+    ) -> None:
+        self.env = env
+        self.model = model
+        self.name = name
+        self.bus = bus
+        self._durations = durations
+        tick_s = model.tick_ms / 1000
+        # D-16: Table 1's drift per tick, or per second applied in tick steps.
+        scale = tick_s if model.drift_unit == "second" else 1.0
+        drift = [d.drift * scale for d in model.drives]
+        # Per-tick drive rates in fixed point: idle (drift alone) and per behaviour (D-4).
+        self._idle_rates = [eq.to_fixed(x) for x in drift]
+        self._behaviour_rates = [
+            [eq.to_fixed(x) for x in eq.net_rates(drift, b.effects, model.effects)]
+            for b in model.behaviours
+        ]
+        self._gain = [eq.to_fixed(s.gain) for s in model.stimuli]
+        self._decay = [-eq.to_fixed(s.decay) for s in model.stimuli]
+        self._ideals = [d.ideal for d in model.drives]
+        self._boosts = [tuple(STIMULI.index(k) for k in d.stimuli) for d in model.drives]
+        self._needs = [(("user" in b.needs), ("music" in b.needs)) for b in model.behaviours]
+        self._need_truth = model.need_rule == "present_and_perceived"
+
+        values = [d.initial for d in model.drives] + [0.0, 0.0]
+        lo = [d.low for d in model.drives] + [s.low for s in model.stimuli]
+        hi = [d.high for d in model.drives] + [s.high for s in model.stimuli]
+        self.clock: ExactClock = make_clock(
+            model.integrator,
+            env,
+            model.tick_ms,
+            [eq.to_fixed(x) for x in values],
+            [eq.to_fixed(x) for x in lo],
+            [eq.to_fixed(x) for x in hi],
+        )
+        self.clock.rates[:4] = self._idle_rates
+        self.clock.rates[4:] = [self._decay[USER], self._decay[MUSIC]]
+
+        self.present = 0  # people truly with the robot
+        self.user = Sensor("user", self._on_user_perceived)
+        self.music_sensor = Sensor("music", self._on_music_perceived)
+        self.music = MusicPlayer(env, model.music_on_ms, model.music_restart, self._on_music)
+        self.dominant_motivation: int | None = None
+        self.running: int | None = None  # behaviour whose effects are applied
+        self._process: simpy.Process | None = None
+        self._losing = False
+        self._deficits: list[float] = []
+        self._deficits_tick = -1
+
+    # ----------------------------------------------------------------- reading the body
+    def values(self) -> list[float]:
+        """Drives and stimuli now (drive units)."""
+        self.clock.sync()
+        return [x / _F for x in self.clock.values]
+
+    def deficits(self) -> list[float]:
+        """The four deficits now (cached per tick: several readers ask at each decision)."""
+        clock = self.clock
+        clock.sync()
+        if clock.ticks != self._deficits_tick:
+            v, ideals = clock.values, self._ideals
+            self._deficits = [abs(v[i] / _F - ideals[i]) for i in range(4)]
+            self._deficits_tick = clock.ticks
+        return self._deficits
+
+    def wellbeing(self) -> float:
+        return eq.wellbeing(self.deficits())
+
+    def motivations(self) -> list[float]:
+        d = self.deficits()
+        v = self.clock.values
+        return eq.motivations(d, (v[4] / _F, v[5] / _F), self._boosts, self.model.stimulus_scale)
+
+    def decide_dominant(self) -> int | None:
+        """Re-evaluate the dominant motivation now (D-3) and remember it."""
+        m = self.model
+        self.dominant_motivation = eq.dominant(
+            self.motivations(), m.dominance_threshold, self.dominant_motivation, m.dominance
+        )
+        return self.dominant_motivation
+
+    def perceived_state(self) -> int:
+        """The learner's state (§IV-B): the dominant motivation and what is perceived."""
+        assert self.dominant_motivation is not None
+        return encode_state(
+            self.dominant_motivation, self.user.perceived, self.music_sensor.perceived
+        )
+
+    def needs_met(self, behaviour: int) -> bool:
+        """D-6: the user (the music) must be perceived, and truly there unless ``need_rule`` says
+        ``perceived``."""
+        need_user, need_music = self._needs[behaviour]
+        if need_user and not (self.user.perceived and (self.present > 0 or not self._need_truth)):
+            return False
+        return not (
+            need_music
+            and not (self.music_sensor.perceived and (self.music.on or not self._need_truth))
+        )
+
+    # ----------------------------------------------------------------- hooks of the household
+    def on_presence(self, person: str, present: bool) -> None:
+        self.present += 1 if present else -1
+        if self.bus:
+            self.bus.emit(ev.Presence(self.env.now, self.name, person, present, self.present))
+        self.user.set_truth(self.present > 0)
+        self._check_needs()
+
+    def _on_user_perceived(self, perceived: bool) -> None:
+        self._set_stimulus(USER, perceived, self.user)
+
+    def _on_music(self, on: bool) -> None:
+        if self.bus:
+            self.bus.emit(ev.Music(self.env.now, self.name, on))
+        self.music_sensor.set_truth(on)
+        self._check_needs()
+
+    def _on_music_perceived(self, perceived: bool) -> None:
+        self._set_stimulus(MUSIC, perceived, self.music_sensor)
+
+    def _set_stimulus(self, k: int, perceived: bool, sensor: Sensor) -> None:
+        self.clock.sync()
+        self.clock.rates[4 + k] = self._gain[k] if perceived else self._decay[k]
+        if self.bus:
+            self.bus.emit(
+                ev.Perception(self.env.now, self.name, sensor.name, perceived, sensor.truth)
+            )
+            self._emit_drives()
+        self._check_needs()
+
+    def _check_needs(self) -> None:
+        # D-6: a behaviour that loses what it needs stops there and fails.
+        if self.running is not None and not self._losing and not self.needs_met(self.running):
+            self._losing = True
+            self._process.interrupt(LOST)
+
+    def _emit_drives(self) -> None:
+        c = self.clock
+        self.bus.emit(
+            ev.Drives(
+                self.env.now,
+                self.name,
+                tuple(x / _F for x in c.values),
+                tuple(r / _F for r in c.rates),
+            )
+        )
+
+    def _apply(self, behaviour: int | None) -> None:
+        self.clock.sync()
+        self.running = behaviour
+        self.clock.rates[:4] = (
+            self._idle_rates if behaviour is None else self._behaviour_rates[behaviour]
+        )
+        if self.bus:
+            self._emit_drives()
+
+    # ----------------------------------------------------------------- processes
+    def bind(self, process: simpy.Process) -> None:
+        """The process that runs :meth:`execute` (it is interrupted when needs are lost)."""
+        self._process = process
+
+    def wait_for_dominance(self) -> Generator[simpy.Event, object, int]:
+        """D-3: idle, tick by tick, until some motivation has passed the threshold."""
+        while (m := self.decide_dominant()) is None:
+            yield self.env.timeout(self.model.tick_ms)
+        return m
+
+    def execute(self, behaviour: int) -> Generator[simpy.Event, object, Outcome]:
+        """Run one behaviour to its end (``yield from`` it inside the bound process).
+
+        Needs missing at the start: a failed attempt of ``failure_ms`` with no effects (D-6).
+        Otherwise its effects apply for a duration drawn now (D-5) unless what it needs is lost
+        first (interrupt, outcome ``lost``; effects so far stay). A successful turn_on_music
+        switches the player on at its end.
+        """
+        env = self.env
+        start = env.now
+        before = tuple(self.deficits())
+        feasible = self.needs_met(behaviour)
+        if self.bus:
+            state = -1 if self.dominant_motivation is None else self.perceived_state()
+            self.bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
+        if not feasible:
+            yield env.timeout(self.model.failure_ms)
+            outcome = FAILED
+        else:
+            duration = self.model.behaviours[behaviour].duration.sample(self._durations)
+            self._losing = False
+            self._apply(behaviour)
+            try:
+                yield env.timeout(duration)
+                outcome = SUCCESS
+            except simpy.Interrupt:
+                outcome = LOST
+            self._apply(None)
+            self._losing = False
+            if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
+                self.music.turn_on()
+        return Outcome(behaviour, outcome, start, env.now - start, before, tuple(self.deficits()))
+
+    def sampler(self, every_ms: int, times: list[int], values: list[float]):
+        """SimPy process: sample the wellbeing every ``every_ms`` from t = 0 into the two lists."""
+        env = self.env
+        while True:
+            w = self.wellbeing()
+            times.append(env.now)
+            values.append(w)
+            if self.bus:
+                self.bus.emit(ev.Sample(env.now, self.name, w))
+            yield env.timeout(every_ms)

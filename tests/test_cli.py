@@ -1,0 +1,143 @@
+"""The command line, run as users run it: a real subprocess, real files."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+LOCKDOWN = ROOT / "scenarios" / "lockdown-house.toml"
+
+
+def minisim(*args, cwd, **kw):
+    return subprocess.run(
+        [sys.executable, "-m", "minisim", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        **kw,
+    )
+
+
+def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
+    out = tmp_path / "t" / "run.mcap"
+    p = minisim("run", LOCKDOWN, "--seed", 3, "--duration", "12h", "--out", out, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(Path(f"{out}.summary.json").read_text())
+    for key in (
+        "scenario",
+        "seed",
+        "mode",
+        "sim_seconds",
+        "wall_seconds",
+        "interrupted",
+        "actions",
+        "failures",
+        "wellbeing",
+        "learners",
+    ):
+        assert key in summary
+    assert summary["scenario"] == "lockdown-house" and summary["seed"] == 3
+    assert summary["sim_seconds"] == 12 * 3600 and summary["interrupted"] is False
+    assert set(summary["wellbeing"]) == {"first_5h_mean", "last_5h_mean"}
+    assert set(summary["learners"]) == {"q_learning", "q_lambda", "dyna_q_plus"}
+    for entry in summary["learners"].values():
+        assert len(entry["policy"]) == 16 and 0 <= entry["policy_agreement"] <= 16
+        assert len(entry["q_table"]) == 16 and all(len(row) == 8 for row in entry["q_table"])
+        assert entry["real_updates"] == summary["actions"]
+    assert "Greedy policy per state" in p.stdout
+    assert not out.exists()  # no trace writer yet: nothing but the summary
+
+
+def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):
+    p = minisim(
+        "run", LOCKDOWN, "--seed", 2, "--duration", "6h", "--no-trace", "--quiet", cwd=tmp_path
+    )
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "traces" / "lockdown-house-seed2.mcap.summary.json").exists()
+    assert p.stdout == ""
+
+
+def test_twins_mode_gives_each_learner_its_own_robot_figures(tmp_path):
+    out = tmp_path / "twins.mcap"
+    p = minisim(
+        "run",
+        LOCKDOWN,
+        "--mode",
+        "twins",
+        "--duration",
+        "6h",
+        "--out",
+        out,
+        "--quiet",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(Path(f"{out}.summary.json").read_text())
+    assert summary["mode"] == "twins"
+    for entry in summary["learners"].values():
+        assert {"actions", "failures", "wellbeing"} <= set(entry)
+        assert entry["real_updates"] == entry["actions"]
+    assert summary["actions"] == sum(e["actions"] for e in summary["learners"].values())
+
+
+def test_a_bad_scenario_is_a_located_error_exit_2_and_nothing_written(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        '[[person]]\nname = "a"\nvisits = ["08:00-09:00"]\n'
+        '[[person]]\nname = "b"\nvisits = ["10:00-12:00", "11:00-13:00"]\n'
+        "[perception.user]\nmiss_rate = 1.5\n"
+    )
+    p = minisim("run", bad, cwd=tmp_path)
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    assert "bad.toml" in p.stderr and "person[1].visits[1]" in p.stderr
+    assert "perception.user.miss_rate" in p.stderr
+    assert not (tmp_path / "traces").exists()
+
+
+def test_a_missing_file_and_bad_options_exit_2(tmp_path):
+    p = minisim("run", tmp_path / "nope.toml", cwd=tmp_path)
+    assert p.returncode == 2 and "nope.toml" in p.stderr and "Traceback" not in p.stderr
+    p = minisim("run", LOCKDOWN, "--seed", -1, cwd=tmp_path)
+    assert p.returncode == 2 and "non-negative" in p.stderr
+    p = minisim("run", LOCKDOWN, "--duration", "5 parsecs", cwd=tmp_path)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert not (tmp_path / "traces").exists()
+
+
+def test_ctrl_c_writes_an_interrupted_summary_and_exits_130(tmp_path):
+    out = tmp_path / "long.mcap"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "minisim",
+            "run",
+            str(LOCKDOWN),
+            "--duration",
+            "2000d",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    time.sleep(3.0)  # imports, then the run is under way
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    summary = json.loads(Path(f"{out}.summary.json").read_text())
+    assert summary["interrupted"] is True
+    assert 0 < summary["sim_seconds"] < 2000 * 86400
+    assert summary["actions"] > 0

@@ -1,0 +1,133 @@
+"""The household's processes: scripted and Poisson people, perception noise (MODEL.md §10)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import simpy
+from scipy import stats
+
+from minisim.config import (
+    DAY,
+    HOUR,
+    MINUTE,
+    Exponential,
+    Fixed,
+    Person,
+    Poisson,
+    RateWindow,
+    Scripted,
+    Visit,
+)
+from minisim.household.people import intervals, person_process
+from minisim.household.perception import Sensor, noise_process
+from minisim.seeding import Stream
+
+
+def stream(seed=0):
+    return Stream(np.random.SeedSequence(seed))
+
+
+def test_scripted_visits_repeat_daily_within_the_jitter():
+    script = Scripted((Visit(9 * HOUR, 10 * HOUR), Visit(20 * HOUR, 21 * HOUR)), 10 * MINUTE)
+    start_tod = 8 * HOUR
+    spans = list(intervals(Person("a", script), stream(), start_tod, 3 * DAY))
+    assert len(spans) == 6
+    for i, (a, b) in enumerate(spans):
+        day, visit = divmod(i, 2)
+        nominal = script.visits[visit]
+        base = day * DAY - start_tod
+        assert abs(a - (base + nominal.start_ms)) <= 10 * MINUTE
+        assert abs(b - (base + nominal.end_ms)) <= 10 * MINUTE
+    assert all(b1 <= a2 for (_, b1), (a2, _) in zip(spans, spans[1:], strict=False))
+
+
+def test_a_visit_crossing_midnight_is_one_stay_and_is_honoured_at_the_start():
+    night = Scripted((Visit(22 * HOUR + 30 * MINUTE, 30 * HOUR + 45 * MINUTE),))
+    # The run starts at 02:00, in the middle of the previous night's stay.
+    spans = list(intervals(Person("n", night), stream(), 2 * HOUR, 2 * DAY))
+    assert spans[0] == (0, 4 * HOUR + 45 * MINUTE)
+    assert spans[1] == (20 * HOUR + 30 * MINUTE, DAY + 4 * HOUR + 45 * MINUTE)
+    assert spans[1][1] - spans[1][0] == 8 * HOUR + 15 * MINUTE
+
+
+def test_jitter_that_would_overlap_visits_is_clamped():
+    # Two visits 1 minute apart with 20 minutes of jitter: never overlapping, never empty.
+    script = Scripted(
+        (Visit(9 * HOUR, 9 * HOUR + 30 * MINUTE), Visit(9 * HOUR + 31 * MINUTE, 10 * HOUR)),
+        20 * MINUTE,
+    )
+    spans = list(intervals(Person("a", script), stream(3), 0, 30 * DAY))
+    assert all(b > a for a, b in spans)
+    assert all(b1 <= a2 for (_, b1), (a2, _) in zip(spans, spans[1:], strict=False))
+
+
+def test_poisson_arrivals_follow_the_time_of_day_profile():
+    # 2 arrivals/h between 10:00 and 12:00, 0 elsewhere; stays of 1 minute so the person is
+    # almost always away and arrivals are close to the profile's Poisson process.
+    schedule = Poisson((RateWindow(10 * HOUR, 12 * HOUR, 2.0),), Fixed(MINUTE))
+    days = 400
+    spans = list(intervals(Person("p", schedule), stream(), 0, days * DAY))
+    tods = [a % DAY for a, _ in spans]
+    assert all(10 * HOUR <= t < 12 * HOUR for t in tods)
+    # Expected count: 4 per day less the time spent present (≈ 1/30 of the window).
+    expected = days * 4 * (1 - 4 * MINUTE / (2 * HOUR))
+    assert abs(len(spans) - expected) < 4 * np.sqrt(expected)
+    # Uniform within the window (a homogeneous rate there).
+    p = stats.kstest([(t - 10 * HOUR) / (2 * HOUR) for t in tods], "uniform").pvalue
+    assert p > 0.001
+
+
+def test_poisson_windows_may_cross_midnight_and_stays_follow_their_distribution():
+    schedule = Poisson((RateWindow(23 * HOUR, 25 * HOUR, 1.0),), Exponential(mean_ms=10 * MINUTE))
+    spans = list(intervals(Person("p", schedule), stream(1), 0, 300 * DAY))
+    tods = [a % DAY for a, _ in spans]
+    assert all(t >= 23 * HOUR or t < HOUR for t in tods)
+    assert any(t < HOUR for t in tods) and any(t >= 23 * HOUR for t in tods)
+    stays = np.array([b - a for a, b in spans])
+    assert stays.mean() == pytest.approx(10 * MINUTE, rel=0.1)
+
+
+def test_a_person_process_arrives_and_leaves_on_time():
+    env = simpy.Environment()
+    log = []
+    spans = iter([(0, 1000), (5000, 7000)])
+    env.process(person_process(env, spans, lambda present: log.append((env.now, present))))
+    env.run()
+    assert log == [(0, True), (1000, False), (5000, True), (7000, False)]
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.3])
+def test_noise_bursts_cover_their_fraction_of_the_time(fraction):
+    env = simpy.Environment()
+    changes = []
+    env.process(
+        noise_process(env, fraction, 3000, stream(2), lambda s: changes.append((env.now, s)))
+    )
+    horizon = 200 * HOUR
+    env.run(until=horizon)
+    covered = sum(
+        (changes[i + 1][0] if i + 1 < len(changes) else horizon) - t
+        for i, (t, s) in enumerate(changes)
+        if s
+    )
+    assert covered / horizon == pytest.approx(fraction, rel=0.1)
+    bursts = [b[0] - a[0] for a, b in zip(changes[::2], changes[1::2], strict=False)]
+    assert np.mean(bursts) == pytest.approx(3000, rel=0.1)
+
+
+def test_a_miss_only_matters_while_present_and_a_false_detection_while_absent():
+    seen = []
+    sensor = Sensor("user", seen.append)
+    sensor.set_missing(True)  # nobody there: a miss changes nothing
+    assert not sensor.perceived and seen == []
+    sensor.set_truth(True)  # arrives while missed
+    assert not sensor.perceived
+    sensor.set_missing(False)
+    assert sensor.perceived and seen == [True]
+    sensor.set_falsely(True)  # someone is there: a false detection changes nothing
+    assert seen == [True]
+    sensor.set_truth(False)  # leaves during a false detection: still "seen"
+    assert sensor.perceived and seen == [True]
+    sensor.set_falsely(False)
+    assert seen == [True, False]

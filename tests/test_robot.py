@@ -1,0 +1,242 @@
+"""The robot's body in a real SimPy environment: behaviours, needs (D-6), the music player (D-7)."""
+
+from __future__ import annotations
+
+import attrs
+import numpy as np
+import pytest
+import simpy
+
+from minisim import events as ev
+from minisim.config import Fixed, Model
+from minisim.household.music import MusicPlayer
+from minisim.robot import FAILED, LOST, SUCCESS, Robot
+from minisim.seeding import Stream
+from minisim.spaces import BEHAVIOURS
+
+DANCE = BEHAVIOURS.index("dance")
+PLAY = BEHAVIOURS.index("play_game")
+MUSIC_ON = BEHAVIOURS.index("turn_on_music")
+SLEEP = BEHAVIOURS.index("sleep")
+
+
+def fixed_model(ms: int = 30_000, **changes) -> Model:
+    m = Model(**changes)
+    return attrs.evolve(
+        m, behaviours=tuple(attrs.evolve(b, duration=Fixed(ms)) for b in m.behaviours)
+    )
+
+
+def build(model: Model):
+    env = simpy.Environment()
+    records: list = []
+    robot = Robot(env, model, Stream(np.random.SeedSequence(0)), ev.Bus([records.append]))
+    return env, robot, records
+
+
+def run_script(env, robot, script):
+    """Run ``script`` (a generator using robot.execute) as the robot's bound process."""
+    outcomes = []
+
+    def proc():
+        yield from script(outcomes)
+
+    robot.bind(env.process(proc()))
+    env.run()
+    return outcomes
+
+
+def at(env, t_ms, fn, *args):
+    def p():
+        yield env.timeout(t_ms - env.now)
+        fn(*args)
+
+    env.process(p())
+
+
+def test_music_player_turns_off_after_exactly_120_s():
+    env = simpy.Environment()
+    switches = []
+    player = MusicPlayer(env, 120_000, True, lambda on: switches.append((env.now, on)))
+    at(env, 5_000, player.turn_on)
+    env.run(until=1_000_000)
+    assert switches == [(5_000, True), (125_000, False)]
+
+
+def test_turning_music_on_while_on_restarts_the_120_s_d7():
+    env = simpy.Environment()
+    switches = []
+    player = MusicPlayer(env, 120_000, True, lambda on: switches.append((env.now, on)))
+    at(env, 0, player.turn_on)
+    at(env, 60_000, player.turn_on)
+    env.run(until=1_000_000)
+    assert switches == [(0, True), (180_000, False)]
+
+
+def test_without_restart_the_player_keeps_its_end_time():
+    env = simpy.Environment()
+    switches = []
+    player = MusicPlayer(env, 120_000, False, lambda on: switches.append((env.now, on)))
+    at(env, 0, player.turn_on)
+    at(env, 60_000, player.turn_on)
+    env.run(until=1_000_000)
+    assert switches == [(0, True), (120_000, False)]
+
+
+def test_dance_fails_with_the_music_off():
+    model = fixed_model()
+    env, robot, _ = build(model)
+
+    def script(out):
+        out.append((yield from robot.execute(DANCE)))
+
+    (o,) = run_script(env, robot, script)
+    assert o.outcome == FAILED
+    assert o.duration_ms == model.failure_ms  # D-6: a short failed attempt, no effects
+    # Only the drift acted: boredom rose 0.3 per tick for 10 ticks.
+    assert o.after[1] - o.before[1] == pytest.approx(0.3 * model.failure_ms / model.tick_ms)
+
+
+def test_dance_succeeds_after_turning_the_music_on_and_music_stops_120_s_later():
+    model = fixed_model(30_000)
+    env, robot, records = build(model)
+
+    def script(out):
+        out.append((yield from robot.execute(MUSIC_ON)))
+        out.append((yield from robot.execute(DANCE)))
+
+    on, dance = run_script(env, robot, script)
+    assert (on.outcome, dance.outcome) == (SUCCESS, SUCCESS)
+    music = [(r.t_ms, r.on) for r in records if isinstance(r, ev.Music)]
+    assert music == [(30_000, True), (150_000, False)]
+    # Dancing: boredom -0.5 + 0.3 drift per tick (D-4 add) over 150 ticks, from a positive level.
+    assert dance.after[1] < dance.before[1]
+
+
+def test_dance_is_lost_when_the_music_turns_itself_off_mid_way():
+    model = fixed_model(100_000)
+    env, robot, _ = build(model)
+
+    def script(out):
+        out.append((yield from robot.execute(MUSIC_ON)))  # music on at 100 s, off at 220 s
+        out.append((yield from robot.execute(DANCE)))  # 100 s -> would end at 200 s
+        out.append((yield from robot.execute(DANCE)))  # 200 s -> lost at 220 s
+
+    _, first, second = run_script(env, robot, script)
+    assert first.outcome == SUCCESS
+    assert second.outcome == LOST
+    assert second.start_ms == 200_000 and second.duration_ms == 20_000
+
+
+def test_play_is_lost_when_the_user_leaves_mid_way_and_its_effects_stay():
+    model = fixed_model(60_000)
+    env, robot, records = build(model)
+    at(env, 0, robot.on_presence, "ana", True)
+    at(env, 41_000, robot.on_presence, "ana", False)
+
+    def script(out):
+        yield env.timeout(10_000)  # let the user stimulus be perceived
+        out.append((yield from robot.execute(PLAY)))
+
+    (o,) = run_script(env, robot, script)
+    assert o.outcome == LOST
+    assert o.duration_ms == 31_000
+    # Effects applied until the loss stay applied: social rose (deficit fell) by
+    # (0.2 effect - 0.2 drift) = 0 per tick; tiredness rose by (0.2 + 0.1) per tick for 155 ticks.
+    assert o.after[0] - o.before[0] == pytest.approx(0.3 * 155)
+
+
+def test_play_fails_when_the_user_is_a_false_detection():
+    # D-6: the user must be truly present and perceived.
+    env, robot, _ = build(fixed_model())
+    at(env, 0, robot.user.set_falsely, True)
+
+    def script(out):
+        yield env.timeout(1_000)
+        out.append((yield from robot.execute(PLAY)))
+
+    (o,) = run_script(env, robot, script)
+    assert robot.user.perceived and robot.present == 0
+    assert o.outcome == FAILED
+
+
+def test_play_fails_when_a_present_user_is_missed():
+    env, robot, _ = build(fixed_model())
+    at(env, 0, robot.on_presence, "ana", True)
+    at(env, 0, robot.user.set_missing, True)
+
+    def script(out):
+        yield env.timeout(1_000)
+        out.append((yield from robot.execute(PLAY)))
+
+    (o,) = run_script(env, robot, script)
+    assert o.outcome == FAILED
+
+
+def test_a_perception_dropout_mid_game_loses_it():
+    env, robot, _ = build(fixed_model(60_000))
+    at(env, 0, robot.on_presence, "ana", True)
+    at(env, 20_000, robot.user.set_missing, True)
+
+    def script(out):
+        yield env.timeout(1_000)
+        out.append((yield from robot.execute(PLAY)))
+
+    (o,) = run_script(env, robot, script)
+    assert o.outcome == LOST and o.duration_ms == 19_000
+
+
+def _sleep_once(robot):
+    def script(out):
+        out.append((yield from robot.execute(SLEEP)))
+
+    return script
+
+
+def test_replace_reading_changes_the_rates_d4():
+    for mode, expected in (("add", -0.4), ("replace", -0.5)):
+        env, robot, _ = build(fixed_model(10_000, effects=mode))
+        robot.clock.values[0] = 50_000_000  # tiredness 50 so nothing clips
+        (o,) = run_script(env, robot, _sleep_once(robot))
+        assert o.after[0] - o.before[0] == pytest.approx(expected * 50)
+
+
+def test_drift_per_second_reading_d16():
+    env, robot, _ = build(fixed_model(10_000, drift_unit="second"))
+
+    def script(out):
+        yield env.timeout(10_000)
+        out.append(robot.values())
+
+    (v,) = run_script(env, robot, script)
+    # 50 ticks of 0.1/s * 0.2 s = 1.0 tiredness.
+    assert v[0] == pytest.approx(1.0)
+
+
+def test_stimulus_rises_2_per_tick_while_perceived_and_falls_1_while_not():
+    env, robot, _ = build(fixed_model())
+    at(env, 0, robot.on_presence, "ana", True)
+    at(env, 4_000, robot.on_presence, "ana", False)
+
+    def script(out):
+        yield env.timeout(4_000)
+        out.append(robot.values()[4])
+        yield env.timeout(2_000)
+        out.append(robot.values()[4])
+
+    assert run_script(env, robot, script) == [pytest.approx(40.0), pytest.approx(30.0)]
+
+
+def test_an_event_on_a_tick_acts_from_the_next_tick():
+    # The tick at t is applied before events at t (minisim.clock): a user arriving at 1000 ms
+    # (tick 5) first raises the intensity at tick 6.
+    env, robot, _ = build(fixed_model())
+    at(env, 1_000, robot.on_presence, "ana", True)
+
+    def script(out):
+        yield env.timeout(1_000)
+        out.append(robot.values()[4])
+        yield env.timeout(200)
+        out.append(robot.values()[4])
+
+    assert run_script(env, robot, script) == [0.0, pytest.approx(2.0)]

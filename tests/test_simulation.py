@@ -1,0 +1,188 @@
+"""Whole runs: D-1 equivalence of the integrators, determinism, independent random streams,
+twins (D-13), slicing and interruption."""
+
+from __future__ import annotations
+
+import attrs
+import pytest
+from conftest import household_scenario, with_model
+
+from minisim import events as ev
+from minisim import simulation
+from minisim.config import DAY, HOUR, Learning
+from minisim.summary import summarize
+
+
+def _trajectory_columns(result, robot="robot"):
+    t = result.robots[robot].trajectory
+    return (t.t_ms, t.state, t.action, t.outcome, t.reward, t.duration_ms, t.q_after)
+
+
+def _collect(scenario, seed, **kw):
+    records = []
+    result = simulation.run(scenario, seed, subscribers=[records.append], **kw)
+    return result, records
+
+
+def test_exact_and_tick_integrators_agree_at_every_decision_point_over_a_day():
+    # D-1: all processes active (scripted and Poisson people, noise on both sensors, music,
+    # variable durations). Fixed point makes the agreement exact, not approximate.
+    scenario = household_scenario(duration_ms=DAY)
+    exact, exact_records = _collect(with_model(scenario, integrator="exact"), 3)
+    tick, tick_records = _collect(with_model(scenario, integrator="tick"), 3)
+    decisions = [r for r in exact_records if isinstance(r, ev.Decision)]
+    assert len(decisions) > 1000
+    assert decisions == [r for r in tick_records if isinstance(r, ev.Decision)]
+    assert _trajectory_columns(exact) == _trajectory_columns(tick)
+    drives_exact = [r for r in exact_records if isinstance(r, ev.Drives)]
+    assert drives_exact == [r for r in tick_records if isinstance(r, ev.Drives)]
+    samples = exact.robots["robot"].trajectory.sample_wellbeing
+    assert samples == tick.robots["robot"].trajectory.sample_wellbeing
+    # The day exercised what it should: people came, music played, perception erred.
+    kinds = {type(r) for r in exact_records}
+    assert {ev.Presence, ev.Music, ev.Perception} <= kinds
+    assert any(r.error == "miss" for r in exact_records if isinstance(r, ev.Perception))
+    assert any(r.error == "false" for r in exact_records if isinstance(r, ev.Perception))
+    assert "lost" in exact.robots["robot"].trajectory.outcome
+
+
+def _without_wall(summary):
+    return {k: v for k, v in summary.items() if k != "wall_seconds"}
+
+
+def test_same_seed_gives_the_same_summary_and_records():
+    scenario = household_scenario(duration_ms=12 * HOUR)
+    a, ra = _collect(scenario, 11)
+    b, rb = _collect(scenario, 11)
+    assert _without_wall(summarize(a)) == _without_wall(summarize(b))
+    assert ra == rb
+
+
+def test_different_seeds_give_different_runs():
+    scenario = household_scenario(duration_ms=12 * HOUR)
+    a = simulation.run(scenario, 1)
+    b = simulation.run(scenario, 2)
+    assert _trajectory_columns(a) != _trajectory_columns(b)
+
+
+def _presence(records):
+    return [(r.t_ms, r.person, r.present) for r in records if isinstance(r, ev.Presence)]
+
+
+def _user_noise(records):
+    return [
+        (r.t_ms, r.perceived, r.truth)
+        for r in records
+        if isinstance(r, ev.Perception) and r.sensor == "user"
+    ]
+
+
+def test_changing_the_learner_leaves_the_household_unchanged():
+    scenario = household_scenario(duration_ms=DAY)
+    acting_q = attrs.evolve(scenario, learning=attrs.evolve(scenario.learning, acting="q_learning"))
+    _, ra = _collect(scenario, 5)
+    rb_result, rb = _collect(acting_q, 5)
+    assert _presence(ra) and _presence(ra) == _presence(rb)
+    # The user sensor's truth and noise do not depend on the robot either.
+    assert _user_noise(ra) == _user_noise(rb)
+    # ... while the robot's life did change.
+    assert ra != rb
+
+
+def test_changing_false_detections_leaves_people_and_misses_unchanged():
+    scenario = household_scenario(duration_ms=DAY)
+    noisier = attrs.evolve(
+        scenario,
+        perception=attrs.evolve(
+            scenario.perception,
+            user=attrs.evolve(scenario.perception.user, false_rate=0.2),
+        ),
+    )
+    _, ra = _collect(scenario, 5)
+    _, rb = _collect(noisier, 5)
+    assert _presence(ra) == _presence(rb)
+    def misses(rs):
+        return [
+            r.t_ms
+            for r in rs
+            if isinstance(r, ev.Perception) and r.sensor == "user" and r.error == "miss"
+        ]
+
+    assert misses(ra) == misses(rb)
+
+
+def test_twins_meet_the_same_people_and_perception_noise():
+    scenario = household_scenario(duration_ms=DAY)
+    result, records = _collect(scenario, 9, mode="twins")
+    assert set(result.robots) == {"q_learning", "q_lambda", "dyna_q_plus"}
+    by_robot = {
+        name: [r for r in records if getattr(r, "robot", None) == name] for name in result.robots
+    }
+    presences = [_presence(rs) for rs in by_robot.values()]
+    assert presences[0] and all(p == presences[0] for p in presences)
+    noise = [_user_noise(rs) for rs in by_robot.values()]
+    assert all(n == noise[0] for n in noise)
+    actions = [result.robots[n].trajectory.action for n in result.robots]
+    assert actions[0] != actions[1] != actions[2]
+    for robot in result.robots.values():
+        (lid,) = robot.learners
+        assert robot.learners[lid].real_updates == len(robot.trajectory)
+
+
+def test_shared_mode_learners_all_learn_from_every_step():
+    result = simulation.run(household_scenario(duration_ms=6 * HOUR), 4)
+    robot = result.robots["robot"]
+    n = len(robot.trajectory)
+    assert n > 100
+    assert all(lr.real_updates == n for lr in robot.learners.values())
+    assert robot.learners["dyna_q_plus"].planning_updates > 0
+    assert robot.learners["q_learning"].planning_updates == 0
+
+
+def test_slicing_does_not_change_the_results(monkeypatch):
+    scenario = household_scenario(duration_ms=6 * HOUR)
+    a = simulation.run(scenario, 8)
+    monkeypatch.setattr(simulation, "SLICE_MS", 7 * 60_000 + 3)
+    b = simulation.run(scenario, 8)
+    assert _trajectory_columns(a) == _trajectory_columns(b)
+
+
+def test_a_stop_request_ends_the_run_early_and_keeps_what_was_done():
+    scenario = household_scenario(duration_ms=DAY)
+    calls = []
+
+    def stop():
+        calls.append(1)
+        return len(calls) > 3
+
+    result = simulation.run(scenario, 1, should_stop=stop)
+    assert result.interrupted
+    assert result.sim_ms == 3 * simulation.SLICE_MS
+    assert len(result.robots["robot"].trajectory) > 0
+    assert max(result.robots["robot"].trajectory.t_ms) <= result.sim_ms
+
+
+def test_no_learning_step_before_a_motivation_passes_the_threshold():
+    # D-3: with no stimulus, boredom and knowledge deficits grow 0.3 per tick and first pass 20
+    # at tick 67 (20.1 > 20): the first behaviour starts at 13.4 s.
+    scenario = household_scenario(duration_ms=HOUR, people=())
+    _, records = _collect(scenario, 0)
+    first = next(r for r in records if isinstance(r, ev.BehaviourStarted))
+    assert first.t_ms == 67 * 200
+    # Play and learn tie; the tie breaks to play (Rest, Play, Socialise, Learn).
+    assert first.state >> 2 == 1
+
+
+def test_unknown_mode_is_an_error():
+    with pytest.raises(ValueError, match="mode"):
+        simulation.run(household_scenario(duration_ms=HOUR), 0, mode="triplets")
+
+
+def test_learning_config_decides_which_learners_run():
+    scenario = household_scenario(duration_ms=HOUR)
+    only_two = attrs.evolve(
+        scenario,
+        learning=Learning(learners=scenario.learning.learners[1:], acting="q_lambda"),
+    )
+    result = simulation.run(only_two, 0)
+    assert set(result.robots["robot"].learners) == {"q_lambda", "dyna_q_plus"}
