@@ -38,8 +38,10 @@ def make_mdp(seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Successor table (s, a, 4) and mean reward (s, a) of a fixed random MDP."""
     rng = np.random.default_rng(seed)
     succ = np.array(
-        [[rng.choice(N_STATES, N_NEXT, replace=False) for _ in range(N_ACTIONS)]
-         for _ in range(N_STATES)]
+        [
+            [rng.choice(N_STATES, N_NEXT, replace=False) for _ in range(N_ACTIONS)]
+            for _ in range(N_STATES)
+        ]
     )
     return succ, rng.normal(0.0, 1.0, (N_STATES, N_ACTIONS))
 
@@ -96,8 +98,15 @@ def time_greedy_q_lambda(steps: int, seed: int) -> tuple[float, float]:
     rng = np.random.default_rng(seed + 2)
     picks = rng.integers(N_NEXT, size=steps).tolist()
     noise = rng.normal(0.0, 0.3, size=steps).tolist()
-    learner = QLambda(N_STATES, N_ACTIONS, gamma=0.8, step_size=InverseCount(),
-                      exploration=Boltzmann(), rng=np.random.default_rng(seed), lam=0.8)
+    learner = QLambda(
+        N_STATES,
+        N_ACTIONS,
+        gamma=0.8,
+        step_size=InverseCount(),
+        exploration=Boltzmann(),
+        rng=np.random.default_rng(seed),
+        lam=0.8,
+    )
     succ_l, mean_l = succ.tolist(), mean_r.tolist()
     s, live, elapsed = 0, [], 0.0
     for t in range(steps):
@@ -152,19 +161,25 @@ def main() -> None:
         results[name] = statistics.median(upd), statistics.median(sel)
 
     base_u, base_s = results["Q-learning"]
-    print(f"{args.steps} transitions, {N_STATES}x{N_ACTIONS} table, "
-          f"median of {args.repeats} runs (µs per call)")
+    print(
+        f"{args.steps} transitions, {N_STATES}x{N_ACTIONS} table, "
+        f"median of {args.repeats} runs (µs per call)"
+    )
     print(f"{'learner':<16}{'update':>9}{'x QL':>7}{'select':>9}{'x QL':>7}")
     for name, (u, s) in results.items():
         print(f"{name:<16}{u:>9.2f}{u / base_u:>7.2f}{s:>9.2f}{s / base_s:>7.2f}")
 
     greedy = [time_greedy_q_lambda(args.steps, args.seed) for _ in range(args.repeats)]
     g_u = statistics.median(u for u, _ in greedy)
-    print(f"Q(lambda) worst case, greedy actions: {g_u:.2f} µs/update "
-          f"({g_u / base_u:.2f} x QL), {greedy[0][1]:.1f} live traces on average")
+    print(
+        f"Q(lambda) worst case, greedy actions: {g_u:.2f} µs/update "
+        f"({g_u / base_u:.2f} x QL), {greedy[0][1]:.1f} live traces on average"
+    )
     robot = statistics.median(time_robot_steps(args.steps, args.seed) for _ in range(args.repeats))
-    print(f"shared protocol, {args.steps} steps (1 select + 3 updates): {robot * 1e3:.0f} ms "
-          f"({robot / args.steps * 1e6:.1f} µs per step)")
+    print(
+        f"shared protocol, {args.steps} steps (1 select + 3 updates): {robot * 1e3:.0f} ms "
+        f"({robot / args.steps * 1e6:.1f} µs per step)"
+    )
 
 
 if __name__ == "__main__":

@@ -36,13 +36,10 @@ def bare_ticks(duration_ms: int, tick_ms: int) -> float:
     return time.perf_counter() - t0
 
 
-def median_run(scenario, repeats: int, seed: int = 0) -> tuple[float, int]:
-    times, steps = [], 0
-    for i in range(repeats):
-        result = simulation.run(scenario, seed + i)
-        times.append(result.wall_seconds)
-        steps = len(result.robots["robot"].trajectory)
-    return statistics.median(times), steps
+def timed(scenario, seed: int) -> tuple[float, int]:
+    """The simulation's own wall time (RunResult.wall_seconds) and its number of behaviours."""
+    result = simulation.run(scenario, seed)
+    return result.wall_seconds, len(result.robots["robot"].trajectory)
 
 
 def main() -> None:
@@ -57,20 +54,26 @@ def main() -> None:
 
     days = scenario.duration_ms / 86_400_000
     print(f"scenario {scenario.name}: {days:g} simulated days, shared mode, no trace")
-    t_exact, steps = median_run(exact, args.repeats)
+    # Interleaved, same seeds for both integrators (they give the same run, D-1), so machine
+    # noise hits both alike.
+    exact_t, tick_t, bare_t, steps = [], [], [], 0
+    for i in range(args.repeats):
+        t, steps = timed(exact, i)
+        exact_t.append(t)
+        if i < args.tick_repeats:
+            tick_t.append(timed(tick, i)[0])
+            bare_t.append(bare_ticks(scenario.duration_ms, scenario.model.tick_ms))
+    t_exact = statistics.median(exact_t)
     print(
         f"exact integrator : median {t_exact:.3f} s over {args.repeats} runs "
         f"({steps} behaviours in the last run, {1e6 * t_exact / steps:.1f} µs per behaviour)"
     )
-    t_bare = statistics.median(
-        bare_ticks(scenario.duration_ms, scenario.model.tick_ms) for _ in range(3)
-    )
-    print(f"bare SimPy ticks : median {t_bare:.3f} s (a process that only waits 0.2 s, 3 runs)")
-    if args.tick_repeats > 0:
-        t_tick, _ = median_run(tick, args.tick_repeats)
-        print(f"tick integrator  : median {t_tick:.3f} s over {args.tick_repeats} runs")
+    if tick_t:
+        t_tick, t_bare = statistics.median(tick_t), statistics.median(bare_t)
+        print(f"tick integrator  : median {t_tick:.3f} s over {len(tick_t)} runs")
+        print(f"bare SimPy ticks : median {t_bare:.3f} s (a process that only waits 0.2 s)")
         print(f"ratio tick/exact : {t_tick / t_exact:.1f}x")
-    print(f"ratio bare-ticks/exact: {t_bare / t_exact:.1f}x")
+        print(f"ratio bare-ticks/exact: {t_bare / t_exact:.1f}x")
 
 
 if __name__ == "__main__":

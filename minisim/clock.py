@@ -38,7 +38,7 @@ class _UrgentTimeout(Timeout):
 class ExactClock:
     """Closed-form integration between events (D-1's default integrator)."""
 
-    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "_tick")
+    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "tick")
 
     def __init__(
         self,
@@ -54,17 +54,12 @@ class ExactClock:
         self.rates = [0] * len(self.values)
         self.lo = list(lo)
         self.hi = list(hi)
-        self._tick = 0
-
-    @property
-    def ticks(self) -> int:
-        """How many ticks have been applied (the tick counter)."""
-        return self._tick
+        self.tick = 0  # the tick counter: ticks applied so far
 
     def sync(self) -> None:
         """Apply every tick up to and including the current instant."""
         now_tick = self.env.now // self.tick_ms
-        k = now_tick - self._tick
+        k = now_tick - self.tick
         if k:
             # drives.advance inlined: this runs at every event (test_drives checks the formula,
             # test_simulation that both integrators agree).
@@ -74,7 +69,7 @@ class ExactClock:
                 if ri:
                     x = v[i] + k * ri
                     v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
-            self._tick = now_tick
+            self.tick = now_tick
 
 
 class TickClock(ExactClock):
@@ -101,7 +96,7 @@ class TickClock(ExactClock):
             for i in range(n):
                 x = v[i] + r[i]
                 v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
-            self._tick += 1
+            self.tick += 1
 
     def sync(self) -> None:
         # The process has already applied this instant's tick (URGENT runs first).

@@ -78,7 +78,10 @@ def motivations(
     out = []
     for d, ks in zip(deficit, boosts, strict=True):
         if ks:
-            out.append(d + d * sum(stimuli[k] for k in ks) / (len(ks) * scale))
+            total = 0.0
+            for k in ks:  # a plain loop: this runs at every decision
+                total += stimuli[k]
+            out.append(d + d * total / (len(ks) * scale))
         else:
             out.append(d)
     return out

@@ -10,8 +10,8 @@ the clock up to now before changing a rate (the order at an instant is documente
 from __future__ import annotations
 
 from collections.abc import Generator
+from typing import NamedTuple
 
-import attrs
 import simpy
 
 from minisim import drives as eq
@@ -29,9 +29,11 @@ USER, MUSIC = STIMULI.index("user"), STIMULI.index("music")
 _F = eq.FIXED
 
 
-@attrs.frozen(slots=True)
-class Outcome:
-    """How one execution went (D-6); ``before``/``after``: the four deficits at start and end."""
+class Outcome(NamedTuple):
+    """How one execution went (D-6); ``before``/``after``: the four deficits at start and end.
+
+    A NamedTuple rather than an attrs record: one is made per behaviour, on the hot path.
+    """
 
     behaviour: int
     outcome: str
@@ -92,8 +94,8 @@ class Robot:
         self.clock.rates[4:] = [self._decay[USER], self._decay[MUSIC]]
 
         self.present = 0  # people truly with the robot
-        self.user = Sensor("user", self._on_user_perceived)
-        self.music_sensor = Sensor("music", self._on_music_perceived)
+        self.user = Sensor(env, "user", self._on_user_perceived)
+        self.music_sensor = Sensor(env, "music", self._on_music_perceived)
         self.music = MusicPlayer(env, model.music_on_ms, model.music_restart, self._on_music)
         self.dominant_motivation: int | None = None
         self.running: int | None = None  # behaviour whose effects are applied
@@ -110,12 +112,21 @@ class Robot:
 
     def deficits(self) -> list[float]:
         """The four deficits now (cached per tick: several readers ask at each decision)."""
+        self.clock.sync()
+        return self._synced_deficits()
+
+    def _synced_deficits(self) -> list[float]:
+        # The clock is already at now (the caller synced it at this instant).
         clock = self.clock
-        clock.sync()
-        if clock.ticks != self._deficits_tick:
+        if clock.tick != self._deficits_tick:
             v, ideals = clock.values, self._ideals
-            self._deficits = [abs(v[i] / _F - ideals[i]) for i in range(4)]
-            self._deficits_tick = clock.ticks
+            self._deficits = [
+                abs(v[0] / _F - ideals[0]),
+                abs(v[1] / _F - ideals[1]),
+                abs(v[2] / _F - ideals[2]),
+                abs(v[3] / _F - ideals[3]),
+            ]
+            self._deficits_tick = clock.tick
         return self._deficits
 
     def wellbeing(self) -> float:
@@ -200,7 +211,7 @@ class Robot:
         )
 
     def _apply(self, behaviour: int | None) -> None:
-        self.clock.sync()
+        # The caller synced the clock at this instant.
         self.running = behaviour
         self.clock.rates[:4] = (
             self._idle_rates if behaviour is None else self._behaviour_rates[behaviour]
@@ -229,7 +240,8 @@ class Robot:
         """
         env = self.env
         start = env.now
-        before = tuple(self.deficits())
+        self.clock.sync()
+        before = tuple(self._synced_deficits())
         feasible = self.needs_met(behaviour)
         if self.bus:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
@@ -237,6 +249,7 @@ class Robot:
         if not feasible:
             yield env.timeout(self.model.failure_ms)
             outcome = FAILED
+            self.clock.sync()
         else:
             duration = self.model.behaviours[behaviour].duration.sample(self._durations)
             self._losing = False
@@ -246,11 +259,13 @@ class Robot:
                 outcome = SUCCESS
             except simpy.Interrupt:
                 outcome = LOST
+            self.clock.sync()
             self._apply(None)
             self._losing = False
             if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
                 self.music.turn_on()
-        return Outcome(behaviour, outcome, start, env.now - start, before, tuple(self.deficits()))
+        after = tuple(self._synced_deficits())
+        return Outcome(behaviour, outcome, start, env.now - start, before, after)
 
     def sampler(self, every_ms: int, times: list[int], values: list[float]):
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0 into the two lists."""

@@ -26,7 +26,7 @@ from minisim import seeding
 from minisim.agent import Trajectory, learner_process
 from minisim.config import DAY, HOUR, Learner, Scenario
 from minisim.household.people import intervals, person_process
-from minisim.household.perception import start_noise
+from minisim.household.perception import RandomBursts
 from minisim.learners import (
     Boltzmann,
     Constant,
@@ -146,12 +146,17 @@ def _build_world(
     for k, (sensor, noise) in enumerate(
         ((robot.user, scenario.perception.user), (robot.music_sensor, scenario.perception.music))
     ):
-        start_noise(
-            env,
-            sensor,
-            noise,
-            stream(seeding.child(root, seeding.PERCEPTION, k, 0)),
-            stream(seeding.child(root, seeding.PERCEPTION, k, 1)),
+        sensor.set_noise(
+            RandomBursts(
+                noise.miss_rate,
+                noise.miss_ms,
+                stream(seeding.child(root, seeding.PERCEPTION, k, 0)),
+            ),
+            RandomBursts(
+                noise.false_rate,
+                noise.false_ms,
+                stream(seeding.child(root, seeding.PERCEPTION, k, 1)),
+            ),
         )
     configs = dict(scenario.learning.learners)
     learners = [

@@ -20,7 +20,7 @@ from minisim.config import (
     Visit,
 )
 from minisim.household.people import intervals, person_process
-from minisim.household.perception import Sensor, noise_process
+from minisim.household.perception import NEVER, RandomBursts, ScriptedBursts, Sensor
 from minisim.seeding import Stream
 
 
@@ -99,35 +99,59 @@ def test_a_person_process_arrives_and_leaves_on_time():
 
 @pytest.mark.parametrize("fraction", [0.05, 0.3])
 def test_noise_bursts_cover_their_fraction_of_the_time(fraction):
-    env = simpy.Environment()
-    changes = []
-    env.process(
-        noise_process(env, fraction, 3000, stream(2), lambda s: changes.append((env.now, s)))
-    )
+    bursts = RandomBursts(fraction, 3000, stream(2))
     horizon = 200 * HOUR
-    env.run(until=horizon)
-    covered = sum(
-        (changes[i + 1][0] if i + 1 < len(changes) else horizon) - t
-        for i, (t, s) in enumerate(changes)
-        if s
-    )
+    t, covered, lengths = 0, 0, []
+    while t < horizon:
+        nxt = bursts.next_change(t)
+        if bursts.active(t):
+            covered += min(nxt, horizon) - t
+            lengths.append(nxt - t)
+        t = nxt
     assert covered / horizon == pytest.approx(fraction, rel=0.1)
-    bursts = [b[0] - a[0] for a, b in zip(changes[::2], changes[1::2], strict=False)]
-    assert np.mean(bursts) == pytest.approx(3000, rel=0.1)
+    assert np.mean(lengths) == pytest.approx(3000, rel=0.1)
+
+
+def test_no_noise_means_no_bursts():
+    bursts = RandomBursts(0.0, 3000, stream(2))
+    assert not bursts.active(10**9) and bursts.next_change(0) == NEVER
+
+
+def _sensor_log(miss, false, truth_changes, until=20_000):
+    env = simpy.Environment()
+    log = []
+    sensor = Sensor(env, "user", lambda p: log.append((env.now, p)))
+    sensor.set_noise(ScriptedBursts(miss), ScriptedBursts(false))
+
+    def truth():
+        for t, value in truth_changes:
+            yield env.timeout(t - env.now)
+            sensor.set_truth(value)
+
+    env.process(truth())
+    env.run(until=until)
+    return log
 
 
 def test_a_miss_only_matters_while_present_and_a_false_detection_while_absent():
-    seen = []
-    sensor = Sensor("user", seen.append)
-    sensor.set_missing(True)  # nobody there: a miss changes nothing
-    assert not sensor.perceived and seen == []
-    sensor.set_truth(True)  # arrives while missed
-    assert not sensor.perceived
-    sensor.set_missing(False)
-    assert sensor.perceived and seen == [True]
-    sensor.set_falsely(True)  # someone is there: a false detection changes nothing
-    assert seen == [True]
-    sensor.set_truth(False)  # leaves during a false detection: still "seen"
-    assert sensor.perceived and seen == [True]
-    sensor.set_falsely(False)
-    assert seen == [True, False]
+    # Present 5-10 s. Misses at 1-2 s (nobody there: no effect) and 6-7 s (a dropout);
+    # false detections at 3-4 s (a ghost) and 8-12 s (overlapping presence, then a ghost
+    # that lasts past the person's departure at 10 s).
+    log = _sensor_log(
+        miss=[(1000, 2000), (6000, 7000)],
+        false=[(3000, 4000), (8000, 12000)],
+        truth_changes=[(5000, True), (10_000, False)],
+    )
+    assert log == [
+        (3000, True),
+        (4000, False),  # ghost
+        (5000, True),
+        (6000, False),
+        (7000, True),  # arrives, missed, seen again
+        (12_000, False),  # leaves at 10 s unnoticed: the false detection holds until 12 s
+    ]
+
+
+def test_arriving_during_a_miss_is_noticed_when_it_ends():
+    log = _sensor_log(miss=[(0, 3000)], false=[], truth_changes=[(1000, True)])
+    assert log == [(3000, True)]

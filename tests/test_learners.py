@@ -33,8 +33,9 @@ from minisim.learners import (
 P_MIN = 1e-3
 
 
-def make(cls, n_states=3, n_actions=2, *, gamma=0.8, step_size=None, exploration=None, seed=0,
-         **kw):
+def make(
+    cls, n_states=3, n_actions=2, *, gamma=0.8, step_size=None, exploration=None, seed=0, **kw
+):
     return cls(
         n_states,
         n_actions,
@@ -191,8 +192,16 @@ def test_row_max_cache_is_exact(seq, seed):
         make(QLearning, 4, 3),
         make(QLambda, 4, 3, lam=0.9),
         make(DynaQPlus, 4, 3, seed=seed, lam=0.9, planning_steps=7, min_samples=1),
-        make(DynaQPlus, 4, 3, seed=seed, step_size=Constant(0.5), kappa=0.1, plan_untried=True,
-             min_samples=2),
+        make(
+            DynaQPlus,
+            4,
+            3,
+            seed=seed,
+            step_size=Constant(0.5),
+            kappa=0.1,
+            plan_untried=True,
+            min_samples=2,
+        ),
     ]
     for s, a, r, s2, terminal in seq:
         for learner in learners:
@@ -313,8 +322,16 @@ class Recorder:
 def test_planning_backup_hand_calculated():
     """One planning backup: one-step (D-12), α = 1/n with n raised by the backup (D-10)."""
     for count_planning, q_after, n in [(True, 1.4, 2), (False, 1.8, 1)]:
-        dq = make(DynaQPlus, 1, 1, lam=0.0, min_samples=1, planning_steps=1, kappa=0.0,
-                  count_planning=count_planning)
+        dq = make(
+            DynaQPlus,
+            1,
+            1,
+            lam=0.0,
+            min_samples=1,
+            planning_steps=1,
+            kappa=0.0,
+            count_planning=count_planning,
+        )
         # real: α = 1, δ = 1 → Q = 1. planning: target = 1 + 0.8·1 = 1.8;
         # counted: α = 1/2 → Q = 1 + 0.4; not counted: α = 1/1 → Q = 1.8
         u = dq.update(0, 0, 1.0, 0)
@@ -413,8 +430,17 @@ def test_exploration_bonus_grows_with_tau():
 
 def test_exploration_bonus_enters_the_planning_target():
     seen = []
-    dq = make(DynaQPlus, 2, 1, step_size=Constant(1.0), lam=0.0, min_samples=1,
-              planning_steps=1, kappa=0.5, planning_hook=lambda *c: seen.append(c))
+    dq = make(
+        DynaQPlus,
+        2,
+        1,
+        step_size=Constant(1.0),
+        lam=0.0,
+        min_samples=1,
+        planning_steps=1,
+        kappa=0.5,
+        planning_hook=lambda *c: seen.append(c),
+    )
     dq.update(0, 0, 0.0, 0, terminal=True)  # step 1
     for t in range(2, 60):
         dq.update(1, 0, 0.0, 0, terminal=True)
@@ -445,8 +471,16 @@ def test_planning_leaves_traces_to_the_real_trajectory():
 
 def test_plan_untried_plans_untried_actions_as_self_loops():
     hook = Recorder()
-    dq = make(DynaQPlus, 2, 3, lam=0.0, min_samples=1, plan_untried=True, planning_steps=300,
-              planning_hook=hook)
+    dq = make(
+        DynaQPlus,
+        2,
+        3,
+        lam=0.0,
+        min_samples=1,
+        plan_untried=True,
+        planning_steps=300,
+        planning_hook=hook,
+    )
     dq.update(0, 1, 1.0, 1)
     assert sorted(dq.model.plannable_pairs()) == [(0, 0), (0, 1), (0, 2)]
     assert dq.model.eligible_pairs() == [(0, 1)]
@@ -502,8 +536,12 @@ def test_random_blocks_are_deterministic_and_match_the_generator():
     assert drawn == np.random.default_rng(5).random(21)[:20].tolist()
     normals = RandomBlocks(np.random.default_rng(5), block=4)
     assert [normals.normal() for _ in range(6)] == pytest.approx(
-        np.concatenate([np.random.default_rng(5).standard_normal(4),
-                        np.random.default_rng(5).standard_normal(8)[4:6]])
+        np.concatenate(
+            [
+                np.random.default_rng(5).standard_normal(4),
+                np.random.default_rng(5).standard_normal(8)[4:6],
+            ]
+        )
     )
 
 
@@ -539,8 +577,14 @@ def test_invalid_parameters_are_refused(build):
 
 def test_rng_must_be_a_generator():
     with pytest.raises(TypeError):
-        QLearning(2, 2, gamma=0.8, step_size=InverseCount(), exploration=Boltzmann(),
-                  rng=np.random.RandomState(0))
+        QLearning(
+            2,
+            2,
+            gamma=0.8,
+            step_size=InverseCount(),
+            exploration=Boltzmann(),
+            rng=np.random.RandomState(0),
+        )
 
 
 def test_update_fields():

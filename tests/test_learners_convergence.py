@@ -64,7 +64,9 @@ def drive(learner, p, r, seed: int):
 
 def build(kind: str):
     common = dict(
-        gamma=GAMMA, step_size=PowerCount(0.7), exploration=Boltzmann(),
+        gamma=GAMMA,
+        step_size=PowerCount(0.7),
+        exploration=Boltzmann(),
         rng=np.random.default_rng(1),
     )
     if kind == "q_learning":

@@ -100,9 +100,16 @@ def eps_greedy_steps(maze: Maze, eps: float = EPSILON) -> float:
 
 def dyna(planning_steps, seed, *, alpha=0.1, kappa=0.0, plan_untried=False):
     return DynaQPlus(
-        ROWS * COLS, 4, gamma=GAMMA, step_size=Constant(alpha),
-        exploration=EpsilonGreedy(EPSILON), rng=np.random.default_rng(seed),
-        lam=0.0, planning_steps=planning_steps, min_samples=1, kappa=kappa,
+        ROWS * COLS,
+        4,
+        gamma=GAMMA,
+        step_size=Constant(alpha),
+        exploration=EpsilonGreedy(EPSILON),
+        rng=np.random.default_rng(seed),
+        lam=0.0,
+        planning_steps=planning_steps,
+        min_samples=1,
+        kappa=kappa,
         plan_untried=plan_untried,
     )
 

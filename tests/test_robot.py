@@ -10,6 +10,7 @@ import simpy
 from minisim import events as ev
 from minisim.config import Fixed, Model
 from minisim.household.music import MusicPlayer
+from minisim.household.perception import NO_BURSTS, ScriptedBursts
 from minisim.robot import FAILED, LOST, SUCCESS, Robot
 from minisim.seeding import Stream
 from minisim.spaces import BEHAVIOURS
@@ -149,21 +150,22 @@ def test_play_is_lost_when_the_user_leaves_mid_way_and_its_effects_stay():
 def test_play_fails_when_the_user_is_a_false_detection():
     # D-6: the user must be truly present and perceived.
     env, robot, _ = build(fixed_model())
-    at(env, 0, robot.user.set_falsely, True)
+    robot.user.set_noise(NO_BURSTS, ScriptedBursts([(0, 10**9)]))
 
     def script(out):
         yield env.timeout(1_000)
+        out.append((robot.user.perceived, robot.present))
         out.append((yield from robot.execute(PLAY)))
 
-    (o,) = run_script(env, robot, script)
-    assert robot.user.perceived and robot.present == 0
+    seen, o = run_script(env, robot, script)
+    assert seen == (True, 0)  # a ghost: perceived, nobody there
     assert o.outcome == FAILED
 
 
 def test_play_fails_when_a_present_user_is_missed():
     env, robot, _ = build(fixed_model())
     at(env, 0, robot.on_presence, "ana", True)
-    at(env, 0, robot.user.set_missing, True)
+    robot.user.set_noise(ScriptedBursts([(0, 10**9)]), NO_BURSTS)
 
     def script(out):
         yield env.timeout(1_000)
@@ -176,7 +178,7 @@ def test_play_fails_when_a_present_user_is_missed():
 def test_a_perception_dropout_mid_game_loses_it():
     env, robot, _ = build(fixed_model(60_000))
     at(env, 0, robot.on_presence, "ana", True)
-    at(env, 20_000, robot.user.set_missing, True)
+    robot.user.set_noise(ScriptedBursts([(20_000, 10**9)]), NO_BURSTS)
 
     def script(out):
         yield env.timeout(1_000)

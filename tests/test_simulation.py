@@ -101,6 +101,7 @@ def test_changing_false_detections_leaves_people_and_misses_unchanged():
     _, ra = _collect(scenario, 5)
     _, rb = _collect(noisier, 5)
     assert _presence(ra) == _presence(rb)
+
     def misses(rs):
         return [
             r.t_ms

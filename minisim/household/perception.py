@@ -1,88 +1,143 @@
 """Perception of the user and of the music (MODEL.md §10): missed-detection bursts while the
 thing is there, false detections while it is not.
 
-Each sensor carries two independent on/off noise processes, a *miss* process and a *false* process,
-alternating exponential gaps and bursts whose long-run burst fraction is the scenario's
-``miss_rate`` / ``false_rate``. They run whatever the truth is, and what the robot perceives is
+Each sensor carries two independent burst sequences, *miss* and *false*, alternating exponential
+gaps and bursts whose long-run burst fraction is the scenario's ``miss_rate`` / ``false_rate``.
+They are drawn whatever the truth is, and what the robot perceives is
 
-    perceived = (truth and not missing) or (not truth and falsely detecting)
+    perceived = truth XOR (a miss burst is active, if truth; a false burst is active, if not)
 
 so the noise never depends on what the robot does: twins see the same perception errors (D-13),
-and a miss only matters while someone is there. Each process has its own stream, so changing the
-false-detection rate leaves the misses as they were.
+and each sequence has its own stream, so changing the false-detection rate leaves the misses as
+they were. The sequences are generated lazily, and the sensor only wakes at the boundaries of the
+sequence that matters now (misses while the thing is there, false detections while it is not):
+a miss burst while nobody is home costs nothing.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import simpy
 
-from minisim.config import SensorNoise
 from minisim.seeding import Stream
+
+NEVER = float("inf")
+
+
+class RandomBursts:
+    """Bursts of mean ``mean_burst_ms`` covering ``fraction`` of the time, from ``stream``.
+
+    Gaps have mean ``burst * (1 - f) / f``, so the long-run burst fraction is f; times are whole
+    ms and a burst lasts at least 1 ms. The current burst is ``[start, end)``; queries must come
+    in non-decreasing time (simulated time only moves forward).
+    """
+
+    __slots__ = ("_stream", "_gap", "_burst", "start", "end")
+
+    def __init__(self, fraction: float, mean_burst_ms: int, stream: Stream) -> None:
+        self._stream = stream
+        self._burst = mean_burst_ms
+        if fraction <= 0:
+            self.start = self.end = NEVER
+            return
+        self._gap = mean_burst_ms * (1 - fraction) / fraction
+        self.end = 0
+        self._next()
+
+    def _next(self) -> None:
+        self.start = self.end + round(self._stream.exponential(self._gap))
+        self.end = self.start + max(1, round(self._stream.exponential(self._burst)))
+
+    def active(self, t: int) -> bool:
+        """Whether a burst covers instant ``t``."""
+        while self.end <= t:
+            self._next()
+        return self.start <= t
+
+    def next_change(self, t: int) -> float:
+        """The first instant after ``t`` at which :meth:`active` changes (NEVER if none)."""
+        return self.end if self.active(t) else self.start
+
+
+class ScriptedBursts:
+    """Bursts at given ``[start, end)`` intervals (sorted, disjoint): scripted perception faults."""
+
+    __slots__ = ("_spans", "_i", "start", "end")
+
+    def __init__(self, spans: Iterable[tuple[int, int]]) -> None:
+        self._spans = sorted(spans)
+        self._i = 0
+        self._load()
+
+    def _load(self) -> None:
+        if self._i < len(self._spans):
+            self.start, self.end = self._spans[self._i]
+        else:
+            self.start = self.end = NEVER
+
+    def active(self, t: int) -> bool:
+        while self.end <= t:
+            self._i += 1
+            self._load()
+        return self.start <= t
+
+    def next_change(self, t: int) -> float:
+        return self.end if self.active(t) else self.start
+
+
+NO_BURSTS = ScriptedBursts(())
 
 
 class Sensor:
-    """One sensor: the truth, the two noise states and what is perceived.
+    """One sensor: the truth, its two burst sequences and what is perceived.
 
     ``on_change(perceived)`` is called whenever the perceived value flips.
     """
 
-    __slots__ = ("name", "truth", "missing", "falsely", "perceived", "on_change")
+    __slots__ = ("env", "name", "truth", "perceived", "miss", "false", "on_change", "_timer")
 
-    def __init__(self, name: str, on_change: Callable[[bool], None]) -> None:
+    def __init__(self, env: simpy.Environment, name: str, on_change: Callable[[bool], None]):
+        self.env = env
         self.name = name
         self.truth = False
-        self.missing = False
-        self.falsely = False
         self.perceived = False
+        self.miss: RandomBursts | ScriptedBursts = NO_BURSTS
+        self.false: RandomBursts | ScriptedBursts = NO_BURSTS
         self.on_change = on_change
+        self._timer: simpy.Event | None = None
 
-    def _update(self) -> None:
-        p = (self.truth and not self.missing) or (not self.truth and self.falsely)
-        if p != self.perceived:
-            self.perceived = p
-            self.on_change(p)
+    def set_noise(
+        self, miss: RandomBursts | ScriptedBursts, false: RandomBursts | ScriptedBursts
+    ) -> None:
+        """Install the burst sequences (at elaboration, before the run starts)."""
+        self.miss, self.false = miss, false
+        self._refresh()
 
     def set_truth(self, truth: bool) -> None:
         if truth != self.truth:
             self.truth = truth
-            self._update()
+            self._refresh()
 
-    def set_missing(self, missing: bool) -> None:
-        self.missing = missing
-        self._update()
+    def _refresh(self, _event: simpy.Event | None = None) -> None:
+        if _event is not None and _event is not self._timer:
+            return  # a wake-up planned under an earlier truth
+        now = self.env.now
+        bursts = self.miss if self.truth else self.false
+        perceived = self.truth != bursts.active(now)
+        nxt = bursts.next_change(now)
+        if nxt != NEVER:
+            self._timer = timer = self.env.timeout(nxt - now)
+            timer.callbacks.append(self._refresh)
+        else:
+            self._timer = None
+        if perceived != self.perceived:
+            self.perceived = perceived
+            self.on_change(perceived)
 
-    def set_falsely(self, falsely: bool) -> None:
-        self.falsely = falsely
-        self._update()
-
-
-def noise_process(
-    env: simpy.Environment,
-    fraction: float,
-    mean_burst_ms: int,
-    stream: Stream,
-    set_state: Callable[[bool], None],
-):
-    """SimPy process: bursts of mean ``mean_burst_ms`` covering ``fraction`` of the time.
-
-    Gaps have mean ``burst * (1 - f) / f`` so the long-run burst fraction is f. Times are rounded
-    to whole ms, and a burst lasts at least 1 ms.
-    """
-    if fraction <= 0:
-        return
-    mean_gap = mean_burst_ms * (1 - fraction) / fraction
-    while True:
-        yield env.timeout(round(stream.exponential(mean_gap)))
-        set_state(True)
-        yield env.timeout(max(1, round(stream.exponential(mean_burst_ms))))
-        set_state(False)
-
-
-def start_noise(
-    env: simpy.Environment, sensor: Sensor, noise: SensorNoise, miss: Stream, false: Stream
-) -> None:
-    """Start the sensor's miss and false-detection processes."""
-    env.process(noise_process(env, noise.miss_rate, noise.miss_ms, miss, sensor.set_missing))
-    env.process(noise_process(env, noise.false_rate, noise.false_ms, false, sensor.set_falsely))
+    @property
+    def error(self) -> str:
+        """``"miss"``, ``"false"`` or ``""`` for what is perceived now."""
+        if self.perceived == self.truth:
+            return ""
+        return "false" if self.perceived else "miss"
