@@ -3,22 +3,20 @@ run's single ``SeedSequence``.
 
 Each source has a fixed spawn key (below), so adding a person, changing a learner or a perception
 setting never shifts the numbers any other source sees (common random numbers across twins and
-across sweeps). Draws are taken in blocks and handed out one by one: scalar Generator calls cost
-~0.5 µs each, a block draw costs a few ns per number, and the sequence stays a pure function of
-the seed.
+across sweeps). Each stream hands out its draws from blocks (:mod:`minisim.random_blocks`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from minisim.random_blocks import RandomBlocks as Stream
+
 # Spawn keys of the run's top-level streams. Never renumber: it would change every result.
 PEOPLE = 0
 PERCEPTION = 1
 DURATIONS = 2
 LEARNERS = 3
-
-_BLOCK = 512
 
 
 def root(seed: int) -> np.random.SeedSequence:
@@ -44,38 +42,6 @@ def generator(seq: np.random.SeedSequence) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(seq))
 
 
-class Stream:
-    """Buffered standard variates from one generator (uniform, normal, exponential).
-
-    Each kind has its own block, refilled from the same generator when exhausted; the values a
-    caller gets depend only on the seed and the order of its own requests.
-    """
-
-    __slots__ = ("_gen", "_u", "_n", "_e")
-
-    def __init__(self, seq: np.random.SeedSequence) -> None:
-        self._gen = generator(seq)
-        self._u: list[float] = []
-        self._n: list[float] = []
-        self._e: list[float] = []
-
-    def uniform(self) -> float:
-        """A uniform variate in [0, 1)."""
-        if not self._u:
-            self._u = self._gen.random(_BLOCK).tolist()
-            self._u.reverse()
-        return self._u.pop()
-
-    def normal(self) -> float:
-        """A standard normal variate."""
-        if not self._n:
-            self._n = self._gen.standard_normal(_BLOCK).tolist()
-            self._n.reverse()
-        return self._n.pop()
-
-    def exponential(self, mean: float) -> float:
-        """An exponential variate with the given mean."""
-        if not self._e:
-            self._e = self._gen.standard_exponential(_BLOCK).tolist()
-            self._e.reverse()
-        return mean * self._e.pop()
+def stream(seq: np.random.SeedSequence) -> Stream:
+    """A buffered stream of standard variates for ``seq``."""
+    return Stream(generator(seq))

@@ -128,7 +128,7 @@ def _build_world(
 ) -> _World:
     """Elaborate one household and robot; all randomness from the run's seed (one stream each)."""
     root = seeding.root(seed)
-    stream = seeding.Stream
+    stream = seeding.stream
     env = simpy.Environment()
     robot = Robot(
         env, scenario.model, stream(seeding.child(root, seeding.DURATIONS)), bus, robot_name

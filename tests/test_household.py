@@ -7,6 +7,7 @@ import pytest
 import simpy
 from scipy import stats
 
+from minisim import seeding
 from minisim.config import (
     DAY,
     HOUR,
@@ -21,11 +22,10 @@ from minisim.config import (
 )
 from minisim.household.people import intervals, person_process
 from minisim.household.perception import NEVER, RandomBursts, ScriptedBursts, Sensor
-from minisim.seeding import Stream
 
 
 def stream(seed=0):
-    return Stream(np.random.SeedSequence(seed))
+    return seeding.stream(np.random.SeedSequence(seed))
 
 
 def test_scripted_visits_repeat_daily_within_the_jitter():

@@ -8,11 +8,11 @@ import pytest
 import simpy
 
 from minisim import events as ev
+from minisim import seeding
 from minisim.config import Fixed, Model
 from minisim.household.music import MusicPlayer
 from minisim.household.perception import NO_BURSTS, ScriptedBursts
 from minisim.robot import FAILED, LOST, SUCCESS, Robot
-from minisim.seeding import Stream
 from minisim.spaces import BEHAVIOURS
 
 DANCE = BEHAVIOURS.index("dance")
@@ -31,7 +31,7 @@ def fixed_model(ms: int = 30_000, **changes) -> Model:
 def build(model: Model):
     env = simpy.Environment()
     records: list = []
-    robot = Robot(env, model, Stream(np.random.SeedSequence(0)), ev.Bus([records.append]))
+    robot = Robot(env, model, seeding.stream(np.random.SeedSequence(0)), ev.Bus([records.append]))
     return env, robot, records
 
 

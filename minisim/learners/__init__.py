@@ -3,13 +3,13 @@
 They know nothing of robots or SimPy; the textbook maze tests drive them directly.
 """
 
+from ..random_blocks import RandomBlocks
 from .base import TabularLearner, Update
 from .dyna_q_plus import DynaQPlus, PlanningHook
 from .exploration import Boltzmann, EpsilonGreedy, Exploration
 from .model import TERMINAL, Model
 from .q_lambda import QLambda
 from .q_learning import QLearning
-from .random_blocks import RandomBlocks
 from .step_size import Constant, InverseCount, PowerCount, StepSize
 
 __all__ = [

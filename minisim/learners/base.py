@@ -14,8 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..random_blocks import RandomBlocks
 from .exploration import Exploration
-from .random_blocks import RandomBlocks
 from .step_size import StepSize
 
 

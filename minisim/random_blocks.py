@@ -1,8 +1,10 @@
-"""Uniform and normal draws served from blocks of the learner's own Generator.
+"""Standard variates served from blocks of one Generator: every random stream of a run (each
+learner, each person, each sensor, behaviour durations) is one of these.
 
 A scalar ``Generator.random()`` costs ~0.5 µs, most of it call overhead; drawing 1024 at a time and
 handing them out from a Python list costs ~70 ns each. The stream stays deterministic given the
-Generator's seed: blocks are drawn in the order the learner consumes them.
+Generator's seed: blocks are drawn in the order the owner consumes them. A leaf module (numpy only)
+so the generic learners and the household share it without depending on each other.
 """
 
 from __future__ import annotations
@@ -13,9 +15,10 @@ BLOCK = 1024
 
 
 class RandomBlocks:
-    """Serves ``uniform()`` in [0, 1) and ``normal()`` ~ N(0, 1) from blocks of ``rng``."""
+    """Serves ``uniform()`` in [0, 1), ``normal()`` ~ N(0, 1) and ``exponential(mean)`` from blocks
+    of ``rng``; each kind has its own block, filled only when first needed."""
 
-    __slots__ = ("_block", "_normals", "_rng", "_uniforms")
+    __slots__ = ("_block", "_exponentials", "_normals", "_rng", "_uniforms")
 
     def __init__(self, rng: np.random.Generator, block: int = BLOCK) -> None:
         if block < 1:
@@ -25,6 +28,7 @@ class RandomBlocks:
         # Lazily filled so that a learner that never draws normals never consumes them.
         self._uniforms = iter(())
         self._normals = iter(())
+        self._exponentials = iter(())
 
     def uniform(self) -> float:
         """Next uniform in [0, 1)."""
@@ -41,3 +45,11 @@ class RandomBlocks:
         except StopIteration:
             self._normals = iter(self._rng.standard_normal(self._block).tolist())
             return next(self._normals)
+
+    def exponential(self, mean: float) -> float:
+        """Next exponential variate with the given mean."""
+        try:
+            return mean * next(self._exponentials)
+        except StopIteration:
+            self._exponentials = iter(self._rng.standard_exponential(self._block).tolist())
+            return mean * next(self._exponentials)
