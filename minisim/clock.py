@@ -55,6 +55,10 @@ class ExactClock:
         self.lo = list(lo)
         self.hi = list(hi)
         self.tick = 0  # the tick counter: ticks applied so far
+        self._start()
+
+    def _start(self) -> None:
+        """Start whatever process the integrator needs (none: it integrates on demand)."""
 
     def sync(self) -> None:
         """Apply every tick up to and including the current instant."""
@@ -77,16 +81,8 @@ class TickClock(ExactClock):
 
     __slots__ = ()
 
-    def __init__(
-        self,
-        env: simpy.Environment,
-        tick_ms: int,
-        initial: Sequence[int],
-        lo: Sequence[int],
-        hi: Sequence[int],
-    ) -> None:
-        super().__init__(env, tick_ms, initial, lo, hi)
-        env.process(self._run())
+    def _start(self) -> None:
+        self.env.process(self._run())
 
     def _run(self):
         v, r, lo, hi = self.values, self.rates, self.lo, self.hi
