@@ -85,18 +85,24 @@ class TickClock(ExactClock):
         self.env.process(self._run())
 
     def _run(self):
-        v, r, lo, hi = self.values, self.rates, self.lo, self.hi
-        n = len(v)
+        env, tick_ms = self.env, self.tick_ms
         while True:
-            yield _UrgentTimeout(self.env, self.tick_ms)
-            for i in range(n):
+            yield _UrgentTimeout(env, tick_ms)
+            self.sync()
+
+    def sync(self) -> None:
+        """Apply due ticks one at a time, clipping after each (the reference arithmetic).
+
+        The process calls this at every tick, before the NORMAL events of that instant (URGENT
+        priority), so readers normally find nothing left to do. At the end of a run slice SimPy
+        may stop before the tick at that instant is processed; a read then applies it here.
+        """
+        v, r, lo, hi = self.values, self.rates, self.lo, self.hi
+        while self.tick < self.env.now // self.tick_ms:
+            for i in range(len(v)):
                 x = v[i] + r[i]
                 v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
             self.tick += 1
-
-    def sync(self) -> None:
-        # The process has already applied this instant's tick (URGENT runs first).
-        pass
 
 
 def make_clock(

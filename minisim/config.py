@@ -217,6 +217,17 @@ class Metrics:
 
 
 @attrs.frozen
+class Trace:
+    """What the MCAP trace records beyond every event: Q-table snapshots, optional regular drive
+    samples, and how often the file is flushed to disk (all in simulated time: the trace holds
+    nothing from the wall clock)."""
+
+    qtable_every_ms: int = 10 * MINUTE
+    drives_hz: float = 0.0
+    flush_every_ms: int = HOUR
+
+
+@attrs.frozen
 class Scenario:
     """A whole run's configuration: one frozen object built from one scenario file."""
 
@@ -229,6 +240,7 @@ class Scenario:
     people: tuple[Person, ...] = ()
     perception: Perception = Perception()
     metrics: Metrics = Metrics()
+    trace: Trace = Trace()
     source_path: str = ""
     source_text: str = ""
 
@@ -252,6 +264,7 @@ __all__ = [
     "Scripted",
     "SensorNoise",
     "Stimulus",
+    "Trace",
     "Uniform",
     "Visit",
     "DRIVES",

@@ -133,6 +133,16 @@ class LearnerStep:
 
 
 @attrs.frozen(slots=True)
+class QTable:
+    """A snapshot of one learner's Q table (every ``trace.qtable_every`` and at the end)."""
+
+    t_ms: int
+    robot: str
+    learner: str
+    q: tuple[tuple[float, ...], ...]
+
+
+@attrs.frozen(slots=True)
 class Sample:
     """A regular sample of the wellbeing (metrics.sample_ms)."""
 
@@ -152,6 +162,7 @@ Record = (
     | BehaviourStarted
     | BehaviourEnded
     | LearnerStep
+    | QTable
     | Sample
 )
 

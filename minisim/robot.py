@@ -103,6 +103,8 @@ class Robot:
         self._losing = False
         self._deficits: list[float] = []
         self._deficits_tick = -1
+        if bus:
+            self.emit_drives()  # the starting point of every drive's piecewise-linear path
 
     # ----------------------------------------------------------------- reading the body
     def values(self) -> list[float]:
@@ -190,7 +192,7 @@ class Robot:
             self.bus.emit(
                 ev.Perception(self.env.now, self.name, sensor.name, perceived, sensor.truth)
             )
-            self._emit_drives()
+            self.emit_drives()
         self._check_needs()
 
     def _check_needs(self) -> None:
@@ -199,8 +201,10 @@ class Robot:
             self._losing = True
             self._process.interrupt(LOST)
 
-    def _emit_drives(self) -> None:
+    def emit_drives(self) -> None:
+        """Tell subscribers the drives and stimuli now and their rates from now on."""
         c = self.clock
+        c.sync()
         self.bus.emit(
             ev.Drives(
                 self.env.now,
@@ -217,7 +221,7 @@ class Robot:
             self._idle_rates if behaviour is None else self._behaviour_rates[behaviour]
         )
         if self.bus:
-            self._emit_drives()
+            self.emit_drives()
 
     # ----------------------------------------------------------------- processes
     def bind(self, process: simpy.Process) -> None:

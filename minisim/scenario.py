@@ -44,6 +44,7 @@ from minisim.config import (
     Scenario,
     Scripted,
     Stimulus,
+    Trace,
     Uniform,
     Visit,
 )
@@ -901,13 +902,19 @@ _METRICS_FIELDS: dict[str, tuple[str, Convert]] = {
     "window": ("window_ms", _duration()),
 }
 
+_TRACE_FIELDS: dict[str, tuple[str, Convert]] = {
+    "qtable_every": ("qtable_every_ms", _duration()),
+    "drives_hz": ("drives_hz", _number(0, 1000 / Model().tick_ms)),
+    "flush_every": ("flush_every_ms", _duration()),
+}
+
 _TOP_FIELDS: dict[str, tuple[str, Convert]] = {
     "name": ("name", _name),
     "description": ("description", _text),
     "start": ("start", _start),
     "duration": ("duration_ms", _duration()),
 }
-_SECTIONS = ("model", "learning", "learners", "person", "perception", "metrics")
+_SECTIONS = ("model", "learning", "learners", "person", "perception", "metrics", "trace")
 
 
 def _check_window(ck: _Checker, given: bool, scenario: Scenario) -> None:
@@ -936,6 +943,8 @@ def _scenario(ck: _Checker, raw: Mapping[str, object], default_name: str) -> Sce
     metrics = ck.section(raw, "metrics", "")
     metric_fields = ck.fields(metrics, "metrics", _METRICS_FIELDS)
     changes["metrics"] = attrs.evolve(Metrics(), **metric_fields)
+    trace = ck.section(raw, "trace", "")
+    changes["trace"] = attrs.evolve(Trace(), **ck.fields(trace, "trace", _TRACE_FIELDS))
     scenario = Scenario(**changes)
     bad_window = "window" in metrics and "window_ms" not in metric_fields
     if not (bad_duration or bad_window):

@@ -181,6 +181,126 @@ def _build_world(
     return _World(env, robot, trajectory, learners)
 
 
+def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: ev.Bus):
+    """SimPy process: snapshot every learner's Q table every ``every_ms`` (only when someone
+    listens; it reads the learners and changes nothing, so results do not depend on it)."""
+    while True:
+        yield env.timeout(every_ms)
+        _emit_qtables(world, bus)
+
+
+def _emit_qtables(world: _World, bus: ev.Bus) -> None:
+    now = world.env.now
+    for lid, learner in world.learners:
+        q = tuple(tuple(row) for row in learner.q.tolist())
+        bus.emit(ev.QTable(now, world.robot.name, lid, q))
+
+
+class Simulation:
+    """One run, elaborated: the worlds (one in shared mode, one per learner in twins mode) with
+    their SimPy environments, robots and learners, ready to advance.
+
+    ``elaborate -> run -> result``: the constructor builds everything (the bus first hears
+    :class:`~minisim.events.RunStarted`), :meth:`run` advances it in slices, :meth:`result`
+    collects a :class:`RunResult`. Tests and other faces may add processes to
+    ``worlds[name].env`` before running.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int,
+        *,
+        mode: str | None = None,
+        duration_ms: int | None = None,
+        subscribers: Iterable[Callable[[ev.Record], None]] = (),
+    ) -> None:
+        if seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed}")
+        mode = mode or scenario.learning.mode
+        if mode not in ("shared", "twins"):
+            raise ValueError(f"mode must be 'shared' or 'twins', got {mode!r}")
+        if duration_ms is not None:
+            scenario = attrs.evolve(scenario, duration_ms=duration_ms)
+        self.scenario, self.seed, self.mode = scenario, seed, mode
+        self.bus = bus = ev.Bus(subscribers)
+        ids = [lid for lid, _ in scenario.learning.learners]
+        plan = (
+            {"robot": (ids, scenario.learning.acting)}
+            if mode == "shared"
+            else {lid: ([lid], lid) for lid in ids}
+        )
+        if bus:
+            bus.emit(ev.RunStarted(0, scenario.name, seed, mode, tuple(plan), tuple(ids)))
+        self.worlds = {
+            name: _build_world(scenario, seed, name, learners, acting, bus)
+            for name, (learners, acting) in plan.items()
+        }
+        if bus:
+            for world in self.worlds.values():
+                world.env.process(
+                    _qtable_process(world.env, world, scenario.trace.qtable_every_ms, bus)
+                )
+        self.done_ms = 0
+        self.wall_seconds = 0.0
+        self.interrupted = False
+
+    def run(
+        self,
+        progress: Callable[[int, int], None] | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> RunResult:
+        """Advance to the scenario's end, slice by slice; see :func:`run`."""
+        total = self.scenario.duration_ms
+        wall0 = time.perf_counter()
+        while self.done_ms < total:
+            if should_stop is not None and should_stop():
+                self.interrupted = True
+                break
+            self.done_ms = min(total, self.done_ms + SLICE_MS)
+            for world in self.worlds.values():
+                world.env.run(until=self.done_ms)
+            if progress is not None:
+                progress(self.done_ms, total)
+        self.wall_seconds += time.perf_counter() - wall0
+        if self.bus:
+            for world in self.worlds.values():
+                _emit_qtables(world, self.bus)
+                world.robot.emit_drives()
+            self.bus.emit(ev.RunEnded(self.done_ms, self.interrupted))
+        return self.result()
+
+    def result(self) -> RunResult:
+        """What the run has produced so far."""
+        learners = dict(self.scenario.learning.learners)
+        robots = {
+            name: RobotResult(
+                name,
+                world.trajectory,
+                {
+                    lid: LearnerResult(
+                        kind=learners[lid].kind,
+                        q=np.array(learner.q, dtype=float),
+                        policy=learner.greedy_policy(),
+                        real_updates=learner.real_updates,
+                        planning_updates=learner.planning_updates,
+                    )
+                    for lid, learner in world.learners
+                },
+            )
+            for name, world in self.worlds.items()
+        }
+        return RunResult(
+            self.scenario,
+            self.seed,
+            self.mode,
+            self.done_ms,
+            self.wall_seconds,
+            self.interrupted,
+            robots,
+        )
+
+
 def run(
     scenario: Scenario,
     seed: int,
@@ -195,56 +315,8 @@ def run(
 
     ``progress(done_ms, total_ms)`` is called after each slice; when ``should_stop()`` turns true
     the run ends at the next slice boundary with ``interrupted=True`` (results so far are kept).
+    At the end subscribers hear a last Q-table snapshot and drive state per robot, then
+    :class:`~minisim.events.RunEnded`.
     """
-    if seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed}")
-    mode = mode or scenario.learning.mode
-    total = scenario.duration_ms if duration_ms is None else duration_ms
-    if duration_ms is not None:
-        scenario = attrs.evolve(scenario, duration_ms=duration_ms)
-    bus = ev.Bus(list(subscribers))
-    ids = [lid for lid, _ in scenario.learning.learners]
-    if mode == "shared":
-        worlds = {
-            "robot": _build_world(scenario, seed, "robot", ids, scenario.learning.acting, bus)
-        }
-    elif mode == "twins":
-        worlds = {lid: _build_world(scenario, seed, lid, [lid], lid, bus) for lid in ids}
-    else:
-        raise ValueError(f"mode must be 'shared' or 'twins', got {mode!r}")
-    if bus:
-        bus.emit(ev.RunStarted(0, scenario.name, seed, mode, tuple(worlds), tuple(ids)))
-
-    wall0 = time.perf_counter()
-    done = 0
-    interrupted = False
-    while done < total:
-        if should_stop is not None and should_stop():
-            interrupted = True
-            break
-        done = min(total, done + SLICE_MS)
-        for world in worlds.values():
-            world.env.run(until=done)
-        if progress is not None:
-            progress(done, total)
-    wall = time.perf_counter() - wall0
-    if bus:
-        bus.emit(ev.RunEnded(done, interrupted))
-
-    robots = {}
-    for name, world in worlds.items():
-        robots[name] = RobotResult(
-            name,
-            world.trajectory,
-            {
-                lid: LearnerResult(
-                    kind=dict(scenario.learning.learners)[lid].kind,
-                    q=np.array(learner.q, dtype=float),
-                    policy=learner.greedy_policy(),
-                    real_updates=learner.real_updates,
-                    planning_updates=learner.planning_updates,
-                )
-                for lid, learner in world.learners
-            },
-        )
-    return RunResult(scenario, seed, mode, done, wall, interrupted, robots)
+    sim = Simulation(scenario, seed, mode=mode, duration_ms=duration_ms, subscribers=subscribers)
+    return sim.run(progress=progress, should_stop=should_stop)

@@ -112,6 +112,7 @@ def test_readme_example_loads_and_every_key_is_documented() -> None:
         *scenario._PERSON_KEYS,
         *scenario._SENSOR_FIELDS,
         *scenario._METRICS_FIELDS,
+        *scenario._TRACE_FIELDS,
         *("range", "effects", "needs", "duration", "kind", "exploration"),
     }
     assert [k for k in sorted(row_keys) if f"| `{k}` |" not in readme] == []
