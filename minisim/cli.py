@@ -12,6 +12,7 @@ import json
 import os
 import signal
 import sys
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-trace", action="store_true", help="do not write the MCAP trace")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
+    rec = sub.add_parser(
+        "recover", help="write a valid .mcap from the .part file a killed run left behind"
+    )
+    rec.add_argument("part", type=Path, help="the FILE.mcap.part to salvage")
+    rec.add_argument("--out", type=Path, help="where to write (default: FILE.mcap)")
+    ins = sub.add_parser("inspect", help="summarize a trace: time, topics, behaviours, policy")
+    ins.add_argument("trace", type=Path, help="an .mcap trace written by minisim run")
     return parser
 
 
@@ -179,37 +187,78 @@ def _cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
         raise UsageError(f"{args.scenario}: cannot read the scenario: {exc.strerror}") from None
     trace = args.out or Path("traces") / f"{scenario.name}-seed{args.seed}.mcap"
     summary_path = trace.with_name(trace.name + ".summary.json")
-    total = scenario.duration_ms
+    mode = args.mode or scenario.learning.mode
+    writer = None
+    if not args.no_trace:
+        from minisim.trace.writer import TraceWriter
 
-    with _StopFlag() as stop:
-        if args.quiet:
-            result = simulation.run(scenario, args.seed, mode=args.mode, should_stop=stop)
-        else:
-            columns = (
-                TextColumn("[bold]{task.description}"),
-                BarColumn(),
-                TextColumn("{task.fields[sim]}"),
-                TimeElapsedColumn(),
-            )
-            with Progress(*columns, console=err, transient=True) as bar:
-                task = bar.add_task(scenario.name, total=total, sim="")
-
-                def progress(done: int, total_ms: int) -> None:
-                    sim = f"{format_duration(done)} / {format_duration(total_ms)}"
-                    bar.update(task, completed=done, sim=sim)
-
-                result = simulation.run(
-                    scenario,
-                    args.seed,
-                    mode=args.mode,
-                    progress=progress,
-                    should_stop=stop,
-                )
+        try:
+            writer = TraceWriter(trace, scenario, seed=args.seed, mode=mode)
+        except OSError as exc:
+            raise UsageError(f"{trace}: cannot write the trace: {exc.strerror}") from None
+    sim = simulation.Simulation(
+        scenario, args.seed, mode=mode, subscribers=[writer] if writer else []
+    )
+    ok = False
+    try:
+        with _StopFlag() as stop:
+            run = sim.run if args.quiet else partial(_run_with_progress, sim, err=err)
+            result = run(should_stop=stop)
+        ok = True
+    finally:
+        # A crash still leaves a finished, readable file, kept as .part (not renamed).
+        if writer is not None:
+            trace_path = writer.close(success=ok)
     summary = summarize(result)
     _write_json(summary_path, summary)
     if not args.quiet:
         _report(console, summary, summary_path)
+        if writer is not None:
+            console.print(f"trace: {trace_path} ({writer.messages} messages)")
     return EXIT_INTERRUPTED if result.interrupted else 0
+
+
+def _run_with_progress(sim: Any, should_stop: _StopFlag, err: Console) -> Any:
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[sim]}"),
+        TimeElapsedColumn(),
+    )
+    total = sim.scenario.duration_ms
+    with Progress(*columns, console=err, transient=True) as bar:
+        task = bar.add_task(sim.scenario.name, total=total, sim="")
+
+        def progress(done: int, total_ms: int) -> None:
+            sim_time = f"{format_duration(done)} / {format_duration(total_ms)}"
+            bar.update(task, completed=done, sim=sim_time)
+
+        return sim.run(progress=progress, should_stop=should_stop)
+
+
+def _cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim.trace.recover import RecoverError, recover
+
+    try:
+        out, saved = recover(args.part, args.out)
+    except RecoverError as exc:
+        raise UsageError(str(exc)) from None
+    console.print(f"recovered {saved} messages into {out}")
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim.trace.inspect import InspectError, inspect_trace, render
+
+    try:
+        info = inspect_trace(args.trace)
+    except InspectError as exc:
+        raise UsageError(str(exc)) from None
+    render(info, console)
+    return 0
+
+
+_COMMANDS = {"run": _cmd_run, "recover": _cmd_recover, "inspect": _cmd_inspect}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -218,13 +267,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        if args.command == "run":
-            return _cmd_run(args, console, err)
+        return _COMMANDS[args.command](args, console, err)
     except UsageError as exc:
         err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         return EXIT_USAGE
-    parser.error(f"unknown command {args.command}")
-    return EXIT_USAGE
 
 
 if __name__ == "__main__":

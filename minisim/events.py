@@ -5,6 +5,9 @@ Every process reports what happened as one of these records on one :class:`Bus`;
 subscribers pays one truth test per would-be record: emitters check ``if bus:`` before building
 anything. Times are integer ms of simulated time since the scenario's start; ``robot`` names the
 robot that lived it (``"robot"`` in shared mode, the learner id in twins mode, D-13).
+
+Records are slotted attrs classes but not frozen: a frozen attrs instance costs 2.5x as much to
+build, and a traced run builds ~10 per behaviour. Treat them as immutable all the same.
 """
 
 from __future__ import annotations
@@ -13,8 +16,10 @@ from collections.abc import Callable
 
 import attrs
 
+from minisim.drives import FIXED
 
-@attrs.frozen(slots=True)
+
+@attrs.define(slots=True)
 class RunStarted:
     t_ms: int
     scenario: str
@@ -24,13 +29,13 @@ class RunStarted:
     learners: tuple[str, ...]
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class RunEnded:
     t_ms: int
     interrupted: bool
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class Presence:
     """A person arrived (``present``) or left; ``count`` is how many are now with the robot."""
 
@@ -41,7 +46,7 @@ class Presence:
     count: int
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class Perception:
     """What a sensor reports changed. ``truth`` is what is really there at that instant."""
 
@@ -59,28 +64,39 @@ class Perception:
         return "false" if self.perceived else "miss"
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class Music:
     t_ms: int
     robot: str
     on: bool
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class Drives:
-    """The drives and stimuli at a change of slope, and their per-tick rates from here on.
+    """The four drives and two stimulus intensities at a change of slope, and their per-tick
+    rates from here on (D-1: until the next record every variable moves by its rate on each tick,
+    clipped at its bounds).
 
-    Values and rates are in drive units (not fixed point). Between two of these records every
-    variable moves by ``rate`` per tick, clipped at its bounds (D-1).
+    ``values_fp``/``rates_fp`` are exact fixed-point integers (:data:`minisim.drives.FIXED` units
+    per drive unit, the clock's own representation); :attr:`values`/:attr:`rates` give floats.
+    ``values_fp`` hold at the last tick at or before ``t_ms``.
     """
 
     t_ms: int
     robot: str
-    values: tuple[float, ...]
-    rates: tuple[float, ...]
+    values_fp: tuple[int, ...]
+    rates_fp: tuple[int, ...]
+
+    @property
+    def values(self) -> tuple[float, ...]:
+        return tuple(x / FIXED for x in self.values_fp)
+
+    @property
+    def rates(self) -> tuple[float, ...]:
+        return tuple(x / FIXED for x in self.rates_fp)
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class Decision:
     """A decision point: motivations, the dominant one and the perceived state."""
 
@@ -92,7 +108,7 @@ class Decision:
     wellbeing: float
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class BehaviourStarted:
     t_ms: int
     robot: str
@@ -101,7 +117,7 @@ class BehaviourStarted:
     feasible: bool
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class BehaviourEnded:
     """How a behaviour ended: ``outcome`` is ``"success"``, ``"failed"`` (its needs were missing
     at the start) or ``"lost"`` (they were lost mid-way), D-6."""
@@ -116,7 +132,7 @@ class BehaviourEnded:
     reward: float
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class LearnerStep:
     t_ms: int
     robot: str
@@ -132,7 +148,7 @@ class LearnerStep:
     planning_updates: int
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class QTable:
     """A snapshot of one learner's Q table (every ``trace.qtable_every`` and at the end)."""
 
@@ -142,7 +158,7 @@ class QTable:
     q: tuple[tuple[float, ...], ...]
 
 
-@attrs.frozen(slots=True)
+@attrs.define(slots=True)
 class Sample:
     """A regular sample of the wellbeing (metrics.sample_ms)."""
 

@@ -205,14 +205,7 @@ class Robot:
         """Tell subscribers the drives and stimuli now and their rates from now on."""
         c = self.clock
         c.sync()
-        self.bus.emit(
-            ev.Drives(
-                self.env.now,
-                self.name,
-                tuple(x / _F for x in c.values),
-                tuple(r / _F for r in c.rates),
-            )
-        )
+        self.bus.emit(ev.Drives(self.env.now, self.name, tuple(c.values), tuple(c.rates)))
 
     def _apply(self, behaviour: int | None) -> None:
         # The caller synced the clock at this instant.

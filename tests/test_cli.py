@@ -52,7 +52,8 @@ def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
         assert len(entry["q_table"]) == 16 and all(len(row) == 8 for row in entry["q_table"])
         assert entry["real_updates"] == summary["actions"]
     assert "Greedy policy per state" in p.stdout
-    assert not out.exists()  # no trace writer yet: nothing but the summary
+    assert out.exists() and not Path(f"{out}.part").exists()  # the trace, finished and renamed
+    assert "trace: " in p.stdout
 
 
 def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):
@@ -61,6 +62,7 @@ def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):
     )
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "traces" / "lockdown-house-seed2.mcap.summary.json").exists()
+    assert not (tmp_path / "traces" / "lockdown-house-seed2.mcap").exists()  # --no-trace
     assert p.stdout == ""
 
 

@@ -1,0 +1,462 @@
+"""The MCAP trace writer: an event subscriber (MODEL.md's run, as Foxglove sees it).
+
+Time: ``log_time`` is the scenario's start (read as UTC) plus simulated time, in ns, so the
+timeline shows the deployment's real dates; nothing from the wall clock enters the file, and the
+same scenario and seed give the same bytes.
+
+Lossless drives (D-1): the drives and stimuli are piecewise linear on the tick grid, so they are
+logged only where a slope changes: where an event changed a rate (unless every step goes on as
+before), where a variable reaches a bound and the tick before (the last step onto a bound is
+partial), and, for a drive whose ideal lies inside its range, around where its deficit turns.
+Linear interpolation between the logged points gives every tick's value. Those points are known
+only once the segment ends, so messages pass through a small reorder buffer and are written in
+non-decreasing log_time.
+
+Crash safety: the file is written as ``<name>.part``, flushed every ``[trace] flush_every`` of
+simulated time, finished in :meth:`TraceWriter.close` (the CLI calls it in ``finally`` and after
+SIGINT/SIGTERM stop the run), and renamed to ``<name>`` on success.
+"""
+
+from __future__ import annotations
+
+import calendar
+import os
+from bisect import bisect_right
+from pathlib import Path
+from typing import Any
+
+import orjson
+from mcap.writer import CompressionType, Writer
+
+from minisim import __version__
+from minisim import events as ev
+from minisim.config import Scenario
+from minisim.drives import FIXED, advance, ticks_to_bound, to_fixed
+from minisim.robot import FAILED, LOST
+from minisim.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
+from minisim.trace import schemas as sc
+
+CHUNK_SIZE = 1 << 20
+_DRAIN_EVERY = 4096
+
+
+def start_ns(scenario: Scenario) -> int:
+    """The scenario's start as ns since the Unix epoch (a naive datetime is read as UTC)."""
+    return calendar.timegm(scenario.start.utctimetuple()) * 1_000_000_000
+
+
+class _Segment:
+    """A robot's six clock variables from ``tick`` on, at constant per-tick ``rates``."""
+
+    __slots__ = ("tick", "values", "rates")
+
+    def __init__(self, tick: int, values: tuple[int, ...], rates: tuple[int, ...]) -> None:
+        self.tick, self.values, self.rates = tick, values, rates
+
+
+class TraceWriter:
+    """Writes every record of a run to ``path`` (via ``path.part``). Use as a subscriber."""
+
+    def __init__(self, path: Path | str, scenario: Scenario, *, seed: int, mode: str) -> None:
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.scenario, self.mode = scenario, mode
+        self._t0 = start_ns(scenario)
+        model = scenario.model
+        self._tick_ms = model.tick_ms
+        bounded = (*model.drives, *model.stimuli)  # the clock's six variables, in its order
+        self._lo = [to_fixed(x.low) for x in bounded]
+        self._hi = [to_fixed(x.high) for x in bounded]
+        self._ideal = [to_fixed(d.ideal) for d in model.drives]
+        hz = scenario.trace.drives_hz
+        self._sample_ms = round(1000 / hz) if hz > 0 else 0
+        self._flush_every = scenario.trace.flush_every_ms
+        self._next_flush = self._flush_every
+
+        self._file = open(self.part, "wb")  # noqa: SIM115 - closed in close()
+        self._mcap = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self._mcap.start(profile="", library=f"minisim {__version__}")
+        self._mcap.add_metadata(
+            "minisim",
+            {
+                "scenario": scenario.name,
+                "scenario_path": scenario.source_path,
+                "seed": str(seed),
+                "mode": mode,
+                "minisim_version": __version__,
+                "scenario_text": scenario.source_text,
+                "start": scenario.start.isoformat(),
+                "duration_ms": str(scenario.duration_ms),
+            },
+        )
+        if scenario.source_text:
+            name = Path(scenario.source_path).name or f"{scenario.name}.toml"
+            self._mcap.add_attachment(
+                self._t0, self._t0, name, "application/toml", scenario.source_text.encode()
+            )
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._buffer: list[tuple[int, int, int, bytes]] = []
+        self._seq = 0
+        self._robots: list[str] = []
+        self._first_robot = ""
+        self._latest: dict[str, int] = {}
+        self._segments: dict[str, _Segment] = {}
+        self._previous: dict[str, tuple[_Segment, int]] = {}
+        self._next_sample: dict[str, int] = {}
+        self._perceived: dict[str, dict[str, bool]] = {}
+        self._home: dict[str, bool] = {}
+        self.messages = 0
+        self._closed = False
+        self._handlers = {
+            ev.RunStarted: self._run_started,
+            ev.RunEnded: self._run_ended,
+            ev.Drives: self._drives,
+            ev.Presence: self._presence,
+            ev.Perception: self._perception,
+            ev.Music: self._music,
+            ev.Decision: self._decision,
+            ev.BehaviourStarted: self._behaviour_started,
+            ev.BehaviourEnded: self._behaviour_ended,
+            ev.LearnerStep: self._learner_step,
+            ev.QTable: self._qtable,
+        }
+
+    # ------------------------------------------------------------------ subscriber
+    def __call__(self, record: ev.Record) -> None:
+        handler = self._handlers.get(type(record))
+        if handler is None:
+            return
+        robot = getattr(record, "robot", None)
+        if robot is not None:
+            self._latest[robot] = record.t_ms
+        handler(record)
+        if len(self._buffer) >= _DRAIN_EVERY:
+            self._drain()
+
+    # ------------------------------------------------------------------ writing
+    def _channel(self, topic: str, schema: dict[str, Any]) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            title = schema["title"]
+            sid = self._schemas.get(title)
+            if sid is None:
+                sid = self._mcap.register_schema(
+                    name=title, encoding="jsonschema", data=orjson.dumps(schema)
+                )
+                self._schemas[title] = sid
+            cid = self._mcap.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[topic] = cid
+            self._sequence[cid] = 0
+        return cid
+
+    def _put(self, t_ms: int, topic: str, schema: dict[str, Any], message: dict[str, Any]) -> None:
+        cid = self._channel(topic, schema)
+        self._seq += 1
+        self._buffer.append((self._t0 + t_ms * 1_000_000, self._seq, cid, orjson.dumps(message)))
+
+    def _log(self, t_ms: int, robot: str, level: int, text: str) -> None:
+        ns = self._t0 + t_ms * 1_000_000
+        message = {
+            "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
+            "level": level,
+            "message": text,
+            "name": robot,
+            "file": "",
+            "line": 0,
+        }
+        self._put(t_ms, self._topic(robot, "/log"), sc.LOG_SCHEMA, message)
+
+    def _topic(self, robot: str, topic: str) -> str:
+        return sc.robot_topic(self.mode, robot, topic)
+
+    def _watermark_ms(self) -> int:
+        """No message still to come has an earlier time than this (per robot: its latest record,
+        or the start of its open drive segment)."""
+        marks = []
+        for robot in self._robots:
+            mark = self._latest.get(robot, 0)
+            seg = self._segments.get(robot)
+            if seg is not None:
+                mark = min(mark, seg.tick * self._tick_ms)
+            marks.append(mark)
+        return min(marks) if marks else 0
+
+    def _drain(self, everything: bool = False) -> None:
+        buffer = self._buffer
+        buffer.sort()
+        if everything:
+            cut = len(buffer)
+        else:
+            limit = self._t0 + self._watermark_ms() * 1_000_000
+            cut = bisect_right(buffer, (limit, float("inf")))
+        add = self._mcap.add_message
+        sequence = self._sequence
+        for log_ns, _, cid, data in buffer[:cut]:
+            sequence[cid] += 1
+            add(
+                channel_id=cid,
+                log_time=log_ns,
+                data=data,
+                publish_time=log_ns,
+                sequence=sequence[cid],
+            )
+        self.messages += cut
+        del buffer[:cut]
+
+    def _maybe_flush(self) -> None:
+        mark = self._watermark_ms()
+        if mark >= self._next_flush:
+            self._drain()
+            self._mcap.flush()
+            while self._next_flush <= mark:
+                self._next_flush += self._flush_every
+
+    # ------------------------------------------------------------------ drives (lossless)
+    def _drives(self, r: ev.Drives) -> None:
+        tick = r.t_ms // self._tick_ms
+        seg = self._segments.get(r.robot)
+        if seg is not None and seg.tick == tick:
+            seg.rates = r.rates_fp  # same tick, same values: only the slope from here changes
+            return
+        if seg is not None:
+            self._close_segment(r.robot, seg, tick)
+        self._segments[r.robot] = _Segment(tick, r.values_fp, r.rates_fp)
+        self._maybe_flush()
+
+    def _close_segment(self, robot: str, seg: _Segment, until: int, last: bool = False) -> None:
+        """Log the points of ``seg`` in ticks [seg.tick, until) (and at ``until - 1`` if ``last``:
+        the run's final tick ends every path)."""
+        v, r, lo, hi = seg.values, seg.rates, self._lo, self._hi
+        drive_ticks: set[int] = set()
+        stim_ticks: set[int] = set()
+        span = until - seg.tick
+        # The segment's first tick is a kink if some variable's (or deficit's) step into it, at
+        # the end of the previous segment, differs from its step out of it: a variable held at a
+        # bound steps by 0 even when its nominal rate is unchanged, and a deficit turns where its
+        # drive passes the ideal.
+        prev = self._previous.get(robot)
+        self._previous[robot] = (seg, span)
+        for i in range(6):
+            if prev is None:
+                kink = True
+            else:
+                p, pspan = prev
+                before, at, after = (
+                    self._at(p, i, pspan - 1),
+                    v[i],
+                    advance(v[i], r[i], 1, lo[i], hi[i]),
+                )
+                kink = at - before != after - at
+                if i < 4 and not kink:
+                    ideal = self._ideal[i]
+                    kink = abs(at - ideal) - abs(before - ideal) != abs(after - ideal) - abs(
+                        at - ideal
+                    )
+            if kink:
+                (drive_ticks if i < 4 else stim_ticks).add(seg.tick)
+        for i in range(6):
+            k = ticks_to_bound(v[i], r[i], lo[i], hi[i])
+            if k is not None and k <= span:
+                # The last step onto the bound is usually a partial one: the slope changes at the
+                # tick before (last full step) and at the bound (if the bound comes at ``until``,
+                # the next segment's first tick, that one decides).
+                ticks = drive_ticks if i < 4 else stim_ticks
+                ticks.add(seg.tick + k - 1)
+                if k < span:
+                    ticks.add(seg.tick + k)
+        if last:
+            drive_ticks.add(until - 1)
+            stim_ticks.add(until - 1)
+        for i in range(4):
+            ideal = self._ideal[i]
+            if r[i] and lo[i] < ideal < hi[i]:
+                # The deficit |x - ideal| turns where x crosses the ideal: log both ticks around.
+                k = (ideal - v[i]) / r[i]
+                if 0 < k < span:
+                    drive_ticks.update((seg.tick + int(k), seg.tick + min(span - 1, int(k) + 1)))
+        for tick in sorted(drive_ticks):
+            self._put_drives(robot, tick * self._tick_ms, seg, tick - seg.tick)
+        for tick in sorted(stim_ticks):
+            self._put_stimuli(robot, tick * self._tick_ms, seg, tick - seg.tick)
+        if self._sample_ms:
+            self._samples(robot, seg, until)
+
+    def _samples(self, robot: str, seg: _Segment, until: int) -> None:
+        # [trace] drives_hz: regular samples; a sample between ticks holds the last tick's value.
+        t = self._next_sample.get(robot, 0)
+        end = until * self._tick_ms
+        while t < end:
+            if t >= seg.tick * self._tick_ms:
+                k = t // self._tick_ms - seg.tick
+                self._put_drives(robot, t, seg, k)
+                self._put_stimuli(robot, t, seg, k)
+            t += self._sample_ms
+        self._next_sample[robot] = t
+
+    def _at(self, seg: _Segment, i: int, k: int) -> int:
+        return advance(seg.values[i], seg.rates[i], k, self._lo[i], self._hi[i])
+
+    def _put_drives(self, robot: str, t_ms: int, seg: _Segment, k: int) -> None:
+        values = [self._at(seg, i, k) / FIXED for i in range(4)]
+        deficits = [abs(x - self._ideal[i] / FIXED) for i, x in enumerate(values)]
+        message = dict(zip(DRIVES, values, strict=True))
+        message.update(zip([f"deficit_{d}" for d in DRIVES], deficits, strict=True))
+        message["wellbeing"] = 100.0 - sum(deficits) / 4
+        self._put(t_ms, self._topic(robot, "/drives"), sc.DRIVES_SCHEMA, message)
+
+    def _put_stimuli(self, robot: str, t_ms: int, seg: _Segment, k: int) -> None:
+        message = {"user": self._at(seg, 4, k) / FIXED, "music": self._at(seg, 5, k) / FIXED}
+        self._put(t_ms, self._topic(robot, "/stimuli"), sc.STIMULI_SCHEMA, message)
+
+    # ------------------------------------------------------------------ other records
+    def _run_started(self, r: ev.RunStarted) -> None:
+        self._robots = list(r.robots)
+        self._first_robot = self._robots[0]
+        for robot in self._robots:
+            self._perceived[robot] = {"user": False, "music": False}
+            self._log(
+                0,
+                robot,
+                sc.INFO,
+                f"run of {r.scenario} started: seed {r.seed}, "
+                f"{r.mode} mode, learners {', '.join(r.learners)}",
+            )
+
+    def _run_ended(self, r: ev.RunEnded) -> None:
+        end_tick = r.t_ms // self._tick_ms
+        for robot, seg in self._segments.items():
+            self._close_segment(robot, seg, end_tick + 1, last=True)
+            how = "interrupted" if r.interrupted else "ended"
+            self._log(r.t_ms, robot, sc.WARNING if r.interrupted else sc.INFO, f"run {how}")
+        self._segments.clear()
+
+    def _presence(self, r: ev.Presence) -> None:
+        # The people are the same in every twin's household: log them once.
+        if r.robot != self._first_robot:
+            return
+        self._home[r.person] = r.present
+        home = [p for p, there in self._home.items() if there]
+        message = {
+            "person": r.person,
+            "present": r.present,
+            "count": r.count,
+            "someone_home": r.count > 0,
+            "people_home": ", ".join(home),
+        }
+        self._put(r.t_ms, sc.PRESENCE_TOPIC, sc.PRESENCE_SCHEMA, message)
+        verb = "arrives" if r.present else "leaves"
+        self._log(r.t_ms, r.robot, sc.INFO, f"{r.person} {verb} ({r.count} with the robot)")
+
+    def _perception(self, r: ev.Perception) -> None:
+        now = self._perceived[r.robot]
+        now[r.sensor] = r.perceived
+        message = {
+            "sensor": r.sensor,
+            "perceived": r.perceived,
+            "truth": r.truth,
+            "error": r.error,
+            "user": now["user"],
+            "music": now["music"],
+        }
+        self._put(r.t_ms, self._topic(r.robot, "/perception"), sc.PERCEPTION_SCHEMA, message)
+
+    def _music(self, r: ev.Music) -> None:
+        self._put(r.t_ms, self._topic(r.robot, "/music_player"), sc.MUSIC_SCHEMA, {"on": r.on})
+        self._log(r.t_ms, r.robot, sc.INFO, f"music player {'on' if r.on else 'off'}")
+
+    def _decision(self, r: ev.Decision) -> None:
+        message = dict(zip(MOTIVATIONS, r.motivations, strict=True))
+        message.update(
+            dominant=r.dominant,
+            dominant_name=MOTIVATIONS[r.dominant],
+            state=r.state,
+            state_name=STATE_LABELS[r.state],
+            wellbeing=r.wellbeing,
+        )
+        self._put(r.t_ms, self._topic(r.robot, "/motivations"), sc.MOTIVATIONS_SCHEMA, message)
+
+    def _behaviour_started(self, r: ev.BehaviourStarted) -> None:
+        message = {
+            "event": "start",
+            "behaviour": r.behaviour,
+            "behaviour_name": BEHAVIOURS[r.behaviour],
+            "state": max(r.state, 0),
+            "state_name": STATE_LABELS[r.state] if r.state >= 0 else "",
+            "feasible": r.feasible,
+            "outcome": "running",
+            "duration_s": 0.0,
+            "reward": 0.0,
+            "next_state": -1,
+        }
+        self._put(r.t_ms, self._topic(r.robot, "/behaviour"), sc.BEHAVIOUR_SCHEMA, message)
+
+    def _behaviour_ended(self, r: ev.BehaviourEnded) -> None:
+        message = {
+            "event": "end",
+            "behaviour": r.behaviour,
+            "behaviour_name": BEHAVIOURS[r.behaviour],
+            "state": r.state,
+            "state_name": STATE_LABELS[r.state],
+            "feasible": r.outcome != FAILED,
+            "outcome": r.outcome,
+            "duration_s": r.duration_ms / 1000,
+            "reward": r.reward,
+            "next_state": r.next_state,
+        }
+        self._put(r.t_ms, self._topic(r.robot, "/behaviour"), sc.BEHAVIOUR_SCHEMA, message)
+        if r.outcome in (FAILED, LOST):
+            why = "its needs were missing at the start" if r.outcome == FAILED else "lost its needs"
+            self._log(r.t_ms, r.robot, sc.INFO, f"{BEHAVIOURS[r.behaviour]} {r.outcome}: {why}")
+
+    def _learner_step(self, r: ev.LearnerStep) -> None:
+        message = {
+            "state": r.state,
+            "action": r.action,
+            "action_name": BEHAVIOURS[r.action],
+            "reward": r.reward,
+            "next_state": r.next_state,
+            "q_before": r.q_before,
+            "q_after": r.q_after,
+            "alpha": r.alpha,
+            "temperature": 0.0 if r.temperature is None else r.temperature,
+            "planning_updates": r.planning_updates,
+        }
+        self._put(r.t_ms, sc.learner_topic(r.learner, "step"), sc.LEARNER_STEP_SCHEMA, message)
+
+    def _qtable(self, r: ev.QTable) -> None:
+        rows = []
+        for s, row in enumerate(r.q):
+            entry: dict[str, Any] = {"state": STATE_LABELS[s]}
+            entry.update(zip(BEHAVIOURS, row, strict=True))
+            entry["greedy"] = BEHAVIOURS[row.index(max(row))]
+            entry["paper"] = BEHAVIOURS[PAPER_POLICY[s]]
+            rows.append(entry)
+        self._put(r.t_ms, sc.learner_topic(r.learner, "qtable"), sc.QTABLE_SCHEMA, {"rows": rows})
+
+    # ------------------------------------------------------------------ the end
+    def close(self, success: bool = True) -> Path:
+        """Write what is buffered, finish the file and, on success, rename it from ``.part``.
+
+        Returns the path of the file left on disk.
+        """
+        if self._closed:
+            return self.path if success else self.part
+        self._closed = True
+        try:
+            self._drain(everything=True)
+            self._mcap.finish()
+        finally:
+            self._file.close()
+        if success:
+            os.replace(self.part, self.path)
+            return self.path
+        return self.part
+
+    def __enter__(self) -> TraceWriter:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(success=exc_type is None)

@@ -1,0 +1,366 @@
+"""The MCAP trace read back with the mcap reader: schemas, order, lossless drives, determinism,
+crash safety (MODEL.md D-1 for the drives' piecewise-linear paths)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jsonschema
+import orjson
+import pytest
+from conftest import household_scenario, with_model
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+
+from minisim import simulation
+from minisim.config import DAY, HOUR
+from minisim.drives import FIXED
+from minisim.scenario import load_scenario
+from minisim.summary import summarize
+from minisim.trace.writer import TraceWriter, start_ns
+
+ROOT = Path(__file__).resolve().parent.parent
+LOCKDOWN = ROOT / "scenarios" / "lockdown-house.toml"
+
+
+def write_trace(path, scenario, seed=0, mode="shared"):
+    with TraceWriter(path, scenario, seed=seed, mode=mode) as writer:
+        result = simulation.run(scenario, seed, mode=mode, subscribers=[writer])
+    return result, writer
+
+
+def read_all(path):
+    """(topic, log_time, message) in file order, and the summary."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        schemas = {cid: summary.schemas[ch.schema_id] for cid, ch in summary.channels.items()}
+    out = []
+    with open(path, "rb") as f:
+        channels = {}
+        for record in StreamReader(f, validate_crcs=True).records:
+            kind = type(record).__name__
+            if kind == "Channel":
+                channels[record.id] = record.topic
+            elif kind == "Message":
+                out.append(
+                    (
+                        channels[record.channel_id],
+                        record.log_time,
+                        orjson.loads(record.data),
+                        record.channel_id,
+                    )
+                )
+    return out, summary, schemas
+
+
+@pytest.fixture(scope="module")
+def day_trace(tmp_path_factory):
+    path = tmp_path_factory.mktemp("trace") / "day.mcap"
+    scenario = load_scenario(LOCKDOWN, {"duration": "8h"})
+    result, writer = write_trace(path, scenario, seed=4)
+    return path, scenario, result, writer
+
+
+def _lichtblick_problems(schema, where="$"):
+    """What makes Lichtblick drop a channel: $ref, null, union types, untyped properties."""
+    problems = []
+    if "$ref" in schema:
+        problems.append(f"{where}: $ref")
+    t = schema.get("type")
+    if isinstance(t, list) or t == "null":
+        problems.append(f"{where}: type {t!r}")
+    for name, sub in schema.get("properties", {}).items():
+        if "type" not in sub:
+            problems.append(f"{where}.{name}: no type")
+        problems += _lichtblick_problems(sub, f"{where}.{name}")
+    if "items" in schema:
+        problems += _lichtblick_problems(schema["items"], f"{where}[]")
+    return problems
+
+
+def test_every_message_validates_against_its_lichtblick_safe_schema(day_trace):
+    path, _, _, writer = day_trace
+    messages, summary, schemas = read_all(path)
+    assert len(messages) == writer.messages == summary.statistics.message_count
+    validators = {}
+    for cid, schema in schemas.items():
+        assert schema.encoding == "jsonschema"
+        doc = json.loads(schema.data)
+        assert _lichtblick_problems(doc) == [], schema.name
+        validators[cid] = jsonschema.Draft202012Validator(doc)
+    assert {ch.message_encoding for ch in summary.channels.values()} == {"json"}
+    for topic, _, message, cid in messages:
+        errors = list(validators[cid].iter_errors(message))
+        assert not errors, (topic, message, errors[0].message)
+        props = json.loads(schemas[cid].data)["properties"]
+        assert set(message) == set(props), topic  # every field, nothing extra
+
+
+def test_topics_of_the_contract_are_all_there(day_trace):
+    path, *_ = day_trace
+    messages, summary, _ = read_all(path)
+    topics = {t for t, *_ in messages}
+    expected = {
+        "/drives",
+        "/stimuli",
+        "/motivations",
+        "/household/presence",
+        "/perception",
+        "/music_player",
+        "/behaviour",
+        "/log",
+    }
+    for lid in ("q_learning", "q_lambda", "dyna_q_plus"):
+        expected |= {f"/learner/{lid}/step", f"/learner/{lid}/qtable"}
+    assert expected <= topics
+    names = {summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+    assert "foxglove.Log" in names and "minisim.Drives" in names
+
+
+def test_log_times_are_the_deployment_dates_and_never_decrease(day_trace):
+    path, scenario, result, _ = day_trace
+    messages, summary, _ = read_all(path)
+    times = [t for _, t, *_ in messages]
+    assert all(a <= b for a, b in zip(times, times[1:], strict=False))
+    t0 = int(dt.datetime(2020, 9, 14, 8, 0, tzinfo=dt.UTC).timestamp()) * 10**9
+    assert start_ns(scenario) == t0
+    assert times[0] == t0 and times[-1] == t0 + result.sim_ms * 10**6
+
+
+def test_metadata_and_the_scenario_attachment(day_trace):
+    path, scenario, *_ = day_trace
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        (meta,) = [m for m in reader.iter_metadata() if m.name == "minisim"]
+        (attachment,) = list(reader.iter_attachments())
+    assert meta.metadata["seed"] == "4" and meta.metadata["mode"] == "shared"
+    assert meta.metadata["scenario_text"] == scenario.source_text
+    assert meta.metadata["minisim_version"]
+    assert attachment.name == "lockdown-house.toml"
+    assert attachment.data.decode() == scenario.source_text
+
+
+def test_learner_steps_and_behaviours_match_the_run(day_trace):
+    path, _, result, _ = day_trace
+    messages, *_ = read_all(path)
+    traj = result.robots["robot"].trajectory
+    ends = [m for t, _, m, _ in messages if t == "/behaviour" and m["event"] == "end"]
+    assert [m["behaviour"] for m in ends] == traj.action
+    assert [m["outcome"] for m in ends] == traj.outcome
+    steps = [m for t, _, m, _ in messages if t == "/learner/q_lambda/step"]
+    assert [m["q_after"] for m in steps] == traj.q_after["q_lambda"]
+    last_q = [m for t, _, m, _ in messages if t == "/learner/dyna_q_plus/qtable"][-1]
+    q = result.robots["robot"].learners["dyna_q_plus"].q
+    assert [
+        [row[b] for b in row if b not in ("state", "greedy", "paper")] for row in last_q["rows"]
+    ] == q.tolist()
+
+
+def _max_error(points, truth):
+    """Largest |linear interpolation of sorted (time, value) points - truth| over (time, value)
+    pairs sorted by time (one merge pass)."""
+    worst, i = 0.0, 0
+    for t, expected in truth:
+        while i + 1 < len(points) and points[i + 1][0] <= t:
+            i += 1
+        (t0, v0) = points[i]
+        if i + 1 < len(points) and points[i + 1][0] > t0:
+            t1, v1 = points[i + 1]
+            value = v0 + (v1 - v0) * (t - t0) / (t1 - t0)
+        else:
+            value = v0
+        worst = max(worst, abs(value - expected))
+    return worst
+
+
+def test_drives_are_lossless_against_the_tick_integrator_over_a_day(tmp_path):
+    # Interior ideals (social ideal 60) make deficits turn between bounds: those kinks too.
+    scenario = with_model(household_scenario(duration_ms=DAY), integrator="tick")
+    drives = list(scenario.model.drives)
+    import attrs
+
+    drives[2] = attrs.evolve(drives[2], ideal=60.0)
+    scenario = with_model(scenario, drives=tuple(drives))
+    path = tmp_path / "lossless.mcap"
+    writer = TraceWriter(path, scenario, seed=2, mode="shared")
+    sim = simulation.Simulation(scenario, 2, subscribers=[writer])
+    world = sim.worlds["robot"]
+    truth = []
+
+    def probe():
+        # NORMAL priority: runs after the tick process (URGENT) at each tick instant.
+        env = world.env
+        while True:
+            truth.append((env.now, tuple(world.robot.clock.values)))
+            yield env.timeout(scenario.model.tick_ms)
+
+    world.env.process(probe())
+    sim.run()
+    writer.close()
+    messages, *_ = read_all(path)
+    t0 = start_ns(scenario)
+    drive_pts = [((t - t0) // 10**6, m) for topic, t, m, _ in messages if topic == "/drives"]
+    stim_pts = [((t - t0) // 10**6, m) for topic, t, m, _ in messages if topic == "/stimuli"]
+    assert len(drive_pts) < len(truth) / 20  # a small fraction of the ticks
+    errors = {}
+    for i, name in enumerate(("tiredness", "boredom", "social", "knowledge")):
+        ideal = scenario.model.drives[i].ideal
+        errors[name] = _max_error(
+            [(t, m[name]) for t, m in drive_pts], [(t, v[i] / FIXED) for t, v in truth]
+        )
+        errors[f"deficit_{name}"] = _max_error(
+            [(t, m[f"deficit_{name}"]) for t, m in drive_pts],
+            [(t, abs(v[i] / FIXED - ideal)) for t, v in truth],
+        )
+    for i, name in ((4, "user"), (5, "music")):
+        errors[name] = _max_error(
+            [(t, m[name]) for t, m in stim_pts], [(t, v[i] / FIXED) for t, v in truth]
+        )
+    assert max(errors.values()) < 1e-9, errors
+
+
+def test_same_seed_same_bytes_and_tracing_changes_nothing(tmp_path):
+    scenario = load_scenario(LOCKDOWN, {"duration": "6h"})
+    a, _ = write_trace(tmp_path / "a.mcap", scenario, seed=7)
+    b, _ = write_trace(tmp_path / "b.mcap", scenario, seed=7)
+    c, _ = write_trace(tmp_path / "c.mcap", scenario, seed=8)
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    assert (tmp_path / "a.mcap").read_bytes() != (tmp_path / "c.mcap").read_bytes()
+    untraced = simulation.run(scenario, 7)
+    strip = lambda s: {k: v for k, v in s.items() if k != "wall_seconds"}  # noqa: E731
+    assert strip(summarize(untraced)) == strip(summarize(a))
+
+
+def test_twins_trace_prefixes_robot_topics_and_logs_people_once(tmp_path):
+    scenario = load_scenario(LOCKDOWN, {"duration": "4h"})
+    path = tmp_path / "twins.mcap"
+    result, _ = write_trace(path, scenario, seed=1, mode="twins")
+    messages, *_ = read_all(path)
+    topics = {t for t, *_ in messages}
+    for lid in result.robots:
+        assert {f"/{lid}/drives", f"/{lid}/behaviour", f"/learner/{lid}/step"} <= topics
+    assert "/drives" not in topics
+    presence = [(t, m) for topic, t, m, _ in messages if topic == "/household/presence"]
+    # The twins share one household: its people are logged once, as in a shared-mode run.
+    write_trace(tmp_path / "shared.mcap", scenario, seed=1)
+    shared, *_ = read_all(tmp_path / "shared.mcap")
+    assert presence and presence == [
+        (t, m) for topic, t, m, _ in shared if topic == "/household/presence"
+    ]
+    times = [t for _, t, *_ in messages]
+    assert all(a <= b for a, b in zip(times, times[1:], strict=False))
+
+
+def _minisim(*args, cwd):
+    return subprocess.run(
+        [sys.executable, "-m", "minisim", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(tmp_path):
+    out = tmp_path / "killed.mcap"
+    part = Path(f"{out}.part")
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "minisim",
+            "run",
+            str(LOCKDOWN),
+            "--duration",
+            "2000d",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 60
+    while time.time() < deadline and (not part.exists() or part.stat().st_size < 200_000):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert part.exists() and not out.exists()
+    p = _minisim("recover", part, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    saved = int(p.stdout.split("recovered ")[1].split()[0])
+    assert saved > 1000
+    messages, summary, _ = read_all(out)
+    assert summary.statistics.message_count == saved == len(messages)
+    times = [t for _, t, *_ in messages]
+    assert all(a <= b for a, b in zip(times, times[1:], strict=False))
+    # Never overwrites what exists.
+    again = _minisim("recover", part, cwd=tmp_path)
+    assert again.returncode == 2 and "already exists" in again.stderr
+
+
+def test_an_interrupted_run_leaves_a_finished_trace(tmp_path):
+    out = tmp_path / "int.mcap"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "minisim",
+            "run",
+            str(LOCKDOWN),
+            "--duration",
+            "2000d",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert out.exists() and not Path(f"{out}.part").exists()
+    messages, summary, _ = read_all(out)
+    ended = [m for t, _, m, _ in messages if t == "/log" and m["message"] == "run interrupted"]
+    assert ended and summary.statistics.message_count == len(messages)
+
+
+def test_inspect_summarizes_a_trace(day_trace, tmp_path):
+    path, *_ = day_trace
+    p = _minisim("inspect", path, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "/learner/dyna_q_plus/qtable" in p.stdout and "Behaviours run" in p.stdout
+    assert "2020-09-14 08:00:00" in p.stdout and "agreement with the paper" in p.stdout
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap file at all")
+    p = _minisim("inspect", bad, cwd=tmp_path)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert _minisim("inspect", tmp_path / "none.mcap", cwd=tmp_path).returncode == 2
+
+
+def test_drives_hz_adds_regular_samples(tmp_path):
+    scenario = load_scenario(LOCKDOWN, {"duration": "1h", "trace.drives_hz": 1})
+    _, writer = write_trace(tmp_path / "hz.mcap", scenario)
+    messages, *_ = read_all(tmp_path / "hz.mcap")
+    t0 = start_ns(scenario)
+    seconds = {
+        (t - t0) // 10**9
+        for topic, t, *_ in messages
+        if topic == "/drives" and (t - t0) % 10**9 == 0
+    }
+    assert set(range(0, 3600)) <= seconds
+    assert HOUR  # one simulated hour at 1 Hz
