@@ -31,12 +31,13 @@ from mcap.writer import CompressionType, Writer
 from minisim import __version__
 from minisim import events as ev
 from minisim.config import Scenario
-from minisim.drives import FIXED, advance, ticks_to_bound, to_fixed
+from minisim.drives import FIXED, advance, to_fixed
 from minisim.robot import FAILED, LOST
 from minisim.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
 from minisim.trace import schemas as sc
 
 CHUNK_SIZE = 1 << 20
+_DEFICITS = tuple(f"deficit_{name}" for name in DRIVES)
 _DRAIN_EVERY = 4096
 
 
@@ -102,7 +103,6 @@ class TraceWriter:
         self._seq = 0
         self._robots: list[str] = []
         self._first_robot = ""
-        self._latest: dict[str, int] = {}
         self._segments: dict[str, _Segment] = {}
         self._previous: dict[str, tuple[_Segment, int]] = {}
         self._next_sample: dict[str, int] = {}
@@ -127,14 +127,10 @@ class TraceWriter:
     # ------------------------------------------------------------------ subscriber
     def __call__(self, record: ev.Record) -> None:
         handler = self._handlers.get(type(record))
-        if handler is None:
-            return
-        robot = getattr(record, "robot", None)
-        if robot is not None:
-            self._latest[robot] = record.t_ms
-        handler(record)
-        if len(self._buffer) >= _DRAIN_EVERY:
-            self._drain()
+        if handler is not None:
+            handler(record)
+            if len(self._buffer) >= _DRAIN_EVERY:
+                self._drain()
 
     # ------------------------------------------------------------------ writing
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
@@ -173,16 +169,14 @@ class TraceWriter:
         return sc.robot_topic(self.mode, robot, topic)
 
     def _watermark_ms(self) -> int:
-        """No message still to come has an earlier time than this (per robot: its latest record,
-        or the start of its open drive segment)."""
-        marks = []
-        for robot in self._robots:
-            mark = self._latest.get(robot, 0)
-            seg = self._segments.get(robot)
-            if seg is not None:
-                mark = min(mark, seg.tick * self._tick_ms)
-            marks.append(mark)
-        return min(marks) if marks else 0
+        """No message still to come has an earlier time than this: every robot has an open drive
+        segment from t = 0 on, its points are not yet written, and its later records come later
+        still. (In twins mode the robots' records interleave slice by slice: the slowest rules.)
+        """
+        segments = self._segments
+        if len(segments) < len(self._robots):
+            return 0
+        return min(seg.tick for seg in segments.values()) * self._tick_ms
 
     def _drain(self, everything: bool = False) -> None:
         buffer = self._buffer
@@ -195,18 +189,14 @@ class TraceWriter:
         add = self._mcap.add_message
         sequence = self._sequence
         for log_ns, _, cid, data in buffer[:cut]:
-            sequence[cid] += 1
-            add(
-                channel_id=cid,
-                log_time=log_ns,
-                data=data,
-                publish_time=log_ns,
-                sequence=sequence[cid],
-            )
+            n = sequence[cid] = sequence[cid] + 1
+            add(cid, log_ns, data, log_ns, n)  # channel, log_time, data, publish_time, sequence
         self.messages += cut
         del buffer[:cut]
 
-    def _maybe_flush(self) -> None:
+    def _maybe_flush(self, t_ms: int) -> None:
+        if t_ms < self._next_flush:
+            return  # the watermark is never later than the latest record
         mark = self._watermark_ms()
         if mark >= self._next_flush:
             self._drain()
@@ -224,63 +214,66 @@ class TraceWriter:
         if seg is not None:
             self._close_segment(r.robot, seg, tick)
         self._segments[r.robot] = _Segment(tick, r.values_fp, r.rates_fp)
-        self._maybe_flush()
+        self._maybe_flush(r.t_ms)
 
     def _close_segment(self, robot: str, seg: _Segment, until: int, last: bool = False) -> None:
         """Log the points of ``seg`` in ticks [seg.tick, until) (and at ``until - 1`` if ``last``:
         the run's final tick ends every path)."""
-        v, r, lo, hi = seg.values, seg.rates, self._lo, self._hi
+        v, r, lo, hi, ideals = seg.values, seg.rates, self._lo, self._hi, self._ideal
+        start, span = seg.tick, until - seg.tick
         drive_ticks: set[int] = set()
         stim_ticks: set[int] = set()
-        span = until - seg.tick
-        # The segment's first tick is a kink if some variable's (or deficit's) step into it, at
-        # the end of the previous segment, differs from its step out of it: a variable held at a
-        # bound steps by 0 even when its nominal rate is unchanged, and a deficit turns where its
-        # drive passes the ideal.
         prev = self._previous.get(robot)
         self._previous[robot] = (seg, span)
+        # drives.advance and ticks_to_bound, inlined: this runs at every change of slope.
         for i in range(6):
+            x0, ri, lo_i, hi_i = v[i], r[i], lo[i], hi[i]
+            ticks = drive_ticks if i < 4 else stim_ticks
+            x = x0 + ri
+            after = lo_i if x < lo_i else hi_i if x > hi_i else x
+            # The first tick is a kink if the variable's (or its deficit's) step into it, at the
+            # end of the previous segment, differs from its step out of it: a variable held at a
+            # bound steps by 0 even with an unchanged rate, and a deficit turns at the ideal.
             if prev is None:
-                kink = True
+                ticks.add(start)
             else:
                 p, pspan = prev
-                before, at, after = (
-                    self._at(p, i, pspan - 1),
-                    v[i],
-                    advance(v[i], r[i], 1, lo[i], hi[i]),
-                )
-                kink = at - before != after - at
-                if i < 4 and not kink:
-                    ideal = self._ideal[i]
-                    kink = abs(at - ideal) - abs(before - ideal) != abs(after - ideal) - abs(
-                        at - ideal
-                    )
-            if kink:
-                (drive_ticks if i < 4 else stim_ticks).add(seg.tick)
-        for i in range(6):
-            k = ticks_to_bound(v[i], r[i], lo[i], hi[i])
-            if k is not None and k <= span:
-                # The last step onto the bound is usually a partial one: the slope changes at the
-                # tick before (last full step) and at the bound (if the bound comes at ``until``,
-                # the next segment's first tick, that one decides).
-                ticks = drive_ticks if i < 4 else stim_ticks
-                ticks.add(seg.tick + k - 1)
+                x = p.values[i] + (pspan - 1) * p.rates[i]
+                before = lo_i if x < lo_i else hi_i if x > hi_i else x
+                if x0 - before != after - x0:
+                    ticks.add(start)
+                elif i < 4:
+                    ideal = ideals[i]
+                    if abs(x0 - ideal) - abs(before - ideal) != abs(after - ideal) - abs(
+                        x0 - ideal
+                    ):
+                        ticks.add(start)
+            # Reaching a bound: the last step onto it is usually partial, so the slope changes
+            # at the tick before and at the bound (a bound at ``until``, the next segment's first
+            # tick, is that segment's to decide).
+            if ri > 0 and x0 < hi_i:
+                k = -((x0 - hi_i) // ri)
+            elif ri < 0 and x0 > lo_i:
+                k = -((lo_i - x0) // -ri)
+            else:
+                k = span + 1
+            if k <= span:
+                ticks.add(start + k - 1)
                 if k < span:
-                    ticks.add(seg.tick + k)
+                    ticks.add(start + k)
+            if i < 4 and ri and lo_i < ideals[i] < hi_i:
+                # The deficit |x - ideal| turns where x crosses the ideal: log both ticks around.
+                k = (ideals[i] - x0) / ri
+                if 0 < k < span:
+                    ticks.update((start + int(k), start + min(span - 1, int(k) + 1)))
         if last:
             drive_ticks.add(until - 1)
             stim_ticks.add(until - 1)
-        for i in range(4):
-            ideal = self._ideal[i]
-            if r[i] and lo[i] < ideal < hi[i]:
-                # The deficit |x - ideal| turns where x crosses the ideal: log both ticks around.
-                k = (ideal - v[i]) / r[i]
-                if 0 < k < span:
-                    drive_ticks.update((seg.tick + int(k), seg.tick + min(span - 1, int(k) + 1)))
+        tick_ms = self._tick_ms
         for tick in sorted(drive_ticks):
-            self._put_drives(robot, tick * self._tick_ms, seg, tick - seg.tick)
+            self._put_drives(robot, tick * tick_ms, seg, tick - start)
         for tick in sorted(stim_ticks):
-            self._put_stimuli(robot, tick * self._tick_ms, seg, tick - seg.tick)
+            self._put_stimuli(robot, tick * tick_ms, seg, tick - start)
         if self._sample_ms:
             self._samples(robot, seg, until)
 
@@ -300,11 +293,19 @@ class TraceWriter:
         return advance(seg.values[i], seg.rates[i], k, self._lo[i], self._hi[i])
 
     def _put_drives(self, robot: str, t_ms: int, seg: _Segment, k: int) -> None:
-        values = [self._at(seg, i, k) / FIXED for i in range(4)]
-        deficits = [abs(x - self._ideal[i] / FIXED) for i, x in enumerate(values)]
-        message = dict(zip(DRIVES, values, strict=True))
-        message.update(zip([f"deficit_{d}" for d in DRIVES], deficits, strict=True))
-        message["wellbeing"] = 100.0 - sum(deficits) / 4
+        x = [self._at(seg, i, k) for i in range(4)]
+        d = [abs(x[i] - self._ideal[i]) / FIXED for i in range(4)]
+        message = {
+            DRIVES[0]: x[0] / FIXED,
+            DRIVES[1]: x[1] / FIXED,
+            DRIVES[2]: x[2] / FIXED,
+            DRIVES[3]: x[3] / FIXED,
+            _DEFICITS[0]: d[0],
+            _DEFICITS[1]: d[1],
+            _DEFICITS[2]: d[2],
+            _DEFICITS[3]: d[3],
+            "wellbeing": 100.0 - (d[0] + d[1] + d[2] + d[3]) / 4,
+        }
         self._put(t_ms, self._topic(robot, "/drives"), sc.DRIVES_SCHEMA, message)
 
     def _put_stimuli(self, robot: str, t_ms: int, seg: _Segment, k: int) -> None:
