@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import attrs
 import pytest
 
@@ -63,3 +68,30 @@ def fixed_durations(scenario: Scenario, ms: int) -> Scenario:
 @pytest.fixture
 def house() -> Scenario:
     return household_scenario()
+
+
+LOCKDOWN = Path(__file__).resolve().parent.parent / "scenarios" / "lockdown-house.toml"
+
+
+def start_long_run(out: Path, cwd: Path) -> subprocess.Popen:
+    """``minisim run`` of the lockdown house for 2000 simulated days, in the background: a run
+    that is still going when the test signals it."""
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "minisim",
+            "run",
+            str(LOCKDOWN),
+            "--duration",
+            "2000d",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        cwd=cwd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+import orjson
+from conftest import start_long_run
+from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios" / "lockdown-house.toml"
@@ -114,27 +117,9 @@ def test_a_missing_file_and_bad_options_exit_2(tmp_path):
     assert not (tmp_path / "traces").exists()
 
 
-def test_ctrl_c_writes_an_interrupted_summary_and_exits_130(tmp_path):
+def test_ctrl_c_writes_an_interrupted_summary_and_a_finished_trace_and_exits_130(tmp_path):
     out = tmp_path / "long.mcap"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "minisim",
-            "run",
-            str(LOCKDOWN),
-            "--duration",
-            "2000d",
-            "--out",
-            str(out),
-            "--quiet",
-        ],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    proc = start_long_run(out, tmp_path)
     time.sleep(3.0)  # imports, then the run is under way
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=60)
@@ -143,3 +128,11 @@ def test_ctrl_c_writes_an_interrupted_summary_and_exits_130(tmp_path):
     assert summary["interrupted"] is True
     assert 0 < summary["sim_seconds"] < 2000 * 86400
     assert summary["actions"] > 0
+    # The trace is finished and renamed, and says it was interrupted.
+    assert out.exists() and not Path(f"{out}.part").exists()
+    with out.open("rb") as f:
+        reader = make_reader(f)
+        stats = reader.get_summary().statistics
+        logs = [orjson.loads(m.data)["message"] for _, _, m in reader.iter_messages(["/log"])]
+    assert logs[-1] == "run interrupted"
+    assert stats.message_end_time - stats.message_start_time == summary["sim_seconds"] * 1e9

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -15,7 +14,7 @@ from pathlib import Path
 import jsonschema
 import orjson
 import pytest
-from conftest import household_scenario, with_model
+from conftest import household_scenario, start_long_run, with_model
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
@@ -272,23 +271,7 @@ def _minisim(*args, cwd):
 def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(tmp_path):
     out = tmp_path / "killed.mcap"
     part = Path(f"{out}.part")
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "minisim",
-            "run",
-            str(LOCKDOWN),
-            "--duration",
-            "2000d",
-            "--out",
-            str(out),
-            "--quiet",
-        ],
-        cwd=tmp_path,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    proc = start_long_run(out, tmp_path)
     deadline = time.time() + 60
     while time.time() < deadline and (not part.exists() or part.stat().st_size < 200_000):
         time.sleep(0.2)
@@ -306,37 +289,6 @@ def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(t
     # Never overwrites what exists.
     again = _minisim("recover", part, cwd=tmp_path)
     assert again.returncode == 2 and "already exists" in again.stderr
-
-
-def test_an_interrupted_run_leaves_a_finished_trace(tmp_path):
-    out = tmp_path / "int.mcap"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "minisim",
-            "run",
-            str(LOCKDOWN),
-            "--duration",
-            "2000d",
-            "--out",
-            str(out),
-            "--quiet",
-        ],
-        cwd=tmp_path,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    time.sleep(3.0)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
-    assert out.exists() and not Path(f"{out}.part").exists()
-    messages, summary, _ = read_all(out)
-    ended = [m for t, _, m, _ in messages if t == "/log" and m["message"] == "run interrupted"]
-    assert ended and summary.statistics.message_count == len(messages)
 
 
 def test_inspect_summarizes_a_trace(day_trace, tmp_path):
