@@ -18,6 +18,9 @@ import attrs
 
 from minisim.drives import FIXED
 
+#: How a behaviour ended (D-6): done, needs missing at its start, needs lost mid-way.
+SUCCESS, FAILED, LOST = "success", "failed", "lost"
+
 
 @attrs.define(slots=True)
 class RunStarted:

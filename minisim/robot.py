@@ -18,12 +18,12 @@ from minisim import drives as eq
 from minisim import events as ev
 from minisim.clock import ExactClock, make_clock
 from minisim.config import Model
+from minisim.events import FAILED, LOST, SUCCESS
 from minisim.household.music import MusicPlayer
 from minisim.household.perception import Sensor
 from minisim.seeding import Stream
 from minisim.spaces import BEHAVIOURS, STIMULI, encode_state
 
-SUCCESS, FAILED, LOST = "success", "failed", "lost"
 TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
 USER, MUSIC = STIMULI.index("user"), STIMULI.index("music")
 _F = eq.FIXED

@@ -6,8 +6,8 @@ from collections import Counter
 from typing import Any
 
 from minisim.agent import Trajectory
+from minisim.events import FAILED, LOST, SUCCESS
 from minisim.metrics import policy_agreement, window_means
-from minisim.robot import FAILED, LOST, SUCCESS
 from minisim.simulation import RunResult
 from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
 

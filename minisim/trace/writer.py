@@ -32,7 +32,7 @@ from minisim import __version__
 from minisim import events as ev
 from minisim.config import Scenario
 from minisim.drives import FIXED, advance, to_fixed
-from minisim.robot import FAILED, LOST
+from minisim.events import FAILED, LOST
 from minisim.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
 from minisim.trace import schemas as sc
 
@@ -44,6 +44,10 @@ _DRAIN_EVERY = 4096
 def start_ns(scenario: Scenario) -> int:
     """The scenario's start as ns since the Unix epoch (a naive datetime is read as UTC)."""
     return calendar.timegm(scenario.start.utctimetuple()) * 1_000_000_000
+
+
+def _ignore(record: ev.Record) -> None:
+    pass
 
 
 class _Segment:
@@ -98,7 +102,6 @@ class TraceWriter:
             )
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}
         self._buffer: list[tuple[int, int, int, bytes]] = []
         self._seq = 0
         self._robots: list[str] = []
@@ -122,18 +125,16 @@ class TraceWriter:
             ev.BehaviourEnded: self._behaviour_ended,
             ev.LearnerStep: self._learner_step,
             ev.QTable: self._qtable,
+            ev.Sample: _ignore,  # the lossless drives already give the wellbeing at every tick
         }
 
     # ------------------------------------------------------------------ subscriber
     def __call__(self, record: ev.Record) -> None:
-        handler = self._handlers.get(type(record))
-        if handler is not None:
-            handler(record)
-            if len(self._buffer) >= _DRAIN_EVERY:
-                self._drain()
+        self._handlers[type(record)](record)
 
     # ------------------------------------------------------------------ writing
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
+        """The channel of ``topic``, registered (with its schema) on first use."""
         cid = self._channels.get(topic)
         if cid is None:
             title = schema["title"]
@@ -145,13 +146,17 @@ class TraceWriter:
                 self._schemas[title] = sid
             cid = self._mcap.register_channel(topic=topic, message_encoding="json", schema_id=sid)
             self._channels[topic] = cid
-            self._sequence[cid] = 0
         return cid
 
     def _put(self, t_ms: int, topic: str, schema: dict[str, Any], message: dict[str, Any]) -> None:
-        cid = self._channel(topic, schema)
-        self._seq += 1
-        self._buffer.append((self._t0 + t_ms * 1_000_000, self._seq, cid, orjson.dumps(message)))
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._channel(topic, schema)
+        self._seq = seq = self._seq + 1
+        buffer = self._buffer
+        buffer.append((self._t0 + t_ms * 1_000_000, seq, cid, orjson.dumps(message)))
+        if len(buffer) >= _DRAIN_EVERY:
+            self._drain()
 
     def _log(self, t_ms: int, robot: str, level: int, text: str) -> None:
         ns = self._t0 + t_ms * 1_000_000
@@ -187,10 +192,9 @@ class TraceWriter:
             limit = self._t0 + self._watermark_ms() * 1_000_000
             cut = bisect_right(buffer, (limit, float("inf")))
         add = self._mcap.add_message
-        sequence = self._sequence
-        for log_ns, _, cid, data in buffer[:cut]:
-            n = sequence[cid] = sequence[cid] + 1
-            add(cid, log_ns, data, log_ns, n)  # channel, log_time, data, publish_time, sequence
+        # The MCAP sequence number is the message's emission order in the whole run.
+        for log_ns, seq, cid, data in buffer[:cut]:
+            add(cid, log_ns, data, log_ns, seq)  # channel, log_time, data, publish_time, sequence
         self.messages += cut
         del buffer[:cut]
 
