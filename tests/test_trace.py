@@ -231,7 +231,13 @@ def test_same_seed_same_bytes_and_tracing_changes_nothing(tmp_path):
     a, _ = write_trace(tmp_path / "a.mcap", scenario, seed=7)
     b, _ = write_trace(tmp_path / "b.mcap", scenario, seed=7)
     c, _ = write_trace(tmp_path / "c.mcap", scenario, seed=8)
+    # The same file named another way on the command line: the same bytes.
+    elsewhere = load_scenario(
+        ROOT / "scenarios" / ".." / "scenarios" / LOCKDOWN.name, {"duration": "6h"}
+    )
+    write_trace(tmp_path / "d.mcap", elsewhere, seed=7)
     assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "d.mcap").read_bytes()
     assert (tmp_path / "a.mcap").read_bytes() != (tmp_path / "c.mcap").read_bytes()
     untraced = simulation.run(scenario, 7)
     strip = lambda s: {k: v for k, v in s.items() if k != "wall_seconds"}  # noqa: E731

@@ -85,8 +85,8 @@ class TraceWriter:
         self._mcap.add_metadata(
             "minisim",
             {
+                # No path: how the file was named on the command line must not change the bytes.
                 "scenario": scenario.name,
-                "scenario_path": scenario.source_path,
                 "seed": str(seed),
                 "mode": mode,
                 "minisim_version": __version__,
