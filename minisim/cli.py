@@ -196,11 +196,11 @@ def _cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
             writer = TraceWriter(trace, scenario, seed=args.seed, mode=mode)
         except OSError as exc:
             raise UsageError(f"{trace}: cannot write the trace: {exc.strerror}") from None
-    sim = simulation.Simulation(
-        scenario, args.seed, mode=mode, subscribers=[writer] if writer else []
-    )
     ok = False
     try:
+        sim = simulation.Simulation(
+            scenario, args.seed, mode=mode, subscribers=[writer] if writer else []
+        )
         with _StopFlag() as stop:
             run = sim.run if args.quiet else partial(_run_with_progress, sim, err=err)
             result = run(should_stop=stop)

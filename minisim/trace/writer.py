@@ -12,6 +12,9 @@ Linear interpolation between the logged points gives every tick's value. Those p
 only once the segment ends, so messages pass through a small reorder buffer and are written in
 non-decreasing log_time.
 
+The MCAP writer itself runs in a second process (:class:`_Sink`): it costs about as much as the
+rest of the trace, and on two cores it then runs alongside the simulation.
+
 Crash safety: the file is written as ``<name>.part``, flushed every ``[trace] flush_every`` of
 simulated time, finished in :meth:`TraceWriter.close` (the CLI calls it in ``finally`` and after
 SIGINT/SIGTERM stop the run), and renamed to ``<name>`` on success.
@@ -20,8 +23,12 @@ SIGINT/SIGTERM stop the run), and renamed to ``<name>`` on success.
 from __future__ import annotations
 
 import calendar
+import contextlib
+import multiprocessing as mp
 import os
+import signal
 from bisect import bisect_right
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +66,93 @@ class _Segment:
         self.tick, self.values, self.rates = tick, values, rates
 
 
+def _sink_main(
+    conn: Connection,
+    part: str,
+    library: str,
+    t0: int,
+    metadata: dict[str, str],
+    attachment: tuple[str, bytes] | None,
+) -> None:
+    """The writing process: owns the MCAP writer and carries out the parent's commands.
+
+    It ignores SIGINT/SIGTERM (the parent decides when the run ends) and, if the parent dies
+    (the pipe closes), finishes the file it has, left as ``.part`` for ``minisim recover``.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    with open(part, "wb") as f:
+        writer = Writer(f, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        writer.start(profile="", library=library)
+        writer.add_metadata("minisim", metadata)
+        if attachment is not None:
+            writer.add_attachment(t0, t0, attachment[0], "application/toml", attachment[1])
+        schemas: dict[str, int] = {}
+        channels: dict[int, int] = {}
+        add = writer.add_message
+        try:
+            while True:
+                command = conn.recv()
+                kind = command[0]
+                if kind == "messages":
+                    # The MCAP sequence number is the message's emission order in the run.
+                    for log_ns, seq, cid, data in command[1]:
+                        add(channels[cid], log_ns, data, log_ns, seq)
+                elif kind == "channel":
+                    _, cid, topic, title, schema = command
+                    if title not in schemas:
+                        schemas[title] = writer.register_schema(title, "jsonschema", schema)
+                    channels[cid] = writer.register_channel(topic, "json", schemas[title])
+                elif kind == "flush":
+                    writer.flush()
+                else:  # "finish"
+                    break
+        except EOFError:
+            pass
+        writer.finish()
+
+
+class _Sink:
+    """The MCAP writer in a process of its own.
+
+    mcap-python's ``add_message`` costs ~3.5 µs here, about as much as the rest of the trace;
+    in a second process it runs alongside the simulation. Commands go through a pipe in batches,
+    in the order an in-process writer would have executed them, so the bytes are the same.
+    """
+
+    def __init__(
+        self,
+        part: Path,
+        library: str,
+        t0: int,
+        metadata: dict[str, str],
+        attachment: tuple[str, bytes] | None,
+    ) -> None:
+        methods = mp.get_all_start_methods()
+        ctx = mp.get_context("fork" if "fork" in methods else "spawn")
+        self._conn, child = ctx.Pipe()
+        self._process = ctx.Process(
+            target=_sink_main,
+            args=(child, str(part), library, t0, metadata, attachment),
+            name="minisim-trace-writer",
+            daemon=True,
+        )
+        self._process.start()
+        child.close()
+
+    def send(self, command: tuple) -> None:
+        self._conn.send(command)
+
+    def finish(self) -> None:
+        """Have the process finish the file, and wait for it."""
+        with contextlib.suppress(OSError):  # it is gone already: the exit code says how
+            self._conn.send(("finish",))
+        self._conn.close()
+        self._process.join()
+        if self._process.exitcode != 0:
+            raise OSError(f"the trace writer process failed (exit code {self._process.exitcode})")
+
+
 class TraceWriter:
     """Writes every record of a run to ``path`` (via ``path.part``). Use as a subscriber."""
 
@@ -79,28 +173,21 @@ class TraceWriter:
         self._flush_every = scenario.trace.flush_every_ms
         self._next_flush = self._flush_every
 
-        self._file = open(self.part, "wb")  # noqa: SIM115 - closed in close()
-        self._mcap = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
-        self._mcap.start(profile="", library=f"minisim {__version__}")
-        self._mcap.add_metadata(
-            "minisim",
-            {
-                # No path: how the file was named on the command line must not change the bytes.
-                "scenario": scenario.name,
-                "seed": str(seed),
-                "mode": mode,
-                "minisim_version": __version__,
-                "scenario_text": scenario.source_text,
-                "start": scenario.start.isoformat(),
-                "duration_ms": str(scenario.duration_ms),
-            },
-        )
+        metadata = {
+            # No path: how the file was named on the command line must not change the bytes.
+            "scenario": scenario.name,
+            "seed": str(seed),
+            "mode": mode,
+            "minisim_version": __version__,
+            "scenario_text": scenario.source_text,
+            "start": scenario.start.isoformat(),
+            "duration_ms": str(scenario.duration_ms),
+        }
+        attachment = None
         if scenario.source_text:
             name = Path(scenario.source_path).name or f"{scenario.name}.toml"
-            self._mcap.add_attachment(
-                self._t0, self._t0, name, "application/toml", scenario.source_text.encode()
-            )
-        self._schemas: dict[str, int] = {}
+            attachment = (name, scenario.source_text.encode())
+        self._sink = _Sink(self.part, f"minisim {__version__}", self._t0, metadata, attachment)
         self._channels: dict[str, int] = {}
         self._buffer: list[tuple[int, int, int, bytes]] = []
         self._seq = 0
@@ -137,15 +224,8 @@ class TraceWriter:
         """The channel of ``topic``, registered (with its schema) on first use."""
         cid = self._channels.get(topic)
         if cid is None:
-            title = schema["title"]
-            sid = self._schemas.get(title)
-            if sid is None:
-                sid = self._mcap.register_schema(
-                    name=title, encoding="jsonschema", data=orjson.dumps(schema)
-                )
-                self._schemas[title] = sid
-            cid = self._mcap.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-            self._channels[topic] = cid
+            cid = self._channels[topic] = len(self._channels)
+            self._sink.send(("channel", cid, topic, schema["title"], orjson.dumps(schema)))
         return cid
 
     def _put(self, t_ms: int, topic: str, schema: dict[str, Any], message: dict[str, Any]) -> None:
@@ -191,10 +271,8 @@ class TraceWriter:
         else:
             limit = self._t0 + self._watermark_ms() * 1_000_000
             cut = bisect_right(buffer, (limit, float("inf")))
-        add = self._mcap.add_message
-        # The MCAP sequence number is the message's emission order in the whole run.
-        for log_ns, seq, cid, data in buffer[:cut]:
-            add(cid, log_ns, data, log_ns, seq)  # channel, log_time, data, publish_time, sequence
+        if cut:
+            self._sink.send(("messages", buffer[:cut]))
         self.messages += cut
         del buffer[:cut]
 
@@ -204,7 +282,7 @@ class TraceWriter:
         mark = self._watermark_ms()
         if mark >= self._next_flush:
             self._drain()
-            self._mcap.flush()
+            self._sink.send(("flush",))
             while self._next_flush <= mark:
                 self._next_flush += self._flush_every
 
@@ -452,9 +530,8 @@ class TraceWriter:
         self._closed = True
         try:
             self._drain(everything=True)
-            self._mcap.finish()
         finally:
-            self._file.close()
+            self._sink.finish()
         if success:
             os.replace(self.part, self.path)
             return self.path
