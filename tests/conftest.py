@@ -95,3 +95,14 @@ def start_long_run(out: Path, cwd: Path) -> subprocess.Popen:
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
+
+
+def run_minisim(*args: object, cwd: Path) -> subprocess.CompletedProcess:
+    """``python -m minisim ARGS`` as a user runs it, output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "minisim", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )

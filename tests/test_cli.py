@@ -4,33 +4,20 @@ from __future__ import annotations
 
 import json
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import orjson
-from conftest import start_long_run
+from conftest import run_minisim, start_long_run
 from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios" / "lockdown-house.toml"
 
 
-def minisim(*args, cwd, **kw):
-    return subprocess.run(
-        [sys.executable, "-m", "minisim", *map(str, args)],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        **kw,
-    )
-
-
 def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
     out = tmp_path / "t" / "run.mcap"
-    p = minisim("run", LOCKDOWN, "--seed", 3, "--duration", "12h", "--out", out, cwd=tmp_path)
+    p = run_minisim("run", LOCKDOWN, "--seed", 3, "--duration", "12h", "--out", out, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     summary = json.loads(Path(f"{out}.summary.json").read_text())
     for key in (
@@ -60,7 +47,7 @@ def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
 
 
 def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):
-    p = minisim(
+    p = run_minisim(
         "run", LOCKDOWN, "--seed", 2, "--duration", "6h", "--no-trace", "--quiet", cwd=tmp_path
     )
     assert p.returncode == 0, p.stderr
@@ -71,7 +58,7 @@ def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):
 
 def test_twins_mode_gives_each_learner_its_own_robot_figures(tmp_path):
     out = tmp_path / "twins.mcap"
-    p = minisim(
+    p = run_minisim(
         "run",
         LOCKDOWN,
         "--mode",
@@ -99,7 +86,7 @@ def test_a_bad_scenario_is_a_located_error_exit_2_and_nothing_written(tmp_path):
         '[[person]]\nname = "b"\nvisits = ["10:00-12:00", "11:00-13:00"]\n'
         "[perception.user]\nmiss_rate = 1.5\n"
     )
-    p = minisim("run", bad, cwd=tmp_path)
+    p = run_minisim("run", bad, cwd=tmp_path)
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
     assert "bad.toml" in p.stderr and "person[1].visits[1]" in p.stderr
@@ -108,11 +95,11 @@ def test_a_bad_scenario_is_a_located_error_exit_2_and_nothing_written(tmp_path):
 
 
 def test_a_missing_file_and_bad_options_exit_2(tmp_path):
-    p = minisim("run", tmp_path / "nope.toml", cwd=tmp_path)
+    p = run_minisim("run", tmp_path / "nope.toml", cwd=tmp_path)
     assert p.returncode == 2 and "nope.toml" in p.stderr and "Traceback" not in p.stderr
-    p = minisim("run", LOCKDOWN, "--seed", -1, cwd=tmp_path)
+    p = run_minisim("run", LOCKDOWN, "--seed", -1, cwd=tmp_path)
     assert p.returncode == 2 and "non-negative" in p.stderr
-    p = minisim("run", LOCKDOWN, "--duration", "5 parsecs", cwd=tmp_path)
+    p = run_minisim("run", LOCKDOWN, "--duration", "5 parsecs", cwd=tmp_path)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert not (tmp_path / "traces").exists()
 

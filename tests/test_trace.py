@@ -6,15 +6,13 @@ from __future__ import annotations
 import datetime as dt
 import json
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import jsonschema
 import orjson
 import pytest
-from conftest import household_scenario, start_long_run, with_model
+from conftest import household_scenario, run_minisim, start_long_run, with_model
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
@@ -264,16 +262,6 @@ def test_twins_trace_prefixes_robot_topics_and_logs_people_once(tmp_path):
     assert all(a <= b for a, b in zip(times, times[1:], strict=False))
 
 
-def _minisim(*args, cwd):
-    return subprocess.run(
-        [sys.executable, "-m", "minisim", *map(str, args)],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-
-
 def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(tmp_path):
     out = tmp_path / "killed.mcap"
     part = Path(f"{out}.part")
@@ -284,7 +272,7 @@ def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(t
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     assert part.exists() and not out.exists()
-    p = _minisim("recover", part, cwd=tmp_path)
+    p = run_minisim("recover", part, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     saved = int(p.stdout.split("recovered ")[1].split()[0])
     assert saved > 1000
@@ -293,21 +281,21 @@ def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(t
     times = [t for _, t, *_ in messages]
     assert all(a <= b for a, b in zip(times, times[1:], strict=False))
     # Never overwrites what exists.
-    again = _minisim("recover", part, cwd=tmp_path)
+    again = run_minisim("recover", part, cwd=tmp_path)
     assert again.returncode == 2 and "already exists" in again.stderr
 
 
 def test_inspect_summarizes_a_trace(day_trace, tmp_path):
     path, *_ = day_trace
-    p = _minisim("inspect", path, cwd=tmp_path)
+    p = run_minisim("inspect", path, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "/learner/dyna_q_plus/qtable" in p.stdout and "Behaviours run" in p.stdout
     assert "2020-09-14 08:00:00" in p.stdout and "agreement with the paper" in p.stdout
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not an mcap file at all")
-    p = _minisim("inspect", bad, cwd=tmp_path)
+    p = run_minisim("inspect", bad, cwd=tmp_path)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert _minisim("inspect", tmp_path / "none.mcap", cwd=tmp_path).returncode == 2
+    assert run_minisim("inspect", tmp_path / "none.mcap", cwd=tmp_path).returncode == 2
 
 
 def test_drives_hz_adds_regular_samples(tmp_path):
