@@ -140,7 +140,12 @@ class Robot:
         return eq.motivations(d, (v[4] / _F, v[5] / _F), self._boosts, self.model.stimulus_scale)
 
     def decide_dominant(self) -> int | None:
-        """Re-evaluate the dominant motivation now (D-3) and remember it."""
+        """Re-evaluate the dominant motivation now (D-3) and remember it.
+
+        It is evaluated where the robot perceives its state: at every decision point, and on
+        every tick while it idles before any motivation has passed the threshold. "The last one"
+        of D-3 is therefore the dominant motivation of the previous decision.
+        """
         m = self.model
         self.dominant_motivation = eq.dominant(
             self.motivations(), m.dominance_threshold, self.dominant_motivation, m.dominance
