@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 
@@ -24,3 +25,68 @@ def window_means(
         sum(first) / len(first) if first else None,
         sum(last) / len(last) if last else None,
     )
+
+
+def executions_series(
+    states: Sequence[int],
+    actions: Sequence[int],
+    q_after: Sequence[float],
+    state: int,
+    action: int,
+) -> list[float]:
+    """D-14's series: Q(state, action) after each real execution of that pair, in order."""
+    return [
+        q for s, a, q in zip(states, actions, q_after, strict=True) if s == state and a == action
+    ]
+
+
+def converged_value(series: Sequence[float]) -> float:
+    """D-14: q∞, the mean of the series' last 10 % (at least one value)."""
+    tail = series[-max(1, math.ceil(len(series) / 10)) :]
+    return math.fsum(tail) / len(tail)
+
+
+def convergence_step(series: Sequence[float]) -> int | None:
+    """D-14: how many executions the series needed to settle: the 1-based index of the first
+    value from which every value stays within max(0.05·|q∞|, 0.05) of q∞ (1 if it never left).
+    A series whose last value is still outside counts its full length; None if empty."""
+    if not series:
+        return None
+    q_inf = converged_value(series)
+    tolerance = max(0.05 * abs(q_inf), 0.05)
+    step = len(series)
+    while step > 0 and abs(series[step - 1] - q_inf) <= tolerance:
+        step -= 1
+    return step + 1 if step < len(series) else len(series)
+
+
+def stability_mse(series: Sequence[float]) -> float | None:
+    """D-14: the mean squared error of the whole series against q∞ (None if empty)."""
+    if not series:
+        return None
+    q_inf = converged_value(series)
+    return sum((q - q_inf) ** 2 for q in series) / len(series)
+
+
+def convergence_summary(
+    states: Sequence[int],
+    actions: Sequence[int],
+    q_after: Sequence[float],
+    policy: Sequence[int],
+) -> dict[str, float | int | None]:
+    """D-14 averaged over the states whose reference action was executed at least once.
+
+    ``policy[s]`` is the reference action a*(s) (the paper's Fig. 7 policy). Returns the mean
+    convergence step, the mean MSE and how many states entered the means.
+    """
+    steps, errors = [], []
+    for s, a in enumerate(policy):
+        series = executions_series(states, actions, q_after, s, a)
+        if series:
+            steps.append(convergence_step(series))
+            errors.append(stability_mse(series))
+    return {
+        "convergence_steps_mean": sum(steps) / len(steps) if steps else None,
+        "mse_mean": sum(errors) / len(errors) if errors else None,
+        "convergence_states": len(steps),
+    }

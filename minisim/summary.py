@@ -7,7 +7,7 @@ from typing import Any
 
 from minisim.agent import Trajectory
 from minisim.events import FAILED, LOST, SUCCESS
-from minisim.metrics import policy_agreement, window_means
+from minisim.metrics import convergence_summary, policy_agreement, window_means
 from minisim.simulation import RunResult
 from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
 
@@ -63,6 +63,12 @@ def summarize(result: RunResult) -> dict[str, Any]:
                 ],
                 "real_updates": lr.real_updates,
                 "planning_updates": lr.planning_updates,
+                **convergence_summary(
+                    robot.trajectory.state,
+                    robot.trajectory.action,
+                    robot.trajectory.q_after[lid],
+                    PAPER_POLICY,
+                ),
                 "q_table": lr.q.tolist(),
             }
             if result.mode == "twins":

@@ -41,6 +41,10 @@ def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
         assert len(entry["policy"]) == 16 and 0 <= entry["policy_agreement"] <= 16
         assert len(entry["q_table"]) == 16 and all(len(row) == 8 for row in entry["q_table"])
         assert entry["real_updates"] == summary["actions"]
+        # D-14 over the states whose Fig. 7 action ran at least once.
+        assert 0 < entry["convergence_states"] <= 16
+        assert entry["convergence_steps_mean"] >= 1 and entry["mse_mean"] >= 0
+        assert len(entry["wrong_states"]) == 16 - entry["policy_agreement"]
     assert "Greedy policy per state" in p.stdout
     assert out.exists() and not Path(f"{out}.part").exists()  # the trace, finished and renamed
     assert "trace: " in p.stdout

@@ -1,0 +1,82 @@
+"""D-14's convergence metrics and the wellbeing windows on hand-built series."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from minisim.metrics import (
+    converged_value,
+    convergence_step,
+    convergence_summary,
+    executions_series,
+    policy_agreement,
+    stability_mse,
+    window_means,
+)
+
+
+def test_a_step_series_converges_where_it_settles():
+    # 0 for 10 executions, then 1.0 for 90: q∞ = 1, tolerance 0.05, settled from the 11th.
+    series = [0.0] * 10 + [1.0] * 90
+    assert converged_value(series) == 1.0
+    assert convergence_step(series) == 11
+
+
+def test_a_series_inside_the_tolerance_from_the_start_converges_at_step_one():
+    assert convergence_step([2.0, 2.05, 1.96, 2.0]) == 1
+
+
+def test_the_tolerance_is_relative_with_an_absolute_floor():
+    # q∞ = 10: 5 % is 0.5, so 10.4 is inside and 10.6 outside.
+    assert convergence_step([10.6, 10.4] + [10.0] * 18) == 2
+    # q∞ = 0.1: the 0.05 floor applies, 0.14 inside, 0.16 outside.
+    assert convergence_step([0.16, 0.14] + [0.1] * 18) == 2
+
+
+def test_noise_raises_the_mse():
+    clean = [0.0] * 5 + [1.0] * 95
+    noisy = [0.0] * 5 + [1.0 + (0.2 if i % 2 else -0.2) for i in range(95)]
+    assert stability_mse(noisy) > stability_mse(clean)
+    # Hand value for the clean step: q∞ = 1, five squared errors of 1 over 100 values.
+    assert stability_mse(clean) == pytest.approx(0.05)
+
+
+def test_an_unsettled_end_counts_the_full_length_and_empty_is_none():
+    assert convergence_step([1.0] * 9 + [5.0]) == 10
+    assert convergence_step([]) is None and stability_mse([]) is None
+
+
+@given(st.floats(-1e3, 1e3), st.integers(1, 200))
+def test_a_constant_series_is_converged_and_stable(value, n):
+    series = [value] * n
+    assert convergence_step(series) == 1
+    # q∞ is a mean: exact up to one rounding of the value.
+    assert stability_mse(series) <= (1e-15 * abs(value)) ** 2
+
+
+def test_the_series_takes_only_the_executions_of_the_pair():
+    states = [0, 1, 0, 0, 2]
+    actions = [3, 3, 3, 1, 3]
+    q_after = [0.1, 0.2, 0.3, 0.4, 0.5]
+    assert executions_series(states, actions, q_after, 0, 3) == [0.1, 0.3]
+
+
+def test_convergence_summary_averages_over_the_states_with_data():
+    # Two states, reference actions 0 and 1; state 1's pair is never executed.
+    states = [0] * 20
+    actions = [0] * 20
+    q_after = [0.0] * 4 + [1.0] * 16
+    out = convergence_summary(states, actions, q_after, [0, 1])
+    assert out["convergence_states"] == 1
+    assert out["convergence_steps_mean"] == 5
+    assert out["mse_mean"] == pytest.approx(4 / 20)
+
+
+def test_policy_agreement_and_windows():
+    assert policy_agreement([0, 1, 2, 3], [0, 1, 0, 3]) == 3
+    t = [0, 60, 120, 180, 240]
+    v = [10.0, 20.0, 30.0, 40.0, 50.0]
+    assert window_means(t, v, end_ms=240, window_ms=120) == (15.0, 45.0)
+    assert window_means([], [], 240, 120) == (None, None)
