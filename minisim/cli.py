@@ -82,7 +82,45 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", type=Path, help="where to write (default: FILE.mcap)")
     ins = sub.add_parser("inspect", help="summarize a trace: time, topics, behaviours, policy")
     ins.add_argument("trace", type=Path, help="an .mcap trace written by minisim run")
+    rep = sub.add_parser(
+        "reproduce", help="check the paper's claims over many seeds and readings of the model"
+    )
+    rep.add_argument(
+        "scenario",
+        type=Path,
+        nargs="?",
+        default=Path("scenarios/lockdown-house.toml"),
+        help="scenario file (default scenarios/lockdown-house.toml)",
+    )
+    rep.add_argument("--seeds", type=_positive, default=20, help="seeds 0..N-1 (default 20)")
+    rep.add_argument("--out", type=Path, help="output folder (default reports/<scenario>/)")
+    rep.add_argument("--workers", type=_positive, help="worker processes (default: all cores)")
+    rep.add_argument(
+        "--duration", type=_duration, help="simulated time per run (default: scenario)"
+    )
+    rep.add_argument(
+        "--readings",
+        nargs="+",
+        metavar="READING",
+        help="which readings to run (default all: " + ", ".join(_reading_names()) + ")",
+    )
     return parser
+
+
+def _reading_names() -> list[str]:
+    from minisim.reproduce import READINGS
+
+    return list(READINGS)
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
 
 
 class _StopFlag:
@@ -258,7 +296,57 @@ def _cmd_inspect(args: argparse.Namespace, console: Console, err: Console) -> in
     return 0
 
 
-_COMMANDS = {"run": _cmd_run, "recover": _cmd_recover, "inspect": _cmd_inspect}
+def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import reproduce
+
+    readings = args.readings or list(reproduce.READINGS)
+    unknown = [r for r in readings if r not in reproduce.READINGS]
+    if unknown:
+        raise UsageError(
+            f"unknown reading {unknown[0]!r}; expected one of {', '.join(reproduce.READINGS)}"
+        )
+    base = {"duration": args.duration} if args.duration else {}
+    try:  # check the scenario (and every reading's overrides) before starting any worker
+        scenario = load_scenario(args.scenario, base)
+        for reading in readings:
+            load_scenario(args.scenario, {**base, **reproduce.READINGS[reading]})
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    out = args.out or Path("reports") / scenario.name
+    seeds = list(range(args.seeds))
+    by_reading = {}
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} runs"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, console=err, transient=True) as bar:
+        task = bar.add_task(scenario.name, total=len(seeds) * len(readings))
+        for reading in readings:
+            bar.update(task, description=f"{scenario.name} · {reading}")
+            by_reading[reading] = reproduce.run_seeds(
+                args.scenario,
+                {**base, **reproduce.READINGS[reading]},
+                seeds,
+                args.workers,
+                done=lambda seed, summary: bar.advance(task),
+            )
+    table = reproduce.write_outputs(out, scenario.name, len(seeds), by_reading)
+    held = sum(1 for r in table if r["holds"])
+    console.print(
+        f"{len(seeds)} seeds x {len(readings)} readings: {held}/{len(table)} claim rows hold; "
+        f"report: {out / 'report.md'}, table: {out / 'claims.json'}"
+    )
+    return 0
+
+
+_COMMANDS = {
+    "run": _cmd_run,
+    "recover": _cmd_recover,
+    "inspect": _cmd_inspect,
+    "reproduce": _cmd_reproduce,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

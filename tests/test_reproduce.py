@@ -1,0 +1,103 @@
+"""minisim reproduce: seeds in worker processes, claims aggregated from the runs' summaries."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from conftest import LOCKDOWN, run_minisim
+
+from minisim.reproduce import READINGS, claims, mean_ci
+
+
+def test_mean_ci_matches_a_hand_calculation():
+    mean, (low, high) = mean_ci([1.0, 2.0, 3.0])
+    # sd = 1, t(0.975, 2) = 4.3027: half-width 4.3027 / sqrt(3).
+    assert mean == 2.0
+    assert high - mean == pytest.approx(4.302653 / math.sqrt(3), rel=1e-5)
+    assert mean - low == pytest.approx(high - mean)
+    assert mean_ci([5.0]) == (5.0, (None, None))
+    assert mean_ci([None]) == (None, (None, None))
+
+
+def _summary(steps, mse, agreement, wrong, first, last):
+    learners = {
+        lid: {
+            "convergence_steps_mean": steps[lid],
+            "mse_mean": mse[lid],
+            "policy_agreement": agreement[lid],
+            "wrong_states": wrong[lid],
+        }
+        for lid in steps
+    }
+    return {"learners": learners, "wellbeing": {"first_5h_mean": first, "last_5h_mean": last}}
+
+
+def test_claims_hold_when_the_paper_figures_are_given():
+    paper_like = _summary(
+        steps={"dyna_q_plus": 46, "q_lambda": 68, "q_learning": 75},
+        mse={"dyna_q_plus": 0.005, "q_lambda": 0.03, "q_learning": 0.02},
+        agreement={"dyna_q_plus": 16, "q_lambda": 15, "q_learning": 15},
+        wrong={
+            "dyna_q_plus": [],
+            "q_lambda": ["play|absent|off"],
+            "q_learning": ["learn|absent|off"],
+        },
+        first=25.0,
+        last=70.0,
+    )
+    table = claims([paper_like, paper_like], "default")
+    assert all(r["holds"] for r in table), [r["claim"] for r in table if not r["holds"]]
+    opposite = _summary(
+        steps={"dyna_q_plus": 80, "q_lambda": 68, "q_learning": 60},
+        mse={"dyna_q_plus": 0.05, "q_lambda": 0.01, "q_learning": 0.01},
+        agreement={"dyna_q_plus": 9, "q_lambda": 8, "q_learning": 8},
+        wrong={"dyna_q_plus": ["x"], "q_lambda": ["x"], "q_learning": ["x"]},
+        first=50.0,
+        last=30.0,
+    )
+    assert not any(r["holds"] for r in claims([opposite], "default"))
+
+
+def test_a_short_reproduce_writes_every_file_and_its_numbers_are_the_runs(tmp_path):
+    out = tmp_path / "rep"
+    p = run_minisim(
+        "reproduce",
+        LOCKDOWN,
+        "--seeds",
+        2,
+        "--duration",
+        "6h",
+        "--out",
+        out,
+        "--readings",
+        "default",
+        "D-13 twins",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    table = json.loads((out / "claims.json").read_text())
+    assert {r["reading"] for r in table} == {"default", "D-13 twins"}
+    assert set(table[0]) == {"claim", "reading", "paper", "ours_mean", "ours_ci", "holds"}
+    runs = sorted((out / "runs" / "default").glob("seed*.summary.json"))
+    assert [r.name for r in runs] == ["seed0.summary.json", "seed1.summary.json"]
+    summaries = [json.loads(r.read_text()) for r in runs]
+    dyna = next(r for r in table if r["reading"] == "default" and "fewest" in r["claim"])
+    plain = [s["learners"]["dyna_q_plus"]["convergence_steps_mean"] for s in summaries]
+    assert dyna["ours_mean"] == pytest.approx(sum(plain) / 2)
+    late = next(r for r in table if r["reading"] == "default" and "once learnt" in r["claim"])
+    assert late["ours_mean"] == pytest.approx(
+        sum(s["wellbeing"]["last_5h_mean"] for s in summaries) / 2
+    )
+    twins = [json.loads(r.read_text()) for r in (out / "runs" / "D-13_twins").glob("*.json")]
+    assert {s["mode"] for s in twins} == {"twins"}
+    report = (out / "report.md").read_text()
+    assert report.count("\n| ") == len(table) + 1  # header + one row per claim and reading
+    assert "learn\\|absent\\|off" in report
+
+
+def test_unknown_reading_is_a_usage_error(tmp_path):
+    p = run_minisim("reproduce", LOCKDOWN, "--readings", "D-99", cwd=tmp_path)
+    assert p.returncode == 2 and "D-99" in p.stderr and "Traceback" not in p.stderr
+    assert set(READINGS) >= {"default", "D-4 replace", "D-9 dr=-0.0069", "D-13 twins"}
