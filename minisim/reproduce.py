@@ -76,16 +76,33 @@ def mean_ci(values: Sequence[float]) -> tuple[float | None, tuple[float | None, 
     return mean, (mean - half, mean + half)
 
 
-def _learner_values(summaries: Sequence[Mapping[str, Any]], lid: str, key: str) -> list[Any]:
-    return [s["learners"][lid][key] for s in summaries]
+def _span(values: Sequence[float]) -> tuple[float, float] | None:
+    """The 95 % CI of the values' mean, or the mean itself when one value gives no interval."""
+    mean, (low, high) = mean_ci(values)
+    if mean is None:
+        return None
+    return (mean, mean) if low is None else (low, high)
 
 
 def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[str, Any]]:
-    """The claims table of one reading (MODEL.md §9's figures to hold against)."""
+    """The claims table of one reading (MODEL.md §9's figures to hold against).
+
+    A claim holds when the whole 95 % confidence interval of our mean satisfies it (the mean
+    itself for a single run): a difference the seeds cannot resolve does not count as holding.
+    """
     rows: list[dict[str, Any]] = []
 
-    def row(claim: str, paper: object, values: Sequence[float], holds: Callable[[float], bool]):
-        mean, ci = mean_ci(values)
+    def values(lid: str, key: str) -> list[Any]:
+        return [s["learners"][lid][key] for s in summaries]
+
+    def row(
+        claim: str,
+        paper: object,
+        xs: Sequence[float],
+        holds: Callable[[float, float], bool],
+    ) -> None:
+        mean, ci = mean_ci(xs)
+        span = _span(xs)
         rows.append(
             {
                 "claim": claim,
@@ -93,71 +110,82 @@ def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[st
                 "paper": paper,
                 "ours_mean": mean,
                 "ours_ci": list(ci),
-                "holds": None if mean is None else bool(holds(mean)),
+                "holds": None if span is None else bool(holds(*span)),
             }
         )
-        return mean
 
-    steps = {
-        lid: mean_ci(_learner_values(summaries, lid, "convergence_steps_mean"))[0]
-        for lid in LEARNER_IDS
-    }
+    steps = {lid: _span(values(lid, "convergence_steps_mean")) for lid in LEARNER_IDS}
+    known = {lid: span for lid, span in steps.items() if span is not None}
 
-    def fastest(lid: str) -> Callable[[float], bool]:
-        others = [v for k, v in steps.items() if k != lid and v is not None]
-        return lambda mean: all(mean < v for v in others)
+    def below_all(lid: str) -> Callable[[float, float], bool]:
+        return lambda low, high: all(high < s[0] for k, s in known.items() if k != lid)
 
     row(
         "Dyna-Q+ converges in the fewest real steps (D-14)",
         46,
-        _learner_values(summaries, "dyna_q_plus", "convergence_steps_mean"),
-        fastest("dyna_q_plus"),
+        values("dyna_q_plus", "convergence_steps_mean"),
+        below_all("dyna_q_plus"),
     )
     row(
         "Q(lambda) converges in fewer steps than Q-learning",
         68,
-        _learner_values(summaries, "q_lambda", "convergence_steps_mean"),
-        lambda m: steps["q_learning"] is not None and m < steps["q_learning"],
+        values("q_lambda", "convergence_steps_mean"),
+        lambda low, high: "q_learning" in known and high < known["q_learning"][0],
     )
     row(
         "Q-learning converges in the most steps",
         75,
-        _learner_values(summaries, "q_learning", "convergence_steps_mean"),
-        lambda m: all(m > v for k, v in steps.items() if k != "q_learning" and v is not None),
+        values("q_learning", "convergence_steps_mean"),
+        lambda low, high: all(low > s[1] for k, s in known.items() if k != "q_learning"),
     )
     row(
         "Dyna-Q+ MSE below 0.01",
         "< 0.01",
-        _learner_values(summaries, "dyna_q_plus", "mse_mean"),
-        lambda m: m < 0.01,
+        values("dyna_q_plus", "mse_mean"),
+        lambda low, high: high < 0.01,
     )
     row(
         "Q-learning MSE above 0.015",
         "> 0.015",
-        _learner_values(summaries, "q_learning", "mse_mean"),
-        lambda m: m > 0.015,
+        values("q_learning", "mse_mean"),
+        lambda low, high: low > 0.015,
     )
     row(
         "Q(lambda) MSE above 0.02",
         "> 0.02",
-        _learner_values(summaries, "q_lambda", "mse_mean"),
-        lambda m: m > 0.02,
+        values("q_lambda", "mse_mean"),
+        lambda low, high: low > 0.02,
     )
     row(
         "Dyna-Q+ learns the paper's policy (Fig. 7)",
         16,
-        _learner_values(summaries, "dyna_q_plus", "policy_agreement"),
-        lambda m: m == 16,
+        values("dyna_q_plus", "policy_agreement"),
+        lambda low, high: low >= 16,
     )
     for lid, state in (("q_learning", "learn|absent|off"), ("q_lambda", "play|absent|off")):
         # The paper's classical learners each get exactly one state wrong: the fraction of runs
-        # in which that is so (a mean of 0/1 over the runs' summaries).
-        exact = [float(w == [state]) for w in _learner_values(summaries, lid, "wrong_states")]
-        row(f"{lid} wrong only in {state} (fraction of runs)", 1.0, exact, lambda m: m >= 0.5)
+        # in which that is so (a mean of 0/1 over the runs' summaries), in most runs.
+        exact = [float(w == [state]) for w in values(lid, "wrong_states")]
+        row(
+            f"{lid} wrong only in {state} (fraction of runs)",
+            1.0,
+            exact,
+            lambda low, high: low >= 0.5,
+        )
     first = [next(iter(s["wellbeing"].values())) for s in summaries]
     last = [list(s["wellbeing"].values())[1] for s in summaries]
-    row("Wellbeing mostly below 30 while naive (first window)", "< 30", first, lambda m: m < 30)
-    row("Wellbeing 60-85 once learnt (last window)", "60-85", last, lambda m: 60 <= m <= 85)
+    row(
+        "Wellbeing mostly below 30 while naive (first window)",
+        "< 30",
+        first,
+        lambda low, high: high < 30,
+    )
+    row(
+        "Wellbeing 60-85 once learnt (last window)",
+        "60-85",
+        last,
+        lambda low, high: low >= 60 and high <= 85,
+    )
     return rows
 
 
@@ -174,7 +202,8 @@ def report_markdown(scenario_name: str, seeds: int, table: Sequence[Mapping[str,
         "",
         "Ours: mean over the seeds with its 95 % confidence interval. Readings are MODEL.md's "
         "alternatives (D-4 add/replace, D-9 temperature decay, D-13 protocol); `default` is "
-        "MODEL.md as written. The paper's policy claims use the D-14 agreement count (of 16).",
+        "MODEL.md as written. A claim holds when the whole interval satisfies it. The paper's "
+        "policy claims use the agreement count (of 16) with its Fig. 7 policy.",
         "",
         "| claim | reading | paper | ours | 95 % CI | holds |",
         "|---|---|---|---|---|---|",
