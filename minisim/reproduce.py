@@ -5,7 +5,8 @@ D-9, D-13). Each reading runs the scenario for every seed (in worker processes, 
 keeps every run's summary, and turns them into claim rows: the paper's figure, ours as a mean
 with a 95 % confidence interval over the seeds, and whether the claim holds.
 
-Figures (Fig. 5-8) are not drawn yet: this module holds the runs, the aggregation and the tables.
+:mod:`minisim.figures` draws Fig. 5 and Fig. 7 from the summaries; Fig. 6 and Fig. 8 (which need
+the per-run series) are not drawn yet.
 """
 
 from __future__ import annotations
@@ -195,7 +196,12 @@ def _fmt(x: object) -> str:
     return f"{x:.3g}" if isinstance(x, float) else str(x)
 
 
-def report_markdown(scenario_name: str, seeds: int, table: Sequence[Mapping[str, Any]]) -> str:
+def report_markdown(
+    scenario_name: str,
+    seeds: int,
+    table: Sequence[Mapping[str, Any]],
+    figures: Sequence[tuple[str, str]] = (),
+) -> str:
     """``report.md``: one row per claim and reading."""
     lines = [
         f"# Reproducing the paper's claims: {scenario_name}, {seeds} seeds per reading",
@@ -217,6 +223,9 @@ def report_markdown(scenario_name: str, seeds: int, table: Sequence[Mapping[str,
             f"| {claim} | {r['reading']} | {_fmt(r['paper'])} | {_fmt(r['ours_mean'])} "
             f"| {ci} | {holds} |"
         )
+    if figures:
+        lines += ["", "## Figures", ""]
+        lines += [f"![{caption}]({name})\n" for caption, name in figures]
     return "\n".join(lines) + "\n"
 
 
@@ -233,5 +242,29 @@ def write_outputs(
             path.write_text(json.dumps(summary, indent=2) + "\n")
         table += claims(summaries, reading)
     (out / "claims.json").write_text(json.dumps(table, indent=2) + "\n")
-    (out / "report.md").write_text(report_markdown(scenario_name, seeds, table))
+    figures = _figures(out, scenario_name, by_reading)
+    (out / "report.md").write_text(report_markdown(scenario_name, seeds, table, figures))
     return table
+
+
+def _figures(
+    out: Path, scenario_name: str, by_reading: Mapping[str, Sequence[dict]]
+) -> list[tuple[str, str]]:
+    """Fig. 5 per reading and Fig. 7 of the first seed per reading; (caption, file name)."""
+    from minisim import figures
+
+    made = []
+    for reading, summaries in by_reading.items():
+        slug = reading.replace(" ", "_").replace("=", "")
+        name = f"fig5-{slug}.png"
+        figures.fig5(summaries, out / name, f"{scenario_name}, {reading}: {len(summaries)} seeds")
+        made.append((f"Fig. 5, {reading}: MSE and steps to converge (95 % CI)", name))
+        name = f"fig7-{slug}.png"
+        first = summaries[0]
+        figures.fig7(
+            first["learners"]["dyna_q_plus"]["q_table"],
+            out / name,
+            f"Dyna-Q+ final Q table, {reading}, seed {first['seed']}",
+        )
+        made.append((f"Fig. 7, {reading}: Dyna-Q+ final Q table, seed {first['seed']}", name))
+    return made

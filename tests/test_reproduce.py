@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import matplotlib.pyplot as plt
 import pytest
 from conftest import LOCKDOWN, run_minisim
 
@@ -95,6 +96,12 @@ def test_a_short_reproduce_writes_every_file_and_its_numbers_are_the_runs(tmp_pa
     report = (out / "report.md").read_text()
     assert report.count("\n| ") == len(table) + 1  # header + one row per claim and reading
     assert "learn\\|absent\\|off" in report
+    # Each figure is a real, non-blank picture, linked from the report.
+    for name in ("fig5-default.png", "fig7-default.png", "fig5-D-13_twins.png"):
+        image = plt.imread(out / name)
+        assert image.shape[0] > 200 and image.shape[1] > 400
+        assert image[..., :3].std() > 0.05  # not one flat colour
+        assert f"]({name})" in report
 
 
 def test_unknown_reading_is_a_usage_error(tmp_path):
