@@ -111,7 +111,7 @@ def learner_process(
             bus.emit(ev.BehaviourEnded(now, robot.name, a, s, s2, out.outcome, out.duration_ms, r))
             bus.emit(
                 ev.Decision(
-                    now, robot.name, tuple(robot.motivations()), s2 >> 2, s2, robot.wellbeing()
+                    now, robot.name, tuple(robot.last_motivations), s2 >> 2, s2, robot.wellbeing()
                 )
             )
         s = s2

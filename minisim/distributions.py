@@ -31,10 +31,6 @@ class Fixed:
     def sample(self, stream: Stream) -> int:
         return self.value_ms
 
-    @property
-    def mean_ms(self) -> float:
-        return float(self.value_ms)
-
 
 @attrs.frozen
 class Uniform:
@@ -46,10 +42,6 @@ class Uniform:
     def sample(self, stream: Stream) -> int:
         return _at_least_one(self.low_ms + (self.high_ms - self.low_ms) * stream.uniform())
 
-    @property
-    def mean_ms(self) -> float:
-        return (self.low_ms + self.high_ms) / 2
-
 
 @attrs.frozen
 class LogNormal:
@@ -60,10 +52,6 @@ class LogNormal:
 
     def sample(self, stream: Stream) -> int:
         return _at_least_one(self.median_ms * math.exp(self.sigma * stream.normal()))
-
-    @property
-    def mean_ms(self) -> float:
-        return self.median_ms * math.exp(self.sigma**2 / 2)
 
 
 @attrs.frozen

@@ -98,6 +98,7 @@ class Robot:
         self.music_sensor = Sensor(env, "music", self._on_music_perceived)
         self.music = MusicPlayer(env, model.music_on_ms, model.music_restart, self._on_music)
         self.dominant_motivation: int | None = None
+        self.last_motivations: list[float] = []  # as of the last decide_dominant()
         self.running: int | None = None  # behaviour whose effects are applied
         self._process: simpy.Process | None = None
         self._losing = False
@@ -147,8 +148,9 @@ class Robot:
         of D-3 is therefore the dominant motivation of the previous decision.
         """
         m = self.model
+        self.last_motivations = self.motivations()
         self.dominant_motivation = eq.dominant(
-            self.motivations(), m.dominance_threshold, self.dominant_motivation, m.dominance
+            self.last_motivations, m.dominance_threshold, self.dominant_motivation, m.dominance
         )
         return self.dominant_motivation
 

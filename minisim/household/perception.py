@@ -134,10 +134,3 @@ class Sensor:
         if perceived != self.perceived:
             self.perceived = perceived
             self.on_change(perceived)
-
-    @property
-    def error(self) -> str:
-        """``"miss"``, ``"false"`` or ``""`` for what is perceived now."""
-        if self.perceived == self.truth:
-            return ""
-        return "false" if self.perceived else "miss"
