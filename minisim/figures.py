@@ -1,9 +1,12 @@
 """The reproduction report's figures (PNG, matplotlib's Agg backend: no screen needed).
 
 Fig. 5: MSE and steps to converge per learner (D-14), bars with 95 % CIs over the seeds, the
-paper's values marked. Fig. 7: Dyna-Q+'s final Q table as a green-to-red heatmap, the greedy
-action framed and the paper's action marked where it differs. Both are drawn from the runs'
-summaries alone.
+paper's values marked. Fig. 6: Q(s, a*) against real executions, one panel per state, one seed
+and the spread over seeds. Fig. 7: Dyna-Q+'s final Q table as a green-to-red heatmap, the greedy
+action framed and the paper's action marked where it differs. Fig. 8: wellbeing over the first
+300 minutes and the last 5. ``learning``: temperature and action frequencies over time. Fig. 5
+and 7 are drawn from the runs' summaries, the others from their series
+(:mod:`minisim.figure_series`).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from minisim.reproduce import mean_ci  # noqa: E402
@@ -80,5 +84,127 @@ def fig7(q_table: Sequence[Sequence[float]], path: Path, title: str) -> Path:
     )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+COLOURS = {"q_learning": "#4c72b0", "q_lambda": "#c44e52", "dyna_q_plus": "#55a868"}
+BAND = (10, 90)  # the percentiles of the spread over seeds
+
+
+def _band(rows: Sequence[Sequence[float | None]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Index, low and high percentile over the rows (seeds) where at least two have a value."""
+    width = max((len(r) for r in rows), default=0)
+    grid = np.full((len(rows), width), np.nan)
+    for i, r in enumerate(rows):
+        grid[i, : len(r)] = [np.nan if v is None else v for v in r]
+    enough = np.sum(~np.isnan(grid), axis=0) >= 2
+    x = np.flatnonzero(enough)
+    if not x.size:
+        return x, x.astype(float), x.astype(float)
+    low, high = np.nanpercentile(grid[:, enough], BAND, axis=0)
+    return x, low, high
+
+
+def _learner_series(series: Mapping[str, Any], key: str) -> dict[str, Any]:
+    """``key`` per learner, whichever robot it lives in (one robot in shared, one each in twins)."""
+    out: dict[str, Any] = {}
+    for robot in series["robots"].values():
+        out.update(robot[key])
+    return out
+
+
+def fig6(runs: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path:
+    """16 panels: Q(s, a*) after each real execution of (s, a*), the first run's line and the
+    10-90 % band over all runs, per learner."""
+    fig, axes = plt.subplots(4, 4, figsize=(14, 11))
+    per_run = [_learner_series(r, "q_star") for r in runs]
+    for s, ax in enumerate(axes.flat):
+        for lid in LEARNER_IDS:
+            if lid not in per_run[0]:
+                continue
+            first = per_run[0][lid][s]
+            ax.plot(range(1, len(first) + 1), first, color=COLOURS[lid], lw=1.2, label=lid)
+            x, low, high = _band([r[lid][s] for r in per_run])
+            ax.fill_between(x + 1, low, high, color=COLOURS[lid], alpha=0.15, lw=0)
+        ax.set_title(f"{STATE_LABELS[s]} → {BEHAVIOURS[PAPER_POLICY[s]]}", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("real executions of (s, a*)", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("Q(s, a*)", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _robot_lines(ax, runs: Sequence[Mapping[str, Any]], key: str, x_of) -> None:
+    for name in runs[0]["robots"]:
+        colour = COLOURS.get(name, "black")
+        first = runs[0]["robots"][name][key]
+        ax.plot(x_of(first["t_s"]), first["w"], color=colour, lw=1, label=f"{name}, first seed")
+        rows = [r["robots"][name][key]["w"] for r in runs]
+        x, low, high = _band(rows)
+        if x.size:
+            t = x_of(first["t_s"])
+            ax.fill_between(np.asarray(t)[x], low, high, color=colour, alpha=0.15, lw=0)
+
+
+def fig8(runs: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path:
+    """Wellbeing (Eq. 10) over the first 300 minutes and over the last 5, first run and band."""
+    fig, (head, tail) = plt.subplots(1, 2, figsize=(11, 3.8), width_ratios=(3, 1))
+    _robot_lines(head, runs, "wellbeing_head", lambda t: [v / 60 for v in t])
+    end = runs[0]["sim_seconds"]
+    _robot_lines(tail, runs, "wellbeing_tail", lambda t: [(v - end) / 60 for v in t])
+    for ax, label in ((head, "minutes from the start"), (tail, "minutes before the end")):
+        ax.set_xlabel(label)
+        ax.set_ylim(0, 100)
+        ax.axhspan(60, 85, color="gold", alpha=0.12, lw=0)
+    head.axhline(30, color="grey", ls=":", lw=1)
+    head.set_ylabel("wellbeing (Eq. 10)")
+    head.legend(fontsize=7, loc="upper left")
+    head.set_title("first 300 min (dotted: the paper's 30)", fontsize=9)
+    tail.set_title("last 5 min (band: the paper's 60-85)", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def learning(runs: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path:
+    """Temperature of the real steps per hour (log scale) and the share of each behaviour per
+    hour (mean over runs): how long the robot explores, and what it ends up doing."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    hours = runs[0]["bin_seconds"] / 3600
+    per_run = [_learner_series(r, "temperature") for r in runs]
+    for lid in LEARNER_IDS:
+        if lid not in per_run[0]:
+            continue
+        first = per_run[0][lid]
+        days = [k * hours / 24 for k in range(len(first))]
+        top.plot(days, [np.nan if v is None else v for v in first], color=COLOURS[lid], label=lid)
+        x, low, high = _band([r[lid] for r in per_run])
+        top.fill_between(np.asarray(days)[x], low, high, color=COLOURS[lid], alpha=0.15, lw=0)
+    top.set_yscale("log")
+    top.set_ylabel("temperature T(s) of the step")
+    top.legend(fontsize=7)
+    robots = runs[0]["robots"]
+    name = next((n for n in ("robot", "dyna_q_plus") if n in robots), next(iter(robots)))
+    counts = np.sum([np.asarray(r["robots"][name]["actions"], float) for r in runs], axis=0)
+    totals = counts.sum(axis=1, keepdims=True)
+    shares = np.divide(counts, totals, out=np.zeros_like(counts), where=totals > 0)
+    days = [k * hours / 24 for k in range(len(shares))]
+    bottom.stackplot(days, shares.T, labels=BEHAVIOURS, alpha=0.85)
+    bottom.set_ylim(0, 1)
+    bottom.set_ylabel(f"share of behaviours ({name}, all seeds)")
+    bottom.set_xlabel("days")
+    bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

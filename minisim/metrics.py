@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 
 def policy_agreement(policy: Sequence[int], reference: Sequence[int]) -> int:
@@ -90,3 +90,45 @@ def convergence_summary(
         "mse_mean": sum(errors) / len(errors) if errors else None,
         "convergence_states": len(steps),
     }
+
+
+def visit_temperatures(
+    states: Sequence[int], temperature: Callable[[int], float | None]
+) -> list[float | None]:
+    """The exploration temperature each real step was chosen at: T(t_A(s)) with t_A(s) the real
+    actions taken in s before that step (MODEL.md §7; what the learner saw when it selected)."""
+    seen: dict[int, int] = {}
+    out = []
+    for s in states:
+        n = seen.get(s, 0)
+        out.append(temperature(n))
+        seen[s] = n + 1
+    return out
+
+
+def binned_means(
+    t_ms: Sequence[int], values: Sequence[float | None], bin_ms: int, end_ms: int
+) -> list[float | None]:
+    """Means of the values in consecutive bins ``[k*bin, (k+1)*bin)`` up to ``end_ms`` (None for
+    an empty bin or one of None values only); a value at exactly ``end_ms`` joins the last bin."""
+    n_bins = max(1, math.ceil(end_ms / bin_ms))
+    sums = [0.0] * n_bins
+    counts = [0] * n_bins
+    for t, v in zip(t_ms, values, strict=True):
+        if v is None:
+            continue
+        k = min(t // bin_ms, n_bins - 1)
+        sums[k] += v
+        counts[k] += 1
+    return [s / c if c else None for s, c in zip(sums, counts, strict=True)]
+
+
+def binned_counts(
+    t_ms: Sequence[int], labels: Sequence[int], n_labels: int, bin_ms: int, end_ms: int
+) -> list[list[int]]:
+    """Per bin (as :func:`binned_means`), how often each label 0..n_labels-1 occurred."""
+    n_bins = max(1, math.ceil(end_ms / bin_ms))
+    out = [[0] * n_labels for _ in range(n_bins)]
+    for t, label in zip(t_ms, labels, strict=True):
+        out[min(t // bin_ms, n_bins - 1)][label] += 1
+    return out

@@ -5,8 +5,8 @@ D-9, D-13). Each reading runs the scenario for every seed (in worker processes, 
 keeps every run's summary, and turns them into claim rows: the paper's figure, ours as a mean
 with a 95 % confidence interval over the seeds, and whether the claim holds.
 
-:mod:`minisim.figures` draws Fig. 5 and Fig. 7 from the summaries; Fig. 6 and Fig. 8 (which need
-the per-run series) are not drawn yet.
+:mod:`minisim.figures` draws the figures from the summaries and the per-run series
+(:mod:`minisim.figure_series`), which the workers send back with each summary.
 """
 
 from __future__ import annotations
@@ -21,27 +21,79 @@ from typing import Any
 
 from scipy import stats
 
+from minisim import figure_series
+from minisim.figure_series import RunOutput
 from minisim.spaces import LEARNER_IDS
 
 _BOLTZMANN_FAST = {"kind": "boltzmann", "dr": -0.0069}
 
-#: The readings the report compares; "default" is MODEL.md as written.
+#: The readings the report can compare; "default" is MODEL.md as written.
 READINGS: dict[str, dict[str, object]] = {
     "default": {},
     "D-4 replace": {"model.effects": "replace"},
+    "D-16 per-second drift": {"model.drift_unit": "second"},
     "D-9 dr=-0.0069": {f"learners.{lid}.exploration": _BOLTZMANN_FAST for lid in LEARNER_IDS},
     "D-13 twins": {"learning.mode": "twins"},
+    "D-8 rest": {"model.reward_deficits": "rest"},
+    "D-2 literal": {"model.stimulus_scale": 1},
 }
 
+#: What ``minisim reproduce`` runs without ``--readings``: the readings the issue and MODEL.md
+#: single out (D-4, D-16, D-9, D-13); D-8 and D-2 on request.
+DEFAULT_READINGS = [
+    "default",
+    "D-4 replace",
+    "D-16 per-second drift",
+    "D-9 dr=-0.0069",
+    "D-13 twins",
+]
 
-def run_one(scenario_path: str, overrides: Mapping[str, object], seed: int) -> dict[str, Any]:
-    """One run's summary (runs in a worker process: everything it needs is in its arguments)."""
-    from minisim import simulation
+
+def slug(reading: str) -> str:
+    """A reading's name as a file-name part."""
+    return reading.replace(" ", "_").replace("=", "")
+
+
+def run_one(scenario_path: str, overrides: Mapping[str, object], seed: int) -> RunOutput:
+    """One run's summary and figure series (runs in a worker process: everything it needs is in
+    its arguments)."""
     from minisim.scenario import load_scenario
+    from minisim.simulation import Simulation
     from minisim.summary import summarize
 
     scenario = load_scenario(scenario_path, dict(overrides))
-    return summarize(simulation.run(scenario, seed))
+    sim = Simulation(scenario, seed)
+    tails = figure_series.add_tail_samplers(sim)
+    result = sim.run()
+    return RunOutput(summarize(result), figure_series.extract(result, sim, tails))
+
+
+def run_readings(
+    scenario_path: str | Path,
+    readings: Mapping[str, Mapping[str, object]],
+    seeds: Sequence[int],
+    workers: int | None = None,
+    done: Callable[[str, int, RunOutput], None] | None = None,
+) -> dict[str, list[RunOutput]]:
+    """Every reading's runs, in seed order, from one pool of worker processes.
+
+    One pool for all readings keeps both cores busy to the end; twins readings (several robots
+    per run, the longest jobs) are submitted first. ``done(reading, seed, output)`` as each ends.
+    """
+    jobs = [(r, s) for r in readings for s in seeds]
+    jobs.sort(key=lambda job: readings[job[0]].get("learning.mode") != "twins")
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    results: dict[tuple[str, int], RunOutput] = {}
+    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+        futures = {
+            pool.submit(run_one, str(scenario_path), dict(readings[r]), s): (r, s) for r, s in jobs
+        }
+        for future in as_completed(futures):
+            job = futures[future]
+            results[job] = future.result()
+            if done is not None:
+                done(*job, results[job])
+    return {r: [results[r, s] for s in seeds] for r in readings}
 
 
 def run_seeds(
@@ -49,19 +101,17 @@ def run_seeds(
     overrides: Mapping[str, object],
     seeds: Sequence[int],
     workers: int | None = None,
-    done: Callable[[int, dict[str, Any]], None] | None = None,
-) -> list[dict[str, Any]]:
-    """Every seed's summary, in seed order; ``done(seed, summary)`` as each finishes."""
-    workers = workers or min(len(seeds), os.cpu_count() or 1)
-    results: dict[int, dict[str, Any]] = {}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_one, str(scenario_path), dict(overrides), s): s for s in seeds}
-        for future in as_completed(futures):
-            seed = futures[future]
-            results[seed] = future.result()
-            if done is not None:
-                done(seed, results[seed])
-    return [results[s] for s in seeds]
+    done: Callable[[int, RunOutput], None] | None = None,
+) -> list[RunOutput]:
+    """One reading's runs in seed order; ``done(seed, output)`` as each finishes."""
+    by = run_readings(
+        scenario_path,
+        {"_": overrides},
+        seeds,
+        workers,
+        None if done is None else (lambda _r, seed, output: done(seed, output)),
+    )
+    return by["_"]
 
 
 def mean_ci(values: Sequence[float]) -> tuple[float | None, tuple[float | None, float | None]]:
@@ -190,81 +240,317 @@ def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[st
     return rows
 
 
+#: Why a claim may fail in simulation: the decisions that govern it (MODEL.md). The report
+#: prints this beside every claim the default reading does not reproduce.
+CAUSES: dict[str, str] = {
+    "steps": (
+        "Steps to converge count real executions of (s, a*) until Q(s, a*) settles (D-14). "
+        "Q-learning and Q(λ) share α = 1/n(s,a) (D-10) and, in `shared` mode (D-13), the same "
+        "transitions; Watkins's cut zeroes Q(λ)'s traces after every exploratory action, which "
+        "is most actions at the printed temperatures (D-9), so the two series stay close."
+    ),
+    "mse": (
+        "D-14's MSE is in squared reward units. Eq. 9's reward is a deficit change per second, "
+        "so its scale is set by the behaviours' durations (D-5, not in the paper) and by how "
+        "effects combine with the drift (D-4, D-16); the series starts at q_init = 0 (D-15). "
+        "A fixed bound such as 0.01 depends on all of these."
+    ),
+    "policy": (
+        "The best behaviour in a state depends on how effects combine with the drift (D-4: under "
+        "`add` at most two drives can be held at ideal; under `replace` sleep outscores the "
+        "Fig. 7 actions in most states) and on how long the robot explores: with dr = −0.002 "
+        "(D-9) the temperature is still ≈ 13.5 after 1000 actions in a state."
+    ),
+    "naive": (
+        "Under `replace` (D-4) and per-second drift (D-16) even near-random behaviour keeps "
+        "most drives near ideal, so wellbeing is high from the first hours."
+    ),
+    "learnt": (
+        "MODEL.md D-4: under `add` no share of time among the behaviours holds more than two of "
+        "the four drives at ideal, so long-run wellbeing cannot pass about 50; under `replace` "
+        "and D-16 sleep alone keeps all four near ideal and wellbeing saturates near 100. The "
+        "paper's 60–85 lies between the readings."
+    ),
+}
+
+
+def cause_of(claim: str) -> str:
+    """The key of the :data:`CAUSES` entry that explains ``claim``."""
+    for key, word in (("mse", "MSE"), ("steps", "steps"), ("naive", "naive"), ("learnt", "learnt")):
+        if word in claim:
+            return key
+    return "policy"
+
+
+def _target(paper: object) -> tuple[float, float] | None:
+    """The paper's figure as an interval for the mean ("< 0.01", "60-85", 46)."""
+    if isinstance(paper, int | float):
+        return float(paper), float(paper)
+    text = str(paper).replace(" ", "")
+    if text.startswith("<"):
+        return -math.inf, float(text[1:])
+    if text.startswith(">"):
+        return float(text[1:]), math.inf
+    if "-" in text:
+        low, high = text.split("-")
+        return float(low), float(high)
+    return None
+
+
+def closeness(row: Mapping[str, Any]) -> float:
+    """How far a row's mean is from the paper's figure, relative to it (0 inside a bound)."""
+    target, mean = _target(row["paper"]), row["ours_mean"]
+    if target is None or mean is None:
+        return math.inf
+    low, high = target
+    gap = max(low - mean, mean - high, 0.0)
+    scale = max(abs(v) for v in target if math.isfinite(v)) or 1.0
+    return gap / scale
+
+
 def _fmt(x: object) -> str:
     if x is None:
         return "–"
     return f"{x:.3g}" if isinstance(x, float) else str(x)
 
 
+def _ci(row: Mapping[str, Any]) -> str:
+    low, high = row["ours_ci"]
+    return "–" if low is None else f"[{_fmt(low)}, {_fmt(high)}]"
+
+
+def _holds(row: Mapping[str, Any]) -> str:
+    return {True: "yes", False: "no", None: "–"}[row["holds"]]
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")  # state labels hold pipes
+
+
+def verdicts(table: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per claim (in table order): the default reading's row, the readings that reproduce it and,
+    when none does, the reading whose mean comes closest to the paper's figure."""
+    claims_in_order = list(dict.fromkeys(r["claim"] for r in table))
+    out = []
+    for claim in claims_in_order:
+        rows = [r for r in table if r["claim"] == claim]
+        base = next((r for r in rows if r["reading"] == "default"), rows[0])
+        holding = [r["reading"] for r in rows if r["holds"]]
+        # Only a reading strictly nearer the paper than the default counts as closest.
+        nearer = [r for r in rows if closeness(r) < closeness(base)]
+        closest = min(nearer, key=closeness)["reading"] if nearer else None
+        out.append({"claim": claim, "row": base, "holding": holding, "closest": closest})
+    return out
+
+
 def report_markdown(
     scenario_name: str,
     seeds: int,
     table: Sequence[Mapping[str, Any]],
-    figures: Sequence[tuple[str, str]] = (),
+    figures: Mapping[str, Sequence[tuple[str, str]]] | None = None,
+    evidence: Mapping[str, Sequence[str]] | None = None,
 ) -> str:
-    """``report.md``: one row per claim and reading."""
+    """``report.md``: the claims under the default reading, which readings reproduce each, why
+    the failing ones fail (``evidence``: measured figures per cause key), the full table, and the
+    figures (default beside the fixing variant)."""
+    figures = figures or {}
+    readings = list(dict.fromkeys(r["reading"] for r in table))
+    judged = verdicts(table)
+    first = readings[0]
     lines = [
         f"# Reproducing the paper's claims: {scenario_name}, {seeds} seeds per reading",
         "",
-        "Ours: mean over the seeds with its 95 % confidence interval. Readings are MODEL.md's "
-        "alternatives (D-4 add/replace, D-9 temperature decay, D-13 protocol); `default` is "
-        "MODEL.md as written. A claim holds when the whole interval satisfies it. The paper's "
-        "policy claims use the agreement count (of 16) with its Fig. 7 policy.",
+        f"Ours: the mean over the seeds under the `{first}` reading (MODEL.md as written when it "
+        "is `default`) with its 95 % confidence interval. A claim holds when the whole interval "
+        "satisfies it. Policy claims count agreement (of 16) with the paper's Fig. 7 policy. "
+        "Readings are MODEL.md's alternatives where the paper is silent or contradicts itself.",
         "",
-        "| claim | reading | paper | ours | 95 % CI | holds |",
+        "| claim | paper | ours | 95 % CI | holds | readings that reproduce it |",
         "|---|---|---|---|---|---|",
     ]
-    for r in table:
-        low, high = r["ours_ci"]
-        ci = "–" if low is None else f"[{_fmt(low)}, {_fmt(high)}]"
-        holds = {True: "yes", False: "no", None: "–"}[r["holds"]]
-        claim = r["claim"].replace("|", "\\|")  # state labels hold pipes
+    for v in judged:
+        r = v["row"]
+        repro = ", ".join(v["holding"]) or "none"
         lines.append(
-            f"| {claim} | {r['reading']} | {_fmt(r['paper'])} | {_fmt(r['ours_mean'])} "
-            f"| {ci} | {holds} |"
+            f"| {_cell(v['claim'])} | {_fmt(r['paper'])} | {_fmt(r['ours_mean'])} | {_ci(r)} "
+            f"| {_holds(r)} | {repro} |"
         )
+    lines += ["", "## Which reading reproduces which claim", ""]
+    lines += ["| claim | " + " | ".join(readings) + " |", "|---" * (len(readings) + 1) + "|"]
+    for v in judged:
+        cells = []
+        for reading in readings:
+            row = next(r for r in table if r["claim"] == v["claim"] and r["reading"] == reading)
+            cells.append(f"{_fmt(row['ours_mean'])} ({_holds(row)})")
+        lines.append(f"| {_cell(v['claim'])} | " + " | ".join(cells) + " |")
+    failing = [v for v in judged if not v["row"]["holds"]]
+    if failing:
+        lines += ["", f"## Why claims fail under `{first}`", ""]
+        for key in dict.fromkeys(cause_of(v["claim"]) for v in failing):
+            lines.append(f"- {CAUSES[key]}")
+            if key in (evidence or {}):
+                head, *items = evidence[key]
+                lines.append(f"  - Measured ({head}):")
+                lines += [f"    - {item}" for item in items]
+            for v in failing:
+                if cause_of(v["claim"]) != key:
+                    continue
+                if v["holding"]:
+                    where = "reproduced by " + ", ".join(f"`{r}`" for r in v["holding"])
+                elif v["closest"]:
+                    where = f"no reading reproduces it; nearest the paper: `{v['closest']}`"
+                else:
+                    where = "no reading reproduces it or comes nearer the paper"
+                lines.append(f"  - *{v['claim']}*: {where}.")
     if figures:
+        variants = []
+        for v in failing:
+            for reading in v["holding"] or [v["closest"]]:
+                if reading and reading != first and reading not in variants:
+                    variants.append(reading)
+        shown = [first, *variants[:1]]
         lines += ["", "## Figures", ""]
-        lines += [f"![{caption}]({name})\n" for caption, name in figures]
+        if len(shown) > 1:
+            lines.append(
+                f"`{first}` beside `{shown[1]}`, the first reading that reproduces (or comes "
+                "closest to) a claim the default misses. Every reading's figures are listed after."
+            )
+            lines.append("")
+        lines += ["| " + " | ".join(f"`{r}`" for r in shown) + " |", "|---" * len(shown) + "|"]
+        for k in range(len(figures[first])):
+            cells = [f"![{figures[r][k][0]}]({figures[r][k][1]})" for r in shown]
+            lines.append("| " + " | ".join(cells) + " |")
+        for reading in readings:
+            if reading in figures and reading not in shown:
+                links = ", ".join(f"[{cap}]({name})" for cap, name in figures[reading])
+                lines += ["", f"- `{reading}`: {links}"]
     return "\n".join(lines) + "\n"
 
 
 def write_outputs(
-    out: Path, scenario_name: str, seeds: int, by_reading: Mapping[str, Sequence[dict]]
+    out: Path,
+    scenario_name: str,
+    seeds: int,
+    by_reading: Mapping[str, Sequence[RunOutput]],
+    workers: int | None = None,
 ) -> list[dict[str, Any]]:
-    """Every run's summary under ``out/runs/<reading>/``, ``claims.json`` and ``report.md``."""
+    """Every run's summary under ``out/runs/<reading>/``, ``claims.json``, the figures and
+    ``report.md``."""
     table: list[dict[str, Any]] = []
-    for reading, summaries in by_reading.items():
-        folder = out / "runs" / reading.replace(" ", "_").replace("=", "")
+    for reading, outputs in by_reading.items():
+        folder = out / "runs" / slug(reading)
         folder.mkdir(parents=True, exist_ok=True)
+        summaries = [o.summary for o in outputs]
         for summary in summaries:
             path = folder / f"seed{summary['seed']}.summary.json"
             path.write_text(json.dumps(summary, indent=2) + "\n")
         table += claims(summaries, reading)
     (out / "claims.json").write_text(json.dumps(table, indent=2) + "\n")
-    figures = _figures(out, scenario_name, by_reading)
-    (out / "report.md").write_text(report_markdown(scenario_name, seeds, table, figures))
+    figures = draw_figures(out, scenario_name, by_reading, workers)
+    proof = measured_evidence(by_reading)
+    (out / "report.md").write_text(report_markdown(scenario_name, seeds, table, figures, proof))
     return table
 
 
+def measured_evidence(by_reading: Mapping[str, Sequence[RunOutput]]) -> dict[str, list[str]]:
+    """Figures from the runs that back the :data:`CAUSES` texts (keyed like them): a heading and
+    one line per reading."""
+    parts = []
+    for reading, outputs in by_reading.items():
+        temps, spreads = [], []
+        for o in outputs:
+            hourly = _learner_temperatures(o.series).get("dyna_q_plus", [])
+            last_day = [t for t in hourly[-24:] if t is not None]
+            if last_day:
+                temps.append(sum(last_day) / len(last_day))
+            q = o.summary["learners"].get("dyna_q_plus", {}).get("q_table")
+            if q:
+                spreads.append(sum(max(row) - min(row) for row in q) / len(q))
+        if temps and spreads:
+            t, d = sum(temps) / len(temps), sum(spreads) / len(spreads)
+            parts.append(
+                f"`{reading}`: temperature {t:.3g}, Q-row span {d:.3g}, best-to-worst odds "
+                f"e^(span/T) = {math.exp(min(d / t, 700)):.3g}"
+            )
+    if not parts:
+        return {}
+    head = (
+        "Dyna-Q+'s last simulated day: mean temperature of its steps, mean span (max − min) "
+        "of its final Q rows, and the softmax odds of the best action against the worst"
+    )
+    return {"policy": [head, *parts]}
+
+
+def _learner_temperatures(series: Mapping[str, Any]) -> dict[str, list[float | None]]:
+    out: dict[str, list[float | None]] = {}
+    for robot in series["robots"].values():
+        out.update(robot["temperature"])
+    return out
+
+
+def draw_figures(
+    out: Path,
+    scenario_name: str,
+    by_reading: Mapping[str, Sequence[RunOutput]],
+    workers: int | None = None,
+) -> dict[str, list[tuple[str, str]]]:
+    """Every reading's figures, one reading per worker process (matplotlib is single-threaded
+    and a reading's five figures take about two seconds)."""
+    workers = workers or min(len(by_reading), os.cpu_count() or 1)
+    if workers <= 1 or len(by_reading) <= 1:
+        return {r: _figures(out, scenario_name, r, o) for r, o in by_reading.items()}
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {
+            r: pool.submit(_figures, out, scenario_name, r, list(o)) for r, o in by_reading.items()
+        }
+        return {r: f.result() for r, f in futures.items()}
+
+
 def _figures(
-    out: Path, scenario_name: str, by_reading: Mapping[str, Sequence[dict]]
+    out: Path, scenario_name: str, reading: str, outputs: Sequence[RunOutput]
 ) -> list[tuple[str, str]]:
-    """Fig. 5 per reading and Fig. 7 of the first seed per reading; (caption, file name)."""
+    """One reading's figures; (caption, file name), in the same order for every reading."""
     from minisim import figures
 
+    tag = slug(reading)
+    summaries = [o.summary for o in outputs]
+    series = [o.series for o in outputs]
+    seed = summaries[0]["seed"]
+    where = f"{scenario_name}, {reading}"
     made = []
-    for reading, summaries in by_reading.items():
-        slug = reading.replace(" ", "_").replace("=", "")
-        name = f"fig5-{slug}.png"
-        figures.fig5(summaries, out / name, f"{scenario_name}, {reading}: {len(summaries)} seeds")
-        made.append((f"Fig. 5, {reading}: MSE and steps to converge (95 % CI)", name))
-        name = f"fig7-{slug}.png"
-        first = summaries[0]
-        figures.fig7(
-            first["learners"]["dyna_q_plus"]["q_table"],
-            out / name,
-            f"Dyna-Q+ final Q table, {reading}, seed {first['seed']}",
-        )
-        made.append((f"Fig. 7, {reading}: Dyna-Q+ final Q table, seed {first['seed']}", name))
+
+    def add(kind: str, caption: str, draw: Callable[[Path], object]) -> None:
+        name = f"{kind}-{tag}.png"
+        draw(out / name)
+        made.append((caption, name))
+
+    add(
+        "fig5",
+        f"Fig. 5, {reading}: MSE and steps to converge (95 % CI)",
+        lambda p: figures.fig5(summaries, p, f"{where}: {len(summaries)} seeds"),
+    )
+    add(
+        "fig6",
+        f"Fig. 6, {reading}: Q(s, a*) per real execution, seed {seed} and spread",
+        lambda p: figures.fig6(series, p, f"{where}: Q(s, a*), seed {seed}; band 10-90 %"),
+    )
+    add(
+        "fig7",
+        f"Fig. 7, {reading}: Dyna-Q+ final Q table, seed {seed}",
+        lambda p: figures.fig7(
+            summaries[0]["learners"]["dyna_q_plus"]["q_table"],
+            p,
+            f"Dyna-Q+ final Q table, {reading}, seed {seed}",
+        ),
+    )
+    add(
+        "fig8",
+        f"Fig. 8, {reading}: wellbeing, first 300 min and last 5 min",
+        lambda p: figures.fig8(series, p, f"{where}: wellbeing, seed {seed} and spread"),
+    )
+    add(
+        "learning",
+        f"{reading}: temperature and action frequencies over time",
+        lambda p: figures.learning(series, p, f"{where}: exploration, seed {seed}"),
+    )
     return made

@@ -7,12 +7,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from minisim.metrics import (
+    binned_counts,
+    binned_means,
     converged_value,
     convergence_step,
     convergence_summary,
     executions_series,
     policy_agreement,
     stability_mse,
+    visit_temperatures,
     window_means,
 )
 
@@ -80,3 +83,16 @@ def test_policy_agreement_and_windows():
     v = [10.0, 20.0, 30.0, 40.0, 50.0]
     assert window_means(t, v, end_ms=240, window_ms=120) == (15.0, 45.0)
     assert window_means([], [], 240, 120) == (None, None)
+
+
+def test_visit_temperatures_use_the_count_before_each_step():
+    seen = []
+    temps = visit_temperatures([3, 3, 5, 3], lambda n: seen.append(n) or 100.0 / (1 + n))
+    assert seen == [0, 1, 0, 2]
+    assert temps == [100.0, 50.0, 100.0, 100.0 / 3]
+
+
+def test_binned_means_and_counts_by_hand():
+    t = [0, 999, 1000, 2500, 3000]
+    assert binned_means(t, [1.0, 3.0, None, 4.0, 6.0], 1000, 3000) == [2.0, None, 5.0]
+    assert binned_counts(t, [0, 1, 1, 2, 2], 3, 1000, 3000) == [[1, 1, 0], [0, 1, 0], [0, 0, 2]]

@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 import pytest
 from conftest import LOCKDOWN, run_minisim
 
-from minisim.reproduce import READINGS, claims, mean_ci
+from minisim.reproduce import READINGS, claims, closeness, mean_ci, verdicts
 
 
 def test_mean_ci_matches_a_hand_calculation():
@@ -94,17 +94,59 @@ def test_a_short_reproduce_writes_every_file_and_its_numbers_are_the_runs(tmp_pa
     twins = [json.loads(r.read_text()) for r in (out / "runs" / "D-13_twins").glob("*.json")]
     assert {s["mode"] for s in twins} == {"twins"}
     report = (out / "report.md").read_text()
-    assert report.count("\n| ") == len(table) + 1  # header + one row per claim and reading
+    n_claims = len(table) // 2
+    # The opening table: one row per claim under the default reading, its numbers the table's.
+    opening = report.split("\n\n")[2].splitlines()
+    assert len(opening) == 2 + n_claims
+    first = [r for r in table if r["reading"] == "default"]
+    for line, row in zip(opening[2:], first, strict=True):
+        assert line.startswith(f"| {row['claim'].replace('|', chr(92) + '|')} |")
+        mean = row["ours_mean"]
+        assert (f"{mean:.3g}" if isinstance(mean, float) else str(mean)) in line
+    # The readings matrix: one column per reading.
+    assert "| claim | default | D-13 twins |" in report
     assert "learn\\|absent\\|off" in report
-    # Each figure is a real, non-blank picture, linked from the report.
-    for name in ("fig5-default.png", "fig7-default.png", "fig5-D-13_twins.png"):
-        image = plt.imread(out / name)
-        assert image.shape[0] > 200 and image.shape[1] > 400
-        assert image[..., :3].std() > 0.05  # not one flat colour
-        assert f"]({name})" in report
+    # Every figure of every reading is a real, non-blank picture, linked from the report.
+    for kind in ("fig5", "fig6", "fig7", "fig8", "learning"):
+        for reading in ("default", "D-13_twins"):
+            name = f"{kind}-{reading}.png"
+            image = plt.imread(out / name)
+            assert image.shape[0] > 200 and image.shape[1] > 400
+            assert image[..., :3].std() > 0.05  # not one flat colour
+            assert f"]({name})" in report
 
 
 def test_unknown_reading_is_a_usage_error(tmp_path):
     p = run_minisim("reproduce", LOCKDOWN, "--readings", "D-99", cwd=tmp_path)
     assert p.returncode == 2 and "D-99" in p.stderr and "Traceback" not in p.stderr
     assert set(READINGS) >= {"default", "D-4 replace", "D-9 dr=-0.0069", "D-13 twins"}
+
+
+def _row(claim, reading, paper, mean, holds):
+    return {"claim": claim, "reading": reading, "paper": paper, "ours_mean": mean, "holds": holds}
+
+
+def test_closeness_is_the_relative_gap_to_the_papers_figure():
+    assert closeness(_row("c", "r", 46, 46.0, True)) == 0.0
+    assert closeness(_row("c", "r", 46, 23.0, False)) == pytest.approx(0.5)
+    assert closeness(_row("c", "r", "< 0.01", 0.005, True)) == 0.0
+    assert closeness(_row("c", "r", "< 0.01", 0.03, False)) == pytest.approx(2.0)
+    assert closeness(_row("c", "r", "60-85", 70.0, True)) == 0.0
+    assert closeness(_row("c", "r", "60-85", 28.0, False)) == pytest.approx(32 / 85)
+    assert closeness(_row("c", "r", "60-85", None, None)) == math.inf
+
+
+def test_verdicts_name_the_readings_that_reproduce_a_claim_or_come_nearer():
+    table = [
+        _row("wellbeing", "default", "60-85", 28.0, False),
+        _row("wellbeing", "replace", "60-85", 99.0, False),
+        _row("wellbeing", "twins", "60-85", 27.0, False),
+        _row("steps", "default", 46, 47.0, True),
+        _row("steps", "replace", 46, 37.0, True),
+        _row("steps", "twins", 46, 70.0, False),
+    ]
+    wellbeing, steps = verdicts(table)
+    assert wellbeing["row"]["reading"] == "default"
+    assert wellbeing["holding"] == [] and wellbeing["closest"] == "replace"
+    assert steps["holding"] == ["default", "replace"]
+    assert steps["closest"] is None  # nothing is nearer 46 than the default's 47
