@@ -1,18 +1,23 @@
-"""The learner process (MODEL.md §7-8): reacts to each behaviour's completion.
+"""The robot's life as a SimPy process (MODEL.md §7-8): reacts to each behaviour's completion.
 
 At every completion it computes the reward (Eq. 9), re-evaluates the dominant motivation and the
 perceived next state, lets every learner update from the transition, and has the acting learner
 choose the next behaviour. In ``shared`` mode (D-13's default) several learners learn from the
 transitions one of them chooses; in ``twins`` mode each robot has one learner that both acts and
 learns.
+
+The same process serves an agent outside SimPy (:mod:`minisim.gym`): instead of asking a learner,
+it pauses the simulation at each decision point (:class:`ExternalAgent`) and resumes with the
+action handed in, so an outside agent lives exactly the steps a built-in learner would.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import attrs
+import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
@@ -61,17 +66,38 @@ def learner_process(
 ):
     """SimPy process of one robot's learning life (bind it to the robot: it runs the behaviours).
 
-    The first step waits until a motivation first passes the threshold (D-3).
+    The acting learner picks every behaviour; see :func:`robot_life`.
+    """
+    select = dict(learners)[acting].select
+    return robot_life(robot, learners, trajectory, reward_deficits, select=select)
+
+
+def robot_life(
+    robot: Robot,
+    learners: Sequence[tuple[str, Learner]],
+    trajectory: Trajectory,
+    reward_deficits: str,
+    *,
+    select: Callable[[int], int] | None = None,
+    pause: Callable[[int], simpy.Event] | None = None,
+):
+    """SimPy process: the robot's steps (execute, reward, next state, updates, records).
+
+    At each decision point the next behaviour comes from ``select(state)`` or, if ``select`` is
+    None, from the event that ``pause(state)`` returns (:class:`ExternalAgent`). The first step
+    waits until a motivation first passes the threshold (D-3).
     """
     bus = robot.bus
-    actor = dict(learners)[acting]
     for name, _ in learners:
         trajectory.q_after.setdefault(name, [])
     series = [(name, learner, trajectory.q_after[name]) for name, learner in learners]
     yield from robot.wait_for_dominance()
     s = robot.perceived_state()
     while True:
-        a = actor.select(s)
+        if select is not None:
+            a = select(s)
+        else:
+            a = yield pause(s)
         out = yield from robot.execute(a)
         robot.decide_dominant()
         s2 = robot.perceived_state()
@@ -115,3 +141,75 @@ def learner_process(
                 )
             )
         s = s2
+
+
+#: Priority of the events :class:`ExternalAgent` schedules: ahead of SimPy's URGENT (0) and
+#: NORMAL (1) events at the same instant (SimPy uses -1 itself to resume a stopped event).
+FIRST = -1
+
+
+class _Now(simpy.Event):
+    """An event processed before any other event at its instant (priority :data:`FIRST`)."""
+
+    def fire(self, value: object, delay: int = 0) -> _Now:
+        self._ok = True
+        self._value = value
+        self.env.schedule(self, FIRST, delay)
+        return self
+
+
+class ExternalAgent:
+    """The decision points of one robot, handed to code outside SimPy (the Gymnasium env).
+
+    The robot's process (:func:`robot_life` with ``pause=self.pause``) waits at each decision
+    point for the event :meth:`pause` returns; :meth:`act` triggers it with the behaviour and
+    steps the simulation to the next decision point or to ``end_ms``. Stepping stops right after
+    the event at which the process paused, and the action is processed ahead of every other event
+    at its instant, so nothing happens between a decision and the start of its behaviour (as in
+    :func:`learner_process`, where they are one Python step). The end is an event ahead of all
+    others at ``end_ms``: the run covers ``[0, end_ms)``, as ``env.run(until=end_ms)`` in
+    :class:`~minisim.simulation.Simulation`.
+    """
+
+    def __init__(self, env: simpy.Environment, end_ms: int) -> None:
+        self.env = env
+        self.end_ms = end_ms
+        #: The perceived state at the current decision point (None before the first one).
+        self.state: int | None = None
+        self.ended = False
+        self._action: _Now | None = None
+        self._stop = False
+        end = _Now(env)
+        end.callbacks.append(self._end)
+        end.fire(None, end_ms)
+
+    def _end(self, _event: simpy.Event) -> None:
+        self.ended = self._stop = True
+
+    def pause(self, state: int) -> simpy.Event:
+        """Called by the robot's process at a decision point: stop stepping, await the action."""
+        self.state = state
+        self._stop = True
+        self._action = action = _Now(self.env)
+        return action
+
+    def start(self) -> bool:
+        """Run from t = 0 to the first decision point; False if the run ended first."""
+        return self._run()
+
+    def act(self, behaviour: int) -> bool:
+        """Run ``behaviour`` from this decision point; True at the next one, False at the end."""
+        action = self._action
+        if self.ended or action is None:
+            raise RuntimeError("no decision point is waiting for an action")
+        self._action = None
+        action.fire(behaviour)
+        return self._run()
+
+    def _run(self) -> bool:
+        # env.step() rather than env.run(): no StopSimulation to raise and catch at every step.
+        self._stop = False
+        step = self.env.step
+        while not self._stop:
+            step()
+        return not self.ended

@@ -23,7 +23,7 @@ import simpy
 
 from minisim import events as ev
 from minisim import seeding
-from minisim.agent import Trajectory, learner_process
+from minisim.agent import ExternalAgent, Trajectory, learner_process, robot_life
 from minisim.config import DAY, HOUR, Learner, Scenario
 from minisim.household.people import intervals, person_process
 from minisim.household.perception import RandomBursts
@@ -46,6 +46,11 @@ SLICE_MS = HOUR
 def _key(name: str) -> int:
     """A stable spawn key for a named component (a person, a learner)."""
     return zlib.crc32(name.encode())
+
+
+def learner_rng(seed: int, lid: str) -> np.random.Generator:
+    """The random stream learner ``lid`` gets in a run with ``seed`` (its own spawn key)."""
+    return seeding.generator(seeding.child(seeding.root(seed), seeding.LEARNERS, _key(lid)))
 
 
 def make_learner(cfg: Learner, rng: np.random.Generator):
@@ -116,6 +121,13 @@ class _World:
     robot: Robot
     trajectory: Trajectory
     learners: list[tuple[str, object]]
+    external: ExternalAgent | None = None
+
+
+def start_time_of_day_ms(scenario: Scenario) -> int:
+    """The time of day at t = 0, in ms after midnight."""
+    start = scenario.start
+    return (start.hour * 3600 + start.minute * 60 + start.second) * 1000 % DAY
 
 
 def _build_world(
@@ -123,18 +135,20 @@ def _build_world(
     seed: int,
     robot_name: str,
     learner_ids: list[str],
-    acting: str,
+    acting: str | None,
     bus: ev.Bus,
 ) -> _World:
-    """Elaborate one household and robot; all randomness from the run's seed (one stream each)."""
+    """Elaborate one household and robot; all randomness from the run's seed (one stream each).
+
+    ``acting`` None: the decisions are made outside SimPy, through the world's ``external``.
+    """
     root = seeding.root(seed)
     stream = seeding.stream
     env = simpy.Environment()
     robot = Robot(
         env, scenario.model, stream(seeding.child(root, seeding.DURATIONS)), bus, robot_name
     )
-    start_tod = scenario.start.hour * 3600 + scenario.start.minute * 60 + scenario.start.second
-    start_tod_ms = start_tod * 1000 % DAY
+    start_tod_ms = start_time_of_day_ms(scenario)
     for person in scenario.people:
         spans = intervals(
             person,
@@ -159,26 +173,22 @@ def _build_world(
             ),
         )
     configs = dict(scenario.learning.learners)
-    learners = [
-        (
-            lid,
-            make_learner(
-                configs[lid], seeding.generator(seeding.child(root, seeding.LEARNERS, _key(lid)))
-            ),
-        )
-        for lid in learner_ids
-    ]
+    learners = [(lid, make_learner(configs[lid], learner_rng(seed, lid))) for lid in learner_ids]
     trajectory = Trajectory()
     env.process(
         robot.sampler(
             scenario.metrics.sample_ms, trajectory.sample_t_ms, trajectory.sample_wellbeing
         )
     )
-    proc = env.process(
-        learner_process(robot, learners, acting, trajectory, scenario.model.reward_deficits)
-    )
-    robot.bind(proc)
-    return _World(env, robot, trajectory, learners)
+    rule = scenario.model.reward_deficits
+    external = None
+    if acting is None:
+        external = ExternalAgent(env, scenario.duration_ms)
+        life = robot_life(robot, learners, trajectory, rule, pause=external.pause)
+    else:
+        life = learner_process(robot, learners, acting, trajectory, rule)
+    robot.bind(env.process(life))
+    return _World(env, robot, trajectory, learners, external)
 
 
 def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: ev.Bus):
@@ -204,6 +214,10 @@ class Simulation:
     :class:`~minisim.events.RunStarted`), :meth:`run` advances it in slices, :meth:`result`
     collects a :class:`RunResult`. Tests and other faces may add processes to
     ``worlds[name].env`` before running.
+
+    ``external=True`` (:mod:`minisim.gym`): one robot, no built-in learner; its decisions are
+    made outside SimPy through ``worlds["robot"].external``, which also advances the run in
+    place of :meth:`run` (then :meth:`finish` tells the subscribers it ended).
     """
 
     def __init__(
@@ -214,22 +228,26 @@ class Simulation:
         mode: str | None = None,
         duration_ms: int | None = None,
         subscribers: Iterable[Callable[[ev.Record], None]] = (),
+        external: bool = False,
     ) -> None:
         if seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed}")
-        mode = mode or scenario.learning.mode
+        mode = "shared" if external else mode or scenario.learning.mode
         if mode not in ("shared", "twins"):
             raise ValueError(f"mode must be 'shared' or 'twins', got {mode!r}")
         if duration_ms is not None:
             scenario = attrs.evolve(scenario, duration_ms=duration_ms)
         self.scenario, self.seed, self.mode = scenario, seed, mode
+        self.external = external
         self.bus = bus = ev.Bus(subscribers)
-        ids = [lid for lid, _ in scenario.learning.learners]
-        plan = (
-            {"robot": (ids, scenario.learning.acting)}
-            if mode == "shared"
-            else {lid: ([lid], lid) for lid in ids}
-        )
+        ids = [] if external else [lid for lid, _ in scenario.learning.learners]
+        plan: dict[str, tuple[list[str], str | None]]
+        if external:
+            plan = {"robot": ([], None)}
+        elif mode == "shared":
+            plan = {"robot": (ids, scenario.learning.acting)}
+        else:
+            plan = {lid: ([lid], lid) for lid in ids}
         if bus:
             bus.emit(ev.RunStarted(0, scenario.name, seed, mode, tuple(plan), tuple(ids)))
         self.worlds = {
@@ -251,6 +269,8 @@ class Simulation:
         should_stop: Callable[[], bool] | None = None,
     ) -> RunResult:
         """Advance to the scenario's end, slice by slice; see :func:`run`."""
+        if self.external:
+            raise RuntimeError("an external agent's run advances through its ExternalAgent")
         total = self.scenario.duration_ms
         wall0 = time.perf_counter()
         while self.done_ms < total:
@@ -263,12 +283,17 @@ class Simulation:
             if progress is not None:
                 progress(self.done_ms, total)
         self.wall_seconds += time.perf_counter() - wall0
+        self.finish()
+        return self.result()
+
+    def finish(self) -> None:
+        """Tell the subscribers the run ended: a last Q-table snapshot and drive state per
+        robot, then :class:`~minisim.events.RunEnded` at ``done_ms``."""
         if self.bus:
             for world in self.worlds.values():
                 _emit_qtables(world, self.bus)
                 world.robot.emit_drives()
             self.bus.emit(ev.RunEnded(self.done_ms, self.interrupted))
-        return self.result()
 
     def result(self) -> RunResult:
         """What the run has produced so far."""
