@@ -310,3 +310,23 @@ def test_drives_hz_adds_regular_samples(tmp_path):
     }
     assert set(range(0, 3600)) <= seconds
     assert HOUR  # one simulated hour at 1 Hz
+
+
+def _trace_in_this_process(path: str) -> bool:
+    import multiprocessing as mp
+
+    scenario = load_scenario(LOCKDOWN, {"duration": "3h"})
+    write_trace(Path(path), scenario, seed=4)
+    return mp.current_process().daemon
+
+
+def test_a_daemon_process_writes_the_same_trace_in_process(tmp_path):
+    """Pool workers are daemons and may not start the writer's process: same bytes anyway."""
+    import multiprocessing as mp
+
+    here, there = tmp_path / "main.mcap", tmp_path / "daemon.mcap"
+    assert not _trace_in_this_process(str(here))
+    with mp.get_context("fork").Pool(1) as pool:
+        assert pool.apply(_trace_in_this_process, (str(there),))  # it did run as a daemon
+    assert there.read_bytes() == here.read_bytes()
+    assert not there.with_name(there.name + ".part").exists()

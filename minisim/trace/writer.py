@@ -66,6 +66,56 @@ class _Segment:
         self.tick, self.values, self.rates = tick, values, rates
 
 
+class _Commands:
+    """Carries out the writer commands (``channel``, ``messages``, ``flush``, ``finish``) on an
+    MCAP file; in the sink process, or in-process where no child process may be started."""
+
+    def __init__(
+        self,
+        part: str,
+        library: str,
+        t0: int,
+        metadata: dict[str, str],
+        attachment: tuple[str, bytes] | None,
+    ) -> None:
+        self._file = open(part, "wb")  # noqa: SIM115 - closed by finish()
+        writer = self._writer = Writer(
+            self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD
+        )
+        writer.start(profile="", library=library)
+        writer.add_metadata("minisim", metadata)
+        if attachment is not None:
+            writer.add_attachment(t0, t0, attachment[0], "application/toml", attachment[1])
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[int, int] = {}
+
+    def __call__(self, command: tuple) -> bool:
+        """Execute one command; False once it was ``finish``."""
+        kind = command[0]
+        writer = self._writer
+        if kind == "messages":
+            add, channels = writer.add_message, self._channels
+            # The MCAP sequence number is the message's emission order in the run.
+            for log_ns, seq, cid, data in command[1]:
+                add(channels[cid], log_ns, data, log_ns, seq)
+        elif kind == "channel":
+            _, cid, topic, title, schema = command
+            if title not in self._schemas:
+                self._schemas[title] = writer.register_schema(title, "jsonschema", schema)
+            self._channels[cid] = writer.register_channel(topic, "json", self._schemas[title])
+        elif kind == "flush":
+            writer.flush()
+        else:  # "finish"
+            self.finish()
+            return False
+        return True
+
+    def finish(self) -> None:
+        if not self._file.closed:
+            self._writer.finish()
+            self._file.close()
+
+
 def _sink_main(
     conn: Connection,
     part: str,
@@ -81,35 +131,13 @@ def _sink_main(
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    with open(part, "wb") as f:
-        writer = Writer(f, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
-        writer.start(profile="", library=library)
-        writer.add_metadata("minisim", metadata)
-        if attachment is not None:
-            writer.add_attachment(t0, t0, attachment[0], "application/toml", attachment[1])
-        schemas: dict[str, int] = {}
-        channels: dict[int, int] = {}
-        add = writer.add_message
-        try:
-            while True:
-                command = conn.recv()
-                kind = command[0]
-                if kind == "messages":
-                    # The MCAP sequence number is the message's emission order in the run.
-                    for log_ns, seq, cid, data in command[1]:
-                        add(channels[cid], log_ns, data, log_ns, seq)
-                elif kind == "channel":
-                    _, cid, topic, title, schema = command
-                    if title not in schemas:
-                        schemas[title] = writer.register_schema(title, "jsonschema", schema)
-                    channels[cid] = writer.register_channel(topic, "json", schemas[title])
-                elif kind == "flush":
-                    writer.flush()
-                else:  # "finish"
-                    break
-        except EOFError:
+    commands = _Commands(part, library, t0, metadata, attachment)
+    try:
+        while commands(conn.recv()):
             pass
-        writer.finish()
+    except EOFError:
+        pass
+    commands.finish()
 
 
 class _Sink:
@@ -117,7 +145,9 @@ class _Sink:
 
     mcap-python's ``add_message`` costs ~3.5 µs here, about as much as the rest of the trace;
     in a second process it runs alongside the simulation. Commands go through a pipe in batches,
-    in the order an in-process writer would have executed them, so the bytes are the same.
+    in the order an in-process writer would have executed them, so the bytes are the same. A
+    daemon process (a worker of a process pool, of Gymnasium's AsyncVectorEnv) may not start
+    children: there the commands run in-process, to the same bytes.
     """
 
     def __init__(
@@ -128,12 +158,17 @@ class _Sink:
         metadata: dict[str, str],
         attachment: tuple[str, bytes] | None,
     ) -> None:
+        args = (str(part), library, t0, metadata, attachment)
+        self._local: _Commands | None = None
+        if mp.current_process().daemon:
+            self._local = _Commands(*args)
+            return
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
         self._conn, child = ctx.Pipe()
         self._process = ctx.Process(
             target=_sink_main,
-            args=(child, str(part), library, t0, metadata, attachment),
+            args=(child, *args),
             name="minisim-trace-writer",
             daemon=True,
         )
@@ -141,10 +176,16 @@ class _Sink:
         child.close()
 
     def send(self, command: tuple) -> None:
-        self._conn.send(command)
+        if self._local is not None:
+            self._local(command)
+        else:
+            self._conn.send(command)
 
     def finish(self) -> None:
         """Have the process finish the file, and wait for it."""
+        if self._local is not None:
+            self._local.finish()
+            return
         with contextlib.suppress(OSError):  # it is gone already: the exit code says how
             self._conn.send(("finish",))
         self._conn.close()
