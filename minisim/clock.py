@@ -62,17 +62,20 @@ class ExactClock:
 
     def sync(self) -> None:
         """Apply every tick up to and including the current instant."""
-        now_tick = self.env.now // self.tick_ms
+        # env._now, SimPy's own field behind the env.now property: one Python call less, and
+        # this runs at every event.
+        now_tick = self.env._now // self.tick_ms
         k = now_tick - self.tick
         if k:
-            # drives.advance inlined: this runs at every event (test_drives checks the formula,
-            # test_simulation that both integrators agree).
-            v, r, lo, hi = self.values, self.rates, self.lo, self.hi
-            for i in range(len(v)):
-                ri = r[i]
+            # drives.advance inlined (test_drives checks the formula, test_simulation that both
+            # integrators agree).
+            v, lo, hi = self.values, self.lo, self.hi
+            i = 0
+            for ri in self.rates:  # not enumerate(): no (i, ri) tuple per variable
                 if ri:
                     x = v[i] + k * ri
                     v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
+                i += 1  # noqa: SIM113
             self.tick = now_tick
 
 

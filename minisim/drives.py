@@ -134,7 +134,10 @@ def reward(
     """
     if not succeeded:
         return -1.0
-    delta = [b - a for b, a in zip(before, after, strict=True)]
+    if len(before) != len(after):
+        raise ValueError(f"{len(before)} deficits before, {len(after)} after")
+    # zip(strict=True) takes CPython's slow keyword-call path; this runs once per behaviour.
+    delta = [b - a for b, a in zip(before, after)]  # noqa: B905 (lengths checked above)
     total = sum(delta)
     if deficits_rule == "rest":
         total -= delta[motivation]

@@ -9,6 +9,9 @@ so the generic learners and the household share it without depending on each oth
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from operator import length_hint
+
 import numpy as np
 
 BLOCK = 1024
@@ -53,3 +56,18 @@ class RandomBlocks:
         except StopIteration:
             self._exponentials = iter(self._rng.standard_exponential(self._block).tolist())
             return mean * next(self._exponentials)
+
+    # A hot loop that knows how many variates it may take can skip the method call (~55 ns of
+    # ~80 ns per draw): these hand out the current block's own ``__next__`` when the block still
+    # holds ``n`` variates, else the method itself, so which numbers come out, and when blocks
+    # are drawn from the Generator, stay exactly as with the method.
+
+    def uniforms(self, n: int) -> Callable[[], float]:
+        """A callable serving the next uniforms, fast when at most ``n`` are taken with it."""
+        it = self._uniforms
+        return it.__next__ if length_hint(it) >= n else self.uniform
+
+    def normals(self, n: int) -> Callable[[], float]:
+        """A callable serving the next normals, fast when at most ``n`` are taken with it."""
+        it = self._normals
+        return it.__next__ if length_hint(it) >= n else self.normal

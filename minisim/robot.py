@@ -27,6 +27,7 @@ from minisim.spaces import BEHAVIOURS, STIMULI, encode_state
 TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
 USER, MUSIC = STIMULI.index("user"), STIMULI.index("music")
 _F = eq.FIXED
+_tuple_new = tuple.__new__
 
 
 class Outcome(NamedTuple):
@@ -76,6 +77,11 @@ class Robot:
         self._decay = [-eq.to_fixed(s.decay) for s in model.stimuli]
         self._ideals = [d.ideal for d in model.drives]
         self._boosts = [tuple(STIMULI.index(k) for k in d.stimuli) for d in model.drives]
+        # Per motivation, (stimuli boosting it, N_i * scale): Eq. 7 as drives.motivations
+        # computes it, with the divisor's product precomputed (the same product, the same bits).
+        scale = model.stimulus_scale
+        self._boost_terms = [(ks, len(ks) * scale) for ks in self._boosts]
+        self._samplers = [b.duration.sample for b in model.behaviours]
         self._needs = [(("user" in b.needs), ("music" in b.needs)) for b in model.behaviours]
         self._need_truth = model.need_rule == "present_and_perceived"
 
@@ -102,7 +108,7 @@ class Robot:
         self.running: int | None = None  # behaviour whose effects are applied
         self._process: simpy.Process | None = None
         self._losing = False
-        self._deficits: list[float] = []
+        self._deficits: tuple[float, ...] = ()
         self._deficits_tick = -1
         if bus:
             self.emit_drives()  # the starting point of every drive's piecewise-linear path
@@ -113,22 +119,23 @@ class Robot:
         self.clock.sync()
         return [x / _F for x in self.clock.values]
 
-    def deficits(self) -> list[float]:
+    def deficits(self) -> tuple[float, ...]:
         """The four deficits now (cached per tick: several readers ask at each decision)."""
         self.clock.sync()
         return self._synced_deficits()
 
-    def _synced_deficits(self) -> list[float]:
-        # The clock is already at now (the caller synced it at this instant).
+    def _synced_deficits(self) -> tuple[float, ...]:
+        # The clock is already at now (the caller synced it at this instant). A tuple, so that
+        # Outcome can hold it as it is.
         clock = self.clock
         if clock.tick != self._deficits_tick:
             v, ideals = clock.values, self._ideals
-            self._deficits = [
+            self._deficits = (
                 abs(v[0] / _F - ideals[0]),
                 abs(v[1] / _F - ideals[1]),
                 abs(v[2] / _F - ideals[2]),
                 abs(v[3] / _F - ideals[3]),
-            ]
+            )
             self._deficits_tick = clock.tick
         return self._deficits
 
@@ -136,9 +143,20 @@ class Robot:
         return eq.wellbeing(self.deficits())
 
     def motivations(self) -> list[float]:
+        """Eq. 7 (:func:`minisim.drives.motivations` inlined: this runs at every decision)."""
         d = self.deficits()
         v = self.clock.values
-        return eq.motivations(d, (v[4] / _F, v[5] / _F), self._boosts, self.model.stimulus_scale)
+        stimuli = (v[4] / _F, v[5] / _F)
+        out = []
+        for di, (ks, divisor) in zip(d, self._boost_terms):  # noqa: B905 (4 and 4; strict= is slow)
+            if ks:
+                total = 0.0
+                for k in ks:
+                    total += stimuli[k]
+                out.append(di + di * total / divisor)
+            else:
+                out.append(di)
+        return out
 
     def decide_dominant(self) -> int | None:
         """Re-evaluate the dominant motivation now (D-3) and remember it.
@@ -245,7 +263,7 @@ class Robot:
         env = self.env
         start = env.now
         self.clock.sync()
-        before = tuple(self._synced_deficits())
+        before = self._synced_deficits()
         feasible = self.needs_met(behaviour)
         if self.bus:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
@@ -255,7 +273,7 @@ class Robot:
             outcome = FAILED
             self.clock.sync()
         else:
-            duration = self.model.behaviours[behaviour].duration.sample(self._durations)
+            duration = self._samplers[behaviour](self._durations)
             self._losing = False
             self._apply(behaviour)
             try:
@@ -268,8 +286,9 @@ class Robot:
             self._losing = False
             if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
                 self.music.turn_on()
-        after = tuple(self._synced_deficits())
-        return Outcome(behaviour, outcome, start, env.now - start, before, after)
+        after = self._synced_deficits()
+        # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
+        return _tuple_new(Outcome, (behaviour, outcome, start, env.now - start, before, after))
 
     def sampler(self, every_ms: int, times: list[int], values: list[float]):
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0 into the two lists."""

@@ -68,6 +68,9 @@ class TabularLearner(ABC):
         self.n_actions = n_actions
         self.gamma = float(gamma)
         self.step_size = step_size
+        # The bound __call__, for the hot paths: calling the instance itself goes through the
+        # type's call slot and a method lookup on every call (~3x the cost).
+        self._step_size = step_size.__call__
         self.exploration = exploration
         self.q_init = float(q_init)
         self._random = RandomBlocks(rng)
@@ -102,7 +105,7 @@ class TabularLearner(ABC):
         """Record a real execution of pair k in state s; return its new α (D-10)."""
         n = self._n[k] + 1
         self._n[k] = n
-        alpha = self._alpha[k] = self.step_size(n)
+        alpha = self._alpha[k] = self._step_size(n)
         self._visits[s] += 1
         self.real_updates += 1
         return alpha

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import types
 from bisect import bisect_right
 from collections.abc import Callable
 
@@ -80,6 +81,17 @@ class DynaQPlus(QLambda):
         self.count_planning = count_planning
         self.planning_hook = planning_hook
         self.model = Model(n_states, n_actions, min_samples=min_samples, plan_untried=plan_untried)
+        # κ·sqrt(τ) by τ, grown by one entry per real step: a list read instead of a sqrt call
+        # and a product per backup (the same product, so the same bits).
+        self._bonuses: list[float] = []
+
+    # Q(λ)'s real step, as a copy with its own code object. CPython (3.11+) specializes each
+    # attribute read in a code object for one type at a time; in the shared protocol a QLambda
+    # and a DynaQPlus both run one shared _learn at every step, so each of its ~20 ``self.x``
+    # reads would miss and take the generic lookup (~16k instructions per call instead of ~7k).
+    _learn = types.FunctionType(
+        QLambda._learn.__code__.replace(), QLambda._learn.__globals__, "_learn"
+    )
 
     def update(self, s: int, a: int, r: float, s2: int, terminal: bool = False) -> Update:
         k, before, alpha, delta = self._learn(s, a, r, s2, terminal)
@@ -102,40 +114,44 @@ class DynaQPlus(QLambda):
         rescan = self._rescan
         n_a = self.n_actions
         gamma = self.gamma
-        kappa = self.kappa
-        uniform = self._random.uniform
-        normal = self._random.normal
+        # A backup takes at most two uniforms and one normal.
+        uniform = self._random.uniforms(2 * steps)
+        normal = self._random.normals(steps)
         mean = model.reward_mean
         std = model.reward_std
-        samples = model.samples
         outcomes = model.outcomes
         outcome_cdf = model.outcome_cdf
         last_taken = model.last_taken
         now = model.steps
+        bonuses = self._bonuses
+        kappa = self.kappa
+        while len(bonuses) <= now:  # one new τ per real step
+            bonuses.append(kappa * math.sqrt(len(bonuses)))
         counts = self._n
         alphas = self._alpha
-        step_size = self.step_size
-        inverse_count = type(step_size) is InverseCount  # inline 1/n: saves a call per backup
+        step_size = self._step_size
+        inverse_count = type(self.step_size) is InverseCount  # inline 1/n: saves a call per backup
         count_planning = self.count_planning
         hook = self.planning_hook
-        sqrt = math.sqrt
+        terminal = TERMINAL
+        # math.floor is int() for u * n >= 0, but a plain builtin call: ~25 ns against ~60 ns.
+        floor = math.floor
         for _ in range(steps):
-            k = plannable[int(uniform() * n_plannable)]
-            r = mean[k]  # 0.0 for an untried pair (plan_untried)
+            k = plannable[floor(uniform() * n_plannable)]
             sd = std[k]
-            if sd:
-                r += sd * normal()
+            r = mean[k] + sd * normal() if sd else mean[k]  # mean 0.0 for an untried pair
             outs = outcomes[k]
             n_outs = len(outs)
-            if n_outs == 1:
-                s2 = outs[0]
-            elif n_outs:
+            if n_outs > 1:
                 # P(outcome i) = count_i / samples: the first cumulative count above u * samples.
-                s2 = outs[bisect_right(outcome_cdf[k], uniform() * samples[k])]
+                cdf = outcome_cdf[k]
+                s2 = outs[bisect_right(cdf, uniform() * cdf[-1])]  # cdf[-1]: the sample count
+            elif n_outs:
+                s2 = outs[0]
             else:
                 s2 = state_of[k]  # untried pair (plan_untried): back to the same state
-            bonus = kappa * sqrt(now - last_taken[k]) if kappa else 0.0
-            target = r + bonus if s2 == TERMINAL else r + bonus + gamma * rowmax[s2]
+            bonus = bonuses[now - last_taken[k]]
+            target = r + bonus if s2 == terminal else r + bonus + gamma * rowmax[s2]
             if count_planning:
                 n = counts[k] + 1
                 counts[k] = n

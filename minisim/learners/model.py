@@ -48,8 +48,10 @@ class Model:
         self._m2: list[float] = [0.0] * size
         #: Per pair, the next states seen (TERMINAL included), in order of first appearance.
         self.outcomes: list[list[int]] = [[] for _ in range(size)]
-        #: Per pair, cumulative counts over :attr:`outcomes` (the last entry is the sample count).
-        self.outcome_cdf: list[list[int]] = [[] for _ in range(size)]
+        #: Per pair, cumulative counts over :attr:`outcomes` (the last entry is the sample count),
+        #: held as floats: the planner bisects them with a float, and float-to-int comparisons
+        #: take a slow path (the counts stay exact integers far beyond any run's length).
+        self.outcome_cdf: list[list[float]] = [[] for _ in range(size)]
         self.last_taken: list[int] = [0] * size
         self.plannable: list[int] = []
         self._acted_in: list[bool] = [False] * n_states
@@ -86,10 +88,10 @@ class Model:
         cdf = self.outcome_cdf[k]
         if outcome in outs:
             for i in range(outs.index(outcome), len(cdf)):
-                cdf[i] += 1
+                cdf[i] += 1.0
         else:
             outs.append(outcome)
-            cdf.append(c)
+            cdf.append(float(c))
 
     # -- reading ----------------------------------------------------------------------------
 
@@ -106,7 +108,7 @@ class Model:
         """{next state (or TERMINAL): count} for (s, a)."""
         k = s * self.n_actions + a
         cdf = self.outcome_cdf[k]
-        return {o: cdf[i] - (cdf[i - 1] if i else 0) for i, o in enumerate(self.outcomes[k])}
+        return {o: int(cdf[i] - (cdf[i - 1] if i else 0)) for i, o in enumerate(self.outcomes[k])}
 
     def tau(self, s: int, a: int) -> int:
         """Real steps since (s, a) was last taken (D-11); meaningless for a pair never taken."""

@@ -83,11 +83,16 @@ class QLambda(TabularLearner):
         traces = self._traces
         if traces and q[k] < rowmax[s]:
             traces.clear()  # Watkins cut: the action now taken is not greedy (see class doc)
-        alpha = self._count_real(s, k)
+        # _count_real inlined (D-10): n(s,a) += 1, α(s,a) = step_size(n), t_A(s) += 1.
+        n = self._n[k] + 1
+        self._n[k] = n
+        alphas = self._alpha
+        alpha = alphas[k] = self._step_size(n)
+        self._visits[s] += 1
+        self.real_updates += 1
         before = q[k]
         delta = (r if terminal else r + self.gamma * rowmax[s2]) - before
         traces[k] = traces.get(k, 0.0) + 1.0
-        alphas = self._alpha
         state_of = self._state_of
         decay = self._decay
         # Every traced entry moves in the direction of δ (e > 0, α > 0), which keeps the row-max

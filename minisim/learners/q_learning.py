@@ -11,7 +11,12 @@ class QLearning(TabularLearner):
     def update(self, s: int, a: int, r: float, s2: int, terminal: bool = False) -> Update:
         q = self._q
         k = s * self.n_actions + a
-        alpha = self._count_real(s, k)
+        # _count_real inlined (D-10): n(s,a) += 1, α(s,a) = step_size(n), t_A(s) += 1.
+        n = self._n[k] + 1
+        self._n[k] = n
+        alpha = self._alpha[k] = self._step_size(n)
+        self._visits[s] += 1
+        self.real_updates += 1
         before = q[k]
         rowmax = self._rowmax
         delta = (r if terminal else r + self.gamma * rowmax[s2]) - before
