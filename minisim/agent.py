@@ -88,9 +88,23 @@ def robot_life(
     waits until a motivation first passes the threshold (D-3).
     """
     bus = robot.bus
+    env = robot.env
     for name, _ in learners:
         trajectory.q_after.setdefault(name, [])
-    series = [(name, learner, trajectory.q_after[name]) for name, learner in learners]
+    # Bound once: the learners are of different classes, so ``learner.update`` looked up in the
+    # loop would miss CPython's per-type lookup cache at every step; the trajectory's lists are
+    # never replaced, so their appends can be bound too.
+    series = [
+        (name, learner, learner.update, trajectory.q_after[name].append)
+        for name, learner in learners
+    ]
+    add_t, add_state, add_action = (
+        trajectory.t_ms.append,
+        trajectory.state.append,
+        trajectory.action.append,
+    )
+    add_outcome, add_reward = trajectory.outcome.append, trajectory.reward.append
+    add_duration, add_next = trajectory.duration_ms.append, trajectory.next_state.append
     yield from robot.wait_for_dominance()
     s = robot.perceived_state()
     while True:
@@ -98,24 +112,26 @@ def robot_life(
             a = select(s)
         else:
             a = yield pause(s)
-        out = yield from robot.execute(a)
+        # Unpacked: reading a NamedTuple's fields by name takes CPython's generic attribute path.
+        _, outcome, _, duration_ms, before, after = yield from robot.execute(a)
         robot.decide_dominant()
         s2 = robot.perceived_state()
-        ok = out.outcome == SUCCESS
-        r = eq.reward(out.before, out.after, s >> 2, out.duration_ms / 1000, ok, reward_deficits)
-        now = robot.env.now
-        trajectory.t_ms.append(now)
-        trajectory.state.append(s)
-        trajectory.action.append(a)
-        trajectory.outcome.append(out.outcome)
-        trajectory.reward.append(r)
-        trajectory.duration_ms.append(out.duration_ms)
-        trajectory.next_state.append(s2)
-        for name, learner, q_after in series:
+        r = eq.reward(
+            before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, reward_deficits
+        )
+        now = env._now  # SimPy's field behind env.now (a property: a Python call per read)
+        add_t(now)
+        add_state(s)
+        add_action(a)
+        add_outcome(outcome)
+        add_reward(r)
+        add_duration(duration_ms)
+        add_next(s2)
+        for name, learner, update, add_q_after in series:
             if bus:
                 temperature = learner.temperature(s)
-            u = learner.update(s, a, r, s2)
-            q_after.append(u.q_after)
+            q_before, q_after, alpha, _, planning_updates = update(s, a, r, s2)
+            add_q_after(q_after)
             if bus:
                 bus.emit(
                     ev.LearnerStep(
@@ -126,15 +142,15 @@ def robot_life(
                         a,
                         r,
                         s2,
-                        u.q_before,
-                        u.q_after,
-                        u.alpha,
+                        q_before,
+                        q_after,
+                        alpha,
                         temperature,
-                        u.planning_updates,
+                        planning_updates,
                     )
                 )
         if bus:
-            bus.emit(ev.BehaviourEnded(now, robot.name, a, s, s2, out.outcome, out.duration_ms, r))
+            bus.emit(ev.BehaviourEnded(now, robot.name, a, s, s2, outcome, duration_ms, r))
             bus.emit(
                 ev.Decision(
                     now, robot.name, tuple(robot.last_motivations), s2 >> 2, s2, robot.wellbeing()

@@ -36,9 +36,13 @@ class _UrgentTimeout(Timeout):
 
 
 class ExactClock:
-    """Closed-form integration between events (D-1's default integrator)."""
+    """Closed-form integration between events (D-1's default integrator).
 
-    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "tick")
+    ``values`` may be set from outside only before the first tick is applied (sync() keeps
+    track of which variables sit on a bound).
+    """
+
+    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "tick", "_pinned")
 
     def __init__(
         self,
@@ -55,6 +59,9 @@ class ExactClock:
         self.lo = list(lo)
         self.hi = list(hi)
         self.tick = 0  # the tick counter: ticks applied so far
+        # Per variable, the rate with which sync() last left it on a bound (0 if it did not):
+        # while its rate is still that one, it is still there (see sync).
+        self._pinned = [0] * len(self.values)
         self._start()
 
     def _start(self) -> None:
@@ -68,13 +75,24 @@ class ExactClock:
         k = now_tick - self.tick
         if k:
             # drives.advance inlined (test_drives checks the formula, test_simulation that both
-            # integrators agree).
-            v, lo, hi = self.values, self.lo, self.hi
+            # integrators agree), skipping each variable that the last computation left on the
+            # bound its rate pushes it into, if its rate is still that one: it is still there
+            # (rates change only right after a sync, so no tick since has moved it otherwise).
+            # That is most of them, most of the time (a stimulus decayed to 0, a drive at 0).
+            v, lo, hi, pinned = self.values, self.lo, self.hi, self._pinned
             i = 0
             for ri in self.rates:  # not enumerate(): no (i, ri) tuple per variable
-                if ri:
+                if ri and ri != pinned[i]:
                     x = v[i] + k * ri
-                    v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
+                    if x <= lo[i]:
+                        v[i] = lo[i]
+                        pinned[i] = ri
+                    elif x >= hi[i]:
+                        v[i] = hi[i]
+                        pinned[i] = ri
+                    else:
+                        v[i] = x
+                        pinned[i] = 0
                 i += 1  # noqa: SIM113
             self.tick = now_tick
 

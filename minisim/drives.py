@@ -13,6 +13,7 @@ included (boredom and knowledge deficits grow at the same 0.3 per tick).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from operator import sub
 
 #: Fixed-point units per drive (or stimulus) unit.
 FIXED = 1_000_000
@@ -136,8 +137,9 @@ def reward(
         return -1.0
     if len(before) != len(after):
         raise ValueError(f"{len(before)} deficits before, {len(after)} after")
-    # zip(strict=True) takes CPython's slow keyword-call path; this runs once per behaviour.
-    delta = [b - a for b, a in zip(before, after)]  # noqa: B905 (lengths checked above)
+    # map(sub, ...) rather than a comprehension over zip(strict=True): no comprehension frame
+    # and no keyword call, and this runs once per behaviour (the same subtractions).
+    delta = list(map(sub, before, after))
     total = sum(delta)
     if deficits_rule == "rest":
         total -= delta[motivation]

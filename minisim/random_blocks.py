@@ -9,7 +9,7 @@ so the generic learners and the household share it without depending on each oth
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Iterator
 from operator import length_hint
 
 import numpy as np
@@ -58,16 +58,17 @@ class RandomBlocks:
             return mean * next(self._exponentials)
 
     # A hot loop that knows how many variates it may take can skip the method call (~55 ns of
-    # ~80 ns per draw): these hand out the current block's own ``__next__`` when the block still
-    # holds ``n`` variates, else the method itself, so which numbers come out, and when blocks
-    # are drawn from the Generator, stay exactly as with the method.
+    # ~80 ns per draw): these hand out an iterator to draw from with the builtin ``next()``
+    # (cheaper to call than a bound ``__next__``): the current block's own when it still holds
+    # ``n`` variates, else one that calls the method for each draw, so which numbers come out,
+    # and when blocks are drawn from the Generator, stay exactly as with the method.
 
-    def uniforms(self, n: int) -> Callable[[], float]:
-        """A callable serving the next uniforms, fast when at most ``n`` are taken with it."""
+    def uniforms(self, n: int) -> Iterator[float]:
+        """An iterator over the next uniforms, fast when at most ``n`` are taken from it."""
         it = self._uniforms
-        return it.__next__ if length_hint(it) >= n else self.uniform
+        return it if length_hint(it) >= n else iter(self.uniform, None)
 
-    def normals(self, n: int) -> Callable[[], float]:
-        """A callable serving the next normals, fast when at most ``n`` are taken with it."""
+    def normals(self, n: int) -> Iterator[float]:
+        """An iterator over the next normals, fast when at most ``n`` are taken from it."""
         it = self._normals
-        return it.__next__ if length_hint(it) >= n else self.normal
+        return it if length_hint(it) >= n else iter(self.normal, None)

@@ -261,7 +261,7 @@ class Robot:
         switches the player on at its end.
         """
         env = self.env
-        start = env.now
+        start = env._now  # SimPy's field behind env.now (a property: a Python call per read)
         self.clock.sync()
         before = self._synced_deficits()
         feasible = self.needs_met(behaviour)
@@ -269,7 +269,7 @@ class Robot:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
             self.bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
-            yield env.timeout(self.model.failure_ms)
+            yield ev.timeout(env, self.model.failure_ms)
             outcome = FAILED
             self.clock.sync()
         else:
@@ -277,7 +277,7 @@ class Robot:
             self._losing = False
             self._apply(behaviour)
             try:
-                yield env.timeout(duration)
+                yield ev.timeout(env, duration)
                 outcome = SUCCESS
             except simpy.Interrupt:
                 outcome = LOST
@@ -288,15 +288,15 @@ class Robot:
                 self.music.turn_on()
         after = self._synced_deficits()
         # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
-        return _tuple_new(Outcome, (behaviour, outcome, start, env.now - start, before, after))
+        return _tuple_new(Outcome, (behaviour, outcome, start, env._now - start, before, after))
 
     def sampler(self, every_ms: int, times: list[int], values: list[float]):
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0 into the two lists."""
         env = self.env
         while True:
             w = self.wellbeing()
-            times.append(env.now)
+            times.append(env._now)  # SimPy's field behind env.now (a property: a Python call)
             values.append(w)
             if self.bus:
-                self.bus.emit(ev.Sample(env.now, self.name, w))
-            yield env.timeout(every_ms)
+                self.bus.emit(ev.Sample(env._now, self.name, w))
+            yield ev.timeout(env, every_ms)

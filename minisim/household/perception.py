@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable
 
 import simpy
 
+from minisim.events import timeout
 from minisim.seeding import Stream
 
 NEVER = float("inf")
@@ -122,12 +123,13 @@ class Sensor:
     def _refresh(self, _event: simpy.Event | None = None) -> None:
         if _event is not None and _event is not self._timer:
             return  # a wake-up planned under an earlier truth
-        now = self.env.now
+        now = self.env._now  # SimPy's field behind env.now (a property: a Python call per read)
         bursts = self.miss if self.truth else self.false
-        perceived = self.truth != bursts.active(now)
-        nxt = bursts.next_change(now)
+        active = bursts.active(now)
+        perceived = self.truth != active
+        nxt = bursts.end if active else bursts.start  # bursts.next_change(now), one call less
         if nxt != NEVER:
-            self._timer = timer = self.env.timeout(nxt - now)
+            self._timer = timer = timeout(self.env, nxt - now)
             timer.callbacks.append(self._refresh)
         else:
             self._timer = None

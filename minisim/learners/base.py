@@ -16,7 +16,7 @@ import numpy as np
 
 from ..random_blocks import RandomBlocks
 from .exploration import Exploration
-from .step_size import StepSize
+from .step_size import InverseCount, StepSize
 
 
 class Update(NamedTuple):
@@ -71,6 +71,9 @@ class TabularLearner(ABC):
         # The bound __call__, for the hot paths: calling the instance itself goes through the
         # type's call slot and a method lookup on every call (~3x the cost).
         self._step_size = step_size.__call__
+        # α = 1/n (the paper's step size) is written out where α is computed: a division
+        # instead of a Python call, and the same division InverseCount makes, so the same bits.
+        self._inverse_count = type(step_size) is InverseCount
         self.exploration = exploration
         self.q_init = float(q_init)
         self._random = RandomBlocks(rng)
@@ -105,7 +108,7 @@ class TabularLearner(ABC):
         """Record a real execution of pair k in state s; return its new α (D-10)."""
         n = self._n[k] + 1
         self._n[k] = n
-        alpha = self._alpha[k] = self._step_size(n)
+        alpha = self._alpha[k] = 1.0 / n if self._inverse_count else self._step_size(n)
         self._visits[s] += 1
         self.real_updates += 1
         return alpha

@@ -13,7 +13,7 @@ from .base import Update, _tuple_new
 from .exploration import Exploration
 from .model import TERMINAL, Model
 from .q_lambda import QLambda
-from .step_size import InverseCount, StepSize
+from .step_size import StepSize
 
 #: Called once per planning backup with (s, a, model reward r, bonus κ√τ, s2 or TERMINAL).
 PlanningHook = Callable[[int, int, float, float, int], None]
@@ -102,26 +102,22 @@ class DynaQPlus(QLambda):
     def _plan(self) -> int:
         """Run the planning steps; return how many backups were made (0 if nothing plannable)."""
         model = self.model
-        plannable = model.plannable
-        n_plannable = len(plannable)
+        plan = model.plan
         steps = self.planning_steps
-        if not n_plannable or not steps:
+        if not plan or not steps:
             return 0
         # Everything the loop touches, bound to locals: this loop is the simulator's hot spot.
         q = self._q
         rowmax = self._rowmax
-        state_of = self._state_of
         rescan = self._rescan
         n_a = self.n_actions
         gamma = self.gamma
         # A backup takes at most two uniforms and one normal.
-        uniform = self._random.uniforms(2 * steps)
-        normal = self._random.normals(steps)
-        mean = model.reward_mean
-        std = model.reward_std
-        outcomes = model.outcomes
-        outcome_cdf = model.outcome_cdf
-        last_taken = model.last_taken
+        uniforms = self._random.uniforms(2 * steps)
+        normals = self._random.normals(steps)
+        # A float, so that u * n is a float product (an int operand would take the generic,
+        # unspecialised path; converting it first is what float * int does anyway: same bits).
+        n_plannable = float(len(plan))
         now = model.steps
         bonuses = self._bonuses
         kappa = self.kappa
@@ -130,27 +126,19 @@ class DynaQPlus(QLambda):
         counts = self._n
         alphas = self._alpha
         step_size = self._step_size
-        inverse_count = type(self.step_size) is InverseCount  # inline 1/n: saves a call per backup
+        inverse_count = self._inverse_count  # inline 1/n: saves a call per backup
         count_planning = self.count_planning
         hook = self.planning_hook
         terminal = TERMINAL
         # math.floor is int() for u * n >= 0, but a plain builtin call: ~25 ns against ~60 ns.
         floor = math.floor
         for _ in range(steps):
-            k = plannable[floor(uniform() * n_plannable)]
-            sd = std[k]
-            r = mean[k] + sd * normal() if sd else mean[k]  # mean 0.0 for an untried pair
-            outs = outcomes[k]
-            n_outs = len(outs)
-            if n_outs > 1:
-                # P(outcome i) = count_i / samples: the first cumulative count above u * samples.
-                cdf = outcome_cdf[k]
-                s2 = outs[bisect_right(cdf, uniform() * cdf[-1])]  # cdf[-1]: the sample count
-            elif n_outs:
-                s2 = outs[0]
-            else:
-                s2 = state_of[k]  # untried pair (plan_untried): back to the same state
-            bonus = bonuses[now - last_taken[k]]
+            k, s, mean, sd, outs, cdf, samples, last = plan[floor(next(uniforms) * n_plannable)]
+            r = mean + sd * next(normals) if sd else mean  # mean 0.0 for an untried pair
+            # One next state seen (or the pair's own, if untried): no uniform drawn. Otherwise
+            # P(outcome i) = count_i / samples: the first cumulative count above u * samples.
+            s2 = outs if cdf is None else outs[bisect_right(cdf, next(uniforms) * samples)]
+            bonus = bonuses[now - last]
             target = r + bonus if s2 == terminal else r + bonus + gamma * rowmax[s2]
             if count_planning:
                 n = counts[k] + 1
@@ -160,7 +148,6 @@ class DynaQPlus(QLambda):
                 alpha = alphas[k]
             old = q[k]
             new = q[k] = old + alpha * (target - old)
-            s = state_of[k]
             m = rowmax[s]
             if new >= m:
                 rowmax[s] = new

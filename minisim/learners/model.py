@@ -6,16 +6,28 @@ each next state seen, kept cumulative for sampling by bisection (a terminal next
 outcome, :data:`TERMINAL`), and the real step at which the pair was last taken (the clock of the
 D-11 exploration bonus).
 
-Layout: flat lists indexed by ``k = s * n_actions + a``. The planner in :mod:`.dyna_q_plus`
-reads them directly (the public attributes below); everyone else should use the methods.
+Layout: per pair ``k = s * n_actions + a``, one :data:`Record` (a list, updated in place) with
+what a planning backup reads, plus flat lists of the rest. The planner in :mod:`.dyna_q_plus`
+reads :attr:`Model.plan` directly; everyone else should use the methods.
 """
 
 from __future__ import annotations
 
-import math
+from math import sqrt
 
 #: Outcome recorded for a transition into a terminal state.
 TERMINAL = -1
+
+#: What a planning backup reads of one pair, in one list so that a backup makes one list read
+#: and an unpack instead of eight list reads: ``[k, s, reward mean, reward std, next, cdf,
+#: samples, last taken]``. ``cdf`` is the pair's cumulative next-state counts (floats: the
+#: planner bisects them with a float, and float-to-int comparisons take a slow path; the counts
+#: stay exact integers far beyond any run's length), ``samples`` its last entry, and ``next``
+#: the list of next states it counts. While at most one next state has been seen, ``next`` is
+#: that state (or s itself for an untried pair, planned as a self-loop with reward 0) and
+#: ``cdf`` None, so the planner draws no uniform for it.
+Record = list
+_MEAN, _STD, _NEXT, _CDF, _SAMPLES, _LAST = range(2, 8)
 
 
 class Model:
@@ -43,46 +55,49 @@ class Model:
         self.plan_untried = plan_untried
         size = n_states * n_actions
         self.samples: list[int] = [0] * size
-        self.reward_mean: list[float] = [0.0] * size
-        self.reward_std: list[float] = [0.0] * size
         self._m2: list[float] = [0.0] * size
         #: Per pair, the next states seen (TERMINAL included), in order of first appearance.
         self.outcomes: list[list[int]] = [[] for _ in range(size)]
-        #: Per pair, cumulative counts over :attr:`outcomes` (the last entry is the sample count),
-        #: held as floats: the planner bisects them with a float, and float-to-int comparisons
-        #: take a slow path (the counts stay exact integers far beyond any run's length).
+        #: Per pair, cumulative counts over :attr:`outcomes` (see :data:`Record`).
         self.outcome_cdf: list[list[float]] = [[] for _ in range(size)]
-        self.last_taken: list[int] = [0] * size
+        #: Per pair, its :data:`Record`.
+        self.records: list[Record] = [
+            [k, k // n_actions, 0.0, 0.0, k // n_actions, None, 0.0, 0] for k in range(size)
+        ]
         self.plannable: list[int] = []
+        #: The records of :attr:`plannable`, in the same order (the same list objects).
+        self.plan: list[Record] = []
         self._acted_in: list[bool] = [False] * n_states
         #: Real samples added so far (the clock of τ, D-11).
         self.steps = 0
 
     def add(self, s: int, a: int, r: float, s2: int, terminal: bool = False) -> None:
         """Record one real transition."""
-        self.steps += 1
+        steps = self.steps = self.steps + 1
         o = s * self.n_actions
         k = o + a
         if self.plan_untried and not self._acted_in[s]:
             self._acted_in[s] = True
             for j in range(o, o + self.n_actions):
-                self.last_taken[j] = self.steps
-                self.plannable.append(j)
-        c = self.samples[k] + 1
-        self.samples[k] = c
+                self.records[j][_LAST] = steps
+                self._make_plannable(j)
+        samples = self.samples
+        c = samples[k] = samples[k] + 1
         if c == 1 and self.plan_untried:
             if self.min_samples > 1:
-                self.plannable.remove(k)  # tried: planned again once it has min_samples samples
+                i = self.plannable.index(k)  # tried: planned again once it has min_samples
+                del self.plannable[i], self.plan[i]
         elif c == self.min_samples:
-            self.plannable.append(k)
-        self.last_taken[k] = self.steps
-        mean = self.reward_mean[k]
+            self._make_plannable(k)
+        record = self.records[k]
+        record[_LAST] = steps
+        mean = record[_MEAN]
         d = r - mean
         mean += d / c
-        self.reward_mean[k] = mean
-        m2 = self._m2[k] + d * (r - mean)
-        self._m2[k] = m2
-        self.reward_std[k] = math.sqrt(m2 / c)  # population std: 0 for a single sample
+        record[_MEAN] = mean
+        m2s = self._m2
+        m2 = m2s[k] = m2s[k] + d * (r - mean)
+        record[_STD] = sqrt(m2 / c)  # population std: 0 for a single sample
         outcome = TERMINAL if terminal else s2
         outs = self.outcomes[k]
         cdf = self.outcome_cdf[k]
@@ -92,6 +107,15 @@ class Model:
         else:
             outs.append(outcome)
             cdf.append(float(c))
+            if len(outs) == 1:
+                record[_NEXT] = outcome
+            else:
+                record[_NEXT], record[_CDF] = outs, cdf
+        record[_SAMPLES] = cdf[-1]
+
+    def _make_plannable(self, k: int) -> None:
+        self.plannable.append(k)
+        self.plan.append(self.records[k])
 
     # -- reading ----------------------------------------------------------------------------
 
@@ -101,8 +125,8 @@ class Model:
 
     def reward_stats(self, s: int, a: int) -> tuple[float, float]:
         """(mean, population std) of the real rewards of (s, a)."""
-        k = s * self.n_actions + a
-        return self.reward_mean[k], self.reward_std[k]
+        record = self.records[s * self.n_actions + a]
+        return record[_MEAN], record[_STD]
 
     def next_state_counts(self, s: int, a: int) -> dict[int, int]:
         """{next state (or TERMINAL): count} for (s, a)."""
@@ -112,7 +136,7 @@ class Model:
 
     def tau(self, s: int, a: int) -> int:
         """Real steps since (s, a) was last taken (D-11); meaningless for a pair never taken."""
-        return self.steps - self.last_taken[s * self.n_actions + a]
+        return self.steps - self.records[s * self.n_actions + a][_LAST]
 
     def is_eligible(self, s: int, a: int) -> bool:
         """Whether (s, a) has enough real samples to be planned from its statistics."""

@@ -87,7 +87,7 @@ class QLambda(TabularLearner):
         n = self._n[k] + 1
         self._n[k] = n
         alphas = self._alpha
-        alpha = alphas[k] = self._step_size(n)
+        alpha = alphas[k] = 1.0 / n if self._inverse_count else self._step_size(n)
         self._visits[s] += 1
         self.real_updates += 1
         before = q[k]

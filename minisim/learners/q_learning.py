@@ -14,7 +14,7 @@ class QLearning(TabularLearner):
         # _count_real inlined (D-10): n(s,a) += 1, α(s,a) = step_size(n), t_A(s) += 1.
         n = self._n[k] + 1
         self._n[k] = n
-        alpha = self._alpha[k] = self._step_size(n)
+        alpha = self._alpha[k] = 1.0 / n if self._inverse_count else self._step_size(n)
         self._visits[s] += 1
         self.real_updates += 1
         before = q[k]
