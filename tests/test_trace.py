@@ -262,6 +262,21 @@ def test_twins_trace_prefixes_robot_topics_and_logs_people_once(tmp_path):
     assert all(a <= b for a, b in zip(times, times[1:], strict=False))
 
 
+def _processes_mentioning(text: str) -> list[int]:
+    """Live processes whose command line contains ``text`` (Linux /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().decode(errors="replace")
+                state = (entry / "stat").read_text().split(") ")[1][0]
+            except OSError:
+                continue
+            if text in cmdline and state != "Z":
+                found.append(int(entry.name))
+    return found
+
+
 def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(tmp_path):
     out = tmp_path / "killed.mcap"
     part = Path(f"{out}.part")
@@ -271,6 +286,11 @@ def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(t
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
+    # The writer process sees its parent die (the pipe's EOF) and ends too, closing the file.
+    deadline = time.time() + 20
+    while time.time() < deadline and _processes_mentioning(str(out)):
+        time.sleep(0.1)
+    assert not _processes_mentioning(str(out))
     assert part.exists() and not out.exists()
     p = run_minisim("recover", part, cwd=tmp_path)
     assert p.returncode == 0, p.stderr

@@ -118,6 +118,7 @@ class _Commands:
 
 def _sink_main(
     conn: Connection,
+    inherited: Connection | None,
     part: str,
     library: str,
     t0: int,
@@ -131,6 +132,10 @@ def _sink_main(
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if inherited is not None:
+        # A forked child holds a copy of the parent's end of the pipe: closed, so that the
+        # parent's death reaches recv() as EOF instead of leaving this process waiting forever.
+        inherited.close()
     commands = _Commands(part, library, t0, metadata, attachment)
     try:
         while commands(conn.recv()):
@@ -166,9 +171,10 @@ class _Sink:
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
         self._conn, child = ctx.Pipe()
+        inherited = self._conn if ctx.get_start_method() == "fork" else None
         self._process = ctx.Process(
             target=_sink_main,
-            args=(child, *args),
+            args=(child, inherited, *args),
             name="minisim-trace-writer",
             daemon=True,
         )
