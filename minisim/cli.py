@@ -1,8 +1,9 @@
-"""The command line: ``minisim run SCENARIO`` (argparse + rich).
+"""The command line: ``minisim run SCENARIO``, ``sweep FILE`` and the rest (argparse + rich).
 
 Bad input (a scenario error, a bad option) is one clear message on stderr and exit status 2, with
 nothing written. Ctrl-C (or SIGTERM) stops the run at the next slice of simulated time, writes the
-summary with ``"interrupted": true`` and exits 130.
+summary with ``"interrupted": true`` and exits 130; a sweep stops after the runs in progress (a
+second Ctrl-C abandons them), keeps every row written and exits 130, resumable.
 """
 
 from __future__ import annotations
@@ -18,12 +19,21 @@ from typing import Any
 
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
+from minisim.readings import DEFAULT_READINGS, READINGS
 from minisim.scenario import ScenarioError, load_scenario
 from minisim.units import format_duration, parse_duration
 
+EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
@@ -102,15 +112,44 @@ def build_parser() -> argparse.ArgumentParser:
         "--readings",
         nargs="+",
         metavar="READING",
-        help="which readings to run (default all: " + ", ".join(_reading_names()) + ")",
+        help="which readings to run (default: "
+        + ", ".join(DEFAULT_READINGS)
+        + "; also: "
+        + ", ".join(r for r in READINGS if r not in DEFAULT_READINGS)
+        + ")",
     )
+    swp = sub.add_parser(
+        "sweep",
+        help="run a sweep file: a grid of overrides x seeds, on local processes or Dask",
+        description="Run every cell of a sweep file (scenarios/sweeps/README.md) for every seed, "
+        "appending each run to DIR/results.jsonl as it ends.",
+    )
+    swp.add_argument("file", type=Path, help="sweep file (TOML, see scenarios/sweeps/README.md)")
+    swp.add_argument(
+        "--workers",
+        type=_positive,
+        help="worker processes, local or of --dask local (default: all cores)",
+    )
+    swp.add_argument(
+        "--dask",
+        metavar="local|ADDRESS",
+        help='run on Dask: "local" starts a LocalCluster on this machine, tcp://host:8786 '
+        "uses a running scheduler",
+    )
+    swp.add_argument("--out", type=Path, help="output folder (default sweeps/<sweep name>/)")
+    swp.add_argument(
+        "--resume", action="store_true", help="continue DIR/results.jsonl: skip the runs there"
+    )
+    swp.add_argument(
+        "--trace", action="store_true", help="keep each run's MCAP trace and summary in DIR/traces/"
+    )
+    swp.add_argument(
+        "--plot",
+        action="store_true",
+        help="draw the robustness curves (DIR/robustness-*.png) once every run is in",
+    )
+    swp.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
     return parser
-
-
-def _reading_names() -> list[str]:
-    from minisim.reproduce import READINGS
-
-    return list(READINGS)
 
 
 def _positive(text: str) -> int:
@@ -128,6 +167,7 @@ class _StopFlag:
 
     def __init__(self) -> None:
         self.requested = False
+        self.count = 0  # how many requests: a sweep abandons its runs in flight on the second
         self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> _StopFlag:
@@ -137,6 +177,7 @@ class _StopFlag:
 
     def _handle(self, signum: int, frame: object) -> None:
         self.requested = True
+        self.count += 1
 
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
@@ -299,22 +340,20 @@ def _cmd_inspect(args: argparse.Namespace, console: Console, err: Console) -> in
 def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim import reproduce
 
-    readings = args.readings or list(reproduce.READINGS)
-    unknown = [r for r in readings if r not in reproduce.READINGS]
+    readings = args.readings or list(DEFAULT_READINGS)
+    unknown = [r for r in readings if r not in READINGS]
     if unknown:
-        raise UsageError(
-            f"unknown reading {unknown[0]!r}; expected one of {', '.join(reproduce.READINGS)}"
-        )
+        raise UsageError(f"unknown reading {unknown[0]!r}; expected one of {', '.join(READINGS)}")
     base = {"duration": args.duration} if args.duration else {}
+    overrides = {r: {**base, **READINGS[r]} for r in readings}
     try:  # check the scenario (and every reading's overrides) before starting any worker
         scenario = load_scenario(args.scenario, base)
         for reading in readings:
-            load_scenario(args.scenario, {**base, **reproduce.READINGS[reading]})
+            load_scenario(args.scenario, overrides[reading])
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     out = args.out or Path("reports") / scenario.name
     seeds = list(range(args.seeds))
-    by_reading = {}
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -322,17 +361,18 @@ def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> 
         TimeElapsedColumn(),
     )
     with Progress(*columns, console=err, transient=True) as bar:
-        task = bar.add_task(scenario.name, total=len(seeds) * len(readings))
-        for reading in readings:
-            bar.update(task, description=f"{scenario.name} · {reading}")
-            by_reading[reading] = reproduce.run_seeds(
-                args.scenario,
-                {**base, **reproduce.READINGS[reading]},
-                seeds,
-                args.workers,
-                done=lambda seed, summary: bar.advance(task),
-            )
-    table = reproduce.write_outputs(out, scenario.name, len(seeds), by_reading)
+        task = bar.add_task(
+            f"{scenario.name} · {len(readings)} readings", total=len(seeds) * len(readings)
+        )
+        by_reading = reproduce.run_readings(
+            args.scenario,
+            overrides,
+            seeds,
+            args.workers,
+            done=lambda reading, seed, output: bar.advance(task),
+        )
+        bar.update(task, description=f"{scenario.name} · report and figures")
+        table = reproduce.write_outputs(out, scenario.name, len(seeds), by_reading, args.workers)
     held = sum(1 for r in table if r["holds"])
     console.print(
         f"{len(seeds)} seeds x {len(readings)} readings: {held}/{len(table)} claim rows hold; "
@@ -341,11 +381,148 @@ def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> 
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import sweep as sw
+    from minisim.sweep_file import load_sweep
+
+    if args.dask not in (None, "local") and args.workers is not None:
+        raise UsageError("--workers sets local workers; a running Dask cluster has its own")
+    if args.dask not in (None, "local") and "://" not in args.dask:
+        raise UsageError(
+            f'--dask: expected "local" or a scheduler address such as '
+            f"tcp://host:8786, got {args.dask!r}"
+        )
+    try:
+        sweep = load_sweep(args.file)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    out = args.out or Path("sweeps") / sweep.name
+    planned = sweep.runs()
+    path = out / sw.RESULTS
+    keys = [r.key for r in planned]
+    try:
+        kept, _ = sw.ResultsFile.check(path, keys, resume=args.resume)
+    except sw.ResultsError as exc:
+        raise UsageError(str(exc)) from None
+    todo = len(planned) - len({r["run"] for r in kept})
+    try:
+        with _StopFlag() as stop:
+            outcome = _sweep_with_progress(args, sweep, path, keys, todo, stop, err)
+    except sw.BackendLost as exc:
+        err.print(
+            f"[bold red]error:[/] {escape(str(exc))}; the rows written are kept: rerun with "
+            "--resume",
+            highlight=False,
+        )
+        return EXIT_FAILED
+    have = outcome.already + outcome.ran
+    if outcome.interrupted:
+        console.print(
+            f"[yellow]stopped[/]: {have} of {outcome.planned} runs are in {path}"
+            + (f" ({outcome.abandoned} in progress abandoned)" if outcome.abandoned else "")
+            + "; continue with --resume"
+        )
+        return EXIT_INTERRUPTED
+    rows, _ = sw.read_rows(path)
+    errors = sum(r["status"] != "ok" for r in rows)
+    console.print(
+        f"{outcome.planned} runs in {path} ({outcome.ran} run now, {outcome.already} already "
+        f"there; {outcome.retried} retried after their worker died)"
+        + (f'; [red]{errors} failed[/] (see their "error")' if errors else "")
+    )
+    from minisim import sweep_plot  # scipy and matplotlib: only once the runs are done
+
+    curves = sweep_plot.robustness(sweep, rows)
+    if not args.quiet:
+        for table in sweep_plot.tables(sweep, curves):
+            console.print(table)
+    if args.plot:
+        for png in sweep_plot.plot(sweep, curves, out):
+            console.print(f"plot: {png}")
+    return 0
+
+
+def _sweep_backend(args: argparse.Namespace, todo: int) -> Any:
+    from minisim import sweep as sw
+
+    if args.dask is None or todo == 0:  # a pool starts no process until it has work
+        return sw.ProcessBackend(max(1, min(args.workers or sw.default_workers(), todo)))
+    try:
+        backend = sw.DaskBackend(None if args.dask == "local" else args.dask, args.workers)
+    except ImportError:
+        raise UsageError("--dask needs Dask: pip install 'minisim[dask]'") from None
+    except (OSError, TimeoutError) as exc:
+        raise UsageError(f"--dask {args.dask}: cannot reach the cluster: {exc}") from None
+    return backend
+
+
+def _sweep_with_progress(
+    args: argparse.Namespace,
+    sweep: Any,
+    path: Path,
+    keys: list[str],
+    todo: int,
+    stop: _StopFlag,
+    err: Console,
+) -> Any:
+    from minisim import sweep as sw
+
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("runs, {task.fields[failed]} failed"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=err, transient=True, disable=args.quiet) as bar:
+        task = bar.add_task(sweep.name, total=len(keys), completed=len(keys) - todo, failed=0)
+        failed = 0
+        warned = False
+
+        def on_row(row: dict[str, Any]) -> None:
+            nonlocal failed
+            failed += row["status"] != "ok"
+            bar.update(task, advance=1, failed=failed)
+
+        def should_stop() -> bool:
+            nonlocal warned
+            if stop.requested and not warned:
+                warned = True
+                bar.update(task, description=f"{sweep.name}: stopping (Ctrl-C again: abandon)")
+            return stop.requested
+
+        backend = _sweep_backend(args, todo)  # before the file: a cluster error writes nothing
+        try:
+            results = sw.ResultsFile.open(path, keys, resume=args.resume)
+        except (sw.ResultsError, OSError) as exc:
+            backend.close()
+            if isinstance(exc, OSError):
+                raise UsageError(f"{path}: cannot write the results: {exc.strerror}") from None
+            raise UsageError(str(exc)) from None
+        if results.dropped:
+            err.print(f"[yellow]dropped a half-written last line[/] ({results.dropped} bytes)")
+        try:
+            return sw.run_sweep(
+                sweep,
+                results,
+                backend,
+                trace_dir=path.parent / "traces" if args.trace else None,
+                should_stop=should_stop,
+                should_abandon=lambda: stop.count >= 2,
+                on_row=on_row,
+            )
+        finally:
+            results.close()
+
+
 _COMMANDS = {
     "run": _cmd_run,
     "recover": _cmd_recover,
     "inspect": _cmd_inspect,
     "reproduce": _cmd_reproduce,
+    "sweep": _cmd_sweep,
 }
 
 

@@ -79,9 +79,14 @@ def convergence_summary(
     ``policy[s]`` is the reference action a*(s) (the paper's Fig. 7 policy). Returns the mean
     convergence step, the mean MSE and how many states entered the means.
     """
+    # One pass over the run (not one per state): each step joins its state's series when its
+    # action is that state's reference action.
+    by_state: list[list[float]] = [[] for _ in policy]
+    for s, a, q in zip(states, actions, q_after, strict=True):
+        if a == policy[s]:
+            by_state[s].append(q)
     steps, errors = [], []
-    for s, a in enumerate(policy):
-        series = executions_series(states, actions, q_after, s, a)
+    for series in by_state:
         if series:
             steps.append(convergence_step(series))
             errors.append(stability_mse(series))

@@ -19,39 +19,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from scipy import stats
-
 from minisim import figure_series
 from minisim.figure_series import RunOutput
+from minisim.readings import DEFAULT_READINGS, READINGS, slug
 from minisim.spaces import LEARNER_IDS
 
-_BOLTZMANN_FAST = {"kind": "boltzmann", "dr": -0.0069}
-
-#: The readings the report can compare; "default" is MODEL.md as written.
-READINGS: dict[str, dict[str, object]] = {
-    "default": {},
-    "D-4 replace": {"model.effects": "replace"},
-    "D-16 per-second drift": {"model.drift_unit": "second"},
-    "D-9 dr=-0.0069": {f"learners.{lid}.exploration": _BOLTZMANN_FAST for lid in LEARNER_IDS},
-    "D-13 twins": {"learning.mode": "twins"},
-    "D-8 rest": {"model.reward_deficits": "rest"},
-    "D-2 literal": {"model.stimulus_scale": 1},
-}
-
-#: What ``minisim reproduce`` runs without ``--readings``: the readings the issue and MODEL.md
-#: single out (D-4, D-16, D-9, D-13); D-8 and D-2 on request.
-DEFAULT_READINGS = [
-    "default",
-    "D-4 replace",
-    "D-16 per-second drift",
-    "D-9 dr=-0.0069",
-    "D-13 twins",
-]
-
-
-def slug(reading: str) -> str:
-    """A reading's name as a file-name part."""
-    return reading.replace(" ", "_").replace("=", "")
+__all__ = ["DEFAULT_READINGS", "READINGS", "claims", "mean_ci", "run_readings", "write_outputs"]
 
 
 def run_one(scenario_path: str, overrides: Mapping[str, object], seed: int) -> RunOutput:
@@ -123,6 +96,8 @@ def mean_ci(values: Sequence[float]) -> tuple[float | None, tuple[float | None, 
     if len(xs) < 2:
         return mean, (None, None)
     sd = math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1))
+    from scipy import stats  # here: importing scipy.stats costs ~0.5 s, the CLI need not pay it
+
     half = stats.t.ppf(0.975, len(xs) - 1) * sd / math.sqrt(len(xs))
     return mean, (mean - half, mean + half)
 

@@ -77,6 +77,27 @@ def test_convergence_summary_averages_over_the_states_with_data():
     assert out["mse_mean"] == pytest.approx(4 / 20)
 
 
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 3), st.integers(0, 2), st.floats(-5, 5)), min_size=1, max_size=60
+    ),
+    st.lists(st.integers(0, 2), min_size=4, max_size=4),
+)
+def test_convergence_summary_is_d14_on_each_states_series(steps, policy):
+    states, actions, q_after = (list(c) for c in zip(*steps, strict=True))
+    series = [executions_series(states, actions, q_after, s, a) for s, a in enumerate(policy)]
+    series = [x for x in series if x]
+    out = convergence_summary(states, actions, q_after, policy)
+    assert out["convergence_states"] == len(series)
+    if series:
+        assert out["convergence_steps_mean"] == pytest.approx(
+            sum(map(convergence_step, series)) / len(series)
+        )
+        assert out["mse_mean"] == pytest.approx(sum(map(stability_mse, series)) / len(series))
+    else:
+        assert out["convergence_steps_mean"] is None and out["mse_mean"] is None
+
+
 def test_policy_agreement_and_windows():
     assert policy_agreement([0, 1, 2, 3], [0, 1, 0, 3]) == 3
     t = [0, 60, 120, 180, 240]
