@@ -21,7 +21,7 @@ import attrs
 import simpy
 
 from minisim.config import HOUR, MINUTE, SECOND
-from minisim.metrics import binned_counts, binned_means, executions_series, visit_temperatures
+from minisim.metrics import binned_counts, binned_means, reference_series, visit_temperatures
 from minisim.simulation import RunResult, Simulation
 from minisim.spaces import N_ACTIONS, PAPER_POLICY
 
@@ -58,6 +58,15 @@ def add_tail_samplers(sim: Simulation) -> dict[str, tuple[list[int], list[float]
     return tails
 
 
+def learner_series(series: dict[str, Any], key: str) -> dict[str, Any]:
+    """``key`` (``"q_star"``, ``"temperature"``) per learner, whichever robot it lives in: one
+    robot holds every learner in shared mode, each has its own in twins mode."""
+    out: dict[str, Any] = {}
+    for robot in series["robots"].values():
+        out.update(robot[key])
+    return out
+
+
 def _seconds(t_ms: list[int]) -> list[float]:
     return [t / 1000 for t in t_ms]
 
@@ -75,10 +84,10 @@ def extract(
         robots[name] = {
             "q_star": {
                 lid: [
-                    executions_series(tr.state, tr.action, tr.q_after[lid], s, a)[
-                        :Q_STAR_EXECUTIONS
-                    ]
-                    for s, a in enumerate(PAPER_POLICY)
+                    series[:Q_STAR_EXECUTIONS]
+                    for series in reference_series(
+                        tr.state, tr.action, tr.q_after[lid], PAPER_POLICY
+                    )
                 ]
                 for lid in robot.learners
             },

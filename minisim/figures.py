@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from minisim.figure_series import learner_series  # noqa: E402
 from minisim.reproduce import mean_ci  # noqa: E402
 from minisim.spaces import BEHAVIOURS, LEARNER_IDS, PAPER_POLICY, STATE_LABELS  # noqa: E402
 
@@ -106,19 +107,11 @@ def _band(rows: Sequence[Sequence[float | None]]) -> tuple[np.ndarray, np.ndarra
     return x, low, high
 
 
-def _learner_series(series: Mapping[str, Any], key: str) -> dict[str, Any]:
-    """``key`` per learner, whichever robot it lives in (one robot in shared, one each in twins)."""
-    out: dict[str, Any] = {}
-    for robot in series["robots"].values():
-        out.update(robot[key])
-    return out
-
-
 def fig6(runs: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path:
     """16 panels: Q(s, a*) after each real execution of (s, a*), the first run's line and the
     10-90 % band over all runs, per learner."""
     fig, axes = plt.subplots(4, 4, figsize=(14, 11))
-    per_run = [_learner_series(r, "q_star") for r in runs]
+    per_run = [learner_series(r, "q_star") for r in runs]
     for s, ax in enumerate(axes.flat):
         for lid in LEARNER_IDS:
             if lid not in per_run[0]:
@@ -180,7 +173,7 @@ def learning(runs: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path:
     hour (mean over runs): how long the robot explores, and what it ends up doing."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
     hours = runs[0]["bin_seconds"] / 3600
-    per_run = [_learner_series(r, "temperature") for r in runs]
+    per_run = [learner_series(r, "temperature") for r in runs]
     for lid in LEARNER_IDS:
         if lid not in per_run[0]:
             continue

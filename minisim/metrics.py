@@ -68,6 +68,21 @@ def stability_mse(series: Sequence[float]) -> float | None:
     return sum((q - q_inf) ** 2 for q in series) / len(series)
 
 
+def reference_series(
+    states: Sequence[int],
+    actions: Sequence[int],
+    q_after: Sequence[float],
+    policy: Sequence[int],
+) -> list[list[float]]:
+    """Per state s, D-14's series for (s, policy[s]) (:func:`executions_series` of every state
+    at once: one pass over the run, not one per state)."""
+    by_state: list[list[float]] = [[] for _ in policy]
+    for s, a, q in zip(states, actions, q_after, strict=True):
+        if a == policy[s]:
+            by_state[s].append(q)
+    return by_state
+
+
 def convergence_summary(
     states: Sequence[int],
     actions: Sequence[int],
@@ -79,14 +94,8 @@ def convergence_summary(
     ``policy[s]`` is the reference action a*(s) (the paper's Fig. 7 policy). Returns the mean
     convergence step, the mean MSE and how many states entered the means.
     """
-    # One pass over the run (not one per state): each step joins its state's series when its
-    # action is that state's reference action.
-    by_state: list[list[float]] = [[] for _ in policy]
-    for s, a, q in zip(states, actions, q_after, strict=True):
-        if a == policy[s]:
-            by_state[s].append(q)
     steps, errors = [], []
-    for series in by_state:
+    for series in reference_series(states, actions, q_after, policy):
         if series:
             steps.append(convergence_step(series))
             errors.append(stability_mse(series))

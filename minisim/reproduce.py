@@ -434,7 +434,7 @@ def measured_evidence(by_reading: Mapping[str, Sequence[RunOutput]]) -> dict[str
     for reading, outputs in by_reading.items():
         temps, spreads = [], []
         for o in outputs:
-            hourly = _learner_temperatures(o.series).get("dyna_q_plus", [])
+            hourly = figure_series.learner_series(o.series, "temperature").get("dyna_q_plus", [])
             last_day = [t for t in hourly[-24:] if t is not None]
             if last_day:
                 temps.append(sum(last_day) / len(last_day))
@@ -454,13 +454,6 @@ def measured_evidence(by_reading: Mapping[str, Sequence[RunOutput]]) -> dict[str
         "of its final Q rows, and the softmax odds of the best action against the worst"
     )
     return {"policy": [head, *parts]}
-
-
-def _learner_temperatures(series: Mapping[str, Any]) -> dict[str, list[float | None]]:
-    out: dict[str, list[float | None]] = {}
-    for robot in series["robots"].values():
-        out.update(robot["temperature"])
-    return out
 
 
 def draw_figures(

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import LOCKDOWN, fixed_durations, household_scenario
 from gymnasium.utils.env_checker import check_env
-from test_trace import read_all
+from test_trace import HOUSEHOLD_TOPICS, read_all
 
 import minisim.gym
 from minisim import events as ev
@@ -261,18 +261,6 @@ def test_bad_actions_and_steps_before_reset_are_errors():
 # ------------------------------------------------------------------ the trace
 
 
-EXPECTED_TOPICS = {
-    "/drives",
-    "/stimuli",
-    "/motivations",
-    "/household/presence",
-    "/perception",
-    "/music_player",
-    "/behaviour",
-    "/log",
-}
-
-
 def test_trace_is_the_trace_of_minisim_run(tmp_path):
     scenario = load_scenario(LOCKDOWN, {**ONLY_Q, "duration": "3h"})
     env = make(overrides=ONLY_Q, duration="3h", trace=tmp_path / "ep{episode}-seed{seed}.mcap")
@@ -280,7 +268,7 @@ def test_trace_is_the_trace_of_minisim_run(tmp_path):
     path = tmp_path / "ep0-seed2.mcap"
     assert path.exists() and not path.with_name(path.name + ".part").exists()
     messages, _, _ = read_all(path)
-    assert {t for t, *_ in messages} >= EXPECTED_TOPICS
+    assert {t for t, *_ in messages} >= HOUSEHOLD_TOPICS
     ends = [m for t, _, m, _ in messages if t == "/behaviour" and m["event"] == "end"]
     assert [m["behaviour"] for m in ends] == env.unwrapped.trajectory.action
 

@@ -27,6 +27,21 @@ ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios" / "lockdown-house.toml"
 
 
+#: The contract's topics of every run, learners aside.
+HOUSEHOLD_TOPICS = frozenset(
+    {
+        "/drives",
+        "/stimuli",
+        "/motivations",
+        "/household/presence",
+        "/perception",
+        "/music_player",
+        "/behaviour",
+        "/log",
+    }
+)
+
+
 def write_trace(path, scenario, seed=0, mode="shared"):
     with TraceWriter(path, scenario, seed=seed, mode=mode) as writer:
         result = simulation.run(scenario, seed, mode=mode, subscribers=[writer])
@@ -105,16 +120,7 @@ def test_topics_of_the_contract_are_all_there(day_trace):
     path, *_ = day_trace
     messages, summary, _ = read_all(path)
     topics = {t for t, *_ in messages}
-    expected = {
-        "/drives",
-        "/stimuli",
-        "/motivations",
-        "/household/presence",
-        "/perception",
-        "/music_player",
-        "/behaviour",
-        "/log",
-    }
+    expected = set(HOUSEHOLD_TOPICS)
     for lid in ("q_learning", "q_lambda", "dyna_q_plus"):
         expected |= {f"/learner/{lid}/step", f"/learner/{lid}/qtable"}
     assert expected <= topics

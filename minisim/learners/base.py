@@ -104,15 +104,6 @@ class TabularLearner(ABC):
         """Forget anything tied to the current trajectory (traces). Q and counts stay."""
         return None  # one-step learners keep nothing per episode
 
-    def _count_real(self, s: int, k: int) -> float:
-        """Record a real execution of pair k in state s; return its new α (D-10)."""
-        n = self._n[k] + 1
-        self._n[k] = n
-        alpha = self._alpha[k] = 1.0 / n if self._inverse_count else self._step_size(n)
-        self._visits[s] += 1
-        self.real_updates += 1
-        return alpha
-
     def _rescan(self, s: int) -> None:
         """Recompute ``_rowmax[s]``. Every writer of Q(s, a), going from old to new, inlines:
         ``new >= max`` -> new is the max; ``old == max`` (and new < old) -> rescan; else unchanged.

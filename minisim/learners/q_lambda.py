@@ -83,7 +83,7 @@ class QLambda(TabularLearner):
         traces = self._traces
         if traces and q[k] < rowmax[s]:
             traces.clear()  # Watkins cut: the action now taken is not greedy (see class doc)
-        # _count_real inlined (D-10): n(s,a) += 1, α(s,a) = step_size(n), t_A(s) += 1.
+        # A real execution (D-10): n(s,a) += 1, α(s,a) = step_size(n), t_A(s) += 1.
         n = self._n[k] + 1
         self._n[k] = n
         alphas = self._alpha

@@ -11,7 +11,7 @@ class QLearning(TabularLearner):
     def update(self, s: int, a: int, r: float, s2: int, terminal: bool = False) -> Update:
         q = self._q
         k = s * self.n_actions + a
-        # _count_real inlined (D-10): n(s,a) += 1, α(s,a) = step_size(n), t_A(s) += 1.
+        # A real execution (D-10): n(s,a) += 1, α(s,a) = step_size(n), t_A(s) += 1.
         n = self._n[k] + 1
         self._n[k] = n
         alpha = self._alpha[k] = 1.0 / n if self._inverse_count else self._step_size(n)
