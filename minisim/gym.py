@@ -31,14 +31,13 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from minisim import drives as eq
 from minisim import events as ev
 from minisim.agent import ExternalAgent, Trajectory
 from minisim.config import DAY, Scenario
 from minisim.robot import Robot
 from minisim.scenario import load_scenario, parse_scenario
 from minisim.simulation import Simulation, start_time_of_day_ms
-from minisim.spaces import BEHAVIOURS, N_ACTIONS, N_STATES, encode_state
+from minisim.spaces import BEHAVIOURS, N_ACTIONS, N_STATES
 
 __all__ = ["ENV_ID", "UNFINISHED", "HouseholdEnv", "observation_space"]
 
@@ -181,15 +180,6 @@ class HouseholdEnv(gymnasium.Env):
             "music_on": robot.music.on,
         }
 
-    def _peek_state(self) -> int:
-        """The state the robot would perceive now, without deciding (the run is over)."""
-        robot = self._robot
-        m = robot.model
-        dominant = eq.dominant(
-            robot.motivations(), m.dominance_threshold, robot.dominant_motivation, m.dominance
-        )
-        return encode_state(dominant, robot.user.perceived, robot.music_sensor.perceived)
-
     # ------------------------------------------------------------------ the API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -243,7 +233,7 @@ class HouseholdEnv(gymnasium.Env):
             state, reward, truncated = external.state, trajectory.reward[-1], False
             outcome, duration = trajectory.outcome[-1], trajectory.duration_ms[-1]
         else:
-            state, reward, truncated = self._peek_state(), 0.0, True
+            state, reward, truncated = self._robot.peek_state(), 0.0, True
             outcome, duration = UNFINISHED, external.end_ms - start
         info = self._info()
         info.update(behaviour=BEHAVIOURS[a], outcome=outcome, duration_ms=duration)

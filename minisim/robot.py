@@ -165,12 +165,15 @@ class Robot:
         every tick while it idles before any motivation has passed the threshold. "The last one"
         of D-3 is therefore the dominant motivation of the previous decision.
         """
-        m = self.model
         self.last_motivations = self.motivations()
-        self.dominant_motivation = eq.dominant(
-            self.last_motivations, m.dominance_threshold, self.dominant_motivation, m.dominance
-        )
+        self.dominant_motivation = self._dominant(self.last_motivations)
         return self.dominant_motivation
+
+    def _dominant(self, motivations: list[float]) -> int | None:
+        m = self.model
+        return eq.dominant(
+            motivations, m.dominance_threshold, self.dominant_motivation, m.dominance
+        )
 
     def perceived_state(self) -> int:
         """The learner's state (§IV-B): the dominant motivation and what is perceived."""
@@ -178,6 +181,12 @@ class Robot:
         return encode_state(
             self.dominant_motivation, self.user.perceived, self.music_sensor.perceived
         )
+
+    def peek_state(self) -> int:
+        """The state the robot would perceive now if it decided, without deciding (nothing is
+        remembered: the next decision sees the same D-3 history)."""
+        dominant = self._dominant(self.motivations())
+        return encode_state(dominant, self.user.perceived, self.music_sensor.perceived)
 
     def needs_met(self, behaviour: int) -> bool:
         """D-6: the user (the music) must be perceived, and truly there unless ``need_rule`` says
