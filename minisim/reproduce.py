@@ -69,24 +69,6 @@ def run_readings(
     return {r: [results[r, s] for s in seeds] for r in readings}
 
 
-def run_seeds(
-    scenario_path: str | Path,
-    overrides: Mapping[str, object],
-    seeds: Sequence[int],
-    workers: int | None = None,
-    done: Callable[[int, RunOutput], None] | None = None,
-) -> list[RunOutput]:
-    """One reading's runs in seed order; ``done(seed, output)`` as each finishes."""
-    by = run_readings(
-        scenario_path,
-        {"_": overrides},
-        seeds,
-        workers,
-        None if done is None else (lambda _r, seed, output: done(seed, output)),
-    )
-    return by["_"]
-
-
 def mean_ci(values: Sequence[float]) -> tuple[float | None, tuple[float | None, float | None]]:
     """Mean and 95 % Student-t confidence interval (None where undefined)."""
     xs = [v for v in values if v is not None]
