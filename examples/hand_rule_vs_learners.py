@@ -30,9 +30,9 @@ from rich.table import Table
 import minisim.gym  # noqa: F401  (registers minisim/Household-v0)
 from minisim import drives as eq
 from minisim import simulation
-from minisim.agent import Trajectory
 from minisim.config import Model
 from minisim.metrics import policy_agreement, window_means
+from minisim.results import Trajectory
 from minisim.scenario import load_scenario
 from minisim.spaces import (
     BEHAVIOURS,

@@ -16,11 +16,11 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
-import attrs
 import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
+from minisim.results import Trajectory
 from minisim.robot import SUCCESS, Robot
 
 
@@ -32,29 +32,6 @@ class Learner(Protocol):
     def update(self, s: int, a: int, r: float, s2: int): ...
 
     def temperature(self, state: int) -> float | None: ...
-
-
-@attrs.define
-class Trajectory:
-    """One robot's real steps, one entry per executed behaviour (column lists, cheap to append).
-
-    ``t_ms`` is the step's end; ``q_after[learner]`` holds Q(state, action) after that learner's
-    update of the step (the series convergence metrics need, D-14).
-    """
-
-    t_ms: list[int] = attrs.field(factory=list)
-    state: list[int] = attrs.field(factory=list)
-    action: list[int] = attrs.field(factory=list)
-    outcome: list[str] = attrs.field(factory=list)
-    reward: list[float] = attrs.field(factory=list)
-    duration_ms: list[int] = attrs.field(factory=list)
-    next_state: list[int] = attrs.field(factory=list)
-    q_after: dict[str, list[float]] = attrs.field(factory=dict)
-    sample_t_ms: list[int] = attrs.field(factory=list)
-    sample_wellbeing: list[float] = attrs.field(factory=list)
-
-    def __len__(self) -> int:
-        return len(self.t_ms)
 
 
 def learner_process(

@@ -22,7 +22,8 @@ import simpy
 
 from minisim.config import HOUR, MINUTE, SECOND
 from minisim.metrics import binned_counts, binned_means, reference_series, visit_temperatures
-from minisim.simulation import RunResult, Simulation
+from minisim.results import RunResult
+from minisim.simulation import Simulation
 from minisim.spaces import N_ACTIONS, PAPER_POLICY
 
 Q_STAR_EXECUTIONS = 400

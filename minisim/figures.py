@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from minisim.figure_series import learner_series  # noqa: E402
-from minisim.reproduce import mean_ci  # noqa: E402
+from minisim.metrics import mean_ci  # noqa: E402
 from minisim.spaces import BEHAVIOURS, LEARNER_IDS, PAPER_POLICY, STATE_LABELS  # noqa: E402
 
 #: §VI's figures: steps to converge, and the MSE bounds (below for Dyna-Q+, above for the others).

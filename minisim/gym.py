@@ -32,8 +32,9 @@ import numpy as np
 from gymnasium import spaces
 
 from minisim import events as ev
-from minisim.agent import ExternalAgent, Trajectory
+from minisim.agent import ExternalAgent
 from minisim.config import DAY, Scenario
+from minisim.results import Trajectory
 from minisim.robot import Robot
 from minisim.scenario import load_scenario, parse_scenario
 from minisim.simulation import Simulation, start_time_of_day_ms

@@ -146,3 +146,18 @@ def binned_counts(
     for t, label in zip(t_ms, labels, strict=True):
         out[min(t // bin_ms, n_bins - 1)][label] += 1
     return out
+
+
+def mean_ci(values: Sequence[float]) -> tuple[float | None, tuple[float | None, float | None]]:
+    """Mean and 95 % Student-t confidence interval (None where undefined)."""
+    xs = [v for v in values if v is not None]
+    if not xs:
+        return None, (None, None)
+    mean = sum(xs) / len(xs)
+    if len(xs) < 2:
+        return mean, (None, None)
+    sd = math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1))
+    from scipy import stats  # here: importing scipy.stats costs ~0.5 s, the CLI need not pay it
+
+    half = stats.t.ppf(0.975, len(xs) - 1) * sd / math.sqrt(len(xs))
+    return mean, (mean - half, mean + half)

@@ -21,10 +21,11 @@ from typing import Any
 
 from minisim import figure_series
 from minisim.figure_series import RunOutput
+from minisim.metrics import mean_ci
 from minisim.readings import DEFAULT_READINGS, READINGS, slug
 from minisim.spaces import LEARNER_IDS
 
-__all__ = ["DEFAULT_READINGS", "READINGS", "claims", "mean_ci", "run_readings", "write_outputs"]
+__all__ = ["DEFAULT_READINGS", "READINGS", "claims", "run_readings", "write_outputs"]
 
 
 def run_one(scenario_path: str, overrides: Mapping[str, object], seed: int) -> RunOutput:
@@ -67,21 +68,6 @@ def run_readings(
             if done is not None:
                 done(*job, results[job])
     return {r: [results[r, s] for s in seeds] for r in readings}
-
-
-def mean_ci(values: Sequence[float]) -> tuple[float | None, tuple[float | None, float | None]]:
-    """Mean and 95 % Student-t confidence interval (None where undefined)."""
-    xs = [v for v in values if v is not None]
-    if not xs:
-        return None, (None, None)
-    mean = sum(xs) / len(xs)
-    if len(xs) < 2:
-        return mean, (None, None)
-    sd = math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1))
-    from scipy import stats  # here: importing scipy.stats costs ~0.5 s, the CLI need not pay it
-
-    half = stats.t.ppf(0.975, len(xs) - 1) * sd / math.sqrt(len(xs))
-    return mean, (mean - half, mean + half)
 
 
 def _span(values: Sequence[float]) -> tuple[float, float] | None:

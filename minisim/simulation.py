@@ -23,7 +23,7 @@ import simpy
 
 from minisim import events as ev
 from minisim import seeding
-from minisim.agent import ExternalAgent, Trajectory, learner_process, robot_life
+from minisim.agent import ExternalAgent, learner_process, robot_life
 from minisim.config import DAY, HOUR, Learner, Scenario
 from minisim.household.people import intervals, person_process
 from minisim.household.perception import RandomBursts
@@ -36,6 +36,7 @@ from minisim.learners import (
     QLambda,
     QLearning,
 )
+from minisim.results import LearnerResult, RobotResult, RunResult, Trajectory
 from minisim.robot import Robot
 from minisim.spaces import N_ACTIONS, N_STATES
 
@@ -82,37 +83,6 @@ def make_learner(cfg: Learner, rng: np.random.Generator):
         count_planning=cfg.count_planning,
         **common,
     )
-
-
-@attrs.define
-class LearnerResult:
-    """A learner's final state."""
-
-    kind: str
-    q: np.ndarray
-    policy: list[int]
-    real_updates: int
-    planning_updates: int
-
-
-@attrs.define
-class RobotResult:
-    """What one robot lived: its trajectory and its learners (one in twins mode)."""
-
-    name: str
-    trajectory: Trajectory
-    learners: dict[str, LearnerResult]
-
-
-@attrs.define
-class RunResult:
-    scenario: Scenario
-    seed: int
-    mode: str
-    sim_ms: int
-    wall_seconds: float
-    interrupted: bool
-    robots: dict[str, RobotResult]
 
 
 @attrs.define

@@ -5,10 +5,9 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any
 
-from minisim.agent import Trajectory
 from minisim.events import FAILED, LOST, SUCCESS
 from minisim.metrics import convergence_summary, policy_agreement, window_means
-from minisim.simulation import RunResult
+from minisim.results import RunResult, Trajectory
 from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
 
 

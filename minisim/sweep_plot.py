@@ -25,7 +25,7 @@ from typing import Any
 import attrs
 from rich.table import Table
 
-from minisim.reproduce import mean_ci
+from minisim.metrics import mean_ci
 from minisim.sweep_file import Axis, Sweep, swept
 from minisim.units import format_duration
 

@@ -9,7 +9,8 @@ import matplotlib.pyplot as plt
 import pytest
 from conftest import LOCKDOWN, run_minisim
 
-from minisim.reproduce import READINGS, claims, closeness, mean_ci, verdicts
+from minisim.metrics import mean_ci
+from minisim.reproduce import READINGS, claims, closeness, verdicts
 
 
 def test_mean_ci_matches_a_hand_calculation():
