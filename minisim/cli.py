@@ -9,14 +9,12 @@ second Ctrl-C abandons them), keeps every row written and exits 130, resumable.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import signal
 import sys
-from functools import partial
 from pathlib import Path
 from typing import Any
 
+from rich import box
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import (
@@ -83,7 +81,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="trace path (default traces/<scenario>-seed<N>.mcap); the summary goes to "
         "PATH.summary.json",
     )
-    run.add_argument("--no-trace", action="store_true", help="do not write the MCAP trace")
+    run.add_argument(
+        "--no-trace",
+        action="store_true",
+        help="do not write the MCAP trace (the summary goes to traces/<scenario>-seed<N>"
+        ".summary.json, or PATH without .mcap + .summary.json)",
+    )
+    _add_set(run)
+    run.add_argument(
+        "--force",
+        action="store_true",
+        help="replace existing files at the output paths even if minisim did not write them",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
     rec = sub.add_parser(
         "recover", help="write a valid .mcap from the .part file a killed run left behind"
@@ -104,7 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--seeds", type=_positive, default=20, help="seeds 0..N-1 (default 20)")
     rep.add_argument("--out", type=Path, help="output folder (default reports/<scenario>/)")
-    rep.add_argument("--workers", type=_positive, help="worker processes (default: all cores)")
+    _add_executor(rep)
+    rep.add_argument(
+        "--resume", action="store_true", help="continue DIR/runs.jsonl: skip the runs there"
+    )
+    _add_set(rep)
+    rep.add_argument("--quiet", action="store_true", help="no progress bar and no table")
     rep.add_argument(
         "--duration", type=_duration, help="simulated time per run (default: scenario)"
     )
@@ -125,17 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
         "appending each run to DIR/results.jsonl as it ends.",
     )
     swp.add_argument("file", type=Path, help="sweep file (TOML, see scenarios/sweeps/README.md)")
-    swp.add_argument(
-        "--workers",
-        type=_positive,
-        help="worker processes, local or of --dask local (default: all cores)",
-    )
-    swp.add_argument(
-        "--dask",
-        metavar="local|ADDRESS",
-        help='run on Dask: "local" starts a LocalCluster on this machine, tcp://host:8786 '
-        "uses a running scheduler",
-    )
+    _add_executor(swp)
     swp.add_argument("--out", type=Path, help="output folder (default sweeps/<sweep name>/)")
     swp.add_argument(
         "--resume", action="store_true", help="continue DIR/results.jsonl: skip the runs there"
@@ -150,6 +154,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     swp.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
     return parser
+
+
+def _add_executor(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--workers",
+        type=_positive,
+        help="worker processes, local or of --dask local (default: all cores)",
+    )
+    parser.add_argument(
+        "--dask",
+        metavar="local|ADDRESS",
+        help='run on Dask: "local" starts a LocalCluster on this machine, tcp://host:8786 '
+        "uses a running scheduler",
+    )
+
+
+def _add_set(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set perception.user.miss_rate=0.1 (dotted paths "
+        "and values as in a sweep file's [set]; repeatable)",
+    )
 
 
 def _positive(text: str) -> int:
@@ -187,49 +217,98 @@ class _StopFlag:
         return self.requested
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write atomically: a reader never sees half a summary."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
+def _overrides(args: argparse.Namespace) -> dict[str, object]:
+    """The scenario overrides of the options: ``--duration`` then every ``--set``."""
+    overrides: dict[str, object] = {}
+    if getattr(args, "duration", None):
+        overrides["duration"] = args.duration
+    if args.sets:
+        from minisim.scenario import parse_set
+    for text in args.sets:
+        try:
+            key, value = parse_set(text)
+        except ScenarioError as exc:
+            raise UsageError(str(exc)) from None
+        if key in overrides:
+            raise UsageError(f"--set {text}: {key} is already set by another option")
+        overrides[key] = value
+    return overrides
+
+
+def _load(path: Path, overrides: dict[str, object]) -> Any:
+    try:
+        return load_scenario(path, overrides)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read the scenario: {exc.strerror}") from None
+
+
+#: Short names of the behaviours for tables that must fit 80 columns (legend printed below).
+_SHORT = {
+    "sleep": "sleep",
+    "wait": "wait",
+    "dance": "dance",
+    "play_game": "game",
+    "talk_alone": "talk",
+    "talk_with_user": "chat",
+    "search_information": "search",
+    "turn_on_music": "music",
+}
+_LEGEND = (
+    "✓: the paper's Fig. 7 action; tie: no single best action (e.g. never learnt). "
+    "game = play_game, talk = talk_alone, chat = talk_with_user, search = "
+    "search_information, music = turn_on_music"
+)
 
 
 def _policy_table(summary: dict[str, Any]) -> Table:
     learners = summary["learners"]
-    table = Table(title="Greedy policy per state (✓: the paper's Fig. 7 action)")
-    table.add_column("state", overflow="fold")
-    table.add_column("paper", style="bold", overflow="fold")
+    table = Table(title="Greedy policy per state", box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("state", no_wrap=True)
+    table.add_column("paper", style="bold", no_wrap=True)
     for lid in learners:
-        table.add_column(lid, overflow="fold")
+        table.add_column(escape(lid), no_wrap=True)
     for state, paper in summary["paper_policy"].items():
         cells = []
         for entry in learners.values():
             action = entry["policy"][state]
-            cells.append("[green]✓[/]" if action == paper else f"[red]{action}[/]")
-        table.add_row(state, paper, *cells)
+            if state in entry.get("tied_states", ()):
+                cells.append("[yellow]tie[/]")
+            elif action == paper:
+                cells.append("[green]✓[/]")
+            else:
+                cells.append(f"[red]{_SHORT.get(action, escape(action))}[/]")
+        table.add_row(state, _SHORT.get(paper, paper), *cells)
     return table
 
 
 def _learner_table(summary: dict[str, Any]) -> Table:
-    twins = summary["mode"] == "twins"
-    table = Table(title=f"Learners ({summary['mode']} mode)")
+    table = Table(title=f"Learners ({summary['mode']} mode)", box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("learner", "agreement", "real updates", "planning updates"):
-        table.add_column(col, justify="right" if col != "learner" else "left")
-    if twins:
-        for col in ("actions", "failures", "wellbeing first", "wellbeing last"):
-            table.add_column(col, justify="right")
+        table.add_column(col, justify="left" if col == "learner" else "right", no_wrap=True)
     for lid, entry in summary["learners"].items():
-        row = [
-            lid,
+        table.add_row(
+            escape(lid),
             f"{entry['policy_agreement']}/16",
             str(entry["real_updates"]),
             str(entry["planning_updates"]),
-        ]
-        if twins:
-            first, last = entry["wellbeing"].values()
-            row += [str(entry["actions"]), str(entry["failures"]), _num(first), _num(last)]
-        table.add_row(*row)
+        )
+    return table
+
+
+def _robot_table(summary: dict[str, Any]) -> Table:
+    """Twins mode: what each learner's own robot lived."""
+    window = format_duration(round(summary["window_seconds"] * 1000))
+    table = Table(title="Robots (twins mode: one per learner)", box=box.SIMPLE_HEAD, pad_edge=False)
+    columns = ("robot", "actions", "failures", f"wellbeing first {window}", f"last {window}")
+    for col in columns:
+        table.add_column(col, justify="left" if col == "robot" else "right", no_wrap=True)
+    for lid, entry in summary["learners"].items():
+        first, last = entry["wellbeing"].values()
+        table.add_row(
+            escape(lid), str(entry["actions"]), str(entry["failures"]), _num(first), _num(last)
+        )
     return table
 
 
@@ -237,82 +316,98 @@ def _num(x: float | None) -> str:
     return "–" if x is None else f"{x:.1f}"
 
 
-def _report(console: Console, summary: dict[str, Any], summary_path: Path) -> None:
+def _report(console: Console, output: Any) -> None:
+    summary = output.summary
     console.print(_policy_table(summary))
+    console.print(_LEGEND, style="dim")
     console.print(_learner_table(summary))
+    if summary["mode"] == "twins":
+        console.print(_robot_table(summary))
     (k1, first), (k2, last) = summary["wellbeing"].items()
     window = format_duration(round(summary["window_seconds"] * 1000))
-    console.print(
-        f"wellbeing: first {window} mean [bold]{_num(first)}[/], last {window} mean "
-        f"[bold]{_num(last)}[/]; actions {summary['actions']}, failures {summary['failures']}; "
-        f"{format_duration(round(summary['sim_seconds'] * 1000))} simulated in "
-        f"{summary['wall_seconds']:.2f} s"
-    )
+    sim = format_duration(round(summary["sim_seconds"] * 1000))
+    if summary["mode"] == "twins":
+        n = len(summary["learners"])
+        console.print(
+            f"wellbeing, mean of the {n} robots: first {window} [bold]{_num(first)}[/], last "
+            f"{window} [bold]{_num(last)}[/]; totals over the {n} robots: actions "
+            f"{summary['actions']}, failures {summary['failures']}"
+        )
+    else:
+        console.print(
+            f"wellbeing: first {window} mean [bold]{_num(first)}[/], last {window} mean "
+            f"[bold]{_num(last)}[/]; actions {summary['actions']}, failures "
+            f"{summary['failures']}"
+        )
+    console.print(f"{sim} simulated in {summary['wall_seconds']:.2f} s")
     if summary["interrupted"]:
         console.print("[yellow]interrupted[/]: the summary holds the run up to that point")
-    console.print(f"summary: {summary_path}")
+    console.print(f"summary: {escape(str(output.summary_path))}")
+    if output.trace is not None:
+        console.print(f"trace: {escape(str(output.trace))} ({output.messages} messages)")
 
 
 def _cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import simulation
-    from minisim.summary import summarize
+    from minisim import runner
+    from minisim.runner import outputs
 
+    overrides = _overrides(args)
+    scenario = _load(args.scenario, overrides)
+    name = outputs.safe_component(scenario.name)
+    trace = args.out or Path("traces") / f"{name}-seed{args.seed}.mcap"
+    spec = runner.RunSpec(
+        scenario,
+        args.seed,
+        mode=args.mode,
+        overrides=overrides,
+        trace=None if args.no_trace else trace,
+        summary=outputs.summary_path(trace, traced=not args.no_trace),
+        force=args.force,
+    )
     try:
-        overrides = {"duration": args.duration} if args.duration else None
-        scenario = load_scenario(args.scenario, overrides)
-    except ScenarioError as exc:
+        if args.out is not None and args.out.suffix != ".mcap":
+            raise runner.OutputError(f"--out {args.out}: a trace's name ends in .mcap")
+        runner.check(spec)
+    except runner.OutputError as exc:
         raise UsageError(str(exc)) from None
-    except OSError as exc:
-        raise UsageError(f"{args.scenario}: cannot read the scenario: {exc.strerror}") from None
-    trace = args.out or Path("traces") / f"{scenario.name}-seed{args.seed}.mcap"
-    summary_path = trace.with_name(trace.name + ".summary.json")
-    mode = args.mode or scenario.learning.mode
-    writer = None
-    if not args.no_trace:
-        from minisim.trace.writer import TraceWriter
-
-        try:
-            writer = TraceWriter(trace, scenario, seed=args.seed, mode=mode)
-        except OSError as exc:
-            raise UsageError(f"{trace}: cannot write the trace: {exc.strerror}") from None
-    ok = False
     try:
-        sim = simulation.Simulation(
-            scenario, args.seed, mode=mode, subscribers=[writer] if writer else []
-        )
         with _StopFlag() as stop:
-            run = sim.run if args.quiet else partial(_run_with_progress, sim, err=err)
-            result = run(should_stop=stop)
-        ok = True
-    finally:
-        # A crash still leaves a finished, readable file, kept as .part (not renamed).
-        if writer is not None:
-            trace_path = writer.close(success=ok)
-    summary = summarize(result)
-    _write_json(summary_path, summary)
+            if args.quiet:
+                output = runner.execute(spec, should_stop=stop)
+            else:
+                output = _run_with_progress(spec, stop, err)
+    except OSError as exc:
+        where = f"; what the trace holds is kept in {trace}.part" if spec.trace else ""
+        err.print(f"[bold red]error:[/] {escape(_os_message(exc))}{escape(where)}", highlight=False)
+        return EXIT_FAILED
     if not args.quiet:
-        _report(console, summary, summary_path)
-        if writer is not None:
-            console.print(f"trace: {trace_path} ({writer.messages} messages)")
-    return EXIT_INTERRUPTED if result.interrupted else 0
+        _report(console, output)
+    return EXIT_INTERRUPTED if output.summary["interrupted"] else 0
 
 
-def _run_with_progress(sim: Any, should_stop: _StopFlag, err: Console) -> Any:
+def _os_message(exc: OSError) -> str:
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{exc.strerror or exc}"
+
+
+def _run_with_progress(spec: Any, should_stop: _StopFlag, err: Console) -> Any:
+    from minisim import runner
+
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         TextColumn("{task.fields[sim]}"),
         TimeElapsedColumn(),
     )
-    total = sim.scenario.duration_ms
+    total = spec.scenario.duration_ms
     with Progress(*columns, console=err, transient=True) as bar:
-        task = bar.add_task(sim.scenario.name, total=total, sim="")
+        task = bar.add_task(escape(spec.scenario.name), total=total, sim="")
 
         def progress(done: int, total_ms: int) -> None:
             sim_time = f"{format_duration(done)} / {format_duration(total_ms)}"
             bar.update(task, completed=done, sim=sim_time)
 
-        return sim.run(progress=progress, should_stop=should_stop)
+        return runner.execute(spec, progress=progress, should_stop=should_stop)
 
 
 def _cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int:
@@ -322,7 +417,7 @@ def _cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> in
         out, saved = recover(args.part, args.out)
     except RecoverError as exc:
         raise UsageError(str(exc)) from None
-    console.print(f"recovered {saved} messages into {out}")
+    console.print(f"recovered {saved} messages into {escape(str(out))}")
     return 0
 
 
@@ -337,54 +432,7 @@ def _cmd_inspect(args: argparse.Namespace, console: Console, err: Console) -> in
     return 0
 
 
-def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import reproduce
-
-    readings = args.readings or list(DEFAULT_READINGS)
-    unknown = [r for r in readings if r not in READINGS]
-    if unknown:
-        raise UsageError(f"unknown reading {unknown[0]!r}; expected one of {', '.join(READINGS)}")
-    base = {"duration": args.duration} if args.duration else {}
-    overrides = {r: {**base, **READINGS[r]} for r in readings}
-    try:  # check the scenario (and every reading's overrides) before starting any worker
-        scenario = load_scenario(args.scenario, base)
-        for reading in readings:
-            load_scenario(args.scenario, overrides[reading])
-    except ScenarioError as exc:
-        raise UsageError(str(exc)) from None
-    out = args.out or Path("reports") / scenario.name
-    seeds = list(range(args.seeds))
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} runs"),
-        TimeElapsedColumn(),
-    )
-    with Progress(*columns, console=err, transient=True) as bar:
-        task = bar.add_task(
-            f"{scenario.name} · {len(readings)} readings", total=len(seeds) * len(readings)
-        )
-        by_reading = reproduce.run_readings(
-            args.scenario,
-            overrides,
-            seeds,
-            args.workers,
-            done=lambda reading, seed, output: bar.advance(task),
-        )
-        bar.update(task, description=f"{scenario.name} · report and figures")
-        table = reproduce.write_outputs(out, scenario.name, len(seeds), by_reading, args.workers)
-    held = sum(1 for r in table if r["holds"])
-    console.print(
-        f"{len(seeds)} seeds x {len(readings)} readings: {held}/{len(table)} claim rows hold; "
-        f"report: {out / 'report.md'}, table: {out / 'claims.json'}"
-    )
-    return 0
-
-
-def _cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import sweep as sw
-    from minisim.sweep_file import load_sweep
-
+def _check_executor(args: argparse.Namespace) -> None:
     if args.dask not in (None, "local") and args.workers is not None:
         raise UsageError("--workers sets local workers; a running Dask cluster has its own")
     if args.dask not in (None, "local") and "://" not in args.dask:
@@ -392,42 +440,155 @@ def _cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
             f'--dask: expected "local" or a scheduler address such as '
             f"tcp://host:8786, got {args.dask!r}"
         )
-    try:
-        sweep = load_sweep(args.file)
+
+
+def _report_folder(out: Path, force: bool) -> None:
+    """``out`` may hold a reproduction: a new or empty folder, or one minisim wrote."""
+    from minisim import reproduce
+
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: not a folder")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        own = (out / reproduce.RUNS).exists() or (out / "claims.json").exists()
+        if not own:
+            raise UsageError(
+                f"--out {out}: a folder that holds files minisim reproduce did not write; "
+                "choose another --out"
+            )
+
+
+def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import reproduce
+    from minisim.runner import outputs
+
+    _check_executor(args)
+    readings = args.readings or list(DEFAULT_READINGS)
+    unknown = [r for r in readings if r not in READINGS]
+    if unknown:
+        raise UsageError(f"unknown reading {unknown[0]!r}; expected one of {', '.join(READINGS)}")
+    base = _overrides(args)
+    scenario = _load(args.scenario, base)
+    overrides = {r: {**base, **READINGS[r]} for r in readings}
+    try:  # every reading's overrides are checked before any worker starts
+        tasks = reproduce.plan(args.scenario, overrides, list(range(args.seeds)))
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
-    out = args.out or Path("sweeps") / sweep.name
-    planned = sweep.runs()
-    path = out / sw.RESULTS
-    keys = [r.key for r in planned]
+    out = args.out or Path("reports") / outputs.safe_component(scenario.name)
+    _report_folder(out, force=False)
+    path = out / reproduce.RUNS
+    keys = [t.key for t in tasks]
+    outcome, rows = _run_plan(
+        args, f"{escape(scenario.name)} · {len(readings)} readings", tasks, path, err
+    )
+    if outcome is None:
+        return EXIT_FAILED
+    if outcome.interrupted:
+        have = outcome.already + outcome.ran
+        console.print(
+            f"[yellow]stopped[/]: {have} of {len(keys)} runs are in {escape(str(path))}; "
+            "continue with --resume"
+        )
+        return EXIT_INTERRUPTED
+    by_reading, failed = reproduce.gather(rows, tasks, readings)
+    if failed:
+        err.print(
+            f"[bold red]error:[/] {len(failed)} runs failed (first: "
+            f"{escape(str(failed[0].get('error')))}); see {escape(str(path))}",
+            highlight=False,
+        )
+        return EXIT_FAILED
+    with err.status("report and figures"):
+        table = reproduce.write_outputs(
+            out, scenario.name, args.seeds, by_reading, args.workers if not args.dask else None
+        )
+    if not args.quiet:
+        console.print(_claims_table(table, readings[0]))
+    held = sum(1 for r in table if r["holds"])
+    console.print(
+        f"{args.seeds} seeds x {len(readings)} readings: {held}/{len(table)} claim rows hold "
+        f"({outcome.ran} runs now, {outcome.already} already there, {outcome.retried} "
+        f"retried); report: {escape(str(out / 'report.md'))}"
+    )
+    return 0
+
+
+def _claims_table(table: list[dict[str, Any]], reading: str) -> Table:
+    from minisim.reproduce import _ci, _fmt, _holds
+
+    out = Table(title=f"Claims under the {escape(reading)!s} reading", box=box.SIMPLE_HEAD)
+    for col in ("claim", "paper", "ours", "95 % CI", "holds"):
+        out.add_column(col, justify="left" if col == "claim" else "right")
+    for row in table:
+        if row["reading"] != reading:
+            continue
+        out.add_row(
+            escape(row["claim"]),
+            _fmt(row["paper"]),
+            _fmt(row["ours_mean"]),
+            _ci(row),
+            _holds(row),
+        )
+    return out
+
+
+def _run_plan(
+    args: argparse.Namespace, title: str, tasks: list[Any], path: Path, err: Console
+) -> tuple[Any, list[dict[str, Any]]]:
+    """Run ``tasks`` on the executor the options choose, appending rows to ``path`` (resumable),
+    with a progress bar. Returns (outcome, every row in the file), or (None, []) when the
+    executor was lost (the rows written are kept)."""
+    from minisim.runner import executor as ex
+
+    keys = [t.key for t in tasks]
     try:
-        kept, _ = sw.ResultsFile.check(path, keys, resume=args.resume)
-    except sw.ResultsError as exc:
+        kept, _ = ex.ResultsFile.check(path, keys, resume=args.resume)
+    except ex.ResultsError as exc:
         raise UsageError(str(exc)) from None
-    todo = len(planned) - len({r["run"] for r in kept})
+    todo = len(keys) - len({r["run"] for r in kept})
     try:
         with _StopFlag() as stop:
-            outcome = _sweep_with_progress(args, sweep, path, keys, todo, stop, err)
-    except sw.BackendLost as exc:
+            outcome = _plan_with_progress(args, title, tasks, path, todo, stop, err)
+    except ex.BackendLost as exc:
         err.print(
             f"[bold red]error:[/] {escape(str(exc))}; the rows written are kept: rerun with "
             "--resume",
             highlight=False,
         )
+        return None, []
+    rows, _ = ex.read_rows(path)
+    return outcome, rows
+
+
+def _cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import sweep as sw
+    from minisim.sweep_file import load_sweep
+
+    _check_executor(args)
+    try:
+        sweep = load_sweep(args.file)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    from minisim.runner import outputs
+
+    out = args.out or Path("sweeps") / outputs.safe_component(sweep.name)
+    path = out / sw.RESULTS
+    trace_dir = path.parent / "traces" if args.trace else None
+    tasks = sw.tasks(sweep, sweep.runs(), trace_dir)
+    outcome, rows = _run_plan(args, escape(sweep.name), tasks, path, err)
+    if outcome is None:
         return EXIT_FAILED
     have = outcome.already + outcome.ran
     if outcome.interrupted:
         console.print(
-            f"[yellow]stopped[/]: {have} of {outcome.planned} runs are in {path}"
+            f"[yellow]stopped[/]: {have} of {outcome.planned} runs are in {escape(str(path))}"
             + (f" ({outcome.abandoned} in progress abandoned)" if outcome.abandoned else "")
             + "; continue with --resume"
         )
         return EXIT_INTERRUPTED
-    rows, _ = sw.read_rows(path)
     errors = sum(r["status"] != "ok" for r in rows)
     console.print(
-        f"{outcome.planned} runs in {path} ({outcome.ran} run now, {outcome.already} already "
-        f"there; {outcome.retried} retried after their worker died)"
+        f"{outcome.planned} runs in {escape(str(path))} ({outcome.ran} run now, "
+        f"{outcome.already} already there; {outcome.retried} retried after their worker died)"
         + (f'; [red]{errors} failed[/] (see their "error")' if errors else "")
     )
     from minisim import sweep_plot  # scipy and matplotlib: only once the runs are done
@@ -438,17 +599,17 @@ def _cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
             console.print(table)
     if args.plot:
         for png in sweep_plot.plot(sweep, curves, out):
-            console.print(f"plot: {png}")
+            console.print(f"plot: {escape(str(png))}")
     return 0
 
 
-def _sweep_backend(args: argparse.Namespace, todo: int) -> Any:
-    from minisim import sweep as sw
+def _backend(args: argparse.Namespace, todo: int) -> Any:
+    from minisim.runner import executor as ex
 
     if args.dask is None or todo == 0:  # a pool starts no process until it has work
-        return sw.ProcessBackend(max(1, min(args.workers or sw.default_workers(), todo)))
+        return ex.ProcessBackend(max(1, min(args.workers or ex.default_workers(), todo)))
     try:
-        backend = sw.DaskBackend(None if args.dask == "local" else args.dask, args.workers)
+        backend = ex.DaskBackend(None if args.dask == "local" else args.dask, args.workers)
     except ImportError:
         raise UsageError("--dask needs Dask: pip install 'minisim[dask]'") from None
     except (OSError, TimeoutError) as exc:
@@ -456,17 +617,18 @@ def _sweep_backend(args: argparse.Namespace, todo: int) -> Any:
     return backend
 
 
-def _sweep_with_progress(
+def _plan_with_progress(
     args: argparse.Namespace,
-    sweep: Any,
+    title: str,
+    tasks: list[Any],
     path: Path,
-    keys: list[str],
     todo: int,
     stop: _StopFlag,
     err: Console,
 ) -> Any:
-    from minisim import sweep as sw
+    from minisim.runner import executor as ex
 
+    keys = [t.key for t in tasks]
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -477,7 +639,7 @@ def _sweep_with_progress(
         TimeRemainingColumn(),
     )
     with Progress(*columns, console=err, transient=True, disable=args.quiet) as bar:
-        task = bar.add_task(sweep.name, total=len(keys), completed=len(keys) - todo, failed=0)
+        task = bar.add_task(title, total=len(keys), completed=len(keys) - todo, failed=0)
         failed = 0
         warned = False
 
@@ -490,13 +652,13 @@ def _sweep_with_progress(
             nonlocal warned
             if stop.requested and not warned:
                 warned = True
-                bar.update(task, description=f"{sweep.name}: stopping (Ctrl-C again: abandon)")
+                bar.update(task, description=f"{title}: stopping (Ctrl-C again: abandon)")
             return stop.requested
 
-        backend = _sweep_backend(args, todo)  # before the file: a cluster error writes nothing
+        backend = _backend(args, todo)  # before the file: a cluster error writes nothing
         try:
-            results = sw.ResultsFile.open(path, keys, resume=args.resume)
-        except (sw.ResultsError, OSError) as exc:
+            results = ex.ResultsFile.open(path, keys, resume=args.resume)
+        except (ex.ResultsError, OSError) as exc:
             backend.close()
             if isinstance(exc, OSError):
                 raise UsageError(f"{path}: cannot write the results: {exc.strerror}") from None
@@ -504,11 +666,10 @@ def _sweep_with_progress(
         if results.dropped:
             err.print(f"[yellow]dropped a half-written last line[/] ({results.dropped} bytes)")
         try:
-            return sw.run_sweep(
-                sweep,
+            return ex.run_all(
+                tasks,
                 results,
                 backend,
-                trace_dir=path.parent / "traces" if args.trace else None,
                 should_stop=should_stop,
                 should_abandon=lambda: stop.count >= 2,
                 on_row=on_row,
@@ -528,7 +689,9 @@ _COMMANDS = {
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``minisim`` console script; returns the exit status."""
-    console, err = Console(), Console(stderr=True)
+    # soft_wrap: a message is one line however narrow the terminal or pipe (grep-able); the
+    # tables are laid out to fit 80 columns.
+    console, err = Console(soft_wrap=True), Console(stderr=True, soft_wrap=True)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

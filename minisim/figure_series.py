@@ -23,6 +23,7 @@ import simpy
 from minisim.config import HOUR, MINUTE, SECOND
 from minisim.metrics import binned_counts, binned_means, reference_series, visit_temperatures
 from minisim.results import RunResult
+from minisim.robot import Robot
 from minisim.simulation import Simulation
 from minisim.spaces import N_ACTIONS, PAPER_POLICY
 
@@ -51,11 +52,12 @@ def add_tail_samplers(sim: Simulation) -> dict[str, tuple[list[int], list[float]
     returns the (times, values) lists the samplers fill, per robot."""
     start = max(0, sim.scenario.duration_ms - TAIL_MS)
     tails: dict[str, tuple[list[int], list[float]]] = {}
-    for name, world in sim.worlds.items():
+
+    def sampler(name: str, env: simpy.Environment, robot: Robot):
         tails[name] = ([], [])
-        world.env.process(
-            _after(world.env, start, world.robot.sampler(TAIL_SAMPLE_MS, *tails[name]))
-        )
+        return _after(env, start, robot.sampler(TAIL_SAMPLE_MS, *tails[name]))
+
+    sim.add_process(sampler)
     return tails
 
 
@@ -72,15 +74,12 @@ def _seconds(t_ms: list[int]) -> list[float]:
     return [t / 1000 for t in t_ms]
 
 
-def extract(
-    result: RunResult, sim: Simulation, tails: dict[str, tuple[list[int], list[float]]]
-) -> dict[str, Any]:
+def extract(result: RunResult, tails: dict[str, tuple[list[int], list[float]]]) -> dict[str, Any]:
     """The figure series of a finished run (see the module docstring)."""
     robots: dict[str, Any] = {}
     for name, robot in result.robots.items():
         tr = robot.trajectory
         head = [i for i, t in enumerate(tr.sample_t_ms) if t < HEAD_MS]
-        learners = dict(sim.worlds[name].learners)
         tail_t, tail_w = tails.get(name, ([], []))
         robots[name] = {
             "q_star": {
@@ -95,7 +94,7 @@ def extract(
             "temperature": {
                 lid: binned_means(
                     tr.t_ms,
-                    visit_temperatures(tr.state, learners[lid].exploration.temperature),
+                    visit_temperatures(tr.state, robot.learners[lid].exploration.temperature),
                     BIN_MS,
                     result.sim_ms,
                 )

@@ -36,6 +36,7 @@ from minisim.agent import ExternalAgent
 from minisim.config import DAY, Scenario
 from minisim.results import Trajectory
 from minisim.robot import Robot
+from minisim.runner import Run, RunSpec
 from minisim.scenario import load_scenario, parse_scenario
 from minisim.simulation import Simulation, start_time_of_day_ms
 from minisim.spaces import BEHAVIOURS, N_ACTIONS, N_STATES
@@ -138,7 +139,7 @@ class HouseholdEnv(gymnasium.Env):
         self.simulation: Simulation | None = None
         self.run_seed: int | None = None
         self.episode = -1
-        self._writer = None
+        self._run: Run | None = None
         self._external: ExternalAgent | None = None
         self._robot: Robot | None = None
         self._trajectory: Trajectory | None = None
@@ -194,14 +195,12 @@ class HouseholdEnv(gymnasium.Env):
         run_seed = seed if seed is not None else int(self.np_random.integers(2**63 - 1))
         self.episode += 1
         self.run_seed = run_seed
-        subscribers = list(self._subscribers)
+        path = None
         if self._trace is not None:
-            from minisim.trace.writer import TraceWriter
-
-            path = str(self._trace).format(seed=run_seed, episode=self.episode)
-            self._writer = TraceWriter(path, self.scenario, seed=run_seed, mode="shared")
-            subscribers.append(self._writer)
-        sim = Simulation(self.scenario, run_seed, subscribers=subscribers, external=True)
+            path = Path(str(self._trace).format(seed=run_seed, episode=self.episode))
+        spec = RunSpec(self.scenario, run_seed, trace=path, summarize=False, force=True)
+        self._run = Run(spec, subscribers=self._subscribers, external=True)
+        sim = self._run.simulation
         world = sim.worlds["robot"]
         self.simulation, self._external = sim, world.external
         self._robot, self._trajectory = world.robot, world.trajectory
@@ -254,13 +253,8 @@ class HouseholdEnv(gymnasium.Env):
         external, self._external = self._external, None
         if external is None:
             return
-        sim = self.simulation
-        sim.done_ms = self._robot.env.now
-        sim.interrupted = interrupted and not external.ended
-        sim.finish()
-        writer, self._writer = self._writer, None
-        if writer is not None:
-            writer.close()
+        run, self._run = self._run, None
+        run.finish(interrupted=interrupted)
 
 
 def _register() -> None:

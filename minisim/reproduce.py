@@ -11,15 +11,16 @@ with a 95 % confidence interval over the seeds, and whether the claim holds.
 
 from __future__ import annotations
 
-import json
 import math
-import os
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import attrs
+
 from minisim import figure_series
+from minisim.config import Scenario
 from minisim.figure_series import RunOutput
 from minisim.metrics import mean_ci
 from minisim.readings import DEFAULT_READINGS, READINGS, slug
@@ -28,18 +29,77 @@ from minisim.spaces import LEARNER_IDS
 __all__ = ["DEFAULT_READINGS", "READINGS", "claims", "run_readings", "write_outputs"]
 
 
-def run_one(scenario_path: str, overrides: Mapping[str, object], seed: int) -> RunOutput:
-    """One run's summary and figure series (runs in a worker process: everything it needs is in
-    its arguments)."""
-    from minisim.scenario import load_scenario
-    from minisim.simulation import Simulation
-    from minisim.summary import summarize
+RUNS = "runs.jsonl"
 
-    scenario = load_scenario(scenario_path, dict(overrides))
-    sim = Simulation(scenario, seed)
-    tails = figure_series.add_tail_samplers(sim)
-    result = sim.run()
-    return RunOutput(summarize(result), figure_series.extract(result, sim, tails))
+
+@attrs.frozen
+class ReadingTask:
+    """One (reading, seed) run of the reproduction, as a task of the shared executor: its row
+    carries the run's summary and figure series (:mod:`minisim.figure_series`)."""
+
+    key: str
+    reading: str
+    seed: int
+    scenario: Scenario
+    overrides: Mapping[str, object]
+
+    def identity(self) -> dict[str, Any]:
+        return {"run": self.key, "reading": self.reading, "seed": self.seed}
+
+    def __call__(self) -> dict[str, Any]:
+        from minisim import runner
+
+        row = self.identity()
+        spec = runner.RunSpec(self.scenario, self.seed, overrides=self.overrides, series=True)
+        try:
+            output = runner.execute(spec)
+        except Exception as exc:
+            tail = "".join(traceback.format_exception(exc))[-4000:]
+            row.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=tail)
+            return row
+        row.update(status="ok", error=None, summary=output.summary, series=output.series)
+        return row
+
+
+def plan(
+    scenario_path: str | Path,
+    readings: Mapping[str, Mapping[str, object]],
+    seeds: Sequence[int],
+) -> list[ReadingTask]:
+    """Every (reading, seed) task, the twins readings first (several robots per run: the longest
+    jobs, started early so both cores stay busy to the end). Raises ScenarioError on a reading
+    whose overrides the scenario rejects; a task's key is the digest of what it runs, so a
+    resume recognises a run by its scenario and seed, and refuses a changed scenario."""
+    from minisim.runner.keys import run_key
+    from minisim.scenario import load_scenario
+
+    tasks = []
+    for reading, overrides in readings.items():
+        scenario = load_scenario(scenario_path, dict(overrides))
+        for seed in seeds:
+            key = f"{slug(reading)}/seed{seed}/{run_key(scenario, seed)}"
+            tasks.append(ReadingTask(key, reading, seed, scenario, dict(overrides)))
+    tasks.sort(key=lambda t: t.scenario.learning.mode != "twins")
+    return tasks
+
+
+def gather(
+    rows: Iterable[Mapping[str, Any]], tasks: Sequence[ReadingTask], readings: Sequence[str]
+) -> tuple[dict[str, list[RunOutput]], list[Mapping[str, Any]]]:
+    """The finished runs of ``tasks`` per reading (in the order of ``readings``), in seed
+    order, and the rows that failed."""
+    by_key = {row["run"]: row for row in rows}
+    by_reading: dict[str, list[RunOutput]] = {}
+    failed = []
+    for task in sorted(tasks, key=lambda t: t.seed):
+        row = by_key.get(task.key)
+        if row is None:
+            continue
+        if row.get("status") != "ok":
+            failed.append(row)
+            continue
+        by_reading.setdefault(task.reading, []).append(RunOutput(row["summary"], row["series"]))
+    return {r: by_reading[r] for r in readings if r in by_reading}, failed
 
 
 def run_readings(
@@ -49,25 +109,35 @@ def run_readings(
     workers: int | None = None,
     done: Callable[[str, int, RunOutput], None] | None = None,
 ) -> dict[str, list[RunOutput]]:
-    """Every reading's runs, in seed order, from one pool of worker processes.
+    """Every reading's runs, in seed order, on a local process pool, kept in memory (for
+    scripts and benchmarks; ``minisim reproduce`` uses a resumable results file)."""
+    import tempfile
 
-    One pool for all readings keeps both cores busy to the end; twins readings (several robots
-    per run, the longest jobs) are submitted first. ``done(reading, seed, output)`` as each ends.
-    """
-    jobs = [(r, s) for r in readings for s in seeds]
-    jobs.sort(key=lambda job: readings[job[0]].get("learning.mode") != "twins")
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    results: dict[tuple[str, int], RunOutput] = {}
-    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        futures = {
-            pool.submit(run_one, str(scenario_path), dict(readings[r]), s): (r, s) for r, s in jobs
-        }
-        for future in as_completed(futures):
-            job = futures[future]
-            results[job] = future.result()
-            if done is not None:
-                done(*job, results[job])
-    return {r: [results[r, s] for s in seeds] for r in readings}
+    from minisim.runner import executor
+
+    tasks = plan(scenario_path, readings, seeds)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / RUNS
+        results = executor.ResultsFile.open(path, [t.key for t in tasks], resume=False)
+        backend = executor.ProcessBackend(
+            max(1, min(workers or executor.default_workers(), len(tasks)))
+        )
+        by_key = {t.key: t for t in tasks}
+
+        def on_row(row: Mapping[str, Any]) -> None:
+            if done is not None and row.get("status") == "ok":
+                task = by_key[row["run"]]
+                done(task.reading, task.seed, RunOutput(row["summary"], row["series"]))
+
+        try:
+            executor.run_all(tasks, results, backend, on_row=on_row)
+        finally:
+            results.close()
+        rows, _ = executor.read_rows(path)
+    by_reading, failed = gather(rows, tasks, list(readings))
+    if failed:
+        raise RuntimeError(f"{len(failed)} runs failed; first: {failed[0]['error']}")
+    return by_reading
 
 
 def _span(values: Sequence[float]) -> tuple[float, float] | None:
@@ -378,20 +448,20 @@ def write_outputs(
     workers: int | None = None,
 ) -> list[dict[str, Any]]:
     """Every run's summary under ``out/runs/<reading>/``, ``claims.json``, the figures and
-    ``report.md``."""
+    ``report.md`` (each written atomically)."""
+    from minisim.runner.outputs import write_json, write_text
+
     table: list[dict[str, Any]] = []
     for reading, outputs in by_reading.items():
         folder = out / "runs" / slug(reading)
-        folder.mkdir(parents=True, exist_ok=True)
         summaries = [o.summary for o in outputs]
         for summary in summaries:
-            path = folder / f"seed{summary['seed']}.summary.json"
-            path.write_text(json.dumps(summary, indent=2) + "\n")
+            write_json(folder / f"seed{summary['seed']}.summary.json", summary)
         table += claims(summaries, reading)
-    (out / "claims.json").write_text(json.dumps(table, indent=2) + "\n")
+    write_json(out / "claims.json", table)
     figures = draw_figures(out, scenario_name, by_reading, workers)
     proof = measured_evidence(by_reading)
-    (out / "report.md").write_text(report_markdown(scenario_name, seeds, table, figures, proof))
+    write_text(out / "report.md", report_markdown(scenario_name, seeds, table, figures, proof))
     return table
 
 
@@ -430,16 +500,34 @@ def draw_figures(
     by_reading: Mapping[str, Sequence[RunOutput]],
     workers: int | None = None,
 ) -> dict[str, list[tuple[str, str]]]:
-    """Every reading's figures, one reading per worker process (matplotlib is single-threaded
-    and a reading's five figures take about two seconds)."""
-    workers = workers or min(len(by_reading), os.cpu_count() or 1)
-    if workers <= 1 or len(by_reading) <= 1:
+    """Every reading's figures, one reading per local worker of the shared executor (matplotlib
+    is single-threaded and a reading's five figures take about two seconds). Drawn on this
+    machine even when the runs ran on Dask: the files belong in ``out``."""
+    from minisim.runner import executor
+
+    workers = min(workers or executor.default_workers(), len(by_reading))
+    if workers <= 1:
         return {r: _figures(out, scenario_name, r, o) for r, o in by_reading.items()}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    backend = executor.ProcessBackend(workers)
+    try:
         futures = {
-            r: pool.submit(_figures, out, scenario_name, r, list(o)) for r, o in by_reading.items()
+            r: backend.submit("main", _FigureTask(out, scenario_name, r, list(o)))
+            for r, o in by_reading.items()
         }
         return {r: f.result() for r, f in futures.items()}
+    finally:
+        backend.close()
+
+
+@attrs.frozen
+class _FigureTask:
+    out: Path
+    scenario_name: str
+    reading: str
+    outputs: list[RunOutput]
+
+    def __call__(self) -> list[tuple[str, str]]:
+        return _figures(self.out, self.scenario_name, self.reading, self.outputs)
 
 
 def _figures(

@@ -37,13 +37,15 @@ class Trajectory:
 
 @attrs.define
 class LearnerResult:
-    """A learner's final state."""
+    """A learner's final state (``exploration``: its schedule, e.g. to recompute the
+    temperature each step was chosen at)."""
 
     kind: str
     q: np.ndarray
     policy: list[int]
     real_updates: int
     planning_updates: int
+    exploration: object = None
 
 
 @attrs.define

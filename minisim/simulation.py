@@ -182,12 +182,12 @@ class Simulation:
 
     ``elaborate -> run -> result``: the constructor builds everything (the bus first hears
     :class:`~minisim.events.RunStarted`), :meth:`run` advances it in slices, :meth:`result`
-    collects a :class:`RunResult`. Tests and other faces may add processes to
-    ``worlds[name].env`` before running.
+    collects a :class:`RunResult`. Observers add processes with :meth:`add_process` before
+    running.
 
     ``external=True`` (:mod:`minisim.gym`): one robot, no built-in learner; its decisions are
     made outside SimPy through ``worlds["robot"].external``, which also advances the run in
-    place of :meth:`run` (then :meth:`finish` tells the subscribers it ended).
+    place of :meth:`run` (then :meth:`end` closes it).
     """
 
     def __init__(
@@ -256,6 +256,23 @@ class Simulation:
         self.finish()
         return self.result()
 
+    def add_process(self, make: Callable[[str, simpy.Environment, Robot], object]) -> None:
+        """Start an extra SimPy process in every world, before the run: ``make(name, env,
+        robot)`` returns its generator. For observers that only read (a finer wellbeing
+        sampler): a process that changes nothing leaves the results as they were."""
+        for name, world in self.worlds.items():
+            world.env.process(make(name, world.env, world.robot))
+
+    def end(self, interrupted: bool) -> None:
+        """End an external agent's run where its clock stands (``interrupted``: before the
+        scenario's end) and tell the subscribers (:meth:`finish`)."""
+        if not self.external:
+            raise RuntimeError("a built-in run ends by itself at the end of run()")
+        world = self.worlds["robot"]
+        self.done_ms = world.env.now
+        self.interrupted = interrupted and self.done_ms < self.scenario.duration_ms
+        self.finish()
+
     def finish(self) -> None:
         """Tell the subscribers the run ended: a last Q-table snapshot and drive state per
         robot, then :class:`~minisim.events.RunEnded` at ``done_ms``."""
@@ -279,6 +296,7 @@ class Simulation:
                         policy=learner.greedy_policy(),
                         real_updates=learner.real_updates,
                         planning_updates=learner.planning_updates,
+                        exploration=learner.exploration,
                     )
                     for lid, learner in world.learners
                 },

@@ -55,9 +55,36 @@ def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):
         "run", LOCKDOWN, "--seed", 2, "--duration", "6h", "--no-trace", "--quiet", cwd=tmp_path
     )
     assert p.returncode == 0, p.stderr
-    assert (tmp_path / "traces" / "lockdown-house-seed2.mcap.summary.json").exists()
+    assert (tmp_path / "traces" / "lockdown-house-seed2.summary.json").exists()
     assert not (tmp_path / "traces" / "lockdown-house-seed2.mcap").exists()  # --no-trace
+    assert not (tmp_path / "traces" / "lockdown-house-seed2.mcap.summary.json").exists()
     assert p.stdout == ""
+
+
+def test_a_summary_never_sits_beside_a_trace_it_does_not_describe(tmp_path):
+    """A traced run, then an untraced run of another mode at the same default path: the trace
+    keeps its own summary; the untraced run's summary has a name of its own."""
+    traces = tmp_path / "traces"
+    p = run_minisim("run", LOCKDOWN, "--duration", "2h", "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    beside = traces / "lockdown-house-seed0.mcap.summary.json"
+    first = json.loads(beside.read_text())
+    assert first["mode"] == "shared" and first["trace"] == "lockdown-house-seed0.mcap"
+    p = run_minisim(
+        "run",
+        LOCKDOWN,
+        "--duration",
+        "2h",
+        "--mode",
+        "twins",
+        "--no-trace",
+        "--quiet",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    assert json.loads(beside.read_text()) == first
+    alone = json.loads((traces / "lockdown-house-seed0.summary.json").read_text())
+    assert alone["mode"] == "twins" and alone["trace"] is None
 
 
 def test_twins_mode_gives_each_learner_its_own_robot_figures(tmp_path):

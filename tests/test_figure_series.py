@@ -32,7 +32,7 @@ def test_the_fine_tail_sampler_only_reads_the_run():
 
 def test_series_are_the_runs_own_numbers():
     sim, tails, result = _run("shared", tail=True)
-    series = fs.extract(result, sim, tails)
+    series = fs.extract(result, tails)
     robot = series["robots"]["robot"]
     tr = result.robots["robot"].trajectory
     for lid in ("q_learning", "q_lambda", "dyna_q_plus"):

@@ -19,6 +19,7 @@ from conftest import LOCKDOWN, run_minisim
 
 from minisim import cli, sweep_plot
 from minisim import sweep as sw
+from minisim.runner import executor as ex
 from minisim.sweep_file import SweepError, load_sweep, parse_sweep, run_seeds
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -95,11 +96,11 @@ def _comparable(rows: list[dict]) -> list[dict]:
     return sorted(out, key=lambda r: r["run"])
 
 
-def _run_api(sweep_path: Path, out: Path, workers: int) -> sw.Outcome:
+def _run_api(sweep_path: Path, out: Path, workers: int) -> ex.Outcome:
     sweep = load_sweep(sweep_path)
-    results = sw.ResultsFile.open(out / sw.RESULTS, [r.key for r in sweep.runs()], resume=False)
+    results = ex.ResultsFile.open(out / sw.RESULTS, [r.key for r in sweep.runs()], resume=False)
     try:
-        return sw.run_sweep(sweep, results, sw.ProcessBackend(workers))
+        return sw.run_sweep(sweep, results, ex.ProcessBackend(workers))
     finally:
         results.close()
 
@@ -271,11 +272,11 @@ def test_more_seeds_keep_the_earlier_runs_and_resume_runs_only_the_new(small, tm
     fewer = _write(tmp_path, SMALL.replace("seeds = 3", "seeds = 1"))
     _run_api(fewer, tmp_path / "out", workers=2)
     sweep = load_sweep(path)
-    results = sw.ResultsFile.open(
+    results = ex.ResultsFile.open(
         tmp_path / "out" / sw.RESULTS, [r.key for r in sweep.runs()], resume=True
     )
     try:
-        outcome = sw.run_sweep(sweep, results, sw.ProcessBackend(2))
+        outcome = sw.run_sweep(sweep, results, ex.ProcessBackend(2))
     finally:
         results.close()
     assert (outcome.already, outcome.ran) == (2, 4)

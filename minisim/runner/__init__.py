@@ -1,0 +1,7 @@
+"""The runner floor: one run (:mod:`.run`), the output policy (:mod:`.outputs`) and the executor
+that every many-run command shares (:mod:`.executor`, imported on demand)."""
+
+from minisim.runner.outputs import OutputError
+from minisim.runner.run import Run, RunOutput, RunSpec, check, execute
+
+__all__ = ["OutputError", "Run", "RunOutput", "RunSpec", "check", "execute"]

@@ -1,0 +1,31 @@
+"""What identifies a run: a digest of its resolved scenario and its seed.
+
+A results file recognises a run by what it ran, not by its position in a plan or the file it
+came from: the name, description, path and text of the scenario file are left out, so renaming
+or commenting a file keeps its runs, while changing any value the run depends on makes a new key
+(and a resume refuses rows it does not plan).
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import attrs
+
+from minisim.config import Scenario
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """What a run depends on: the resolved scenario (not its file's name, path or comments)."""
+    bare = attrs.evolve(scenario, name="", description="", source_path="", source_text="")
+    return hashlib.sha256(repr(bare).encode()).hexdigest()[:16]
+
+
+def key_of(digest: str, seed: int) -> str:
+    """A run's key from its scenario's digest and its seed."""
+    return hashlib.sha256(f"{digest}:{seed}".encode()).hexdigest()[:16]
+
+
+def run_key(scenario: Scenario, seed: int) -> str:
+    """The key of running ``scenario`` with ``seed``."""
+    return key_of(scenario_digest(scenario), seed)

@@ -1,0 +1,200 @@
+"""The output policy: what a run may write, checked before it starts, and how it writes it.
+
+Every command that writes files goes through here, so one set of rules holds everywhere:
+
+- a path is checked *before* the run: its folder exists or can be made, is a folder and is
+  writable; the name is legal on this file system; it is not an input of the run;
+- an existing file is replaced only when it is minisim's own output of the same kind (an MCAP
+  trace whose header names minisim as its writer, a summary JSON with minisim's keys) or when
+  the user passes ``force``; a non-regular file (a folder, a device, a pipe) never;
+- a ``.part`` trace left by a killed run is kept: it is recoverable data (``minisim recover``);
+- JSON is written atomically (a temporary file beside it, then a rename): a reader never sees
+  half a file, and a failure leaves no ``.tmp`` behind;
+- a name derived from user text (a scenario's ``name``) becomes one file-name component.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import struct
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_HEADER_OPCODE = 0x01
+
+#: The kinds of output minisim writes, for the checks and the messages.
+TRACE, SUMMARY = "trace", "summary"
+
+
+class OutputError(Exception):
+    """An output that must not be written (a usage error: exit status 2, nothing written)."""
+
+
+def safe_component(name: str, fallback: str = "run") -> str:
+    """``name`` as a single, portable file-name component: separators, ``..``, control
+    characters and leading dots go, and it is cut to 100 characters."""
+    text = re.sub(r"[\x00-\x1f\x7f/\\:]+", "_", name)
+    text = re.sub(r"\.{2,}", ".", text).strip(" .")
+    text = text[:100].rstrip(" .")
+    return text or fallback
+
+
+def _is_minisim_trace(path: Path) -> bool:
+    """Whether ``path`` starts as an MCAP file whose header names minisim as its library."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    if not head.startswith(MCAP_MAGIC) or len(head) < len(MCAP_MAGIC) + 9:
+        return False
+    at = len(MCAP_MAGIC)
+    if head[at] != _HEADER_OPCODE:
+        return False
+    try:
+        at += 9
+        (n,) = struct.unpack_from("<I", head, at)
+        at += 4 + n  # profile
+        (n,) = struct.unpack_from("<I", head, at)
+        library = head[at + 4 : at + 4 + n].decode("utf-8", "replace")
+    except struct.error:
+        return False
+    return library.startswith("minisim")
+
+
+def _is_minisim_summary(path: Path) -> bool:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    return isinstance(data, dict) and {"scenario", "seed", "mode", "learners"} <= data.keys()
+
+
+_OWN = {TRACE: _is_minisim_trace, SUMMARY: _is_minisim_summary}
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    with contextlib.suppress(OSError):
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    return False
+
+
+def _writable_folder(folder: Path, what: str) -> None:
+    """``folder`` exists as a writable folder, or can be created (nothing is created here)."""
+    probe = folder
+    while not probe.exists():
+        if probe.is_symlink():
+            raise OutputError(f"{folder}: cannot write the {what}: {probe} is a broken link")
+        parent = probe.parent
+        if parent == probe:
+            break
+        probe = parent
+    if not probe.is_dir():
+        raise OutputError(f"{folder}: cannot write the {what}: {probe} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OutputError(f"{folder}: cannot write the {what}: {probe} is not writable")
+
+
+def _legal_name(path: Path, what: str) -> None:
+    folder = path.parent
+    while not folder.exists() and folder.parent != folder:
+        folder = folder.parent
+    try:
+        limit = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):
+        limit = 255
+    for part in path.parts:
+        if len(part.encode()) > limit:
+            raise OutputError(
+                f"{path}: cannot write the {what}: the name {part[:40]!r}... is longer than this "
+                f"file system allows ({limit} bytes)"
+            )
+
+
+def check_output(
+    path: Path,
+    kind: str,
+    *,
+    inputs: Iterable[Path] = (),
+    force: bool = False,
+    option: str = "--out",
+) -> None:
+    """Raise :class:`OutputError` unless ``path`` may receive a new ``kind`` output."""
+    what = kind
+    for source in inputs:
+        if _same_file(path, Path(source)) or Path(path).absolute() == Path(source).absolute():
+            raise OutputError(
+                f"{path}: this is an input of the run ({source}); choose another {option}"
+            )
+    _legal_name(path, what)
+    if path.is_symlink() and not path.exists():
+        raise OutputError(f"{path}: a broken link; choose another {option}")
+    if path.exists():
+        if path.is_dir():
+            raise OutputError(f"{path}: is a folder; {option} takes a file path")
+        if not path.is_file():
+            raise OutputError(f"{path}: not a regular file; choose another {option}")
+        if not force and not _OWN[kind](path):
+            raise OutputError(
+                f"{path}: exists and is not a {what} written by minisim; refusing to replace "
+                f"it (choose another {option}, or pass --force)"
+            )
+    _writable_folder(path.parent, what)
+
+
+def check_trace(path: Path, *, inputs: Iterable[Path] = (), force: bool = False) -> None:
+    """A trace path: as :func:`check_output`, plus a killed run's ``.part`` is not replaced."""
+    if path.suffix != ".mcap":
+        raise OutputError(f"{path}: a trace's name ends in .mcap")
+    check_output(path, TRACE, inputs=inputs, force=force)
+    part = path.with_name(path.name + ".part")
+    if part.exists() and not force:
+        raise OutputError(
+            f"{part}: a killed run's partial trace is there; salvage it with "
+            f"`minisim recover {part}`, remove it, or pass --force"
+        )
+
+
+def summary_path(trace: Path, traced: bool) -> Path:
+    """Where the summary of a run with trace path ``trace`` goes.
+
+    Beside a written trace, ``X.mcap.summary.json``; without a trace, ``X.summary.json``: so a
+    summary never sits beside a trace it does not describe (an older trace at ``X.mcap`` keeps
+    its own ``X.mcap.summary.json``).
+    """
+    if traced:
+        return trace.with_name(trace.name + ".summary.json")
+    stem = trace.name[: -len(".mcap")] if trace.name.endswith(".mcap") else trace.name
+    return trace.with_name(stem + ".summary.json")
+
+
+def write_json(path: Path, data: Mapping[str, Any], *, indent: int | None = 2) -> None:
+    """Write ``data`` atomically; on failure nothing is left, not even the temporary file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    text = json.dumps(data, indent=indent, ensure_ascii=False, default=str) + "\n"
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` atomically (as :func:`write_json`)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise

@@ -1,0 +1,204 @@
+"""One run, from a :class:`RunSpec` to a :class:`RunOutput`: the only place that wires a
+scenario, a trace writer and a :class:`~minisim.simulation.Simulation` together.
+
+``minisim run``, the sweep and reproduce workers, the Gymnasium environment and every later
+many-run command go through :func:`execute` (or :class:`Run`, when the caller advances the
+simulation itself), so they share one set of rules:
+
+- outputs are checked before anything is built (:mod:`minisim.runner.outputs`);
+- the trace writer's life is the run's: finished and renamed when the run ends, also after a
+  stop request; kept as a readable ``.part`` when the run raises;
+- the summary is written atomically, beside its trace only (``X.mcap.summary.json``), and
+  records the overrides and the trace it describes;
+- the effective mode is resolved once, here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import attrs
+
+from minisim import events as ev
+from minisim.config import Scenario
+from minisim.runner import outputs
+
+
+@attrs.frozen
+class RunSpec:
+    """What to run and what to keep.
+
+    ``scenario`` is resolved (its ``overrides`` already applied: they are kept for the record);
+    ``mode`` None means the scenario's own. ``trace``: write the MCAP trace there (its summary
+    goes beside it); ``summary``: write the summary there (for a run without a trace; with a
+    trace it defaults to ``TRACE.summary.json``); ``series``: collect the figure series of
+    :mod:`minisim.figure_series`. ``force``: replace outputs minisim did not write.
+    ``summarize``: False for a run whose summary means nothing (an outside agent's episode):
+    no summary is built or written.
+    """
+
+    scenario: Scenario
+    seed: int
+    mode: str | None = None
+    overrides: Mapping[str, object] = attrs.field(factory=dict)
+    trace: Path | None = None
+    summary: Path | None = None
+    series: bool = False
+    force: bool = False
+    summarize: bool = True
+
+    @property
+    def effective_mode(self) -> str:
+        return self.mode or self.scenario.learning.mode
+
+    @property
+    def summary_path(self) -> Path | None:
+        if not self.summarize:
+            return None
+        if self.summary is not None:
+            return self.summary
+        if self.trace is not None:
+            return outputs.summary_path(self.trace, traced=True)
+        return None
+
+
+@attrs.frozen
+class RunOutput:
+    """What a run produced: its summary dict, the figure series (if asked), where its trace and
+    summary were written, and how many messages the trace holds."""
+
+    summary: dict[str, Any]
+    series: dict[str, Any] | None = None
+    trace: Path | None = None
+    summary_path: Path | None = None
+    messages: int = 0
+
+
+def check(spec: RunSpec) -> None:
+    """Raise :class:`~minisim.runner.outputs.OutputError` if the run's outputs may not be
+    written; writes nothing."""
+    inputs = [Path(spec.scenario.source_path)] if spec.scenario.source_path else []
+    if spec.trace is not None:
+        outputs.check_trace(spec.trace, inputs=inputs, force=spec.force)
+    path = spec.summary_path
+    if path is not None:
+        outputs.check_output(path, outputs.SUMMARY, inputs=inputs, force=spec.force)
+
+
+class Run:
+    """A run in progress: its simulation and its outputs, owned together.
+
+    ``external=True``: the decisions come from outside SimPy (:mod:`minisim.gym`), which
+    advances ``simulation.worlds["robot"].external`` and then calls :meth:`finish`.
+    Use as a context manager: leaving it on an exception closes the trace as ``.part``.
+    """
+
+    def __init__(
+        self,
+        spec: RunSpec,
+        *,
+        subscribers: Iterable[Callable[[ev.Record], None]] = (),
+        external: bool = False,
+    ) -> None:
+        from minisim.simulation import Simulation
+
+        check(spec)
+        self.spec = spec
+        self.writer = None
+        subs = list(subscribers)
+        mode = "shared" if external else spec.effective_mode
+        if spec.trace is not None:
+            from minisim.trace.writer import TraceWriter
+
+            self.writer = TraceWriter(spec.trace, spec.scenario, seed=spec.seed, mode=mode)
+            subs.append(self.writer)
+        try:
+            self.simulation = Simulation(
+                spec.scenario, spec.seed, mode=mode, subscribers=subs, external=external
+            )
+            self._tails = None
+            if spec.series:
+                from minisim import figure_series
+
+                self._tails = figure_series.add_tail_samplers(self.simulation)
+        except BaseException:
+            self.abort()
+            raise
+        self._done = False
+
+    def advance(
+        self,
+        progress: Callable[[int, int], None] | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> None:
+        """Run the simulation to its end, or to the slice at which ``should_stop()`` is true."""
+        self.simulation.run(progress=progress, should_stop=should_stop)
+
+    def finish(self, interrupted: bool | None = None) -> RunOutput:
+        """Close the run: end an external run (``interrupted``: stopped before its end), finish
+        the trace, summarize, write the summary. Returns the :class:`RunOutput`."""
+        from minisim.summary import summarize
+
+        sim = self.simulation
+        if sim.external:
+            sim.end(bool(interrupted))
+        self._done = True
+        trace, messages = None, 0
+        if self.writer is not None:
+            trace, messages = self.writer.close(success=True), self.writer.messages
+        result = sim.result()
+        summary: dict[str, Any] = {}
+        if self.spec.summarize:
+            summary = summarize(result)
+            summary["overrides"] = {k: _plain(v) for k, v in self.spec.overrides.items()}
+            summary["trace"] = None if trace is None else trace.name
+        series = None
+        if self._tails is not None:
+            from minisim import figure_series
+
+            series = figure_series.extract(result, self._tails)
+        path = self.spec.summary_path
+        if path is not None:
+            outputs.write_json(path, summary)
+        return RunOutput(summary, series, trace, path, messages)
+
+    def abort(self) -> None:
+        """The run failed: keep what the trace holds as a readable ``.part``."""
+        self._done = True
+        if self.writer is not None:
+            with contextlib.suppress(Exception):
+                self.writer.close(success=False)
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is not None and not self._done:
+            self.abort()
+
+
+def _plain(value: object) -> object:
+    """An override value as JSON can hold it (tuples and attrs records from the loader)."""
+    if isinstance(value, str | int | float | bool) or value is None:
+        return value
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return str(value)
+
+
+def execute(
+    spec: RunSpec,
+    *,
+    subscribers: Iterable[Callable[[ev.Record], None]] = (),
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> RunOutput:
+    """Run ``spec`` to its end (or to a stop request, then ``"interrupted": true``)."""
+    with Run(spec, subscribers=subscribers) as run:
+        run.advance(progress, should_stop)
+        return run.finish()
