@@ -144,7 +144,9 @@ def _build_world(
         )
     configs = dict(scenario.learning.learners)
     learners = [(lid, make_learner(configs[lid], learner_rng(seed, lid))) for lid in learner_ids]
-    trajectory = Trajectory()
+    # Every learner has its series from the start: a run stopped before its first step still
+    # summarizes (an empty series, not a missing one).
+    trajectory = Trajectory(q_after={lid: [] for lid, _ in learners})
     env.process(
         robot.sampler(
             scenario.metrics.sample_ms, trajectory.sample_t_ms, trajectory.sample_wellbeing

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import subprocess
+import sys
+import time
 
 import matplotlib.pyplot as plt
 import pytest
@@ -151,3 +155,97 @@ def test_verdicts_name_the_readings_that_reproduce_a_claim_or_come_nearer():
     assert wellbeing["holding"] == [] and wellbeing["closest"] == "replace"
     assert steps["holding"] == ["default", "replace"]
     assert steps["closest"] is None  # nothing is nearer 46 than the default's 47
+
+
+# --------------------------------------------------------------------------------------------
+# Reproduce on the shared executor: resumable, exactly once, the same claims on Dask
+
+_PLAN = ("--seeds", 3, "--duration", "8h", "--readings", "default", "D-13 twins")
+
+
+@pytest.fixture(scope="module")
+def clean_reproduce(tmp_path_factory):
+    out = tmp_path_factory.mktemp("clean") / "rep"
+    p = run_minisim("reproduce", LOCKDOWN, *_PLAN, "--out", out, cwd=out.parent)
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def _claims(out):
+    return json.loads((out / "claims.json").read_text())
+
+
+def _run_keys(out):
+    return [json.loads(line)["run"] for line in (out / "runs.jsonl").read_text().splitlines()]
+
+
+def test_reproduce_prints_its_claims_table(clean_reproduce, tmp_path):
+    p = run_minisim(
+        "reproduce", LOCKDOWN, *_PLAN, "--out", clean_reproduce, "--resume", cwd=tmp_path
+    )
+    assert p.returncode == 0, p.stderr
+    assert "Claims under the default reading" in p.stdout
+    for row in _claims(clean_reproduce):
+        if row["reading"] == "default":
+            # each claim's row begins with its first words (a long claim wraps in its cell)
+            assert " ".join(row["claim"].split()[:3]) in " ".join(p.stdout.split())
+    assert "0 runs now, 6 already there" in p.stdout
+
+
+def test_reproduce_stopped_then_resumed_has_every_run_exactly_once(clean_reproduce, tmp_path):
+    out = tmp_path / "rep"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "minisim",
+            "reproduce",
+            str(LOCKDOWN),
+            *map(str, _PLAN),
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    runs = out / "runs.jsonl"
+    deadline = time.monotonic() + 60
+    while not (runs.exists() and runs.read_text().count("\n") >= 1):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "--resume" in stdout and not (out / "claims.json").exists()
+    kept = _run_keys(out)
+    assert 1 <= len(kept) < 6
+    p = run_minisim("reproduce", LOCKDOWN, *_PLAN, "--out", out, cwd=tmp_path)
+    assert p.returncode == 2 and "--resume" in p.stderr  # never silently appended to
+    p = run_minisim("reproduce", LOCKDOWN, *_PLAN, "--out", out, "--resume", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    keys = _run_keys(out)
+    assert len(keys) == len(set(keys)) == 6 and keys[: len(kept)] == kept
+    assert sorted(keys) == sorted(_run_keys(clean_reproduce))
+    assert _claims(out) == _claims(clean_reproduce)
+
+
+def test_reproduce_on_dask_gives_the_same_claims_as_the_process_pool(clean_reproduce, tmp_path):
+    out = tmp_path / "rep"
+    p = run_minisim(
+        "reproduce",
+        LOCKDOWN,
+        *_PLAN,
+        "--dask",
+        "local",
+        "--workers",
+        2,
+        "--out",
+        out,
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    assert _claims(out) == _claims(clean_reproduce)

@@ -36,11 +36,12 @@ class OutputError(Exception):
 
 
 def safe_component(name: str, fallback: str = "run") -> str:
-    """``name`` as a single, portable file-name component: separators, ``..``, control
-    characters and leading dots go, and it is cut to 100 characters."""
-    text = re.sub(r"[\x00-\x1f\x7f/\\:]+", "_", name)
-    text = re.sub(r"\.{2,}", ".", text).strip(" .")
-    text = text[:100].rstrip(" .")
+    """``name`` as a single, portable file-name component: path separators split it, parts made
+    only of dots go, control characters become ``_``, leading dots go, and it is cut to 100
+    characters (``"../../x"`` -> ``"x"``, ``"/a/b"`` -> ``"a_b"``)."""
+    parts = re.split(r"[/\\:]+", re.sub(r"[\x00-\x1f\x7f]", "_", name))
+    text = "_".join(p for p in parts if p.strip(". "))
+    text = text.lstrip(". ")[:100].rstrip(" .")
     return text or fallback
 
 
