@@ -153,6 +153,65 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw the robustness curves (DIR/robustness-*.png) once every run is in",
     )
     swp.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
+    evl = sub.add_parser(
+        "evaluate",
+        help="the value of fixed policies in a scenario, side by side, on common households",
+        description="Evaluate deterministic policies on the households of seeds 0..K-1 (common "
+        "random numbers): time-weighted mean wellbeing after the warm-up, paired differences.",
+    )
+    evl.add_argument("scenario", type=Path, help="scenario file (TOML)")
+    evl.add_argument(
+        "--policy",
+        action="append",
+        metavar="paper|hand_rule|FILE|SUMMARY.json#LEARNER",
+        help="a policy to evaluate (repeatable; default: paper and hand_rule); the first is the "
+        "reference of the differences",
+    )
+    evl.add_argument("--seeds", type=_positive, default=8, help="households 0..K-1 (default 8)")
+    evl.add_argument("--duration", type=_duration, help="simulated time per household")
+    evl.add_argument("--out", type=Path, help="JSON output (default evaluations/<scenario>.json)")
+    evl.add_argument("--force", action="store_true", help="replace --out even if not minisim's")
+    _add_executor(evl)
+    _add_set(evl)
+    evl.add_argument("--quiet", action="store_true", help="no table")
+    orc = sub.add_parser(
+        "oracle",
+        help="the best fixed policy a local search with common random numbers finds",
+        description="Policy-improvement local search over the 16 states' behaviours on the "
+        "households of seeds 0..K-1, restarted from Fig. 7, the hand rule, --start policies and "
+        "random ones; the winner is evaluated again on fresh households.",
+    )
+    orc.add_argument("scenario", type=Path, help="scenario file (TOML)")
+    orc.add_argument("--seeds", type=_positive, default=4, help="search households (default 4)")
+    orc.add_argument(
+        "--fresh-seeds",
+        type=_positive,
+        help="fresh households for the final value (default: as many as --seeds, seeds K..)",
+    )
+    orc.add_argument("--duration", type=_duration, help="simulated time per household")
+    orc.add_argument(
+        "--objective",
+        choices=("wellbeing", "reward"),
+        default="wellbeing",
+        help="what the search maximises: mean wellbeing (default) or Eq. 9 reward per hour",
+    )
+    orc.add_argument(
+        "--start",
+        action="append",
+        metavar="FILE|SUMMARY.json#LEARNER",
+        help="another start policy (e.g. a learner's greedy policy; repeatable)",
+    )
+    orc.add_argument(
+        "--random-starts", type=int, default=1, help="random start policies (default 1)"
+    )
+    orc.add_argument("--seed", type=_seed, default=0, help="seed of the random starts")
+    orc.add_argument("--out", type=Path, help="output folder (default oracles/<scenario>/)")
+    orc.add_argument(
+        "--resume", action="store_true", help="reuse DIR/evaluations.jsonl (an interrupted search)"
+    )
+    _add_executor(orc)
+    _add_set(orc)
+    orc.add_argument("--quiet", action="store_true", help="no tables and no progress")
     return parser
 
 
@@ -678,12 +737,238 @@ def _plan_with_progress(
             results.close()
 
 
+def _policy_specs(specs: list[str], model: Any) -> list[tuple[str, tuple[int, ...]]]:
+    """``--policy`` values as (label, policy): a name, a policy file or SUMMARY.json#learner."""
+    from minisim import policies
+
+    out = []
+    for spec in specs:
+        try:
+            if spec in policies.NAMED:
+                out.append((spec, policies.named(spec, model)))
+            else:
+                policy, label = policies.from_file(spec)
+                out.append((label, policy))
+        except policies.PolicyError as exc:
+            raise UsageError(f"--policy {spec}: {exc}") from None
+    labels = [label for label, _ in out]
+    for i, label in enumerate(labels):
+        if labels.count(label) > 1:
+            out[i] = (f"{label} ({i + 1})", out[i][1])
+    return out
+
+
+class _Stopped(Exception):
+    """A stop request ended an executor plan: the rows written are kept (resumable)."""
+
+
+def _evaluation_runner(args: argparse.Namespace, path: Path, err: Console, stop: _StopFlag):
+    """``run(tasks) -> rows`` on the executor the options choose, appending to ``path`` (the
+    caller closes the returned backend and results file)."""
+    from minisim.runner import executor as ex
+
+    backend = _backend(args, 2)
+    try:
+        results = ex.ResultsFile.open(path, None, resume=True)
+    except (ex.ResultsError, OSError) as exc:
+        backend.close()
+        message = exc.strerror if isinstance(exc, OSError) else str(exc)
+        raise UsageError(f"{path}: cannot write the evaluations: {message}") from None
+
+    def run(plan: list[Any]) -> list[dict[str, Any]]:
+        outcome = ex.run_all(
+            plan,
+            results,
+            backend,
+            should_stop=stop,
+            should_abandon=lambda: stop.count >= 2,
+            keep_open=True,
+        )
+        if outcome.interrupted:
+            raise _Stopped()
+        keys = {t.key for t in plan}
+        return [r for r in results.rows if r["run"] in keys]
+
+    return run, backend, results
+
+
+def _evaluations_file(path: Path, resume: bool) -> None:
+    from minisim.runner import executor as ex
+
+    try:
+        ex.ResultsFile.check(path, None, resume=resume)
+    except ex.ResultsError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _value_table(rows: list[dict[str, Any]], title: str) -> Table:
+    table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("policy", "value", "95 % CI", "Δ vs first", "paired CI", "reward/h", "fail"):
+        table.add_column(col, justify="left" if col == "policy" else "right", no_wrap=True)
+    for row in rows:
+        w, d = row["wellbeing"], row["vs_reference"]
+        table.add_row(
+            escape(row["label"]),
+            _num(w["mean"]),
+            _interval(w["ci"]),
+            _num(d["mean"]),
+            _interval(d["paired_ci"]),
+            _num(row["reward_per_hour"]["mean"]),
+            "–" if row["failure_share"]["mean"] is None else f"{row['failure_share']['mean']:.0%}",
+        )
+    return table
+
+
+def _interval(ci: list[float | None]) -> str:
+    low, high = ci
+    return "–" if low is None else f"[{low:.1f}, {high:.1f}]"
+
+
+def _cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import evaluate as ev
+    from minisim.runner import outputs
+
+    _check_executor(args)
+    overrides = _overrides(args)
+    scenario = _load(args.scenario, overrides)
+    labelled = _policy_specs(args.policy or ["paper", "hand_rule"], scenario.model)
+    out = args.out or Path("evaluations") / f"{outputs.safe_component(scenario.name)}.json"
+    try:
+        outputs.check_output(out, "evaluation", inputs=[args.scenario], force=args.force)
+    except outputs.OutputError as exc:
+        raise UsageError(str(exc)) from None
+    seeds = list(range(args.seeds))
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp, _StopFlag() as stop:
+        run, backend, results = _evaluation_runner(args, Path(tmp) / "evaluations.jsonl", err, stop)
+        table = ev.Table()
+        try:
+            with err.status(f"evaluating {len(labelled)} policies on {len(seeds)} households"):
+                ev.evaluate_into(table, scenario, [p for _, p in labelled], seeds, run)
+        except _Stopped:
+            console.print("[yellow]stopped[/]: nothing written")
+            return EXIT_INTERRUPTED
+        finally:
+            results.close()
+            backend.close()
+    rows = ev.compare(table, labelled, seeds)
+    report = {
+        "scenario": scenario.name,
+        "overrides": {k: str(v) for k, v in overrides.items()},
+        "seeds": seeds,
+        "duration_seconds": scenario.duration_ms / 1000,
+        "warmup_seconds": scenario.metrics.warmup_ms / 1000,
+        "definition": "value = time-weighted mean wellbeing (Eq. 10) after the warm-up, per "
+        "seed; differences are paired per seed (common random numbers)",
+        "policies": rows,
+    }
+    outputs.write_json(out, report)
+    if not args.quiet:
+        window = format_duration(scenario.duration_ms)
+        title = (
+            f"Policy values: {escape(scenario.name)}, {len(seeds)} households x {window}, after "
+            f"{format_duration(scenario.metrics.warmup_ms)}"
+        )
+        console.print(_value_table(rows, title))
+    console.print(f"evaluation: {escape(str(out))}")
+    return 0
+
+
+def _cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import oracle
+    from minisim.runner import outputs
+
+    _check_executor(args)
+    overrides = _overrides(args)
+    scenario = _load(args.scenario, overrides)
+    starts = _policy_specs(args.start or [], scenario.model)
+    out = args.out or Path("oracles") / outputs.safe_component(scenario.name)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: not a folder")
+    evaluations = out / "evaluations.jsonl"
+    target = out / f"oracle-{args.objective}.json"
+    try:
+        outputs.check_output(target, "oracle", inputs=[args.scenario], force=True)
+    except outputs.OutputError as exc:
+        raise UsageError(str(exc)) from None
+    _evaluations_file(evaluations, args.resume)
+    seeds = list(range(args.seeds))
+    fresh = list(range(args.seeds, args.seeds + (args.fresh_seeds or args.seeds)))
+
+    def on_pass(record: dict[str, Any]) -> None:
+        if not args.quiet:
+            err.print(
+                f"{escape(record['restart'])}: sweep {record['sweep']}, search value "
+                f"{record['score']:.2f} ({len(record['changed'])} states changed)",
+                highlight=False,
+            )
+
+    with _StopFlag() as stop:
+        run, backend, results = _evaluation_runner(args, evaluations, err, stop)
+        try:
+            found = oracle.search(
+                scenario,
+                seeds,
+                fresh,
+                run,
+                starts=starts,
+                random_starts=args.random_starts,
+                seed=args.seed,
+                objective=args.objective,
+                on_pass=on_pass,
+            )
+        except _Stopped:
+            console.print(
+                f"[yellow]stopped[/]: the evaluations so far are in {escape(str(evaluations))}; "
+                "continue with --resume"
+            )
+            return EXIT_INTERRUPTED
+        finally:
+            results.close()
+            backend.close()
+    found = {
+        "scenario": scenario.name,
+        "overrides": {k: str(v) for k, v in overrides.items()},
+        "duration_seconds": scenario.duration_ms / 1000,
+        "warmup_seconds": scenario.metrics.warmup_ms / 1000,
+        **found,
+    }
+    outputs.write_json(target, found)
+    if not args.quiet:
+        console.print(_oracle_table(found))
+        console.print(_value_table(found["fresh"], "On fresh households (not used by the search)"))
+    value = found["value"]
+    console.print(
+        f"oracle ({args.objective}): {_num(value['mean'])} {_interval(value['ci'])} on "
+        f"{len(fresh)} fresh households (search value {_num(found['search_value'])}); "
+        f"{found['agreement_with_paper']}/16 states as Fig. 7; {found['evaluations']} policies "
+        f"evaluated; {escape(str(target))}"
+    )
+    return 0
+
+
+def _oracle_table(found: dict[str, Any]) -> Table:
+    from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
+
+    table = Table(title="The oracle's policy beside Fig. 7", box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("state", "oracle", "paper"):
+        table.add_column(col, no_wrap=True)
+    for s, label in enumerate(STATE_LABELS):
+        mine, paper = found["policy"][label], BEHAVIOURS[PAPER_POLICY[s]]
+        cell = "[green]✓[/]" if mine == paper else f"[bold]{_SHORT.get(mine, mine)}[/]"
+        table.add_row(label, cell, _SHORT.get(paper, paper))
+    return table
+
+
 _COMMANDS = {
     "run": _cmd_run,
     "recover": _cmd_recover,
     "inspect": _cmd_inspect,
     "reproduce": _cmd_reproduce,
     "sweep": _cmd_sweep,
+    "evaluate": _cmd_evaluate,
+    "oracle": _cmd_oracle,
 }
 
 

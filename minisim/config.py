@@ -121,9 +121,13 @@ class Exploration:
 
 @attrs.frozen
 class Learner:
-    """One learner's parameters (MODEL.md §7). ``alpha`` None means 1/n(s,a) (D-10)."""
+    """One learner's parameters (MODEL.md §7). ``alpha`` None means 1/n(s,a) (D-10).
 
-    kind: Literal["q_learning", "q_lambda", "dyna_q_plus"]
+    ``kind = "fixed"`` is no learner: an agent acting by ``policy`` (:mod:`minisim.policies`), a
+    name (``"paper"``, ``"hand_rule"``, resolved against the model when the run is built) or 16
+    behaviour indices; it ignores every learning parameter."""
+
+    kind: Literal["q_learning", "q_lambda", "dyna_q_plus", "fixed"]
     gamma: float = 0.8
     alpha: float | None = None
     q_init: float = 0.0  # D-15
@@ -133,6 +137,7 @@ class Learner:
     kappa: float = 0.001  # D-11
     count_planning: bool = True  # D-10
     exploration: Exploration = attrs.field(factory=Exploration)
+    policy: str | tuple[int, ...] | None = None
 
 
 def _learners() -> tuple[tuple[str, Learner], ...]:
@@ -210,10 +215,12 @@ class Perception:
 
 @attrs.frozen
 class Metrics:
-    """What the run records for its summary: wellbeing samples and the window for its means."""
+    """What the run records for its summary: wellbeing samples, the window for its means, and
+    the warm-up after which a run's value is measured (:mod:`minisim.value`)."""
 
     sample_ms: int = MINUTE
     window_ms: int = 5 * HOUR
+    warmup_ms: int = HOUR
 
 
 @attrs.frozen

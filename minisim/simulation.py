@@ -24,7 +24,7 @@ import simpy
 from minisim import events as ev
 from minisim import seeding
 from minisim.agent import ExternalAgent, learner_process, robot_life
-from minisim.config import DAY, HOUR, Learner, Scenario
+from minisim.config import DAY, HOUR, Learner, Model, Scenario
 from minisim.household.people import intervals, person_process
 from minisim.household.perception import RandomBursts
 from minisim.learners import (
@@ -54,8 +54,13 @@ def learner_rng(seed: int, lid: str) -> np.random.Generator:
     return seeding.generator(seeding.child(seeding.root(seed), seeding.LEARNERS, _key(lid)))
 
 
-def make_learner(cfg: Learner, rng: np.random.Generator):
-    """A learner from its configuration (MODEL.md §7)."""
+def make_learner(cfg: Learner, rng: np.random.Generator, model: Model | None = None):
+    """A learner from its configuration (MODEL.md §7); ``kind = "fixed"``: an agent acting by
+    its policy (a named one is resolved against ``model``, the default model if None)."""
+    if cfg.kind == "fixed":
+        from minisim import policies
+
+        return policies.FixedPolicy(policies.resolve(cfg.policy, model or Model()))
     x = cfg.exploration
     exploration = (
         Boltzmann(t0=x.t0, dr=x.dr, t_min=x.t_min)
@@ -143,7 +148,10 @@ def _build_world(
             ),
         )
     configs = dict(scenario.learning.learners)
-    learners = [(lid, make_learner(configs[lid], learner_rng(seed, lid))) for lid in learner_ids]
+    learners = [
+        (lid, make_learner(configs[lid], learner_rng(seed, lid), scenario.model))
+        for lid in learner_ids
+    ]
     # Every learner has its series from the start: a run stopped before its first step still
     # summarizes (an empty series, not a missing one).
     trajectory = Trajectory(q_after={lid: [] for lid, _ in learners})

@@ -42,6 +42,10 @@ except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
 
+#: Row fields that name a run, quoted when a results file holds runs a plan does not plan.
+_NAMING = ("cell", "overrides", "seed_index", "seed", "reading")
+
+
 class ResultsError(Exception):
     """A results file that cannot be written or continued (a usage error: exit status 2)."""
 
@@ -105,28 +109,32 @@ class ResultsFile:
         self.rows, self.dropped = rows, dropped
 
     @staticmethod
-    def check(path: Path, planned: Iterable[str], *, resume: bool) -> tuple[list[dict], int]:
+    def check(path: Path, planned: Iterable[str] | None, *, resume: bool) -> tuple[list[dict], int]:
         """The rows to keep (see :func:`read_rows`), or :class:`ResultsError` if ``path`` holds
-        results and ``resume`` is not set, or holds runs this sweep does not plan. Writes nothing.
+        results and ``resume`` is not set, or holds runs this plan does not plan (``planned``
+        None: a search whose plan grows as it goes, any row is kept). Writes nothing.
         """
         if path.exists() and path.stat().st_size > 0 and not resume:
             raise ResultsError(
-                f"{path} already holds results: pass --resume to continue that sweep, or choose "
+                f"{path} already holds results: pass --resume to continue it, or choose "
                 "another --out"
             )
         rows, end = read_rows(path) if resume and path.exists() else ([], 0)
+        if planned is None:
+            return rows, end
         planned = set(planned)
         unknown = [r for r in rows if r["run"] not in planned]
         if unknown:
+            first = {k: v for k, v in unknown[0].items() if k in _NAMING}
             raise ResultsError(
-                f"{path} holds {len(unknown)} runs that this sweep does not plan (first: cell "
-                f"{unknown[0].get('overrides')}, seed index {unknown[0].get('seed_index')}): the "
-                "sweep file, its [set] or its scenario changed since; choose another --out"
+                f"{path} holds {len(unknown)} runs that this command does not plan (first: "
+                f"{json.dumps(first, default=str)}): the sweep file, the scenario, a reading or "
+                "an override changed since; choose another --out"
             )
         return rows, end
 
     @classmethod
-    def open(cls, path: Path, planned: Iterable[str], *, resume: bool) -> ResultsFile:
+    def open(cls, path: Path, planned: Iterable[str] | None, *, resume: bool) -> ResultsFile:
         """Create ``path`` or, with ``resume``, continue it (after :meth:`check`); a torn last
         line is cut off. Only one sweep at a time may hold a results file."""
         rows, end = cls.check(path, planned, resume=resume)
@@ -147,6 +155,7 @@ class ResultsFile:
         self._handle.write(json.dumps(row, ensure_ascii=False, default=str).encode() + b"\n")
         self._handle.flush()
         os.fsync(self._handle.fileno())
+        self.rows.append(dict(row))  # a later plan on the same file skips it
 
     def close(self) -> None:
         self._handle.close()
@@ -364,12 +373,14 @@ def run_all(
     should_abandon: Callable[[], bool] = lambda: False,
     on_row: Callable[[Mapping[str, Any]], None] | None = None,
     poll: float = 0.2,
+    keep_open: bool = False,
 ) -> Outcome:
     """Run every task of ``plan`` whose key is not already in ``results``, appending each row
     as it ends.
 
     ``should_stop()``: submit nothing more, cancel what is queued, let the running tasks end;
     ``should_abandon()``: stop at once, dropping the tasks in flight (a resume runs them).
+    The backend is closed at the end unless ``keep_open`` (a search submits plan after plan).
     """
     plan = list(plan)
     done = {row["run"] for row in results.rows}
@@ -439,7 +450,8 @@ def run_all(
     except BaseException:
         backend.close(abandon=True)
         raise
-    backend.close()
+    if not keep_open:
+        backend.close()
     return outcome
 
 

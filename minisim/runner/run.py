@@ -25,6 +25,7 @@ import attrs
 from minisim import events as ev
 from minisim.config import Scenario
 from minisim.runner import outputs
+from minisim.value import value_figures
 
 
 @attrs.frozen
@@ -37,7 +38,8 @@ class RunSpec:
     trace it defaults to ``TRACE.summary.json``); ``series``: collect the figure series of
     :mod:`minisim.figure_series`. ``force``: replace outputs minisim did not write.
     ``summarize``: False for a run whose summary means nothing (an outside agent's episode):
-    no summary is built or written.
+    no summary is built or written. ``warmup_ms``: where the value (:mod:`minisim.value`)
+    starts; None means the scenario's ``[metrics] warmup``.
     """
 
     scenario: Scenario
@@ -49,6 +51,7 @@ class RunSpec:
     series: bool = False
     force: bool = False
     summarize: bool = True
+    warmup_ms: int | None = None
 
     @property
     def effective_mode(self) -> str:
@@ -75,6 +78,7 @@ class RunOutput:
     trace: Path | None = None
     summary_path: Path | None = None
     messages: int = 0
+    values: dict[str, dict[str, Any]] = attrs.field(factory=dict)
 
 
 def check(spec: RunSpec) -> None:
@@ -150,9 +154,17 @@ class Run:
         if self.writer is not None:
             trace, messages = self.writer.close(success=True), self.writer.messages
         result = sim.result()
+        warmup = self.spec.warmup_ms
+        if warmup is None:
+            warmup = self.spec.scenario.metrics.warmup_ms
+        values = {
+            name: value_figures(robot.trajectory, warmup, result.sim_ms)
+            for name, robot in result.robots.items()
+        }
         summary: dict[str, Any] = {}
         if self.spec.summarize:
             summary = summarize(result)
+            _add_values(summary, values, warmup)
             summary["overrides"] = {k: _plain(v) for k, v in self.spec.overrides.items()}
             summary["trace"] = None if trace is None else trace.name
         series = None
@@ -163,7 +175,7 @@ class Run:
         path = self.spec.summary_path
         if path is not None:
             outputs.write_json(path, summary)
-        return RunOutput(summary, series, trace, path, messages)
+        return RunOutput(summary, series, trace, path, messages, values)
 
     def abort(self) -> None:
         """The run failed: keep what the trace holds as a readable ``.part``."""
@@ -178,6 +190,17 @@ class Run:
     def __exit__(self, exc_type: object, *exc: object) -> None:
         if exc_type is not None and not self._done:
             self.abort()
+
+
+def _add_values(summary: dict[str, Any], values: Mapping[str, dict], warmup_ms: int) -> None:
+    """The value after the warm-up (:mod:`minisim.value`): the run's in shared mode, each
+    learner's own robot's in twins mode."""
+    if summary["mode"] == "twins":
+        for lid, entry in summary["learners"].items():
+            entry["value"] = values[lid]
+    else:
+        summary["value"] = values["robot"]
+    summary["warmup_seconds"] = warmup_ms / 1000
 
 
 def _plain(value: object) -> object:

@@ -1,0 +1,226 @@
+"""Policy evaluation with common random numbers: what a deterministic policy is worth in a
+scenario, and by how much one policy beats another.
+
+The *value* of a policy is the time-weighted mean wellbeing (Eq. 10) after the warm-up
+(``[metrics] warmup``, default 1 h), averaged over K households: the seeds ``0..K-1`` of
+``minisim run --seed``, so the value of a policy on seed N is what the summary of
+``minisim run`` with that policy as a fixed learner reports as ``value.wellbeing``
+(:mod:`minisim.value` defines it exactly).
+
+Common random numbers (D-13's twins machinery): all the policies evaluated together on one seed
+live in one twins run, one robot each, every robot in its own copy of the household built from
+that seed; so they meet the same people and the same perception noise, and draw their behaviour
+durations from the same stream (in an order that depends on what they do). Differences between
+policies are therefore paired per seed, and their confidence intervals are those of the paired
+differences (Student t over the K seeds), much narrower than the unpaired ones.
+
+Work is split into tasks of (seed, a chunk of policies) for the shared executor
+(:mod:`minisim.runner.executor`): one process pool or Dask cluster evaluates everything, and a
+results file makes long evaluations (the oracle's search) resumable.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+import attrs
+
+from minisim.config import Learner, Scenario
+from minisim.metrics import mean_ci
+from minisim.runner.keys import scenario_digest
+
+#: Figures a policy evaluation reports per (policy, seed) (:func:`minisim.value.figures`).
+FIGURES = ("wellbeing", "reward_per_step", "reward_per_hour", "failure_share")
+
+#: Policies per task: one twins run of this many robots (~0.05 s per robot-day).
+CHUNK = 8
+
+Policy = tuple[int, ...]
+
+
+def policy_digest(policy: Sequence[int]) -> str:
+    return "".join("0123456789abcdefghijklmnopqrstuvwxyz"[a] for a in policy)
+
+
+def fixed_learners(policies: Sequence[Policy]) -> tuple[tuple[str, Learner], ...]:
+    """The learner table of a twins run evaluating ``policies``: one fixed agent each."""
+    return tuple(
+        (f"policy{i}", Learner(kind="fixed", policy=tuple(p))) for i, p in enumerate(policies)
+    )
+
+
+def evaluation_scenario(scenario: Scenario, policies: Sequence[Policy]) -> Scenario:
+    """``scenario`` with the policies as fixed agents, one robot each (twins mode)."""
+    learners = fixed_learners(policies)
+    learning = attrs.evolve(
+        scenario.learning, mode="twins", acting=learners[0][0], learners=learners
+    )
+    return attrs.evolve(scenario, learning=learning)
+
+
+@attrs.frozen
+class EvalTask:
+    """One seed of a chunk of policies, as a task of the shared executor."""
+
+    key: str
+    seed: int
+    scenario: Scenario
+    policies: tuple[Policy, ...]
+    warmup_ms: int | None = None
+
+    def identity(self) -> dict[str, Any]:
+        return {
+            "run": self.key,
+            "seed": self.seed,
+            "policies": [policy_digest(p) for p in self.policies],
+        }
+
+    def __call__(self) -> dict[str, Any]:
+        from minisim import runner
+
+        row = self.identity()
+        spec = runner.RunSpec(
+            evaluation_scenario(self.scenario, self.policies),
+            self.seed,
+            summarize=False,
+            warmup_ms=self.warmup_ms,
+        )
+        try:
+            out = runner.execute(spec)
+        except Exception as exc:
+            tail = "".join(traceback.format_exception(exc))[-4000:]
+            row.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=tail)
+            return row
+        row.update(
+            status="ok",
+            error=None,
+            values=[out.values[f"policy{i}"] for i in range(len(self.policies))],
+        )
+        return row
+
+
+def tasks(
+    scenario: Scenario,
+    policies: Sequence[Policy],
+    seeds: Sequence[int],
+    warmup_ms: int | None = None,
+    chunk: int = CHUNK,
+) -> list[EvalTask]:
+    """The tasks evaluating ``policies`` on ``seeds`` (seed-major, so a partial result covers
+    every policy on the first seeds). A task's key is a digest of the scenario, the seed, the
+    warm-up and its chunk of policies."""
+    base = scenario_digest(scenario)
+    chunks = [tuple(policies[i : i + chunk]) for i in range(0, len(policies), chunk)]
+    out = []
+    for seed in seeds:
+        for part in chunks:
+            text = f"{base}:{seed}:{warmup_ms}:" + ",".join(policy_digest(p) for p in part)
+            key = "eval-" + hashlib.sha256(text.encode()).hexdigest()[:16]
+            out.append(EvalTask(key, seed, scenario, part, warmup_ms))
+    return out
+
+
+class Table:
+    """Per (policy, seed) figures gathered from task rows: the raw material of every comparison."""
+
+    def __init__(self) -> None:
+        self._by: dict[tuple[Policy, int], dict[str, Any]] = {}
+
+    def add_row(self, row: Mapping[str, Any], task: EvalTask) -> None:
+        if row.get("status") != "ok":
+            raise RuntimeError(f"a policy evaluation failed: {row.get('error')}")
+        for policy, figures in zip(task.policies, row["values"], strict=True):
+            self._by[policy, task.seed] = figures
+
+    def has(self, policy: Policy, seed: int) -> bool:
+        return (policy, seed) in self._by
+
+    def series(self, policy: Policy, seeds: Sequence[int], figure: str = "wellbeing") -> list:
+        return [self._by[policy, s][figure] for s in seeds]
+
+    def mean(self, policy: Policy, seeds: Sequence[int], figure: str = "wellbeing") -> float:
+        xs = [x for x in self.series(policy, seeds, figure) if x is not None]
+        return sum(xs) / len(xs) if xs else -math.inf
+
+
+def evaluate_into(
+    table: Table,
+    scenario: Scenario,
+    policies: Iterable[Policy],
+    seeds: Sequence[int],
+    run: Callable[[list[EvalTask]], list[Mapping[str, Any]]],
+    warmup_ms: int | None = None,
+) -> None:
+    """Evaluate the policies the table does not yet hold on ``seeds``; ``run(tasks)`` returns
+    their rows (the executor, with a results file, or :func:`run_here`)."""
+    todo = list(dict.fromkeys(p for p in policies if not all(table.has(p, s) for s in seeds)))
+    if not todo:
+        return
+    plan = tasks(scenario, todo, seeds, warmup_ms)
+    by_key = {t.key: t for t in plan}
+    for row in run(plan):
+        if row["run"] in by_key:
+            table.add_row(row, by_key[row["run"]])
+
+
+def run_here(plan: Sequence[EvalTask]) -> list[dict[str, Any]]:
+    """Run the tasks in this process, in order (tests, small evaluations)."""
+    return [task() for task in plan]
+
+
+def compare(
+    table: Table,
+    labelled: Sequence[tuple[str, Policy]],
+    seeds: Sequence[int],
+    reference: int = 0,
+) -> list[dict[str, Any]]:
+    """One row per policy: each figure's mean and 95 % CI over the seeds, and the paired
+    difference of the value against the ``reference`` policy with its CI (beside the unpaired
+    CI of the same difference, to show what pairing gains)."""
+    ref_policy = labelled[reference][1]
+    ref = table.series(ref_policy, seeds)
+    rows = []
+    for label, policy in labelled:
+        entry: dict[str, Any] = {"label": label, "policy": list(policy)}
+        for figure in FIGURES:
+            mean, ci = mean_ci(table.series(policy, seeds, figure))
+            entry[figure] = {"mean": _float(mean), "ci": [_float(x) for x in ci]}
+        own = table.series(policy, seeds)
+        diffs = [a - b for a, b in zip(own, ref, strict=True) if a is not None and b is not None]
+        mean, ci = mean_ci(diffs)
+        entry["vs_reference"] = {
+            "reference": labelled[reference][0],
+            "mean": _float(mean),
+            "paired_ci": [_float(x) for x in ci],
+            "unpaired_ci": [_float(x) for x in unpaired_ci(own, ref)],
+        }
+        entry["per_seed"] = own
+        rows.append(entry)
+    return rows
+
+
+def _float(x: object) -> float | None:
+    return None if x is None else float(x)
+
+
+def unpaired_ci(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, float | None]:
+    """Welch's 95 % CI of mean(a) - mean(b), ignoring that the samples are paired."""
+    xs = [x for x in a if x is not None]
+    ys = [y for y in b if y is not None]
+    if len(xs) < 2 or len(ys) < 2:
+        return None, None
+    from scipy import stats
+
+    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+    vx = sum((x - mx) ** 2 for x in xs) / (len(xs) - 1) / len(xs)
+    vy = sum((y - my) ** 2 for y in ys) / (len(ys) - 1) / len(ys)
+    se = math.sqrt(vx + vy)
+    if se == 0:
+        return mx - my, mx - my
+    dof = (vx + vy) ** 2 / (vx**2 / (len(xs) - 1) + vy**2 / (len(ys) - 1))
+    half = stats.t.ppf(0.975, dof) * se
+    return mx - my - half, mx - my + half

@@ -1,0 +1,164 @@
+"""Fixed policies, policy evaluation with common random numbers, and the oracle's search."""
+
+from __future__ import annotations
+
+import json
+
+import attrs
+import pytest
+from conftest import LOCKDOWN, MINUTE, household_scenario, with_model
+
+from minisim import evaluate as ev
+from minisim import events as rec
+from minisim import oracle, policies, simulation
+from minisim.config import Drive, Metrics
+from minisim.scenario import load_scenario
+from minisim.spaces import BEHAVIOURS, N_STATES, PAPER_POLICY, STATE_LABELS
+
+SLEEP, WAIT = BEHAVIOURS.index("sleep"), BEHAVIOURS.index("wait")
+REST_ABSENT_OFF = STATE_LABELS.index("rest|absent|off")
+
+
+def known_optimum():
+    """A house where the optimum is known by construction: only tiredness drifts (+0.1 per tick,
+    0.5 per second), the other drives start at their ideal and nothing moves them; only sleep
+    acts on tiredness (-0.5 per tick: net -0.4, D-4's add). Nobody ever comes, perception is
+    perfect, so Rest is dominant from its first passing of 20 on (D-3) and the robot lives in
+    rest|absent|off (or rest|absent|on if it turns the music on).
+
+    By hand, after the warm-up: always sleeping holds tiredness at 0, so wellbeing is exactly 100;
+    never sleeping lets tiredness reach 100 within 200 s and stay, so wellbeing is exactly 75."""
+    base = household_scenario(people=(), duration_ms=40 * MINUTE)
+    base = attrs.evolve(
+        base,
+        perception=attrs.evolve(
+            base.perception,
+            user=attrs.evolve(base.perception.user, miss_rate=0.0, false_rate=0.0),
+            music=attrs.evolve(base.perception.music, miss_rate=0.0, false_rate=0.0),
+        ),
+    )
+    drives = (
+        Drive(initial=0.0, ideal=0.0, drift=0.1, stimuli=()),
+        Drive(initial=0.0, ideal=0.0, drift=0.0, stimuli=("user", "music")),
+        Drive(initial=100.0, ideal=100.0, drift=0.0, stimuli=("user",)),
+        Drive(initial=100.0, ideal=100.0, drift=0.0, stimuli=()),
+    )
+    behaviours = tuple(
+        attrs.evolve(b, effects=(-0.5, 0.0, 0.0, 0.0) if i == SLEEP else (0.0, 0.0, 0.0, 0.0))
+        for i, b in enumerate(base.model.behaviours)
+    )
+    scenario = with_model(base, drives=drives, behaviours=behaviours)
+    return attrs.evolve(scenario, metrics=Metrics(sample_ms=10_000, warmup_ms=10 * MINUTE))
+
+
+def _everywhere(action: int) -> tuple[int, ...]:
+    return (action,) * N_STATES
+
+
+def test_evaluate_gives_the_values_computed_by_hand():
+    scenario = known_optimum()
+    table = ev.Table()
+    sleep, wait = _everywhere(SLEEP), _everywhere(WAIT)
+    ev.evaluate_into(table, scenario, [sleep, wait], [0, 1, 2], ev.run_here)
+    rows = ev.compare(table, [("sleep", sleep), ("wait", wait)], [0, 1, 2])
+    assert rows[0]["wellbeing"]["mean"] == pytest.approx(100.0)
+    assert rows[1]["wellbeing"]["mean"] == pytest.approx(75.0)
+    assert rows[1]["vs_reference"]["mean"] == pytest.approx(-25.0)
+    assert rows[1]["failure_share"]["mean"] == 0.0
+
+
+def test_the_oracle_finds_the_known_optimum_from_any_start():
+    scenario = known_optimum()
+    found = oracle.search(
+        scenario,
+        [0, 1],
+        [2, 3],
+        ev.run_here,
+        starts=[("wait", _everywhere(WAIT))],
+        random_starts=2,
+        seed=5,
+    )
+    assert found["policy"]["rest|absent|off"] == "sleep"
+    assert found["value"]["mean"] == pytest.approx(100.0)
+    for restart in found["restarts"]:
+        assert restart["end"][REST_ABSENT_OFF] == SLEEP, restart["label"]
+        assert restart["score"] == pytest.approx(100.0)
+    labels = [r["label"] for r in found["restarts"]]
+    assert "wait" in labels and "random0" in labels and "random1" in labels
+
+
+def test_common_random_numbers_two_policies_meet_the_same_household(house):
+    """On one seed, the policies' robots meet the same people and the same user-sensor noise
+    (the music sensor's truth depends on what the robot does), and pairing narrows the CI."""
+    scenario = attrs.evolve(house, duration_ms=6 * 60 * MINUTE)
+    hand = policies.hand_rule(scenario.model)
+    other = _everywhere(WAIT)
+    records: list[rec.Record] = []
+    simulation.run(ev.evaluation_scenario(scenario, [hand, other]), 3, subscribers=[records.append])
+
+    def of(robot, kind, keep=lambda r: True):
+        return [
+            attrs.evolve(r, robot="")
+            for r in records
+            if isinstance(r, kind) and r.robot == robot and keep(r)
+        ]
+
+    presence = of("policy0", rec.Presence)
+    assert presence and presence == of("policy1", rec.Presence)
+    user = of("policy0", rec.Perception, lambda r: r.sensor == "user")
+    assert user and user == of("policy1", rec.Perception, lambda r: r.sensor == "user")
+    assert of("policy0", rec.BehaviourEnded) != of("policy1", rec.BehaviourEnded)
+
+    # Pairing narrows the CI of a difference when the households vary more than the policies'
+    # own noise: the lockdown house over a day (paper policy against a one-state change).
+    lockdown = load_scenario(LOCKDOWN, {"duration": "1d"})
+    near = list(PAPER_POLICY)
+    near[STATE_LABELS.index("learn|absent|off")] = BEHAVIOURS.index("talk_alone")
+    table = ev.Table()
+    seeds = list(range(6))
+    ev.evaluate_into(table, lockdown, [PAPER_POLICY, tuple(near)], seeds, ev.run_here)
+    row = ev.compare(table, [("paper", PAPER_POLICY), ("near", tuple(near))], seeds)[1]
+    diff = row["vs_reference"]
+    paired = diff["paired_ci"][1] - diff["paired_ci"][0]
+    unpaired = diff["unpaired_ci"][1] - diff["unpaired_ci"][0]
+    assert 0 < paired < unpaired / 2
+
+
+def test_evaluations_do_not_depend_on_how_policies_are_grouped():
+    scenario = known_optimum()
+    candidates = [_everywhere(a) for a in range(len(BEHAVIOURS))]
+    alone, grouped = ev.Table(), ev.Table()
+    for p in candidates:
+        ev.evaluate_into(alone, scenario, [p], [4], ev.run_here)
+    ev.evaluate_into(grouped, scenario, candidates, [4], ev.run_here)
+    for p in candidates:
+        assert alone.series(p, [4], "reward_per_step") == grouped.series(p, [4], "reward_per_step")
+        assert alone.series(p, [4]) == grouped.series(p, [4])
+
+
+def test_a_fixed_policy_never_learns_and_its_greedy_policy_is_itself(house):
+    scenario = attrs.evolve(house, duration_ms=2 * 60 * MINUTE)
+    result = simulation.run(ev.evaluation_scenario(scenario, [PAPER_POLICY]), 0)
+    learner = result.robots["policy0"].learners["policy0"]
+    assert learner.policy == list(PAPER_POLICY) and learner.planning_updates == 0
+    assert learner.real_updates == len(result.robots["policy0"].trajectory) > 0
+    assert learner.q.sum() == N_STATES
+
+
+def test_policy_tables_and_files_are_checked_with_located_messages(tmp_path):
+    table = policies.to_table(PAPER_POLICY)
+    assert policies.from_table(table) == PAPER_POLICY
+    with pytest.raises(policies.PolicyError, match="unknown state 'rest|home|off'"):
+        policies.from_table({**table, "rest|home|off": "sleep"})
+    with pytest.raises(policies.PolicyError, match="expected a behaviour"):
+        policies.from_table({**table, "rest|absent|off": "nap"})
+    with pytest.raises(policies.PolicyError, match="missing 1 of the 16 states"):
+        policies.from_table({k: v for k, v in table.items() if k != "learn|present|on"})
+    summary = tmp_path / "run.mcap.summary.json"
+    summary.write_text(json.dumps({"learners": {"dyna_q_plus": {"policy": table}}}))
+    assert policies.from_file(f"{summary}#dyna_q_plus") == (PAPER_POLICY, "run#dyna_q_plus")
+    with pytest.raises(policies.PolicyError, match="no learner 'q_x'"):
+        policies.from_file(f"{summary}#q_x")
+    toml = tmp_path / "mine.toml"
+    toml.write_text("[policy]\n" + "\n".join(f'"{k}" = "{v}"' for k, v in table.items()))
+    assert policies.from_file(str(toml))[0] == PAPER_POLICY
