@@ -98,10 +98,12 @@ def dominant(
 
     ``threshold``: the strongest motivation if it is above the threshold, else ``previous`` (None
     before any motivation has passed it: the robot idles). ``hysteresis``: the current dominant
-    gets the threshold as a bonus (the later MiRo reading). Ties break in the order Rest, Play,
-    Socialise, Learn (the lowest index).
+    gets the threshold as a bonus (the later MiRo reading); with no current dominant (the start
+    of a run) there is nothing to give the bonus to, and the threshold rule applies, so both
+    readings idle until a motivation first passes the threshold. Ties break in the order Rest,
+    Play, Socialise, Learn (the lowest index).
     """
-    if rule == "hysteresis":
+    if rule == "hysteresis" and previous is not None:
         best, best_value = None, float("-inf")
         for i, m in enumerate(motivation):
             v = m + threshold if i == previous else m

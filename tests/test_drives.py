@@ -1,10 +1,16 @@
 """The drive model's equations against hand calculations (MODEL.md §1-3, §6, §9)."""
 
+import numpy as np
 import pytest
+import simpy
 from hypothesis import given
 from hypothesis import strategies as st
 
 from minisim import drives as eq
+from minisim import events as ev
+from minisim import seeding
+from minisim.config import Model
+from minisim.robot import Robot
 
 
 def test_deficits_are_distances_to_the_ideal():
@@ -42,6 +48,39 @@ def test_dominant_hysteresis_reading_keeps_the_current_one_unless_beaten_by_more
     # D-3 alternative: the current dominant (learn) gets +20.
     assert eq.dominant([0, 35, 0, 20], 20, 3, "hysteresis") == 3
     assert eq.dominant([0, 41, 0, 20], 20, 3, "hysteresis") == 1
+
+
+@given(st.lists(st.floats(0, 200), min_size=4, max_size=4), st.floats(0, 50))
+def test_hysteresis_without_a_current_dominant_is_the_threshold_rule(motivation, threshold):
+    # D-3, "hysteresis": at the start there is no current dominant to give the bonus to, so the
+    # robot idles like under "threshold" until a motivation passes the threshold.
+    assert eq.dominant(motivation, threshold, None, "hysteresis") == eq.dominant(
+        motivation, threshold, None, "threshold"
+    )
+
+
+def test_hysteresis_idles_at_the_start_and_never_after():
+    assert eq.dominant([0, 0, 0, 0], 20, None, "hysteresis") is None
+    assert eq.dominant([0, 21, 0, 21], 20, None, "hysteresis") == 1
+    # Once there is a current dominant the rule always names one, below the threshold too.
+    assert eq.dominant([0, 1, 0, 0], 20, 3, "hysteresis") == 3
+
+
+@pytest.mark.parametrize("rule", ["threshold", "hysteresis"])
+def test_the_robot_idles_until_a_motivation_passes_the_threshold(rule):
+    # Boredom and the knowledge deficit grow 0.3 per tick from 0 (Table 1, no stimuli): both
+    # first pass 20 at tick 67 (20.1), t = 13.4 s; play wins the tie (D-3). Under either rule.
+    env = simpy.Environment()
+    robot = Robot(env, Model(dominance=rule), seeding.stream(np.random.SeedSequence(0)), ev.Bus())
+    seen = []
+
+    def life():
+        seen.append((yield from robot.wait_for_dominance()))
+        seen.append(env.now)
+
+    env.process(life())
+    env.run(until=60_000)
+    assert seen == [1, 13_400]
 
 
 def test_wellbeing_eq10():
