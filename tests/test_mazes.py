@@ -98,7 +98,9 @@ def eps_greedy_steps(maze: Maze, eps: float = EPSILON) -> float:
     return float(np.linalg.solve(a, b)[maze.start])
 
 
-def dyna(planning_steps, seed, *, alpha=0.1, kappa=0.0, plan_untried=False):
+def dyna(
+    planning_steps, seed, *, alpha=0.1, kappa=0.0, plan_untried=False, planning_choice="uniform"
+):
     return DynaQPlus(
         ROWS * COLS,
         4,
@@ -111,6 +113,7 @@ def dyna(planning_steps, seed, *, alpha=0.1, kappa=0.0, plan_untried=False):
         min_samples=1,
         kappa=kappa,
         plan_untried=plan_untried,
+        planning_choice=planning_choice,
     )
 
 
@@ -139,12 +142,12 @@ def test_maze_geometry():
 DYNA_SEEDS = range(100, 110)
 
 
-def dyna_maze_runs(planning_steps, episodes):
+def dyna_maze_runs(planning_steps, episodes, planning_choice="uniform"):
     """Steps per episode and greedy path length after each episode, per seed."""
     steps, greedy = [], []
     for seed in DYNA_SEEDS:
         maze = Maze(DYNA_START, DYNA_GOAL, DYNA_WALLS)
-        learner = dyna(planning_steps, seed)
+        learner = dyna(planning_steps, seed, planning_choice=planning_choice)
         s_row, g_row = [], []
         for _ in range(episodes):
             s_row.append(run_episode(maze, learner))
@@ -171,6 +174,18 @@ def test_dyna_q_with_planning_is_near_shortest_from_episode_3(planning_50):
     assert steps[:, 2:].mean() < 20.0
     # After episode 3 every seed's greedy walk reaches the goal in at most 18 steps (measured:
     # three seeds at 14, six at 16, one at 18; mean 15.6).
+    after_3 = [g[2] for g in greedy]
+    assert all(g is not None and g <= 18 for g in after_3)
+    assert np.mean(after_3) <= 16.5
+
+
+def test_planning_choice_boltzmann_also_plans_the_maze_in_three_episodes():
+    # D-17's other option: a random observed state, then its action by the agent's own
+    # exploration (here ε-greedy, ties at random) among the actions tried there. Measured:
+    # 17.7 steps on average over episodes 3-10 (uniform: 17.9); greedy walks after episode 3
+    # of 14-18 steps (mean 15.6), as with uniform planning.
+    steps, greedy = dyna_maze_runs(50, 10, "boltzmann")
+    assert steps[:, 2:].mean() < 20.0
     after_3 = [g[2] for g in greedy]
     assert all(g is not None and g <= 18 for g in after_3)
     assert np.mean(after_3) <= 16.5

@@ -5,7 +5,7 @@ They know nothing of robots or SimPy; the textbook maze tests drive them directl
 
 from ..random_blocks import RandomBlocks
 from .base import TabularLearner, Update
-from .dyna_q_plus import DynaQPlus, PlanningHook
+from .dyna_q_plus import PLANNING_CHOICES, DynaQPlus, PlanningHook
 from .exploration import Boltzmann, EpsilonGreedy, Exploration
 from .model import TERMINAL, Model
 from .q_lambda import QLambda
@@ -13,6 +13,7 @@ from .q_learning import QLearning
 from .step_size import Constant, InverseCount, PowerCount, StepSize
 
 __all__ = [
+    "PLANNING_CHOICES",
     "TERMINAL",
     "Boltzmann",
     "Constant",

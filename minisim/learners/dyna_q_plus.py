@@ -15,6 +15,9 @@ from .model import TERMINAL, Model
 from .q_lambda import QLambda
 from .step_size import StepSize
 
+#: D-17: how a planning step picks its pair (see :class:`DynaQPlus`).
+PLANNING_CHOICES = ("uniform", "boltzmann")
+
 #: Called once per planning backup with (s, a, model reward r, bonus κ√τ, s2 or TERMINAL).
 PlanningHook = Callable[[int, int, float, float, int], None]
 
@@ -24,8 +27,13 @@ class DynaQPlus(QLambda):
 
     Each of the ``planning_steps`` planning steps (paper: n = 10):
 
-    1. picks an eligible pair (>= ``min_samples`` real samples, paper: 5) uniformly at random;
-       with none eligible there is no planning;
+    1. picks an eligible pair (>= ``min_samples`` real samples, paper: 5); with none eligible
+       there is no planning. How (D-17, ``planning_choice``): ``"uniform"`` (default) draws the
+       pair uniformly among the eligible ones; ``"boltzmann"`` draws a state uniformly among the
+       states that have an eligible pair, then its action by the learner's exploration rule
+       (Boltzmann at T(t_A(s)), the temperature of a real selection there) over that state's
+       eligible actions only: the Boltzmann distribution conditioned on eligibility, so an
+       ineligible action is never drawn and no draw is rejected;
     2. draws ``r ~ Normal(mean, std)`` of the pair's real rewards (std 0 gives the mean);
     3. draws ``s2`` with probability count(s,a→s2) / count(s,a);
     4. adds the bonus ``κ·sqrt(τ)``, τ = real steps since the pair was last taken (D-11, Sutton's
@@ -60,6 +68,7 @@ class DynaQPlus(QLambda):
         kappa: float = 0.001,
         count_planning: bool = True,
         plan_untried: bool = False,
+        planning_choice: str = "uniform",
         planning_hook: PlanningHook | None = None,
     ) -> None:
         super().__init__(
@@ -76,6 +85,16 @@ class DynaQPlus(QLambda):
             raise ValueError(f"planning_steps must be >= 0, got {planning_steps}")
         if kappa < 0.0:
             raise ValueError(f"kappa must be >= 0, got {kappa}")
+        if planning_choice not in PLANNING_CHOICES:
+            raise ValueError(
+                f"planning_choice must be one of {', '.join(PLANNING_CHOICES)}, "
+                f"got {planning_choice!r}"
+            )
+        self.planning_choice = planning_choice
+        if planning_choice == "boltzmann":
+            # An instance attribute, so the default's update runs exactly the code it ran before
+            # D-17 existed (no test per real step on the hot path).
+            self._plan = self._plan_boltzmann
         self.planning_steps = planning_steps
         self.kappa = float(kappa)
         self.count_planning = count_planning
@@ -153,6 +172,63 @@ class DynaQPlus(QLambda):
                 rowmax[s] = new
             elif old == m:
                 rescan(s)
+            if hook is not None:
+                hook(s, k - s * n_a, r, bonus, s2)
+        self.planning_updates += steps
+        return steps
+
+    def _plan_boltzmann(self) -> int:
+        """D-17's ``boltzmann`` option: as :meth:`_plan`, but each step draws a state uniformly
+        among those with a plannable pair, then the action by the exploration rule over that
+        state's plannable actions. Not the hot path: it groups the pairs by state per call."""
+        plan = self.model.plan
+        steps = self.planning_steps
+        if not plan or not steps:
+            return 0
+        groups: dict[int, list] = {}
+        for record in plan:  # by state, states and actions in the order they became plannable
+            groups.setdefault(record[1], []).append(record)
+        by_state = list(groups.values())
+        q = self._q
+        rowmax = self._rowmax
+        visits = self._visits
+        n_a = self.n_actions
+        gamma = self.gamma
+        random = self._random
+        uniform, normal = random.uniform, random.normal
+        select = self.exploration.select
+        now = self.model.steps
+        bonuses = self._bonuses
+        while len(bonuses) <= now:
+            bonuses.append(self.kappa * math.sqrt(len(bonuses)))
+        counts = self._n
+        alphas = self._alpha
+        hook = self.planning_hook
+        n_states = float(len(by_state))
+        for _ in range(steps):
+            records = by_state[math.floor(uniform() * n_states)]
+            s = records[0][1]
+            # The exploration rule on the sub-row of plannable actions (at t_A(s), as a real
+            # selection in s would be): Boltzmann restricted to them is Boltzmann conditioned on
+            # drawing one of them.
+            i = select([q[record[0]] for record in records], visits[s], uniform)
+            k, s, mean, sd, outs, cdf, samples, last = records[i]
+            r = mean + sd * normal() if sd else mean
+            s2 = outs if cdf is None else outs[bisect_right(cdf, uniform() * samples)]
+            bonus = bonuses[now - last]
+            target = r + bonus if s2 == TERMINAL else r + bonus + gamma * rowmax[s2]
+            if self.count_planning:
+                n = counts[k] + 1
+                counts[k] = n
+                alphas[k] = 1.0 / n if self._inverse_count else self._step_size(n)
+            alpha = alphas[k]
+            old = q[k]
+            new = q[k] = old + alpha * (target - old)
+            m = rowmax[s]
+            if new >= m:
+                rowmax[s] = new
+            elif old == m:
+                self._rescan(s)
             if hook is not None:
                 hook(s, k - s * n_a, r, bonus, s2)
         self.planning_updates += steps
