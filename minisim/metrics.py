@@ -3,24 +3,59 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 
 
-def policy_agreement(policy: Sequence[int], reference: Sequence[int]) -> int:
-    """How many states a greedy policy shares with the reference (the paper's Fig. 7 policy)."""
-    return sum(1 for a, b in zip(policy, reference, strict=True) if a == b)
+def tied_states(q: Sequence[Sequence[float]]) -> list[int]:
+    """The states whose greedy maximum is shared by two or more actions, in order.
+
+    ``q`` is a Q table, one row per state (a numpy array or nested lists). A state never
+    updated still holds ``q_init`` in every entry, so it is a tie too. The learners' greedy
+    policy breaks a tie by the lowest index (sleep), which is an action a policy must take,
+    not something the learner learnt: metrics treat such a state as a tie (docs/model.md §9).
+    """
+    out = []
+    for s, row in enumerate(q):
+        values = list(row)
+        if values.count(max(values)) > 1:
+            out.append(s)
+    return out
+
+
+def agreeing_states(
+    policy: Sequence[int], reference: Sequence[int], tied: Collection[int] = ()
+) -> list[bool]:
+    """Per state, whether the policy agrees with the reference: the same action, and the
+    state is not in ``tied`` (a tied argmax agrees with nothing, see :func:`tied_states`)."""
+    tied = set(tied)
+    return [
+        s not in tied and a == b for s, (a, b) in enumerate(zip(policy, reference, strict=True))
+    ]
+
+
+def policy_agreement(
+    policy: Sequence[int], reference: Sequence[int], tied: Collection[int] = ()
+) -> int:
+    """How many states a greedy policy shares with the reference (the paper's Fig. 7 policy),
+    counting only states whose argmax is unique: pass the learner's :func:`tied_states` as
+    ``tied``. A hand-written rule has no ties (the default)."""
+    return sum(agreeing_states(policy, reference, tied))
 
 
 def window_means(
     t_ms: Sequence[int], values: Sequence[float], end_ms: int, window_ms: int
 ) -> tuple[float | None, float | None]:
     """Means of regular samples in the first window ``[0, window)`` and the last
-    ``(end - window, end]``; None for a window with no sample.
+    ``[end - window, end)``; None for a window with no sample.
 
-    With samples every ``sample_ms`` from t = 0 both windows hold ``window / sample_ms`` samples.
+    Both windows are half-open on the same side, as the sampler is: the robot samples at
+    t = 0, every, 2·every, ... and a run covers ``[0, end)`` (the instant ``end`` itself is not
+    simulated), so with ``window`` a multiple of ``every`` both windows hold
+    ``window / every`` samples. A window longer than the run covers the whole run.
     """
+    start_last = end_ms - window_ms
     first = [v for t, v in zip(t_ms, values, strict=True) if t < window_ms]
-    last = [v for t, v in zip(t_ms, values, strict=True) if end_ms - window_ms < t <= end_ms]
+    last = [v for t, v in zip(t_ms, values, strict=True) if start_last <= t < end_ms]
     return (
         sum(first) / len(first) if first else None,
         sum(last) / len(last) if last else None,
@@ -83,6 +118,56 @@ def reference_series(
     return by_state
 
 
+def state_convergence(
+    states: Sequence[int],
+    actions: Sequence[int],
+    q_after: Sequence[float],
+    policy: Sequence[int],
+) -> list[tuple[int, float] | None]:
+    """Per state s, D-14's (convergence step, MSE) of the series of (s, policy[s]); None for a
+    state whose reference action never ran."""
+    out: list[tuple[int, float] | None] = []
+    for series in reference_series(states, actions, q_after, policy):
+        out.append((convergence_step(series), stability_mse(series)) if series else None)
+    return out
+
+
+def average_convergence(
+    figures: Sequence[tuple[int, float] | None], among: Collection[int] | None = None
+) -> dict[str, float | int | None]:
+    """D-14's means over the states of ``among`` (default: every state with a series).
+
+    ``figures`` is :func:`state_convergence`'s list; a state of ``among`` without a series is
+    an error (compare learners only on states all of them have, :func:`common_states`).
+    Returns the mean convergence step, the mean MSE and how many states entered the means.
+    """
+    chosen = [s for s, f in enumerate(figures) if f is not None] if among is None else among
+    steps, errors = [], []
+    for s in sorted(chosen):
+        f = figures[s]
+        if f is None:
+            raise ValueError(f"state {s} has no D-14 series")
+        steps.append(f[0])
+        errors.append(f[1])
+    return {
+        "convergence_steps_mean": sum(steps) / len(steps) if steps else None,
+        "mse_mean": sum(errors) / len(errors) if errors else None,
+        "convergence_states": len(steps),
+    }
+
+
+def common_states(per_learner: Sequence[Sequence[tuple[int, float] | None]]) -> list[int]:
+    """The states that have a D-14 series for every learner (:func:`state_convergence` of
+    each), in order: the set on which D-14 compares learners that lived different runs."""
+    if not per_learner:
+        return []
+    return [
+        s
+        for s in range(len(per_learner[0]))
+        if all(figures[s] is not None for figures in per_learner)
+    ]
+
+
 def convergence_summary(
     states: Sequence[int],
     actions: Sequence[int],
@@ -94,16 +179,7 @@ def convergence_summary(
     ``policy[s]`` is the reference action a*(s) (the paper's Fig. 7 policy). Returns the mean
     convergence step, the mean MSE and how many states entered the means.
     """
-    steps, errors = [], []
-    for series in reference_series(states, actions, q_after, policy):
-        if series:
-            steps.append(convergence_step(series))
-            errors.append(stability_mse(series))
-    return {
-        "convergence_steps_mean": sum(steps) / len(steps) if steps else None,
-        "mse_mean": sum(errors) / len(errors) if errors else None,
-        "convergence_states": len(steps),
-    }
+    return average_convergence(state_convergence(states, actions, q_after, policy))
 
 
 def visit_temperatures(

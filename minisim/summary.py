@@ -6,7 +6,14 @@ from collections import Counter
 from typing import Any
 
 from minisim.events import FAILED, LOST, SUCCESS
-from minisim.metrics import convergence_summary, policy_agreement, window_means
+from minisim.metrics import (
+    agreeing_states,
+    average_convergence,
+    common_states,
+    state_convergence,
+    tied_states,
+    window_means,
+)
 from minisim.results import RunResult, Trajectory
 from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
 
@@ -33,7 +40,14 @@ def _mean(xs: list[float | None]) -> float | None:
 
 def summarize(result: RunResult) -> dict[str, Any]:
     """The summary dict: run identity, actions, failures, wellbeing windows and, per learner,
-    its greedy policy beside the paper's (MODEL.md §9)."""
+    its greedy policy beside the paper's and D-14's convergence figures (docs/model.md §9).
+
+    ``policy_agreement`` counts the states whose argmax is unique and is Fig. 7's action;
+    ``wrong_states`` lists the others, ``tied_states`` those of them whose greedy maximum is
+    shared (never-updated states included). D-14's means cover the states listed in the
+    run-level ``convergence_states_common``, the states whose a* ran for every learner; in
+    twins mode each learner's means over its own states are kept under ``convergence_own``.
+    """
     scenario = result.scenario
     window = scenario.metrics.window_ms
     out: dict[str, Any] = {
@@ -51,26 +65,37 @@ def summarize(result: RunResult) -> dict[str, Any]:
         robot = result.robots["robot"]
         out.update(_robot_figures(robot.trajectory, result.sim_ms, window))
         out["acting"] = scenario.learning.acting
+    # D-14's per-state figures of every learner, then the states all of them have: in shared
+    # mode every learner lives the same steps, so that is each learner's own set; in twins mode
+    # the learners' means are taken over it, so they compare like with like (docs/model.md §9).
+    figures = {
+        lid: state_convergence(
+            robot.trajectory.state,
+            robot.trajectory.action,
+            robot.trajectory.q_after[lid],
+            PAPER_POLICY,
+        )
+        for robot in result.robots.values()
+        for lid in robot.learners
+    }
+    common = common_states(list(figures.values()))
     for robot in result.robots.values():
         for lid, lr in robot.learners.items():
+            tied = tied_states(lr.q)
+            agree = agreeing_states(lr.policy, PAPER_POLICY, tied)
             entry = {
                 "kind": lr.kind,
                 "policy": {STATE_LABELS[s]: BEHAVIOURS[a] for s, a in enumerate(lr.policy)},
-                "policy_agreement": policy_agreement(lr.policy, PAPER_POLICY),
-                "wrong_states": [
-                    STATE_LABELS[s] for s, a in enumerate(lr.policy) if a != PAPER_POLICY[s]
-                ],
+                "policy_agreement": sum(agree),
+                "wrong_states": [STATE_LABELS[s] for s, ok in enumerate(agree) if not ok],
+                "tied_states": [STATE_LABELS[s] for s in tied],
                 "real_updates": lr.real_updates,
                 "planning_updates": lr.planning_updates,
-                **convergence_summary(
-                    robot.trajectory.state,
-                    robot.trajectory.action,
-                    robot.trajectory.q_after[lid],
-                    PAPER_POLICY,
-                ),
+                **average_convergence(figures[lid], common),
                 "q_table": lr.q.tolist(),
             }
             if result.mode == "twins":
+                entry["convergence_own"] = average_convergence(figures[lid])
                 entry.update(_robot_figures(robot.trajectory, result.sim_ms, window))
             learners[lid] = entry
     if result.mode == "twins":
@@ -79,6 +104,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         out["failures"] = sum(e["failures"] for e in learners.values())
         keys = next(iter(learners.values()))["wellbeing"].keys() if learners else ()
         out["wellbeing"] = {k: _mean([e["wellbeing"][k] for e in learners.values()]) for k in keys}
+    out["convergence_states_common"] = [STATE_LABELS[s] for s in common]
     out["paper_policy"] = {STATE_LABELS[s]: BEHAVIOURS[a] for s, a in enumerate(PAPER_POLICY)}
     out["learners"] = learners
     return out

@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from minisim.metrics import (
+    agreeing_states,
+    average_convergence,
     binned_counts,
     binned_means,
+    common_states,
     converged_value,
     convergence_step,
     convergence_summary,
     executions_series,
     policy_agreement,
     stability_mse,
+    state_convergence,
+    tied_states,
     visit_temperatures,
     window_means,
 )
@@ -98,12 +104,82 @@ def test_convergence_summary_is_d14_on_each_states_series(steps, policy):
         assert out["convergence_steps_mean"] is None and out["mse_mean"] is None
 
 
-def test_policy_agreement_and_windows():
+def test_policy_agreement_without_ties():
     assert policy_agreement([0, 1, 2, 3], [0, 1, 0, 3]) == 3
-    t = [0, 60, 120, 180, 240]
-    v = [10.0, 20.0, 30.0, 40.0, 50.0]
-    assert window_means(t, v, end_ms=240, window_ms=120) == (15.0, 45.0)
+
+
+def test_tied_states_are_the_rows_whose_max_is_shared():
+    q = [
+        [0.0, 0.0, 0.0],  # never updated: every action ties
+        [1.0, 2.0, 0.5],  # unique max
+        [-1.0, 0.0, 0.0],  # the first action tried and punished: the other two tie
+        [3.0, -1.0, 3.0],  # a tie that is not at the lowest index
+    ]
+    assert tied_states(q) == [0, 2, 3]
+    assert tied_states(np.array(q)) == [0, 2, 3]
+
+
+def test_a_tie_agrees_with_nothing_even_when_the_lowest_index_is_the_reference():
+    # The greedy policy breaks ties by the lowest index (sleep, 0): state 0 never updated, the
+    # reference is 0 there too. Only a unique argmax equal to the reference agrees.
+    q = [[0.0, 0.0], [0.0, 1.0], [2.0, 2.0]]
+    policy = [0, 1, 0]
+    reference = [0, 1, 0]
+    tied = tied_states(q)
+    assert tied == [0, 2]
+    assert agreeing_states(policy, reference, tied) == [False, True, False]
+    assert policy_agreement(policy, reference, tied) == 1
+    assert policy_agreement(policy, reference) == 3  # a hand-written rule has no ties
+
+
+def test_window_means_are_half_open_on_the_same_side():
+    # The sampler samples at 0, 60, 120, 180 of a run covering [0, 240): the end is not taken.
+    t = [0, 60, 120, 180]
+    v = [10.0, 20.0, 30.0, 40.0]
+    assert window_means(t, v, end_ms=240, window_ms=120) == (15.0, 35.0)
+    # A sample at the end instant itself belongs to no window (the run does not reach it).
+    assert window_means(t + [240], v + [99.0], end_ms=240, window_ms=120) == (15.0, 35.0)
     assert window_means([], [], 240, 120) == (None, None)
+    # A window longer than the run covers all of it, both ways.
+    assert window_means(t, v, end_ms=240, window_ms=1000) == (25.0, 25.0)
+
+
+@given(st.integers(1, 50), st.integers(1, 20), st.integers(0, 500))
+def test_both_windows_hold_the_same_number_of_samples(every, k, extra):
+    # Samples every `every` from 0 while t < end (as Robot.sampler in a run of [0, end)), a
+    # window of k periods: any half-open interval of k periods holds exactly k sampling instants.
+    end = k * every + extra
+    t = list(range(0, end, every))
+    ones = [1.0] * len(t)
+    first, last = window_means(t, [float(x) for x in t], end, k * every)
+    assert first == sum(t[:k]) / k
+    assert last == pytest.approx(sum(t[-k:]) / k)
+    assert window_means(t, ones, end, k * every) == (1.0, 1.0)
+
+
+def test_common_states_and_the_means_over_them():
+    # Two learners: the first has series in states 0 and 1, the second in 1 and 2.
+    a = state_convergence([0, 0, 1], [0, 0, 1], [0.0, 1.0, 2.0], [0, 1, 0])
+    b = state_convergence([1, 2, 2], [1, 0, 0], [5.0, 1.0, 1.0], [0, 1, 0])
+    assert a[2] is None and b[0] is None
+    assert common_states([a, b]) == [1]
+    assert common_states([]) == []
+    assert average_convergence(b, [1]) == {
+        "convergence_steps_mean": 1,
+        "mse_mean": 0.0,
+        "convergence_states": 1,
+    }
+    assert average_convergence(a, []) == {
+        "convergence_steps_mean": None,
+        "mse_mean": None,
+        "convergence_states": 0,
+    }
+    with pytest.raises(ValueError):
+        average_convergence(a, [2])  # a state without a series for this learner
+    # Without ``among``: every state with a series, i.e. convergence_summary.
+    assert average_convergence(a) == convergence_summary(
+        [0, 0, 1], [0, 0, 1], [0.0, 1.0, 2.0], [0, 1, 0]
+    )
 
 
 def test_visit_temperatures_use_the_count_before_each_step():
