@@ -155,3 +155,20 @@ def test_boltzmann_choice_backs_up_as_uniform_does():
         # real: α = 1 → Q = 1; planning: target 1 + 0.8 · 1, α = 1/2 → Q = 1.4.
         assert learner.update(0, 0, 1.0, 0).q_after == pytest.approx(1.4)
         assert (learner.real_updates, learner.planning_updates) == (1, 1)
+
+
+def test_boltzmann_choice_sees_pairs_as_soon_as_they_become_eligible():
+    hook = Recorder()
+    learner = dyna("boltzmann", min_samples=2, planning_hook=hook, seed=1)
+    for _ in range(2):
+        learner.update(0, 1, 1.0, 0)
+    assert set(hook.picks) == {(0, 1)}
+    learner.update(2, 3, 0.5, 0)  # one sample: not eligible yet
+    hook.picks.clear()
+    learner.update(0, 1, 1.0, 0)
+    assert set(hook.picks) == {(0, 1)}
+    learner.update(2, 3, 0.5, 0)  # the second: eligible from this step's planning on
+    hook.picks.clear()
+    for _ in range(20):
+        learner.update(0, 1, 1.0, 0)
+    assert set(hook.picks) == {(0, 1), (2, 3)}

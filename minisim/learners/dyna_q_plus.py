@@ -103,6 +103,9 @@ class DynaQPlus(QLambda):
         # κ·sqrt(τ) by τ, grown by one entry per real step: a list read instead of a sqrt call
         # and a product per backup (the same product, so the same bits).
         self._bonuses: list[float] = []
+        # D-17 "boltzmann": the plannable records grouped by state, for plan_version.
+        self._by_state: list[list] = []
+        self._by_state_version = -1
 
     # Q(λ)'s real step, as a copy with its own code object. CPython (3.11+) specializes each
     # attribute read in a code object for one type at a time; in the shared protocol a QLambda
@@ -180,15 +183,21 @@ class DynaQPlus(QLambda):
     def _plan_boltzmann(self) -> int:
         """D-17's ``boltzmann`` option: as :meth:`_plan`, but each step draws a state uniformly
         among those with a plannable pair, then the action by the exploration rule over that
-        state's plannable actions. Not the hot path: it groups the pairs by state per call."""
+        state's plannable actions."""
         plan = self.model.plan
         steps = self.planning_steps
         if not plan or not steps:
             return 0
-        groups: dict[int, list] = {}
-        for record in plan:  # by state, states and actions in the order they became plannable
-            groups.setdefault(record[1], []).append(record)
-        by_state = list(groups.values())
+        version = self.model.plan_version
+        if self._by_state_version != version:
+            # The plannable records by state, states and actions in the order they became
+            # plannable; rebuilt only when the plan changed.
+            groups: dict[int, list] = {}
+            for record in plan:
+                groups.setdefault(record[1], []).append(record)
+            self._by_state = list(groups.values())
+            self._by_state_version = version
+        by_state = self._by_state
         q = self._q
         rowmax = self._rowmax
         visits = self._visits

@@ -67,6 +67,9 @@ class Model:
         self.plannable: list[int] = []
         #: The records of :attr:`plannable`, in the same order (the same list objects).
         self.plan: list[Record] = []
+        #: Bumped whenever :attr:`plan` changes (rarely: a pair becoming plannable), so a reader
+        #: can cache what it derives from the plan.
+        self.plan_version = 0
         self._acted_in: list[bool] = [False] * n_states
         #: Real samples added so far (the clock of τ, D-11).
         self.steps = 0
@@ -87,6 +90,7 @@ class Model:
             if self.min_samples > 1:
                 i = self.plannable.index(k)  # tried: planned again once it has min_samples
                 del self.plannable[i], self.plan[i]
+                self.plan_version += 1
         elif c == self.min_samples:
             self._make_plannable(k)
         record = self.records[k]
@@ -114,6 +118,7 @@ class Model:
         record[_SAMPLES] = cdf[-1]
 
     def _make_plannable(self, k: int) -> None:
+        self.plan_version += 1
         self.plannable.append(k)
         self.plan.append(self.records[k])
 
