@@ -9,6 +9,7 @@ second Ctrl-C abandons them), keeps every row written and exits 130, resumable.
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 from pathlib import Path
@@ -88,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
         ".summary.json, or PATH without .mcap + .summary.json)",
     )
     _add_set(run)
+    run.add_argument(
+        "--oracle",
+        type=Path,
+        metavar="ORACLE.json",
+        help="the oracle of this scenario (minisim oracle), to report each learner's regret; "
+        "default: oracles/<scenario>/oracle-wellbeing.json if it was found for this world",
+    )
     run.add_argument(
         "--force",
         action="store_true",
@@ -344,15 +352,25 @@ def _policy_table(summary: dict[str, Any]) -> Table:
 
 def _learner_table(summary: dict[str, Any]) -> Table:
     table = Table(title=f"Learners ({summary['mode']} mode)", box=box.SIMPLE_HEAD, pad_edge=False)
-    for col in ("learner", "agreement", "real updates", "planning updates"):
+    judged = any("greedy_value" in e for e in summary["learners"].values())
+    regret = any("regret" in e for e in summary["learners"].values())
+    columns = ["learner", "agreement", "real upd.", "planning upd."]
+    columns += ["greedy value"] if judged else []
+    columns += ["regret", "as oracle"] if regret else []
+    for col in columns:
         table.add_column(col, justify="left" if col == "learner" else "right", no_wrap=True)
     for lid, entry in summary["learners"].items():
-        table.add_row(
+        row = [
             escape(lid),
             f"{entry['policy_agreement']}/16",
             str(entry["real_updates"]),
             str(entry["planning_updates"]),
-        )
+        ]
+        if judged:
+            row.append(_num(entry.get("greedy_value", {}).get("mean")))
+        if regret:
+            row += [_num(entry["regret"]["mean"]), f"{entry['oracle_agreement']}/16"]
+        table.add_row(*row)
     return table
 
 
@@ -422,6 +440,7 @@ def _cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
         trace=None if args.no_trace else trace,
         summary=outputs.summary_path(trace, traced=not args.no_trace),
         force=args.force,
+        oracle=_oracle_policy(args.oracle, scenario, err),
     )
     try:
         if args.out is not None and args.out.suffix != ".mcap":
@@ -442,6 +461,38 @@ def _cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
     if not args.quiet:
         _report(console, output)
     return EXIT_INTERRUPTED if output.summary["interrupted"] else 0
+
+
+def _oracle_policy(path: Path | None, scenario: Any, err: Console) -> tuple[int, ...] | None:
+    """The oracle's policy from ``--oracle``, or from the cached oracle of this world."""
+    from minisim import policies
+    from minisim.runner import outputs
+    from minisim.runner.keys import world_digest
+
+    explicit = path is not None
+    if path is None:
+        path = Path("oracles") / outputs.safe_component(scenario.name) / "oracle-wellbeing.json"
+        if not path.is_file():
+            return None
+    try:
+        data = json.loads(path.read_text())
+        policy = policies.from_table(data["policy"], f"{path}: policy")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        if explicit:
+            raise UsageError(
+                f"--oracle {path}: not an oracle.json of minisim oracle ({exc})"
+            ) from None
+        return None
+    if data.get("world_digest") != world_digest(scenario):
+        if explicit:
+            err.print(
+                f"[yellow]warning:[/] {escape(str(path))} was found for another world (household, "
+                "model or sensors differ): regret is against that world's oracle",
+                highlight=False,
+            )
+        else:
+            return None
+    return policy
 
 
 def _os_message(exc: OSError) -> str:
@@ -927,8 +978,11 @@ def _cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int
         finally:
             results.close()
             backend.close()
+    from minisim.runner.keys import world_digest
+
     found = {
         "scenario": scenario.name,
+        "world_digest": world_digest(scenario),
         "overrides": {k: str(v) for k, v in overrides.items()},
         "duration_seconds": scenario.duration_ms / 1000,
         "warmup_seconds": scenario.metrics.warmup_ms / 1000,

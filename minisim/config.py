@@ -221,6 +221,10 @@ class Metrics:
     sample_ms: int = MINUTE
     window_ms: int = 5 * HOUR
     warmup_ms: int = HOUR
+    #: After a run, each learner's greedy policy is evaluated on this many held-out households
+    #: (0: not at all), each simulated for ``judge_ms`` (at most the run's own duration).
+    judge_households: int = 4
+    judge_ms: int = DAY
 
 
 @attrs.frozen

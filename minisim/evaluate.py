@@ -224,3 +224,64 @@ def unpaired_ci(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, f
     dof = (vx + vy) ** 2 / (vx**2 / (len(xs) - 1) + vy**2 / (len(ys) - 1))
     half = stats.t.ppf(0.975, dof) * se
     return mx - my - half, mx - my + half
+
+
+# --------------------------------------------------------------------------------------------
+# Judging a run's learners: the value of their greedy policies, and regret against an oracle
+
+
+def heldout_seeds(seed: int, n: int) -> list[int]:
+    """The households a run with ``seed`` judges its learners on: ``n`` 63-bit seeds spawned
+    from ``SeedSequence([seed, 0x4E1D])``, so they are never the run's own household and never
+    the small seeds ``0..K-1`` that ``evaluate`` and the oracle's search use."""
+    import numpy as np
+
+    children = np.random.SeedSequence([seed, 0x4E1D]).spawn(n)
+    return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+
+
+def judge(
+    scenario: Scenario,
+    seed: int,
+    greedy: Mapping[str, Sequence[int]],
+    oracle_policy: Sequence[int] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Per learner: ``greedy_value`` (mean and 95 % CI of its greedy policy's value over the
+    held-out households) and, given the oracle's policy, ``regret`` (the paired difference
+    oracle − greedy on the same households, with its CI) and ``oracle_agreement`` (of 16).
+    Empty when ``[metrics] judge_households`` is 0."""
+    metrics = scenario.metrics
+    if metrics.judge_households <= 0 or not greedy:
+        return {}
+    duration = min(scenario.duration_ms, metrics.judge_ms)
+    warmup = min(metrics.warmup_ms, duration // 2)
+    world = attrs.evolve(scenario, duration_ms=duration)
+    seeds = heldout_seeds(seed, metrics.judge_households)
+    labelled = [(lid, tuple(p)) for lid, p in greedy.items()]
+    if oracle_policy is not None:
+        labelled.insert(0, ("oracle", tuple(oracle_policy)))
+    table = Table()
+    evaluate_into(table, world, [p for _, p in labelled], seeds, run_here, warmup)
+    rows = {r["label"]: r for r in compare(table, labelled, seeds)}
+    out = {}
+    for lid, policy in greedy.items():
+        row = rows[lid]
+        entry: dict[str, Any] = {
+            "greedy_value": row["wellbeing"],
+            "judged_on": {
+                "households": len(seeds),
+                "seconds": duration / 1000,
+                "warmup_seconds": warmup / 1000,
+            },
+        }
+        if oracle_policy is not None:
+            d = row["vs_reference"]
+            entry["regret"] = {
+                "mean": None if d["mean"] is None else -d["mean"],
+                "ci": [None if x is None else -x for x in reversed(d["paired_ci"])],
+            }
+            entry["oracle_agreement"] = sum(
+                a == b for a, b in zip(policy, oracle_policy, strict=True)
+            )
+        out[lid] = entry
+    return out

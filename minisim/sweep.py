@@ -68,6 +68,10 @@ class RunTask:
         return run_task(self)
 
 
+#: The judgement of a learner's greedy policy on held-out households (minisim.evaluate.judge).
+_JUDGED = ("greedy_value", "regret", "oracle_agreement", "tied_states")
+
+
 def _wellbeing(windows: Mapping[str, float | None]) -> dict[str, float | None]:
     first, last = windows.values()
     return {"first": first, "last": last}
@@ -89,6 +93,9 @@ def _figures(summary: Mapping[str, Any]) -> dict[str, Any]:
     learners = {}
     for lid, entry in summary["learners"].items():
         figures = {k: entry[k] for k in _LEARNER_KEYS}
+        for key in _JUDGED:  # present when the run judged its learners (docs: evaluate)
+            if key in entry:
+                figures[key] = entry[key]
         if "wellbeing" in entry:  # twins: the learner's own robot
             figures.update(
                 actions=entry["actions"],

@@ -81,8 +81,11 @@ def test_results_and_trace_are_those_of_the_simulation_alone(tmp_path):
     spec = _spec(tmp_path, trace=None)
     out = runner.execute(spec)
     bare = summarize(simulation.run(spec.scenario, spec.seed))
-    for key in ("actions", "failures", "outcomes", "wellbeing", "learners"):
+    for key in ("actions", "failures", "outcomes", "wellbeing"):
         assert out.summary[key] == bare[key]
+    for lid, entry in bare["learners"].items():  # the runner only adds its judgement
+        assert {k: out.summary["learners"][lid][k] for k in entry} == entry
+        assert "greedy_value" in out.summary["learners"][lid]
 
 
 def test_the_figure_series_come_with_the_run_and_leave_its_results_alone(tmp_path):

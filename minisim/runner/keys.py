@@ -29,3 +29,23 @@ def key_of(digest: str, seed: int) -> str:
 def run_key(scenario: Scenario, seed: int) -> str:
     """The key of running ``scenario`` with ``seed``."""
     return key_of(scenario_digest(scenario), seed)
+
+
+def world_digest(scenario: Scenario) -> str:
+    """What a policy's value depends on, but for how long it is measured: the household, the
+    model and the sensors (not the learners, the duration, the metrics or the trace). An oracle
+    found for one duration is the oracle of the same world for any other."""
+    from minisim.config import Learning, Metrics, Trace
+
+    bare = attrs.evolve(
+        scenario,
+        name="",
+        description="",
+        source_path="",
+        source_text="",
+        duration_ms=0,
+        learning=Learning(),
+        metrics=Metrics(),
+        trace=Trace(),
+    )
+    return hashlib.sha256(repr(bare).encode()).hexdigest()[:16]

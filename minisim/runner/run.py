@@ -39,7 +39,8 @@ class RunSpec:
     :mod:`minisim.figure_series`. ``force``: replace outputs minisim did not write.
     ``summarize``: False for a run whose summary means nothing (an outside agent's episode):
     no summary is built or written. ``warmup_ms``: where the value (:mod:`minisim.value`)
-    starts; None means the scenario's ``[metrics] warmup``.
+    starts; None means the scenario's ``[metrics] warmup``. ``oracle``: the oracle's policy
+    for the scenario, to report each learner's regret (:func:`minisim.evaluate.judge`).
     """
 
     scenario: Scenario
@@ -52,6 +53,7 @@ class RunSpec:
     force: bool = False
     summarize: bool = True
     warmup_ms: int | None = None
+    oracle: tuple[int, ...] | None = None
 
     @property
     def effective_mode(self) -> str:
@@ -165,6 +167,7 @@ class Run:
         if self.spec.summarize:
             summary = summarize(result)
             _add_values(summary, values, warmup)
+            _add_judgement(summary, result, self.spec.oracle)
             summary["overrides"] = {k: _plain(v) for k, v in self.spec.overrides.items()}
             summary["trace"] = None if trace is None else trace.name
         series = None
@@ -201,6 +204,17 @@ def _add_values(summary: dict[str, Any], values: Mapping[str, dict], warmup_ms: 
     else:
         summary["value"] = values["robot"]
     summary["warmup_seconds"] = warmup_ms / 1000
+
+
+def _add_judgement(summary: dict[str, Any], result: Any, oracle: Any) -> None:
+    """Each learner's greedy policy judged on held-out households (and its regret)."""
+    from minisim.evaluate import judge
+
+    greedy = {
+        lid: lr.policy for robot in result.robots.values() for lid, lr in robot.learners.items()
+    }
+    for lid, figures in judge(result.scenario, result.seed, greedy, oracle).items():
+        summary["learners"][lid].update(figures)
 
 
 def _plain(value: object) -> object:
