@@ -19,12 +19,10 @@ already in ``results.jsonl`` by what it ran, not by its position in the grid.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import itertools
 import json
 import re
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,14 +31,17 @@ import attrs
 import numpy as np
 
 from minisim.config import Scenario
-from minisim.scenario import Issue, ScenarioError, _path_tokens, _syntax_error, load_scenario
+from minisim.scenario import Issue, ScenarioError, load_scenario
+from minisim.scenario.checker import Checker, found
+from minisim.scenario.errors import error_from_issues
+from minisim.scenario.overrides import path_tokens
+from minisim.scenario.toml_text import read_toml
 
 __all__ = ["Axis", "Cell", "RunSpec", "Sweep", "SweepError", "load_sweep", "run_seeds"]
 
 _TOP_KEYS = ("name", "description", "scenario", "seeds", "seed", "learners", "mode")
 _TABLES = ("set", "grid", "labels")
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
-_NOTE = re.compile(r" \(from override (\S+) = .*\)$")
 #: At most this many rejected combinations are listed (they usually share one cause).
 _MAX_COMBINATIONS = 10
 
@@ -139,27 +140,6 @@ def _quoted(table: str, path: str) -> str:
     return f'{table}."{path}"'
 
 
-def _found(value: object) -> str:
-    if isinstance(value, bool):
-        return f"{str(value).lower()} (a boolean)"
-    if isinstance(value, str):
-        return f"{json.dumps(value, ensure_ascii=False)} (a string)"
-    if isinstance(value, list):
-        return f"an array of {len(value)}"
-    if isinstance(value, dict):
-        return "a table"
-    return repr(value)
-
-
-class _Checker:
-    def __init__(self, source: str) -> None:
-        self.source = source
-        self.issues: list[Issue] = []
-
-    def error(self, key: str, message: str) -> None:
-        self.issues.append(Issue(self.source, key, message))
-
-
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     """``{"a": {"b": 1}}`` -> ``[("a.b", 1)]``: TOML's dotted keys and sub-tables read as dotted
     paths. A table with a ``dist`` key is a distribution, a value in its own right."""
@@ -177,33 +157,26 @@ def _overlap(a: str, b: str) -> bool:
     return a == b or b.startswith((a + ".", a + "[")) or a.startswith((b + ".", b + "["))
 
 
-def _parse(ck: _Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | None:
+def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | None:
     """The file's own keys, checked; ``None`` when something is wrong (already reported)."""
-    for name in raw:
-        if name not in (*_TOP_KEYS, *_TABLES):
-            close = difflib.get_close_matches(name, [*_TOP_KEYS, *_TABLES], n=1, cutoff=0.6)
-            hint = f' (did you mean "{close[0]}"?)' if close else ""
-            ck.error(
-                name,
-                f'unknown key "{name}"{hint}; expected one of {", ".join((*_TOP_KEYS, *_TABLES))}',
-            )
+    ck.unknown(raw, "", (*_TOP_KEYS, *_TABLES))
     out: dict[str, Any] = {}
     name = raw.get("name", path.stem)
     if not isinstance(name, str) or not _NAME.fullmatch(name):
         ck.error(
             "name",
             "expected a name usable as a folder (letters, digits, '.', '_', '-'), found "
-            + _found(name),
+            + found(name),
         )
     out["name"] = name
     description = raw.get("description", "")
     if not isinstance(description, str):
-        ck.error("description", f"expected a string, found {_found(description)}")
+        ck.error("description", f"expected a string, found {found(description)}")
     out["description"] = description
     if "scenario" not in raw:
         ck.error("scenario", "missing: the base scenario file, relative to this sweep file")
     elif not isinstance(raw["scenario"], str) or not raw["scenario"]:
-        ck.error("scenario", f"expected a path (a string), found {_found(raw['scenario'])}")
+        ck.error("scenario", f"expected a path (a string), found {found(raw['scenario'])}")
     else:
         out["scenario"] = path.parent / raw["scenario"]
     for key, minimum, default in (("seeds", 1, None), ("seed", 0, 0)):
@@ -212,7 +185,7 @@ def _parse(ck: _Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | No
             ck.error(key, "missing: how many seeds each cell runs, e.g. seeds = 20")
         elif isinstance(value, bool) or not isinstance(value, int) or value < minimum:
             what = "a positive integer" if minimum else "a non-negative integer"
-            ck.error(key, f"expected {what}, found {_found(value)}")
+            ck.error(key, f"expected {what}, found {found(value)}")
         out[key] = value
 
     fixed: dict[str, Any] = {}
@@ -220,7 +193,7 @@ def _parse(ck: _Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | No
 
     def claim(path: str, key: str) -> bool:
         try:
-            _path_tokens(path)
+            path_tokens(path)
         except ValueError as err:
             ck.error(key, str(err))
             return False
@@ -239,7 +212,7 @@ def _parse(ck: _Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | No
             or not all(isinstance(x, str) for x in learners)
         ):
             ck.error(
-                "learners", f"expected a non-empty array of learner ids, found {_found(learners)}"
+                "learners", f"expected a non-empty array of learner ids, found {found(learners)}"
             )
         elif claim("learning.learners", "learners"):
             fixed["learning.learners"] = learners
@@ -249,7 +222,7 @@ def _parse(ck: _Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | No
         modes = mode if isinstance(mode, list) else [mode]
         if not modes or any(m not in ("shared", "twins") for m in modes):
             ck.error(
-                "mode", f'expected "shared", "twins" or an array of them, found {_found(mode)}'
+                "mode", f'expected "shared", "twins" or an array of them, found {found(mode)}'
             )
         elif len(set(modes)) < len(modes):
             ck.error("mode", "expected each mode once")
@@ -262,7 +235,7 @@ def _parse(ck: _Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | No
     for name in _TABLES:
         value = raw.get(name, {})
         if not isinstance(value, dict):
-            ck.error(name, f"expected a table of dotted key paths, found {_found(value)}")
+            ck.error(name, f"expected a table of dotted key paths, found {found(value)}")
             value = {}
         tables[name] = value
     for path, value in _flatten(tables["set"]):
@@ -271,7 +244,7 @@ def _parse(ck: _Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | No
     for path, values in _flatten(tables["grid"]):
         key = _quoted("grid", path)
         if not isinstance(values, list) or not values:
-            ck.error(key, f"expected a non-empty array of values, found {_found(values)}")
+            ck.error(key, f"expected a non-empty array of values, found {found(values)}")
             continue
         bad = False
         for j, value in enumerate(values):
@@ -295,7 +268,7 @@ def _parse(ck: _Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | No
             ck.error(
                 key,
                 f"expected an array of {len(known[path])} non-empty strings (one per value), "
-                f"found {_found(names)}",
+                f"found {found(names)}",
             )
         elif len(set(names)) < len(names):
             ck.error(key, "expected each label once")
@@ -329,14 +302,12 @@ def _load(
 
 def _without_note(issue: Issue) -> tuple[str | None, str]:
     """The override an issue of the loader blames (if any), and the issue without that note."""
-    match = _NOTE.search(issue.message)
-    if match is None:
+    if not issue.override:
         return issue.key or None, str(issue)
-    bare = attrs.evolve(issue, message=issue.message[: match.start()])
-    return match.group(1), str(bare)
+    return issue.override, str(issue.without_note())
 
 
-def _check_scenarios(ck: _Checker, parsed: dict[str, Any]) -> list[Cell]:
+def _check_scenarios(ck: Checker, parsed: dict[str, Any]) -> list[Cell]:
     """Every override against the loader: fixed ones, each grid value alone, every cell."""
     path: Path = parsed["scenario"]
     fixed: dict[str, Any] = parsed["fixed"]
@@ -406,11 +377,10 @@ def parse_sweep(text: str, source: str | Path) -> Sweep:
     source_path = Path(source)
     source = str(source)
     try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        e = _syntax_error(source, text, err)
-        raise SweepError(source, "", e.message, line=e.line, column=e.column) from None
-    ck = _Checker(source)
+        raw = read_toml(text, source)
+    except ScenarioError as err:
+        raise error_from_issues(err.issues, SweepError) from None
+    ck = Checker(source)
     parsed = _parse(ck, raw, source_path)
     if parsed is None:
         raise _error(ck)
@@ -441,9 +411,8 @@ def load_sweep(path: str | Path) -> Sweep:
     return parse_sweep(text, path)
 
 
-def _error(ck: _Checker) -> SweepError:
-    first = ck.issues[0]
-    return SweepError(first.source, first.key, first.message, issues=ck.issues)
+def _error(ck: Checker) -> SweepError:
+    return error_from_issues(ck.issues, SweepError)
 
 
 def swept(sweep: Sweep) -> Sequence[Axis]:

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from minisim import config, scenario
+from minisim import config
 from minisim.config import (
     Exponential,
     Fixed,
@@ -25,7 +25,16 @@ from minisim.config import (
     Scripted,
     Uniform,
 )
-from minisim.scenario import ScenarioError, load_scenario, parse_scenario
+from minisim.scenario import (
+    ScenarioError,
+    learning,
+    load_scenario,
+    model,
+    parse_scenario,
+    people,
+    records,
+    top,
+)
 from minisim.spaces import BEHAVIOURS, DRIVES, LEARNER_IDS
 from minisim.units import DAY, HOUR, MINUTE, SECOND, format_duration, parse_duration
 
@@ -103,20 +112,20 @@ def test_readme_example_loads_and_every_key_is_documented() -> None:
     assert example is not None
     parse_scenario(example.group(1), "README.md")
     row_keys = {  # every key has a row in a table of the README
-        *scenario._TOP_FIELDS,
-        *scenario._MODEL_SCALARS,
-        *scenario._DRIVE_FIELDS,
-        *scenario._STIMULUS_FIELDS,
-        *scenario._LEARNER_FIELDS,
-        *(k for spec in scenario._EXPLORATION_FIELDS.values() for k in spec),
-        *scenario._PERSON_KEYS,
-        *scenario._SENSOR_FIELDS,
-        *scenario._METRICS_FIELDS,
-        *scenario._TRACE_FIELDS,
+        *top.TOP_FIELDS,
+        *model.MODEL_SCALARS,
+        *model.DRIVE_FIELDS,
+        *model.STIMULUS_FIELDS,
+        *learning.LEARNER_FIELDS,
+        *(k for spec in learning.EXPLORATION_FIELDS.values() for k in spec),
+        *people.PERSON_KEYS,
+        *records.SENSOR_FIELDS,
+        *records.METRICS_FIELDS,
+        *records.TRACE_FIELDS,
         *("range", "effects", "needs", "duration", "kind", "exploration"),
     }
     assert [k for k in sorted(row_keys) if f"| `{k}` |" not in readme] == []
-    assert [s for s in scenario._SECTIONS if f"[{s}" not in readme] == []
+    assert [s for s in top.SECTIONS if f"[{s}" not in readme] == []
     assert "{ between = " in readme and "per_hour = " in readme
 
 

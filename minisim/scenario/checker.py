@@ -1,0 +1,167 @@
+"""The walker that checks a TOML document and collects every problem with its key path.
+
+Shared by scenario and sweep files, so both word their messages alike: what was expected, what
+was found (:func:`found`), and a did-you-mean for a near miss (:func:`suggest`). Converters raise
+``ValueError`` (:class:`Invalid` to locate the problem inside a compound value); the checker
+turns them into :class:`Issue`\\ s and marks the value :data:`BAD` so the walk goes on.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import difflib
+import json
+import typing
+from collections.abc import Callable, Collection, Iterable, Mapping
+
+from minisim.scenario.errors import Issue
+
+__all__ = [
+    "BAD",
+    "Checker",
+    "Invalid",
+    "alternatives",
+    "found",
+    "join",
+    "suggest",
+]
+
+Convert = Callable[[object], typing.Any]
+
+#: An invalid value, already reported.
+BAD: typing.Any = object()
+
+
+class Invalid(ValueError):
+    """A bad value; ``at`` locates it inside the value (``"[1]"``, ``".low"``) when compound."""
+
+    def __init__(self, message: str, at: str = "") -> None:
+        super().__init__(message)
+        self.at = at
+
+
+def join(key: str, name: str) -> str:
+    """The key path of ``name`` inside the table at ``key`` (``""`` is the top level)."""
+    return f"{key}.{name}" if key else name
+
+
+def found(value: object) -> str:
+    """How a TOML value is shown in a message: what was found, with its type when that helps."""
+    if isinstance(value, bool):
+        return f"{str(value).lower()} (a boolean)"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return f"{json.dumps(value, ensure_ascii=False)} (a string)"
+    if isinstance(value, list | tuple):
+        return f"an array of {len(value)}"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, dt.date | dt.time):
+        return f"{value.isoformat()} (a {type(value).__name__})"
+    return repr(value)
+
+
+def alternatives(options: Iterable[str]) -> str:
+    """``"a", "b" or "c"``."""
+    quoted = [f'"{o}"' for o in options]
+    return quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " or " + quoted[-1]
+
+
+def suggest(word: object, options: Iterable[str]) -> str:
+    """`` (did you mean "x"?)`` for a near miss among ``options``, else ``""``."""
+    if not isinstance(word, str):
+        return ""
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f' (did you mean "{close[0]}"?)' if close else ""
+
+
+def _covers(path: str, key: str) -> bool:
+    """Whether an override at ``path`` and an issue at ``key`` concern the same setting."""
+    return (
+        path == key
+        or key.startswith((path + ".", path + "["))
+        or (bool(key) and path.startswith((key + ".", key + "[")))
+    )
+
+
+class Checker:
+    """Collects issues as the walker goes, so all of them are reported together.
+
+    ``overrides`` (dotted path -> value) name themselves in the issues they cause: the file may
+    not hold the bad value. ``note(path, value)`` words that note (default: `` (from override
+    PATH = VALUE)``).
+    """
+
+    def __init__(
+        self,
+        source: str,
+        overrides: Mapping[str, object] | None = None,
+        *,
+        note: Callable[[str, object], str] | None = None,
+    ) -> None:
+        self.source = source
+        self.overrides = dict(overrides or {})
+        self.note = note or (lambda path, value: f" (from override {path} = {value!r})")
+        self.issues: list[Issue] = []
+
+    def error(self, key: str, message: str) -> None:
+        """Report ``message`` at ``key``, naming the override it comes from, if any."""
+        for path, value in self.overrides.items():
+            if _covers(path, key):
+                note = self.note(path, value)
+                issue = Issue(self.source, key, message + note, override=path, note=note)
+                self.issues.append(issue)
+                return
+        self.issues.append(Issue(self.source, key, message))
+
+    def value(self, raw: object, key: str, convert: Convert) -> typing.Any:
+        """``convert(raw)``, or :data:`BAD` after reporting why it is not acceptable."""
+        try:
+            return convert(raw)
+        except ValueError as err:
+            self.error(key + getattr(err, "at", ""), str(err))
+            return BAD
+
+    def table(self, raw: object, key: str) -> dict[str, object]:
+        """``raw`` as a table; a non-table is reported and read as an empty one."""
+        if isinstance(raw, dict):
+            return raw
+        self.error(key, f"expected a table, found {found(raw)}")
+        return {}
+
+    def section(self, parent: Mapping[str, object], name: str, key: str) -> dict[str, object]:
+        """The sub-table ``name`` of ``parent`` (empty when absent)."""
+        return self.table(parent[name], join(key, name)) if name in parent else {}
+
+    def unknown(
+        self, table: Mapping[str, object], key: str, allowed: Collection[str], what: str = "key"
+    ) -> None:
+        """Report every key of ``table`` not in ``allowed``, with a did-you-mean."""
+        for name in table:
+            if name not in allowed:
+                self.error(
+                    join(key, name),
+                    f'unknown {what} "{name}"{suggest(name, allowed)}; '
+                    f"expected one of {', '.join(allowed)}",
+                )
+
+    def fields(
+        self,
+        table: Mapping[str, object],
+        key: str,
+        spec: Mapping[str, tuple[str, Convert]],
+        extra: Collection[str] = (),
+    ) -> dict[str, typing.Any]:
+        """Converted values of the keys in ``spec`` present in ``table``, by attribute name.
+
+        Keys in ``extra`` are handled by the caller; any other key is reported as unknown.
+        """
+        self.unknown(table, key, [*spec, *extra])
+        changes = {}
+        for name, (attribute, convert) in spec.items():
+            if name in table:
+                converted = self.value(table[name], join(key, name), convert)
+                if converted is not BAD:
+                    changes[attribute] = converted
+        return changes

@@ -1,0 +1,54 @@
+"""The entry points: a scenario file (or its text) in, one frozen :class:`Scenario` out.
+
+Order: read the TOML, set the overrides, check everything. ``source_text`` and ``source_path``
+keep the file as written so that a caller (the Gymnasium env) can re-parse it with other
+overrides.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import attrs
+
+from minisim.config import Scenario
+from minisim.scenario.checker import Checker
+from minisim.scenario.errors import ScenarioError, error_from_issues
+from minisim.scenario.overrides import apply_overrides
+from minisim.scenario.toml_text import read_toml
+from minisim.scenario.top import scenario
+
+__all__ = ["load_scenario", "parse_scenario"]
+
+
+def parse_scenario(
+    text: str,
+    source: str,
+    overrides: Mapping[str, object] | None = None,
+) -> Scenario:
+    """The scenario in TOML ``text`` (read from ``source``, which names it in errors and gives
+    the default name), with ``overrides`` (dotted key paths) applied before checking.
+
+    Raises :class:`ScenarioError` listing every problem found.
+    """
+    raw = read_toml(text, source)
+    ck = Checker(source, overrides)
+    apply_overrides(ck, raw)
+    built = scenario(ck, raw, Path(source).stem)
+    if ck.issues:
+        raise error_from_issues(ck.issues)
+    return attrs.evolve(built, source_path=source, source_text=text)
+
+
+def load_scenario(
+    path: str | Path,
+    overrides: Mapping[str, object] | None = None,
+) -> Scenario:
+    """The scenario in the TOML file at ``path`` (see :func:`parse_scenario`)."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ScenarioError(source, "", f"cannot read the scenario file: {err}") from None
+    return parse_scenario(text, source, overrides)

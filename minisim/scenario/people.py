@@ -1,0 +1,160 @@
+"""``[[person]]``: the household (MODEL.md §10), scripted daily visits or Poisson arrivals.
+
+Intervals are daily and may cross midnight, so "do they overlap" is asked modulo 24 h; an
+overlap is reported against the earlier entry it clashes with.
+"""
+
+from __future__ import annotations
+
+import typing
+from collections.abc import Callable, Mapping
+
+from minisim import units
+from minisim.config import Person, Poisson, RateWindow, Scripted, Visit
+from minisim.scenario import convert as cv
+from minisim.scenario.checker import BAD, Checker, found
+
+__all__ = ["PERSON_KEYS", "people"]
+
+PERSON_KEYS = ("name", "visits", "jitter", "arrivals", "stay")
+
+
+def _overlaps(a: tuple[int, int], b: tuple[int, int]) -> bool:
+    """Whether two daily intervals share any instant on some day (modulo 24 h)."""
+    return any(a[0] < b[1] + shift and b[0] + shift < a[1] for shift in (-units.DAY, 0, units.DAY))
+
+
+def _intervals(
+    ck: Checker,
+    raw: object,
+    key: str,
+    what: str,
+    item_key: Callable[[int], str],
+    item: Callable[[Checker, object, str], typing.Any],
+) -> list[tuple[int, typing.Any]]:
+    """Parse a non-empty array of daily intervals; report those overlapping an earlier one.
+
+    ``item(ck, raw, key)`` returns ``(interval_text, (start, end), payload)`` or ``BAD``. Returns
+    ``(index, parsed)`` for the valid entries that overlap no earlier one.
+    """
+    if not isinstance(raw, list | tuple) or not raw:
+        ck.error(key, f"expected a non-empty array of {what}, found {found(raw)}")
+        return []
+    kept: dict[int, typing.Any] = {}
+    for j, entry in enumerate(raw):
+        parsed = item(ck, entry, f"{key}[{j}]")
+        if parsed is BAD:
+            continue
+        clash = next((k for k, other in kept.items() if _overlaps(parsed[1], other[1])), None)
+        if clash is not None:
+            ck.error(
+                item_key(j),
+                f'expected {what} that do not overlap (modulo 24 h), found "{parsed[0]}", '
+                f'which overlaps {key}[{clash}] ("{kept[clash][0]}")',
+            )
+            continue
+        kept[j] = parsed
+    return list(kept.items())
+
+
+def _visit(ck: Checker, raw: object, key: str) -> typing.Any:
+    span = ck.value(raw, key, units.parse_interval)
+    return BAD if span is BAD else (raw, span, None)
+
+
+def _scripted(ck: Checker, table: Mapping[str, object], key: str) -> Scripted:
+    changes: dict[str, typing.Any] = {}
+    if "jitter" in table:
+        jitter = ck.value(table["jitter"], f"{key}.jitter", cv.duration(positive=False))
+        if jitter is not BAD:
+            changes["jitter_ms"] = jitter
+    visits = _intervals(
+        ck,
+        table["visits"],
+        f"{key}.visits",
+        "visits",
+        lambda j: f"{key}.visits[{j}]",
+        _visit,
+    )
+    spans = sorted(span for _, (_, span, _) in visits)
+    return Scripted(visits=tuple(Visit(s, e) for s, e in spans), **changes)
+
+
+def _window(ck: Checker, raw: object, key: str) -> typing.Any:
+    table = ck.table(raw, key)
+    ck.unknown(table, key, ("between", "per_hour"))
+    missing = [name for name in ("between", "per_hour") if name not in table]
+    if missing:
+        ck.error(
+            key,
+            f'expected {{ between = "HH:MM-HH:MM", per_hour = <rate> }}, '
+            f"missing {', '.join(missing)}",
+        )
+        return BAD
+    span = ck.value(table["between"], f"{key}.between", units.parse_interval)
+    rate = ck.value(table["per_hour"], f"{key}.per_hour", cv.number(0))
+    return BAD if BAD in (span, rate) else (table["between"], span, rate)
+
+
+def _poisson(ck: Checker, table: Mapping[str, object], key: str) -> Poisson:
+    changes: dict[str, typing.Any] = {}
+    if "stay" in table:
+        stay = cv.distribution(ck, table["stay"], f"{key}.stay")
+        if stay is not BAD:
+            changes["stay"] = stay
+    windows = _intervals(
+        ck,
+        table["arrivals"],
+        f"{key}.arrivals",
+        "arrival windows",
+        lambda j: f"{key}.arrivals[{j}].between",
+        _window,
+    )
+    rates = sorted((span, rate) for _, (_, span, rate) in windows)
+    return Poisson(arrivals=tuple(RateWindow(s, e, r) for (s, e), r in rates), **changes)
+
+
+def _person(ck: Checker, raw: object, key: str) -> Person:
+    table = ck.table(raw, key)
+    ck.unknown(table, key, PERSON_KEYS)
+    name = BAD
+    if "name" in table:
+        name = ck.value(table["name"], f"{key}.name", cv.name)
+    else:
+        ck.error(f"{key}.name", "missing: every person needs a non-empty name")
+    scripted, poisson = "visits" in table, "arrivals" in table
+    if scripted and poisson:
+        ck.error(key, "expected visits (scripted) or arrivals (Poisson), never both")
+        return BAD
+    if not (scripted or poisson):
+        ck.error(key, "expected visits (a daily script) or arrivals (Poisson arrivals)")
+        return BAD
+    wrong = ("stay",) if scripted else ("jitter",)
+    other = "Poisson people (arrivals)" if scripted else "scripted people (visits)"
+    for extra in (k for k in wrong if k in table):
+        ck.error(f"{key}.{extra}", f"{extra} applies to {other} only")
+    schedule = _scripted(ck, table, key) if scripted else _poisson(ck, table, key)
+    return BAD if name is BAD else Person(name=name, schedule=schedule)
+
+
+def people(ck: Checker, raw: object) -> tuple[Person, ...]:
+    """The ``[[person]]`` array: the valid people, each name once."""
+    if not isinstance(raw, list | tuple):
+        ck.error("person", f"expected an array of tables [[person]], found {found(raw)}")
+        return ()
+    household: list[Person] = []
+    first_with: dict[str, int] = {}
+    for i, entry in enumerate(raw):
+        person = _person(ck, entry, f"person[{i}]")
+        if person is BAD:
+            continue
+        if person.name in first_with:
+            ck.error(
+                f"person[{i}].name",
+                f'expected a unique name, found "{person.name}", '
+                f"already used by person[{first_with[person.name]}]",
+            )
+            continue
+        first_with[person.name] = i
+        household.append(person)
+    return tuple(household)

@@ -1,0 +1,45 @@
+"""The top level of a scenario file: its own keys (name, start, duration...) and the sections,
+assembled into one :class:`Scenario`."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from minisim.config import Scenario
+from minisim.scenario import convert as cv
+from minisim.scenario import records
+from minisim.scenario.checker import Checker
+from minisim.scenario.learning import learning
+from minisim.scenario.model import model
+from minisim.scenario.people import people
+
+__all__ = ["SECTIONS", "TOP_FIELDS", "scenario"]
+
+TOP_FIELDS: dict[str, tuple[str, cv.Convert]] = {
+    "name": ("name", cv.name),
+    "description": ("description", cv.text),
+    "start": ("start", cv.start),
+    "duration": ("duration_ms", cv.duration()),
+}
+SECTIONS = ("model", "learning", "learners", "person", "perception", "metrics", "trace")
+
+
+def scenario(ck: Checker, raw: Mapping[str, object], default_name: str) -> Scenario:
+    """The scenario in the (merged, overridden) document ``raw``; problems go to ``ck``."""
+    changes = ck.fields(raw, "", TOP_FIELDS, extra=SECTIONS)
+    bad_duration = "duration" in raw and "duration_ms" not in changes
+    changes.setdefault("name", default_name)
+    changes["model"] = model(ck, ck.section(raw, "model", ""))
+    changes["learning"] = learning(
+        ck, ck.section(raw, "learning", ""), ck.section(raw, "learners", "")
+    )
+    if "person" in raw:
+        changes["people"] = people(ck, raw["person"])
+    changes["perception"] = records.perception(ck, ck.section(raw, "perception", ""))
+    metrics_table = ck.section(raw, "metrics", "")
+    changes["metrics"], window_ok = records.metrics(ck, metrics_table)
+    changes["trace"] = records.trace(ck, ck.section(raw, "trace", ""))
+    built = Scenario(**changes)
+    if not bad_duration and window_ok:
+        records.check_window(ck, "window" in metrics_table, built)
+    return built
