@@ -23,15 +23,29 @@ DAY = 24 * HOUR
 #: Units of a duration string, largest first (the order compound strings must follow).
 UNITS: dict[str, int] = {"d": DAY, "h": HOUR, "m": MINUTE, "s": SECOND, "ms": 1}
 
+#: Every accepted spelling of each unit (lower case only: "M" could be read as months).
+UNIT_SPELLINGS: dict[str, tuple[str, ...]] = {
+    "d": ("d", "day", "days"),
+    "h": ("h", "hr", "hrs", "hour", "hours"),
+    "m": ("m", "min", "mins", "minute", "minutes"),
+    "s": ("s", "sec", "secs", "second", "seconds"),
+    "ms": ("ms",),
+}
+
 DURATION_HELP = (
-    'a duration: a string like "250ms", "90s", "0.2s", "30m", "12h", "5d" or "1h30m" '
-    "(units ms, s, m, h, d), or a number of seconds"
+    'a duration: a string such as "250ms", "0.2s", "10 min", "1h30m" or "2 days" (units ms, '
+    "s/sec/second, m/min/minute, h/hr/hour, d/day, or their plurals), or a number of seconds"
 )
 TIME_OF_DAY_HELP = 'a time of day "HH:MM" (or "HH:MM:SS"), 00:00 to 23:59'
 INTERVAL_HELP = 'a daily interval "HH:MM-HH:MM" such as "08:15-09:00" or "22:30-06:45"'
 
-# "ms" before "m" so that "250ms" is not read as 250 minutes followed by garbage.
-_COMPONENT = re.compile(r"\s*(\d+(?:\.\d+)?|\.\d+)\s*(ms|d|h|m|s)")
+_CANONICAL = {
+    spelling: unit for unit, spellings in UNIT_SPELLINGS.items() for spelling in spellings
+}
+# Longest spellings first, and a unit may not run into letters, so that "250ms" is not read as
+# 250 minutes followed by garbage and "5 mins" is not 5 m followed by "ins".
+_UNIT = "|".join(sorted(_CANONICAL, key=len, reverse=True))
+_COMPONENT = re.compile(rf"\s*(\d+(?:\.\d+)?|\.\d+)\s*({_UNIT})(?![A-Za-z])")
 _TIME_OF_DAY = re.compile(r"(\d{1,2}):(\d{2})(?::(\d{2}))?")
 
 
@@ -59,7 +73,8 @@ def _parse_duration_text(text: str) -> int:
         match = _COMPONENT.match(stripped, pos)
         if match is None:
             raise ValueError(f"expected {DURATION_HELP}, found {shown}{_unit_hint(text)}")
-        number, unit = match.groups()
+        number, spelling = match.groups()
+        unit = _CANONICAL[spelling]
         rank = list(UNITS).index(unit)
         if rank <= last_rank:
             raise ValueError(
@@ -74,7 +89,12 @@ def _parse_duration_text(text: str) -> int:
 
 
 def parse_duration(value: object) -> int:
-    """Milliseconds of a duration string (``"1h30m"``) or of a number of seconds (``0.2``).
+    """Milliseconds of a duration string (``"1h30m"``, ``"10 min"``) or of a number of seconds
+    (``0.2``).
+
+    A string is one or more parts, each a decimal number (``90``, ``0.5``, ``.5``) and a unit
+    spelled as in :data:`UNIT_SPELLINGS`, with optional spaces between number and unit and
+    between parts; units from the largest down, each at most once (``"1 h 30 min"``).
 
     Negative durations are refused (none of a scenario's lengths can be negative); zero is
     accepted here and rejected by callers that need a length.

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import re
+from decimal import Decimal
+from fractions import Fraction
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -11,6 +15,8 @@ from minisim.units import (
     HOUR,
     MINUTE,
     SECOND,
+    UNIT_SPELLINGS,
+    UNITS,
     format_duration,
     format_time_of_day,
     parse_duration,
@@ -54,7 +60,14 @@ def test_parse_duration(text: object, ms: int) -> None:
         ("90", "unit is missing"),
         ("", "expected a duration"),
         ("abc", "expected a duration"),
-        ("5 minutes", "expected a duration"),
+        ("5 fortnights", "expected a duration"),
+        ("5 Minutes", "expected a duration"),  # lower case only
+        ("10 minn", "expected a duration"),
+        ("1 h, 30 min", "expected a duration"),  # no commas
+        ("1 hour and 30 minutes", "expected a duration"),
+        ("30 min 1 h", "largest first"),
+        ("1 min 1m", "largest first"),
+        ("2 hours 1hr", "largest first"),
         ("30m1h", "largest first"),
         ("1m1m", "largest first"),
         ("-5s", "expected a duration"),
@@ -69,6 +82,74 @@ def test_parse_duration(text: object, ms: int) -> None:
 def test_parse_duration_rejects(value: object, expected: str) -> None:
     with pytest.raises(ValueError, match=expected):
         parse_duration(value)
+
+
+@pytest.mark.parametrize(
+    ("text", "ms"),
+    [
+        ("10 min", 10 * MINUTE),  # the spelling issue 10 found rejected
+        ("20 s", 20 * SECOND),
+        ("1 sec", SECOND),
+        ("2 secs", 2 * SECOND),
+        ("1 second", SECOND),
+        ("1.5 seconds", 1500),
+        ("5 mins", 5 * MINUTE),
+        ("1 minute", MINUTE),
+        ("90 minutes", 90 * MINUTE),
+        ("2 hr", 2 * HOUR),
+        ("2 hrs", 2 * HOUR),
+        ("1 hour", HOUR),
+        ("12 hours", 12 * HOUR),
+        ("1 day", DAY),
+        ("5 days", 5 * DAY),
+        ("250 ms", 250),
+        ("1 h 30 min", 90 * MINUTE),
+        ("1hr30mins", 90 * MINUTE),
+        ("1 hour 30 minutes", 90 * MINUTE),
+        ("2 days 3 hours 4 minutes 5 seconds 6 ms", 2 * DAY + 3 * HOUR + 4 * MINUTE + 5006),
+        ("1h 30min 15sec", HOUR + 30 * MINUTE + 15 * SECOND),
+    ],
+)
+def test_parse_duration_common_spellings(text: str, ms: int) -> None:
+    assert parse_duration(text) == ms
+
+
+def test_every_spelling_means_its_unit() -> None:
+    assert set(UNIT_SPELLINGS) == set(UNITS)
+    for unit, spellings in UNIT_SPELLINGS.items():
+        for spelling in spellings:
+            assert (
+                parse_duration(f"3{spelling}") == parse_duration(f"3 {spelling}") == 3 * UNITS[unit]
+            )
+
+
+_OLD_COMPONENT = re.compile(r"\s*(\d+(?:\.\d+)?|\.\d+)\s*(ms|d|h|m|s)")
+
+
+def _old_parse(text: str) -> int | None:
+    """The grammar before common spellings were accepted (commit d4dca92), as a reference:
+    the ms of ``text``, or None where it was rejected."""
+    pos, total, last = 0, Fraction(0), -1
+    stripped = text.rstrip()
+    while pos < len(stripped):
+        match = _OLD_COMPONENT.match(stripped, pos)
+        if match is None:
+            return None
+        rank = list(UNITS).index(match.group(2))
+        if rank <= last:
+            return None
+        total += Fraction(Decimal(match.group(1))) * UNITS[match.group(2)]
+        pos, last = match.end(), rank
+    if last < 0 or total.denominator != 1:
+        return None
+    return int(total)
+
+
+@given(st.text(alphabet="0123456789. dhms", max_size=14))
+def test_what_was_accepted_keeps_its_meaning(text: str) -> None:
+    old = _old_parse(text)
+    if old is not None:
+        assert parse_duration(text) == old
 
 
 @given(st.integers(min_value=0, max_value=10**13))
