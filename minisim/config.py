@@ -121,7 +121,12 @@ class Exploration:
 
 @attrs.frozen
 class Learner:
-    """One learner's parameters (MODEL.md §7). ``alpha`` None means 1/n(s,a) (D-10)."""
+    """One learner's parameters (MODEL.md §7). ``alpha`` None means 1/n(s,a) (D-10).
+
+    ``planning_choice`` (D-17, Dyna-Q+ only) is how a planning step picks its pair: uniformly
+    among the eligible pairs, or an eligible state and then its action by the learner's
+    Boltzmann exploration at that state's temperature (the paper's "simulated interactions").
+    """
 
     kind: Literal["q_learning", "q_lambda", "dyna_q_plus"]
     gamma: float = 0.8
@@ -132,6 +137,7 @@ class Learner:
     min_samples: int = 5
     kappa: float = 0.001  # D-11
     count_planning: bool = True  # D-10
+    planning_choice: Literal["uniform", "boltzmann"] = "uniform"  # D-17
     exploration: Exploration = attrs.field(factory=Exploration)
 
 

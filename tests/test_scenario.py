@@ -242,6 +242,23 @@ def test_learners_merge_and_new_ids_are_appended() -> None:
     assert loaded.learning.acting == Learning().acting
 
 
+def test_planning_choice_is_a_dyna_q_plus_key() -> None:
+    # D-17: how a planning step picks its action; uniform (today's behaviour) by default.
+    assert Learner(kind="dyna_q_plus").planning_choice == "uniform"
+    loaded = parse(
+        '[learners.dyna_q_plus]\nplanning_choice = "boltzmann"\n'
+        '[learners.dyna_uniform]\nkind = "dyna_q_plus"\nplanning_choice = "uniform"\n'
+    )
+    learners = dict(loaded.learning.learners)
+    assert learners["dyna_q_plus"].planning_choice == "boltzmann"
+    assert learners["dyna_uniform"].planning_choice == "uniform"
+    assert learners["q_lambda"] == Learner(kind="q_lambda")
+    # the same message as the other Dyna-Q+-only keys on another kind
+    kappa = issues("[learners.q_lambda]\nkappa = 0")["learners.q_lambda.kappa"]
+    choice = issues('[learners.q_lambda]\nplanning_choice = "uniform"')
+    assert choice["learners.q_lambda.planning_choice"] == kappa.replace("kappa", "planning_choice")
+
+
 def test_learning_selects_and_orders_learners() -> None:
     loaded = parse(
         '[learning]\nmode = "twins"\nacting = "q_lambda"\nlearners = ["q_lambda", "mine"]\n'
@@ -401,6 +418,26 @@ ERRORS = [
     ),
     ("[learners.dyna_q_plus]\nmin_samples = 0", "learners.dyna_q_plus.min_samples", ">= 1"),
     ("[learners.dyna_q_plus]\nkappa = -1", "learners.dyna_q_plus.kappa", ">= 0"),
+    (
+        '[learners.dyna_q_plus]\nplanning_choice = "boltzman"',
+        "learners.dyna_q_plus.planning_choice",
+        'did you mean "boltzmann"',
+    ),
+    (
+        "[learners.dyna_q_plus]\nplanning_choice = true",
+        "learners.dyna_q_plus.planning_choice",
+        '"uniform" or "boltzmann"',
+    ),
+    (
+        '[learners.q_lambda]\nplanning_choice = "boltzmann"',
+        "learners.q_lambda.planning_choice",
+        'applies to learners of kind "dyna_q_plus" only, not to q_lambda',
+    ),
+    (
+        '[learners.mine]\nkind = "q_learning"\nplanning_choice = "uniform"',
+        "learners.mine.planning_choice",
+        'applies to learners of kind "dyna_q_plus" only, not to q_learning',
+    ),
     (
         '[learners.q_learning]\nexploration = { kind = "epsilon_greedy", epsilon = 2 }',
         "learners.q_learning.exploration.epsilon",

@@ -24,13 +24,24 @@ LEARNER_FIELDS: dict[str, tuple[str, cv.Convert]] = {
     "min_samples": ("min_samples", cv.whole(1)),
     "kappa": ("kappa", cv.number(0)),  # D-11
     "count_planning": ("count_planning", cv.boolean),  # D-10
+    "planning_choice": (  # D-17
+        "planning_choice",
+        cv.choice(cv.options(Learner, "planning_choice")),
+    ),
 }
 
 #: The parameters each kind has beyond gamma, alpha, q_init and exploration.
 KIND_ONLY: dict[str, tuple[str, ...]] = {
     "q_learning": (),
     "q_lambda": ("lam",),
-    "dyna_q_plus": ("lam", "planning_steps", "min_samples", "kappa", "count_planning"),
+    "dyna_q_plus": (
+        "lam",
+        "planning_steps",
+        "min_samples",
+        "kappa",
+        "count_planning",
+        "planning_choice",
+    ),
 }
 _COMMON = ("gamma", "alpha", "q_init")
 
