@@ -1,6 +1,10 @@
-"""TOML text in, a plain ``dict`` out, or one located :class:`ScenarioError`.
+"""TOML text in, a plain ``dict`` out, or one located :class:`ScenarioError` (never a traceback).
 
-Shared by scenario and sweep files: a syntax error names its line and column.
+Shared by scenario and sweep files. What a user may hand over besides valid TOML is handled here:
+a UTF-8 byte-order mark (which editors on Windows write, and ``tomllib`` calls an "Invalid
+statement") is skipped; a syntax error names its line and column; nesting deeper than any file
+needs (``x = [[[[...]]]]`` thousands deep, or as many dotted keys) is one error at the place it
+starts, rather than a ``RecursionError`` from the parser or later from a walker or ``deepcopy``.
 """
 
 from __future__ import annotations
@@ -11,9 +15,16 @@ from typing import Any
 
 from minisim.scenario.errors import ScenarioError
 
-__all__ = ["read_toml", "syntax_error"]
+__all__ = ["MAX_DEPTH", "read_toml", "syntax_error"]
 
+#: Arrays and tables inside one another, at most (no key of a scenario or a sweep needs 8).
+MAX_DEPTH = 32
+_BOM = "\ufeff"
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)$")
+_TOO_DEEP = (
+    f"expected arrays and tables nested at most {MAX_DEPTH} deep "
+    "(no key needs more than a few levels)"
+)
 
 
 def syntax_error(source: str, text: str, err: tomllib.TOMLDecodeError) -> ScenarioError:
@@ -32,9 +43,74 @@ def syntax_error(source: str, text: str, err: tomllib.TOMLDecodeError) -> Scenar
 def read_toml(text: str, source: str) -> dict[str, Any]:
     """The document in ``text`` (read from ``source``, which names it in errors).
 
-    Raises :class:`ScenarioError` for a syntax error.
+    Raises :class:`ScenarioError` for a syntax error or a document nested deeper than
+    :data:`MAX_DEPTH`.
     """
+    text = text.removeprefix(_BOM)
     try:
-        return tomllib.loads(text)
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise syntax_error(source, text, err) from None
+    except RecursionError:
+        line, column = _deep_position(text)
+        raise ScenarioError(
+            source, "", f"invalid TOML: {_TOO_DEEP}", line=line, column=column
+        ) from None
+    deep = _too_deep(raw)
+    if deep is not None:
+        raise ScenarioError(source, deep, _TOO_DEEP)
+    return raw
+
+
+def _too_deep(raw: dict[str, Any]) -> str | None:
+    """The key path (cut at :data:`MAX_DEPTH`) of a value nested too deep, walked without
+    recursion so that depth itself cannot break the check."""
+    stack: list[tuple[object, str, int]] = [(raw, "", 0)]
+    while stack:
+        node, key, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            return key
+        if isinstance(node, dict):
+            stack.extend((v, f"{key}.{k}" if key else k, depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{key}[{i}]", depth + 1) for i, v in enumerate(node))
+    return None
+
+
+def _deep_position(text: str) -> tuple[int | None, int | None]:
+    """Line and column where ``[`` and ``{`` first nest deeper than :data:`MAX_DEPTH`, skipping
+    strings and comments (a scan for the error message only: the parser has already failed)."""
+    depth, i, n = 0, 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "#":
+            i = text.find("\n", i)
+            i = n if i < 0 else i
+        elif c in "\"'":
+            i = _string_end(text, i)
+            continue
+        elif c in "[{":
+            depth += 1
+            if depth > MAX_DEPTH:
+                return text.count("\n", 0, i) + 1, i - text.rfind("\n", 0, i)
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        i += 1
+    return None, None
+
+
+def _string_end(text: str, i: int) -> int:
+    """The index just past the string that starts at ``text[i]``."""
+    quote = text[i]
+    delimiter = quote * 3 if text.startswith(quote * 3, i) else quote
+    j = i + len(delimiter)
+    while j < len(text):
+        if quote == '"' and text[j] == "\\":
+            j += 2
+        elif text.startswith(delimiter, j):
+            return j + len(delimiter)
+        elif text[j] == "\n" and len(delimiter) == 1:
+            return j
+        else:
+            j += 1
+    return j
