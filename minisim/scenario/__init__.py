@@ -14,10 +14,19 @@ merges onto defaults, and the walker collects *every* problem with its key path
 Modules, by concern: :mod:`.errors` and :mod:`.checker` (shared with sweep files),
 :mod:`.toml_text` (reading TOML safely), :mod:`.convert` (value converters), one module per
 section (:mod:`.model`, :mod:`.learning`, :mod:`.people`, :mod:`.records`, :mod:`.top`),
-:mod:`.overrides` (dotted paths) and :mod:`.loading`.
+:mod:`.overrides` (dotted paths, ``--set``) and :mod:`.loading`.
 """
 
 from minisim.scenario.errors import Issue, ScenarioError
 from minisim.scenario.loading import load_scenario, parse_scenario
+from minisim.scenario.overrides import Origin, format_set, parse_set
 
-__all__ = ["Issue", "ScenarioError", "load_scenario", "parse_scenario"]
+__all__ = [
+    "Issue",
+    "Origin",
+    "ScenarioError",
+    "format_set",
+    "load_scenario",
+    "parse_scenario",
+    "parse_set",
+]

@@ -15,7 +15,7 @@ import attrs
 from minisim.config import Scenario
 from minisim.scenario.checker import Checker
 from minisim.scenario.errors import ScenarioError, error_from_issues
-from minisim.scenario.overrides import apply_overrides
+from minisim.scenario.overrides import Origin, apply_overrides, note_maker
 from minisim.scenario.toml_text import read_toml
 from minisim.scenario.top import scenario
 
@@ -26,14 +26,18 @@ def parse_scenario(
     text: str,
     source: str,
     overrides: Mapping[str, object] | None = None,
+    *,
+    origin: Origin = None,
 ) -> Scenario:
     """The scenario in TOML ``text`` (read from ``source``, which names it in errors and gives
     the default name), with ``overrides`` (dotted key paths) applied before checking.
+    ``origin`` says where the overrides come from in the errors they cause (see
+    :data:`minisim.scenario.overrides.Origin`).
 
     Raises :class:`ScenarioError` listing every problem found.
     """
     raw = read_toml(text, source)
-    ck = Checker(source, overrides)
+    ck = Checker(source, overrides, note=note_maker(origin))
     apply_overrides(ck, raw)
     built = scenario(ck, raw, Path(source).stem)
     if ck.issues:
@@ -44,6 +48,8 @@ def parse_scenario(
 def load_scenario(
     path: str | Path,
     overrides: Mapping[str, object] | None = None,
+    *,
+    origin: Origin = None,
 ) -> Scenario:
     """The scenario in the TOML file at ``path`` (see :func:`parse_scenario`)."""
     source = str(path)
@@ -51,4 +57,4 @@ def load_scenario(
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise ScenarioError(source, "", f"cannot read the scenario file: {err}") from None
-    return parse_scenario(text, source, overrides)
+    return parse_scenario(text, source, overrides, origin=origin)
