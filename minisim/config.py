@@ -249,6 +249,10 @@ class Scenario:
     trace: Trace = Trace()
     source_path: str = ""
     source_text: str = ""
+    #: The files ``source_text`` extends, nearest first, as ``(path, text)``: with it, the run's
+    #: files are complete (a trace can keep them all). Not in repr: the fields above hold what
+    #: they mean, so a run's identity (a sweep's digest) does not depend on where it was written.
+    extends_sources: tuple[tuple[str, str], ...] = attrs.field(default=(), repr=False)
 
 
 __all__ = [

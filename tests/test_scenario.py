@@ -83,16 +83,20 @@ def test_lockdown_house_is_the_paper_with_default_model() -> None:
     assert 0 < house.perception.user.miss_rate < 0.1
 
 
-def test_noisy_perception_keeps_the_lockdown_household() -> None:
+def test_noisy_perception_differs_from_the_lockdown_house_only_in_perception() -> None:
+    # noisy-perception.toml extends lockdown-house.toml: the household, model, learners, start
+    # and duration are the parent's, so a comparison of the two isolates perception noise.
     house = load_scenario(SCENARIOS / "lockdown-house.toml")
     noisy = load_scenario(SCENARIOS / "noisy-perception.toml")
-    assert noisy.people == house.people
-    assert (noisy.model, noisy.learning, noisy.start, noisy.duration_ms) == (
-        house.model,
-        house.learning,
-        house.start,
-        house.duration_ms,
-    )
+    assert "extends" in noisy.source_text and "[[person]]" not in noisy.source_text
+    intended = ("name", "description", "perception", "source_path", "source_text")
+    differ = [
+        f.name
+        for f in attrs.fields(config.Scenario)
+        if f.name != "extends_sources" and getattr(noisy, f.name) != getattr(house, f.name)
+    ]
+    assert differ == list(intended)
+    assert noisy.extends_sources == ((str(SCENARIOS / "lockdown-house.toml"), house.source_text),)
     for sensor in ("user", "music"):
         heavy, mild = getattr(noisy.perception, sensor), getattr(house.perception, sensor)
         assert heavy.miss_rate > mild.miss_rate and heavy.false_rate > mild.false_rate
@@ -122,7 +126,7 @@ def test_readme_example_loads_and_every_key_is_documented() -> None:
         *records.SENSOR_FIELDS,
         *records.METRICS_FIELDS,
         *records.TRACE_FIELDS,
-        *("range", "effects", "needs", "duration", "kind", "exploration"),
+        *("range", "effects", "needs", "duration", "kind", "exploration", "extends"),
     }
     assert [k for k in sorted(row_keys) if f"| `{k}` |" not in readme] == []
     assert [s for s in top.SECTIONS if f"[{s}" not in readme] == []

@@ -3,7 +3,7 @@
 A scenario states only what differs from MODEL.md; every omitted key keeps the default of the
 matching record in :mod:`minisim.config` (the single home of Tables 1-2 and the D-n defaults), so
 partial tables such as ``[model.drives.boredom] drift = 0.5`` merge onto the defaults via
-``attrs.evolve``.
+``attrs.evolve``; a scenario may also ``extends`` another file and state only what it changes.
 The format is documented key by key in ``scenarios/README.md``.
 
 The file is checked by a small hand-written walker rather than cattrs: the format has its own
@@ -14,7 +14,7 @@ merges onto defaults, and the walker collects *every* problem with its key path
 Modules, by concern: :mod:`.errors` and :mod:`.checker` (shared with sweep files),
 :mod:`.toml_text` (reading TOML safely), :mod:`.convert` (value converters), one module per
 section (:mod:`.model`, :mod:`.learning`, :mod:`.people`, :mod:`.records`, :mod:`.top`),
-:mod:`.overrides` (dotted paths, ``--set``) and :mod:`.loading`.
+:mod:`.overrides` (dotted paths, ``--set``), :mod:`.extends` and :mod:`.loading`.
 """
 
 from minisim.scenario.errors import Issue, ScenarioError

@@ -22,6 +22,7 @@ __all__ = [
     "Invalid",
     "alternatives",
     "found",
+    "holder",
     "join",
     "suggest",
 ]
@@ -76,6 +77,17 @@ def suggest(word: object, options: Iterable[str]) -> str:
     return f' (did you mean "{close[0]}"?)' if close else ""
 
 
+def holder(sources: Mapping[str, str], key: str, default: str) -> str:
+    """The file of ``key`` in ``sources``: that of its longest recorded prefix, else
+    ``default`` (``person[1].visits[0]`` is held where ``person`` is)."""
+    while key:
+        if key in sources:
+            return sources[key]
+        cut = max(key.rfind("."), key.rfind("["))
+        key = key[:cut] if cut > 0 else ""
+    return default
+
+
 def _covers(path: str, key: str) -> bool:
     """Whether an override at ``path`` and an issue at ``key`` concern the same setting."""
     return (
@@ -90,7 +102,8 @@ class Checker:
 
     ``overrides`` (dotted path -> value) name themselves in the issues they cause: the file may
     not hold the bad value. ``note(path, value)`` words that note (default: `` (from override
-    PATH = VALUE)``).
+    PATH = VALUE)``). ``sources`` maps key paths to the file that holds them (a scenario that
+    ``extends`` another), so an inherited key is blamed on its own file.
     """
 
     def __init__(
@@ -99,11 +112,17 @@ class Checker:
         overrides: Mapping[str, object] | None = None,
         *,
         note: Callable[[str, object], str] | None = None,
+        sources: Mapping[str, str] | None = None,
     ) -> None:
         self.source = source
         self.overrides = dict(overrides or {})
         self.note = note or (lambda path, value: f" (from override {path} = {value!r})")
+        self.sources = dict(sources or {})
         self.issues: list[Issue] = []
+
+    def source_of(self, key: str) -> str:
+        """The file holding ``key`` (see :func:`holder`)."""
+        return holder(self.sources, key, self.source)
 
     def error(self, key: str, message: str) -> None:
         """Report ``message`` at ``key``, naming the override it comes from, if any."""
@@ -113,7 +132,7 @@ class Checker:
                 issue = Issue(self.source, key, message + note, override=path, note=note)
                 self.issues.append(issue)
                 return
-        self.issues.append(Issue(self.source, key, message))
+        self.issues.append(Issue(self.source_of(key), key, message))
 
     def value(self, raw: object, key: str, convert: Convert) -> typing.Any:
         """``convert(raw)``, or :data:`BAD` after reporting why it is not acceptable."""

@@ -1,8 +1,8 @@
 """The entry points: a scenario file (or its text) in, one frozen :class:`Scenario` out.
 
-Order: read the TOML, set the overrides, check everything. ``source_text`` and ``source_path``
-keep the file as written so that a caller (the Gymnasium env) can re-parse it with other
-overrides.
+Order: read the TOML, merge what it ``extends`` under it, set the overrides, check everything.
+``source_text`` and ``source_path`` keep the file as written so that a caller (the Gymnasium
+env) can re-parse it with other overrides; ``source_path`` lets its ``extends`` resolve again.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import attrs
 from minisim.config import Scenario
 from minisim.scenario.checker import Checker
 from minisim.scenario.errors import ScenarioError, error_from_issues
+from minisim.scenario.extends import resolve_extends
 from minisim.scenario.overrides import Origin, apply_overrides, note_maker
 from minisim.scenario.toml_text import read_toml
 from minisim.scenario.top import scenario
@@ -29,20 +30,20 @@ def parse_scenario(
     *,
     origin: Origin = None,
 ) -> Scenario:
-    """The scenario in TOML ``text`` (read from ``source``, which names it in errors and gives
-    the default name), with ``overrides`` (dotted key paths) applied before checking.
-    ``origin`` says where the overrides come from in the errors they cause (see
-    :data:`minisim.scenario.overrides.Origin`).
+    """The scenario in TOML ``text`` (read from ``source``, which names it in errors, gives the
+    default name and locates the file it ``extends``), with ``overrides`` (dotted key paths)
+    applied after the merge and before checking. ``origin`` says where the overrides come from
+    in the errors they cause (see :data:`minisim.scenario.overrides.Origin`).
 
     Raises :class:`ScenarioError` listing every problem found.
     """
-    raw = read_toml(text, source)
-    ck = Checker(source, overrides, note=note_maker(origin))
-    apply_overrides(ck, raw)
-    built = scenario(ck, raw, Path(source).stem)
+    resolved = resolve_extends(read_toml(text, source), source)
+    ck = Checker(source, overrides, note=note_maker(origin), sources=resolved.sources)
+    apply_overrides(ck, resolved.raw)
+    built = scenario(ck, resolved.raw, Path(source).stem)
     if ck.issues:
         raise error_from_issues(ck.issues)
-    return attrs.evolve(built, source_path=source, source_text=text)
+    return attrs.evolve(built, source_path=source, source_text=text, extends_sources=resolved.files)
 
 
 def load_scenario(

@@ -97,6 +97,8 @@ def apply_overrides(ck: Checker, raw: dict[str, object]) -> None:
     for path, value in ck.overrides.items():
         note = ck.note(path, value)
         try:
+            if path_tokens(path)[0] == "extends":
+                raise ValueError("extends is read from the file, before overrides apply")
             set_path(raw, path, value)
         except ValueError as err:
             message = f"cannot apply this override: {err}{note}"

@@ -26,7 +26,8 @@ SECTIONS = ("model", "learning", "learners", "person", "perception", "metrics", 
 
 def scenario(ck: Checker, raw: Mapping[str, object], default_name: str) -> Scenario:
     """The scenario in the (merged, overridden) document ``raw``; problems go to ``ck``."""
-    changes = ck.fields(raw, "", TOP_FIELDS, extra=SECTIONS)
+    # "extends" is resolved before checking; listed so that a misspelling of it is suggested.
+    changes = ck.fields(raw, "", TOP_FIELDS, extra=(*SECTIONS, "extends"))
     bad_duration = "duration" in raw and "duration_ms" not in changes
     changes.setdefault("name", default_name)
     changes["model"] = model(ck, ck.section(raw, "model", ""))
