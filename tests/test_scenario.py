@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import pickle
 import re
 from pathlib import Path
@@ -11,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import minisim.scenario as scenario_package
 from minisim import config
 from minisim.config import (
     Exponential,
@@ -131,6 +133,39 @@ def test_readme_example_loads_and_every_key_is_documented() -> None:
     assert [k for k in sorted(row_keys) if f"| `{k}` |" not in readme] == []
     assert [s for s in top.SECTIONS if f"[{s}" not in readme] == []
     assert "{ between = " in readme and "per_hour = " in readme
+
+
+def test_the_scenario_package_is_small_modules_without_import_cycles() -> None:
+    package = Path(scenario_package.__file__).parent
+    imports: dict[str, set[str]] = {}
+    for module in package.glob("*.py"):
+        assert len(module.read_text(encoding="utf-8").splitlines()) <= 400, module.name
+        tree = ast.parse(module.read_text(encoding="utf-8"))
+        imports[module.stem] = {
+            (node.module or "").removeprefix("minisim.scenario.")
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom)
+            and (node.module or "").startswith("minisim.scenario.")
+        } | {
+            alias.name
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module == "minisim.scenario"
+            for alias in node.names
+        }
+    done: set[str] = set()
+
+    def visit(module: str, path: tuple[str, ...]) -> None:
+        assert module not in path, " -> ".join((*path, module))
+        if module not in done:
+            for other in imports.get(module, ()):
+                visit(other, (*path, module))
+            done.add(module)
+
+    for module in imports:
+        visit(module, ())
+    # submodules import one another, never the package's API (which would import them all)
+    used = set().union(*(names for module, names in imports.items() if module != "__init__"))
+    assert used <= set(imports) - {"__init__", "loading"}
 
 
 # --- defaults and merges ----------------------------------------------------------------------
@@ -324,6 +359,7 @@ PERSON = '[[person]]\nname = "A"\nvisits = ["08:00-09:00"]\n'
 ERRORS = [
     # (toml, key, part of the message)
     ('nmae = "x"', "nmae", 'did you mean "name"'),
+    ('extnds = "x.toml"', "extnds", 'did you mean "extends"'),
     ("duration = 0", "duration", "> 0"),
     ('duration = "5"', "duration", "unit is missing"),
     ('start = "yesterday"', "start", "date-time"),
