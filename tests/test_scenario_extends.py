@@ -8,6 +8,7 @@ import pytest
 
 from minisim.config import Fixed, Uniform
 from minisim.scenario import ScenarioError, load_scenario, parse_scenario
+from minisim.scenario.extends import MAX_CHAIN
 from minisim.units import HOUR, SECOND
 
 PARENT = """
@@ -108,6 +109,15 @@ def test_a_cycle_is_a_located_error(tmp_path: Path) -> None:
     assert "cycle" in err.message and "a.toml -> " in err.message
     self_loop = write(tmp_path, "self.toml", 'extends = "self.toml"\n')
     assert "cycle" in failure(self_loop).message
+
+
+def test_a_chain_too_long_is_a_located_error(tmp_path: Path) -> None:
+    for i in range(MAX_CHAIN + 5):
+        write(tmp_path, f"s{i}.toml", f'extends = "s{i + 1}.toml"\n')
+    write(tmp_path, f"s{MAX_CHAIN + 5}.toml", 'duration = "1h"\n')
+    assert load_scenario(tmp_path / "s6.toml").duration_ms == HOUR  # 32 files: fine
+    err = failure(tmp_path / "s0.toml")
+    assert err.key == "extends" and f"at most {MAX_CHAIN} files" in err.message
 
 
 @pytest.mark.parametrize(

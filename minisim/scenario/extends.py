@@ -20,9 +20,11 @@ from minisim.scenario.checker import found, holder, join
 from minisim.scenario.errors import ScenarioError
 from minisim.scenario.toml_text import read_toml
 
-__all__ = ["Resolved", "resolve_extends"]
+__all__ = ["MAX_CHAIN", "Resolved", "resolve_extends"]
 
 _EXPECTED = "expected the path of a scenario file, relative to this file"
+#: Files in one chain of extends, at most (a variant of a variant is common; 32 is not).
+MAX_CHAIN = 32
 
 
 @attrs.frozen
@@ -45,7 +47,8 @@ def resolve_extends(
     """``raw`` (read from ``source``) merged onto what it extends.
 
     Raises :class:`ScenarioError` at key ``extends`` of the file that says it, for a path that
-    is not a string, a file that cannot be read, or a cycle.
+    is not a string, a file that cannot be read, a cycle, or a chain longer than
+    :data:`MAX_CHAIN` (a recursion limit would be a traceback).
     """
     if "extends" not in raw:
         return Resolved(raw, {})
@@ -54,6 +57,10 @@ def resolve_extends(
     if not isinstance(target, str) or not target.strip():
         raise ScenarioError(source, "extends", f"{_EXPECTED}, found {found(target)}")
     chain = (*_chain, (os.path.realpath(source), source))
+    if len(chain) > MAX_CHAIN:
+        raise ScenarioError(
+            source, "extends", f"expected a chain of at most {MAX_CHAIN} files extending others"
+        )
     parent = str(Path(source).parent / target)
     seen = [real for real, _ in chain]
     if os.path.realpath(parent) in seen:
