@@ -121,7 +121,11 @@ class Exploration:
 
 @attrs.frozen
 class Learner:
-    """One learner's parameters (MODEL.md §7). ``alpha`` None means 1/n(s,a) (D-10).
+    """One learner's parameters (docs/model.md §7). ``alpha`` None means 1/n(s,a) (D-10).
+
+    ``planning_choice`` (D-17, Dyna-Q+ only) is how a planning step picks its pair: uniformly
+    among the eligible pairs, or an eligible state and then its action by the learner's
+    Boltzmann exploration at that state's temperature (the paper's "simulated interactions").
 
     ``kind = "fixed"`` is no learner: an agent acting by ``policy`` (:mod:`minisim.policies`), a
     name (``"paper"``, ``"hand_rule"``, resolved against the model when the run is built) or 16
@@ -136,6 +140,7 @@ class Learner:
     min_samples: int = 5
     kappa: float = 0.001  # D-11
     count_planning: bool = True  # D-10
+    planning_choice: Literal["uniform", "boltzmann"] = "uniform"  # D-17
     exploration: Exploration = attrs.field(factory=Exploration)
     policy: str | tuple[int, ...] | None = None
 
@@ -254,6 +259,10 @@ class Scenario:
     trace: Trace = Trace()
     source_path: str = ""
     source_text: str = ""
+    #: The files ``source_text`` extends, nearest first, as ``(path, text)``: with it, the run's
+    #: files are complete (a trace can keep them all). Not in repr: the fields above hold what
+    #: they mean, so a run's identity (a sweep's digest) does not depend on where it was written.
+    extends_sources: tuple[tuple[str, str], ...] = attrs.field(default=(), repr=False)
 
 
 __all__ = [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import pickle
 import re
 from pathlib import Path
@@ -11,7 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from minisim import config, scenario
+import minisim.scenario as scenario_package
+from minisim import config
 from minisim.config import (
     Exponential,
     Fixed,
@@ -25,7 +27,16 @@ from minisim.config import (
     Scripted,
     Uniform,
 )
-from minisim.scenario import ScenarioError, load_scenario, parse_scenario
+from minisim.scenario import (
+    ScenarioError,
+    learning,
+    load_scenario,
+    model,
+    parse_scenario,
+    people,
+    records,
+    top,
+)
 from minisim.spaces import BEHAVIOURS, DRIVES, LEARNER_IDS
 from minisim.units import DAY, HOUR, MINUTE, SECOND, format_duration, parse_duration
 
@@ -74,16 +85,20 @@ def test_lockdown_house_is_the_paper_with_default_model() -> None:
     assert 0 < house.perception.user.miss_rate < 0.1
 
 
-def test_noisy_perception_keeps_the_lockdown_household() -> None:
+def test_noisy_perception_differs_from_the_lockdown_house_only_in_perception() -> None:
+    # noisy-perception.toml extends lockdown-house.toml: the household, model, learners, start
+    # and duration are the parent's, so a comparison of the two isolates perception noise.
     house = load_scenario(SCENARIOS / "lockdown-house.toml")
     noisy = load_scenario(SCENARIOS / "noisy-perception.toml")
-    assert noisy.people == house.people
-    assert (noisy.model, noisy.learning, noisy.start, noisy.duration_ms) == (
-        house.model,
-        house.learning,
-        house.start,
-        house.duration_ms,
-    )
+    assert "extends" in noisy.source_text and "[[person]]" not in noisy.source_text
+    intended = ("name", "description", "perception", "source_path", "source_text")
+    differ = [
+        f.name
+        for f in attrs.fields(config.Scenario)
+        if f.name != "extends_sources" and getattr(noisy, f.name) != getattr(house, f.name)
+    ]
+    assert differ == list(intended)
+    assert noisy.extends_sources == ((str(SCENARIOS / "lockdown-house.toml"), house.source_text),)
     for sensor in ("user", "music"):
         heavy, mild = getattr(noisy.perception, sensor), getattr(house.perception, sensor)
         assert heavy.miss_rate > mild.miss_rate and heavy.false_rate > mild.false_rate
@@ -103,21 +118,54 @@ def test_readme_example_loads_and_every_key_is_documented() -> None:
     assert example is not None
     parse_scenario(example.group(1), "README.md")
     row_keys = {  # every key has a row in a table of the README
-        *scenario._TOP_FIELDS,
-        *scenario._MODEL_SCALARS,
-        *scenario._DRIVE_FIELDS,
-        *scenario._STIMULUS_FIELDS,
-        *scenario._LEARNER_FIELDS,
-        *(k for spec in scenario._EXPLORATION_FIELDS.values() for k in spec),
-        *scenario._PERSON_KEYS,
-        *scenario._SENSOR_FIELDS,
-        *scenario._METRICS_FIELDS,
-        *scenario._TRACE_FIELDS,
-        *("range", "effects", "needs", "duration", "kind", "exploration"),
+        *top.TOP_FIELDS,
+        *model.MODEL_SCALARS,
+        *model.DRIVE_FIELDS,
+        *model.STIMULUS_FIELDS,
+        *learning.LEARNER_FIELDS,
+        *(k for spec in learning.EXPLORATION_FIELDS.values() for k in spec),
+        *people.PERSON_KEYS,
+        *records.SENSOR_FIELDS,
+        *records.METRICS_FIELDS,
+        *records.TRACE_FIELDS,
+        *("range", "effects", "needs", "duration", "kind", "exploration", "extends"),
     }
     assert [k for k in sorted(row_keys) if f"| `{k}` |" not in readme] == []
-    assert [s for s in scenario._SECTIONS if f"[{s}" not in readme] == []
+    assert [s for s in top.SECTIONS if f"[{s}" not in readme] == []
     assert "{ between = " in readme and "per_hour = " in readme
+
+
+def test_the_scenario_package_is_small_modules_without_import_cycles() -> None:
+    package = Path(scenario_package.__file__).parent
+    imports: dict[str, set[str]] = {}
+    for module in package.glob("*.py"):
+        assert len(module.read_text(encoding="utf-8").splitlines()) <= 400, module.name
+        tree = ast.parse(module.read_text(encoding="utf-8"))
+        imports[module.stem] = {
+            (node.module or "").removeprefix("minisim.scenario.")
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom)
+            and (node.module or "").startswith("minisim.scenario.")
+        } | {
+            alias.name
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module == "minisim.scenario"
+            for alias in node.names
+        }
+    done: set[str] = set()
+
+    def visit(module: str, path: tuple[str, ...]) -> None:
+        assert module not in path, " -> ".join((*path, module))
+        if module not in done:
+            for other in imports.get(module, ()):
+                visit(other, (*path, module))
+            done.add(module)
+
+    for module in imports:
+        visit(module, ())
+    # submodules import one another, never the package's API (which would import them all)
+    used = set().union(*(names for module, names in imports.items() if module != "__init__"))
+    assert used <= set(imports) - {"__init__", "loading"}
 
 
 # --- defaults and merges ----------------------------------------------------------------------
@@ -233,6 +281,23 @@ def test_learners_merge_and_new_ids_are_appended() -> None:
     assert loaded.learning.acting == Learning().acting
 
 
+def test_planning_choice_is_a_dyna_q_plus_key() -> None:
+    # D-17: how a planning step picks its action; uniform (today's behaviour) by default.
+    assert Learner(kind="dyna_q_plus").planning_choice == "uniform"
+    loaded = parse(
+        '[learners.dyna_q_plus]\nplanning_choice = "boltzmann"\n'
+        '[learners.dyna_uniform]\nkind = "dyna_q_plus"\nplanning_choice = "uniform"\n'
+    )
+    learners = dict(loaded.learning.learners)
+    assert learners["dyna_q_plus"].planning_choice == "boltzmann"
+    assert learners["dyna_uniform"].planning_choice == "uniform"
+    assert learners["q_lambda"] == Learner(kind="q_lambda")
+    # the same message as the other Dyna-Q+-only keys on another kind
+    kappa = issues("[learners.q_lambda]\nkappa = 0")["learners.q_lambda.kappa"]
+    choice = issues('[learners.q_lambda]\nplanning_choice = "uniform"')
+    assert choice["learners.q_lambda.planning_choice"] == kappa.replace("kappa", "planning_choice")
+
+
 def test_learning_selects_and_orders_learners() -> None:
     loaded = parse(
         '[learning]\nmode = "twins"\nacting = "q_lambda"\nlearners = ["q_lambda", "mine"]\n'
@@ -294,6 +359,7 @@ PERSON = '[[person]]\nname = "A"\nvisits = ["08:00-09:00"]\n'
 ERRORS = [
     # (toml, key, part of the message)
     ('nmae = "x"', "nmae", 'did you mean "name"'),
+    ('extnds = "x.toml"', "extnds", 'did you mean "extends"'),
     ("duration = 0", "duration", "> 0"),
     ('duration = "5"', "duration", "unit is missing"),
     ('start = "yesterday"', "start", "date-time"),
@@ -392,6 +458,26 @@ ERRORS = [
     ),
     ("[learners.dyna_q_plus]\nmin_samples = 0", "learners.dyna_q_plus.min_samples", ">= 1"),
     ("[learners.dyna_q_plus]\nkappa = -1", "learners.dyna_q_plus.kappa", ">= 0"),
+    (
+        '[learners.dyna_q_plus]\nplanning_choice = "boltzman"',
+        "learners.dyna_q_plus.planning_choice",
+        'did you mean "boltzmann"',
+    ),
+    (
+        "[learners.dyna_q_plus]\nplanning_choice = true",
+        "learners.dyna_q_plus.planning_choice",
+        '"uniform" or "boltzmann"',
+    ),
+    (
+        '[learners.q_lambda]\nplanning_choice = "boltzmann"',
+        "learners.q_lambda.planning_choice",
+        'applies to learners of kind "dyna_q_plus" only, not to q_lambda',
+    ),
+    (
+        '[learners.mine]\nkind = "q_learning"\nplanning_choice = "uniform"',
+        "learners.mine.planning_choice",
+        'applies to learners of kind "dyna_q_plus" only, not to q_learning',
+    ),
     (
         '[learners.q_learning]\nexploration = { kind = "epsilon_greedy", epsilon = 2 }',
         "learners.q_learning.exploration.epsilon",

@@ -1,0 +1,61 @@
+"""The entry points: a scenario file (or its text) in, one frozen :class:`Scenario` out.
+
+Order: read the TOML, merge what it ``extends`` under it, set the overrides, check everything.
+``source_text`` and ``source_path`` keep the file as written so that a caller (the Gymnasium
+env) can re-parse it with other overrides; ``source_path`` lets its ``extends`` resolve again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import attrs
+
+from minisim.config import Scenario
+from minisim.scenario.checker import Checker
+from minisim.scenario.errors import ScenarioError, error_from_issues
+from minisim.scenario.extends import resolve_extends
+from minisim.scenario.overrides import Origin, apply_overrides, note_maker
+from minisim.scenario.toml_text import read_toml
+from minisim.scenario.top import scenario
+
+__all__ = ["load_scenario", "parse_scenario"]
+
+
+def parse_scenario(
+    text: str,
+    source: str,
+    overrides: Mapping[str, object] | None = None,
+    *,
+    origin: Origin = None,
+) -> Scenario:
+    """The scenario in TOML ``text`` (read from ``source``, which names it in errors, gives the
+    default name and locates the file it ``extends``), with ``overrides`` (dotted key paths)
+    applied after the merge and before checking. ``origin`` says where the overrides come from
+    in the errors they cause (see :data:`minisim.scenario.overrides.Origin`).
+
+    Raises :class:`ScenarioError` listing every problem found.
+    """
+    resolved = resolve_extends(read_toml(text, source), source)
+    ck = Checker(source, overrides, note=note_maker(origin), sources=resolved.sources)
+    apply_overrides(ck, resolved.raw)
+    built = scenario(ck, resolved.raw, Path(source).stem)
+    if ck.issues:
+        raise error_from_issues(ck.issues)
+    return attrs.evolve(built, source_path=source, source_text=text, extends_sources=resolved.files)
+
+
+def load_scenario(
+    path: str | Path,
+    overrides: Mapping[str, object] | None = None,
+    *,
+    origin: Origin = None,
+) -> Scenario:
+    """The scenario in the TOML file at ``path`` (see :func:`parse_scenario`)."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ScenarioError(source, "", f"cannot read the scenario file: {err}") from None
+    return parse_scenario(text, source, overrides, origin=origin)
