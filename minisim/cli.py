@@ -285,26 +285,34 @@ class _StopFlag:
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
-    """The scenario overrides of the options: ``--duration`` then every ``--set``."""
+    """The scenario overrides of the options: ``--duration`` then every ``--set``; where each
+    came from is kept in :data:`_ORIGIN` for the loader's messages."""
+    from minisim.scenario import parse_set
+
     overrides: dict[str, object] = {}
+    _ORIGIN.clear()
     if getattr(args, "duration", None):
         overrides["duration"] = args.duration
-    if args.sets:
-        from minisim.scenario import parse_set
+        _ORIGIN["duration"] = f"--duration {args.duration}"
     for text in args.sets:
         try:
             key, value = parse_set(text)
         except ScenarioError as exc:
             raise UsageError(str(exc)) from None
         if key in overrides:
-            raise UsageError(f"--set {text}: {key} is already set by another option")
+            raise UsageError(f"--set {text}: {key} is already set by {_ORIGIN[key]}")
         overrides[key] = value
+        _ORIGIN[key] = f"--set {text}"
     return overrides
+
+
+#: Which option gave each override (the loader names it in its messages).
+_ORIGIN: dict[str, str] = {}
 
 
 def _load(path: Path, overrides: dict[str, object]) -> Any:
     try:
-        return load_scenario(path, overrides)
+        return load_scenario(path, overrides, origin=dict(_ORIGIN))
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:

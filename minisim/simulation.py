@@ -86,6 +86,7 @@ def make_learner(cfg: Learner, rng: np.random.Generator, model: Model | None = N
         min_samples=cfg.min_samples,
         kappa=cfg.kappa,
         count_planning=cfg.count_planning,
+        planning_choice=cfg.planning_choice,  # D-17
         **common,
     )
 

@@ -19,7 +19,6 @@ already in ``results.jsonl`` by what it ran, not by its position in the grid.
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
 import re
@@ -31,6 +30,7 @@ import attrs
 import numpy as np
 
 from minisim.config import Scenario
+from minisim.runner.keys import key_of, scenario_digest
 from minisim.scenario import Issue, ScenarioError, load_scenario
 from minisim.scenario.checker import Checker, found
 from minisim.scenario.errors import error_from_issues
@@ -103,7 +103,7 @@ class Sweep:
     def runs(self) -> list[RunSpec]:
         """Every run, seed-major: a sweep stopped early has its cells evenly covered."""
         return [
-            RunSpec(_run_key(cell.digest, seed), cell, i, seed)
+            RunSpec(key_of(cell.digest, seed), cell, i, seed)
             for i, seed in enumerate(self.run_seeds)
             for cell in self.cells
         ]
@@ -114,16 +114,6 @@ def run_seeds(seed: int, n: int) -> tuple[int, ...]:
     so any run can be repeated alone with ``minisim run --seed``)."""
     children = np.random.SeedSequence(seed).spawn(n)
     return tuple(int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children)
-
-
-def _run_key(digest: str, seed: int) -> str:
-    return hashlib.sha256(f"{digest}:{seed}".encode()).hexdigest()[:16]
-
-
-def _digest(scenario: Scenario) -> str:
-    """What the run depends on: the resolved scenario (not its file's name, path or comments)."""
-    bare = attrs.evolve(scenario, name="", description="", source_path="", source_text="")
-    return hashlib.sha256(repr(bare).encode()).hexdigest()[:16]
 
 
 def label(value: object) -> str:
@@ -221,9 +211,7 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | Non
         mode = raw["mode"]
         modes = mode if isinstance(mode, list) else [mode]
         if not modes or any(m not in ("shared", "twins") for m in modes):
-            ck.error(
-                "mode", f'expected "shared", "twins" or an array of them, found {found(mode)}'
-            )
+            ck.error("mode", f'expected "shared", "twins" or an array of them, found {found(mode)}')
         elif len(set(modes)) < len(modes):
             ck.error("mode", "expected each mode once")
         elif claim("learning.mode", "mode"):
@@ -349,7 +337,7 @@ def _check_scenarios(ck: Checker, parsed: dict[str, Any]) -> list[Cell]:
                     )
             continue
         assert scenario is not None
-        cell = Cell(index, tuple(at), overrides, scenario, _digest(scenario))
+        cell = Cell(index, tuple(at), overrides, scenario, scenario_digest(scenario))
         if cell.digest in seen:
             other = seen[cell.digest]
             ck.error(

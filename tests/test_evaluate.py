@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import attrs
 import pytest
-from conftest import LOCKDOWN, MINUTE, household_scenario, with_model
+from conftest import LOCKDOWN, MINUTE, household_scenario, run_minisim, with_model
 
 from minisim import evaluate as ev
 from minisim import events as rec
@@ -162,3 +163,102 @@ def test_policy_tables_and_files_are_checked_with_located_messages(tmp_path):
     toml = tmp_path / "mine.toml"
     toml.write_text("[policy]\n" + "\n".join(f'"{k}" = "{v}"' for k, v in table.items()))
     assert policies.from_file(str(toml))[0] == PAPER_POLICY
+
+
+# --------------------------------------------------------------------------------------------
+# From the command line
+
+
+def _fixed_paper(*extra):
+    return (
+        "--set",
+        "learners.fixed_paper.kind=fixed",
+        "--set",
+        "learners.fixed_paper.policy=paper",
+        "--set",
+        "learning.acting=fixed_paper",
+        "--set",
+        'learning.learners=["fixed_paper"]',
+        *extra,
+    )
+
+
+def test_evaluate_gives_the_value_minisim_run_reports_for_the_same_policy(tmp_path):
+    p = run_minisim(
+        "evaluate",
+        LOCKDOWN,
+        "--policy",
+        "paper",
+        "--seeds",
+        2,
+        "--duration",
+        "3h",
+        "--out",
+        tmp_path / "e.json",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    report = json.loads((tmp_path / "e.json").read_text())
+    per_seed = report["policies"][0]["per_seed"]
+    for seed in (0, 1):
+        out = tmp_path / f"paper{seed}.mcap"
+        p = run_minisim(
+            "run",
+            LOCKDOWN,
+            "--seed",
+            seed,
+            "--duration",
+            "3h",
+            "--out",
+            out,
+            "--quiet",
+            *_fixed_paper(),
+            cwd=tmp_path,
+        )
+        assert p.returncode == 0, p.stderr
+        summary = json.loads(Path(f"{out}.summary.json").read_text())
+        assert summary["value"]["wellbeing"] == pytest.approx(per_seed[seed], abs=1e-12)
+        assert summary["learners"]["fixed_paper"]["policy_agreement"] == 16
+
+
+def test_a_fixed_learner_with_a_bad_policy_is_a_located_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        f'extends = "{LOCKDOWN}"\n[learners.mine]\nkind = "fixed"\ngamma = 0.5\n'
+        '[learners.mine.policy]\n"rest|home|off" = "sleep"\n'
+    )
+    p = run_minisim("run", bad, "--quiet", cwd=tmp_path)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert "learners.mine.gamma" in p.stderr and "learns nothing" in p.stderr
+    assert "unknown state 'rest|home|off'" in p.stderr
+    assert not (tmp_path / "traces").exists()
+
+
+def test_the_same_inputs_give_the_same_oracle_json(tmp_path):
+    args = (
+        "--seeds",
+        2,
+        "--duration",
+        "90m",
+        "--random-starts",
+        1,
+        "--quiet",
+        "--set",
+        "metrics.warmup=30m",
+    )
+    outs = []
+    for name in ("a", "b"):
+        p = run_minisim("oracle", LOCKDOWN, *args, "--out", tmp_path / name, cwd=tmp_path)
+        assert p.returncode == 0, p.stderr
+        outs.append((tmp_path / name / "oracle-wellbeing.json").read_bytes())
+    assert outs[0] == outs[1]
+    found = json.loads(outs[0])
+    assert found["seeds"] == [0, 1] and found["fresh_seeds"] == [2, 3]
+    assert {r["label"] for r in found["restarts"]} >= {"paper", "random0"}
+    assert found["value"]["mean"] == found["fresh"][0]["wellbeing"]["mean"]
+    # Resuming a finished search evaluates nothing new and writes the same oracle.
+    p = run_minisim("oracle", LOCKDOWN, *args, "--out", tmp_path / "a", "--resume", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "a" / "oracle-wellbeing.json").read_bytes() == outs[0]
+    lines = (tmp_path / "a" / "evaluations.jsonl").read_text().splitlines()
+    assert len(lines) == len({json.loads(line)["run"] for line in lines})

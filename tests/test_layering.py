@@ -50,8 +50,7 @@ def _exists(module: str) -> bool:
 
 def _graph(top_level_only: bool) -> dict[str, set[str]]:
     return {
-        _module_name(p): _imports(p, top_level_only=top_level_only)
-        for p in PACKAGE.rglob("*.py")
+        _module_name(p): _imports(p, top_level_only=top_level_only) for p in PACKAGE.rglob("*.py")
     }
 
 

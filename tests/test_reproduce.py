@@ -249,3 +249,18 @@ def test_reproduce_on_dask_gives_the_same_claims_as_the_process_pool(clean_repro
     )
     assert p.returncode == 0, p.stderr
     assert _claims(out) == _claims(clean_reproduce)
+
+
+def test_a_changed_scenario_is_not_resumed_into_old_runs(clean_reproduce, tmp_path):
+    p = run_minisim(
+        "reproduce",
+        LOCKDOWN,
+        *_PLAN,
+        "--set",
+        "perception.user.miss_rate=0.2",
+        "--out",
+        clean_reproduce,
+        "--resume",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 2 and "does not plan" in p.stderr, p.stderr

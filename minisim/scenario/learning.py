@@ -5,12 +5,13 @@ key of another kind is an error that says which kind it belongs to."""
 from __future__ import annotations
 
 from collections.abc import Collection, Mapping, Sequence
+from pathlib import Path
 
 import attrs
 
 from minisim.config import Exploration, Learner, Learning
 from minisim.scenario import convert as cv
-from minisim.scenario.checker import BAD, Checker, alternatives, join
+from minisim.scenario.checker import BAD, Checker, alternatives, found, join, suggest
 
 __all__ = ["EXPLORATION_FIELDS", "KIND_ONLY", "LEARNER_FIELDS", "learning"]
 
@@ -42,8 +43,11 @@ KIND_ONLY: dict[str, tuple[str, ...]] = {
         "count_planning",
         "planning_choice",
     ),
+    "fixed": ("policy",),
 }
 _COMMON = ("gamma", "alpha", "q_init")
+#: A fixed policy learns nothing: it takes its policy and no learning parameter.
+_FIXED_ALLOWED = ("policy",)
 
 EXPLORATION_FIELDS: dict[str, dict[str, tuple[str, cv.Convert]]] = {
     "boltzmann": {
@@ -107,6 +111,8 @@ def _learner(ck: Checker, raw: object, key: str, lid: str, default: Learner | No
         ck.error(f"{key}.kind", f"missing: a new learner id needs kind = {alternatives(kinds)}")
         return BAD
     base = default if default is not None else Learner(kind=kind)
+    if kind == "fixed":
+        return _fixed(ck, table, key, base)
     _misplaced(ck, table, key, KIND_ONLY, kind, "learners of kind")
     allowed = {n: LEARNER_FIELDS[n] for n in (*_COMMON, *KIND_ONLY[kind])}
     others = [n for n in LEARNER_FIELDS if n not in allowed]
@@ -116,6 +122,51 @@ def _learner(ck: Checker, raw: object, key: str, lid: str, default: Learner | No
             ck, table["exploration"], f"{key}.exploration", base.exploration
         )
     return attrs.evolve(base, **changes)
+
+
+def _fixed(ck: Checker, table: Mapping[str, object], key: str, base: Learner) -> Learner:
+    """``kind = "fixed"``: an agent acting by ``policy`` (a name, a table of the 16 states, or a
+    policy file relative to the scenario file); it takes no learning parameter."""
+    from minisim import policies
+
+    for name in table:
+        if name not in ("kind", *_FIXED_ALLOWED):
+            hint = (
+                "a fixed policy learns nothing: it takes only policy"
+                if name in (*LEARNER_FIELDS, "exploration")
+                else f"unknown key; a fixed policy takes only policy{suggest(name, ['policy'])}"
+            )
+            ck.error(join(key, name), hint)
+    if "policy" not in table:
+        ck.error(
+            f"{key}.policy",
+            f"missing: a fixed learner needs policy = {alternatives(policies.NAMED)}, a table "
+            "of the 16 states or a policy file",
+        )
+        return BAD
+    raw = table["policy"]
+    where = f"{key}.policy"
+    try:
+        if isinstance(raw, str) and raw in policies.NAMED:
+            policy: object = raw  # resolved against the model when the run is built
+        elif isinstance(raw, str):
+            path = Path(raw)
+            if not path.is_absolute():
+                path = Path(ck.source_of(where)).parent / path
+            policy = policies.from_file(str(path))[0]
+        elif isinstance(raw, Mapping):
+            policy = policies.from_table(raw, where)
+        else:
+            ck.error(
+                where,
+                f"expected {alternatives(policies.NAMED)}, a table of the 16 states or a "
+                f"policy file, found {found(raw)}",
+            )
+            return BAD
+    except policies.PolicyError as exc:
+        ck.error(where, str(exc))
+        return BAD
+    return attrs.evolve(base, policy=policy)
 
 
 def learning(

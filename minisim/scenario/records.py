@@ -32,6 +32,9 @@ SENSOR_FIELDS: dict[str, tuple[str, cv.Convert]] = {
 METRICS_FIELDS: dict[str, tuple[str, cv.Convert]] = {
     "sample_every": ("sample_ms", cv.duration()),
     "window": ("window_ms", cv.duration()),
+    "warmup": ("warmup_ms", cv.duration(positive=False)),
+    "judge_households": ("judge_households", cv.whole(0)),
+    "judge_duration": ("judge_ms", cv.duration()),
 }
 
 TRACE_FIELDS: dict[str, tuple[str, cv.Convert]] = {
