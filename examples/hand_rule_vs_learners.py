@@ -11,7 +11,7 @@ The learners run as ``minisim run --mode twins`` runs them (D-13): each in its o
 household, which for the same seed is the household the rule meets in the environment (same
 people, same perception noise). Per policy: the mean wellbeing (Eq. 10) over the run and over its
 last ``[metrics] window``, the share of behaviours that failed, and how many of the 16 states its
-(greedy) policy shares with the paper's Fig. 7 (MODEL.md §9); mean ± sd over the seeds.
+(greedy) policy shares with the paper's Fig. 7 (docs/model.md §9); mean ± sd over the seeds.
 
     python examples/hand_rule_vs_learners.py [--scenario PATH] [--duration 5d] [--seeds 3]
 """

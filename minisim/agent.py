@@ -1,4 +1,4 @@
-"""The robot's life as a SimPy process (MODEL.md §7-8): reacts to each behaviour's completion.
+"""The robot's life as a SimPy process (docs/model.md §7-8): reacts to each behaviour's completion.
 
 At every completion it computes the reward (Eq. 9), re-evaluates the dominant motivation and the
 perceived next state, lets every learner update from the transition, and has the acting learner

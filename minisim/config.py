@@ -1,4 +1,4 @@
-"""The configuration of a run, as frozen attrs records, with MODEL.md's values as defaults.
+"""The configuration of a run, as frozen attrs records, with docs/model.md's values as defaults.
 
 This module is the single home of Table 1 and Table 2 (and of every D-n default): a scenario file
 overrides any of them, :mod:`minisim.scenario` turns TOML into these records. Times are integer
@@ -89,7 +89,7 @@ def _behaviours() -> tuple[Behaviour, ...]:
 
 @attrs.frozen
 class Model:
-    """Every equation parameter of MODEL.md §1-6, each D-n switchable."""
+    """Every equation parameter of docs/model.md §1-6, each D-n switchable."""
 
     tick_ms: int = 200
     integrator: Literal["exact", "tick"] = "exact"  # D-1
@@ -199,7 +199,7 @@ class Person:
 
 @attrs.frozen
 class SensorNoise:
-    """Perception errors of one sensor (MODEL.md §10).
+    """Perception errors of one sensor (docs/model.md §10).
 
     ``miss_rate``: long-run fraction of the time the thing is there but not perceived, in bursts of
     mean ``miss_ms``; ``false_rate``: fraction of the time it is absent but perceived, in bursts of

@@ -1,4 +1,4 @@
-"""The drive model's equations (MODEL.md §1-3, §6, §9) as pure functions.
+"""The drive model's equations (docs/model.md §1-3, §6, §9) as pure functions.
 
 No SimPy and no configuration objects here: plain numbers in, plain numbers out, so each equation
 can be checked against a hand calculation. Indices follow :mod:`minisim.spaces` (four drives in
@@ -61,7 +61,7 @@ def net_rates(drift: Sequence[float], effects: Sequence[float] | None, mode: str
 
 
 def deficits(values: Sequence[float], ideals: Sequence[float]) -> list[float]:
-    """``d_i = |x_i - ideal_i|`` (MODEL.md §2)."""
+    """``d_i = |x_i - ideal_i|`` (docs/model.md §2)."""
     return [abs(x - i) for x, i in zip(values, ideals, strict=True)]
 
 
@@ -130,7 +130,7 @@ def reward(
     succeeded: bool,
     deficits_rule: str = "all",
 ) -> float:
-    """Eq. 9: ``(1/t) * (0.5*Δd_mot + 0.5*Σ_i Δd_i)`` on success, -1 on failure (MODEL.md §6).
+    """Eq. 9: ``(1/t) * (0.5*Δd_mot + 0.5*Σ_i Δd_i)`` on success, -1 on failure (docs/model.md §6).
 
     ``Δd = d(start) - d(end)``, positive when a deficit fell; ``motivation`` is the dominant one at
     the start. D-8: ``all`` sums all four deficits as printed, ``rest`` all but the dominant one.

@@ -13,12 +13,12 @@
         overrides={"person[0].jitter": "5m"},           # or dotted keys as they are
     )
 
-One step is one behaviour (MODEL.md §5): :meth:`HouseholdEnv.step` runs it in the SimPy household
-until it succeeds, fails at its start or loses what it needs (D-6), and returns Eq. 9's reward
-and the next perceived state (§IV-B). The household is built by the same code as ``minisim run``
-(:class:`minisim.simulation.Simulation` with ``external=True``): same people, same perception
-noise, same behaviour durations for the same seed, and the robot's process is the one the
-built-in learners live in (:func:`minisim.agent.robot_life`), paused at each decision point.
+One step is one behaviour (docs/model.md §5): :meth:`HouseholdEnv.step` runs it in the SimPy
+household until it succeeds, fails at its start or loses what it needs (D-6), and returns Eq. 9's
+reward and the next perceived state (§IV-B). The household is built by the same code as
+``minisim run`` (a :class:`minisim.runner.Run` with ``external=True``): same people, same
+perception noise, same behaviour durations for the same seed, and the robot's process is the one
+the built-in learners live in (:func:`minisim.agent.robot_life`), paused at each decision point.
 """
 
 from __future__ import annotations

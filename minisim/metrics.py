@@ -1,4 +1,5 @@
-"""Metrics on a run's series (MODEL.md §9) as pure functions: no simulation, no configuration."""
+"""Metrics on a run's series (docs/model.md §9) as pure functions: no simulation, no
+configuration."""
 
 from __future__ import annotations
 
@@ -186,7 +187,8 @@ def visit_temperatures(
     states: Sequence[int], temperature: Callable[[int], float | None]
 ) -> list[float | None]:
     """The exploration temperature each real step was chosen at: T(t_A(s)) with t_A(s) the real
-    actions taken in s before that step (MODEL.md §7; what the learner saw when it selected)."""
+    actions taken in s before that step (docs/model.md §7; what the learner saw when it
+    selected)."""
     seen: dict[int, int] = {}
     out = []
     for s in states:

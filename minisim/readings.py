@@ -1,4 +1,4 @@
-"""The readings of the model ``minisim reproduce`` compares (MODEL.md's open decisions).
+"""The readings of the model ``minisim reproduce`` compares (docs/model.md's open decisions).
 
 A reading is a set of scenario overrides (dotted keys) for a decision the paper leaves open or
 contradicts itself on. A leaf module: the command line lists them without importing the
@@ -11,7 +11,7 @@ from minisim.spaces import LEARNER_IDS
 
 _BOLTZMANN_FAST = {"kind": "boltzmann", "dr": -0.0069}
 
-#: The readings the report can compare; "default" is MODEL.md as written.
+#: The readings the report can compare; "default" is docs/model.md as written.
 READINGS: dict[str, dict[str, object]] = {
     "default": {},
     "D-4 replace": {"model.effects": "replace"},
@@ -22,7 +22,7 @@ READINGS: dict[str, dict[str, object]] = {
     "D-2 literal": {"model.stimulus_scale": 1},
 }
 
-#: What ``minisim reproduce`` runs without ``--readings``: the readings the issue and MODEL.md
+#: What ``minisim reproduce`` runs without ``--readings``: the readings the issue and docs/model.md
 #: single out (D-4, D-16, D-9, D-13); D-8 and D-2 on request.
 DEFAULT_READINGS = [
     "default",

@@ -1,6 +1,6 @@
 """Checking the paper's claims (§VI) over many seeds and several readings of the model.
 
-A *reading* is a set of scenario overrides for a decision the paper leaves open (MODEL.md D-4,
+A *reading* is a set of scenario overrides for a decision the paper leaves open (docs/model.md D-4,
 D-9, D-13). Each reading runs the scenario for every seed (in worker processes, without traces),
 keeps every run's summary, and turns them into claim rows: the paper's figure, ours as a mean
 with a 95 % confidence interval over the seeds, and whether the claim holds.
@@ -149,7 +149,7 @@ def _span(values: Sequence[float]) -> tuple[float, float] | None:
 
 
 def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[str, Any]]:
-    """The claims table of one reading (MODEL.md §9's figures to hold against).
+    """The claims table of one reading (docs/model.md §9's figures to hold against).
 
     A claim holds when the whole 95 % confidence interval of our mean satisfies it (the mean
     itself for a single run): a difference the seeds cannot resolve does not count as holding.
@@ -253,7 +253,7 @@ def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[st
     return rows
 
 
-#: Why a claim may fail in simulation: the decisions that govern it (MODEL.md). The report
+#: Why a claim may fail in simulation: the decisions that govern it (docs/model.md). The report
 #: prints this beside every claim the default reading does not reproduce.
 CAUSES: dict[str, str] = {
     "steps": (
@@ -279,10 +279,10 @@ CAUSES: dict[str, str] = {
         "most drives near ideal, so wellbeing is high from the first hours."
     ),
     "learnt": (
-        "MODEL.md D-4: under `add` no share of time among the behaviours holds more than two of "
-        "the four drives at ideal, so long-run wellbeing cannot pass about 50; under `replace` "
-        "and D-16 sleep alone keeps all four near ideal and wellbeing saturates near 100. The "
-        "paper's 60–85 lies between the readings."
+        "docs/model.md D-4: under `add` no share of time among the behaviours holds more "
+        "than two of the four drives at ideal, so long-run wellbeing cannot pass about 50; "
+        "under `replace` and D-16 sleep alone keeps all four near ideal and wellbeing "
+        "saturates near 100. The paper's 60–85 lies between the readings."
     ),
 }
 
@@ -373,10 +373,11 @@ def report_markdown(
     lines = [
         f"# Reproducing the paper's claims: {scenario_name}, {seeds} seeds per reading",
         "",
-        f"Ours: the mean over the seeds under the `{first}` reading (MODEL.md as written when it "
-        "is `default`) with its 95 % confidence interval. A claim holds when the whole interval "
-        "satisfies it. Policy claims count agreement (of 16) with the paper's Fig. 7 policy. "
-        "Readings are MODEL.md's alternatives where the paper is silent or contradicts itself.",
+        f"Ours: the mean over the seeds under the `{first}` reading (docs/model.md as "
+        "written when it is `default`) with its 95 % confidence interval. A claim holds when "
+        "the whole interval satisfies it. Policy claims count agreement (of 16) with the "
+        "paper's Fig. 7 policy. Readings are docs/model.md's alternatives where the paper is "
+        "silent or contradicts itself.",
         "",
         "| claim | paper | ours | 95 % CI | holds | readings that reproduce it |",
         "|---|---|---|---|---|---|",

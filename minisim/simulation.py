@@ -55,7 +55,7 @@ def learner_rng(seed: int, lid: str) -> np.random.Generator:
 
 
 def make_learner(cfg: Learner, rng: np.random.Generator, model: Model | None = None):
-    """A learner from its configuration (MODEL.md §7); ``kind = "fixed"``: an agent acting by
+    """A learner from its configuration (docs/model.md §7); ``kind = "fixed"``: an agent acting by
     its policy (a named one is resolved against ``model``, the default model if None)."""
     if cfg.kind == "fixed":
         from minisim import policies

@@ -2,7 +2,7 @@
 
 These are the paper's names (Tables 1-2, §IV-B); their *order* is the integer encoding used by the
 learners, the summary and the traces. Model parameters (rates, effects...) are not here: they are
-scenario data with MODEL.md's defaults in :mod:`minisim.config`.
+scenario data with docs/model.md's defaults in :mod:`minisim.config`.
 """
 
 from __future__ import annotations
@@ -53,12 +53,12 @@ def _paper_action(state: int) -> str:
             return "play_game"
         return "dance" if music else "turn_on_music"
     if name == "socialise":
-        # §VI-B prints "talk alone if any user is present"; read as "absent" (MODEL.md §9).
+        # §VI-B prints "talk alone if any user is present"; read as "absent" (docs/model.md §9).
         return "talk_with_user" if user else "talk_alone"
     return "search_information"
 
 
-#: The paper's optimal policy (Fig. 7, §VI-B; MODEL.md §9), as behaviour indices per state.
+#: The paper's optimal policy (Fig. 7, §VI-B; docs/model.md §9), as behaviour indices per state.
 PAPER_POLICY: tuple[int, ...] = tuple(BEHAVIOURS.index(_paper_action(s)) for s in range(N_STATES))
 
 #: The three learners of the paper, in the summary's order.

@@ -1,6 +1,6 @@
 """Human-friendly times for scenario files: durations, times of day and daily intervals.
 
-Simulated time is kept in integer milliseconds (MODEL.md D-1), so every parser here returns an
+Simulated time is kept in integer milliseconds (docs/model.md D-1), so every parser here returns an
 exact ``int`` number of ms and refuses what cannot be written as one (``"0.0001s"`` is 0.1 ms:
 rounding it silently would make two spellings of "nearly the same" time differ by a tick).
 Numbers are read as exact decimals, never through binary floats, so ``"0.2s"`` is 200 ms.

@@ -1,4 +1,4 @@
-"""The drive model's equations against hand calculations (MODEL.md §1-3, §6, §9)."""
+"""The drive model's equations against hand calculations (docs/model.md §1-3, §6, §9)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The household's processes: scripted and Poisson people, perception noise (MODEL.md §10)."""
+"""The household's processes: scripted and Poisson people, perception noise (docs/model.md §10)."""
 
 from __future__ import annotations
 

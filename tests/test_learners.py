@@ -1,4 +1,4 @@
-"""Hand-calculated updates, exploration statistics and the Dyna-Q+ model (MODEL.md §7).
+"""Hand-calculated updates, exploration statistics and the Dyna-Q+ model (docs/model.md §7).
 
 Numbers in comments are the hand calculations; γ = 0.8 and α = 1/n unless a test says otherwise.
 Statistical tests use fixed seeds and scipy's chi-square / KS tests at p > 1e-3: a wrong

@@ -1,4 +1,4 @@
-"""Generic tabular learners: integers in, integers out (MODEL.md §7).
+"""Generic tabular learners: integers in, integers out (docs/model.md §7).
 
 They know nothing of robots or SimPy; the textbook maze tests drive them directly.
 """

@@ -1,6 +1,6 @@
 """Scenario files: TOML in, one frozen :class:`minisim.config.Scenario` out.
 
-A scenario states only what differs from MODEL.md; every omitted key keeps the default of the
+A scenario states only what differs from docs/model.md; every omitted key keeps the default of the
 matching record in :mod:`minisim.config` (the single home of Tables 1-2 and the D-n defaults), so
 partial tables such as ``[model.drives.boredom] drift = 0.5`` merge onto the defaults via
 ``attrs.evolve``; a scenario may also ``extends`` another file and state only what it changes.

@@ -1,4 +1,4 @@
-"""``[learning]`` and ``[learners.<id>]``: which learners run and their parameters (MODEL.md
+"""``[learning]`` and ``[learners.<id>]``: which learners run and their parameters (docs/model.md
 §7-8). The three built-in ids keep their kind; a new id is a variant that names its kind, and a
 key of another kind is an error that says which kind it belongs to."""
 

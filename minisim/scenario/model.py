@@ -1,4 +1,4 @@
-"""``[model]``: the robot's equations (MODEL.md §1-6), merged key by key onto :class:`Model`.
+"""``[model]``: the robot's equations (docs/model.md §1-6), merged key by key onto :class:`Model`.
 
 Drives, stimuli and behaviours are tables *by name* (``[model.drives.boredom]``), not by
 position, and a partial table keeps the defaults of the keys it omits.
@@ -131,7 +131,7 @@ def _named(
 
 
 def model(ck: Checker, table: Mapping[str, object]) -> Model:
-    """The ``[model]`` table merged onto MODEL.md's defaults."""
+    """The ``[model]`` table merged onto docs/model.md's defaults."""
     base = Model()
     changes = ck.fields(table, "model", MODEL_SCALARS, extra=("drives", "stimuli", "behaviours"))
     parts = {

@@ -1,4 +1,4 @@
-"""``[[person]]``: the household (MODEL.md §10), scripted daily visits or Poisson arrivals.
+"""``[[person]]``: the household (docs/model.md §10), scripted daily visits or Poisson arrivals.
 
 Intervals are daily and may cross midnight, so "do they overlap" is asked modulo 24 h; an
 overlap is reported against the earlier entry it clashes with.

@@ -1,4 +1,4 @@
-"""``[perception]``, ``[metrics]`` and ``[trace]``: the flat sections (MODEL.md §9-10), each a
+"""``[perception]``, ``[metrics]`` and ``[trace]``: the flat sections (docs/model.md §9-10), each a
 table of scalars merged onto its config record."""
 
 from __future__ import annotations
