@@ -19,20 +19,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import simpy
-from simpy.events import URGENT, Timeout
 
-
-class _UrgentTimeout(Timeout):
-    """A timeout processed before the NORMAL events of its instant (SimPy's own Timeout, but
-    scheduled at URGENT priority)."""
-
-    def __init__(self, env: simpy.Environment, delay: int) -> None:
-        self.env = env
-        self.callbacks = []
-        self._value = None
-        self._delay = delay
-        self._ok = True
-        env.schedule(self, URGENT, delay)
+from minisim._simpy_fast import now, urgent_timeout
 
 
 class ExactClock:
@@ -69,9 +57,9 @@ class ExactClock:
 
     def sync(self) -> None:
         """Apply every tick up to and including the current instant."""
-        # env._now, SimPy's own field behind the env.now property: one Python call less, and
-        # this runs at every event.
-        now_tick = self.env._now // self.tick_ms
+        # now(): a C-level read of SimPy's field behind the env.now property, which would be a
+        # Python call (this runs at every event).
+        now_tick = now(self.env) // self.tick_ms
         k = now_tick - self.tick
         if k:
             # drives.advance inlined (test_drives checks the formula, test_simulation that both
@@ -108,7 +96,7 @@ class TickClock(ExactClock):
     def _run(self):
         env, tick_ms = self.env, self.tick_ms
         while True:
-            yield _UrgentTimeout(env, tick_ms)
+            yield urgent_timeout(env, tick_ms)
             self.sync()
 
     def sync(self) -> None:

@@ -13,33 +13,10 @@ build, and a traced run builds ~10 per behaviour. Treat them as immutable all th
 from __future__ import annotations
 
 from collections.abc import Callable
-from heapq import heappush
 
 import attrs
-import simpy
-from simpy.events import NORMAL, Timeout
 
 from minisim.drives import FIXED
-
-_new_event = object.__new__
-
-
-def timeout(env: simpy.Environment, delay: int) -> Timeout:
-    """``env.timeout(delay)`` for the hot paths: the same Timeout, scheduled the same way (NORMAL
-    priority, the next event id), but built without SimPy's two Python-level calls
-    (``Timeout.__init__`` and ``Environment.schedule``), ~15 % of what a timeout costs.
-    """
-    if delay < 0:
-        raise ValueError(f"Negative delay {delay}")
-    t = _new_event(Timeout)
-    t.env = env
-    t.callbacks = []
-    t._value = None
-    t._delay = delay
-    t._ok = True
-    heappush(env._queue, (env._now + delay, NORMAL, next(env._eid), t))
-    return t
-
 
 #: How a behaviour ended (D-6): done, needs missing at its start, needs lost mid-way.
 SUCCESS, FAILED, LOST = "success", "failed", "lost"

@@ -16,6 +16,7 @@ import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
+from minisim._simpy_fast import fast_timeout, now
 from minisim.clock import ExactClock, make_clock
 from minisim.config import Model
 from minisim.events import FAILED, LOST, SUCCESS
@@ -270,7 +271,7 @@ class Robot:
         switches the player on at its end.
         """
         env = self.env
-        start = env._now  # SimPy's field behind env.now (a property: a Python call per read)
+        start = now(env)
         self.clock.sync()
         before = self._synced_deficits()
         feasible = self.needs_met(behaviour)
@@ -278,7 +279,7 @@ class Robot:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
             self.bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
-            yield ev.timeout(env, self.model.failure_ms)
+            yield fast_timeout(env, self.model.failure_ms)
             outcome = FAILED
             self.clock.sync()
         else:
@@ -286,7 +287,7 @@ class Robot:
             self._losing = False
             self._apply(behaviour)
             try:
-                yield ev.timeout(env, duration)
+                yield fast_timeout(env, duration)
                 outcome = SUCCESS
             except simpy.Interrupt:
                 outcome = LOST
@@ -297,15 +298,16 @@ class Robot:
                 self.music.turn_on()
         after = self._synced_deficits()
         # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
-        return _tuple_new(Outcome, (behaviour, outcome, start, env._now - start, before, after))
+        return _tuple_new(Outcome, (behaviour, outcome, start, now(env) - start, before, after))
 
     def sampler(self, every_ms: int, times: list[int], values: list[float]):
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0 into the two lists."""
         env = self.env
         while True:
             w = self.wellbeing()
-            times.append(env._now)  # SimPy's field behind env.now (a property: a Python call)
+            t = now(env)
+            times.append(t)
             values.append(w)
             if self.bus:
-                self.bus.emit(ev.Sample(env._now, self.name, w))
-            yield ev.timeout(env, every_ms)
+                self.bus.emit(ev.Sample(t, self.name, w))
+            yield fast_timeout(env, every_ms)

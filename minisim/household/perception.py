@@ -11,7 +11,7 @@ so the noise never depends on what the robot does: twins see the same perception
 and each sequence has its own stream, so changing the false-detection rate leaves the misses as
 they were. The sequences are generated lazily, and the sensor only wakes at the boundaries of the
 sequence that matters now (misses while the thing is there, false detections while it is not):
-a miss burst while nobody is home costs nothing.
+a miss burst while nobody is with the robot costs nothing.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable
 
 import simpy
 
-from minisim.events import timeout
+from minisim._simpy_fast import fast_timeout, now
 from minisim.seeding import Stream
 
 NEVER = float("inf")
@@ -123,13 +123,13 @@ class Sensor:
     def _refresh(self, _event: simpy.Event | None = None) -> None:
         if _event is not None and _event is not self._timer:
             return  # a wake-up planned under an earlier truth
-        now = self.env._now  # SimPy's field behind env.now (a property: a Python call per read)
+        t = now(self.env)
         bursts = self.miss if self.truth else self.false
-        active = bursts.active(now)
+        active = bursts.active(t)
         perceived = self.truth != active
-        nxt = bursts.end if active else bursts.start  # bursts.next_change(now), one call less
+        nxt = bursts.end if active else bursts.start  # bursts.next_change(t), one call less
         if nxt != NEVER:
-            self._timer = timer = timeout(self.env, nxt - now)
+            self._timer = timer = fast_timeout(self.env, nxt - t)
             timer.callbacks.append(self._refresh)
         else:
             self._timer = None

@@ -1,0 +1,155 @@
+"""Every use of SimPy's private internals, in one module.
+
+The hot paths skip two of SimPy's public layers, each a Python call per use: the ``env.now``
+property (read at every event) and ``env.timeout`` (``Timeout.__init__`` then
+``Environment.schedule``, ~15 % of what a timeout costs). Doing so relies on private names,
+listed below and checked when this module is imported, against a real :class:`simpy.Environment`
+and :class:`simpy.events.Timeout`: if SimPy changed them, importing minisim fails with
+:class:`SimPyInternalsChanged`, naming what is missing and the supported range
+(:data:`SUPPORTED`, the pin in pyproject.toml). Nothing else in minisim touches SimPy's private
+names; callers use :func:`now`, :func:`fast_timeout`, :func:`urgent_timeout` and
+:func:`schedule_succeeded`.
+
+What is relied on (SimPy 4.1):
+
+- ``Environment._now`` (the time behind ``now``), ``Environment._queue`` (the event heap, a list
+  of ``(time, priority, event id, event)``) and ``Environment._eid`` (the counter behind the event
+  ids): ``Environment.schedule`` is ``heappush(_queue, (_now + delay, priority, next(_eid),
+  event))``.
+- ``Timeout.__init__`` sets exactly ``env``, ``callbacks``, ``_value``, ``_delay`` and ``_ok``
+  (SimPy inlines ``Event.__init__`` there); a Timeout built with ``object.__new__`` and those
+  five fields is one SimPy built. ``Event._ok`` and ``Event._value`` are what ``succeed`` sets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from heapq import heappush
+from importlib.metadata import PackageNotFoundError, version
+from operator import attrgetter
+from typing import Any
+
+import simpy
+from simpy.events import NORMAL, URGENT, Event, Timeout
+
+#: The SimPy versions these internals are known to hold for (pyproject.toml pins the same).
+SUPPORTED = "simpy>=4.1,<5"
+
+#: Private fields of ``simpy.Environment`` read or used here.
+ENVIRONMENT_FIELDS = ("_now", "_queue", "_eid")
+
+#: The fields ``Timeout.__init__`` sets: :func:`fast_timeout` sets all of them, and only them.
+TIMEOUT_FIELDS = ("env", "callbacks", "_value", "_delay", "_ok")
+
+#: Private fields of ``simpy.events.Event`` that :func:`schedule_succeeded` sets.
+EVENT_FIELDS = ("_ok", "_value")
+
+
+class SimPyInternalsChanged(ImportError):
+    """The installed SimPy lacks (or changed) an internal that minisim relies on."""
+
+
+def _installed() -> str:
+    try:
+        return version("simpy")
+    except PackageNotFoundError:  # pragma: no cover - SimPy imported from a source tree
+        return getattr(simpy, "__version__", "unknown")
+
+
+def _fail(what: str) -> SimPyInternalsChanged:
+    return SimPyInternalsChanged(
+        f"minisim relies on SimPy's private {what}, but the installed simpy {_installed()} "
+        f"does not have it; minisim supports {SUPPORTED} (see minisim/_simpy_fast.py)"
+    )
+
+
+def check_simpy(
+    environment: type = simpy.Environment, timeout: type = Timeout, event: type = Event
+) -> None:
+    """Raise :class:`SimPyInternalsChanged` unless ``environment``, ``timeout`` and ``event``
+    still hold the private names this module uses, with the meaning it gives them.
+
+    Builds one environment, one timeout and one event the public way and looks at what SimPy
+    made of them.
+    """
+    env = environment()
+    for name in ENVIRONMENT_FIELDS:
+        if not hasattr(env, name):
+            raise _fail(f"attribute {environment.__name__}.{name}")
+    if not isinstance(env._queue, list):
+        raise _fail(f"event heap {environment.__name__}._queue (a list)")
+    t = timeout(env, 3)
+    for name in TIMEOUT_FIELDS:
+        if not hasattr(t, name):
+            raise _fail(f"attribute {timeout.__name__}.{name}")
+    extra = sorted(set(vars(t)) - set(TIMEOUT_FIELDS))
+    if extra:
+        raise _fail(
+            f"Timeout layout ({', '.join(TIMEOUT_FIELDS)}): "
+            f"{timeout.__name__} also sets {', '.join(extra)}"
+        )
+    if len(env._queue) != 1 or env._queue[0][:2] != (env._now + 3, NORMAL):
+        raise _fail(f"heap entry layout (time, priority, id, event) in {environment.__name__}")
+    _, _, eid, queued = env._queue[0]
+    if queued is not t or not isinstance(eid, int) or next(env._eid) != eid + 1:
+        raise _fail(f"heap entry layout (time, priority, id, event) in {environment.__name__}")
+    env.step()
+    if env._now != 3 or env.now != 3:
+        raise _fail(f"attribute {environment.__name__}._now (the time behind now)")
+    e = event(env)
+    e.succeed("x")
+    for name in EVENT_FIELDS:
+        if not hasattr(e, name):
+            raise _fail(f"attribute {event.__name__}.{name}")
+    if e._ok is not True or e._value != "x":
+        raise _fail(f"attributes {event.__name__}._ok/_value (what succeed() sets)")
+
+
+check_simpy()
+
+#: ``now(env)`` is ``env.now``: a C-level read of ``env._now``, not the property's Python call.
+now: Callable[[simpy.Environment], Any] = attrgetter("_now")
+
+_new = object.__new__
+
+
+def fast_timeout(env: simpy.Environment, delay: int) -> Timeout:
+    """``env.timeout(delay)``: the same Timeout, scheduled the same way (NORMAL priority, the next
+    event id), built without SimPy's two Python-level calls."""
+    if delay < 0:
+        raise ValueError(f"Negative delay {delay}")
+    t = _new(Timeout)
+    t.env = env
+    t.callbacks = []
+    t._value = None
+    t._delay = delay
+    t._ok = True
+    heappush(env._queue, (env._now + delay, NORMAL, next(env._eid), t))
+    return t
+
+
+def urgent_timeout(env: simpy.Environment, delay: int) -> Timeout:
+    """A Timeout processed before the NORMAL events of its instant: :func:`fast_timeout` at
+    SimPy's URGENT priority (what ``env.schedule(timeout, URGENT, delay)`` would queue)."""
+    if delay < 0:
+        raise ValueError(f"Negative delay {delay}")
+    t = _new(Timeout)
+    t.env = env
+    t.callbacks = []
+    t._value = None
+    t._delay = delay
+    t._ok = True
+    heappush(env._queue, (env._now + delay, URGENT, next(env._eid), t))
+    return t
+
+
+def schedule_succeeded(event: Event, value: object, priority: int, delay: int = 0) -> Event:
+    """Trigger ``event`` as succeeded with ``value`` and schedule it ``delay`` from now at
+    ``priority``: ``event.succeed(value)`` with a priority and a delay of one's choosing
+    (``succeed`` always uses NORMAL and no delay)."""
+    if event._value is not simpy.events.PENDING:
+        raise RuntimeError(f"{event} has already been triggered")
+    event._ok = True
+    event._value = value
+    event.env.schedule(event, priority, delay)
+    return event

@@ -1,0 +1,257 @@
+"""minisim._simpy_fast against a real SimPy: its shortcuts queue and resolve what SimPy's public
+calls would, and its import check names what a changed SimPy lacks."""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from importlib.metadata import version
+from pathlib import Path
+
+import pytest
+import simpy
+from simpy.events import NORMAL, URGENT, Timeout
+
+from minisim import _simpy_fast as fast
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def prepared() -> simpy.Environment:
+    """An environment some way into a run: a non-zero time, used event ids, a non-empty heap."""
+    env = simpy.Environment()
+
+    def busy():
+        for d in (5, 0, 12, 7):
+            yield env.timeout(d)
+
+    env.process(busy())
+    env.timeout(1_000)
+    env.run(until=17)
+    return env
+
+
+def entries(env: simpy.Environment) -> list[tuple]:
+    """The heap's ``(time, priority, id)`` entries and the type of each queued event."""
+    return [(t, p, i, type(e)) for t, p, i, e in env._queue]
+
+
+@pytest.mark.parametrize("delay", [0, 1, 200, 86_400_000])
+def test_fast_timeout_queues_the_entry_env_timeout_would(delay):
+    a, b = prepared(), prepared()
+    assert entries(a) == entries(b)
+    ta = a.timeout(delay)
+    tb = fast.fast_timeout(b, delay)
+    assert entries(a) == entries(b)
+    (entry,) = [e[:2] for e in a._queue if e[3] is ta]
+    assert entry == (a.now + delay, NORMAL)
+    # The same object as SimPy builds: same type, same fields with the same values.
+    assert type(tb) is Timeout
+    assert {k: v for k, v in vars(ta).items() if k != "env"} == {
+        k: v for k, v in vars(tb).items() if k != "env"
+    }
+    assert tb.env is b
+    # Both resolve alike: triggered at once, processed at their time, value None.
+    for t in (ta, tb):
+        assert t.triggered and t.ok and not t.processed
+    a.run(until=a.now + delay + 1)
+    b.run(until=b.now + delay + 1)
+    assert ta.processed and tb.processed
+    assert ta.value is tb.value is None
+    assert entries(a) == entries(b)
+
+
+def test_urgent_timeout_queues_what_schedule_at_urgent_would():
+    a, b = prepared(), prepared()
+    reference = a.event()
+    a.schedule(reference, URGENT, 200)
+    t = fast.urgent_timeout(b, 200)
+    assert [e[:3] for e in a._queue] == [e[:3] for e in b._queue]
+    assert type(t) is Timeout and t.triggered and t.ok and t._delay == 200
+
+
+def test_urgent_timeout_runs_before_normal_events_of_its_instant():
+    env = simpy.Environment()
+    order = []
+    normal = env.timeout(200)  # scheduled first, so a NORMAL tie would put it first
+    normal.callbacks.append(lambda e: order.append("normal"))
+    urgent = fast.urgent_timeout(env, 200)
+    urgent.callbacks.append(lambda e: order.append("urgent"))
+    env.run()
+    assert order == ["urgent", "normal"]
+
+
+def test_negative_delays_are_refused_like_env_timeout():
+    env = simpy.Environment()
+    with pytest.raises(ValueError, match="Negative delay -1"):
+        env.timeout(-1)
+    for make in (fast.fast_timeout, fast.urgent_timeout):
+        with pytest.raises(ValueError, match="Negative delay -1"):
+            make(env, -1)
+    assert env._queue == []
+
+
+def _life(env: simpy.Environment, wait, log: list):
+    """Processes that wait, get interrupted while waiting, and read the time."""
+
+    def sleeper(name, delays):
+        for d in delays:
+            try:
+                value = yield wait(env, d)
+                log.append((fast.now(env), name, "woke", value))
+            except simpy.Interrupt as i:
+                log.append((fast.now(env), name, "interrupted", i.cause))
+
+    p = env.process(sleeper("a", [30, 0, 200, 1_000, 5]))
+    env.process(sleeper("b", [200, 30, 30, 0, 1_000]))
+
+    def interrupter():
+        yield env.timeout(230)
+        p.interrupt("lost")
+
+    env.process(interrupter())
+    env.run(until=3_000)
+    log.append((env.now, "end", len(env._queue), None))
+    return log
+
+
+def test_a_process_yielding_it_lives_as_with_env_timeout():
+    public = _life(simpy.Environment(), lambda env, d: env.timeout(d), [])
+    fast_ = _life(simpy.Environment(), fast.fast_timeout, [])
+    assert fast_ == public
+    assert ("interrupted", "lost") in {(x[2], x[3]) for x in public}
+
+
+def test_now_reads_env_now():
+    env = simpy.Environment(initial_time=7)
+    seen = []
+
+    def proc():
+        for d in (0, 3, 200):
+            seen.append((fast.now(env), env.now))
+            yield env.timeout(d)
+        seen.append((fast.now(env), env.now))
+
+    env.process(proc())
+    env.run()
+    assert seen == [(7, 7), (7, 7), (10, 10), (210, 210)]
+
+
+def test_schedule_succeeded_is_succeed_with_a_priority_and_a_delay():
+    a, b = prepared(), prepared()
+    ea = a.event()
+    ea.succeed("v")
+    eb = fast.schedule_succeeded(b.event(), "v", NORMAL)
+    assert [e[:3] for e in a._queue] == [e[:3] for e in b._queue]
+    assert eb.triggered and eb.ok and eb.value == "v"
+
+    env = simpy.Environment()
+    order = []
+    env.timeout(50).callbacks.append(lambda e: order.append("normal"))
+    fast.urgent_timeout(env, 50).callbacks.append(lambda e: order.append("urgent"))
+    first = fast.schedule_succeeded(env.event(), 3, -1, 50)
+    first.callbacks.append(lambda e: order.append(("first", e.value, env.now)))
+    env.run()
+    assert order == [("first", 3, 50), "urgent", "normal"]
+    with pytest.raises(RuntimeError, match="already been triggered"):
+        fast.schedule_succeeded(first, 4, NORMAL)
+
+
+# ----------------------------------------------------------------------------- the import check
+def test_the_installed_simpy_passes_the_check():
+    fast.check_simpy()
+    assert fast.ENVIRONMENT_FIELDS == ("_now", "_queue", "_eid")
+    assert set(fast.TIMEOUT_FIELDS) == set(vars(simpy.Environment().timeout(1)))
+
+
+class NoEid(simpy.Environment):
+    """An environment whose event-id counter has another name (as a future SimPy might)."""
+
+    def __init__(self):
+        super().__init__()
+        del self._eid
+
+
+class NoDelay(Timeout):
+    def __init__(self, env, delay, value=None):
+        super().__init__(env, delay, value)
+        del self._delay
+
+
+class MoreFields(Timeout):
+    def __init__(self, env, delay, value=None):
+        super().__init__(env, delay, value)
+        self._cancelled = False
+
+
+class OtherEntries(simpy.Environment):
+    """An environment whose heap entries carry something else than (time, priority, id, event)."""
+
+    def schedule(self, event, priority=NORMAL, delay=0):
+        self._queue.append((self._now + delay, priority, event, next(self._eid)))
+
+
+class SilentSucceed(simpy.Event):
+    """An event whose succeed() keeps its outcome under other names."""
+
+    def succeed(self, value=None):
+        self.outcome = value
+        self.env.schedule(self)
+        return self
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "missing"),
+    [
+        ({"environment": NoEid}, "attribute NoEid._eid"),
+        ({"timeout": NoDelay}, "attribute NoDelay._delay"),
+        ({"timeout": MoreFields}, "MoreFields also sets _cancelled"),
+        ({"environment": OtherEntries}, "heap entry layout (time, priority, id, event)"),
+        ({"event": SilentSucceed}, "attribute SilentSucceed._ok"),
+    ],
+)
+def test_the_check_names_what_a_changed_simpy_lacks(kwargs, missing):
+    with pytest.raises(fast.SimPyInternalsChanged) as info:
+        fast.check_simpy(**kwargs)
+    message = str(info.value)
+    assert missing in message
+    assert "simpy>=4.1,<5" in message
+    assert f"installed simpy {version('simpy')}" in message
+    assert isinstance(info.value, ImportError)  # so `import minisim...` fails with it
+
+
+def test_pyproject_pins_the_supported_range():
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    assert "simpy>=4.1,<5" in deps
+    assert fast.SUPPORTED == "simpy>=4.1,<5"
+    major, minor = (int(x) for x in version("simpy").split(".")[:2])
+    assert (4, 1) <= (major, minor) < (5, 0)
+
+
+#: SimPy's private names, or the tricks that need them, as they would appear in code.
+_PRIVATE = re.compile(
+    r"\._now\b|\._queue\b|\._eid\b|\._value\b|\._ok\b|\._delay\b|object\.__new__|heappush"
+    r"|\.schedule\("
+)
+#: Modules that still reach into SimPy themselves, each with why; empty it as they move.
+_NOT_YET = {
+    "agent.py": "env._now, and _Now.fire sets _ok/_value (fast.now, fast.schedule_succeeded)",
+}
+
+
+def test_no_other_module_touches_simpy_internals():
+    offenders = {}
+    for path in sorted((ROOT / "minisim").rglob("*.py")):
+        rel = path.relative_to(ROOT / "minisim").as_posix()
+        if rel == "_simpy_fast.py":
+            continue
+        hits = [
+            f"{n}: {line.strip()}"
+            for n, line in enumerate(path.read_text().splitlines(), 1)
+            if _PRIVATE.search(line.split("#")[0])
+        ]
+        if hits and rel not in _NOT_YET:
+            offenders[rel] = hits
+        if not hits:
+            assert rel not in _NOT_YET, f"{rel} is clean now: drop it from _NOT_YET"
+    assert offenders == {}
