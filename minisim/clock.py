@@ -27,10 +27,11 @@ class ExactClock:
     """Closed-form integration between events (D-1's default integrator).
 
     ``values`` may be set from outside only before the first tick is applied (sync() keeps
-    track of which variables sit on a bound).
+    track of which variables sit on a bound). ``now_ms`` is the time of the last sync(): right
+    after one, the current time, without another read of SimPy's clock.
     """
 
-    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "tick", "_pinned")
+    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "tick", "now_ms", "_pinned")
 
     def __init__(
         self,
@@ -47,6 +48,7 @@ class ExactClock:
         self.lo = list(lo)
         self.hi = list(hi)
         self.tick = 0  # the tick counter: ticks applied so far
+        self.now_ms = 0
         # Per variable, the rate with which sync() last left it on a bound (0 if it did not):
         # while its rate is still that one, it is still there (see sync).
         self._pinned = [0] * len(self.values)
@@ -59,7 +61,8 @@ class ExactClock:
         """Apply every tick up to and including the current instant."""
         # now(): a C-level read of SimPy's field behind the env.now property, which would be a
         # Python call (this runs at every event).
-        now_tick = now(self.env) // self.tick_ms
+        self.now_ms = t = now(self.env)
+        now_tick = t // self.tick_ms
         k = now_tick - self.tick
         if k:
             # drives.advance inlined (test_drives checks the formula, test_simulation that both
@@ -107,7 +110,8 @@ class TickClock(ExactClock):
         may stop before the tick at that instant is processed; a read then applies it here.
         """
         v, r, lo, hi = self.values, self.rates, self.lo, self.hi
-        while self.tick < self.env.now // self.tick_ms:
+        self.now_ms = t = self.env.now
+        while self.tick < t // self.tick_ms:
             for i in range(len(v)):
                 x = v[i] + r[i]
                 v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x

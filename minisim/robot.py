@@ -16,7 +16,7 @@ import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
-from minisim._simpy_fast import fast_timeout, now
+from minisim._simpy_fast import fast_timeout
 from minisim.clock import ExactClock, make_clock
 from minisim.config import Model
 from minisim.events import FAILED, LOST, SUCCESS
@@ -270,9 +270,9 @@ class Robot:
         first (interrupt, outcome ``lost``; effects so far stay). A successful turn_on_music
         switches the player on at its end.
         """
-        env = self.env
-        start = now(env)
-        self.clock.sync()
+        env, clock = self.env, self.clock
+        clock.sync()
+        start = clock.now_ms  # the time, read by the sync
         before = self._synced_deficits()
         feasible = self.needs_met(behaviour)
         if self.bus:
@@ -281,7 +281,7 @@ class Robot:
         if not feasible:
             yield fast_timeout(env, self.model.failure_ms)
             outcome = FAILED
-            self.clock.sync()
+            clock.sync()
         else:
             duration = self._samplers[behaviour](self._durations)
             self._losing = False
@@ -291,21 +291,22 @@ class Robot:
                 outcome = SUCCESS
             except simpy.Interrupt:
                 outcome = LOST
-            self.clock.sync()
+            clock.sync()
             self._apply(None)
             self._losing = False
             if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
                 self.music.turn_on()
         after = self._synced_deficits()
         # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
-        return _tuple_new(Outcome, (behaviour, outcome, start, now(env) - start, before, after))
+        end = clock.now_ms  # the time, read by the sync after the wait
+        return _tuple_new(Outcome, (behaviour, outcome, start, end - start, before, after))
 
     def sampler(self, every_ms: int, times: list[int], values: list[float]):
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0 into the two lists."""
-        env = self.env
+        env, clock = self.env, self.clock
         while True:
             w = self.wellbeing()
-            t = now(env)
+            t = clock.now_ms  # wellbeing() synced the clock
             times.append(t)
             values.append(w)
             if self.bus:
