@@ -324,6 +324,21 @@ def test_inspect_summarizes_a_trace(day_trace, tmp_path):
     assert run_minisim("inspect", tmp_path / "none.mcap", cwd=tmp_path).returncode == 2
 
 
+def test_presence_says_who_is_with_the_robot(day_trace):
+    path, scenario, *_ = day_trace
+    messages, *_ = read_all(path)
+    presence = [m for topic, _, m, _ in messages if topic == "/household/presence"]
+    assert presence
+    names = {p.name for p in scenario.people}
+    with_robot: set[str] = set()
+    for m in presence:
+        assert set(m) == {"person", "present", "count", "someone_with_robot", "people_with_robot"}
+        (with_robot.add if m["present"] else with_robot.discard)(m["person"])
+        listed = set(m["people_with_robot"].split(", ")) - {""}
+        assert listed == with_robot <= names and len(listed) == m["count"]
+        assert m["someone_with_robot"] == (m["count"] > 0)
+
+
 def test_drives_hz_adds_regular_samples(tmp_path):
     scenario = load_scenario(LOCKDOWN, {"duration": "1h", "trace.drives_hz": 1})
     _, writer = write_trace(tmp_path / "hz.mcap", scenario)

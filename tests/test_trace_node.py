@@ -100,7 +100,13 @@ ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
 HOUSEHOLD_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
     "/household/presence": (
         "minisim.Presence",
-        {"person": _S, "present": _B, "count": _I, "someone_home": _B, "people_home": _S},
+        {
+            "person": _S,
+            "present": _B,
+            "count": _I,
+            "someone_with_robot": _B,
+            "people_with_robot": _S,
+        },
     ),
 }
 LEARNER_STEP = (
@@ -566,7 +572,7 @@ def test_layout_is_importable_and_matches_the_contract():
     assert [p["value"] for p in configs["StateTransitions!behaviour"]["paths"]] == [
         "/behaviour.behaviour_name",
         "/motivations.dominant_name",
-        "/household/presence.someone_home",
+        "/household/presence.someone_with_robot",
         "/perception.user",
     ]
     assert configs["RosOut!log"]["topicToRender"] == "/log"

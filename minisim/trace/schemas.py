@@ -71,8 +71,8 @@ PRESENCE_SCHEMA = _object(
         "person": STRING,
         "present": BOOLEAN,
         "count": INTEGER,
-        "someone_home": BOOLEAN,
-        "people_home": STRING,
+        "someone_with_robot": BOOLEAN,
+        "people_with_robot": STRING,
     },
 )
 PERCEPTION_SCHEMA = _object(

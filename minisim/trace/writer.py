@@ -244,7 +244,7 @@ class TraceWriter:
         self._previous: dict[str, tuple[_Segment, int]] = {}
         self._next_sample: dict[str, int] = {}
         self._perceived: dict[str, dict[str, bool]] = {}
-        self._home: dict[str, bool] = {}
+        self._with_robot: dict[str, bool] = {}  # person: truly with the robot
         self.messages = 0
         self._closed = False
         self._handlers = {
@@ -467,14 +467,14 @@ class TraceWriter:
         # The people are the same in every twin's household: log them once.
         if r.robot != self._first_robot:
             return
-        self._home[r.person] = r.present
-        home = [p for p, there in self._home.items() if there]
+        self._with_robot[r.person] = r.present
+        with_robot = [p for p, there in self._with_robot.items() if there]
         message = {
             "person": r.person,
             "present": r.present,
             "count": r.count,
-            "someone_home": r.count > 0,
-            "people_home": ", ".join(home),
+            "someone_with_robot": r.count > 0,
+            "people_with_robot": ", ".join(with_robot),
         }
         self._put(r.t_ms, sc.PRESENCE_TOPIC, sc.PRESENCE_SCHEMA, message)
         verb = "arrives" if r.present else "leaves"
