@@ -4,6 +4,7 @@ crash safety (MODEL.md D-1 for the drives' piecewise-linear paths)."""
 from __future__ import annotations
 
 import datetime as dt
+import io
 import json
 import signal
 import time
@@ -15,12 +16,15 @@ import pytest
 from conftest import household_scenario, run_minisim, start_long_run, with_model
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
+from rich.console import Console
 
 from minisim import simulation
 from minisim.config import DAY, HOUR
 from minisim.drives import FIXED
 from minisim.scenario import load_scenario
+from minisim.spaces import N_STATES, state_label
 from minisim.summary import summarize
+from minisim.trace.inspect import SHORT, inspect_trace, render
 from minisim.trace.writer import TraceWriter, start_ns
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -337,6 +341,63 @@ def test_presence_says_who_is_with_the_robot(day_trace):
         listed = set(m["people_with_robot"].split(", ")) - {""}
         assert listed == with_robot <= names and len(listed) == m["count"]
         assert m["someone_with_robot"] == (m["count"] > 0)
+
+
+def _render(info, width: int) -> list[str]:
+    """What ``minisim inspect`` prints for ``info`` into a pipe ``width`` columns wide."""
+    out = io.StringIO()
+    render(info, Console(file=out, width=width))
+    return out.getvalue().splitlines()
+
+
+STATE_LABELS = [state_label(s) for s in range(N_STATES)]
+
+
+def _learner_cells(lines: list[str], learner: str) -> list[str]:
+    """The cells of ``learner``'s column in the (first) policy table that has one."""
+    header = next(i for i, line in enumerate(lines) if f" {learner} " in line and "┃" in line)
+    col = [c.strip() for c in lines[header].split("┃")].index(learner)
+    rows = [line for line in lines[header + 1 :] if line.startswith("│")][:N_STATES]
+    return [[c.strip() for c in row.split("│")][col] for row in rows]
+
+
+@pytest.mark.parametrize("mode", ["shared", "twins"])
+def test_inspect_fits_80_columns_without_cutting_a_state(tmp_path, monkeypatch, mode):
+    scenario = load_scenario(LOCKDOWN, {"duration": "2h"})
+    path = tmp_path / f"{mode}.mcap"
+    write_trace(path, scenario, seed=2, mode=mode)
+    info = inspect_trace(path)
+    # The CLI with COLUMNS=80, its output going to a pipe (captured), and rendered directly.
+    monkeypatch.setenv("COLUMNS", "80")
+    p = run_minisim("inspect", path, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    for lines in (p.stdout.splitlines(), _render(info, 80)):
+        assert max(map(len, lines)) <= 80
+        assert not [line for line in lines if "…" in line]
+        first = [line.split("│")[1].strip() for line in lines if line.startswith("│ ")]
+        for label in STATE_LABELS:
+            assert label in first  # every state, whole, in a row of its own
+        assert "abbreviated: game = play_game," in "\n".join(lines)
+        assert "search = search_information" in "\n".join(lines)
+        # One table, a column per learner, each cell the paper's ✓ or the learner's choice.
+        assert sum("final greedy policy" in line.lower() for line in lines) == 1
+        for lid, rows in info["policies"].items():
+            assert _learner_cells(lines, lid) == [
+                "✓" if g == paper else SHORT.get(g, g) for _, g, paper in rows
+            ]
+
+
+def test_inspect_gives_each_learner_a_table_when_they_do_not_fit_side_by_side(day_trace):
+    info = inspect_trace(day_trace[0])
+    rows = next(iter(info["policies"].values()))
+    info["policies"] = {f"learner_number_{i}": rows for i in range(5)}
+    lines = _render(info, 80)
+    assert max(map(len, lines)) <= 80 and not [line for line in lines if "…" in line]
+    for i in range(5):
+        assert any(f"learner_number_{i}: final greedy policy" in line for line in lines)
+        assert _learner_cells(lines, f"learner_number_{i}") == [
+            "✓" if g == paper else SHORT.get(g, g) for _, g, paper in rows
+        ]
 
 
 def test_drives_hz_adds_regular_samples(tmp_path):

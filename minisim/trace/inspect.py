@@ -71,8 +71,59 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
     }
 
 
+#: Short names for the policy table's cells (its legend spells out the ones that appear), so
+#: that a state label, the paper's action and three learners fit in 80 columns.
+SHORT = {
+    "play_game": "game",
+    "talk_with_user": "talk_user",
+    "turn_on_music": "music_on",
+    "search_information": "search",
+}
+
+
+def _width(table: Table, console: Console) -> int:
+    """The width ``table`` takes unconstrained (rich's own measure is capped at the console's)."""
+    return console.measure(table, options=console.options.update_width(10_000)).maximum
+
+
+def _policy_tables(info: dict[str, Any], console: Console) -> list[Table]:
+    """The final greedy policies: one table with a column per learner if it fits the console,
+    else one table per learner. State labels are never cut."""
+    policies = info["policies"]
+    learners = list(policies)
+    first = policies[learners[0]]
+    title = "Final greedy policy (last Q-table snapshot; ✓: the paper's)"
+    longest = max(len(state) for state, _, _ in first)
+
+    def table(columns: list[str], title: str) -> Table:
+        t = Table(title=title)
+        t.add_column("state", no_wrap=True, min_width=longest)
+        t.add_column("paper", no_wrap=True)
+        for c in columns:
+            t.add_column(c, no_wrap=True)
+        return t
+
+    def cell(lid: str, i: int, paper: str) -> str:
+        greedy = policies[lid][i][1]
+        return "[green]✓[/]" if greedy == paper else f"[red]{SHORT.get(greedy, greedy)}[/]"
+
+    wide = table(learners, title)
+    for i, (state, _, paper) in enumerate(first):
+        wide.add_row(state, SHORT.get(paper, paper), *(cell(lid, i, paper) for lid in learners))
+    if _width(wide, console) <= console.width:
+        return [wide]
+    tables = []
+    for lid in learners:
+        t = table([lid], f"{lid}: final greedy policy (✓: the paper's)")
+        for i, (state, _, paper) in enumerate(first):
+            t.add_row(state, SHORT.get(paper, paper), cell(lid, i, paper))
+        tables.append(t)
+    return tables
+
+
 def render(info: dict[str, Any], console: Console) -> None:
-    """Print :func:`inspect_trace`'s summary as rich tables."""
+    """Print :func:`inspect_trace`'s summary as rich tables, readable at 80 columns and in pipes
+    (nothing is cut: long behaviour names are abbreviated, with a legend)."""
     meta = info["metadata"].get("minisim", {})
     console.print(
         f"[bold]{info['path']}[/]: {meta.get('scenario', '?')}, seed {meta.get('seed', '?')}, "
@@ -80,11 +131,11 @@ def render(info: dict[str, Any], console: Console) -> None:
     )
     console.print(
         f"{info['start']:%Y-%m-%d %H:%M:%S} → {info['end']:%Y-%m-%d %H:%M:%S} "
-        f"({info['end'] - info['start']}), {info['messages']} messages; "
-        f"attachments: {', '.join(info['attachments']) or 'none'}"
+        f"({info['end'] - info['start']}), {info['messages']} messages"
     )
+    console.print(f"attachments: {', '.join(info['attachments']) or 'none'}")
     topics = Table(title="Topics")
-    topics.add_column("topic")
+    topics.add_column("topic", no_wrap=True)
     topics.add_column("messages", justify="right")
     for topic, n in info["topics"].items():
         topics.add_row(topic, str(n))
@@ -92,7 +143,8 @@ def render(info: dict[str, Any], console: Console) -> None:
 
     runs = Table(title="Behaviours run")
     for col in ("robot", "behaviour", "success", "failed", "lost"):
-        runs.add_column(col, justify="left" if col in ("robot", "behaviour") else "right")
+        left = col in ("robot", "behaviour")
+        runs.add_column(col, justify="left" if left else "right", no_wrap=left)
     for key, counts in info["outcomes"].items():
         robot, behaviour = key.split(":")
         runs.add_row(
@@ -103,20 +155,20 @@ def render(info: dict[str, Any], console: Console) -> None:
     console.print(runs)
 
     if info["policies"]:
-        policy = Table(title="Final greedy policy (last Q-table snapshot; ✓: the paper's)")
-        policy.add_column("state")
-        policy.add_column("paper")
-        learners = list(info["policies"])
-        for lid in learners:
-            policy.add_column(lid)
-        first = info["policies"][learners[0]]
-        for i, (state, _, paper) in enumerate(first):
-            cells = []
-            for lid in learners:
-                greedy = info["policies"][lid][i][1]
-                cells.append("[green]✓[/]" if greedy == paper else f"[red]{greedy}[/]")
-            policy.add_row(state, paper, *cells)
-        console.print(policy)
+        for table in _policy_tables(info, console):
+            console.print(table)
+        shown = {n for rows in info["policies"].values() for _, g, p in rows for n in (g, p)}
+        legend = [f"{short} = {name}" for name, short in SHORT.items() if name in shown]
+        # Packed into lines by hand: rich would break a line inside a "short = name" pair.
+        lines, line = [], "abbreviated:"
+        for i, pair in enumerate(legend):
+            pair += "," if i < len(legend) - 1 else ""
+            if len(line) + 1 + len(pair) > console.width:
+                lines.append(line)
+                line = " " * len("abbreviated:")
+            line += f" {pair}"
+        if legend:
+            console.print("\n".join([*lines, line]), soft_wrap=True)
         agree = ", ".join(
             f"{lid} {sum(g == p for _, g, p in rows)}/16" for lid, rows in info["policies"].items()
         )
