@@ -56,8 +56,9 @@ def _rate_at(schedule: Poisson, tod_ms: int) -> float:
 def poisson_intervals(
     schedule: Poisson, stream: Stream, start_tod_ms: int, duration_ms: int
 ) -> Iterator[tuple[int, int]]:
-    """Presence intervals of a Poisson person: a non-homogeneous Poisson arrival process while
-    away (thinning against the profile's peak rate), each stay drawn from ``schedule.stay``."""
+    """Intervals with the robot of a Poisson person: a non-homogeneous Poisson arrival process
+    while away from it (thinning against the profile's peak rate), each stay drawn from
+    ``schedule.stay``."""
     peak = max((w.per_hour for w in schedule.arrivals), default=0.0)
     if peak <= 0:
         return
