@@ -16,6 +16,7 @@ import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
+from minisim._simpy_fast import fast_timeout
 from minisim.clock import ExactClock, make_clock
 from minisim.config import Model
 from minisim.events import FAILED, LOST, SUCCESS
@@ -269,43 +270,45 @@ class Robot:
         first (interrupt, outcome ``lost``; effects so far stay). A successful turn_on_music
         switches the player on at its end.
         """
-        env = self.env
-        start = env._now  # SimPy's field behind env.now (a property: a Python call per read)
-        self.clock.sync()
+        env, clock = self.env, self.clock
+        clock.sync()
+        start = clock.now_ms  # the time, read by the sync
         before = self._synced_deficits()
         feasible = self.needs_met(behaviour)
         if self.bus:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
             self.bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
-            yield ev.timeout(env, self.model.failure_ms)
+            yield fast_timeout(env, self.model.failure_ms)
             outcome = FAILED
-            self.clock.sync()
+            clock.sync()
         else:
             duration = self._samplers[behaviour](self._durations)
             self._losing = False
             self._apply(behaviour)
             try:
-                yield ev.timeout(env, duration)
+                yield fast_timeout(env, duration)
                 outcome = SUCCESS
             except simpy.Interrupt:
                 outcome = LOST
-            self.clock.sync()
+            clock.sync()
             self._apply(None)
             self._losing = False
             if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
                 self.music.turn_on()
         after = self._synced_deficits()
         # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
-        return _tuple_new(Outcome, (behaviour, outcome, start, env._now - start, before, after))
+        end = clock.now_ms  # the time, read by the sync after the wait
+        return _tuple_new(Outcome, (behaviour, outcome, start, end - start, before, after))
 
     def sampler(self, every_ms: int, times: list[int], values: list[float]):
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0 into the two lists."""
-        env = self.env
+        env, clock = self.env, self.clock
         while True:
             w = self.wellbeing()
-            times.append(env._now)  # SimPy's field behind env.now (a property: a Python call)
+            t = clock.now_ms  # wellbeing() synced the clock
+            times.append(t)
             values.append(w)
             if self.bus:
-                self.bus.emit(ev.Sample(env._now, self.name, w))
-            yield ev.timeout(env, every_ms)
+                self.bus.emit(ev.Sample(t, self.name, w))
+            yield fast_timeout(env, every_ms)
