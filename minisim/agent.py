@@ -20,6 +20,8 @@ import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
+from minisim._simpy_fast import now as sim_now
+from minisim._simpy_fast import schedule_succeeded
 from minisim.results import Trajectory
 from minisim.robot import SUCCESS, Robot
 
@@ -96,7 +98,7 @@ def robot_life(
         r = eq.reward(
             before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, reward_deficits
         )
-        now = env._now  # SimPy's field behind env.now (a property: a Python call per read)
+        now = sim_now(env)  # a C-level read of SimPy's clock (minisim._simpy_fast)
         add_t(now)
         add_state(s)
         add_action(a)
@@ -145,9 +147,7 @@ class _Now(simpy.Event):
     """An event processed before any other event at its instant (priority :data:`FIRST`)."""
 
     def fire(self, value: object, delay: int = 0) -> _Now:
-        self._ok = True
-        self._value = value
-        self.env.schedule(self, FIRST, delay)
+        schedule_succeeded(self, value, FIRST, delay)
         return self
 
 

@@ -1,4 +1,4 @@
-"""The drive clock (MODEL.md §1, D-1): six fixed-point variables — the four drives and the two
+"""The drive clock (docs/model.md §1, D-1): six fixed-point variables — the four drives and the two
 stimulus intensities — moving by a per-tick rate on the 0.2-s tick grid.
 
 Simulated time is integer milliseconds; tick k falls at ``k * tick_ms`` (k ≥ 1; t = 0 holds the

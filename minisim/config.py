@@ -185,7 +185,7 @@ class RateWindow:
 
 @attrs.frozen
 class Poisson:
-    """Arrivals while away at a time-of-day rate; each stay drawn from ``stay``."""
+    """Arrivals while away from the robot at a time-of-day rate; each stay drawn from ``stay``."""
 
     arrivals: tuple[RateWindow, ...]
     stay: Distribution = Exponential(mean_ms=30 * MINUTE)

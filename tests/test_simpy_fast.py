@@ -234,9 +234,7 @@ _PRIVATE = re.compile(
     r"|\.schedule\("
 )
 #: Modules that still reach into SimPy themselves, each with why; empty it as they move.
-_NOT_YET = {
-    "agent.py": "env._now, and _Now.fire sets _ok/_value (fast.now, fast.schedule_succeeded)",
-}
+_NOT_YET: dict[str, str] = {}
 
 
 def test_no_other_module_touches_simpy_internals():

@@ -1,5 +1,5 @@
 """The MCAP trace read back with the mcap reader: schemas, order, lossless drives, determinism,
-crash safety (MODEL.md D-1 for the drives' piecewise-linear paths)."""
+crash safety (docs/model.md D-1 for the drives' piecewise-linear paths)."""
 
 from __future__ import annotations
 
@@ -372,7 +372,10 @@ def test_inspect_fits_80_columns_without_cutting_a_state(tmp_path, monkeypatch, 
     p = run_minisim("inspect", path, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     for lines in (p.stdout.splitlines(), _render(info, 80)):
-        assert max(map(len, lines)) <= 80
+        # Tables fit 80 columns; a line of prose (the path heading) is one line however long
+        # (the CLI's consoles soft-wrap: a message stays whole for grep in a pipe).
+        boxed = [line for line in lines if line[:1] in "│┃┏┗┡└├╭╰┌"]
+        assert boxed and max(map(len, boxed)) <= 80
         assert not [line for line in lines if "…" in line]
         first = [line.split("│")[1].strip() for line in lines if line.startswith("│ ")]
         for label in STATE_LABELS:

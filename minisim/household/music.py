@@ -1,4 +1,4 @@
-"""The music player (MODEL.md §5, D-7): on for ``music_on_ms`` (120 s) after being turned on,
+"""The music player (docs/model.md §5, D-7): on for ``music_on_ms`` (120 s) after being turned on,
 then off by itself. Turning it on while on succeeds and, with ``music_restart`` (D-7's default),
 restarts the 120 s; without it the player keeps its current end time.
 """

@@ -1,4 +1,4 @@
-"""People coming to and leaving the robot (MODEL.md §10): daily scripts with jitter, or Poisson
+"""People coming to and leaving the robot (docs/model.md §10): daily scripts with jitter, or Poisson
 arrivals with a time-of-day rate profile.
 
 A person's whole life is drawn from its own stream and never depends on the robot, so every twin

@@ -1,4 +1,4 @@
-"""Perception of the user and of the music (MODEL.md §10): missed-detection bursts while the
+"""Perception of the user and of the music (docs/model.md §10): missed-detection bursts while the
 thing is there, false detections while it is not.
 
 Each sensor carries two independent burst sequences, *miss* and *false*, alternating exponential

@@ -77,7 +77,7 @@ PRESENCE_SCHEMA = _object(
 )
 PERCEPTION_SCHEMA = _object(
     "minisim.Perception",
-    "A change of what a sensor perceives; error is 'miss', 'false' or '' (MODEL.md §10).",
+    "A change of what a sensor perceives; error is 'miss', 'false' or '' (docs/model.md §10).",
     {
         "sensor": STRING,
         "perceived": BOOLEAN,

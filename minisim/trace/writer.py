@@ -1,4 +1,4 @@
-"""The MCAP trace writer: an event subscriber (MODEL.md's run, as Foxglove sees it).
+"""The MCAP trace writer: an event subscriber (docs/model.md's run, as Foxglove sees it).
 
 Time: ``log_time`` is the scenario's start (read as UTC) plus simulated time, in ns, so the
 timeline shows the deployment's real dates; nothing from the wall clock enters the file, and the
