@@ -1,11 +1,12 @@
 """A hand-written policy in Mini's place against the paper's three learners, same households.
 
-The rule: "do what reduces the dominant deficit fastest". For the dominant motivation of the
-perceived state, take the behaviour whose net rate (drift plus effects, as the scenario's model
-reads them: D-4, D-16) moves that drive toward its ideal fastest, ties broken by how fast it
-reduces all four deficits. It may only pick behaviours whose needs are perceived (D-6), except
-that it can switch the music on itself: if the best behaviour needs music that is off, it turns
-the music on first. It never learns; it runs through the Gymnasium environment.
+The rule (``minisim.policies.hand_rule``): "do what reduces the dominant deficit fastest". For
+the dominant motivation of the perceived state, take the behaviour whose net rate (drift plus
+effects, as the scenario's model reads them: D-4, D-16) moves that drive toward its ideal
+fastest, ties broken by how fast it reduces all four deficits. It may only pick behaviours whose
+needs are perceived (D-6), except that it can switch the music on itself: if the best behaviour
+needs music that is off, it turns the music on first. It never learns; here it runs through the
+Gymnasium environment (``kind = "fixed"`` with ``policy = "hand_rule"`` runs it inside minisim).
 
 The learners run as ``minisim run --mode twins`` runs them (D-13): each in its own copy of the
 household, which for the same seed is the household the rule meets in the environment (same
@@ -28,10 +29,9 @@ from rich.console import Console
 from rich.table import Table
 
 import minisim.gym  # noqa: F401  (registers minisim/Household-v0)
-from minisim import drives as eq
 from minisim import simulation
-from minisim.config import Model
-from minisim.metrics import policy_agreement, window_means
+from minisim.metrics import policy_agreement, tied_states, window_means
+from minisim.policies import hand_rule
 from minisim.results import Trajectory
 from minisim.scenario import load_scenario
 from minisim.spaces import (
@@ -40,36 +40,10 @@ from minisim.spaces import (
     N_STATES,
     PAPER_POLICY,
     STATE_LABELS,
-    decode_state,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
 TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
-
-
-def hand_rule(model: Model) -> list[int]:
-    """The rule's behaviour for each of the 16 states, from the model's rates alone."""
-    scale = model.tick_ms / 1000 if model.drift_unit == "second" else 1.0  # D-16
-    drift = [d.drift * scale for d in model.drives]
-    # +1 where a drive's deficit falls as it rises (its ideal in the upper half), else -1.
-    toward = [1 if d.ideal > (d.low + d.high) / 2 else -1 for d in model.drives]
-    falls = []
-    for b in model.behaviours:
-        rates = eq.net_rates(drift, b.effects, model.effects)  # D-4
-        falls.append([r * t for r, t in zip(rates, toward, strict=True)])
-    policy = []
-    for s in range(N_STATES):
-        motivation, user, music = decode_state(s)
-        allowed = [
-            b
-            for b, behaviour in enumerate(model.behaviours)
-            if user or "user" not in behaviour.needs  # the user cannot be summoned
-        ]
-        best = max(allowed, key=lambda b: (falls[b][motivation], sum(falls[b])))
-        if "music" in model.behaviours[best].needs and not music:
-            best = TURN_ON_MUSIC
-        policy.append(best)
-    return policy
 
 
 def figures(trajectory: Trajectory, end_ms: int, window_ms: int) -> dict[str, float]:
@@ -116,7 +90,10 @@ def main() -> None:
         result = simulation.run(scenario, seed, mode="twins")
         for lid in (lid for lid in LEARNER_IDS if lid in result.robots):
             robot = result.robots[lid]
-            agreement = policy_agreement(robot.learners[lid].policy, PAPER_POLICY)
+            learner = robot.learners[lid]
+            agreement = policy_agreement(
+                learner.policy, PAPER_POLICY, tied=tied_states(learner.q)
+            )
             rows.setdefault(lid, []).append(
                 {**figures(robot.trajectory, end, window), "agreement": agreement}
             )
