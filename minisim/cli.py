@@ -42,10 +42,8 @@ class UsageError(Exception):
 
 
 def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
+    # ASCII digits only: int() also reads other scripts' digits ("٣" is 3), a seed nobody typed.
+    value = int(text) if text.isascii() and text.isdigit() else -1
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
     return value
@@ -214,9 +212,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     orc.add_argument("--seed", type=_seed, default=0, help="seed of the random starts")
     orc.add_argument("--out", type=Path, help="output folder (default oracles/<scenario>/)")
-    orc.add_argument(
-        "--resume", action="store_true", help="reuse DIR/evaluations.jsonl (an interrupted search)"
-    )
     _add_executor(orc)
     _add_set(orc)
     orc.add_argument("--quiet", action="store_true", help="no tables and no progress")
@@ -250,10 +245,7 @@ def _add_set(parser: argparse.ArgumentParser) -> None:
 
 
 def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
+    value = int(text) if text.isascii() and text.isdigit() else 0
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value
@@ -362,9 +354,9 @@ def _learner_table(summary: dict[str, Any]) -> Table:
     table = Table(title=f"Learners ({summary['mode']} mode)", box=box.SIMPLE_HEAD, pad_edge=False)
     judged = any("greedy_value" in e for e in summary["learners"].values())
     regret = any("regret" in e for e in summary["learners"].values())
-    columns = ["learner", "agreement", "real upd.", "planning upd."]
-    columns += ["greedy value"] if judged else []
-    columns += ["regret", "as oracle"] if regret else []
+    columns = ["learner", "Fig. 7", "real upd.", "plan upd."]
+    columns += ["value"] if judged else []
+    columns += ["regret", "oracle"] if regret else []
     for col in columns:
         table.add_column(col, justify="left" if col == "learner" else "right", no_wrap=True)
     for lid, entry in summary["learners"].items():
@@ -379,6 +371,11 @@ def _learner_table(summary: dict[str, Any]) -> Table:
         if regret:
             row += [_num(entry["regret"]["mean"]), f"{entry['oracle_agreement']}/16"]
         table.add_row(*row)
+    if judged:
+        table.caption = (
+            "Fig. 7 / oracle: states agreeing with that policy; value: the greedy policy's mean "
+            "wellbeing on held-out households; regret: oracle value − value (docs/model.md §10a)"
+        )
     return table
 
 
@@ -851,36 +848,27 @@ def _evaluation_runner(args: argparse.Namespace, path: Path, err: Console, stop:
     return run, backend, results
 
 
-def _evaluations_file(path: Path, resume: bool) -> None:
-    from minisim.runner import executor as ex
-
-    try:
-        ex.ResultsFile.check(path, None, resume=resume)
-    except ex.ResultsError as exc:
-        raise UsageError(str(exc)) from None
-
-
 def _value_table(rows: list[dict[str, Any]], title: str) -> Table:
+    reference = rows[0]["label"] if rows else ""
     table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
-    for col in ("policy", "value", "95 % CI", "Δ vs first", "paired CI", "reward/h", "fail"):
+    for col in ("policy", "value [95 % CI]", f"Δ vs {reference} [paired CI]", "reward/h", "fail"):
         table.add_column(col, justify="left" if col == "policy" else "right", no_wrap=True)
     for row in rows:
         w, d = row["wellbeing"], row["vs_reference"]
+        failed = row["failure_share"]["mean"]
         table.add_row(
             escape(row["label"]),
-            _num(w["mean"]),
-            _interval(w["ci"]),
-            _num(d["mean"]),
-            _interval(d["paired_ci"]),
+            f"{_num(w['mean'])} {_interval(w['ci'])}",
+            f"{_num(d['mean'])} {_interval(d['paired_ci'])}",
             _num(row["reward_per_hour"]["mean"]),
-            "–" if row["failure_share"]["mean"] is None else f"{row['failure_share']['mean']:.0%}",
+            "–" if failed is None else f"{failed:.0%}",
         )
     return table
 
 
 def _interval(ci: list[float | None]) -> str:
     low, high = ci
-    return "–" if low is None else f"[{low:.1f}, {high:.1f}]"
+    return "" if low is None else f"[{low:.1f}, {high:.1f}]"
 
 
 def _cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> int:
@@ -893,7 +881,7 @@ def _cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> i
     labelled = _policy_specs(args.policy or ["paper", "hand_rule"], scenario.model)
     out = args.out or Path("evaluations") / f"{outputs.safe_component(scenario.name)}.json"
     try:
-        outputs.check_output(out, "evaluation", inputs=[args.scenario], force=args.force)
+        outputs.check_output(out, outputs.EVALUATION, inputs=[args.scenario], force=args.force)
     except outputs.OutputError as exc:
         raise UsageError(str(exc)) from None
     seeds = list(range(args.seeds))
@@ -948,10 +936,9 @@ def _cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int
     evaluations = out / "evaluations.jsonl"
     target = out / f"oracle-{args.objective}.json"
     try:
-        outputs.check_output(target, "oracle", inputs=[args.scenario], force=True)
+        outputs.check_output(target, outputs.ORACLE, inputs=[args.scenario])
     except outputs.OutputError as exc:
         raise UsageError(str(exc)) from None
-    _evaluations_file(evaluations, args.resume)
     seeds = list(range(args.seeds))
     fresh = list(range(args.seeds, args.seeds + (args.fresh_seeds or args.seeds)))
 
@@ -980,7 +967,7 @@ def _cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int
         except _Stopped:
             console.print(
                 f"[yellow]stopped[/]: the evaluations so far are in {escape(str(evaluations))}; "
-                "continue with --resume"
+                "run the same command again to continue"
             )
             return EXIT_INTERRUPTED
         finally:
@@ -1039,13 +1026,15 @@ def main(argv: list[str] | None = None) -> int:
     # soft_wrap: a message is one line however narrow the terminal or pipe (grep-able); the
     # tables are laid out to fit 80 columns.
     console, err = Console(soft_wrap=True), Console(stderr=True, soft_wrap=True)
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         return _COMMANDS[args.command](args, console, err)
     except UsageError as exc:
         err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # before a command's own stop handling is in place
+        err.print("[yellow]interrupted[/] before the run started: nothing written")
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -160,7 +160,7 @@ def search(
     finalists = [("oracle", winner), ("paper", PAPER_POLICY)]
     for r in restarts:
         if tuple(r["end"]) not in {p for _, p in finalists}:
-            finalists.append((f"end of {r['label']}", tuple(r["end"])))
+            finalists.append((f"{r['label']} end", tuple(r["end"])))
     fresh = ev.Table()
     ev.evaluate_into(fresh, scenario, [p for _, p in finalists], fresh_seeds, run, warmup_ms)
     compared = ev.compare(fresh, finalists, list(fresh_seeds))

@@ -256,8 +256,9 @@ def test_the_same_inputs_give_the_same_oracle_json(tmp_path):
     assert found["seeds"] == [0, 1] and found["fresh_seeds"] == [2, 3]
     assert {r["label"] for r in found["restarts"]} >= {"paper", "random0"}
     assert found["value"]["mean"] == found["fresh"][0]["wellbeing"]["mean"]
-    # Resuming a finished search evaluates nothing new and writes the same oracle.
-    p = run_minisim("oracle", LOCKDOWN, *args, "--out", tmp_path / "a", "--resume", cwd=tmp_path)
+    # Running it again reuses the evaluations (a cache keyed by what was evaluated): nothing new
+    # is evaluated and the same oracle is written.
+    p = run_minisim("oracle", LOCKDOWN, *args, "--out", tmp_path / "a", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "a" / "oracle-wellbeing.json").read_bytes() == outs[0]
     lines = (tmp_path / "a" / "evaluations.jsonl").read_text().splitlines()

@@ -120,6 +120,14 @@ class ResultsFile:
                 "another --out"
             )
         rows, end = read_rows(path) if resume and path.exists() else ([], 0)
+        seen: set[str] = set()
+        for row in rows:
+            if row["run"] in seen:
+                raise ResultsError(
+                    f"{path}: the run {row['run']} is there twice; a results file holds every "
+                    "run once (was it edited, or two files joined?): choose another --out"
+                )
+            seen.add(row["run"])
         if planned is None:
             return rows, end
         planned = set(planned)

@@ -68,15 +68,26 @@ def _is_minisim_trace(path: Path) -> bool:
     return library.startswith("minisim")
 
 
-def _is_minisim_summary(path: Path) -> bool:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError, UnicodeDecodeError):
-        return False
-    return isinstance(data, dict) and {"scenario", "seed", "mode", "learners"} <= data.keys()
+def _json_with(keys: set[str]):
+    """A test for a JSON object holding ``keys`` (how minisim recognises its own JSON files)."""
+
+    def test(path: Path) -> bool:
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            return False
+        return isinstance(data, dict) and keys <= data.keys()
+
+    return test
 
 
-_OWN = {TRACE: _is_minisim_trace, SUMMARY: _is_minisim_summary}
+EVALUATION, ORACLE = "evaluation", "oracle"
+_OWN = {
+    TRACE: _is_minisim_trace,
+    SUMMARY: _json_with({"scenario", "seed", "mode", "learners"}),
+    EVALUATION: _json_with({"scenario", "definition", "policies"}),
+    ORACLE: _json_with({"scenario", "objective", "policy", "restarts"}),
+}
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -141,9 +152,10 @@ def check_output(
         if not path.is_file():
             raise OutputError(f"{path}: not a regular file; choose another {option}")
         if not force and not _OWN[kind](path):
+            article = "an" if what[0] in "aeiou" else "a"
             raise OutputError(
-                f"{path}: exists and is not a {what} written by minisim; refusing to replace "
-                f"it (choose another {option}, or pass --force)"
+                f"{path}: exists and is not {article} {what} written by minisim; refusing to "
+                f"replace it (choose another {option}, or pass --force)"
             )
     _writable_folder(path.parent, what)
 

@@ -26,8 +26,12 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
     """A summary of a trace: time range, topics with counts, metadata, behaviours run and how
     they ended, and each learner's final greedy policy (its last Q-table snapshot)."""
     path = Path(path)
-    if not path.is_file():
+    if path.is_dir():
+        raise InspectError(f"{path}: a folder; inspect takes one .mcap trace")
+    if not path.exists():
         raise InspectError(f"{path}: no such file")
+    if not path.is_file():
+        raise InspectError(f"{path}: not a regular file; inspect takes one .mcap trace")
     try:
         with path.open("rb") as f:
             reader = make_reader(f)
