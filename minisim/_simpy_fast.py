@@ -113,34 +113,32 @@ now: Callable[[simpy.Environment], Any] = attrgetter("_now")
 _new = object.__new__
 
 
-def fast_timeout(env: simpy.Environment, delay: int) -> Timeout:
-    """``env.timeout(delay)``: the same Timeout, scheduled the same way (NORMAL priority, the next
-    event id), built without SimPy's two Python-level calls."""
-    if delay < 0:
-        raise ValueError(f"Negative delay {delay}")
-    t = _new(Timeout)
-    t.env = env
-    t.callbacks = []
-    t._value = None
-    t._delay = delay
-    t._ok = True
-    heappush(env._queue, (env._now + delay, NORMAL, next(env._eid), t))
-    return t
+def _timeout_at(priority: int) -> Callable[[simpy.Environment, int], Timeout]:
+    """A builder of Timeouts queued at ``priority``: the fields and heap entry SimPy's own
+    ``Timeout.__init__`` and ``Environment.schedule`` would make, without their two Python calls
+    (the priority is a closure cell: as cheap to read as a global)."""
+
+    def timeout(env: simpy.Environment, delay: int) -> Timeout:
+        if delay < 0:
+            raise ValueError(f"Negative delay {delay}")
+        t = _new(Timeout)
+        t.env = env
+        t.callbacks = []
+        t._value = None
+        t._delay = delay
+        t._ok = True
+        heappush(env._queue, (env._now + delay, priority, next(env._eid), t))
+        return t
+
+    return timeout
 
 
-def urgent_timeout(env: simpy.Environment, delay: int) -> Timeout:
-    """A Timeout processed before the NORMAL events of its instant: :func:`fast_timeout` at
-    SimPy's URGENT priority (what ``env.schedule(timeout, URGENT, delay)`` would queue)."""
-    if delay < 0:
-        raise ValueError(f"Negative delay {delay}")
-    t = _new(Timeout)
-    t.env = env
-    t.callbacks = []
-    t._value = None
-    t._delay = delay
-    t._ok = True
-    heappush(env._queue, (env._now + delay, URGENT, next(env._eid), t))
-    return t
+#: ``env.timeout(delay)``: the same Timeout, scheduled the same way (NORMAL priority, the next
+#: event id).
+fast_timeout = _timeout_at(NORMAL)
+#: A Timeout processed before the NORMAL events of its instant (what
+#: ``env.schedule(timeout, URGENT, delay)`` would queue).
+urgent_timeout = _timeout_at(URGENT)
 
 
 def schedule_succeeded(event: Event, value: object, priority: int, delay: int = 0) -> Event:

@@ -614,7 +614,12 @@ def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> 
         return EXIT_FAILED
     with err.status("report and figures"):
         table = reproduce.write_outputs(
-            out, scenario.name, args.seeds, by_reading, args.workers if not args.dask else None
+            out,
+            scenario.name,
+            args.seeds,
+            by_reading,
+            args.workers if not args.dask else None,
+            scenarios={t.reading: t.scenario for t in tasks},
         )
     if not args.quiet:
         console.print(_claims_table(table, readings[0]))

@@ -26,10 +26,18 @@ from minisim.metrics import mean_ci
 from minisim.readings import DEFAULT_READINGS, READINGS, slug
 from minisim.spaces import LEARNER_IDS
 
-__all__ = ["DEFAULT_READINGS", "READINGS", "claims", "run_readings", "write_outputs"]
+__all__ = [
+    "DEFAULT_READINGS",
+    "READINGS",
+    "claims",
+    "policy_values",
+    "run_readings",
+    "write_outputs",
+]
 
 
 RUNS = "runs.jsonl"
+VALUES = "values.json"
 
 
 @attrs.frozen
@@ -362,10 +370,12 @@ def report_markdown(
     table: Sequence[Mapping[str, Any]],
     figures: Mapping[str, Sequence[tuple[str, str]]] | None = None,
     evidence: Mapping[str, Sequence[str]] | None = None,
+    values: Mapping[str, Any] | None = None,
 ) -> str:
     """``report.md``: the claims under the default reading, which readings reproduce each, why
-    the failing ones fail (``evidence``: measured figures per cause key), the full table, and the
-    figures (default beside the fixing variant)."""
+    the failing ones fail (``evidence``: measured figures per cause key), what the policies are
+    worth (``values``: :func:`policy_values`), the full table, and the figures (default beside
+    the fixing variant)."""
     figures = figures or {}
     readings = list(dict.fromkeys(r["reading"] for r in table))
     judged = verdicts(table)
@@ -416,6 +426,8 @@ def report_markdown(
                 else:
                     where = "no reading reproduces it or comes nearer the paper"
                 lines.append(f"  - *{v['claim']}*: {where}.")
+    if values:
+        lines += values_markdown(values)
     if figures:
         variants = []
         for v in failing:
@@ -447,9 +459,14 @@ def write_outputs(
     seeds: int,
     by_reading: Mapping[str, Sequence[RunOutput]],
     workers: int | None = None,
+    scenarios: Mapping[str, Scenario] | None = None,
 ) -> list[dict[str, Any]]:
-    """Every run's summary under ``out/runs/<reading>/``, ``claims.json``, the figures and
-    ``report.md`` (each written atomically)."""
+    """Every run's summary under ``out/runs/<reading>/``, ``claims.json``, the figures,
+    ``values.json`` (:func:`policy_values`) and ``report.md`` (each written atomically).
+
+    ``scenarios``: each reading's resolved scenario (``plan()``'s ``task.scenario``); without
+    it, a reading's scenario is loaded again from its runs' summaries (the scenario file and
+    the overrides they record), as :func:`plan` loaded it."""
     from minisim.runner.outputs import write_json, write_text
 
     table: list[dict[str, Any]] = []
@@ -462,8 +479,273 @@ def write_outputs(
     write_json(out / "claims.json", table)
     figures = draw_figures(out, scenario_name, by_reading, workers)
     proof = measured_evidence(by_reading)
-    write_text(out / "report.md", report_markdown(scenario_name, seeds, table, figures, proof))
+    worlds = dict(scenarios) if scenarios is not None else reading_scenarios(by_reading)
+    values = policy_values(by_reading, worlds)
+    write_json(out / VALUES, values)
+    write_text(
+        out / "report.md", report_markdown(scenario_name, seeds, table, figures, proof, values)
+    )
     return table
+
+
+# --------------------------------------------------------------------------------------------
+# What the policies are worth: Fig. 7, the hand rule and the learners' greedy policies
+
+
+def reading_scenarios(by_reading: Mapping[str, Sequence[RunOutput]]) -> dict[str, Scenario]:
+    """Each reading's resolved scenario, loaded again from its first run's summary (the
+    scenario file and the overrides it records): the scenario :func:`plan` gave its tasks.
+    A reading whose scenario cannot be loaded again is left out (the report says so)."""
+    from minisim.scenario import ScenarioError, load_scenario
+
+    out = {}
+    for reading, outputs in by_reading.items():
+        if not outputs:
+            continue
+        summary = outputs[0].summary
+        path = summary.get("scenario_path")
+        if not path:
+            continue
+        try:
+            out[reading] = load_scenario(path, dict(summary.get("overrides") or {}))
+        except (ScenarioError, OSError):
+            continue
+    return out
+
+
+def _value(mean_and_ci: tuple[float | None, tuple[float | None, float | None]]) -> dict[str, Any]:
+    mean, (low, high) = mean_and_ci
+    return {"mean": mean, "ci": [low, high]}
+
+
+def policy_values(
+    by_reading: Mapping[str, Sequence[RunOutput]],
+    scenarios: Mapping[str, Scenario],
+    run: Callable[[list[Any]], list[Mapping[str, Any]]] | None = None,
+) -> dict[str, Any]:
+    """``values.json``: per reading, the value (:mod:`minisim.evaluate`) of the paper's Fig. 7
+    policy and of the hand rule on the runs' own households (their seeds) for the runs'
+    duration, with 95 % CIs over the seeds; the same two policies judged exactly as the runs
+    judge their learners (:func:`minisim.evaluate.judge`: each run's held-out households);
+    and each learner's greedy value (the summaries' ``greedy_value``), its mean and CI over the
+    seeds, beside its regret and oracle agreement when the runs had an oracle.
+
+    ``run`` runs evaluation tasks (default :func:`minisim.evaluate.run_here`, in this
+    process). Readings that share a world (household, model, sensors) and a duration share one
+    evaluation."""
+    from minisim import evaluate as ev
+    from minisim import policies as pol
+    from minisim.runner.keys import world_digest
+    from minisim.spaces import PAPER_POLICY
+
+    run = run or ev.run_here
+    done: dict[tuple[str, int, int], dict[str, Any]] = {}
+    readings: dict[str, Any] = {}
+    for reading, outputs in by_reading.items():
+        summaries = [o.summary for o in outputs]
+        seeds = [int(s["seed"]) for s in summaries]
+        entry: dict[str, Any] = {"seeds": seeds}
+        scenario = scenarios.get(reading)
+        if scenario is not None:
+            metrics = scenario.metrics
+            world = (world_digest(scenario), scenario.duration_ms, metrics.warmup_ms)
+            if world not in done:
+                done[world] = _fixed_values(scenario, seeds, run)
+            entry.update(done[world])
+        entry["learners"] = _learner_values(summaries)
+        fig7 = (entry.get("paper_judged") or {}).get("per_seed")
+        for row in entry["learners"].values():
+            mine = row.get("greedy_value", {}).get("per_seed")
+            if fig7 and mine and len(mine) == len(fig7):
+                # Paired: a run's learners and Fig. 7 judged on the same held-out households.
+                diffs = [a - b for a, b in zip(mine, fig7, strict=True) if None not in (a, b)]
+                row["vs_fig7_judged"] = _value(mean_ci(diffs))
+        readings[reading] = entry
+    return {
+        "definition": (
+            "value = time-weighted mean wellbeing (Eq. 10) after [metrics] warmup "
+            "(minisim.evaluate, minisim.value). paper and hand_rule: on the runs' own "
+            "households (seeds), for the runs' duration, paired per seed (common random "
+            "numbers). *_judged and learners' greedy_value: on each run's held-out households "
+            "(minisim.evaluate.judge), mean over the runs' seeds; vs_fig7_judged: greedy "
+            "value minus paper_judged, paired per seed. CIs: 95 % Student t over the seeds."
+        ),
+        "fig7_policy": pol.to_table(PAPER_POLICY),
+        "readings": readings,
+    }
+
+
+def _fixed_values(
+    scenario: Scenario, seeds: Sequence[int], run: Callable[[list[Any]], list[Any]]
+) -> dict[str, Any]:
+    """Fig. 7 and the hand rule in ``scenario``: on ``seeds`` for its duration, and judged as
+    a run with each seed judges its learners."""
+    from minisim import evaluate as ev
+    from minisim import policies as pol
+    from minisim.spaces import PAPER_POLICY
+
+    hand = pol.hand_rule(scenario.model)
+    labelled = [("paper", PAPER_POLICY), ("hand_rule", hand)]
+    table = ev.Table()
+    ev.evaluate_into(table, scenario, [p for _, p in labelled], seeds, run)
+    rows = {r["label"]: r for r in ev.compare(table, labelled, seeds)}
+    judged: dict[str, list[float | None]] = {"paper": [], "hand_rule": []}
+    for seed in seeds:
+        figures = ev.judge(scenario, seed, dict(labelled))
+        for label in judged:
+            if label in figures:
+                judged[label].append(figures[label]["greedy_value"]["mean"])
+    out: dict[str, Any] = {
+        "duration_seconds": scenario.duration_ms / 1000,
+        "warmup_seconds": scenario.metrics.warmup_ms / 1000,
+        "hand_rule_policy": pol.to_table(hand),
+        "hand_rule_agreement": sum(a == b for a, b in zip(hand, PAPER_POLICY, strict=True)),
+    }
+    for label, row in rows.items():
+        out[label] = {
+            "mean": row["wellbeing"]["mean"],
+            "ci": row["wellbeing"]["ci"],
+            "per_seed": row["per_seed"],
+        }
+    out["hand_rule"]["vs_paper"] = {
+        "mean": rows["hand_rule"]["vs_reference"]["mean"],
+        "paired_ci": rows["hand_rule"]["vs_reference"]["paired_ci"],
+    }
+    for label, xs in judged.items():
+        out[f"{label}_judged"] = {**_value(mean_ci(xs)), "per_seed": xs} if xs else None
+    return out
+
+
+def _learner_values(summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Each learner's greedy value (and regret, oracle agreement) over the runs' seeds."""
+    lids = list(dict.fromkeys(lid for s in summaries for lid in s["learners"]))
+    out: dict[str, Any] = {}
+    for lid in lids:
+        entries = [s["learners"].get(lid, {}) for s in summaries]
+
+        def per_seed(key: str, entries: list = entries) -> list[float | None]:
+            vals = [e.get(key) for e in entries]
+            return [v["mean"] if isinstance(v, Mapping) else v for v in vals]
+
+        row: dict[str, Any] = {}
+        for key in ("greedy_value", "regret", "oracle_agreement", "policy_agreement"):
+            xs = per_seed(key)
+            if any(x is not None for x in xs):
+                row[key] = {**_value(mean_ci(xs)), "per_seed": xs}
+        judged_on = next((e["judged_on"] for e in entries if "judged_on" in e), None)
+        if judged_on is not None:
+            row["judged_on"] = judged_on
+        out[lid] = row
+    return out
+
+
+def _value_cell(entry: Mapping[str, Any] | None) -> str:
+    if not entry or entry.get("mean") is None:
+        return "–"
+    low, high = entry["ci"]
+    if low is None:
+        return f"{entry['mean']:.1f}"
+    return f"{entry['mean']:.1f} [{low:.1f}, {high:.1f}]"
+
+
+def values_markdown(values: Mapping[str, Any]) -> list[str]:
+    """The report's section "What the learnt policies are worth" (lines)."""
+    readings = values["readings"]
+    lids = list(dict.fromkeys(lid for r in readings.values() for lid in r["learners"]))
+    lines = ["", "## What the learnt policies are worth", ""]
+    first = next(iter(readings.values()), {})
+    judged_on = next(
+        (
+            e["judged_on"]
+            for r in readings.values()
+            for e in r["learners"].values()
+            if "judged_on" in e
+        ),
+        None,
+    )
+    hours = first.get("duration_seconds")
+    lines.append(
+        "The value of a policy is the time-weighted mean wellbeing (Eq. 10) after the warm-up "
+        "(`[metrics] warmup`), the figure `minisim evaluate` reports; mean [95 % CI] over the "
+        "seeds. *Fig. 7* and *hand rule*: the paper's policy and the hand rule (which acts on "
+        "the dominant deficit from the model's rates alone) evaluated on the runs' own "
+        "households (seeds "
+        + (f"{first['seeds'][0]}..{first['seeds'][-1]}" if first.get("seeds") else "–")
+        + (f", {_duration_text(hours)} each" if hours else "")
+        + ") with common random numbers. *Fig. 7, judged*: the same policy judged exactly as "
+        "each run judges its learners. A learner's column is its greedy policy's "
+        "`greedy_value` from the runs' summaries: each run evaluates it after the run on "
+        + (
+            f"{judged_on['households']} held-out households of "
+            + _duration_text(judged_on["seconds"])
+            if judged_on
+            else "held-out households"
+        )
+        + " (seeds derived from the run's seed, never the runs' own), averaged over the seeds; "
+        "compare it with *Fig. 7, judged*, measured on the same households."
+    )
+    lines.append("")
+    head = ["reading", "Fig. 7", "hand rule", "Fig. 7, judged"] + [f"{lid} greedy" for lid in lids]
+    lines += ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for reading, r in readings.items():
+        cells = [
+            f"`{reading}`",
+            _value_cell(r.get("paper")),
+            _value_cell(r.get("hand_rule")),
+            _value_cell(r.get("paper_judged")),
+        ]
+        cells += [_value_cell(r["learners"].get(lid, {}).get("greedy_value")) for lid in lids]
+        lines.append("| " + " | ".join(cells) + " |")
+    same = [reading for reading, r in readings.items() if r.get("hand_rule_agreement") == 16]
+    if same:
+        lines += [
+            "",
+            "The hand rule chooses Fig. 7's action in all 16 states under "
+            + ", ".join(f"`{r}`" for r in same)
+            + ": there its value is Fig. 7's.",
+        ]
+    missing = [reading for reading, r in readings.items() if "paper" not in r]
+    if missing:
+        lines += [
+            "",
+            "No policy values for " + ", ".join(f"`{r}`" for r in missing) + ": the "
+            "reading's scenario could not be loaded again from its summaries.",
+        ]
+    regret = [
+        (reading, lid, e["regret"])
+        for reading, r in readings.items()
+        for lid, e in r["learners"].items()
+        if "regret" in e
+    ]
+    if regret:
+        lines += ["", "Regret against the oracle the runs were given (oracle − greedy, paired):"]
+        lines += [""] + [f"- `{rd}`, {lid}: {_value_cell(v)}" for rd, lid, v in regret]
+    lines += [
+        "",
+        "**What policy agreement does and does not measure.** The policy claims above count "
+        "the states (of 16) in which a learner's greedy policy picks Fig. 7's action. That "
+        "measures how close the learner came to the paper's policy, not how good its policy "
+        "is: Fig. 7 is not the optimum of the simulated house. Under the default model the "
+        "oracle (`minisim oracle`, 4 households x 1 day) is 11 wellbeing points better than "
+        "Fig. 7 and agrees with it in only 9 states, so a learner can lose agreement "
+        "while it gains value, and a learner that reproduced Fig. 7 exactly would still leave "
+        "those points on the table. A learner is therefore judged by the value of its greedy "
+        "policy (the columns above) and by its regret against the oracle, the best policy a "
+        "documented search finds for the reading's world. The oracle is not computed here (it "
+        "costs minutes per reading): `minisim oracle SCENARIO --set KEY=VALUE ...` (the "
+        "reading's overrides) finds it, and `minisim run SCENARIO --oracle oracle.json` "
+        "reports each learner's `regret` and `oracle_agreement` beside `policy_agreement`. "
+        f"These numbers are in `{VALUES}`, with each learner's paired difference against "
+        "*Fig. 7, judged* (`vs_fig7_judged`).",
+    ]
+    return lines
+
+
+def _duration_text(seconds: float) -> str:
+    """``seconds`` as a short duration for the report (1 d, 6 h)."""
+    from minisim.units import format_duration
+
+    return format_duration(int(round(seconds * 1000)))
 
 
 def measured_evidence(by_reading: Mapping[str, Sequence[RunOutput]]) -> dict[str, list[str]]:

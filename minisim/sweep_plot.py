@@ -1,5 +1,6 @@
-"""Robustness curves of a sweep: policy agreement and late wellbeing against each swept
-parameter, one line per learner, with 95 % confidence intervals over the seeds.
+"""Robustness curves of a sweep: policy agreement, late wellbeing and the judged value of each
+learner's greedy policy against each swept parameter, one line per learner, with 95 %
+confidence intervals over the seeds.
 
 Each point is a mean over seeds. Where other parameters are swept too, a seed's value at a point
 is first averaged over the cells that share the point's value (the other parameters' values
@@ -10,6 +11,12 @@ tables count them).
 Late wellbeing is the mean wellbeing over the last ``[metrics] window`` of the run: each learner's
 own robot in ``twins`` mode; in ``shared`` mode one robot, whose actions the acting learner
 chose, so one line named after it.
+
+The greedy value is a row's ``greedy_value`` mean: the learner's greedy policy evaluated after
+the run on held-out households (:func:`minisim.evaluate.judge`), a value (time-weighted mean
+wellbeing after the warm-up) comparable across cells. Regret (oracle − greedy) and oracle
+agreement are drawn only when the rows carry them (runs given an oracle); a sweep computes no
+oracle per cell (scenarios/sweeps/README.md says why).
 """
 
 from __future__ import annotations
@@ -29,7 +36,16 @@ from minisim.metrics import mean_ci
 from minisim.sweep_file import Axis, Sweep, swept
 from minisim.units import format_duration
 
-METRICS = {"agreement": "policy agreement (of 16)", "late_wellbeing": "late wellbeing"}
+METRICS = {
+    "agreement": "policy agreement (of 16)",
+    "late_wellbeing": "late wellbeing",
+    "greedy_value": "greedy value",
+    "regret": "regret",
+    "oracle_agreement": "oracle agreement (of 16)",
+}
+
+#: The metrics every sweep's tables and plots show; the others only when the rows carry them.
+ALWAYS = ("agreement", "late_wellbeing", "greedy_value")
 
 
 @attrs.frozen
@@ -59,7 +75,21 @@ def _values(row: Mapping[str, Any]) -> dict[tuple[str, str], float | None]:
             out["late_wellbeing", lid] = entry["wellbeing"]["last"]
     if row["mode"] == "shared":
         out["late_wellbeing", f"robot ({row['acting']} acting)"] = row["wellbeing"]["last"]
+    for metric in ("greedy_value", "regret"):
+        for lid, entry in row["learners"].items():
+            if isinstance(entry.get(metric), Mapping):
+                out[metric, lid] = entry[metric]["mean"]
+    for lid, entry in row["learners"].items():
+        if entry.get("oracle_agreement") is not None:
+            out["oracle_agreement", lid] = entry["oracle_agreement"]
     return out
+
+
+def shown(curves: Sequence[AxisCurves]) -> list[str]:
+    """The metrics the tables and plots show: :data:`ALWAYS`, then regret and oracle
+    agreement when any row carries them."""
+    have = {m for ac in curves for m, _ in ac.curves}
+    return [m for m in METRICS if m in ALWAYS or m in have]
 
 
 def robustness(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[AxisCurves]:
@@ -120,20 +150,21 @@ def _fmt(point: Point) -> str:
 def tables(sweep: Sweep, curves: Sequence[AxisCurves]) -> list[Table]:
     """The curves as rich tables: one per swept parameter, a row per value and learner."""
     out = []
+    metrics = shown(curves)
     for ac in curves:
         table = Table(
             title=f"{sweep.name}: {ac.axis.path} — mean [95 % CI] over seeds",
-            caption=f"late wellbeing: mean over the last {_window(sweep)}; other swept "
-            "parameters averaged",
+            caption=f"late wellbeing: mean over the last {_window(sweep)}; greedy value: the "
+            "greedy policy's value on held-out households; other swept parameters averaged",
         )
-        for col in ("value", "runs", "learner", METRICS["agreement"], METRICS["late_wellbeing"]):
+        for col in ("value", "runs", "learner", *(METRICS[m] for m in metrics)):
             table.add_column(col, justify="left" if col in ("value", "learner") else "right")
         series = list(dict.fromkeys(s for _, s in ac.curves))
         for j, value_label in enumerate(ac.axis.labels):
             runs = f"{ac.ok[j]}" + (f" ([red]{ac.failed[j]} failed[/])" if ac.failed[j] else "")
             for k, name in enumerate(series):
                 cells = []
-                for metric in METRICS:
+                for metric in metrics:
                     points = ac.curves.get((metric, name))
                     cells.append(_fmt(points[j]) if points else "")
                 table.add_row(
@@ -155,24 +186,39 @@ def _nan(x: float | None) -> float:
     return math.nan if x is None else x
 
 
+#: What a panel's y label adds to the metric's name (``{}``: the late-wellbeing window).
+_SUFFIX = {
+    "late_wellbeing": ", last {}",
+    "greedy_value": " (held-out households)",
+    "regret": " (oracle − greedy)",
+}
+
+
 def plot(sweep: Sweep, curves: Sequence[AxisCurves], out: Path) -> list[Path]:
     """``out/robustness-<parameter>.png`` per swept parameter (and ``robustness.json``, the same
-    numbers); returns the PNG paths. Needs no display (matplotlib's Agg canvas)."""
+    numbers); returns the PNG paths. One panel per metric of :func:`shown`: policy agreement,
+    late wellbeing and greedy value, then regret and oracle agreement when the rows carry them.
+    Needs no display (matplotlib's Agg canvas)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     out.mkdir(parents=True, exist_ok=True)
     made = []
     data = []
+    metrics = shown(curves)
+    columns = 3 if len(metrics) > 4 else 2 if len(metrics) == 4 else len(metrics)
+    rows = -(-len(metrics) // columns)
     for ac in curves:
         axis = ac.axis
         numeric = axis.numeric and axis.path != "all runs"
         xs = list(axis.values) if numeric else list(range(len(axis.values)))
-        fig = Figure(figsize=(11, 4.2), layout="constrained")
+        fig = Figure(figsize=(5.2 * columns, 4.2 * rows), layout="constrained")
         FigureCanvasAgg(fig)
-        panels = fig.subplots(1, 2)
+        grid = fig.subplots(rows, columns, squeeze=False).ravel()
+        for ax in grid[len(metrics) :]:
+            ax.set_visible(False)
         span = (max(xs) - min(xs)) if len(xs) > 1 else 1
-        for ax, metric in zip(panels, METRICS, strict=True):
+        for ax, metric in zip(grid, metrics, strict=False):
             names = [name for m, name in ac.curves if m == metric]
             for k, name in enumerate(names):
                 points = ac.curves[metric, name]
@@ -190,14 +236,18 @@ def plot(sweep: Sweep, curves: Sequence[AxisCurves], out: Path) -> list[Path]:
                     label=name,
                 )
             ax.set_xlabel(axis.path)
-            suffix = f", last {_window(sweep)}" if metric == "late_wellbeing" else ""
-            ax.set_ylabel(METRICS[metric] + suffix)
+            ax.set_ylabel(METRICS[metric] + _SUFFIX.get(metric, "").format(_window(sweep)))
             if not numeric:
                 ax.set_xticks(xs, list(axis.labels), rotation=15)
-            if metric == "agreement":
+            if metric in ("agreement", "oracle_agreement"):
                 ax.set_ylim(-0.5, 16.5)
+            if metric == "regret":
+                ax.axhline(0, color="grey", lw=0.8)
             ax.grid(alpha=0.3)
-            ax.legend(fontsize="small")
+            if names:
+                ax.legend(fontsize="small")
+            else:
+                ax.text(0.5, 0.5, "not in the rows", ha="center", transform=ax.transAxes)
         n = max((p.n for points in ac.curves.values() for p in points), default=0)
         fig.suptitle(
             f"{sweep.name}: {axis.path} (mean of {n} seeds, 95 % CI; other swept parameters "

@@ -192,6 +192,59 @@ def test_reproduce_prints_its_claims_table(clean_reproduce, tmp_path):
     assert "0 runs now, 6 already there" in p.stdout
 
 
+def _cell_of(entry):
+    low, high = entry["ci"]
+    return f"{entry['mean']:.1f} [{low:.1f}, {high:.1f}]"
+
+
+def test_the_reports_policy_values_are_the_summaries_and_an_evaluations(clean_reproduce):
+    from minisim import evaluate
+    from minisim.scenario import load_scenario
+    from minisim.spaces import LEARNER_IDS, PAPER_POLICY
+
+    values = json.loads((clean_reproduce / "values.json").read_text())
+    report = (clean_reproduce / "report.md").read_text()
+    section = report.split("## What the learnt policies are worth")[1].split("\n## ")[0]
+    header = next(line for line in section.splitlines() if line.startswith("| reading"))
+    assert header == (
+        "| reading | Fig. 7 | hand rule | Fig. 7, judged | "
+        + " | ".join(f"{lid} greedy" for lid in LEARNER_IDS)
+        + " |"
+    )
+    assert "minisim oracle" in section and "--oracle" in section
+    for reading, folder in (("default", "default"), ("D-13 twins", "D-13_twins")):
+        entry = values["readings"][reading]
+        assert entry["seeds"] == [0, 1, 2] and entry["duration_seconds"] == 8 * 3600
+        summaries = [
+            json.loads((clean_reproduce / "runs" / folder / f"seed{s}.summary.json").read_text())
+            for s in range(3)
+        ]
+        line = next(x for x in section.splitlines() if x.startswith(f"| `{reading}` |"))
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        # Each learner's column: the mean over the seeds of its summaries' greedy_value.
+        for k, lid in enumerate(LEARNER_IDS):
+            greedy = [s["learners"][lid]["greedy_value"]["mean"] for s in summaries]
+            ours = entry["learners"][lid]["greedy_value"]
+            assert ours["mean"] == pytest.approx(sum(greedy) / 3)
+            assert ours["ci"] == pytest.approx(list(mean_ci(greedy)[1]))
+            assert cells[4 + k] == _cell_of(ours)
+        assert cells[1] == _cell_of(entry["paper"]) and cells[2] == _cell_of(entry["hand_rule"])
+    # Fig. 7's value, recomputed here with minisim.evaluate on the runs' households and duration.
+    scenario = load_scenario(LOCKDOWN, {"duration": "8h"})
+    table = evaluate.Table()
+    evaluate.evaluate_into(table, scenario, [PAPER_POLICY], [0, 1, 2], evaluate.run_here)
+    mine = table.series(PAPER_POLICY, [0, 1, 2])
+    paper = values["readings"]["default"]["paper"]
+    assert paper["per_seed"] == pytest.approx(mine)
+    assert paper["mean"] == pytest.approx(sum(mine) / 3)
+    assert paper["ci"] == pytest.approx(list(mean_ci(mine)[1]))
+    # Judged as the runs judge their learners: the held-out households of seed 0.
+    judged = evaluate.judge(scenario, 0, {"paper": PAPER_POLICY})["paper"]["greedy_value"]
+    assert values["readings"]["default"]["paper_judged"]["per_seed"][0] == pytest.approx(
+        judged["mean"]
+    )
+
+
 def test_reproduce_stopped_then_resumed_has_every_run_exactly_once(clean_reproduce, tmp_path):
     out = tmp_path / "rep"
     proc = subprocess.Popen(

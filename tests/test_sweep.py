@@ -418,6 +418,70 @@ def test_plot_draws_robustness_curves_and_prints_the_table(small, tmp_path):
     assert point["mean"] == pytest.approx(sum(agreements) / 3) and point["n"] == 3
 
 
+def _greedy_means(rows, lid, miss_rate, key="greedy_value"):
+    return [
+        r["learners"][lid][key]["mean"]
+        for r in rows
+        if r["overrides"]["perception.user.miss_rate"] == miss_rate
+    ]
+
+
+def test_plots_and_tables_show_the_rows_greedy_values_and_regret_when_given(small, tmp_path):
+    from rich.console import Console
+
+    from minisim.metrics import mean_ci
+
+    path, pool = small
+    sweep = load_sweep(path)
+    rows = _rows(pool / sw.RESULTS)
+    curves = sweep_plot.robustness(sweep, rows)
+    assert sweep_plot.shown(curves) == ["agreement", "late_wellbeing", "greedy_value"]
+    (ac,) = curves
+    console = Console(record=True, width=250)
+    for table in sweep_plot.tables(sweep, curves):
+        console.print(table)
+    text = console.export_text()
+    assert "greedy value" in text and "regret" not in text
+    for lid in ("q_learning", "q_lambda", "dyna_q_plus"):
+        for j, miss in enumerate((0, 0.3)):
+            greedy = _greedy_means(rows, lid, miss)
+            mean, (low, high) = mean_ci(greedy)
+            point = ac.curves["greedy_value", lid][j]
+            assert (point.mean, point.low, point.high, point.n) == pytest.approx(
+                (mean, low, high, 3)
+            )
+            assert sweep_plot._fmt(point) in text
+    made = sweep_plot.plot(sweep, curves, tmp_path / "plain")
+    data = json.loads((tmp_path / "plain" / "robustness.json").read_text())
+    plotted = {(c["metric"], c["series"]): c["points"] for c in data[0]["curves"]}
+    assert plotted["greedy_value", "q_lambda"][1]["mean"] == pytest.approx(
+        sum(_greedy_means(rows, "q_lambda", 0.3)) / 3
+    )
+    from PIL import Image
+
+    with Image.open(made[0]) as image:
+        one_row = image.size
+    # Rows that carry regret and oracle agreement (runs given an oracle) get their panels too.
+    judged = json.loads(json.dumps(rows))
+    for k, row in enumerate(judged):
+        for entry in row["learners"].values():
+            entry["regret"] = {"mean": 1.0 + k, "ci": [0.0, 2.0 + k]}
+            entry["oracle_agreement"] = k % 4
+    curves = sweep_plot.robustness(sweep, judged)
+    assert sweep_plot.shown(curves)[3:] == ["regret", "oracle_agreement"]
+    regret = curves[0].curves["regret", "dyna_q_plus"][0]
+    assert regret.mean == pytest.approx(sum(_greedy_means(judged, "dyna_q_plus", 0, "regret")) / 3)
+    console = Console(record=True, width=300)
+    for table in sweep_plot.tables(sweep, curves):
+        console.print(table)
+    assert "oracle agreement" in console.export_text()
+    made = sweep_plot.plot(sweep, curves, tmp_path / "judged")
+    with Image.open(made[0]) as image:
+        assert image.size[1] > one_row[1]  # a second row of panels
+    data = json.loads((tmp_path / "judged" / "robustness.json").read_text())
+    assert {c["metric"] for c in data[0]["curves"]} == set(sweep_plot.METRICS)
+
+
 def test_trace_keeps_each_runs_trace_and_summary(tmp_path):
     path = _write(tmp_path, SMALL.replace("seeds = 3", "seeds = 1"))
     p = run_minisim("sweep", path, "--out", tmp_path / "out", "--trace", "--quiet", cwd=tmp_path)

@@ -186,22 +186,14 @@ def summary_path(trace: Path, traced: bool) -> Path:
     return trace.with_name(stem + ".summary.json")
 
 
-def write_json(path: Path, data: Mapping[str, Any], *, indent: int | None = 2) -> None:
-    """Write ``data`` atomically; on failure nothing is left, not even the temporary file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    text = json.dumps(data, indent=indent, ensure_ascii=False, default=str) + "\n"
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
+def write_json(path: Path, data: Mapping[str, Any] | list, *, indent: int | None = 2) -> None:
+    """Write ``data`` as JSON atomically (as :func:`write_text`)."""
+    write_text(path, json.dumps(data, indent=indent, ensure_ascii=False, default=str) + "\n")
 
 
 def write_text(path: Path, text: str) -> None:
-    """Write ``text`` atomically (as :func:`write_json`)."""
+    """Write ``text`` atomically: a temporary file beside it, then a rename, so a reader never
+    sees half a file; on failure nothing is left, not even the temporary file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     try:
