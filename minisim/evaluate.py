@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
@@ -92,8 +91,9 @@ class EvalTask:
         try:
             out = runner.execute(spec)
         except Exception as exc:
-            tail = "".join(traceback.format_exception(exc))[-4000:]
-            row.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=tail)
+            from minisim.runner.executor import error_fields
+
+            row.update(error_fields(exc))
             return row
         row.update(
             status="ok",

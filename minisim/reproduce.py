@@ -12,7 +12,6 @@ with a 95 % confidence interval over the seeds, and whether the claim holds.
 from __future__ import annotations
 
 import math
-import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -62,8 +61,9 @@ class ReadingTask:
         try:
             output = runner.execute(spec)
         except Exception as exc:
-            tail = "".join(traceback.format_exception(exc))[-4000:]
-            row.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=tail)
+            from minisim.runner.executor import error_fields
+
+            row.update(error_fields(exc))
             return row
         row.update(status="ok", error=None, summary=output.summary, series=output.series)
         return row

@@ -9,7 +9,6 @@ Retries, resume, exactly-once and stopping are the executor's (see there).
 from __future__ import annotations
 
 import time
-import traceback
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ from typing import Any
 import attrs
 
 from minisim.config import Scenario
-from minisim.runner.executor import Backend, Outcome, ResultsFile, run_all
+from minisim.runner.executor import Backend, Outcome, ResultsFile, error_fields, run_all
 from minisim.sweep_file import RunSpec, Sweep
 
 RESULTS = "results.jsonl"
@@ -140,11 +139,7 @@ def run_task(task: RunTask) -> dict[str, Any]:
             row["trace"] = task.trace
         row.update(status="ok", error=None, **_figures(output.summary))
     except Exception as exc:
-        row.update(
-            status="error",
-            error=f"{type(exc).__name__}: {exc}",
-            traceback="".join(traceback.format_exception(exc))[-4000:],
-        )
+        row.update(error_fields(exc))
     row["wall_seconds"] = time.perf_counter() - wall0
     # Below wall_seconds when the worker shared its core: how oversubscribed the machine was.
     row["cpu_seconds"] = time.process_time() - cpu0

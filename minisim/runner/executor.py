@@ -66,6 +66,18 @@ class Task(Protocol):
         """Run it; return its row (an exception of the run belongs in the row, not raised)."""
 
 
+def error_fields(exc: BaseException) -> dict[str, Any]:
+    """The fields of a row whose task raised: it would raise again, so it is recorded, not
+    retried (the last 4,000 characters of the traceback kept for the reader)."""
+    import traceback
+
+    return {
+        "status": "error",
+        "error": f"{type(exc).__name__}: {exc}",
+        "traceback": "".join(traceback.format_exception(exc))[-4000:],
+    }
+
+
 def _call(task: Task) -> dict[str, Any]:
     return task()
 
