@@ -123,6 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--resume", action="store_true", help="continue DIR/runs.jsonl: skip the runs there"
     )
+    rep.add_argument(
+        "--oracle",
+        action="store_true",
+        help="also find each reading's oracle (minisim oracle, 4 households x 1 day: minutes "
+        "per distinct world) and report it and the learners' regret",
+    )
     _add_set(rep)
     rep.add_argument("--quiet", action="store_true", help="no progress bar and no table")
     rep.add_argument(
@@ -612,6 +618,9 @@ def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> 
             highlight=False,
         )
         return EXIT_FAILED
+    oracles = _reading_oracles(args, tasks, readings, out, console, err) if args.oracle else None
+    if args.oracle and oracles is None:
+        return EXIT_INTERRUPTED
     with err.status("report and figures"):
         table = reproduce.write_outputs(
             out,
@@ -620,6 +629,7 @@ def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> 
             by_reading,
             args.workers if not args.dask else None,
             scenarios={t.reading: t.scenario for t in tasks},
+            oracles=oracles,
         )
     if not args.quiet:
         console.print(_claims_table(table, readings[0]))
@@ -630,6 +640,49 @@ def _cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> 
         f"retried); report: {escape(str(out / 'report.md'))}"
     )
     return 0
+
+
+def _reading_oracles(
+    args: argparse.Namespace,
+    tasks: list[Any],
+    readings: list[str],
+    out: Path,
+    console: Console,
+    err: Console,
+) -> dict[str, tuple[int, ...]] | None:
+    """Each reading's oracle policy (one search per distinct world), or None when stopped."""
+    import attrs
+
+    from minisim import oracle
+    from minisim.config import DAY
+    from minisim.readings import slug
+    from minisim.runner import outputs
+    from minisim.runner.keys import world_digest
+
+    found: dict[str, tuple[int, ...]] = {}
+    by_world: dict[str, tuple[int, ...]] = {}
+    with _StopFlag() as stop:
+        run, backend, results = _evaluation_runner(
+            args, out / "oracle-evaluations.jsonl", err, stop
+        )
+        try:
+            for reading in readings:
+                scenario = next(t.scenario for t in tasks if t.reading == reading)
+                digest = world_digest(scenario)
+                if digest not in by_world:
+                    world = attrs.evolve(scenario, duration_ms=min(scenario.duration_ms, DAY))
+                    with err.status(f"oracle of {escape(reading)}"):
+                        result = oracle.search(world, range(4), range(4, 8), run)
+                    outputs.write_json(out / f"oracle-{slug(reading)}.json", result)
+                    by_world[digest] = tuple(result["policy_indices"])
+                found[reading] = by_world[digest]
+        except _Stopped:
+            console.print("[yellow]stopped[/] while searching the oracles: run again to continue")
+            return None
+        finally:
+            results.close()
+            backend.close()
+    return found
 
 
 def _claims_table(table: list[dict[str, Any]], reading: str) -> Table:

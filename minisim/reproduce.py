@@ -460,13 +460,15 @@ def write_outputs(
     by_reading: Mapping[str, Sequence[RunOutput]],
     workers: int | None = None,
     scenarios: Mapping[str, Scenario] | None = None,
+    oracles: Mapping[str, Sequence[int]] | None = None,
 ) -> list[dict[str, Any]]:
     """Every run's summary under ``out/runs/<reading>/``, ``claims.json``, the figures,
     ``values.json`` (:func:`policy_values`) and ``report.md`` (each written atomically).
 
     ``scenarios``: each reading's resolved scenario (``plan()``'s ``task.scenario``); without
     it, a reading's scenario is loaded again from its runs' summaries (the scenario file and
-    the overrides they record), as :func:`plan` loaded it."""
+    the overrides they record), as :func:`plan` loaded it. ``oracles``: each reading's oracle
+    policy (``minisim reproduce --oracle``), valued beside Fig. 7 and the learners."""
     from minisim.runner.outputs import write_json, write_text
 
     table: list[dict[str, Any]] = []
@@ -480,7 +482,7 @@ def write_outputs(
     figures = draw_figures(out, scenario_name, by_reading, workers)
     proof = measured_evidence(by_reading)
     worlds = dict(scenarios) if scenarios is not None else reading_scenarios(by_reading)
-    values = policy_values(by_reading, worlds)
+    values = policy_values(by_reading, worlds, oracles=oracles)
     write_json(out / VALUES, values)
     write_text(
         out / "report.md", report_markdown(scenario_name, seeds, table, figures, proof, values)
@@ -522,6 +524,7 @@ def policy_values(
     by_reading: Mapping[str, Sequence[RunOutput]],
     scenarios: Mapping[str, Scenario],
     run: Callable[[list[Any]], list[Mapping[str, Any]]] | None = None,
+    oracles: Mapping[str, Sequence[int]] | None = None,
 ) -> dict[str, Any]:
     """``values.json``: per reading, the value (:mod:`minisim.evaluate`) of the paper's Fig. 7
     policy and of the hand rule on the runs' own households (their seeds) for the runs'
@@ -548,18 +551,23 @@ def policy_values(
         scenario = scenarios.get(reading)
         if scenario is not None:
             metrics = scenario.metrics
-            world = (world_digest(scenario), scenario.duration_ms, metrics.warmup_ms)
+            oracle = tuple((oracles or {}).get(reading, ())) or None
+            world = (world_digest(scenario), scenario.duration_ms, metrics.warmup_ms, oracle)
             if world not in done:
-                done[world] = _fixed_values(scenario, seeds, run)
+                done[world] = _fixed_values(scenario, seeds, run, oracle)
             entry.update(done[world])
         entry["learners"] = _learner_values(summaries)
         fig7 = (entry.get("paper_judged") or {}).get("per_seed")
+        best = (entry.get("oracle_judged") or {}).get("per_seed")
         for row in entry["learners"].values():
             mine = row.get("greedy_value", {}).get("per_seed")
             if fig7 and mine and len(mine) == len(fig7):
                 # Paired: a run's learners and Fig. 7 judged on the same held-out households.
                 diffs = [a - b for a, b in zip(mine, fig7, strict=True) if None not in (a, b)]
                 row["vs_fig7_judged"] = _value(mean_ci(diffs))
+            if best and mine and len(mine) == len(best):
+                diffs = [b - a for a, b in zip(mine, best, strict=True) if None not in (a, b)]
+                row["regret_vs_oracle_judged"] = _value(mean_ci(diffs))
         readings[reading] = entry
     return {
         "definition": (
@@ -576,20 +584,25 @@ def policy_values(
 
 
 def _fixed_values(
-    scenario: Scenario, seeds: Sequence[int], run: Callable[[list[Any]], list[Any]]
+    scenario: Scenario,
+    seeds: Sequence[int],
+    run: Callable[[list[Any]], list[Any]],
+    oracle: Sequence[int] | None = None,
 ) -> dict[str, Any]:
-    """Fig. 7 and the hand rule in ``scenario``: on ``seeds`` for its duration, and judged as
-    a run with each seed judges its learners."""
+    """Fig. 7, the hand rule (and the oracle's policy, if given) in ``scenario``: on ``seeds``
+    for its duration, and judged as a run with each seed judges its learners."""
     from minisim import evaluate as ev
     from minisim import policies as pol
     from minisim.spaces import PAPER_POLICY
 
     hand = pol.hand_rule(scenario.model)
     labelled = [("paper", PAPER_POLICY), ("hand_rule", hand)]
+    if oracle is not None:
+        labelled.append(("oracle", tuple(oracle)))
     table = ev.Table()
     ev.evaluate_into(table, scenario, [p for _, p in labelled], seeds, run)
     rows = {r["label"]: r for r in ev.compare(table, labelled, seeds)}
-    judged: dict[str, list[float | None]] = {"paper": [], "hand_rule": []}
+    judged: dict[str, list[float | None]] = {label: [] for label, _ in labelled}
     for seed in seeds:
         figures = ev.judge(scenario, seed, dict(labelled))
         for label in judged:
@@ -685,7 +698,10 @@ def values_markdown(values: Mapping[str, Any]) -> list[str]:
         "compare it with *Fig. 7, judged*, measured on the same households."
     )
     lines.append("")
-    head = ["reading", "Fig. 7", "hand rule", "Fig. 7, judged"] + [f"{lid} greedy" for lid in lids]
+    with_oracle = any("oracle" in r for r in readings.values())
+    head = ["reading", "Fig. 7", "hand rule", "Fig. 7, judged"]
+    head += ["oracle", "oracle, judged"] if with_oracle else []
+    head += [f"{lid} greedy" for lid in lids]
     lines += ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
     for reading, r in readings.items():
         cells = [
@@ -694,6 +710,8 @@ def values_markdown(values: Mapping[str, Any]) -> list[str]:
             _value_cell(r.get("hand_rule")),
             _value_cell(r.get("paper_judged")),
         ]
+        if with_oracle:
+            cells += [_value_cell(r.get("oracle")), _value_cell(r.get("oracle_judged"))]
         cells += [_value_cell(r["learners"].get(lid, {}).get("greedy_value")) for lid in lids]
         lines.append("| " + " | ".join(cells) + " |")
     same = [reading for reading, r in readings.items() if r.get("hand_rule_agreement") == 16]
@@ -720,6 +738,20 @@ def values_markdown(values: Mapping[str, Any]) -> list[str]:
     if regret:
         lines += ["", "Regret against the oracle the runs were given (oracle − greedy, paired):"]
         lines += [""] + [f"- `{rd}`, {lid}: {_value_cell(v)}" for rd, lid, v in regret]
+    if with_oracle:
+        lines += [
+            "",
+            "*oracle*: the best policy `minisim reproduce --oracle` found for the reading's "
+            "world (`oracle-<reading>.json`: 4 search households × 1 day, the value on 4 fresh "
+            "ones). Regret of each learner (*oracle, judged* − greedy value, paired on each "
+            "run's held-out households):",
+            "",
+        ]
+        for reading, r in readings.items():
+            for lid, e in r["learners"].items():
+                if "regret_vs_oracle_judged" in e:
+                    cell = _value_cell(e["regret_vs_oracle_judged"])
+                    lines.append(f"- `{reading}`, {lid}: {cell}")
     lines += [
         "",
         "**What policy agreement does and does not measure.** The policy claims above count "

@@ -317,3 +317,39 @@ def test_a_changed_scenario_is_not_resumed_into_old_runs(clean_reproduce, tmp_pa
         cwd=tmp_path,
     )
     assert p.returncode == 2 and "does not plan" in p.stderr, p.stderr
+
+
+def test_reproduce_with_oracle_values_it_and_each_learners_regret(tmp_path):
+    out = tmp_path / "rep"
+    p = run_minisim(
+        "reproduce",
+        LOCKDOWN,
+        "--seeds",
+        2,
+        "--duration",
+        "1h",
+        "--readings",
+        "default",
+        "D-13 twins",
+        "--oracle",
+        "--set",
+        "metrics.warmup=20m",
+        "--out",
+        out,
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    # default and D-13 twins share a world (only the protocol differs): one search for both
+    assert sorted(x.name for x in out.glob("oracle-*.json")) == ["oracle-default.json"]
+    found = json.loads((out / "oracle-default.json").read_text())
+    values = json.loads((out / "values.json").read_text())["readings"]
+    for reading in ("default", "D-13 twins"):
+        entry = values[reading]
+        assert entry["oracle"]["mean"] is not None and entry["oracle_judged"]["per_seed"]
+        for row in entry["learners"].values():
+            best, mine = entry["oracle_judged"]["per_seed"], row["greedy_value"]["per_seed"]
+            diffs = [b - a for a, b in zip(mine, best, strict=True)]
+            assert row["regret_vs_oracle_judged"]["mean"] == pytest.approx(sum(diffs) / 2)
+    assert found["objective"] == "wellbeing" and len(found["policy"]) == 16
+    report = (out / "report.md").read_text()
+    assert "| oracle | oracle, judged |" in report and "Regret of each learner" in report
