@@ -501,3 +501,27 @@ def test_parse_sweep_reads_toml_dotted_keys_as_paths(tmp_path):
     sweep = parse_sweep(text, tmp_path / "dotted.toml")
     assert [a.path for a in sweep.axes] == ["perception.user.miss_rate"]
     assert sweep.name == "dotted"
+
+
+def test_a_killed_sweep_leaves_no_process_behind(medium, tmp_path):
+    """SIGKILL of the command: its workers, their fork server and the resource tracker end
+    within seconds (each worker watches the command that owns its pool)."""
+    psutil = pytest.importorskip("psutil")
+    path, _ = medium
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "minisim", "sweep", str(path), "--out", str(out), "--quiet"],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 60
+    parent = psutil.Process(proc.pid)
+    while len(parent.children(recursive=True)) < 3:  # tracker, fork server, workers
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    children = parent.children(recursive=True)
+    proc.kill()
+    proc.wait()
+    gone, alive = psutil.wait_procs(children, timeout=15)
+    assert alive == [], [p.cmdline()[-1][:60] for p in alive]

@@ -27,6 +27,7 @@ import json
 import multiprocessing as mp
 import os
 import signal
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
@@ -82,9 +83,36 @@ def _call(task: Task) -> dict[str, Any]:
     return task()
 
 
-def _worker_init() -> None:
+def _worker_init(owner: int | None = None) -> None:
     # Ctrl-C in a terminal reaches the whole process group: the parent decides what stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if owner is not None:
+        _die_with(owner)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's (the pid was reused)
+        return False
+    return True
+
+
+def _die_with(owner: int) -> None:
+    """A worker ends when the command that owns the pool ends, even by SIGKILL: no orphaned
+    pools of 200 MB processes asleep forever. Its parent is the fork server, not the command,
+    so the kernel's parent-death signal cannot tell; a thread checks the owner every second."""
+    if not _alive(owner):
+        os._exit(1)
+
+    def watch() -> None:
+        while _alive(owner):
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="minisim-owner-watch", daemon=True).start()
 
 
 # --------------------------------------------------------------------------------------------
@@ -246,6 +274,7 @@ class ProcessBackend:
                 self.workers if lane == "main" else 1,
                 mp_context=self._ctx,
                 initializer=_worker_init,
+                initargs=(os.getpid(),),
             )
             self._pools[lane] = pool
         return pool
