@@ -435,3 +435,18 @@ def test_a_daemon_process_writes_the_same_trace_in_process(tmp_path):
         assert pool.apply(_trace_in_this_process, (str(there),))  # it did run as a daemon
     assert there.read_bytes() == here.read_bytes()
     assert not there.with_name(there.name + ".part").exists()
+
+
+def test_a_trace_carries_every_file_its_scenario_extends(tmp_path):
+    """noisy-perception.toml extends lockdown-house.toml: the trace attaches both texts, so the
+    trace alone is enough to run the scenario again."""
+    root = Path(__file__).resolve().parent.parent / "scenarios"
+    scenario = load_scenario(root / "noisy-perception.toml", {"duration": "30m"})
+    path = tmp_path / "np.mcap"
+    write_trace(path, scenario, seed=0)
+    with path.open("rb") as f:
+        attached = {a.name: a.data.decode() for a in make_reader(f).iter_attachments()}
+    assert attached == {
+        "noisy-perception.toml": (root / "noisy-perception.toml").read_text(),
+        "lockdown-house.toml": (root / "lockdown-house.toml").read_text(),
+    }

@@ -76,7 +76,7 @@ class _Commands:
         library: str,
         t0: int,
         metadata: dict[str, str],
-        attachment: tuple[str, bytes] | None,
+        attachments: tuple[tuple[str, bytes], ...],
     ) -> None:
         self._file = open(part, "wb")  # noqa: SIM115 - closed by finish()
         writer = self._writer = Writer(
@@ -84,8 +84,8 @@ class _Commands:
         )
         writer.start(profile="", library=library)
         writer.add_metadata("minisim", metadata)
-        if attachment is not None:
-            writer.add_attachment(t0, t0, attachment[0], "application/toml", attachment[1])
+        for name, data in attachments:
+            writer.add_attachment(t0, t0, name, "application/toml", data)
         self._schemas: dict[str, int] = {}
         self._channels: dict[int, int] = {}
 
@@ -123,7 +123,7 @@ def _sink_main(
     library: str,
     t0: int,
     metadata: dict[str, str],
-    attachment: tuple[str, bytes] | None,
+    attachments: tuple[tuple[str, bytes], ...],
 ) -> None:
     """The writing process: owns the MCAP writer and carries out the parent's commands.
 
@@ -136,7 +136,7 @@ def _sink_main(
         # A forked child holds a copy of the parent's end of the pipe: closed, so that the
         # parent's death reaches recv() as EOF instead of leaving this process waiting forever.
         inherited.close()
-    commands = _Commands(part, library, t0, metadata, attachment)
+    commands = _Commands(part, library, t0, metadata, attachments)
     try:
         while commands(conn.recv()):
             pass
@@ -161,9 +161,9 @@ class _Sink:
         library: str,
         t0: int,
         metadata: dict[str, str],
-        attachment: tuple[str, bytes] | None,
+        attachments: tuple[tuple[str, bytes], ...],
     ) -> None:
-        args = (str(part), library, t0, metadata, attachment)
+        args = (str(part), library, t0, metadata, attachments)
         self._local: _Commands | None = None
         if mp.current_process().daemon:
             self._local = _Commands(*args)
@@ -230,11 +230,17 @@ class TraceWriter:
             "start": scenario.start.isoformat(),
             "duration_ms": str(scenario.duration_ms),
         }
-        attachment = None
+        # The scenario file and, for one that extends others, each file it extends (by name):
+        # the trace alone holds what is needed to run it again.
+        attachments = []
         if scenario.source_text:
             name = Path(scenario.source_path).name or f"{scenario.name}.toml"
-            attachment = (name, scenario.source_text.encode())
-        self._sink = _Sink(self.part, f"minisim {__version__}", self._t0, metadata, attachment)
+            attachments.append((name, scenario.source_text.encode()))
+        for path, text in scenario.extends_sources:
+            attachments.append((Path(path).name, text.encode()))
+        self._sink = _Sink(
+            self.part, f"minisim {__version__}", self._t0, metadata, tuple(attachments)
+        )
         self._channels: dict[str, int] = {}
         self._buffer: list[tuple[int, int, int, bytes]] = []
         self._seq = 0
