@@ -1,0 +1,53 @@
+"""The command line: ``minisim run SCENARIO``, ``sweep FILE`` and the rest (argparse + rich).
+
+Bad input (a scenario error, a bad option) is one clear message on stderr and exit status 2, with
+nothing written. Ctrl-C (or SIGTERM) stops the run at the next slice of simulated time, writes the
+summary with ``"interrupted": true`` and exits 130; a sweep stops after the runs in progress (a
+second Ctrl-C abandons them), keeps every row written and exits 130, resumable.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from rich.console import Console
+from rich.markup import escape
+
+from minisim.cli.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE, UsageError
+from minisim.cli.parser import build_parser
+from minisim.cli.plans import cmd_reproduce, cmd_sweep
+from minisim.cli.run import cmd_inspect, cmd_recover, cmd_run
+from minisim.cli.values import cmd_evaluate, cmd_oracle
+
+__all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_USAGE", "UsageError", "build_parser", "main"]
+
+
+COMMANDS = {
+    "run": cmd_run,
+    "recover": cmd_recover,
+    "inspect": cmd_inspect,
+    "reproduce": cmd_reproduce,
+    "sweep": cmd_sweep,
+    "evaluate": cmd_evaluate,
+    "oracle": cmd_oracle,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``minisim`` console script; returns the exit status."""
+    # soft_wrap: a message is one line however narrow the terminal or pipe (grep-able); the
+    # tables are laid out to fit 80 columns.
+    console, err = Console(soft_wrap=True), Console(stderr=True, soft_wrap=True)
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args, console, err)
+    except UsageError as exc:
+        err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
+        return EXIT_USAGE
+    except KeyboardInterrupt:  # before a command's own stop handling is in place
+        err.print("[yellow]interrupted[/] before the run started: nothing written")
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

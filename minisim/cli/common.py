@@ -1,0 +1,370 @@
+"""What every command shares: exit statuses, the usage error, option types, the stop flag,
+scenario loading with the options' overrides, the executor the options choose and the tables of
+policy values."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+from pathlib import Path
+from typing import Any
+
+from rich import box
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+from minisim.scenario import ScenarioError, load_scenario
+from minisim.units import parse_duration
+
+EXIT_FAILED = 1
+
+
+EXIT_USAGE = 2
+
+
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one message, exit status 2."""
+
+
+def seed_arg(text: str) -> int:
+    # ASCII digits only: int() also reads other scripts' digits ("٣" is 3), a seed nobody typed.
+    value = int(text) if text.isascii() and text.isdigit() else -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def duration_arg(text: str) -> str:
+    """Checked here for a clear option error; applied as the scenario override ``duration``."""
+    try:
+        value = parse_duration(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive duration, got {text!r}")
+    return text
+
+
+def add_executor(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--workers",
+        type=positive_arg,
+        help="worker processes, local or of --dask local (default: all cores)",
+    )
+    parser.add_argument(
+        "--dask",
+        metavar="local|ADDRESS",
+        help='run on Dask: "local" starts a LocalCluster on this machine, tcp://host:8786 '
+        "uses a running scheduler",
+    )
+
+
+def add_set(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set perception.user.miss_rate=0.1 (dotted paths "
+        "and values as in a sweep file's [set]; repeatable)",
+    )
+
+
+def positive_arg(text: str) -> int:
+    value = int(text) if text.isascii() and text.isdigit() else 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+class StopFlag:
+    """Turns SIGINT/SIGTERM into a request the run checks between slices."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.count = 0  # how many requests: a sweep abandons its runs in flight on the second
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> StopFlag:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: object) -> None:
+        self.requested = True
+        self.count += 1
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def __call__(self) -> bool:
+        return self.requested
+
+
+def option_overrides(args: argparse.Namespace) -> dict[str, object]:
+    """The scenario overrides of the options: ``--duration`` then every ``--set``; where each
+    came from is kept in :data:`ORIGIN` for the loader's messages."""
+    from minisim.scenario import parse_set
+
+    overrides: dict[str, object] = {}
+    ORIGIN.clear()
+    if getattr(args, "duration", None):
+        overrides["duration"] = args.duration
+        ORIGIN["duration"] = f"--duration {args.duration}"
+    for text in args.sets:
+        try:
+            key, value = parse_set(text)
+        except ScenarioError as exc:
+            raise UsageError(str(exc)) from None
+        if key in overrides:
+            raise UsageError(f"--set {text}: {key} is already set by {ORIGIN[key]}")
+        overrides[key] = value
+        ORIGIN[key] = f"--set {text}"
+    return overrides
+
+
+#: Which option gave each override (the loader names it in its messages).
+ORIGIN: dict[str, str] = {}
+
+
+def load_checked(path: Path, overrides: dict[str, object]) -> Any:
+    try:
+        return load_scenario(path, overrides, origin=dict(ORIGIN))
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read the scenario: {exc.strerror}") from None
+
+
+#: Short names of the behaviours for tables that must fit 80 columns (legend printed below).
+SHORT = {
+    "sleep": "sleep",
+    "wait": "wait",
+    "dance": "dance",
+    "play_game": "game",
+    "talk_alone": "talk",
+    "talk_with_user": "chat",
+    "search_information": "search",
+    "turn_on_music": "music",
+}
+
+
+LEGEND = (
+    "✓: the paper's Fig. 7 action; tie: no single best action (e.g. never learnt). "
+    "game = play_game, talk = talk_alone, chat = talk_with_user, search = "
+    "search_information, music = turn_on_music"
+)
+
+
+def num_text(x: float | None) -> str:
+    return "–" if x is None else f"{x:.1f}"
+
+
+def os_message(exc: OSError) -> str:
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{exc.strerror or exc}"
+
+
+def check_executor(args: argparse.Namespace) -> None:
+    if args.dask not in (None, "local") and args.workers is not None:
+        raise UsageError("--workers sets local workers; a running Dask cluster has its own")
+    if args.dask not in (None, "local") and "://" not in args.dask:
+        raise UsageError(
+            f'--dask: expected "local" or a scheduler address such as '
+            f"tcp://host:8786, got {args.dask!r}"
+        )
+
+
+def run_plan(
+    args: argparse.Namespace, title: str, tasks: list[Any], path: Path, err: Console
+) -> tuple[Any, list[dict[str, Any]]]:
+    """Run ``tasks`` on the executor the options choose, appending rows to ``path`` (resumable),
+    with a progress bar. Returns (outcome, every row in the file), or (None, []) when the
+    executor was lost (the rows written are kept)."""
+    from minisim.runner import executor as ex
+
+    keys = [t.key for t in tasks]
+    try:
+        kept, _ = ex.ResultsFile.check(path, keys, resume=args.resume)
+    except ex.ResultsError as exc:
+        raise UsageError(str(exc)) from None
+    todo = len(keys) - len({r["run"] for r in kept})
+    try:
+        with StopFlag() as stop:
+            outcome = plan_with_progress(args, title, tasks, path, todo, stop, err)
+    except ex.BackendLost as exc:
+        err.print(
+            f"[bold red]error:[/] {escape(str(exc))}; the rows written are kept: rerun with "
+            "--resume",
+            highlight=False,
+        )
+        return None, []
+    rows, _ = ex.read_rows(path)
+    return outcome, rows
+
+
+def make_backend(args: argparse.Namespace, todo: int) -> Any:
+    from minisim.runner import executor as ex
+
+    if args.dask is None or todo == 0:  # a pool starts no process until it has work
+        return ex.ProcessBackend(max(1, min(args.workers or ex.default_workers(), todo)))
+    try:
+        backend = ex.DaskBackend(None if args.dask == "local" else args.dask, args.workers)
+    except ImportError:
+        raise UsageError("--dask needs Dask: pip install 'minisim[dask]'") from None
+    except (OSError, TimeoutError) as exc:
+        raise UsageError(f"--dask {args.dask}: cannot reach the cluster: {exc}") from None
+    return backend
+
+
+def plan_with_progress(
+    args: argparse.Namespace,
+    title: str,
+    tasks: list[Any],
+    path: Path,
+    todo: int,
+    stop: StopFlag,
+    err: Console,
+) -> Any:
+    from minisim.runner import executor as ex
+
+    keys = [t.key for t in tasks]
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("runs, {task.fields[failed]} failed"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=err, transient=True, disable=args.quiet) as bar:
+        task = bar.add_task(title, total=len(keys), completed=len(keys) - todo, failed=0)
+        failed = 0
+        warned = False
+
+        def on_row(row: dict[str, Any]) -> None:
+            nonlocal failed
+            failed += row["status"] != "ok"
+            bar.update(task, advance=1, failed=failed)
+
+        def should_stop() -> bool:
+            nonlocal warned
+            if stop.requested and not warned:
+                warned = True
+                bar.update(task, description=f"{title}: stopping (Ctrl-C again: abandon)")
+            return stop.requested
+
+        backend = make_backend(args, todo)  # before the file: a cluster error writes nothing
+        try:
+            results = ex.ResultsFile.open(path, keys, resume=args.resume)
+        except (ex.ResultsError, OSError) as exc:
+            backend.close()
+            if isinstance(exc, OSError):
+                raise UsageError(f"{path}: cannot write the results: {exc.strerror}") from None
+            raise UsageError(str(exc)) from None
+        if results.dropped:
+            err.print(f"[yellow]dropped a half-written last line[/] ({results.dropped} bytes)")
+        try:
+            return ex.run_all(
+                tasks,
+                results,
+                backend,
+                should_stop=should_stop,
+                should_abandon=lambda: stop.count >= 2,
+                on_row=on_row,
+            )
+        finally:
+            results.close()
+
+
+def policy_specs(specs: list[str], model: Any) -> list[tuple[str, tuple[int, ...]]]:
+    """``--policy`` values as (label, policy): a name, a policy file or SUMMARY.json#learner."""
+    from minisim import policies
+
+    out = []
+    for spec in specs:
+        try:
+            if spec in policies.NAMED:
+                out.append((spec, policies.named(spec, model)))
+            else:
+                policy, label = policies.from_file(spec)
+                out.append((label, policy))
+        except policies.PolicyError as exc:
+            raise UsageError(f"--policy {spec}: {exc}") from None
+    labels = [label for label, _ in out]
+    for i, label in enumerate(labels):
+        if labels.count(label) > 1:
+            out[i] = (f"{label} ({i + 1})", out[i][1])
+    return out
+
+
+class Stopped(Exception):
+    """A stop request ended an executor plan: the rows written are kept (resumable)."""
+
+
+def evaluation_runner(args: argparse.Namespace, path: Path, err: Console, stop: StopFlag):
+    """``run(tasks) -> rows`` on the executor the options choose, appending to ``path`` (the
+    caller closes the returned backend and results file)."""
+    from minisim.runner import executor as ex
+
+    backend = make_backend(args, 2)
+    try:
+        results = ex.ResultsFile.open(path, None, resume=True)
+    except (ex.ResultsError, OSError) as exc:
+        backend.close()
+        message = exc.strerror if isinstance(exc, OSError) else str(exc)
+        raise UsageError(f"{path}: cannot write the evaluations: {message}") from None
+
+    def run(plan: list[Any]) -> list[dict[str, Any]]:
+        outcome = ex.run_all(
+            plan,
+            results,
+            backend,
+            should_stop=stop,
+            should_abandon=lambda: stop.count >= 2,
+            keep_open=True,
+        )
+        if outcome.interrupted:
+            raise Stopped()
+        keys = {t.key for t in plan}
+        return [r for r in results.rows if r["run"] in keys]
+
+    return run, backend, results
+
+
+def value_table(rows: list[dict[str, Any]], title: str) -> Table:
+    reference = rows[0]["label"] if rows else ""
+    table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("policy", "value [95 % CI]", f"Δ vs {reference} [paired CI]", "reward/h", "fail"):
+        table.add_column(col, justify="left" if col == "policy" else "right", no_wrap=True)
+    for row in rows:
+        w, d = row["wellbeing"], row["vs_reference"]
+        failed = row["failure_share"]["mean"]
+        table.add_row(
+            escape(row["label"]),
+            f"{num_text(w['mean'])} {ci_text(w['ci'])}",
+            f"{num_text(d['mean'])} {ci_text(d['paired_ci'])}",
+            num_text(row["reward_per_hour"]["mean"]),
+            "–" if failed is None else f"{failed:.0%}",
+        )
+    return table
+
+
+def ci_text(ci: list[float | None]) -> str:
+    low, high = ci
+    return "" if low is None else f"[{low:.1f}, {high:.1f}]"

@@ -1,0 +1,246 @@
+"""``minisim run``, ``recover`` and ``inspect``: one run, its tables, its trace."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from rich import box
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import (
+    BarColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+)
+from rich.table import Table
+
+from minisim.cli.common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    LEGEND,
+    SHORT,
+    StopFlag,
+    UsageError,
+    load_checked,
+    num_text,
+    option_overrides,
+    os_message,
+)
+from minisim.units import format_duration
+
+
+def _policy_table(summary: dict[str, Any]) -> Table:
+    learners = summary["learners"]
+    table = Table(title="Greedy policy per state", box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("state", no_wrap=True)
+    table.add_column("paper", style="bold", no_wrap=True)
+    for lid in learners:
+        table.add_column(escape(lid), no_wrap=True)
+    for state, paper in summary["paper_policy"].items():
+        cells = []
+        for entry in learners.values():
+            action = entry["policy"][state]
+            if state in entry.get("tied_states", ()):
+                cells.append("[yellow]tie[/]")
+            elif action == paper:
+                cells.append("[green]✓[/]")
+            else:
+                cells.append(f"[red]{SHORT.get(action, escape(action))}[/]")
+        table.add_row(state, SHORT.get(paper, paper), *cells)
+    return table
+
+
+def _learner_table(summary: dict[str, Any]) -> Table:
+    table = Table(title=f"Learners ({summary['mode']} mode)", box=box.SIMPLE_HEAD, pad_edge=False)
+    judged = any("greedy_value" in e for e in summary["learners"].values())
+    regret = any("regret" in e for e in summary["learners"].values())
+    columns = ["learner", "Fig. 7", "real upd.", "plan upd."]
+    columns += ["value"] if judged else []
+    columns += ["regret", "oracle"] if regret else []
+    for col in columns:
+        table.add_column(col, justify="left" if col == "learner" else "right", no_wrap=True)
+    for lid, entry in summary["learners"].items():
+        row = [
+            escape(lid),
+            f"{entry['policy_agreement']}/16",
+            str(entry["real_updates"]),
+            str(entry["planning_updates"]),
+        ]
+        if judged:
+            row.append(num_text(entry.get("greedy_value", {}).get("mean")))
+        if regret:
+            row += [num_text(entry["regret"]["mean"]), f"{entry['oracle_agreement']}/16"]
+        table.add_row(*row)
+    if judged:
+        table.caption = (
+            "Fig. 7 / oracle: states agreeing with that policy; value: the greedy policy's mean "
+            "wellbeing on held-out households; regret: oracle value − value (docs/model.md §10a)"
+        )
+    return table
+
+
+def _robot_table(summary: dict[str, Any]) -> Table:
+    """Twins mode: what each learner's own robot lived."""
+    window = format_duration(round(summary["window_seconds"] * 1000))
+    table = Table(title="Robots (twins mode: one per learner)", box=box.SIMPLE_HEAD, pad_edge=False)
+    columns = ("robot", "actions", "failures", f"wellbeing first {window}", f"last {window}")
+    for col in columns:
+        table.add_column(col, justify="left" if col == "robot" else "right", no_wrap=True)
+    for lid, entry in summary["learners"].items():
+        first, last = entry["wellbeing"].values()
+        table.add_row(
+            escape(lid),
+            str(entry["actions"]),
+            str(entry["failures"]),
+            num_text(first),
+            num_text(last),
+        )
+    return table
+
+
+def _report(console: Console, output: Any) -> None:
+    summary = output.summary
+    console.print(_policy_table(summary))
+    console.print(LEGEND, style="dim")
+    console.print(_learner_table(summary))
+    if summary["mode"] == "twins":
+        console.print(_robot_table(summary))
+    (k1, first), (k2, last) = summary["wellbeing"].items()
+    window = format_duration(round(summary["window_seconds"] * 1000))
+    sim = format_duration(round(summary["sim_seconds"] * 1000))
+    if summary["mode"] == "twins":
+        n = len(summary["learners"])
+        console.print(
+            f"wellbeing, mean of the {n} robots: first {window} [bold]{num_text(first)}[/], last "
+            f"{window} [bold]{num_text(last)}[/]; totals over the {n} robots: actions "
+            f"{summary['actions']}, failures {summary['failures']}"
+        )
+    else:
+        console.print(
+            f"wellbeing: first {window} mean [bold]{num_text(first)}[/], last {window} mean "
+            f"[bold]{num_text(last)}[/]; actions {summary['actions']}, failures "
+            f"{summary['failures']}"
+        )
+    console.print(f"{sim} simulated in {summary['wall_seconds']:.2f} s")
+    if summary["interrupted"]:
+        console.print("[yellow]interrupted[/]: the summary holds the run up to that point")
+    console.print(f"summary: {escape(str(output.summary_path))}")
+    if output.trace is not None:
+        console.print(f"trace: {escape(str(output.trace))} ({output.messages} messages)")
+
+
+def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import runner
+    from minisim.runner import outputs
+
+    overrides = option_overrides(args)
+    scenario = load_checked(args.scenario, overrides)
+    name = outputs.safe_component(scenario.name)
+    trace = args.out or Path("traces") / f"{name}-seed{args.seed}.mcap"
+    spec = runner.RunSpec(
+        scenario,
+        args.seed,
+        mode=args.mode,
+        overrides=overrides,
+        trace=None if args.no_trace else trace,
+        summary=outputs.summary_path(trace, traced=not args.no_trace),
+        force=args.force,
+        oracle=_oracle_policy(args.oracle, scenario, err),
+    )
+    try:
+        if args.out is not None and args.out.suffix != ".mcap":
+            raise runner.OutputError(f"--out {args.out}: a trace's name ends in .mcap")
+        runner.check(spec)
+    except runner.OutputError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        with StopFlag() as stop:
+            if args.quiet:
+                output = runner.execute(spec, should_stop=stop)
+            else:
+                output = _run_with_progress(spec, stop, err)
+    except OSError as exc:
+        where = f"; what the trace holds is kept in {trace}.part" if spec.trace else ""
+        err.print(f"[bold red]error:[/] {escape(os_message(exc))}{escape(where)}", highlight=False)
+        return EXIT_FAILED
+    if not args.quiet:
+        _report(console, output)
+    return EXIT_INTERRUPTED if output.summary["interrupted"] else 0
+
+
+def _oracle_policy(path: Path | None, scenario: Any, err: Console) -> tuple[int, ...] | None:
+    """The oracle's policy from ``--oracle``, or from the cached oracle of this world."""
+    from minisim import policies
+    from minisim.runner import outputs
+    from minisim.runner.keys import world_digest
+
+    explicit = path is not None
+    if path is None:
+        path = Path("oracles") / outputs.safe_component(scenario.name) / "oracle-wellbeing.json"
+        if not path.is_file():
+            return None
+    try:
+        data = json.loads(path.read_text())
+        policy = policies.from_table(data["policy"], f"{path}: policy")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        if explicit:
+            raise UsageError(
+                f"--oracle {path}: not an oracle.json of minisim oracle ({exc})"
+            ) from None
+        return None
+    if data.get("world_digest") != world_digest(scenario):
+        if explicit:
+            err.print(
+                f"[yellow]warning:[/] {escape(str(path))} was found for another world (household, "
+                "model or sensors differ): regret is against that world's oracle",
+                highlight=False,
+            )
+        else:
+            return None
+    return policy
+
+
+def _run_with_progress(spec: Any, should_stop: StopFlag, err: Console) -> Any:
+    from minisim import runner
+
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[sim]}"),
+        TimeElapsedColumn(),
+    )
+    total = spec.scenario.duration_ms
+    with Progress(*columns, console=err, transient=True) as bar:
+        task = bar.add_task(escape(spec.scenario.name), total=total, sim="")
+
+        def progress(done: int, total_ms: int) -> None:
+            sim_time = f"{format_duration(done)} / {format_duration(total_ms)}"
+            bar.update(task, completed=done, sim=sim_time)
+
+        return runner.execute(spec, progress=progress, should_stop=should_stop)
+
+
+def cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim.trace.recover import RecoverError, recover
+
+    try:
+        out, saved = recover(args.part, args.out)
+    except RecoverError as exc:
+        raise UsageError(str(exc)) from None
+    console.print(f"recovered {saved} messages into {escape(str(out))}")
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim.trace.inspect import InspectError, inspect_trace, render
+
+    try:
+        info = inspect_trace(args.trace)
+    except InspectError as exc:
+        raise UsageError(str(exc)) from None
+    render(info, console)
+    return 0

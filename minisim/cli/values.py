@@ -1,0 +1,168 @@
+"""``minisim evaluate`` and ``oracle``: what fixed policies are worth, and the best one."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from rich import box
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from minisim.cli.common import (
+    EXIT_INTERRUPTED,
+    SHORT,
+    StopFlag,
+    Stopped,
+    UsageError,
+    check_executor,
+    ci_text,
+    evaluation_runner,
+    load_checked,
+    num_text,
+    option_overrides,
+    policy_specs,
+    value_table,
+)
+from minisim.units import format_duration
+
+
+def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import evaluate as ev
+    from minisim.runner import outputs
+
+    check_executor(args)
+    overrides = option_overrides(args)
+    scenario = load_checked(args.scenario, overrides)
+    labelled = policy_specs(args.policy or ["paper", "hand_rule"], scenario.model)
+    out = args.out or Path("evaluations") / f"{outputs.safe_component(scenario.name)}.json"
+    try:
+        outputs.check_output(out, outputs.EVALUATION, inputs=[args.scenario], force=args.force)
+    except outputs.OutputError as exc:
+        raise UsageError(str(exc)) from None
+    seeds = list(range(args.seeds))
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp, StopFlag() as stop:
+        run, backend, results = evaluation_runner(args, Path(tmp) / "evaluations.jsonl", err, stop)
+        table = ev.Table()
+        try:
+            with err.status(f"evaluating {len(labelled)} policies on {len(seeds)} households"):
+                ev.evaluate_into(table, scenario, [p for _, p in labelled], seeds, run)
+        except Stopped:
+            console.print("[yellow]stopped[/]: nothing written")
+            return EXIT_INTERRUPTED
+        finally:
+            results.close()
+            backend.close()
+    rows = ev.compare(table, labelled, seeds)
+    report = {
+        "scenario": scenario.name,
+        "overrides": {k: str(v) for k, v in overrides.items()},
+        "seeds": seeds,
+        "duration_seconds": scenario.duration_ms / 1000,
+        "warmup_seconds": scenario.metrics.warmup_ms / 1000,
+        "definition": "value = time-weighted mean wellbeing (Eq. 10) after the warm-up, per "
+        "seed; differences are paired per seed (common random numbers)",
+        "policies": rows,
+    }
+    outputs.write_json(out, report)
+    if not args.quiet:
+        window = format_duration(scenario.duration_ms)
+        title = (
+            f"Policy values: {escape(scenario.name)}, {len(seeds)} households x {window}, after "
+            f"{format_duration(scenario.metrics.warmup_ms)}"
+        )
+        console.print(value_table(rows, title))
+    console.print(f"evaluation: {escape(str(out))}")
+    return 0
+
+
+def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim import oracle
+    from minisim.runner import outputs
+
+    check_executor(args)
+    overrides = option_overrides(args)
+    scenario = load_checked(args.scenario, overrides)
+    starts = policy_specs(args.start or [], scenario.model)
+    out = args.out or Path("oracles") / outputs.safe_component(scenario.name)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: not a folder")
+    evaluations = out / "evaluations.jsonl"
+    target = out / f"oracle-{args.objective}.json"
+    try:
+        outputs.check_output(target, outputs.ORACLE, inputs=[args.scenario])
+    except outputs.OutputError as exc:
+        raise UsageError(str(exc)) from None
+    seeds = list(range(args.seeds))
+    fresh = list(range(args.seeds, args.seeds + (args.fresh_seeds or args.seeds)))
+
+    def on_pass(record: dict[str, Any]) -> None:
+        if not args.quiet:
+            err.print(
+                f"{escape(record['restart'])}: sweep {record['sweep']}, search value "
+                f"{record['score']:.2f} ({len(record['changed'])} states changed)",
+                highlight=False,
+            )
+
+    with StopFlag() as stop:
+        run, backend, results = evaluation_runner(args, evaluations, err, stop)
+        try:
+            found = oracle.search(
+                scenario,
+                seeds,
+                fresh,
+                run,
+                starts=starts,
+                random_starts=args.random_starts,
+                seed=args.seed,
+                objective=args.objective,
+                on_pass=on_pass,
+            )
+        except Stopped:
+            console.print(
+                f"[yellow]stopped[/]: the evaluations so far are in {escape(str(evaluations))}; "
+                "run the same command again to continue"
+            )
+            return EXIT_INTERRUPTED
+        finally:
+            results.close()
+            backend.close()
+    from minisim.runner.keys import world_digest
+
+    found = {
+        "scenario": scenario.name,
+        "world_digest": world_digest(scenario),
+        "overrides": {k: str(v) for k, v in overrides.items()},
+        "duration_seconds": scenario.duration_ms / 1000,
+        "warmup_seconds": scenario.metrics.warmup_ms / 1000,
+        **found,
+    }
+    outputs.write_json(target, found)
+    if not args.quiet:
+        console.print(_oracle_table(found))
+        console.print(value_table(found["fresh"], "On fresh households (not used by the search)"))
+    value = found["value"]
+    console.print(
+        f"oracle ({args.objective}): {num_text(value['mean'])} {ci_text(value['ci'])} on "
+        f"{len(fresh)} fresh households (search value {num_text(found['search_value'])}); "
+        f"{found['agreement_with_paper']}/16 states as Fig. 7; {found['evaluations']} policies "
+        f"evaluated; {escape(str(target))}"
+    )
+    return 0
+
+
+def _oracle_table(found: dict[str, Any]) -> Table:
+    from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
+
+    table = Table(title="The oracle's policy beside Fig. 7", box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("state", "oracle", "paper"):
+        table.add_column(col, no_wrap=True)
+    for s, label in enumerate(STATE_LABELS):
+        mine, paper = found["policy"][label], BEHAVIOURS[PAPER_POLICY[s]]
+        cell = "[green]✓[/]" if mine == paper else f"[bold]{SHORT.get(mine, mine)}[/]"
+        table.add_row(label, cell, SHORT.get(paper, paper))
+    return table
