@@ -1,4 +1,4 @@
-"""The package's layering (docs/architecture.md), read from the source: no import cycles, and the
+"""The package's layering (README, "How it is built"), read from the source: no import cycles, and the
 lower floors never import the upper ones."""
 
 from __future__ import annotations
