@@ -1,5 +1,5 @@
-"""The package's layering (README, "How it is built"), read from the source: no import cycles, and the
-lower floors never import the upper ones."""
+"""The package's layering (README, "How it is built"), read from the source: no import
+cycles, and the lower floors never import the upper ones."""
 
 from __future__ import annotations
 
