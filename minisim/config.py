@@ -143,6 +143,8 @@ class Learner:
     planning_choice: Literal["uniform", "boltzmann"] = "uniform"  # D-17
     exploration: Exploration = attrs.field(factory=Exploration)
     policy: str | tuple[int, ...] | None = None
+    #: The policy file it was read from (an input of the run: never an output), if any.
+    policy_source: str = attrs.field(default="", repr=False)
 
 
 def _learners() -> tuple[tuple[str, Learner], ...]:

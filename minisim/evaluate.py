@@ -245,6 +245,7 @@ def judge(
     seed: int,
     greedy: Mapping[str, Sequence[int]],
     oracle_policy: Sequence[int] | None = None,
+    tied: Mapping[str, Sequence[int]] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Per learner: ``greedy_value`` (mean and 95 % CI of its greedy policy's value over the
     held-out households) and, given the oracle's policy, ``regret`` (the paired difference
@@ -280,8 +281,11 @@ def judge(
                 "mean": None if d["mean"] is None else -d["mean"],
                 "ci": [None if x is None else -x for x in reversed(d["paired_ci"])],
             }
+            # A tied state agrees with nothing, as in policy_agreement (docs/model.md §9).
+            ties = set((tied or {}).get(lid, ()))
             entry["oracle_agreement"] = sum(
-                a == b for a, b in zip(policy, oracle_policy, strict=True)
+                a == b and s not in ties
+                for s, (a, b) in enumerate(zip(policy, oracle_policy, strict=True))
             )
         out[lid] = entry
     return out

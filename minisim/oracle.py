@@ -43,6 +43,11 @@ Policy = tuple[int, ...]
 OBJECTIVES = {"wellbeing": "wellbeing", "reward": "reward_per_hour"}
 
 
+def _finite(x: float) -> float | None:
+    """JSON has no infinities: a search that measured nothing reports None."""
+    return x if x == x and abs(x) != float("inf") else None
+
+
 def random_policies(n: int, seed: int) -> list[Policy]:
     """``n`` uniformly random policies from the oracle's own stream (not the households')."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x0AC1E]))
@@ -148,8 +153,8 @@ def search(
         *[(f"random{i}", p) for i, p in enumerate(random_policies(random_starts, seed))],
     ]
     unique: dict[Policy, str] = {}
-    for label, policy in labelled:
-        unique.setdefault(policy, label)  # the hand rule may be the paper's policy
+    for label, policy in labelled:  # the hand rule may be the paper's policy: one restart
+        unique[policy] = f"{unique[policy]} = {label}" if policy in unique else label
     run_search = Search(
         scenario, seeds, run, objective=objective, warmup_ms=warmup_ms, on_pass=on_pass
     )
@@ -168,7 +173,7 @@ def search(
         "objective": objective,
         "policy": policies.to_table(winner),
         "policy_indices": list(winner),
-        "search_value": run_search.score(winner),
+        "search_value": _finite(run_search.score(winner)),
         "value": compared[0][OBJECTIVES[objective]],
         "fresh": compared,
         "seeds": list(seeds),

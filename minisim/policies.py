@@ -77,19 +77,20 @@ def named(name: str, model: Model) -> tuple[int, ...]:
 
 def from_table(table: Mapping[str, object], where: str = "policy") -> tuple[int, ...]:
     """A policy from ``{state label: behaviour name}`` naming every one of the 16 states."""
+    pre = f"{where}: " if where else ""  # "": the caller locates the problems itself
     problems = []
     policy: list[int | None] = [None] * N_STATES
     for state, behaviour in table.items():
         if state not in STATE_LABELS:
             problems.append(
-                f"{where}: unknown state {state!r} (states look like "
+                f"{pre}unknown state {state!r} (states look like "
                 f"'rest|present|off': {{rest, play, socialise, learn}}|"
                 "{absent, present}|{off, on})"
             )
             continue
         if not isinstance(behaviour, str) or behaviour not in BEHAVIOURS:
             problems.append(
-                f"{where}.{state!r}: expected a behaviour, one of "
+                f"{pre}{state!r}: expected a behaviour, one of "
                 f"{', '.join(BEHAVIOURS)}; found {behaviour!r}"
             )
             continue
@@ -97,7 +98,7 @@ def from_table(table: Mapping[str, object], where: str = "policy") -> tuple[int,
     missing = [STATE_LABELS[s] for s, a in enumerate(policy) if a is None]
     if missing and not problems:
         problems.append(
-            f"{where}: missing {len(missing)} of the 16 states (first: "
+            f"{pre}missing {len(missing)} of the 16 states (first: "
             f"{missing[0]!r}); a policy names every state"
         )
     if problems:
@@ -117,7 +118,11 @@ def from_file(spec: str) -> tuple[tuple[int, ...], str]:
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise PolicyError(f"{path}: cannot read the policy: {exc.strerror}") from None
+        hint = ""
+        if not path.suffix and len(path.parts) == 1:  # a word, not a path: a misspelt name?
+            hint = f"; named policies are {', '.join(NAMED)}"
+        where = path if path.is_absolute() else f"{path} (from {Path.cwd()})"
+        raise PolicyError(f"{where}: cannot read the policy: {exc.strerror}{hint}") from None
     if path.suffix == ".toml":
         try:
             data = tomllib.loads(raw.decode("utf-8-sig"))

@@ -254,7 +254,7 @@ def test_the_same_inputs_give_the_same_oracle_json(tmp_path):
     assert outs[0] == outs[1]
     found = json.loads(outs[0])
     assert found["seeds"] == [0, 1] and found["fresh_seeds"] == [2, 3]
-    assert {r["label"] for r in found["restarts"]} >= {"paper", "random0"}
+    assert {r["label"] for r in found["restarts"]} >= {"paper = hand_rule", "random0"}
     assert found["value"]["mean"] == found["fresh"][0]["wellbeing"]["mean"]
     # Running it again reuses the evaluations (a cache keyed by what was evaluated): nothing new
     # is evaluated and the same oracle is written.

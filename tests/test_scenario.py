@@ -688,3 +688,74 @@ def test_a_run_shorter_than_the_default_window_loads():
     # Both summary windows then cover the whole run; only an explicit window must fit.
     loaded = parse('duration = "1h"')
     assert loaded.duration_ms == HOUR and loaded.metrics == Metrics()
+
+
+# --- checks that scale (issue 14 item 11) ------------------------------------------------------
+
+
+def _clock(ms: int) -> str:
+    s = (ms // SECOND) % (DAY // SECOND)
+    return f"{s // 3600:02d}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+def test_eight_thousand_visits_are_checked_quickly_and_an_overlap_is_still_found() -> None:
+    import time
+
+    spans = [(i * 10 * SECOND, i * 10 * SECOND + 5 * SECOND) for i in range(8000)]
+    visits = [f"{_clock(a)}-{_clock(b)}" for a, b in spans]
+    head = '[[person]]\nname = "A"\nvisits = ['
+    text = head + ", ".join(f'"{v}"' for v in visits) + "]\n"
+    began = time.perf_counter()
+    loaded = parse(text)
+    assert time.perf_counter() - began < 5  # a regression guard (was 18.7 s), not a benchmark
+    assert len(loaded.people[0].schedule.visits) == 8000
+    clash = f"{_clock(spans[4321][0] + 2 * SECOND)}-{_clock(spans[4321][1] + 2 * SECOND)}"
+    began = time.perf_counter()
+    found = issues(head + ", ".join(f'"{v}"' for v in [*visits, clash]) + "]\n")
+    assert time.perf_counter() - began < 5
+    assert found == {
+        "person[0].visits[8000]": (
+            f'expected visits that do not overlap (modulo 24 h), found "{clash}", '
+            f'which overlaps person[0].visits[4321] ("{visits[4321]}")'
+        )
+    }
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 47), st.integers(1, 47)), min_size=1, max_size=12))
+def test_the_overlap_check_reports_what_the_pairwise_check_did(slots) -> None:
+    # The earlier all-pairs rule: an entry overlapping a kept one is reported against the
+    # first such, and not kept.
+    spans = [(a * 30 * MINUTE, a * 30 * MINUTE + n * 30 * MINUTE) for a, n in slots]
+    texts = [f"{_clock(a)[:5]}-{_clock(b)[:5]}" for a, b in spans]
+    expected: dict[str, str] = {}
+    kept: list[int] = []
+    for j, span in enumerate(spans):
+        clash = next((k for k in kept if people._overlaps(span, spans[k])), None)
+        if clash is None:
+            kept.append(j)
+        else:
+            expected[f"person[0].visits[{j}]"] = (
+                f'expected visits that do not overlap (modulo 24 h), found "{texts[j]}", '
+                f'which overlaps person[0].visits[{clash}] ("{texts[clash]}")'
+            )
+    text = '[[person]]\nname = "A"\nvisits = [' + ", ".join(f'"{v}"' for v in texts) + "]\n"
+    if expected:
+        assert issues(text) == expected
+    else:
+        assert len(parse(text).people[0].schedule.visits) == len(spans)
+
+
+def test_a_file_with_hundreds_of_problems_prints_the_first_twenty_and_a_count() -> None:
+    with pytest.raises(ScenarioError) as caught:
+        parse("\n".join(f"bad{i} = 1" for i in range(500)))
+    error = caught.value
+    assert len(error.issues) == 500
+    lines = str(error).splitlines()
+    assert lines[:20] == [str(issue) for issue in error.issues[:20]]
+    assert lines[20:] == ["… and 480 more problems"]
+    assert lines[0].startswith('test.toml: bad0: unknown key "bad0"')
+    # Twenty or fewer: every one, as before.
+    with pytest.raises(ScenarioError) as caught:
+        parse("\n".join(f"bad{i} = 1" for i in range(20)))
+    assert len(str(caught.value).splitlines()) == 20 and "more problem" not in str(caught.value)

@@ -292,7 +292,9 @@ def plan_with_progress(
             results.close()
 
 
-def policy_specs(specs: list[str], model: Any) -> list[tuple[str, tuple[int, ...]]]:
+def policy_specs(
+    specs: list[str], model: Any, option: str = "--policy"
+) -> list[tuple[str, tuple[int, ...]]]:
     """``--policy`` values as (label, policy): a name, a policy file or SUMMARY.json#learner."""
     from minisim import policies
 
@@ -305,7 +307,7 @@ def policy_specs(specs: list[str], model: Any) -> list[tuple[str, tuple[int, ...
                 policy, label = policies.from_file(spec)
                 out.append((label, policy))
         except policies.PolicyError as exc:
-            raise UsageError(f"--policy {spec}: {exc}") from None
+            raise UsageError(f"{option} {spec}: {exc}") from None
     labels = [label for label, _ in out]
     for i, label in enumerate(labels):
         if labels.count(label) > 1:
@@ -358,7 +360,7 @@ def value_table(rows: list[dict[str, Any]], title: str) -> Table:
         table.add_row(
             escape(row["label"]),
             f"{num_text(w['mean'])} {ci_text(w['ci'])}",
-            f"{num_text(d['mean'])} {ci_text(d['paired_ci'])}",
+            "–" if row is rows[0] else f"{num_text(d['mean'])} {ci_text(d['paired_ci'])}",
             num_text(row["reward_per_hour"]["mean"]),
             "–" if failed is None else f"{failed:.0%}",
         )

@@ -47,6 +47,9 @@ def cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> i
     from minisim.runner import outputs
 
     check_executor(args)
+    bundled = Path(__file__).resolve().parents[2] / "scenarios" / "lockdown-house.toml"
+    if args.scenario == Path("scenarios/lockdown-house.toml") and not args.scenario.exists():
+        args.scenario = bundled  # the default from outside the repository: the bundled house
     readings = args.readings or list(DEFAULT_READINGS)
     unknown = [r for r in readings if r not in READINGS]
     if unknown:

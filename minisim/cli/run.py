@@ -77,8 +77,12 @@ def _learner_table(summary: dict[str, Any]) -> Table:
         table.add_row(*row)
     if judged:
         table.caption = (
-            "Fig. 7 / oracle: states agreeing with that policy; value: the greedy policy's mean "
-            "wellbeing on held-out households; regret: oracle value − value (docs/model.md §10a)"
+            "Fig. 7"
+            + (" / oracle" if regret else "")
+            + ": states agreeing with that policy; value: the greedy policy's mean wellbeing on "
+            "held-out households"
+            + ("; regret: oracle value − value" if regret else "")
+            + " (docs/model.md §10a)"
         )
     return table
 
@@ -138,6 +142,8 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.runner import outputs
 
     overrides = option_overrides(args)
+    if args.mode and "learning.mode" in overrides:
+        raise UsageError("--mode and --set learning.mode both set the mode: give it once")
     scenario = load_checked(args.scenario, overrides)
     name = outputs.safe_component(scenario.name)
     trace = args.out or Path("traces") / f"{name}-seed{args.seed}.mcap"
@@ -149,7 +155,7 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
         trace=None if args.no_trace else trace,
         summary=outputs.summary_path(trace, traced=not args.no_trace),
         force=args.force,
-        oracle=_oracle_policy(args.oracle, scenario, err),
+        **_oracle_fields(args.oracle, scenario, err),
     )
     try:
         if args.out is not None and args.out.suffix != ".mcap":
@@ -172,8 +178,9 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
     return EXIT_INTERRUPTED if output.summary["interrupted"] else 0
 
 
-def _oracle_policy(path: Path | None, scenario: Any, err: Console) -> tuple[int, ...] | None:
-    """The oracle's policy from ``--oracle``, or from the cached oracle of this world."""
+def _oracle_fields(path: Path | None, scenario: Any, err: Console) -> dict[str, Any]:
+    """``RunSpec``'s ``oracle`` and ``oracle_source`` from ``--oracle``, or from the cached
+    oracle of this world (none: no fields)."""
     from minisim import policies
     from minisim.runner import outputs
     from minisim.runner.keys import world_digest
@@ -182,16 +189,23 @@ def _oracle_policy(path: Path | None, scenario: Any, err: Console) -> tuple[int,
     if path is None:
         path = Path("oracles") / outputs.safe_component(scenario.name) / "oracle-wellbeing.json"
         if not path.is_file():
-            return None
+            return {}
+    if explicit and not path.is_file():
+        raise UsageError(f"--oracle {path}: no such file (minisim oracle writes one)")
     try:
         data = json.loads(path.read_text())
-        policy = policies.from_table(data["policy"], f"{path}: policy")
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+        table = data["policy"] if isinstance(data, dict) else None
+        if not isinstance(table, dict) or "restarts" not in data:
+            raise ValueError("no oracle 'policy' table and search record")
+        policy = policies.from_table(table, f"{path}: policy")
+        if (data.get("value") or {}).get("mean") is None:
+            raise ValueError("the search found no value (its runs were within the warm-up)")
+    except (OSError, ValueError, TypeError) as exc:
         if explicit:
             raise UsageError(
-                f"--oracle {path}: not an oracle.json of minisim oracle ({exc})"
+                f"--oracle {path}: not a usable oracle of minisim oracle: {exc}"
             ) from None
-        return None
+        return {}
     if data.get("world_digest") != world_digest(scenario):
         if explicit:
             err.print(
@@ -200,8 +214,16 @@ def _oracle_policy(path: Path | None, scenario: Any, err: Console) -> tuple[int,
                 highlight=False,
             )
         else:
-            return None
-    return policy
+            return {}
+    source = {
+        "path": str(path),
+        "objective": data.get("objective"),
+        "world_digest": data.get("world_digest"),
+        "duration_seconds": data.get("duration_seconds"),
+        "seeds": data.get("seeds"),
+        "value": data.get("value"),
+    }
+    return {"oracle": policy, "oracle_source": source}
 
 
 def _run_with_progress(spec: Any, should_stop: StopFlag, err: Console) -> Any:
@@ -228,10 +250,13 @@ def cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int
     from minisim.trace.recover import RecoverError, recover
 
     try:
-        out, saved = recover(args.part, args.out)
+        result = recover(args.part, args.out)
     except RecoverError as exc:
         raise UsageError(str(exc)) from None
+    out, saved = result
     console.print(f"recovered {saved} messages into {escape(str(out))}")
+    if result.note:
+        console.print(f"[yellow]{escape(result.note)}[/]")
     return 0
 
 

@@ -26,7 +26,26 @@ from minisim.cli.common import (
     policy_specs,
     value_table,
 )
+from minisim.runner.run import input_files
 from minisim.units import format_duration
+
+
+def _check_longer_than_warmup(scenario: Any) -> None:
+    """A value is measured after the warm-up: a run no longer than it has none."""
+    if scenario.duration_ms <= scenario.metrics.warmup_ms:
+        raise UsageError(
+            f"the value is measured after the warm-up ([metrics] warmup = "
+            f"{format_duration(scenario.metrics.warmup_ms)}): the duration "
+            f"({format_duration(scenario.duration_ms)}) must be longer; pass a longer "
+            "--duration or --set metrics.warmup=..."
+        )
+
+
+def _policy_files(specs: list[str]) -> list[Path]:
+    """The files behind ``--policy``/``--start`` values (inputs: never outputs)."""
+    from minisim import policies
+
+    return [Path(spec.partition("#")[0]) for spec in specs if spec not in policies.NAMED]
 
 
 def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> int:
@@ -36,10 +55,12 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
     check_executor(args)
     overrides = option_overrides(args)
     scenario = load_checked(args.scenario, overrides)
+    _check_longer_than_warmup(scenario)
     labelled = policy_specs(args.policy or ["paper", "hand_rule"], scenario.model)
     out = args.out or Path("evaluations") / f"{outputs.safe_component(scenario.name)}.json"
     try:
-        outputs.check_output(out, outputs.EVALUATION, inputs=[args.scenario], force=args.force)
+        inputs = [*input_files(scenario), *_policy_files(args.policy or [])]
+        outputs.check_output(out, outputs.EVALUATION, inputs=inputs, force=args.force)
     except outputs.OutputError as exc:
         raise UsageError(str(exc)) from None
     seeds = list(range(args.seeds))
@@ -87,16 +108,20 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
     check_executor(args)
     overrides = option_overrides(args)
     scenario = load_checked(args.scenario, overrides)
-    starts = policy_specs(args.start or [], scenario.model)
+    _check_longer_than_warmup(scenario)
+    starts = policy_specs(args.start or [], scenario.model, option="--start")
     out = args.out or Path("oracles") / outputs.safe_component(scenario.name)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
     evaluations = out / "evaluations.jsonl"
     target = out / f"oracle-{args.objective}.json"
     try:
-        outputs.check_output(target, outputs.ORACLE, inputs=[args.scenario])
+        inputs = [*input_files(scenario), *_policy_files(args.start or [])]
+        outputs.check_output(target, outputs.ORACLE, inputs=inputs, force=args.force)
     except outputs.OutputError as exc:
         raise UsageError(str(exc)) from None
+    if target.exists() and not args.quiet:
+        err.print(f"replacing the oracle found earlier in {escape(str(target))}", highlight=False)
     seeds = list(range(args.seeds))
     fresh = list(range(args.seeds, args.seeds + (args.fresh_seeds or args.seeds)))
 

@@ -134,7 +134,8 @@ def read_rows(path: Path) -> tuple[list[dict[str, Any]], int]:
             row = None
         if not isinstance(row, dict) or not isinstance(row.get("run"), str):
             raise ResultsError(
-                f"{path}:{number}: not a row of minisim sweep (a JSON object with 'run')"
+                f"{path}:{number}: not a row of a minisim results file (a JSON object with "
+                "'run'): choose another --out"
             )
         rows.append(row)
     return rows, end
@@ -176,8 +177,8 @@ class ResultsFile:
             first = {k: v for k, v in unknown[0].items() if k in _NAMING}
             raise ResultsError(
                 f"{path} holds {len(unknown)} runs that this command does not plan (first: "
-                f"{json.dumps(first, default=str)}): the sweep file, the scenario, a reading or "
-                "an override changed since; choose another --out"
+                f"{json.dumps(first, default=str)}): the scenario, an override, a reading, the "
+                "number of seeds or the sweep file changed since; choose another --out"
             )
         return rows, end
 

@@ -54,6 +54,7 @@ class RunSpec:
     summarize: bool = True
     warmup_ms: int | None = None
     oracle: tuple[int, ...] | None = None
+    oracle_source: Mapping[str, Any] | None = None
 
     @property
     def effective_mode(self) -> str:
@@ -83,10 +84,18 @@ class RunOutput:
     values: dict[str, dict[str, Any]] = attrs.field(factory=dict)
 
 
+def input_files(scenario: Scenario) -> list[Path]:
+    """Every file a run reads: the scenario, the files it extends, its fixed policies' files.
+    None of them may ever be an output, ``--force`` or not."""
+    files = [scenario.source_path, *(path for path, _ in scenario.extends_sources)]
+    files += [cfg.policy_source for _, cfg in scenario.learning.learners]
+    return [Path(f) for f in files if f]
+
+
 def check(spec: RunSpec) -> None:
     """Raise :class:`~minisim.runner.outputs.OutputError` if the run's outputs may not be
     written; writes nothing."""
-    inputs = [Path(spec.scenario.source_path)] if spec.scenario.source_path else []
+    inputs = input_files(spec.scenario)
     if spec.trace is not None:
         outputs.check_trace(spec.trace, inputs=inputs, force=spec.force)
     path = spec.summary_path
@@ -168,6 +177,9 @@ class Run:
             summary = summarize(result)
             _add_values(summary, values, warmup)
             _add_judgement(summary, result, self.spec.oracle)
+            if self.spec.oracle is not None:
+                # Which oracle the regret is against: a reader can trace every number back.
+                summary["oracle"] = dict(self.spec.oracle_source or {})
             summary["overrides"] = {k: _plain(v) for k, v in self.spec.overrides.items()}
             summary["trace"] = None if trace is None else trace.name
         series = None
@@ -209,11 +221,12 @@ def _add_values(summary: dict[str, Any], values: Mapping[str, dict], warmup_ms: 
 def _add_judgement(summary: dict[str, Any], result: Any, oracle: Any) -> None:
     """Each learner's greedy policy judged on held-out households (and its regret)."""
     from minisim.evaluate import judge
+    from minisim.metrics import tied_states
 
-    greedy = {
-        lid: lr.policy for robot in result.robots.values() for lid, lr in robot.learners.items()
-    }
-    for lid, figures in judge(result.scenario, result.seed, greedy, oracle).items():
+    learners = {lid: lr for robot in result.robots.values() for lid, lr in robot.learners.items()}
+    greedy = {lid: lr.policy for lid, lr in learners.items()}
+    tied = {lid: tied_states(lr.q) for lid, lr in learners.items()}
+    for lid, figures in judge(result.scenario, result.seed, greedy, oracle, tied).items():
         summary["learners"][lid].update(figures)
 
 

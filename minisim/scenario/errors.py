@@ -11,7 +11,11 @@ from typing import TypeVar
 
 import attrs
 
-__all__ = ["Issue", "ScenarioError", "error_from_issues"]
+__all__ = ["SHOWN", "Issue", "ScenarioError", "error_from_issues"]
+
+#: How many problems ``str(ScenarioError)`` lists before one "… and N more problems" line: a file
+#: with thousands of problems prints in a moment, and its first ones are the ones to fix.
+SHOWN = 20
 
 
 @attrs.frozen
@@ -44,7 +48,9 @@ class ScenarioError(Exception):
     """A scenario that cannot be used, with every problem found (``issues``, in file order).
 
     ``source``, ``key`` and ``message`` are those of the first issue, for callers that show one;
-    ``str()`` lists all of them, one per line, as ``<file>: <key>: <message>``.
+    ``str()`` lists them one per line, as ``<file>: <key>: <message>``: all of them up to
+    :data:`SHOWN`, else the first :data:`SHOWN` and a line "… and N more problems"
+    (``issues`` always holds every one).
     """
 
     def __init__(
@@ -65,7 +71,11 @@ class ScenarioError(Exception):
         super().__init__(str(self))
 
     def __str__(self) -> str:
-        return "\n".join(str(issue) for issue in self.issues)
+        lines = [str(issue) for issue in self.issues[:SHOWN]]
+        more = len(self.issues) - SHOWN
+        if more > 0:
+            lines.append(f"… and {more} more problem{'s' if more > 1 else ''}")
+        return "\n".join(lines)
 
     def __reduce__(self) -> tuple[object, ...]:
         # Picklable (sweeps run in worker processes): rebuild from the issues.

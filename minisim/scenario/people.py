@@ -6,6 +6,7 @@ overlap is reported against the earlier entry it clashes with.
 
 from __future__ import annotations
 
+import bisect
 import typing
 from collections.abc import Callable, Mapping
 
@@ -41,11 +42,25 @@ def _intervals(
         ck.error(key, f"expected a non-empty array of {what}, found {found(raw)}")
         return []
     kept: dict[int, typing.Any] = {}
+    # The kept intervals never overlap one another, so sorted by start they are sorted by end
+    # too: those a new interval meets (for one of the three day shifts) are one contiguous run,
+    # found by bisection; the earliest entry among them is the one reported, as before.
+    starts: list[int] = []
+    ends: list[int] = []
+    index: list[int] = []
     for j, entry in enumerate(raw):
         parsed = item(ck, entry, f"{key}[{j}]")
         if parsed is BAD:
             continue
-        clash = next((k for k, other in kept.items() if _overlaps(parsed[1], other[1])), None)
+        lo, hi = parsed[1]
+        clash = None
+        for shift in (-units.DAY, 0, units.DAY):
+            # other overlaps [lo, hi) shifted: other.start + shift < hi and lo < other.end + shift
+            first_end = bisect.bisect_right(ends, lo - shift)
+            run = index[first_end : bisect.bisect_left(starts, hi - shift)]
+            if run:
+                first = min(run)
+                clash = first if clash is None else min(clash, first)
         if clash is not None:
             ck.error(
                 item_key(j),
@@ -53,6 +68,10 @@ def _intervals(
                 f'which overlaps {key}[{clash}] ("{kept[clash][0]}")',
             )
             continue
+        at = bisect.bisect_left(starts, lo)
+        starts.insert(at, lo)
+        ends.insert(at, hi)
+        index.insert(at, j)
         kept[j] = parsed
     return list(kept.items())
 

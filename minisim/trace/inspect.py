@@ -13,6 +13,8 @@ from mcap.reader import make_reader
 from rich.console import Console
 from rich.table import Table
 
+from minisim.spaces import BEHAVIOURS
+
 
 class InspectError(Exception):
     """The trace cannot be read."""
@@ -20,6 +22,11 @@ class InspectError(Exception):
 
 def _utc(ns: int) -> dt.datetime:
     return dt.datetime.fromtimestamp(ns / 1e9, dt.UTC).replace(tzinfo=None)
+
+
+def _greedy_or_tie(row: dict[str, Any]) -> str:
+    values = [row[b] for b in BEHAVIOURS if b in row]
+    return "tie" if values and values.count(max(values)) > 1 else row["greedy"]
 
 
 def inspect_trace(path: Path | str) -> dict[str, Any]:
@@ -59,7 +66,8 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
             for _, channel, message in reader.iter_messages(topics=qtable_topics):
                 learner = channel.topic.split("/")[2]
                 rows = orjson.loads(message.data)["rows"]
-                policies[learner] = [(r["state"], r["greedy"], r["paper"]) for r in rows]
+                # A state whose maximum is shared is a tie (docs/model.md §9), as in the summary.
+                policies[learner] = [(r["state"], _greedy_or_tie(r), r["paper"]) for r in rows]
     except (McapError, OSError, ValueError, KeyError) as exc:
         raise InspectError(f"{path}: cannot read the trace ({exc})") from None
     return {
