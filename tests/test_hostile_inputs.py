@@ -83,3 +83,31 @@ def test_a_results_file_with_a_run_twice_is_refused(workspace, tmp_path):
     runs.write_text(runs.read_text() * 2)
     p = run_minisim(*args, "--out", out, "--resume", cwd=workspace)
     assert p.returncode == 2 and "is there twice" in p.stderr, p.stderr
+
+
+BOUNDS = [
+    # (what the file says, the key, words of the message): values that used to crash a run
+    ("[model.drives.boredom]\ndrift = 1e308", "model.drives.boredom.drift", "at most 1e+09"),
+    ("[learners.q_learning]\nq_init = 1e308", "learners.q_learning.q_init", "at most 1e+09"),
+    ("[learners.dyna_q_plus]\nplanning_steps = 9223372036854775807", "planning_steps", "<= 10000"),
+    ('[trace]\nqtable_every = "1ms"', "trace.qtable_every", "at least 1s"),
+    ('duration = "1e308s"', "duration", ""),
+    ('duration = "4000d"', "duration", "at most 3650 days"),
+    ("start = 1900-01-01T00:00:00", "start", "1970..2200"),
+    (
+        '[model.behaviours.wait]\nduration = { dist = "lognormal", median = "10s", sigma = 300 }',
+        "model.behaviours.wait.duration.sigma",
+        "[0, 5]",
+    ),
+]
+
+
+@pytest.mark.parametrize("text, key, words", BOUNDS, ids=[k for _, k, _ in BOUNDS])
+def test_values_that_would_crash_a_run_are_refused_before_it(workspace, text, key, words):
+    bad = workspace / "bad.toml"
+    bad.write_text(f'extends = "sc.toml"\n{text}\n')
+    before = _tree(workspace)
+    p = run_minisim("run", "bad.toml", "--quiet", cwd=workspace)
+    assert p.returncode == 2, p.stderr
+    assert key in p.stderr and words in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert _tree(workspace) == before

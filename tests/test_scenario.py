@@ -537,7 +537,7 @@ ERRORS = [
     (
         '[[person]]\nname = "A"\narrivals = [{ between = "09:00-10:00", per_hour = -1 }]',
         "person[0].arrivals[0].per_hour",
-        ">= 0",
+        "in [0, 3600]",
     ),
     (
         '[[person]]\nname = "A"\narrivals = [{ between = "09:00-12:00", per_hour = 1 }, '

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import attrs
 import numpy as np
 import pytest
 from conftest import LOCKDOWN, run_minisim
@@ -20,6 +21,7 @@ from conftest import LOCKDOWN, run_minisim
 from minisim import cli, sweep_plot
 from minisim import sweep as sw
 from minisim.runner import executor as ex
+from minisim.spaces import BEHAVIOURS
 from minisim.sweep_file import SweepError, load_sweep, parse_sweep, run_seeds
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -52,11 +54,11 @@ duration = "6h"
 [grid]
 "model.behaviours.wait.duration" = [
     {{ dist = "lognormal", median = "10s", sigma = 0.4 }},
-    {{ dist = "lognormal", median = "10s", sigma = 5000 }},
+    {{ dist = "lognormal", median = "10s", sigma = 5 }},
 ]
 
 [labels]
-"model.behaviours.wait.duration" = ["sane", "overflowing"]
+"model.behaviours.wait.duration" = ["sane", "wild"]
 """
 
 #: 24 one-day runs in shared mode (about 0.2 s each): long enough to be stopped or hit mid-way.
@@ -285,22 +287,45 @@ def test_more_seeds_keep_the_earlier_runs_and_resume_runs_only_the_new(small, tm
 
 
 def test_a_failing_cell_is_recorded_and_the_sweep_goes_on(tmp_path):
-    path = _write(tmp_path, FAILING)
-    outcome = _run_api(path, tmp_path / "out", workers=2)
+    """A run that raises becomes an error row and the sweep goes on. The checker refuses what
+    would crash a run (sigma above 5), so the failing cell's scenario is built through the
+    Python API, as a script could build it: the wait behaviour's sigma set to 5000."""
+    sweep = load_sweep(_write(tmp_path, FAILING))
+    sane, wild = sweep.cells
+    wait = BEHAVIOURS.index("wait")
+    model = wild.scenario.model
+    behaviours = list(model.behaviours)
+    duration = attrs.evolve(behaviours[wait].duration, sigma=5000.0)
+    behaviours[wait] = attrs.evolve(behaviours[wait], duration=duration)
+    broken = attrs.evolve(model, behaviours=tuple(behaviours))
+    wild = attrs.evolve(wild, scenario=attrs.evolve(wild.scenario, model=broken))
+    sweep = attrs.evolve(sweep, cells=(sane, wild))
+    results = ex.ResultsFile.open(
+        tmp_path / "out" / sw.RESULTS, [r.key for r in sweep.runs()], resume=False
+    )
+    try:
+        outcome = sw.run_sweep(sweep, results, ex.ProcessBackend(2))
+    finally:
+        results.close()
     assert (outcome.ran, outcome.errors, outcome.interrupted) == (4, 2, False)
     rows = _rows(tmp_path / "out" / sw.RESULTS)
-    by_sigma = {}
+    by_cell = {}
     for row in rows:
-        sigma = row["overrides"]["model.behaviours.wait.duration"]["sigma"]
-        by_sigma.setdefault(sigma, []).append(row)
-    assert all(r["status"] == "ok" for r in by_sigma[0.4])
-    for row in by_sigma[5000]:
+        by_cell.setdefault(row["cell"], []).append(row)
+    assert all(r["status"] == "ok" for r in by_cell[sane.index])
+    for row in by_cell[wild.index]:
         assert row["status"] == "error"
         assert row["error"].startswith("OverflowError")
         assert "Traceback" in row["traceback"]
         assert row["attempts"] == 1  # an error of the run itself is not retried
-    curves = sweep_plot.robustness(load_sweep(path), rows)
+    curves = sweep_plot.robustness(sweep, rows)
     assert curves[0].ok == (2, 0) and curves[0].failed == (0, 2)
+
+
+def test_a_sweep_asking_for_a_crashing_value_is_refused_before_any_run(tmp_path):
+    path = _write(tmp_path, FAILING.replace("sigma = 5 }", "sigma = 5000 }"))
+    with pytest.raises(SweepError, match=r"sigma: expected a number in \[0, 5\]"):
+        load_sweep(path)
 
 
 def test_stopped_by_ctrl_c_then_resumed_has_every_run_exactly_once(medium, tmp_path):

@@ -39,6 +39,17 @@ def options(cls: type, field: str) -> tuple[str, ...]:
     return typing.get_args(typing.get_type_hints(cls)[field])
 
 
+#: Bounds on what a scenario may ask for, and why (scenarios/README.md, "Bounds").
+#: Numbers: the drive clock keeps its variables in 64-bit fixed point (10⁻⁶ units), and a Q
+#: value or rate beyond a billion is no model of a robot: |x| <= MAX_MAGNITUDE.
+MAX_MAGNITUDE = 1e9
+#: Durations: at most 10 years of simulated time (and a trace's nanosecond timestamps must hold
+#: the start plus the duration).
+MAX_DURATION_MS = 3650 * 24 * 3600 * 1000
+#: Dates: the trace's timestamps are nanoseconds since 1970 (unsigned 64 bits).
+FIRST_YEAR, LAST_YEAR = 1970, 2200
+
+
 def number(
     low: float | None = None,
     high: float | None = None,
@@ -59,6 +70,11 @@ def number(
     def convert(raw: object) -> float:
         if isinstance(raw, bool) or not isinstance(raw, int | float) or not math.isfinite(raw):
             raise ValueError(f"expected a finite number{shown}, found {found(raw)}")
+        if abs(raw) > MAX_MAGNITUDE:
+            raise ValueError(
+                f"expected a number{shown} of magnitude at most {MAX_MAGNITUDE:g} (the drive "
+                f"clock's fixed point and the learners' tables hold no more), found {raw!r}"
+            )
         below = low is not None and (raw < low or (low_open and raw == low))
         above = high is not None and (raw > high or (high_open and raw == high))
         if below or above:
@@ -68,12 +84,14 @@ def number(
     return convert
 
 
-def whole(minimum: int) -> Convert:
-    """An integer >= ``minimum`` (never a boolean)."""
+def whole(minimum: int, maximum: int | None = None) -> Convert:
+    """An integer >= ``minimum`` (and <= ``maximum``; never a boolean)."""
+    shown = f">= {minimum}" + (f" and <= {maximum}" if maximum is not None else "")
 
     def convert(raw: object) -> int:
-        if isinstance(raw, bool) or not isinstance(raw, int) or raw < minimum:
-            raise ValueError(f"expected a whole number >= {minimum}, found {found(raw)}")
+        bad = isinstance(raw, bool) or not isinstance(raw, int) or raw < minimum
+        if bad or (maximum is not None and raw > maximum):
+            raise ValueError(f"expected a whole number {shown}, found {found(raw)}")
         return raw
 
     return convert
@@ -110,14 +128,22 @@ def choice(choices: Sequence[str]) -> Convert:
     return convert
 
 
-def duration(*, positive: bool = True) -> Convert:
-    """A duration in ms; ``positive`` where a length is needed (a zero-length tick, failure or
-    burst would stall the simulation or divide by zero)."""
+def duration(*, positive: bool = True, minimum_ms: int = 0) -> Convert:
+    """A duration in ms, at most :data:`MAX_DURATION_MS`; ``positive`` where a length is needed
+    (a zero-length tick, failure or burst would stall the simulation or divide by zero);
+    ``minimum_ms`` where a shorter period would flood the trace."""
 
     def convert(raw: object) -> int:
         ms = units.parse_duration(raw)
         if positive and ms <= 0:
             raise ValueError(f"expected a duration > 0, found {found(raw)}")
+        if ms < minimum_ms:
+            shortest = units.format_duration(minimum_ms)
+            raise ValueError(f"expected a duration of at least {shortest}, found {found(raw)}")
+        if ms > MAX_DURATION_MS:
+            raise ValueError(
+                f"expected a duration of at most 3650 days (10 years), found {found(raw)}"
+            )
         return ms
 
     return convert
@@ -186,6 +212,11 @@ def start(raw: object) -> dt.datetime:
             raise ValueError(
                 f"expected a local date-time such as 2020-09-14T08:00, found {found(raw)}"
             ) from None
+    if isinstance(raw, dt.date | dt.datetime) and not FIRST_YEAR <= raw.year <= LAST_YEAR:
+        raise ValueError(
+            f"expected a date in {FIRST_YEAR}..{LAST_YEAR} (the trace's timestamps count "
+            f"nanoseconds from 1970), found {raw.isoformat()}"
+        )
     if isinstance(raw, dt.datetime):
         if raw.tzinfo is not None:
             raise ValueError(
@@ -209,7 +240,8 @@ DISTRIBUTIONS: dict[str, tuple[type, dict[str, tuple[str, Convert]]]] = {
     ),
     "lognormal": (
         LogNormal,
-        {"median": ("median_ms", duration()), "sigma": ("sigma", number(0))},
+        # sigma above 5 makes a typical behaviour last e^(5·2) ≈ 22,000 times its median.
+        {"median": ("median_ms", duration()), "sigma": ("sigma", number(0, 5))},
     ),
     "exponential": (Exponential, {"mean": ("mean_ms", duration())}),
 }

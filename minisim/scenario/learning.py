@@ -21,8 +21,8 @@ LEARNER_FIELDS: dict[str, tuple[str, cv.Convert]] = {
     "alpha": ("alpha", cv.alpha),  # D-10
     "q_init": ("q_init", cv.number()),  # D-15
     "lam": ("lam", cv.number(0, 1)),
-    "planning_steps": ("planning_steps", cv.whole(0)),
-    "min_samples": ("min_samples", cv.whole(1)),
+    "planning_steps": ("planning_steps", cv.whole(0, 10_000)),  # backups per real step
+    "min_samples": ("min_samples", cv.whole(1, 1_000_000)),
     "kappa": ("kappa", cv.number(0)),  # D-11
     "count_planning": ("count_planning", cv.boolean),  # D-10
     "planning_choice": (  # D-17

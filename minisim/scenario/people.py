@@ -111,7 +111,8 @@ def _window(ck: Checker, raw: object, key: str) -> typing.Any:
         )
         return BAD
     span = ck.value(table["between"], f"{key}.between", units.parse_interval)
-    rate = ck.value(table["per_hour"], f"{key}.per_hour", cv.number(0))
+    # At most one arrival a second: more is no household, and the arrivals would never end.
+    rate = ck.value(table["per_hour"], f"{key}.per_hour", cv.number(0, 3600))
     return BAD if BAD in (span, rate) else (table["between"], span, rate)
 
 

@@ -33,14 +33,14 @@ METRICS_FIELDS: dict[str, tuple[str, cv.Convert]] = {
     "sample_every": ("sample_ms", cv.duration()),
     "window": ("window_ms", cv.duration()),
     "warmup": ("warmup_ms", cv.duration(positive=False)),
-    "judge_households": ("judge_households", cv.whole(0)),
+    "judge_households": ("judge_households", cv.whole(0, 1000)),
     "judge_duration": ("judge_ms", cv.duration()),
 }
 
 TRACE_FIELDS: dict[str, tuple[str, cv.Convert]] = {
-    "qtable_every": ("qtable_every_ms", cv.duration()),
+    "qtable_every": ("qtable_every_ms", cv.duration(minimum_ms=1000)),
     "drives_hz": ("drives_hz", cv.number(0, 1000 / Model().tick_ms)),
-    "flush_every": ("flush_every_ms", cv.duration()),
+    "flush_every": ("flush_every_ms", cv.duration(minimum_ms=1000)),
 }
 
 
