@@ -167,9 +167,14 @@ def check_trace(path: Path, *, inputs: Iterable[Path] = (), force: bool = False)
     check_output(path, TRACE, inputs=inputs, force=force)
     part = path.with_name(path.name + ".part")
     if part.exists() and not force:
+        done = (
+            f" ({path} is there too: if it was recovered from it, remove the .part)"
+            if path.exists()
+            else ""
+        )
         raise OutputError(
             f"{part}: a killed run's partial trace is there; salvage it with "
-            f"`minisim recover {part}`, remove it, or pass --force"
+            f"`minisim recover {part}`, remove it, or pass --force{done}"
         )
 
 
