@@ -115,35 +115,40 @@ class StopFlag:
         return self.requested
 
 
-def option_overrides(args: argparse.Namespace) -> dict[str, object]:
-    """The scenario overrides of the options: ``--duration`` then every ``--set``; where each
-    came from is kept in :data:`ORIGIN` for the loader's messages."""
+class Overrides(dict):
+    """The scenario overrides the options give, and which option gave each (``origin``: the
+    loader names it in its messages, e.g. "from --set perception.user.miss_rate=2")."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.origin: dict[str, str] = {}
+
+    def add(self, key: str, value: object, option: str) -> None:
+        if key in self:
+            raise UsageError(f"{option}: {key} is already set by {self.origin[key]}")
+        self[key] = value
+        self.origin[key] = option
+
+
+def option_overrides(args: argparse.Namespace) -> Overrides:
+    """The scenario overrides of the options: ``--duration`` then every ``--set``."""
     from minisim.scenario import parse_set
 
-    overrides: dict[str, object] = {}
-    ORIGIN.clear()
+    overrides = Overrides()
     if getattr(args, "duration", None):
-        overrides["duration"] = args.duration
-        ORIGIN["duration"] = f"--duration {args.duration}"
+        overrides.add("duration", args.duration, f"--duration {args.duration}")
     for text in args.sets:
         try:
             key, value = parse_set(text)
         except ScenarioError as exc:
             raise UsageError(str(exc)) from None
-        if key in overrides:
-            raise UsageError(f"--set {text}: {key} is already set by {ORIGIN[key]}")
-        overrides[key] = value
-        ORIGIN[key] = f"--set {text}"
+        overrides.add(key, value, f"--set {text}")
     return overrides
 
 
-#: Which option gave each override (the loader names it in its messages).
-ORIGIN: dict[str, str] = {}
-
-
-def load_checked(path: Path, overrides: dict[str, object]) -> Any:
+def load_checked(path: Path, overrides: Overrides) -> Any:
     try:
-        return load_scenario(path, overrides, origin=dict(ORIGIN))
+        return load_scenario(path, overrides, origin=dict(overrides.origin))
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:
