@@ -98,8 +98,8 @@ def _comparable(rows: list[dict]) -> list[dict]:
     return sorted(out, key=lambda r: r["run"])
 
 
-def _run_api(sweep_path: Path, out: Path, workers: int) -> ex.Outcome:
-    sweep = load_sweep(sweep_path)
+def _run_api(sweep_path: Path | sw.Sweep, out: Path, workers: int) -> ex.Outcome:
+    sweep = sweep_path if isinstance(sweep_path, sw.Sweep) else load_sweep(sweep_path)
     results = ex.ResultsFile.open(out / sw.RESULTS, [r.key for r in sweep.runs()], resume=False)
     try:
         return sw.run_sweep(sweep, results, ex.ProcessBackend(workers))
@@ -300,13 +300,7 @@ def test_a_failing_cell_is_recorded_and_the_sweep_goes_on(tmp_path):
     broken = attrs.evolve(model, behaviours=tuple(behaviours))
     wild = attrs.evolve(wild, scenario=attrs.evolve(wild.scenario, model=broken))
     sweep = attrs.evolve(sweep, cells=(sane, wild))
-    results = ex.ResultsFile.open(
-        tmp_path / "out" / sw.RESULTS, [r.key for r in sweep.runs()], resume=False
-    )
-    try:
-        outcome = sw.run_sweep(sweep, results, ex.ProcessBackend(2))
-    finally:
-        results.close()
+    outcome = _run_api(sweep, tmp_path / "out", workers=2)
     assert (outcome.ran, outcome.errors, outcome.interrupted) == (4, 2, False)
     rows = _rows(tmp_path / "out" / sw.RESULTS)
     by_cell = {}
