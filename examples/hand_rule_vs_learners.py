@@ -91,9 +91,7 @@ def main() -> None:
         for lid in (lid for lid in LEARNER_IDS if lid in result.robots):
             robot = result.robots[lid]
             learner = robot.learners[lid]
-            agreement = policy_agreement(
-                learner.policy, PAPER_POLICY, tied=tied_states(learner.q)
-            )
+            agreement = policy_agreement(learner.policy, PAPER_POLICY, tied=tied_states(learner.q))
             rows.setdefault(lid, []).append(
                 {**figures(robot.trajectory, end, window), "agreement": agreement}
             )

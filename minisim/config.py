@@ -94,18 +94,27 @@ class Model:
     tick_ms: int = 200
     integrator: Literal["exact", "tick"] = "exact"  # D-1
     effects: Literal["add", "replace"] = "add"  # D-4
-    drift_unit: Literal["tick", "second"] = "tick"  # D-16
+    # D-16, D-18: Table 1's drifts are per this duration, applied tick by tick; None is per tick
+    # (the literal reading), 1000 is D-16's per second.
+    drift_per_ms: int | None = None
     stimulus_scale: float = 100.0  # D-2
     dominance: Literal["threshold", "hysteresis"] = "threshold"  # D-3
     dominance_threshold: float = 20.0
     reward_deficits: Literal["all", "rest"] = "all"  # D-8
     failure_ms: int = 2 * SECOND  # D-6
     need_rule: Literal["present_and_perceived", "perceived"] = "present_and_perceived"  # D-6
+    track_hold_ms: int = 0  # D-19: a perception loss shorter than this does not end a behaviour
+    duration_scale: float = 1.0  # D-20: every behaviour's drawn duration (D-5) times this
     music_on_ms: int = 120 * SECOND  # D-7
     music_restart: bool = True  # D-7
     drives: tuple[Drive, ...] = attrs.field(factory=_drives)
     stimuli: tuple[Stimulus, ...] = attrs.field(factory=lambda: (Stimulus(), Stimulus()))
     behaviours: tuple[Behaviour, ...] = attrs.field(factory=_behaviours)
+
+    @property
+    def drift_scale(self) -> float:
+        """What Table 1's drift is multiplied by to give the change per tick (D-18)."""
+        return 1.0 if self.drift_per_ms is None else self.tick_ms / self.drift_per_ms
 
 
 @attrs.frozen

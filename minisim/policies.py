@@ -40,8 +40,7 @@ class PolicyError(ValueError):
 
 def hand_rule(model: Model) -> tuple[int, ...]:
     """The hand rule's behaviour for each of the 16 states (see the module docstring)."""
-    scale = model.tick_ms / 1000 if model.drift_unit == "second" else 1.0  # D-16
-    drift = [d.drift * scale for d in model.drives]
+    drift = [d.drift * model.drift_scale for d in model.drives]  # D-16, D-18
     # +1 where a drive's deficit falls as it rises (its ideal in the upper half), else -1.
     toward = [1 if d.ideal > (d.low + d.high) / 2 else -1 for d in model.drives]
     falls = []

@@ -64,10 +64,8 @@ class Robot:
         self.name = name
         self.bus = bus
         self._durations = durations
-        tick_s = model.tick_ms / 1000
-        # D-16: Table 1's drift per tick, or per second applied in tick steps.
-        scale = tick_s if model.drift_unit == "second" else 1.0
-        drift = [d.drift * scale for d in model.drives]
+        # D-16, D-18: Table 1's drift per tick, or per ``drift_per`` applied in tick steps.
+        drift = [d.drift * model.drift_scale for d in model.drives]
         # Per-tick drive rates in fixed point: idle (drift alone) and per behaviour (D-4).
         self._idle_rates = [eq.to_fixed(x) for x in drift]
         self._behaviour_rates = [
@@ -85,6 +83,12 @@ class Robot:
         self._samplers = [b.duration.sample for b in model.behaviours]
         self._needs = [(("user" in b.needs), ("music" in b.needs)) for b in model.behaviours]
         self._need_truth = model.need_rule == "present_and_perceived"
+        self._hold = model.track_hold_ms  # D-19
+        self._duration_scale = model.duration_scale  # D-20
+        # D-19: when each sensor (USER, MUSIC) last stopped perceiving and last perceived again.
+        self._lost_at = [-1, -1]
+        self._back_at = [-1, -1]
+        self._execution = 0  # counts executions, so a hold's deferred check finds its own
 
         values = [d.initial for d in model.drives] + [0.0, 0.0]
         lo = [d.low for d in model.drives] + [s.low for s in model.stimuli]
@@ -221,6 +225,10 @@ class Robot:
         self._set_stimulus(MUSIC, perceived, self.music_sensor)
 
     def _set_stimulus(self, k: int, perceived: bool, sensor: Sensor) -> None:
+        if perceived:
+            self._back_at[k] = self.env.now
+        else:
+            self._lost_at[k] = self.env.now
         self.clock.sync()
         self.clock.rates[4 + k] = self._gain[k] if perceived else self._decay[k]
         if self.bus:
@@ -228,13 +236,54 @@ class Robot:
                 ev.Perception(self.env.now, self.name, sensor.name, perceived, sensor.truth)
             )
             self.emit_drives()
-        self._check_needs()
+        self._check_needs(k if self._hold and not perceived else None)
 
-    def _check_needs(self) -> None:
-        # D-6: a behaviour that loses what it needs stops there and fails.
-        if self.running is not None and not self._losing and not self.needs_met(self.running):
-            self._losing = True
-            self._process.interrupt(LOST)
+    def _check_needs(self, lost: int | None = None) -> None:
+        """D-6: a behaviour that loses what it needs stops there and fails.
+
+        D-19: when ``lost`` (a sensor that just stopped perceiving) is the only reason and the
+        hold time is positive, the loss counts only if the sensor stays lost for the whole hold:
+        the verdict is deferred to ``lost_at + hold``."""
+        if self.running is None or self._losing or self.needs_met(self.running):
+            return
+        if lost is not None and self._met_but_for(self.running, lost):
+            deadline = self.env.now + self._hold
+            check = self.env.timeout(self._hold)
+            check.callbacks.append(
+                lambda _, k=lost, at=self.env.now, run=self._execution: self._held_check(
+                    k, at, run, deadline
+                )
+            )
+            return
+        self._lose()
+
+    def _met_but_for(self, behaviour: int, k: int) -> bool:
+        """Whether ``behaviour``'s needs would be met if sensor ``k`` still perceived."""
+        need_user, need_music = self._needs[behaviour]
+        truth = self._need_truth
+        user_ok = self.present > 0 or not truth
+        music_ok = self.music.on or not truth
+        if need_user and not (user_ok and (self.user.perceived or k == USER)):
+            return False
+        return not (need_music and not (music_ok and (self.music_sensor.perceived or k == MUSIC)))
+
+    def _held_check(self, k: int, lost_at: int, execution: int, deadline: int) -> None:
+        # The hold of sensor k's loss at ``lost_at`` is over: the loss counts if the sensor did
+        # not perceive again before the deadline (back at the deadline itself is too late, so
+        # the order of events at that instant does not matter) and was not lost anew since
+        # (that loss has a check of its own).
+        if execution != self._execution or self.running is None or self._losing:
+            return
+        if self._lost_at[k] != lost_at:
+            return
+        sensor = self.user if k == USER else self.music_sensor
+        if sensor.perceived and self._back_at[k] < deadline:
+            return
+        self._lose()
+
+    def _lose(self) -> None:
+        self._losing = True
+        self._process.interrupt(LOST)
 
     def emit_drives(self) -> None:
         """Tell subscribers the drives and stimuli now and their rates from now on."""
@@ -284,6 +333,9 @@ class Robot:
             clock.sync()
         else:
             duration = self._samplers[behaviour](self._durations)
+            if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales
+                duration = max(1, round(duration * self._duration_scale))
+            self._execution += 1
             self._losing = False
             self._apply(behaviour)
             try:

@@ -204,7 +204,7 @@ def test_replace_reading_changes_the_rates_d4():
 
 
 def test_drift_per_second_reading_d16():
-    env, robot, _ = build(fixed_model(10_000, drift_unit="second"))
+    env, robot, _ = build(fixed_model(10_000, drift_per_ms=1000))
 
     def script(out):
         yield env.timeout(10_000)

@@ -200,7 +200,7 @@ def test_model_scalars() -> None:
         Model(),
         tick_ms=100,
         effects="replace",
-        drift_unit="second",
+        drift_per_ms=1000,
         music_restart=False,
         failure_ms=3 * SECOND,
         stimulus_scale=1.0,

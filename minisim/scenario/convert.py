@@ -7,7 +7,7 @@ from __future__ import annotations
 import datetime as dt
 import math
 import typing
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 from minisim import units
 from minisim.config import Exponential, Fixed, LogNormal, Uniform
@@ -23,6 +23,7 @@ __all__ = [
     "choice",
     "distribution",
     "duration",
+    "mapped",
     "name",
     "names",
     "number",
@@ -124,6 +125,18 @@ def choice(choices: Sequence[str]) -> Convert:
         raise ValueError(
             f"expected {alternatives(choices)}, found {found(raw)}{suggest(raw, choices)}"
         )
+
+    return convert
+
+
+def mapped(meanings: Mapping[str, object]) -> Convert:
+    """One of the names in ``meanings``, converted to what it means (a did-you-mean for a near
+    miss): a legacy key kept as a name for values of a newer one."""
+    names = list(meanings)
+    pick = choice(names)
+
+    def convert(raw: object) -> object:
+        return meanings[pick(raw)]
 
     return convert
 

@@ -22,13 +22,16 @@ MODEL_SCALARS: dict[str, tuple[str, cv.Convert]] = {
     "tick": ("tick_ms", cv.duration()),
     "integrator": ("integrator", cv.choice(cv.options(Model, "integrator"))),  # D-1
     "effects": ("effects", cv.choice(cv.options(Model, "effects"))),  # D-4
-    "drift_unit": ("drift_unit", cv.choice(cv.options(Model, "drift_unit"))),  # D-16
+    "drift_unit": ("drift_per_ms", cv.mapped({"tick": None, "second": 1000})),  # D-16
+    "drift_per": ("drift_per_ms", cv.duration()),  # D-18
     "stimulus_scale": ("stimulus_scale", cv.number(0, low_open=True)),  # D-2
     "dominance": ("dominance", cv.choice(cv.options(Model, "dominance"))),  # D-3
     "dominance_threshold": ("dominance_threshold", cv.number(0)),
     "reward_deficits": ("reward_deficits", cv.choice(cv.options(Model, "reward_deficits"))),
     "failure_time": ("failure_ms", cv.duration()),  # D-6
     "need_rule": ("need_rule", cv.choice(cv.options(Model, "need_rule"))),  # D-6
+    "track_hold": ("track_hold_ms", cv.duration(positive=False)),  # D-19
+    "duration_scale": ("duration_scale", cv.number(0, 1000, low_open=True)),  # D-20
     "music_duration": ("music_on_ms", cv.duration()),  # D-7
     "music_restart": ("music_restart", cv.boolean),  # D-7
 }
@@ -134,6 +137,12 @@ def model(ck: Checker, table: Mapping[str, object]) -> Model:
     """The ``[model]`` table merged onto docs/model.md's defaults."""
     base = Model()
     changes = ck.fields(table, "model", MODEL_SCALARS, extra=("drives", "stimuli", "behaviours"))
+    if "drift_unit" in table and "drift_per" in table:
+        ck.error(
+            "model.drift_per",
+            'expected one of drift_per and drift_unit (drift_unit = "second" is drift_per = '
+            '"1s"), found both',
+        )
     parts = {
         "drives": (DRIVES, base.drives, "drive", _drive),
         "stimuli": (STIMULI, base.stimuli, "stimulus", _stimulus),

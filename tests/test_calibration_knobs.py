@@ -1,0 +1,225 @@
+"""The calibration knobs against hand calculations, in a real SimPy environment.
+
+D-18 (``drift_per``): Table 1's drifts per a duration; D-19 (``track_hold``): a perception loss
+shorter than the hold leaves a behaviour running; D-20 (``duration_scale``): every drawn
+behaviour duration times a factor. Each knob's literal value must leave today's model as it is.
+"""
+
+from __future__ import annotations
+
+import attrs
+import numpy as np
+import pytest
+import simpy
+
+from minisim import drives as eq
+from minisim import events as ev
+from minisim import seeding, simulation
+from minisim.config import Fixed, Model, Uniform
+from minisim.household.perception import NO_BURSTS, ScriptedBursts
+from minisim.robot import LOST, SUCCESS, Robot
+from minisim.scenario import ScenarioError, load_scenario
+from minisim.spaces import BEHAVIOURS
+from minisim.summary import summarize
+
+PLAY = BEHAVIOURS.index("play_game")
+DANCE = BEHAVIOURS.index("dance")
+LOCKDOWN = "scenarios/lockdown-house.toml"
+
+
+def fixed_model(ms: int = 60_000, **changes) -> Model:
+    m = Model(**changes)
+    return attrs.evolve(
+        m, behaviours=tuple(attrs.evolve(b, duration=Fixed(ms)) for b in m.behaviours)
+    )
+
+
+def build(model: Model) -> tuple[simpy.Environment, Robot]:
+    env = simpy.Environment()
+    robot = Robot(env, model, seeding.stream(np.random.SeedSequence(0)), ev.Bus([]))
+    return env, robot
+
+
+def at(env: simpy.Environment, t_ms: int, fn, *args) -> None:
+    def p():
+        yield env.timeout(t_ms - env.now)
+        fn(*args)
+
+    env.process(p())
+
+
+def play_once(env: simpy.Environment, robot: Robot, start_ms: int = 1_000):
+    """Run play_game once from ``start_ms`` with someone home; the outcome."""
+    out = []
+
+    def proc():
+        yield env.timeout(start_ms)
+        out.append((yield from robot.execute(PLAY)))
+
+    at(env, 0, robot.on_presence, "ana", True)
+    robot.bind(env.process(proc()))
+    env.run()
+    return out[0]
+
+
+# ------------------------------------------------------------------ D-18: the drive time base
+@pytest.mark.parametrize("drift_per_ms", [200, 500, 1000, 470, 3_000])
+def test_drift_per_scales_every_drifts_per_tick_change_exactly(drift_per_ms: int) -> None:
+    """After n ticks idle, each drive has moved n * drift * tick / drift_per (no drive clips)."""
+    model = fixed_model()
+    env, robot = build(attrs.evolve(model, drift_per_ms=drift_per_ms))
+    start = [50.0, 50.0, 50.0, 50.0]
+    robot.clock.values[:4] = [eq.to_fixed(x) for x in start]
+    ticks = 100
+    env.run(until=ticks * model.tick_ms)
+    got = robot.values()[:4]
+    for d, x0, x in zip(model.drives, start, got, strict=True):
+        per_tick = d.drift * model.tick_ms / drift_per_ms
+        # Hand calculation in the clock's fixed point: the per-tick rate is rounded to 1e-6
+        # once, then added exactly per tick.
+        assert x == pytest.approx(x0 + ticks * eq.to_fixed(per_tick) / eq.FIXED, abs=1e-9)
+        assert x - x0 == pytest.approx(ticks * per_tick, abs=ticks * 1e-6)
+
+
+def test_drift_per_one_tick_and_d16_second_are_the_old_readings() -> None:
+    tick = load_scenario(LOCKDOWN, {"model.drift_per": "0.2s"})
+    literal = load_scenario(LOCKDOWN)
+    assert tick.model.drift_scale == literal.model.drift_scale == 1.0
+    d16 = load_scenario(LOCKDOWN, {"model.drift_unit": "second"})
+    per_second = load_scenario(LOCKDOWN, {"model.drift_per": "1s"})
+    assert d16.model == per_second.model
+    assert per_second.model.drift_scale == 0.2
+
+
+def test_drift_per_and_drift_unit_together_is_a_located_error() -> None:
+    with pytest.raises(ScenarioError, match=r"model\.drift_per.*found both"):
+        load_scenario(LOCKDOWN, {"model.drift_per": "1s", "model.drift_unit": "second"})
+
+
+# ------------------------------------------------------------------ D-19: the track hold
+def _miss(robot: Robot, start_ms: int, end_ms: int) -> None:
+    robot.user.set_noise(ScriptedBursts([(start_ms, end_ms)]), NO_BURSTS)
+
+
+@pytest.mark.parametrize("miss_ms", [1, 500, 1_999])
+def test_a_miss_shorter_than_the_hold_leaves_the_behaviour_running(miss_ms: int) -> None:
+    env, robot = build(fixed_model(60_000, track_hold_ms=2_000))
+    _miss(robot, 20_000, 20_000 + miss_ms)
+    o = play_once(env, robot)
+    assert o.outcome == SUCCESS and o.duration_ms == 60_000
+
+
+@pytest.mark.parametrize("miss_ms", [2_000, 2_001, 30_000])
+def test_a_miss_as_long_as_the_hold_ends_the_behaviour_at_loss_plus_hold(miss_ms: int) -> None:
+    env, robot = build(fixed_model(60_000, track_hold_ms=2_000))
+    _miss(robot, 20_000, 20_000 + miss_ms)
+    o = play_once(env, robot)
+    # Started at 1 s, perception lost at 20 s, the hold runs out at 22 s.
+    assert o.outcome == LOST and o.start_ms + o.duration_ms == 22_000
+
+
+def test_without_hold_any_miss_ends_the_behaviour_at_once_d6() -> None:
+    env, robot = build(fixed_model(60_000))
+    _miss(robot, 20_000, 20_001)
+    o = play_once(env, robot)
+    assert o.outcome == LOST and o.start_ms + o.duration_ms == 20_000
+
+
+def test_each_miss_is_judged_on_its_own_length() -> None:
+    """Two 1.5-s misses 0.1 s apart: neither lasts the 2-s hold, so nothing is lost."""
+    env, robot = build(fixed_model(60_000, track_hold_ms=2_000))
+    robot.user.set_noise(ScriptedBursts([(20_000, 21_500), (21_600, 23_100)]), NO_BURSTS)
+    o = play_once(env, robot)
+    assert o.outcome == SUCCESS
+
+
+def test_the_user_truly_leaving_ends_the_behaviour_at_once_despite_the_hold() -> None:
+    env, robot = build(fixed_model(60_000, track_hold_ms=5_000))
+    at(env, 30_000, robot.on_presence, "ana", False)
+    o = play_once(env, robot)
+    assert o.outcome == LOST and o.start_ms + o.duration_ms == 30_000
+
+
+def test_a_hold_check_does_not_reach_into_the_next_behaviour() -> None:
+    """A loss during play (which then ends as planned) is not held against the next game."""
+    env, robot = build(fixed_model(10_000, track_hold_ms=3_000))
+    at(env, 0, robot.on_presence, "ana", True)
+    # Lost at 10.5 s (play ends at 11 s), back at 11.2 s; the hold would run out at 13.5 s
+    # while the second game (from 12 s) runs.
+    _miss(robot, 10_500, 11_200)
+    outcomes = []
+
+    def proc():
+        yield env.timeout(1_000)
+        outcomes.append((yield from robot.execute(PLAY)))
+        yield env.timeout(1_000)
+        outcomes.append((yield from robot.execute(PLAY)))
+
+    robot.bind(env.process(proc()))
+    env.run()
+    assert [o.outcome for o in outcomes] == [SUCCESS, SUCCESS]
+
+
+def test_the_hold_applies_to_the_music_too() -> None:
+    env, robot = build(fixed_model(30_000, track_hold_ms=2_000))
+    robot.music_sensor.set_noise(ScriptedBursts([(10_000, 11_000), (15_000, 40_000)]), NO_BURSTS)
+    out = []
+
+    def proc():
+        robot.music.turn_on()
+        yield env.timeout(1_000)
+        out.append((yield from robot.execute(DANCE)))
+
+    robot.bind(env.process(proc()))
+    env.run()
+    (o,) = out
+    assert o.outcome == LOST and o.start_ms + o.duration_ms == 17_000
+
+
+@pytest.mark.parametrize("hold", ["0s", "1.5s", "4s"])
+def test_exact_and_tick_integrators_agree_with_a_hold_d1(hold: str) -> None:
+    """D-1: the closed-form clock and the tick-by-tick reference give the same run."""
+    runs = []
+    for integrator in ("exact", "tick"):
+        scenario = load_scenario(
+            LOCKDOWN,
+            {"duration": "3h", "model.track_hold": hold, "model.integrator": integrator},
+        )
+        s = summarize(simulation.run(scenario, seed=4))
+        s.pop("wall_seconds")
+        runs.append((s["actions"], s["failures"], s["wellbeing"], s["learners"]))
+    assert runs[0] == runs[1]
+
+
+def test_the_hold_changes_a_noisy_run_and_zero_is_the_literal_reading() -> None:
+    base = load_scenario(LOCKDOWN, {"duration": "6h"})
+    zero = load_scenario(LOCKDOWN, {"duration": "6h", "model.track_hold": "0s"})
+    held = load_scenario(LOCKDOWN, {"duration": "6h", "model.track_hold": "3s"})
+    a, b, c = (summarize(simulation.run(s, seed=1)) for s in (base, zero, held))
+    assert a["learners"] == b["learners"]
+    lost = {name: s["outcomes"]["lost"] for name, s in (("zero", b), ("held", c))}
+    assert lost["held"] < lost["zero"]
+
+
+# ------------------------------------------------------------------ D-20: the durations scale
+@pytest.mark.parametrize("scale", [0.5, 1.0, 2.5])
+def test_duration_scale_multiplies_every_drawn_duration(scale: float) -> None:
+    model = Model()
+    uniform = tuple(
+        attrs.evolve(b, duration=Uniform(low_ms=10_000, high_ms=40_000)) for b in model.behaviours
+    )
+    durations = []
+    for factor in (1.0, scale):
+        env, robot = build(attrs.evolve(model, behaviours=uniform, duration_scale=factor))
+        got = []
+
+        def proc(robot=robot, got=got):
+            for _ in range(5):
+                got.append((yield from robot.execute(BEHAVIOURS.index("sleep"))).duration_ms)
+
+        robot.bind(env.process(proc()))
+        env.run()
+        durations.append(got)
+    unscaled, scaled = durations
+    assert len(set(unscaled)) == 5  # real draws, not a constant
+    assert scaled == [max(1, round(d * scale)) for d in unscaled]
