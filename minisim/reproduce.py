@@ -167,19 +167,15 @@ def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[st
     def values(lid: str, key: str) -> list[Any]:
         return [s["learners"][lid][key] for s in summaries]
 
-    def row(
-        claim: str,
-        paper: object,
-        xs: Sequence[float],
-        holds: Callable[[float, float], bool],
-    ) -> None:
+    def row(claim: str, xs: Sequence[float], holds: Callable[[float, float], bool]) -> None:
         mean, ci = mean_ci(xs)
         span = _span(xs)
         rows.append(
             {
+                "id": CLAIM_IDS[claim],
                 "claim": claim,
                 "reading": reading,
-                "paper": paper,
+                "paper": PAPER_FIGURES[CLAIM_IDS[claim]],
                 "ours_mean": mean,
                 "ours_ci": list(ci),
                 "holds": None if span is None else bool(holds(*span)),
@@ -194,43 +190,36 @@ def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[st
 
     row(
         "Dyna-Q+ converges in the fewest real steps (D-14)",
-        46,
         values("dyna_q_plus", "convergence_steps_mean"),
         below_all("dyna_q_plus"),
     )
     row(
         "Q(lambda) converges in fewer steps than Q-learning",
-        68,
         values("q_lambda", "convergence_steps_mean"),
         lambda low, high: "q_learning" in known and high < known["q_learning"][0],
     )
     row(
         "Q-learning converges in the most steps",
-        75,
         values("q_learning", "convergence_steps_mean"),
         lambda low, high: all(low > s[1] for k, s in known.items() if k != "q_learning"),
     )
     row(
         "Dyna-Q+ MSE below 0.01",
-        "< 0.01",
         values("dyna_q_plus", "mse_mean"),
         lambda low, high: high < 0.01,
     )
     row(
         "Q-learning MSE above 0.015",
-        "> 0.015",
         values("q_learning", "mse_mean"),
         lambda low, high: low > 0.015,
     )
     row(
         "Q(lambda) MSE above 0.02",
-        "> 0.02",
         values("q_lambda", "mse_mean"),
         lambda low, high: low > 0.02,
     )
     row(
         "Dyna-Q+ learns the paper's policy (Fig. 7)",
-        16,
         values("dyna_q_plus", "policy_agreement"),
         lambda low, high: low >= 16,
     )
@@ -240,7 +229,6 @@ def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[st
         exact = [float(w == [state]) for w in values(lid, "wrong_states")]
         row(
             f"{lid} wrong only in {state} (fraction of runs)",
-            1.0,
             exact,
             lambda low, high: low >= 0.5,
         )
@@ -248,17 +236,47 @@ def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[st
     last = [list(s["wellbeing"].values())[1] for s in summaries]
     row(
         "Wellbeing mostly below 30 while naive (first window)",
-        "< 30",
         first,
         lambda low, high: high < 30,
     )
     row(
         "Wellbeing 60-85 once learnt (last window)",
-        "60-85",
         last,
         lambda low, high: low >= 60 and high <= 85,
     )
     return rows
+
+
+#: Each claim's short id (``claims.json``'s ``id``; a calibration file names its targets by it).
+CLAIM_IDS: dict[str, str] = {
+    "Dyna-Q+ converges in the fewest real steps (D-14)": "fig5_steps_dyna_fewest",
+    "Q(lambda) converges in fewer steps than Q-learning": "fig5_steps_qlambda_below_qlearning",
+    "Q-learning converges in the most steps": "fig5_steps_qlearning_most",
+    "Dyna-Q+ MSE below 0.01": "fig5_mse_dyna",
+    "Q-learning MSE above 0.015": "fig5_mse_qlearning",
+    "Q(lambda) MSE above 0.02": "fig5_mse_qlambda",
+    "Dyna-Q+ learns the paper's policy (Fig. 7)": "fig7_dyna_policy",
+    "q_learning wrong only in learn|absent|off (fraction of runs)": "vi_qlearning_one_wrong_state",
+    "q_lambda wrong only in play|absent|off (fraction of runs)": "vi_qlambda_one_wrong_state",
+    "Wellbeing mostly below 30 while naive (first window)": "fig8a_naive",
+    "Wellbeing 60-85 once learnt (last window)": "fig8b_learnt",
+}
+
+
+#: The paper's figure for each claim (§VI), as the claims table prints it.
+PAPER_FIGURES: dict[str, object] = {
+    "fig5_steps_dyna_fewest": 46,
+    "fig5_steps_qlambda_below_qlearning": 68,
+    "fig5_steps_qlearning_most": 75,
+    "fig5_mse_dyna": "< 0.01",
+    "fig5_mse_qlearning": "> 0.015",
+    "fig5_mse_qlambda": "> 0.02",
+    "fig7_dyna_policy": 16,
+    "vi_qlearning_one_wrong_state": 1.0,
+    "vi_qlambda_one_wrong_state": 1.0,
+    "fig8a_naive": "< 30",
+    "fig8b_learnt": "60-85",
+}
 
 
 #: Why a claim may fail in simulation: the decisions that govern it (docs/model.md). The report

@@ -85,7 +85,7 @@ def test_a_short_reproduce_writes_every_file_and_its_numbers_are_the_runs(tmp_pa
     assert p.returncode == 0, p.stderr
     table = json.loads((out / "claims.json").read_text())
     assert {r["reading"] for r in table} == {"default", "D-13 twins"}
-    assert set(table[0]) == {"claim", "reading", "paper", "ours_mean", "ours_ci", "holds"}
+    assert set(table[0]) == {"id", "claim", "reading", "paper", "ours_mean", "ours_ci", "holds"}
     runs = sorted((out / "runs" / "default").glob("seed*.summary.json"))
     assert [r.name for r in runs] == ["seed0.summary.json", "seed1.summary.json"]
     summaries = [json.loads(r.read_text()) for r in runs]
