@@ -250,7 +250,7 @@ def claims(summaries: Sequence[Mapping[str, Any]], reading: str) -> list[dict[st
 #: Each claim's short id (``claims.json``'s ``id``; a calibration file names its targets by it).
 CLAIM_IDS: dict[str, str] = {
     "Dyna-Q+ converges in the fewest real steps (D-14)": "fig5_steps_dyna_fewest",
-    "Q(lambda) converges in fewer steps than Q-learning": "fig5_steps_qlambda_below_qlearning",
+    "Q(lambda) converges in fewer steps than Q-learning": "fig5_steps_qlambda_lt_qlearning",
     "Q-learning converges in the most steps": "fig5_steps_qlearning_most",
     "Dyna-Q+ MSE below 0.01": "fig5_mse_dyna",
     "Q-learning MSE above 0.015": "fig5_mse_qlearning",
@@ -266,7 +266,7 @@ CLAIM_IDS: dict[str, str] = {
 #: The paper's figure for each claim (§VI), as the claims table prints it.
 PAPER_FIGURES: dict[str, object] = {
     "fig5_steps_dyna_fewest": 46,
-    "fig5_steps_qlambda_below_qlearning": 68,
+    "fig5_steps_qlambda_lt_qlearning": 68,
     "fig5_steps_qlearning_most": 75,
     "fig5_mse_dyna": "< 0.01",
     "fig5_mse_qlearning": "> 0.015",

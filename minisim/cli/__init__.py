@@ -13,6 +13,7 @@ import sys
 from rich.console import Console
 from rich.markup import escape
 
+from minisim.cli.calibrate import cmd_calibrate
 from minisim.cli.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE, UsageError
 from minisim.cli.parser import build_parser
 from minisim.cli.plans import cmd_reproduce, cmd_sweep
@@ -30,6 +31,7 @@ COMMANDS = {
     "sweep": cmd_sweep,
     "evaluate": cmd_evaluate,
     "oracle": cmd_oracle,
+    "calibrate": cmd_calibrate,
 }
 
 

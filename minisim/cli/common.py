@@ -324,9 +324,12 @@ class Stopped(Exception):
     """A stop request ended an executor plan: the rows written are kept (resumable)."""
 
 
-def evaluation_runner(args: argparse.Namespace, path: Path, err: Console, stop: StopFlag):
+def evaluation_runner(
+    args: argparse.Namespace, path: Path, err: Console, stop: StopFlag, on_row: Any = None
+):
     """``run(tasks) -> rows`` on the executor the options choose, appending to ``path`` (the
-    caller closes the returned backend and results file)."""
+    caller closes the returned backend and results file); ``on_row`` is told each row written
+    (a progress bar)."""
     from minisim.runner import executor as ex
 
     backend = make_backend(args, 2)
@@ -345,6 +348,7 @@ def evaluation_runner(args: argparse.Namespace, path: Path, err: Console, stop: 
             should_stop=stop,
             should_abandon=lambda: stop.count >= 2,
             keep_open=True,
+            on_row=on_row,
         )
         if outcome.interrupted:
             raise Stopped()

@@ -99,6 +99,29 @@ def build_parser() -> argparse.ArgumentParser:
         + ", ".join(r for r in READINGS if r not in DEFAULT_READINGS)
         + ")",
     )
+    cal = sub.add_parser(
+        "calibrate",
+        help="fit a scenario's open parameters to some of the paper's claims, validate on the rest",
+        description="Search the free parameters of a calibration file "
+        "(scenarios/calibrations/README.md) on common random numbers, choose a point, validate "
+        "it on fresh households and write the calibrated scenario. Resumable: run the same "
+        "command again after a stop.",
+    )
+    cal.add_argument("calibration", type=Path, help="calibration file (TOML)")
+    cal.add_argument("--out", type=Path, help="output folder (default calibrations/<name>/)")
+    cal.add_argument(
+        "--scenario-out",
+        type=Path,
+        help="where to write the calibrated scenario (default OUT/calibrated.toml)",
+    )
+    add_executor(cal)
+    cal.add_argument(
+        "--force",
+        action="store_true",
+        help="replace files in the output folder even if minisim did not write them",
+    )
+    cal.add_argument("--verbose", action="store_true", help="print every point as it is scored")
+    cal.add_argument("--quiet", action="store_true", help="no progress bar and no table")
     swp = sub.add_parser(
         "sweep",
         help="run a sweep file: a grid of overrides x seeds, on local processes or Dask",

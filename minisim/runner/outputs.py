@@ -82,12 +82,26 @@ def _json_with(keys: set[str]):
 
 
 EVALUATION, ORACLE = "evaluation", "oracle"
+CALIBRATION, CALIBRATED = "calibration", "calibrated scenario"
 _OWN = {
     TRACE: _is_minisim_trace,
     SUMMARY: _json_with({"scenario", "seed", "mode", "learners"}),
     EVALUATION: _json_with({"scenario", "definition", "policies"}),
     ORACLE: _json_with({"scenario", "objective", "policy", "restarts"}),
+    CALIBRATION: _json_with({"name", "parameters", "targets", "points", "validation"}),
+    CALIBRATED: lambda path: _starts_with(path, CALIBRATED_MARK),
 }
+
+#: The first line of a calibrated scenario minisim wrote (how it recognises its own).
+CALIBRATED_MARK = "# Written by `minisim calibrate`"
+
+
+def _starts_with(path: Path, mark: str) -> bool:
+    try:
+        with path.open("rb") as f:
+            return f.read(len(mark.encode())) == mark.encode()
+    except OSError:
+        return False
 
 
 def _same_file(a: Path, b: Path) -> bool:

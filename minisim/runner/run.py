@@ -41,6 +41,8 @@ class RunSpec:
     no summary is built or written. ``warmup_ms``: where the value (:mod:`minisim.value`)
     starts; None means the scenario's ``[metrics] warmup``. ``oracle``: the oracle's policy
     for the scenario, to report each learner's regret (:func:`minisim.evaluate.judge`).
+    ``judge``: False to skip judging the greedy policies on held-out households (a calibration's
+    many runs need only the claims, and judging costs more than the run).
     """
 
     scenario: Scenario
@@ -55,6 +57,7 @@ class RunSpec:
     warmup_ms: int | None = None
     oracle: tuple[int, ...] | None = None
     oracle_source: Mapping[str, Any] | None = None
+    judge: bool = True
 
     @property
     def effective_mode(self) -> str:
@@ -176,7 +179,8 @@ class Run:
         if self.spec.summarize:
             summary = summarize(result)
             _add_values(summary, values, warmup)
-            _add_judgement(summary, result, self.spec.oracle)
+            if self.spec.judge:
+                _add_judgement(summary, result, self.spec.oracle)
             if self.spec.oracle is not None:
                 # Which oracle the regret is against: a reader can trace every number back.
                 summary["oracle"] = dict(self.spec.oracle_source or {})
