@@ -94,7 +94,7 @@ def gap(mean: float | None, band: tuple[float, float]) -> float:
     low, high = band
     outside = max(low - mean, mean - high, 0.0)
     scale = max((abs(v) for v in band if math.isfinite(v)), default=1.0) or 1.0
-    return outside / scale
+    return float(outside / scale)
 
 
 def met(ci: Sequence[float | None], mean: float | None, band: tuple[float, float]) -> bool:
@@ -102,7 +102,7 @@ def met(ci: Sequence[float | None], mean: float | None, band: tuple[float, float
     low, high = ci
     if low is None:
         low = high = mean
-    return low is not None and band[0] <= low and high <= band[1]
+    return bool(low is not None and band[0] <= low and high <= band[1])
 
 
 class Search:

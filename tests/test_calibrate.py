@@ -1,0 +1,296 @@
+"""``minisim calibrate``: the search recovers a known parameter, is deterministic and resumable,
+its pure parts (gap, Pareto front, choice) match hand calculations, and bad files are refused.
+
+Real runs throughout (the lockdown house, shortened): the in-process runner below calls each task
+as a worker would; the CLI test uses the real process pool.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from minisim import calibrate as cb
+from minisim.calibration_file import CalibrationError, load_calibration, parse_calibration
+from minisim.cli import main
+from minisim.cli.calibrate import PRODUCTS
+from minisim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+LOCKDOWN = ROOT / "scenarios/lockdown-house.toml"
+KNOWN_MS = 500
+
+
+def in_process(tasks):
+    return [t() for t in tasks]
+
+
+def _file(tmp_path: Path, body: str, name: str = "cal.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(f'scenario = "{LOCKDOWN}"\n' + body)
+    return path
+
+
+DRIFT = '[parameters."model.drift_per"]\nlow = "0.2s"\nhigh = "1s"\n'
+NAIVE = '[targets]\nclaims = ["fig8a_naive"]\n'
+SHORT = """
+[set]
+duration = "3h"
+"metrics.window" = "1h"
+"""
+
+
+def _known_mean(seeds: range) -> float:
+    """Fig. 8a's figure (mean first-window wellbeing) at drift_per = KNOWN_MS on ``seeds``."""
+    from minisim import runner
+    from minisim.reproduce import claims
+
+    scenario = load_scenario(
+        LOCKDOWN,
+        {"duration": "3h", "metrics.window": "1h", "model.drift_per": f"{KNOWN_MS}ms"},
+    )
+    summaries = [runner.execute(runner.RunSpec(scenario, s, judge=False)).summary for s in seeds]
+    (row,) = [r for r in claims(summaries, "known") if r["id"] == "fig8a_naive"]
+    return row["ours_mean"]
+
+
+def test_the_search_recovers_a_known_time_base(tmp_path: Path) -> None:
+    """Targets generated at drift_per = 500 ms (the same households: CRN); the search over
+    0.2-1 s finds it within 25 ms (5 %), the stated tolerance: first-hour wellbeing rises about
+    0.05 per ms there, so the ±0.5 band pins the mean to about ±10 ms, and Nelder–Mead's
+    tolerance and the seeds' discrete events add the rest."""
+    m = _known_mean(range(3))
+    path = _file(
+        tmp_path,
+        SHORT
+        + f"""
+[parameters."model.drift_per"]
+low = "0.2s"
+high = "1s"
+[targets]
+claims = ["fig8a_naive"]
+bands = {{ fig8a_naive = [{m - 0.5}, {m + 0.5}] }}
+[search]
+seeds = 3
+initial = 4
+budget = 16
+""",
+    )
+    found = cb.calibrate(load_calibration(path), in_process)
+    best = found["best"]["values"]["model.drift_per"]
+    assert abs(best - KNOWN_MS) <= 25, (best, [p["values"] for p in found["points"]])
+    point = found["points"][found["best"]["index"]]
+    assert point["targets"]["fig8a_naive"]["gap"] == 0.0
+    assert found["refinement"]["ran"]
+    assert {p["stage"] for p in found["points"]} == {"design", "nelder-mead"}
+
+
+def test_the_calibration_is_deterministic(tmp_path: Path) -> None:
+    path = _file(
+        tmp_path,
+        SHORT
+        + """
+[parameters."model.drift_per"]
+low = "0.3s"
+high = "0.8s"
+[parameters."model.duration_scale"]
+low = 0.5
+high = 2.0
+log = true
+[targets]
+claims = ["fig8a_naive"]
+bands = { fig8a_naive = "50-55" }
+[search]
+seeds = 2
+initial = 4
+budget = 8
+""",
+    )
+    cal = load_calibration(path)
+    a, b = cb.calibrate(cal, in_process), cb.calibrate(cal, in_process)
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    assert 4 < len(a["points"]) <= 8  # the design, then Nelder–Mead within the budget
+    # Log scale: every duration_scale lies in the range, and the design spreads over it.
+    scales = [p["values"]["model.duration_scale"] for p in a["points"]]
+    assert all(0.5 <= s <= 2.0 for s in scales)
+    assert min(scales) < 0.8 and max(scales) > 1.25
+
+
+def test_gap_and_met_by_hand() -> None:
+    assert cb.gap(25.0, (-math.inf, 30.0)) == 0.0
+    assert cb.gap(36.0, (-math.inf, 30.0)) == pytest.approx(6 / 30)
+    assert cb.gap(51.0, (60.0, 85.0)) == pytest.approx(9 / 85)
+    assert cb.gap(90.0, (60.0, 85.0)) == pytest.approx(5 / 85)
+    assert cb.gap(None, (60.0, 85.0)) == math.inf
+    assert cb.met([61.0, 84.0], 70.0, (60.0, 85.0))
+    assert not cb.met([59.0, 84.0], 70.0, (60.0, 85.0))
+    assert cb.met([None, None], 70.0, (60.0, 85.0))  # one run: its mean
+
+
+def _point(index: int, gaps: dict[str, float], met: dict[str, bool], priority=("a",)) -> dict:
+    targets = {t: {"gap": g, "met": met[t], "mean": g, "ci": [None, None]} for t, g in gaps.items()}
+    return {
+        "index": index,
+        "targets": targets,
+        "loss": sum(g * g for g in gaps.values()),
+        "objective": sum(g * g * (100 if t in priority else 1) for t, g in gaps.items()),
+        "meets_all": all(met.values()),
+        "meets_priority": all(met[t] for t in priority),
+    }
+
+
+def test_pareto_front_and_the_choice_by_hand() -> None:
+    points = [
+        _point(0, {"a": 0.0, "b": 0.5}, {"a": True, "b": False}),
+        _point(1, {"a": 0.1, "b": 0.1}, {"a": False, "b": False}),  # the compromise
+        _point(2, {"a": 0.0, "b": 0.6}, {"a": True, "b": False}),  # dominated by 0
+        _point(3, {"a": 0.4, "b": 0.0}, {"a": False, "b": True}),
+        _point(4, {"a": 0.2, "b": 0.2}, {"a": False, "b": False}),  # dominated by 1
+    ]
+    assert cb.pareto(points, ["a", "b"]) == [0, 1, 3]
+    # No point meets both: not the compromise (lowest loss, meets none), but the lowest loss of
+    # those that meet the priority target.
+    chosen, reason = cb.choose(points)
+    assert chosen["index"] == 0 and "priority" in reason
+    both = [*points, _point(5, {"a": 0.0, "b": 0.0}, {"a": True, "b": True})]
+    assert cb.choose(both)[0]["index"] == 5
+    none = [points[1], points[3], points[4]]
+    assert cb.choose(none)[0]["index"] == 1  # lowest objective (priority-weighted)
+
+
+def test_the_cli_writes_every_output_and_resumes_without_rerunning(tmp_path: Path) -> None:
+    path = _file(
+        tmp_path,
+        SHORT
+        + """
+[parameters."model.drift_per"]
+low = "0.3s"
+high = "0.8s"
+[parameters."model.track_hold"]
+low = "0s"
+high = "4s"
+[targets]
+claims = ["fig8a_naive", "fig8b_learnt"]
+bands = { fig8a_naive = "< 45", fig8b_learnt = "60-85" }
+priority = ["fig8b_learnt"]
+[validation]
+seeds = 3
+[search]
+seeds = 2
+initial = 4
+budget = 7
+""",
+    )
+    out = tmp_path / "out"
+    args = ["calibrate", str(path), "--out", str(out), "--workers", "2", "--quiet"]
+    assert main(args) == 0
+    names = {p.name for p in out.iterdir()}
+    assert names == {"evaluations.jsonl", *PRODUCTS}
+    found = json.loads((out / "calibration.json").read_text())
+    assert len(found["points"]) <= 7 and found["validation_seeds"] == [1000, 1001, 1002]
+    roles = {r["id"]: r["role"] for r in found["validation"]}
+    assert roles["fig8a_naive"] == roles["fig8b_learnt"] == "target"
+    assert roles["fig7_dyna_policy"] == "held out"
+    # The calibrated scenario is the base plus the fitted values, and loads.
+    calibrated = load_scenario(out / "calibrated.toml")
+    values = found["best"]["values"]
+    expected = load_scenario(
+        LOCKDOWN,
+        {
+            "duration": "3h",
+            "metrics.window": "1h",
+            "model.drift_per": f"{int(values['model.drift_per'])}ms",
+            "model.track_hold": f"{int(values['model.track_hold'])}ms",
+        },
+    )
+    assert calibrated.model == expected.model and calibrated.duration_ms == expected.duration_ms
+    for png in ("loss.png", "pareto.png"):
+        import matplotlib.image as mpimg
+
+        pixels = mpimg.imread(out / png)
+        assert pixels.std() > 0.05  # not blank
+    runs = (out / "evaluations.jsonl").read_text().splitlines()
+    assert len(runs) == len(found["points"]) * 2 + 2 * 3
+    # Again: every run is in the file, nothing runs twice, the same result.
+    assert main(args) == 0
+    assert (out / "evaluations.jsonl").read_text().splitlines() == runs
+    again = json.loads((out / "calibration.json").read_text())
+    assert again["points"] == found["points"] and again["best"] == found["best"]
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        (
+            DRIFT + '[targets]\nclaims = ["fig9"]\n',
+            r"targets\.claims\[0\]: unknown claim 'fig9'",
+        ),
+        (
+            '[parameters."model.track_hold"]\nlow = "-1s"\nhigh = "1s"\n' + NAIVE,
+            r'parameters\."model\.track_hold"\.low',
+        ),
+        (
+            '[parameters."model.drift_per"]\nlow = "1s"\nhigh = "0.2s"\n' + NAIVE,
+            r"expected low < high",
+        ),
+        (
+            '[parameters."model.no_such_key"]\nlow = 1\nhigh = 2\n' + NAIVE,
+            r'parameters\."model\.no_such_key"\.low: the scenario rejects this value',
+        ),
+        (
+            DRIFT + NAIVE + '[validation]\nclaims = ["fig8a_naive"]\n',
+            r"is a target: a claim the search fitted cannot validate it",
+        ),
+        (
+            DRIFT + NAIVE + "[validation]\nfirst_seed = 3\n[search]\nseeds = 5\n",
+            r"validation\.first_seed: the validation seeds 3\.\.22 overlap the search seeds 0\.\.4",
+        ),
+        (
+            DRIFT + NAIVE + 'bands = { fig8a_naive = "about 30" }\n',
+            r"targets\.bands\.fig8a_naive: expected a band",
+        ),
+    ],
+)
+def test_a_bad_calibration_file_is_refused_with_its_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], body: str, message: str
+) -> None:
+    path = _file(tmp_path, body)
+    with pytest.raises(CalibrationError, match=message):
+        load_calibration(path)
+    out = tmp_path / "out"
+    assert main(["calibrate", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_an_unrelated_file_in_the_output_folder_is_never_replaced(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = _file(
+        tmp_path,
+        '[parameters."model.drift_per"]\nlow = "0.2s"\nhigh = "1s"\n'
+        '[targets]\nclaims = ["fig8a_naive"]\n',
+    )
+    out = tmp_path / "notes"
+    out.mkdir()
+    (out / "report.md").write_text("my notes")
+    assert main(["calibrate", str(path), "--out", str(out)]) == 2
+    assert "refusing to replace it" in capsys.readouterr().err
+    assert (out / "report.md").read_text() == "my notes"
+    assert sorted(p.name for p in out.iterdir()) == ["report.md"]
+
+
+def test_parse_reports_every_problem_at_once(tmp_path: Path) -> None:
+    text = (
+        f'scenario = "{LOCKDOWN}"\nbogus = 1\n[parameters."model.drift_per"]\nlow = "0.2s"\n'
+        '[targets]\nclaims = ["fig8a_naive", "fig8a_naive"]\n[search]\nseeds = 0\n'
+    )
+    with pytest.raises(CalibrationError) as info:
+        parse_calibration(text, tmp_path / "c.toml")
+    message = str(info.value)
+    for part in ("bogus", "missing high", "listed twice", "search.seeds"):
+        assert part in message
