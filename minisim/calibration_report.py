@@ -105,6 +105,11 @@ def _band(b: tuple[float, float] | list[float]) -> str:
     return f"{low:g}-{high:g}"
 
 
+def _cell(text: str) -> str:
+    """Text for a Markdown table cell (a state label's "|" would split the cell)."""
+    return text.replace("|", "\\|")
+
+
 def _num(x: float | None) -> str:
     return "–" if x is None else f"{x:.3g}"
 
@@ -122,7 +127,7 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
         "",
         cal.description.strip(),
         "",
-        f"Base scenario `{cal.scenario_path}`; fixed overrides: "
+        f"Base scenario `{os.path.normpath(cal.scenario_path)}`; fixed overrides: "
         + (", ".join(f"`{k} = {v}`" for k, v in cal.fixed.items()) or "none")
         + ".",
         "",
@@ -139,7 +144,7 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
         )
     lines += [
         "",
-        f"Chosen because it {best['reason']}.",
+        f"Chosen: {best['reason']}.",
         "",
         f"**Loss**: {found['loss']}. **Search objective**: {found['objective']}.",
         "",
@@ -214,7 +219,7 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
             low, high = f["ours_ci"]
             ci = "" if low is None else f" [{low:.3g}, {high:.3g}]"
             lines.append(
-                f"| {row['claim']} (`{row['id']}`) | {row['role']} | {row['paper']} | "
+                f"| {_cell(row['claim'])} (`{row['id']}`) | {row['role']} | {row['paper']} | "
                 f"{_num(f['ours_mean'])}{ci} | {_holds(f['holds'])} | {_num(b['ours_mean'])} | "
                 f"{_holds(b['holds'])} |"
             )

@@ -389,6 +389,7 @@ def report_markdown(
     figures: Mapping[str, Sequence[tuple[str, str]]] | None = None,
     evidence: Mapping[str, Sequence[str]] | None = None,
     values: Mapping[str, Any] | None = None,
+    sections: Sequence[str] = (),
 ) -> str:
     """``report.md``: the claims under the default reading, which readings reproduce each, why
     the failing ones fail (``evidence``: measured figures per cause key), what the policies are
@@ -444,6 +445,7 @@ def report_markdown(
                 else:
                     where = "no reading reproduces it or comes nearer the paper"
                 lines.append(f"  - *{v['claim']}*: {where}.")
+    lines += list(sections)
     if values:
         lines += values_markdown(values)
     if figures:
@@ -502,10 +504,88 @@ def write_outputs(
     worlds = dict(scenarios) if scenarios is not None else reading_scenarios(by_reading)
     values = policy_values(by_reading, worlds, oracles=oracles)
     write_json(out / VALUES, values)
+    sections = calibrated_markdown(table, by_reading, seeds)
     write_text(
-        out / "report.md", report_markdown(scenario_name, seeds, table, figures, proof, values)
+        out / "report.md",
+        report_markdown(scenario_name, seeds, table, figures, proof, values, sections),
     )
     return table
+
+
+def _reward_scale(outputs: Sequence[RunOutput]) -> float | None:
+    """The mean |Eq. 9 reward| per step after the warm-up, over the runs (shared mode)."""
+    xs = [
+        abs(o.summary["value"]["reward_per_step"])
+        for o in outputs
+        if (o.summary.get("value") or {}).get("reward_per_step") is not None
+    ]
+    return sum(xs) / len(xs) if xs else None
+
+
+def calibrated_markdown(
+    table: Sequence[Mapping[str, Any]],
+    by_reading: Mapping[str, Sequence[RunOutput]],
+    seeds: int,
+) -> list[str]:
+    """The calibrated reading's section: what it was fitted on, what holds on this report's
+    households (which the search never saw), and for each claim it misses, why (measured)."""
+    from minisim.readings import CALIBRATED, CALIBRATION
+
+    rows = {r["id"]: r for r in table if r["reading"] == "calibrated"}
+    if not rows:
+        return []
+    base = {r["id"]: r for r in table if r["reading"] == "default"}
+    fitted = ", ".join(f"`{k} = {v}`" for k, v in CALIBRATED.items())
+    targets = CALIBRATION["targets"]
+    lines = [
+        "",
+        "## The calibrated reading",
+        "",
+        f"{fitted}: fitted by `minisim calibrate {CALIBRATION['file']}` "
+        f"(`{CALIBRATION['scenario']}`, docs/model.md §13) on "
+        + ", ".join(
+            f"`{t}`" + (" (priority)" if t in CALIBRATION["priority"] else "") for t in targets
+        )
+        + f" over search households {CALIBRATION['search_seeds']}, validated there on fresh "
+        f"households {CALIBRATION['validation_seeds']}. Here it runs on this report's {seeds} "
+        "households, which the search never saw either. Every other claim is held out.",
+        "",
+        "| claim | role | paper | calibrated | 95 % CI | holds | default |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for claim_id, r in rows.items():
+        role = "target" if claim_id in targets else "held out"
+        d = base.get(claim_id)
+        lines.append(
+            f"| {_cell(r['claim'])} | {role} | {_fmt(r['paper'])} | {_fmt(r['ours_mean'])} | "
+            f"{_ci(r)} | {_holds(r)} | "
+            + ("–" if d is None else f"{_fmt(d['ours_mean'])} ({_holds(d)})")
+            + " |"
+        )
+    holding = [i for i, r in rows.items() if r["holds"]]
+    missing = [i for i, r in rows.items() if not r["holds"]]
+    lines += [
+        "",
+        f"Holds: {len(holding)} of {len(rows)} claims"
+        + (f" ({', '.join(f'`{i}`' for i in holding)})" if holding else "")
+        + f"; under `default`: {sum(bool(r['holds']) for r in base.values())} of {len(base)}.",
+    ]
+    if missing:
+        lines += ["", "Why the claims it misses are out of reach of these two parameters:", ""]
+    scale = {r: _reward_scale(by_reading.get(r, ())) for r in ("calibrated", "default")}
+    for key in dict.fromkeys(cause_of(rows[i]["claim"]) for i in missing):
+        claims_here = ", ".join(f"`{i}`" for i in missing if cause_of(rows[i]["claim"]) == key)
+        lines.append(f"- {claims_here}: {CAUSES[key]}")
+        if key == "mse" and scale["calibrated"] and scale["default"]:
+            ratio = (scale["calibrated"] / scale["default"]) ** 2
+            lines.append(
+                f"  - Measured: the mean |reward| per step is {scale['calibrated']:.3g} "
+                f"calibrated and {scale['default']:.3g} under `default`; an MSE in squared "
+                f"reward units scales with its square ({ratio:.3g}×), so a fixed bound such as "
+                "0.01 is a statement about the reward's scale (D-5's durations, D-18's time "
+                "base) as much as about learning."
+            )
+    return lines
 
 
 # --------------------------------------------------------------------------------------------

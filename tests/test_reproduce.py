@@ -353,3 +353,40 @@ def test_reproduce_with_oracle_values_it_and_each_learners_regret(tmp_path):
     assert found["objective"] == "wellbeing" and len(found["policy"]) == 16
     report = (out / "report.md").read_text()
     assert "| oracle | oracle, judged |" in report and "Regret of each learner" in report
+
+
+def test_the_calibrated_reading_has_its_own_report_section(tmp_path):
+    out = tmp_path / "rep"
+    p = run_minisim(
+        "reproduce",
+        LOCKDOWN,
+        "--seeds",
+        2,
+        "--duration",
+        "6h",
+        "--out",
+        out,
+        "--readings",
+        "default",
+        "calibrated",
+        "perfect sensors",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    report = (out / "report.md").read_text()
+    section = report.split("## The calibrated reading", 1)[1].split("\n## ", 1)[0]
+    assert "minisim calibrate scenarios/calibrations/lockdown-fig8.toml" in section
+    assert "`fig8b_learnt` (priority)" in section
+    table = json.loads((out / "claims.json").read_text())
+    calibrated = {r["id"]: r for r in table if r["reading"] == "calibrated"}
+    # Every claim is in the section's table, with the role the calibration gave it.
+    for claim_id, row in calibrated.items():
+        role = "target" if claim_id in ("fig8a_naive", "fig8b_learnt") else "held out"
+        assert f"| {role} |" in section.split(row["claim"].replace("|", "\\|"), 1)[1].split("\n")[0]
+    summary = json.loads((out / "runs" / "calibrated" / "seed0.summary.json").read_text())
+    assert summary["overrides"] == {
+        "duration": "6h",
+        "model.drift_per": "528ms",
+        "model.track_hold": "4071ms",
+    }
+    assert (out / "runs" / "perfect_sensors").is_dir()
