@@ -176,14 +176,21 @@ def test_the_hold_applies_to_the_music_too() -> None:
     assert o.outcome == LOST and o.start_ms + o.duration_ms == 17_000
 
 
-@pytest.mark.parametrize("hold", ["0s", "1.5s", "4s"])
-def test_exact_and_tick_integrators_agree_with_a_hold_d1(hold: str) -> None:
+@pytest.mark.parametrize(
+    "knobs",
+    [
+        {"model.track_hold": "0s"},
+        {"model.track_hold": "1.5s"},
+        {"model.track_hold": "4s", "model.drift_per": "528ms"},
+        {"model.drift_per": "333ms", "model.duration_scale": 1.7},
+    ],
+)
+def test_exact_and_tick_integrators_agree_with_the_knobs_d1(knobs: dict) -> None:
     """D-1: the closed-form clock and the tick-by-tick reference give the same run."""
     runs = []
     for integrator in ("exact", "tick"):
         scenario = load_scenario(
-            LOCKDOWN,
-            {"duration": "3h", "model.track_hold": hold, "model.integrator": integrator},
+            LOCKDOWN, {"duration": "3h", "model.integrator": integrator, **knobs}
         )
         s = summarize(simulation.run(scenario, seed=4))
         s.pop("wall_seconds")
