@@ -66,22 +66,18 @@ class PointTask:
     def __call__(self) -> dict[str, Any]:
         from minisim import runner
 
-        row = self.identity()
         spec = runner.RunSpec(self.scenario, self.seed, overrides=self.overrides, judge=False)
-        try:
-            output = runner.execute(spec)
-        except Exception as exc:
-            from minisim.runner.executor import error_fields
+        return runner.execute_row(self.identity(), spec, _claims_summary)
 
-            row.update(error_fields(exc))
-            return row
-        summary = dict(output.summary)
-        summary["learners"] = {
-            lid: {k: v for k, v in entry.items() if k != "q_table"}
-            for lid, entry in summary["learners"].items()
-        }
-        row.update(status="ok", error=None, summary=summary)
-        return row
+
+def _claims_summary(output: Any) -> dict[str, Any]:
+    """The run's summary without the Q tables (the claims need none; rows stay small)."""
+    summary = dict(output.summary)
+    summary["learners"] = {
+        lid: {k: v for k, v in entry.items() if k != "q_table"}
+        for lid, entry in summary["learners"].items()
+    }
+    return {"summary": summary}
 
 
 Runner = Callable[[list[PointTask]], list[Mapping[str, Any]]]

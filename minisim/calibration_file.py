@@ -14,7 +14,6 @@ located in the calibration file).
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -28,7 +27,7 @@ from minisim.scenario import ScenarioError, load_scenario
 from minisim.scenario.checker import Checker, found
 from minisim.scenario.errors import error_from_issues
 from minisim.scenario.toml_text import read_toml
-from minisim.sweep_file import _flatten
+from minisim.sweep_file import _flatten, named
 
 __all__ = ["CLAIMS", "Calibration", "CalibrationError", "Parameter", "load_calibration"]
 
@@ -36,7 +35,6 @@ __all__ = ["CLAIMS", "Calibration", "CalibrationError", "Parameter", "load_calib
 CLAIMS = tuple(CLAIM_IDS.values())
 _TOP = ("name", "description", "scenario")
 _TABLES = ("set", "parameters", "targets", "validation", "search")
-_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
 #: A calibration runs ``budget * seeds`` simulations; more than this is a typo, not a plan.
 MAX_RUNS = 1_000_000
 
@@ -193,19 +191,7 @@ def _parameter(ck: Checker, key: str, raw: object, where: str) -> Parameter | No
 
 def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
     ck.unknown(raw, "", (*_TOP, *_TABLES))
-    out: dict[str, Any] = {}
-    name = raw.get("name", path.stem)
-    if not isinstance(name, str) or not _NAME.fullmatch(name):
-        ck.error(
-            "name",
-            "expected a name usable as a folder (letters, digits, '.', '_', '-'), found "
-            + found(name),
-        )
-    out["name"] = name
-    description = raw.get("description", "")
-    if not isinstance(description, str):
-        ck.error("description", f"expected a string, found {found(description)}")
-    out["description"] = description
+    out: dict[str, Any] = named(ck, raw, path)
     scenario = raw.get("scenario")
     if not isinstance(scenario, str) or not scenario:
         ck.error("scenario", f"expected the base scenario's path, found {found(scenario)}")

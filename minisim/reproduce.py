@@ -56,17 +56,10 @@ class ReadingTask:
     def __call__(self) -> dict[str, Any]:
         from minisim import runner
 
-        row = self.identity()
         spec = runner.RunSpec(self.scenario, self.seed, overrides=self.overrides, series=True)
-        try:
-            output = runner.execute(spec)
-        except Exception as exc:
-            from minisim.runner.executor import error_fields
-
-            row.update(error_fields(exc))
-            return row
-        row.update(status="ok", error=None, summary=output.summary, series=output.series)
-        return row
+        return runner.execute_row(
+            self.identity(), spec, lambda o: {"summary": o.summary, "series": o.series}
+        )
 
 
 def plan(

@@ -147,10 +147,9 @@ def _overlap(a: str, b: str) -> bool:
     return a == b or b.startswith((a + ".", a + "[")) or a.startswith((b + ".", b + "["))
 
 
-def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | None:
-    """The file's own keys, checked; ``None`` when something is wrong (already reported)."""
-    ck.unknown(raw, "", (*_TOP_KEYS, *_TABLES))
-    out: dict[str, Any] = {}
+def named(ck: Checker, raw: Mapping[str, Any], path: Path) -> dict[str, Any]:
+    """A plan file's ``name`` (a folder name, default the file's stem) and ``description``,
+    checked (shared by sweep and calibration files)."""
     name = raw.get("name", path.stem)
     if not isinstance(name, str) or not _NAME.fullmatch(name):
         ck.error(
@@ -158,11 +157,16 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | Non
             "expected a name usable as a folder (letters, digits, '.', '_', '-'), found "
             + found(name),
         )
-    out["name"] = name
     description = raw.get("description", "")
     if not isinstance(description, str):
         ck.error("description", f"expected a string, found {found(description)}")
-    out["description"] = description
+    return {"name": name, "description": description}
+
+
+def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | None:
+    """The file's own keys, checked; ``None`` when something is wrong (already reported)."""
+    ck.unknown(raw, "", (*_TOP_KEYS, *_TABLES))
+    out: dict[str, Any] = named(ck, raw, path)
     if "scenario" not in raw:
         ck.error("scenario", "missing: the base scenario file, relative to this sweep file")
     elif not isinstance(raw["scenario"], str) or not raw["scenario"]:

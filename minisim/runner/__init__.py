@@ -2,6 +2,6 @@
 that every many-run command shares (:mod:`.executor`, imported on demand)."""
 
 from minisim.runner.outputs import OutputError
-from minisim.runner.run import Run, RunOutput, RunSpec, check, execute
+from minisim.runner.run import Run, RunOutput, RunSpec, check, execute, execute_row
 
-__all__ = ["OutputError", "Run", "RunOutput", "RunSpec", "check", "execute"]
+__all__ = ["OutputError", "Run", "RunOutput", "RunSpec", "check", "execute", "execute_row"]

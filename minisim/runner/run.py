@@ -87,6 +87,22 @@ class RunOutput:
     values: dict[str, dict[str, Any]] = attrs.field(factory=dict)
 
 
+def execute_row(
+    row: dict[str, Any], spec: RunSpec, keep: Callable[[RunOutput], Mapping[str, Any]]
+) -> dict[str, Any]:
+    """A task's row for one run: ``status="ok"`` and what ``keep`` takes from the output, or
+    the error's fields (an exception would only raise again: it is recorded, not retried)."""
+    try:
+        output = execute(spec)
+    except Exception as exc:
+        from minisim.runner.executor import error_fields
+
+        row.update(error_fields(exc))
+        return row
+    row.update(status="ok", error=None, **keep(output))
+    return row
+
+
 def input_files(scenario: Scenario) -> list[Path]:
     """Every file a run reads: the scenario, the files it extends, its fixed policies' files.
     None of them may ever be an output, ``--force`` or not."""
