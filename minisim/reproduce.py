@@ -578,6 +578,20 @@ def calibrated_markdown(
                 "0.01 is a statement about the reward's scale (D-5's durations, D-18's time "
                 "base) as much as about learning."
             )
+        naive, learnt = rows.get("fig8a_naive"), rows.get("fig8b_learnt")
+        if (
+            key == "naive"
+            and naive
+            and learnt
+            and None not in (naive["ours_mean"], learnt["ours_mean"])
+        ):
+            lines.append(
+                f"  - Measured: the first window's wellbeing is {naive['ours_mean']:.3g} and the "
+                f"last window's {learnt['ours_mean']:.3g}. Over every point the calibration "
+                "evaluated the two rise together with the time base (its Pareto front), so the "
+                "drive rates that let the learnt policy reach Fig. 8b's band also let a naive "
+                "robot's wellbeing far above 30: these parameters cannot separate them."
+            )
     return lines
 
 
