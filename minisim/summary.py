@@ -6,6 +6,7 @@ from collections import Counter
 from typing import Any
 
 from minisim.events import FAILED, LOST, SUCCESS
+from minisim.hourly import trajectory_series
 from minisim.metrics import (
     agreeing_states,
     average_convergence,
@@ -14,7 +15,7 @@ from minisim.metrics import (
     tied_states,
     window_means,
 )
-from minisim.results import RunResult, Trajectory
+from minisim.results import RobotResult, RunResult, Trajectory
 from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
 
 
@@ -31,6 +32,15 @@ def _robot_figures(trajectory: Trajectory, end_ms: int, window_ms: int) -> dict[
         "outcomes": {k: outcomes[k] for k in (SUCCESS, FAILED, LOST)},
         "wellbeing": {f"first_{tag}_mean": first, f"last_{tag}_mean": last},
     }
+
+
+def _hourly(robot: RobotResult, end_ms: int) -> dict[str, Any]:
+    """The robot's per-hour series (:mod:`minisim.hourly`), for ``minisim plot``: a picture of
+    the whole run from the summary alone, no trace needed."""
+    schedules = {
+        lid: getattr(lr.exploration, "temperature", None) for lid, lr in robot.learners.items()
+    }
+    return trajectory_series(robot.trajectory, schedules, end_ms)
 
 
 def _mean(xs: list[float | None]) -> float | None:
@@ -65,6 +75,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         robot = result.robots["robot"]
         out.update(_robot_figures(robot.trajectory, result.sim_ms, window))
         out["acting"] = scenario.learning.acting
+        out["hourly"] = _hourly(robot, result.sim_ms)
     # D-14's per-state figures of every learner, then the states all of them have: in shared
     # mode every learner lives the same steps, so that is each learner's own set; in twins mode
     # the learners' means are taken over it, so they compare like with like (docs/model.md §9).
@@ -97,6 +108,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
             if result.mode == "twins":
                 entry["convergence_own"] = average_convergence(figures[lid])
                 entry.update(_robot_figures(robot.trajectory, result.sim_ms, window))
+                entry["hourly"] = _hourly(robot, result.sim_ms)
             learners[lid] = entry
     if result.mode == "twins":
         # The run-level figures of twins mode are totals over the robots.
