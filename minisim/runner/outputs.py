@@ -7,6 +7,7 @@ Every command that writes files goes through here, so one set of rules holds eve
 - an existing file is replaced only when it is minisim's own output of the same kind (an MCAP
   trace whose header names minisim as its writer, a summary JSON with minisim's keys) or when
   the user passes ``force``; a non-regular file (a folder, a device, a pipe) never;
+- a plot is a PNG whose ``Software`` text chunk names minisim;
 - a ``.part`` trace left by a killed run is kept: it is recoverable data (``minisim recover``);
 - JSON is written atomically (a temporary file beside it, then a rename): a reader never sees
   half a file, and a failure leaves no ``.tmp`` behind;
@@ -20,7 +21,7 @@ import json
 import os
 import re
 import struct
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +69,20 @@ def _is_minisim_trace(path: Path) -> bool:
     return library.startswith("minisim")
 
 
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _is_minisim_png(path: Path) -> bool:
+    """Whether ``path`` is a PNG whose ``Software`` text chunk (before the image data, where
+    :func:`minisim.run_plot.save` puts it) names minisim."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    return head.startswith(PNG_MAGIC) and b"tEXtSoftware\x00minisim" in head
+
+
 def _json_with(keys: set[str]):
     """A test for a JSON object holding ``keys`` (how minisim recognises its own JSON files)."""
 
@@ -81,8 +96,9 @@ def _json_with(keys: set[str]):
     return test
 
 
-EVALUATION, ORACLE = "evaluation", "oracle"
+EVALUATION, ORACLE, PLOT = "evaluation", "oracle", "plot"
 _OWN = {
+    PLOT: _is_minisim_png,
     TRACE: _is_minisim_trace,
     SUMMARY: _json_with({"scenario", "seed", "mode", "learners"}),
     EVALUATION: _json_with({"scenario", "definition", "policies"}),
@@ -191,6 +207,18 @@ def summary_path(trace: Path, traced: bool) -> Path:
     return trace.with_name(stem + ".summary.json")
 
 
+def plot_path(source: Path) -> Path:
+    """Where the plot of a run's summary or trace goes by default: beside it, named after the
+    run it pictures, so a trace and its summary share one plot (``X.mcap`` and
+    ``X.mcap.summary.json`` -> ``X.mcap.png``; an untraced ``X.summary.json`` -> ``X.png``)."""
+    name = source.name
+    for suffix in (".summary.json", ".json"):
+        if name.endswith(suffix) and len(name) > len(suffix):
+            name = name[: -len(suffix)]
+            break
+    return source.with_name(name + ".png")
+
+
 def write_json(path: Path, data: Mapping[str, Any] | list, *, indent: int | None = 2) -> None:
     """Write ``data`` as JSON atomically (as :func:`write_text`)."""
     write_text(path, json.dumps(data, indent=indent, ensure_ascii=False, default=str) + "\n")
@@ -199,10 +227,19 @@ def write_json(path: Path, data: Mapping[str, Any] | list, *, indent: int | None
 def write_text(path: Path, text: str) -> None:
     """Write ``text`` atomically: a temporary file beside it, then a rename, so a reader never
     sees half a file; on failure nothing is left, not even the temporary file."""
+    _write_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` atomically (as :func:`write_text`)."""
+    _write_atomic(path, lambda tmp: tmp.write_bytes(data))
+
+
+def _write_atomic(path: Path, write: Callable[[Path], object]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     try:
-        tmp.write_text(text)
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
