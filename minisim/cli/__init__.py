@@ -16,6 +16,7 @@ from rich.markup import escape
 from minisim.cli.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE, UsageError
 from minisim.cli.parser import build_parser
 from minisim.cli.plans import cmd_reproduce, cmd_sweep
+from minisim.cli.plot import cmd_plot
 from minisim.cli.run import cmd_inspect, cmd_recover, cmd_run
 from minisim.cli.values import cmd_evaluate, cmd_oracle
 
@@ -26,6 +27,7 @@ COMMANDS = {
     "run": cmd_run,
     "recover": cmd_recover,
     "inspect": cmd_inspect,
+    "plot": cmd_plot,
     "reproduce": cmd_reproduce,
     "sweep": cmd_sweep,
     "evaluate": cmd_evaluate,

@@ -54,7 +54,32 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace existing files at the output paths even if minisim did not write them",
     )
+    run.add_argument(
+        "--plot",
+        action="store_true",
+        help="also draw the whole run as a PNG beside the summary (as minisim plot does)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
+    plot = sub.add_parser(
+        "plot",
+        help="draw a run as one PNG: wellbeing, behaviours, temperature, failures, policy",
+        description="Draw a run of minisim run from its summary JSON or its MCAP trace: "
+        "wellbeing over the whole run (one panel per robot in twins mode), the share of each "
+        "hour in each behaviour, the temperature, failures per hour and the greedy policies "
+        "beside the paper's Fig. 7.",
+    )
+    plot.add_argument("source", type=Path, help="a run's summary (.summary.json) or trace (.mcap)")
+    plot.add_argument(
+        "--out",
+        type=Path,
+        metavar="PNG",
+        help="where to write (default: beside the source, X.mcap or X.mcap.summary.json -> "
+        "X.mcap.png, X.summary.json -> X.png)",
+    )
+    plot.add_argument(
+        "--force", action="store_true", help="replace --out even if minisim did not write it"
+    )
+    plot.add_argument("--quiet", action="store_true", help="print nothing")
     rec = sub.add_parser(
         "recover", help="write a valid .mcap from the .part file a killed run left behind"
     )

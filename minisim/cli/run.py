@@ -163,6 +163,13 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
         runner.check(spec)
     except runner.OutputError as exc:
         raise UsageError(str(exc)) from None
+    plot = None
+    if args.plot:  # checked with the other outputs, before the run
+        from minisim.cli.plot import check_plot
+        from minisim.runner.run import input_files
+
+        plot = outputs.plot_path(spec.summary_path)
+        check_plot(plot, inputs=input_files(scenario), force=args.force)
     try:
         with StopFlag() as stop:
             if args.quiet:
@@ -175,6 +182,15 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
         return EXIT_FAILED
     if not args.quiet:
         _report(console, output)
+    if plot is not None:
+        from minisim import run_plot
+        from minisim.cli.plot import write_plot
+
+        picture = run_plot.from_summary(output.summary, str(output.summary_path))
+        if not write_plot(picture, plot, err):
+            return EXIT_FAILED
+        if not args.quiet:
+            console.print(f"plot: {escape(str(plot))}")
     return EXIT_INTERRUPTED if output.summary["interrupted"] else 0
 
 
