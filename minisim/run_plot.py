@@ -429,9 +429,11 @@ def _time_axis(end_s: float) -> tuple[float, str]:
     return (3600.0, "hours") if end_s <= 2 * 86400 else (86400.0, "days")
 
 
-def _centres(h: Mapping[str, Any], unit_s: float) -> np.ndarray:
+def _edges(h: Mapping[str, Any], end_s: float, unit_s: float) -> np.ndarray:
+    """The hours' edges in x units, the last one at the run's end (a last hour may be short):
+    every series is drawn as steps over its hours, so even a single hour shows."""
     n = len(h["wellbeing"]["mean"])
-    return (np.arange(n) + 0.5) * h["bin_seconds"] / unit_s
+    return np.minimum(np.arange(n + 1) * h["bin_seconds"], max(end_s, 1e-9)) / unit_s
 
 
 def _floats(values: Iterable[float | None]) -> np.ndarray:
@@ -444,18 +446,21 @@ def _robot_label(picture: Picture, robot: str) -> str:
     return f"the robot ({picture.acting} acting)" if picture.acting else "the robot"
 
 
-def _draw_wellbeing(ax: Axes, h: Mapping[str, Any], x: np.ndarray, colour: str) -> None:
+def _draw_wellbeing(ax: Axes, h: Mapping[str, Any], edges: np.ndarray, colour: str) -> None:
     w = h["wellbeing"]
-    ax.fill_between(
-        x,
-        _floats(w["min"]),
+    ax.stairs(
         _floats(w["max"]),
+        edges,
+        baseline=_floats(w["min"]),
+        fill=True,
         color=colour,
         alpha=0.2,
         lw=0,
         label="min-max in the hour",
     )
-    ax.plot(x, _floats(w["mean"]), color=colour, lw=1.5, label="mean in the hour")
+    ax.stairs(
+        _floats(w["mean"]), edges, baseline=None, color=colour, lw=1.5, label="mean in the hour"
+    )
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
 
@@ -472,19 +477,17 @@ BEHAVIOUR_COLOURS = [
 ]
 
 
-def _draw_shares(ax: Axes, h: Mapping[str, Any], x: np.ndarray) -> None:
+def _draw_shares(ax: Axes, h: Mapping[str, Any], edges: np.ndarray) -> None:
+    """The hours' shares stacked in behaviour order, idle time on top."""
     shares = np.array([h["behaviours"][b] for b in BEHAVIOURS], dtype=float)
     idle = np.clip(1 - shares.sum(axis=0), 0, 1)
-    ax.stackplot(
-        x,
-        *shares,
-        idle,
-        labels=[*BEHAVIOURS, "idle (no behaviour)"],
-        colors=[*BEHAVIOUR_COLOURS, "#eeeeee"],
-        step=None,
-    )
+    bottom = np.zeros(shares.shape[1])
+    layers = [*zip(BEHAVIOURS, shares, BEHAVIOUR_COLOURS, strict=True)]
+    for label, share, colour in [*layers, ("idle (no behaviour)", idle, "#eeeeee")]:
+        top = bottom + share
+        ax.stairs(top, edges, baseline=bottom, fill=True, color=colour, lw=0, label=label)
+        bottom = top
     ax.set_ylim(0, 1)
-    ax.set_xlim(0, x[-1] + x[0] if len(x) else 1)
 
 
 def _draw_policy(ax: Axes, picture: Picture) -> None:
@@ -519,7 +522,7 @@ def _draw_policy(ax: Axes, picture: Picture) -> None:
         colLabels=["Fig. 7", *(f"{lid}\n{agree[lid]}/16" for lid in learners)],
         loc="upper center",
         cellLoc="center",
-        bbox=[0.38, 0.12, 0.62, 0.86],
+        bbox=[0.32, 0.12, 0.68, 0.86],
     )
     table.auto_set_font_size(False)
     table.set_fontsize(7.5)
@@ -549,7 +552,7 @@ def figure(picture: Picture) -> Figure:
     wellbeing_axes: list[Axes] = []
     for i, robot in enumerate(robots):
         h = picture.robots[robot]
-        x = _centres(h, unit_s)
+        x = _edges(h, picture.end_s, unit_s)
         colour = COLOURS.get(robot, "black") if picture.mode == "twins" else "black"
         ax = fig.add_subplot(grid[0, i], sharey=first_w, sharex=first_x)
         first_w = first_w or ax
@@ -575,16 +578,17 @@ def figure(picture: Picture) -> Figure:
     drawn = 0
     for robot in robots:
         h = picture.robots[robot]
-        x = _centres(h, unit_s)
+        x = _edges(h, picture.end_s, unit_s)
         for lid, values in h["temperature"].items():
             y = _floats(values)
             if not np.any(y > 0):
                 continue
             acting = picture.mode == "shared" and lid == picture.acting
             label = f"{lid} (acting)" if acting else lid
-            tx.plot(
-                x,
+            tx.stairs(
                 y,
+                x,
+                baseline=None,
                 color=COLOURS.get(lid),
                 lw=2.2 if acting else 1.2,
                 label=label,
@@ -610,10 +614,10 @@ def figure(picture: Picture) -> Figure:
     for robot in robots:
         h = picture.robots[robot]
         colour = COLOURS.get(robot, "black") if picture.mode == "twins" else "#c44e52"
-        fx.step(
-            _centres(h, unit_s),
+        fx.stairs(
             h["failures"],
-            where="mid",
+            _edges(h, picture.end_s, unit_s),
+            baseline=None,
             color=colour,
             label=_robot_label(picture, robot),
         )
@@ -621,6 +625,7 @@ def figure(picture: Picture) -> Figure:
     fx.set_ylabel("failed or lost (D-6)")
     fx.set_xlabel(f"{unit} since the start")
     fx.set_ylim(bottom=0)
+    fx.set_xlim(0, picture.end_s / unit_s)
     fx.grid(alpha=0.3)
     if n > 1:
         fx.legend(fontsize=7, loc="upper right")

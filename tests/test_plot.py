@@ -45,6 +45,11 @@ def _assert_not_blank(png: Path) -> None:
     assert len(np.unique(pixels.reshape(-1, pixels.shape[-1]), axis=0)) > 100
 
 
+def _drawn(ax) -> dict:
+    """The labelled series of a panel (steps over the hours), by label."""
+    return {a.get_label(): a for a in ax.patches if not a.get_label().startswith("_")}
+
+
 def _titles(fig) -> list[str]:
     return [ax.get_title() for ax in fig.axes]
 
@@ -73,8 +78,8 @@ def test_plot_of_a_summary_and_of_a_trace_has_the_named_panels(shared_run, sourc
     ):
         assert sum(t.startswith(title) for t in titles) == 1, (title, titles)
     wellbeing = next(ax for ax in fig.axes if ax.get_title().startswith(run_plot.TITLE_WELLBEING))
-    (mean,) = [line for line in wellbeing.get_lines() if line.get_label() == "mean in the hour"]
-    assert len(mean.get_ydata()) == 24 and np.all(np.isfinite(mean.get_ydata()))
+    values, edges, _ = _drawn(wellbeing)["mean in the hour"].get_data()
+    assert len(values) == 24 and np.all(np.isfinite(values)) and edges[-1] == 24  # hours
 
 
 def test_the_summary_and_the_trace_give_the_same_hourly_numbers(shared_run):
@@ -121,7 +126,7 @@ def test_twins_has_one_wellbeing_panel_per_learner_on_one_y_axis(twins_summary, 
     assert all(first.get_shared_y_axes().joined(first, ax) for ax in panels[1:])
     assert all(ax.get_ylim() == (0, 100) for ax in panels)
     temperature = next(ax for ax in fig.axes if ax.get_title() == run_plot.TITLE_TEMPERATURE)
-    assert {line.get_label() for line in temperature.get_lines()} == set(picture.robots)
+    assert set(_drawn(temperature)) == set(picture.robots)
     # The default name of an untraced run's summary, and the same bytes every time.
     png = twins_summary.with_name("tw.png")
     digests = []
