@@ -30,11 +30,9 @@ def shared_run(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def twins_summary(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("twins")
-    p = run_minisim(
-        "run", LOCKDOWN, *FAST, "--mode", "twins", "--no-trace", "--out", root / "tw.mcap", cwd=root
-    )
+    p = run_minisim("run", LOCKDOWN, *FAST, "--mode", "twins", "--out", root / "tw.mcap", cwd=root)
     assert p.returncode == 0, p.stderr
-    return root / "tw.summary.json"
+    return root / "tw.mcap.summary.json"
 
 
 def _assert_not_blank(png: Path) -> None:
@@ -127,8 +125,8 @@ def test_twins_has_one_wellbeing_panel_per_learner_on_one_y_axis(twins_summary, 
     assert all(ax.get_ylim() == (0, 100) for ax in panels)
     temperature = next(ax for ax in fig.axes if ax.get_title() == run_plot.TITLE_TEMPERATURE)
     assert set(_drawn(temperature)) == set(picture.robots)
-    # The default name of an untraced run's summary, and the same bytes every time.
-    png = twins_summary.with_name("tw.png")
+    # The default name, beside the summary, and the same bytes every time.
+    png = twins_summary.with_name("tw.mcap.png")
     digests = []
     for _ in range(2):
         p = run_minisim("plot", twins_summary, cwd=tmp_path)
@@ -136,6 +134,26 @@ def test_twins_has_one_wellbeing_panel_per_learner_on_one_y_axis(twins_summary, 
         digests.append(hashlib.sha256(png.read_bytes()).hexdigest())
     _assert_not_blank(png)
     assert digests[0] == digests[1]
+
+
+def test_a_twins_trace_gives_its_summary_s_robots_in_order_and_numbers(twins_summary):
+    a = run_plot.load(twins_summary)
+    b = run_plot.load(twins_summary.with_name("tw.mcap"))
+    assert list(a.robots) == list(b.robots) and a.policies == b.policies
+    for robot, ha in a.robots.items():
+        hb = b.robots[robot]
+        assert ha["failures"] == hb["failures"] and list(hb["temperature"]) == [robot]
+        assert np.allclose(ha["wellbeing"]["mean"], hb["wellbeing"]["mean"], atol=0.011)
+        assert np.allclose(ha["temperature"][robot], hb["temperature"][robot], rtol=1e-3)
+
+
+def test_an_untraced_run_s_plot_is_named_after_its_summary(tmp_path):
+    p = run_minisim(
+        "run", LOCKDOWN, *FAST[2:], "--duration", "2h", "--no-trace", "--plot", cwd=tmp_path
+    )
+    assert p.returncode == 0, p.stderr
+    _assert_not_blank(tmp_path / "traces" / "lockdown-house-seed0.png")
+    assert (tmp_path / "traces" / "lockdown-house-seed0.summary.json").exists()
 
 
 def _tree(root: Path) -> dict[str, str]:
