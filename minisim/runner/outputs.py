@@ -96,9 +96,8 @@ def _json_with(keys: set[str]):
     return test
 
 
-EVALUATION, ORACLE, PLOT = "evaluation", "oracle", "plot"
+EVALUATION, ORACLE = "evaluation", "oracle"
 _OWN = {
-    PLOT: _is_minisim_png,
     TRACE: _is_minisim_trace,
     SUMMARY: _json_with({"scenario", "seed", "mode", "learners"}),
     EVALUATION: _json_with({"scenario", "definition", "policies"}),
@@ -142,6 +141,11 @@ def _legal_name(path: Path, what: str) -> None:
                 f"{path}: cannot write the {what}: the name {part[:40]!r}... is longer than this "
                 f"file system allows ({limit} bytes)"
             )
+
+
+#: A plot of ``minisim plot`` or ``run --plot`` (:func:`_is_minisim_png` recognises its own).
+PLOT = "plot"
+_OWN[PLOT] = _is_minisim_png
 
 
 def check_output(
