@@ -589,3 +589,25 @@ def test_rng_must_be_a_generator():
 
 def test_update_fields():
     assert Update._fields == ("q_before", "q_after", "alpha", "td_error", "planning_updates")
+
+
+@pytest.mark.parametrize("choice", ["uniform", "boltzmann"])
+def test_the_bonus_table_is_bounded_and_long_taus_get_the_same_bonus(choice):
+    # A pair taken a few times early and never again: its τ passes the table's end, where the
+    # bonus is computed instead of read (the same product), and the table stops growing.
+    from minisim.learners.dyna_q_plus import BONUS_TABLE
+
+    seen = []
+    learner = make(DynaQPlus, kappa=0.25, min_samples=1, planning_choice=choice)
+
+    def hook(s, a, r, bonus, s2):
+        tau = learner.model.tau(s, a)
+        seen.append(tau)
+        assert bonus == learner.kappa * math.sqrt(tau)
+
+    learner.planning_hook = hook
+    learner.update(2, 1, 1.0, 2)
+    for i in range(BONUS_TABLE + 500):
+        learner.update(i % 2, i % 2, 0.5, (i + 1) % 2)
+    assert max(seen) > BONUS_TABLE
+    assert len(learner._bonuses) == BONUS_TABLE

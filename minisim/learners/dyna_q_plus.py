@@ -21,6 +21,10 @@ PLANNING_CHOICES = ("uniform", "boltzmann")
 #: Called once per planning backup with (s, a, model reward r, bonus κ√τ, s2 or TERMINAL).
 PlanningHook = Callable[[int, int, float, float, int], None]
 
+#: τ up to which κ·sqrt(τ) is read from a table rather than computed (the same product, so the
+#: same bits): a fixed size, so the learner's memory does not grow with the run.
+BONUS_TABLE = 1 << 14
+
 
 class DynaQPlus(QLambda):
     """Real step: the Q(λ) update, then the model learns the transition, then planning.
@@ -100,8 +104,8 @@ class DynaQPlus(QLambda):
         self.count_planning = count_planning
         self.planning_hook = planning_hook
         self.model = Model(n_states, n_actions, min_samples=min_samples, plan_untried=plan_untried)
-        # κ·sqrt(τ) by τ, grown by one entry per real step: a list read instead of a sqrt call
-        # and a product per backup (the same product, so the same bits).
+        # κ·sqrt(τ) by τ < BONUS_TABLE, grown by one entry per real step: a list read instead
+        # of a sqrt call and a product per backup (the same product, so the same bits).
         self._bonuses: list[float] = []
         # D-17 "boltzmann": the plannable records grouped by state, for plan_version.
         self._by_state: list[list] = []
@@ -143,8 +147,9 @@ class DynaQPlus(QLambda):
         now = model.steps
         bonuses = self._bonuses
         kappa = self.kappa
-        while len(bonuses) <= now:  # one new τ per real step
-            bonuses.append(kappa * math.sqrt(len(bonuses)))
+        sqrt = math.sqrt
+        while len(bonuses) <= now and len(bonuses) < BONUS_TABLE:  # one new τ per real step
+            bonuses.append(kappa * sqrt(len(bonuses)))
         counts = self._n
         alphas = self._alpha
         step_size = self._step_size
@@ -160,7 +165,10 @@ class DynaQPlus(QLambda):
             # One next state seen (or the pair's own, if untried): no uniform drawn. Otherwise
             # P(outcome i) = count_i / samples: the first cumulative count above u * samples.
             s2 = outs if cdf is None else outs[bisect_right(cdf, next(uniforms) * samples)]
-            bonus = bonuses[now - last]
+            try:  # free in CPython 3.11+ unless raised
+                bonus = bonuses[now - last]
+            except IndexError:  # τ beyond the table
+                bonus = kappa * sqrt(now - last)
             target = r + bonus if s2 == terminal else r + bonus + gamma * rowmax[s2]
             if count_planning:
                 n = counts[k] + 1
@@ -208,7 +216,7 @@ class DynaQPlus(QLambda):
         select = self.exploration.select
         now = self.model.steps
         bonuses = self._bonuses
-        while len(bonuses) <= now:
+        while len(bonuses) <= now and len(bonuses) < BONUS_TABLE:
             bonuses.append(self.kappa * math.sqrt(len(bonuses)))
         counts = self._n
         alphas = self._alpha
@@ -224,7 +232,10 @@ class DynaQPlus(QLambda):
             k, s, mean, sd, outs, cdf, samples, last = records[i]
             r = mean + sd * normal() if sd else mean
             s2 = outs if cdf is None else outs[bisect_right(cdf, uniform() * samples)]
-            bonus = bonuses[now - last]
+            try:
+                bonus = bonuses[now - last]
+            except IndexError:  # τ beyond the table
+                bonus = self.kappa * math.sqrt(now - last)
             target = r + bonus if s2 == TERMINAL else r + bonus + gamma * rowmax[s2]
             if self.count_planning:
                 n = counts[k] + 1
