@@ -38,7 +38,7 @@ def bare(scenario, seed: int) -> tuple[float, int, np.ndarray]:
     result = simulation.run(scenario, seed)
     wall = time.perf_counter() - t0
     robot = result.robots["robot"]
-    return wall, len(robot.trajectory), robot.learners["q_learning"].q
+    return wall, robot.tally.actions, robot.learners["q_learning"].q
 
 
 def q_learning_via_env(env, scenario, seed: int) -> tuple[float, int, np.ndarray]:

@@ -39,7 +39,7 @@ def bare_ticks(duration_ms: int, tick_ms: int) -> float:
 def timed(scenario, seed: int) -> tuple[float, int]:
     """The simulation's own wall time (RunResult.wall_seconds) and its number of behaviours."""
     result = simulation.run(scenario, seed)
-    return result.wall_seconds, len(result.robots["robot"].trajectory)
+    return result.wall_seconds, result.robots["robot"].tally.actions
 
 
 def main() -> None:

@@ -87,13 +87,11 @@ def main() -> None:
         )
         lived = run_policy(env, seed, lambda s: int(rng.integers(len(BEHAVIOURS))))
         rows.setdefault("random", []).append({**figures(lived, end, window), "agreement": None})
-        result = simulation.run(scenario, seed, mode="twins")
+        result = simulation.run(scenario, seed, mode="twins", keep_steps=True)
         for lid in (lid for lid in LEARNER_IDS if lid in result.robots):
             robot = result.robots[lid]
             learner = robot.learners[lid]
-            agreement = policy_agreement(
-                learner.policy, PAPER_POLICY, tied=tied_states(learner.q)
-            )
+            agreement = policy_agreement(learner.policy, PAPER_POLICY, tied=tied_states(learner.q))
             rows.setdefault(lid, []).append(
                 {**figures(robot.trajectory, end, window), "agreement": agreement}
             )

@@ -22,8 +22,8 @@ from minisim import drives as eq
 from minisim import events as ev
 from minisim._simpy_fast import now as sim_now
 from minisim._simpy_fast import schedule_succeeded
-from minisim.results import Trajectory
 from minisim.robot import SUCCESS, Robot
+from minisim.tally import Tally
 
 
 class Learner(Protocol):
@@ -40,7 +40,7 @@ def learner_process(
     robot: Robot,
     learners: Sequence[tuple[str, Learner]],
     acting: str,
-    trajectory: Trajectory,
+    tally: Tally,
     reward_deficits: str,
 ):
     """SimPy process of one robot's learning life (bind it to the robot: it runs the behaviours).
@@ -48,19 +48,19 @@ def learner_process(
     The acting learner picks every behaviour; see :func:`robot_life`.
     """
     select = dict(learners)[acting].select
-    return robot_life(robot, learners, trajectory, reward_deficits, select=select)
+    return robot_life(robot, learners, tally, reward_deficits, select=select)
 
 
 def robot_life(
     robot: Robot,
     learners: Sequence[tuple[str, Learner]],
-    trajectory: Trajectory,
+    tally: Tally,
     reward_deficits: str,
     *,
     select: Callable[[int], int] | None = None,
     pause: Callable[[int], simpy.Event] | None = None,
 ):
-    """SimPy process: the robot's steps (execute, reward, next state, updates, records).
+    """SimPy process: the robot's steps (execute, reward, next state, updates, the tally).
 
     At each decision point the next behaviour comes from ``select(state)`` or, if ``select`` is
     None, from the event that ``pause(state)`` returns (:class:`ExternalAgent`). The first step
@@ -68,22 +68,12 @@ def robot_life(
     """
     bus = robot.bus
     env = robot.env
-    for name, _ in learners:
-        trajectory.q_after.setdefault(name, [])
     # Bound once: the learners are of different classes, so ``learner.update`` looked up in the
-    # loop would miss CPython's per-type lookup cache at every step; the trajectory's lists are
-    # never replaced, so their appends can be bound too.
+    # loop would miss CPython's per-type lookup cache at every step.
     series = [
-        (name, learner, learner.update, trajectory.q_after[name].append)
-        for name, learner in learners
+        (name, learner, learner.update, tally.learner_sink(name)) for name, learner in learners
     ]
-    add_t, add_state, add_action = (
-        trajectory.t_ms.append,
-        trajectory.state.append,
-        trajectory.action.append,
-    )
-    add_outcome, add_reward = trajectory.outcome.append, trajectory.reward.append
-    add_duration, add_next = trajectory.duration_ms.append, trajectory.next_state.append
+    record = tally.step
     yield from robot.wait_for_dominance()
     s = robot.perceived_state()
     while True:
@@ -99,18 +89,12 @@ def robot_life(
             before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, reward_deficits
         )
         now = sim_now(env)  # a C-level read of SimPy's clock (minisim._simpy_fast)
-        add_t(now)
-        add_state(s)
-        add_action(a)
-        add_outcome(outcome)
-        add_reward(r)
-        add_duration(duration_ms)
-        add_next(s2)
+        record(now, s, a, outcome, r, duration_ms, s2)
         for name, learner, update, add_q_after in series:
             if bus:
                 temperature = learner.temperature(s)
             q_before, q_after, alpha, _, planning_updates = update(s, a, r, s2)
-            add_q_after(q_after)
+            add_q_after(s, a, q_after)
             if bus:
                 bus.emit(
                     ev.LearnerStep(

@@ -2,7 +2,9 @@
 
 A worker process runs the simulation and sends back its summary and these series, so the parent
 draws every figure without re-simulating. They are kept small (binned, truncated) because every
-seed of every reading crosses a process boundary:
+seed of every reading crosses a process boundary, and they are collected as the run goes
+(:class:`~minisim.tally.FigureSeries`, opted into by :func:`collect`), so a run that collects
+them keeps no per-step record either:
 
 - ``q_star[lid][s]``: Q(s, a*) after each of the first :data:`Q_STAR_EXECUTIONS` real executions
   of (s, a*), a* the paper's action (D-14's series; Fig. 6);
@@ -21,11 +23,10 @@ import attrs
 import simpy
 
 from minisim.config import HOUR, MINUTE, SECOND
-from minisim.metrics import binned_counts, binned_means, reference_series, visit_temperatures
 from minisim.results import RunResult
 from minisim.robot import Robot
 from minisim.simulation import Simulation
-from minisim.spaces import N_ACTIONS, PAPER_POLICY
+from minisim.spaces import PAPER_POLICY
 
 Q_STAR_EXECUTIONS = 400
 HEAD_MS = 300 * MINUTE
@@ -54,11 +55,25 @@ def add_tail_samplers(sim: Simulation) -> dict[str, tuple[list[int], list[float]
     tails: dict[str, tuple[list[int], list[float]]] = {}
 
     def sampler(name: str, env: simpy.Environment, robot: Robot):
-        tails[name] = ([], [])
-        return _after(env, start, robot.sampler(TAIL_SAMPLE_MS, *tails[name]))
+        times, values = tails[name] = ([], [])
+
+        def record(t_ms: int, w: float) -> None:
+            times.append(t_ms)
+            values.append(w)
+
+        return _after(env, start, robot.sampler(TAIL_SAMPLE_MS, record))
 
     sim.add_process(sampler)
     return tails
+
+
+def collect(sim: Simulation) -> dict[str, tuple[list[int], list[float]]]:
+    """Collect the figure series of ``sim`` (before running it): the tail samplers
+    (:func:`add_tail_samplers`, whose lists it returns) and every robot's per-step figures."""
+    for world in sim.worlds.values():
+        explorations = {lid: learner.exploration for lid, learner in world.learners}
+        world.tally.collect_figures(explorations, BIN_MS, HEAD_MS)
+    return add_tail_samplers(sim)
 
 
 def learner_series(series: dict[str, Any], key: str) -> dict[str, Any]:
@@ -75,35 +90,27 @@ def _seconds(t_ms: list[int]) -> list[float]:
 
 
 def extract(result: RunResult, tails: dict[str, tuple[list[int], list[float]]]) -> dict[str, Any]:
-    """The figure series of a finished run (see the module docstring)."""
+    """The figure series of a finished run whose figures were collected (see :func:`collect`)."""
     robots: dict[str, Any] = {}
     for name, robot in result.robots.items():
-        tr = robot.trajectory
-        head = [i for i, t in enumerate(tr.sample_t_ms) if t < HEAD_MS]
+        tally = robot.tally
+        figures = tally.figures
+        if figures is None:
+            raise ValueError("the run did not collect its figure series (figure_series.collect)")
+        if tally.reference != PAPER_POLICY:
+            raise ValueError("the figure series are D-14's series against the paper's policy")
+        actions, temperatures = figures.binned(result.sim_ms)
         tail_t, tail_w = tails.get(name, ([], []))
         robots[name] = {
             "q_star": {
-                lid: [
-                    series[:Q_STAR_EXECUTIONS]
-                    for series in reference_series(
-                        tr.state, tr.action, tr.q_after[lid], PAPER_POLICY
-                    )
-                ]
+                lid: [list(series[:Q_STAR_EXECUTIONS]) for series in tally.d14[lid]]
                 for lid in robot.learners
             },
-            "temperature": {
-                lid: binned_means(
-                    tr.t_ms,
-                    visit_temperatures(tr.state, robot.learners[lid].exploration.temperature),
-                    BIN_MS,
-                    result.sim_ms,
-                )
-                for lid in robot.learners
-            },
-            "actions": binned_counts(tr.t_ms, tr.action, N_ACTIONS, BIN_MS, result.sim_ms),
+            "temperature": {lid: temperatures[lid] for lid in robot.learners},
+            "actions": actions,
             "wellbeing_head": {
-                "t_s": _seconds([tr.sample_t_ms[i] for i in head]),
-                "w": [tr.sample_wellbeing[i] for i in head],
+                "t_s": _seconds(figures.head_t_ms),
+                "w": list(figures.head_w),
             },
             "wellbeing_tail": {"t_s": _seconds(tail_t), "w": list(tail_w)},
         }

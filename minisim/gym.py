@@ -198,7 +198,9 @@ class HouseholdEnv(gymnasium.Env):
         path = None
         if self._trace is not None:
             path = Path(str(self._trace).format(seed=run_seed, episode=self.episode))
-        spec = RunSpec(self.scenario, run_seed, trace=path, summarize=False, force=True)
+        spec = RunSpec(
+            self.scenario, run_seed, trace=path, summarize=False, force=True, keep_steps=True
+        )
         self._run = Run(spec, subscribers=self._subscribers, external=True)
         sim = self._run.simulation
         world = sim.worlds["robot"]

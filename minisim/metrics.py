@@ -77,7 +77,10 @@ def executions_series(
 
 
 def converged_value(series: Sequence[float]) -> float:
-    """D-14: q∞, the mean of the series' last 10 % (at least one value)."""
+    """D-14: q∞, the mean of the series' last 10 % (at least one value).
+
+    Every D-14 function reads ``series`` only by ``len``, a slice, iteration and ``reversed``,
+    so a :class:`~minisim.tally.SpilledSeries` (mostly on disk) serves as well as a list."""
     tail = series[-max(1, math.ceil(len(series) / 10)) :]
     return math.fsum(tail) / len(tail)
 
@@ -90,10 +93,12 @@ def convergence_step(series: Sequence[float]) -> int | None:
         return None
     q_inf = converged_value(series)
     tolerance = max(0.05 * abs(q_inf), 0.05)
-    step = len(series)
-    while step > 0 and abs(series[step - 1] - q_inf) <= tolerance:
+    n = step = len(series)
+    for q in reversed(series):  # from the end, while the values stay within the tolerance
+        if not abs(q - q_inf) <= tolerance:  # (a NaN stops it, as it always did)
+            break
         step -= 1
-    return step + 1 if step < len(series) else len(series)
+    return step + 1 if step < n else n
 
 
 def stability_mse(series: Sequence[float]) -> float | None:
@@ -127,10 +132,17 @@ def state_convergence(
 ) -> list[tuple[int, float] | None]:
     """Per state s, D-14's (convergence step, MSE) of the series of (s, policy[s]); None for a
     state whose reference action never ran."""
-    out: list[tuple[int, float] | None] = []
-    for series in reference_series(states, actions, q_after, policy):
-        out.append((convergence_step(series), stability_mse(series)) if series else None)
-    return out
+    return series_convergence(reference_series(states, actions, q_after, policy))
+
+
+def series_convergence(
+    by_state: Sequence[Sequence[float]],
+) -> list[tuple[int, float] | None]:
+    """Per state, D-14's (convergence step, MSE) of its series; None for an empty one."""
+    return [
+        (convergence_step(series), stability_mse(series)) if len(series) else None
+        for series in by_state
+    ]
 
 
 def average_convergence(

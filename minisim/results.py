@@ -6,15 +6,23 @@ importing the simulation (the layering of docs/architecture: results sit below t
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import attrs
 import numpy as np
 
 from minisim.config import Scenario
 
+if TYPE_CHECKING:
+    from minisim.tally import Tally
+
 
 @attrs.define
 class Trajectory:
     """One robot's real steps, one entry per executed behaviour (column lists, cheap to append).
+
+    Kept only on request (``keep_steps``: tests, the Gymnasium env), since it grows with the run;
+    the summary reads the run's :class:`~minisim.tally.Tally` instead.
 
     ``t_ms`` is the step's end; ``q_after[learner]`` holds Q(state, action) after that learner's
     update of the step (the series convergence metrics need, D-14).
@@ -50,11 +58,13 @@ class LearnerResult:
 
 @attrs.define
 class RobotResult:
-    """What one robot lived: its trajectory and its learners (one in twins mode)."""
+    """What one robot lived: its streaming figures, its learners (one in twins mode) and, if
+    asked for, every step (``trajectory``; None otherwise)."""
 
     name: str
-    trajectory: Trajectory
+    tally: Tally
     learners: dict[str, LearnerResult]
+    trajectory: Trajectory | None = None
 
 
 @attrs.define

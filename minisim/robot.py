@@ -9,7 +9,7 @@ the clock up to now before changing a rate (the order at an instant is documente
 
 from __future__ import annotations
 
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from typing import NamedTuple
 
 import simpy
@@ -301,14 +301,14 @@ class Robot:
         end = clock.now_ms  # the time, read by the sync after the wait
         return _tuple_new(Outcome, (behaviour, outcome, start, end - start, before, after))
 
-    def sampler(self, every_ms: int, times: list[int], values: list[float]):
-        """SimPy process: sample the wellbeing every ``every_ms`` from t = 0 into the two lists."""
+    def sampler(self, every_ms: int, record: Callable[[int, float], None]):
+        """SimPy process: sample the wellbeing every ``every_ms`` from t = 0, handing each
+        ``(t_ms, wellbeing)`` to ``record`` (which keeps what it needs: memory stays flat)."""
         env, clock = self.env, self.clock
         while True:
             w = self.wellbeing()
             t = clock.now_ms  # wellbeing() synced the clock
-            times.append(t)
-            values.append(w)
+            record(t, w)
             if self.bus:
                 self.bus.emit(ev.Sample(t, self.name, w))
             yield fast_timeout(env, every_ms)

@@ -39,6 +39,7 @@ from minisim.learners import (
 from minisim.results import LearnerResult, RobotResult, RunResult, Trajectory
 from minisim.robot import Robot
 from minisim.spaces import N_ACTIONS, N_STATES
+from minisim.tally import Tally
 
 #: Simulated time advanced between two progress reports / stop checks.
 SLICE_MS = HOUR
@@ -95,9 +96,14 @@ def make_learner(cfg: Learner, rng: np.random.Generator, model: Model | None = N
 class _World:
     env: simpy.Environment
     robot: Robot
-    trajectory: Trajectory
+    tally: Tally
     learners: list[tuple[str, object]]
     external: ExternalAgent | None = None
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """Every step, if the simulation keeps them (``keep_steps``)."""
+        return self.tally.steps
 
 
 def start_time_of_day_ms(scenario: Scenario) -> int:
@@ -113,6 +119,8 @@ def _build_world(
     learner_ids: list[str],
     acting: str | None,
     bus: ev.Bus,
+    warmup_ms: int,
+    keep_steps: bool,
 ) -> _World:
     """Elaborate one household and robot; all randomness from the run's seed (one stream each).
 
@@ -155,21 +163,24 @@ def _build_world(
     ]
     # Every learner has its series from the start: a run stopped before its first step still
     # summarizes (an empty series, not a missing one).
-    trajectory = Trajectory(q_after={lid: [] for lid, _ in learners})
-    env.process(
-        robot.sampler(
-            scenario.metrics.sample_ms, trajectory.sample_t_ms, trajectory.sample_wellbeing
-        )
+    metrics = scenario.metrics
+    tally = Tally(
+        [lid for lid, _ in learners],
+        window_ms=metrics.window_ms,
+        warmup_ms=warmup_ms,
+        sample_ms=metrics.sample_ms,
+        steps=Trajectory(q_after={lid: [] for lid, _ in learners}) if keep_steps else None,
     )
+    env.process(robot.sampler(metrics.sample_ms, tally.sample))
     rule = scenario.model.reward_deficits
     external = None
     if acting is None:
         external = ExternalAgent(env, scenario.duration_ms)
-        life = robot_life(robot, learners, trajectory, rule, pause=external.pause)
+        life = robot_life(robot, learners, tally, rule, pause=external.pause)
     else:
-        life = learner_process(robot, learners, acting, trajectory, rule)
+        life = learner_process(robot, learners, acting, tally, rule)
     robot.bind(env.process(life))
-    return _World(env, robot, trajectory, learners, external)
+    return _World(env, robot, tally, learners, external)
 
 
 def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: ev.Bus):
@@ -199,6 +210,10 @@ class Simulation:
     ``external=True`` (:mod:`minisim.gym`): one robot, no built-in learner; its decisions are
     made outside SimPy through ``worlds["robot"].external``, which also advances the run in
     place of :meth:`run` (then :meth:`end` closes it).
+
+    Each robot's figures stream into its :class:`~minisim.tally.Tally`, so memory does not grow
+    with the run; ``warmup_ms`` (default: the scenario's) is where the tally's value starts.
+    ``keep_steps=True`` also keeps every step (:class:`~minisim.results.Trajectory`).
     """
 
     def __init__(
@@ -210,6 +225,8 @@ class Simulation:
         duration_ms: int | None = None,
         subscribers: Iterable[Callable[[ev.Record], None]] = (),
         external: bool = False,
+        warmup_ms: int | None = None,
+        keep_steps: bool = False,
     ) -> None:
         if seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed}")
@@ -231,8 +248,9 @@ class Simulation:
             plan = {lid: ([lid], lid) for lid in ids}
         if bus:
             bus.emit(ev.RunStarted(0, scenario.name, seed, mode, tuple(plan), tuple(ids)))
+        warmup = scenario.metrics.warmup_ms if warmup_ms is None else warmup_ms
         self.worlds = {
-            name: _build_world(scenario, seed, name, learners, acting, bus)
+            name: _build_world(scenario, seed, name, learners, acting, bus, warmup, keep_steps)
             for name, (learners, acting) in plan.items()
         }
         if bus:
@@ -299,7 +317,7 @@ class Simulation:
         robots = {
             name: RobotResult(
                 name,
-                world.trajectory,
+                world.tally,
                 {
                     lid: LearnerResult(
                         kind=learners[lid].kind,
@@ -311,6 +329,7 @@ class Simulation:
                     )
                     for lid, learner in world.learners
                 },
+                world.trajectory,
             )
             for name, world in self.worlds.items()
         }
@@ -334,13 +353,22 @@ def run(
     subscribers: Iterable[Callable[[ev.Record], None]] = (),
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    keep_steps: bool = False,
 ) -> RunResult:
-    """Run ``scenario`` with ``seed``; ``mode``/``duration_ms`` override the scenario's.
+    """Run ``scenario`` with ``seed``; ``mode``/``duration_ms`` override the scenario's
+    (``keep_steps``: see :class:`Simulation`).
 
     ``progress(done_ms, total_ms)`` is called after each slice; when ``should_stop()`` turns true
     the run ends at the next slice boundary with ``interrupted=True`` (results so far are kept).
     At the end subscribers hear a last Q-table snapshot and drive state per robot, then
     :class:`~minisim.events.RunEnded`.
     """
-    sim = Simulation(scenario, seed, mode=mode, duration_ms=duration_ms, subscribers=subscribers)
+    sim = Simulation(
+        scenario,
+        seed,
+        mode=mode,
+        duration_ms=duration_ms,
+        subscribers=subscribers,
+        keep_steps=keep_steps,
+    )
     return sim.run(progress=progress, should_stop=should_stop)

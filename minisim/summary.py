@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import Counter
 from typing import Any
 
 from minisim.events import FAILED, LOST, SUCCESS
@@ -10,23 +9,23 @@ from minisim.metrics import (
     agreeing_states,
     average_convergence,
     common_states,
-    state_convergence,
+    series_convergence,
     tied_states,
-    window_means,
 )
-from minisim.results import RunResult, Trajectory
+from minisim.results import RunResult
 from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
+from minisim.tally import Tally
 
 
-def _robot_figures(trajectory: Trajectory, end_ms: int, window_ms: int) -> dict[str, Any]:
-    first, last = window_means(
-        trajectory.sample_t_ms, trajectory.sample_wellbeing, end_ms, window_ms
-    )
-    outcomes = Counter(trajectory.outcome)
+def _robot_figures(tally: Tally, end_ms: int, window_ms: int) -> dict[str, Any]:
+    if window_ms != tally.window_ms:
+        raise ValueError(f"the tally kept {tally.window_ms} ms windows, not {window_ms}")
+    first, last = tally.window_means(end_ms)
+    outcomes = tally.outcomes
     hours = window_ms / 3_600_000
     tag = f"{hours:g}h"
     return {
-        "actions": len(trajectory),
+        "actions": tally.actions,
         "failures": outcomes[FAILED] + outcomes[LOST],
         "outcomes": {k: outcomes[k] for k in (SUCCESS, FAILED, LOST)},
         "wellbeing": {f"first_{tag}_mean": first, f"last_{tag}_mean": last},
@@ -63,18 +62,13 @@ def summarize(result: RunResult) -> dict[str, Any]:
     learners: dict[str, Any] = {}
     if result.mode == "shared":
         robot = result.robots["robot"]
-        out.update(_robot_figures(robot.trajectory, result.sim_ms, window))
+        out.update(_robot_figures(robot.tally, result.sim_ms, window))
         out["acting"] = scenario.learning.acting
     # D-14's per-state figures of every learner, then the states all of them have: in shared
     # mode every learner lives the same steps, so that is each learner's own set; in twins mode
     # the learners' means are taken over it, so they compare like with like (docs/model.md §9).
     figures = {
-        lid: state_convergence(
-            robot.trajectory.state,
-            robot.trajectory.action,
-            robot.trajectory.q_after[lid],
-            PAPER_POLICY,
-        )
+        lid: series_convergence(robot.tally.d14[lid])
         for robot in result.robots.values()
         for lid in robot.learners
     }
@@ -96,7 +90,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
             }
             if result.mode == "twins":
                 entry["convergence_own"] = average_convergence(figures[lid])
-                entry.update(_robot_figures(robot.trajectory, result.sim_ms, window))
+                entry.update(_robot_figures(robot.tally, result.sim_ms, window))
             learners[lid] = entry
     if result.mode == "twins":
         # The run-level figures of twins mode are totals over the robots.

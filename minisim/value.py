@@ -19,22 +19,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from minisim.results import Trajectory
+from minisim.tally import Tally
 
 SUCCESS = "success"
 
 
-def value_figures(trajectory: Trajectory, warmup_ms: int, end_ms: int) -> dict[str, Any]:
-    """The value and its companions for one robot's trajectory (module docstring)."""
-    return figures(
-        trajectory.sample_t_ms,
-        trajectory.sample_wellbeing,
-        trajectory.t_ms,
-        trajectory.reward,
-        trajectory.outcome,
-        warmup_ms,
-        end_ms,
-    )
+def value_figures(tally: Tally, warmup_ms: int, end_ms: int) -> dict[str, Any]:
+    """The value and its companions for one robot's run (module docstring), from its streaming
+    tally: :func:`figures` of the same samples and steps, without keeping them."""
+    return tally.value(warmup_ms, end_ms)
 
 
 def figures(

@@ -142,7 +142,7 @@ def test_a_fixed_policy_never_learns_and_its_greedy_policy_is_itself(house):
     result = simulation.run(ev.evaluation_scenario(scenario, [PAPER_POLICY]), 0)
     learner = result.robots["policy0"].learners["policy0"]
     assert learner.policy == list(PAPER_POLICY) and learner.planning_updates == 0
-    assert learner.real_updates == len(result.robots["policy0"].trajectory) > 0
+    assert learner.real_updates == result.robots["policy0"].tally.actions > 0
     assert learner.q.sum() == N_STATES
 
 

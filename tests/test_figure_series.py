@@ -5,7 +5,7 @@ from __future__ import annotations
 from conftest import LOCKDOWN
 
 from minisim import figure_series as fs
-from minisim.metrics import executions_series
+from minisim.metrics import binned_counts, binned_means, executions_series, visit_temperatures
 from minisim.scenario import load_scenario
 from minisim.simulation import Simulation
 from minisim.spaces import N_ACTIONS, PAPER_POLICY
@@ -18,8 +18,8 @@ def _without_wall(summary):
 
 def _run(mode: str, tail: bool):
     scenario = load_scenario(LOCKDOWN, {"duration": "8h", "learning.mode": mode})
-    sim = Simulation(scenario, 3)
-    tails = fs.add_tail_samplers(sim) if tail else {}
+    sim = Simulation(scenario, 3, keep_steps=True)
+    tails = fs.collect(sim) if tail else {}
     return sim, tails, sim.run()
 
 
@@ -55,6 +55,16 @@ def test_series_are_the_runs_own_numbers():
     # Hourly bins: 8 of them; every step counted once; the first step chosen at T = t0.
     assert len(robot["actions"]) == 8 and all(len(b) == N_ACTIONS for b in robot["actions"])
     assert sum(map(sum, robot["actions"])) == len(tr)
+    # Collected as the run went, they are what the per-step columns give, to the last bit.
+    end = result.sim_ms
+    assert robot["actions"] == binned_counts(tr.t_ms, tr.action, N_ACTIONS, fs.BIN_MS, end)
+    for lid, lr in result.robots["robot"].learners.items():
+        temperatures = visit_temperatures(tr.state, lr.exploration.temperature)
+        expected = binned_means(tr.t_ms, temperatures, fs.BIN_MS, end)
+        assert robot["temperature"][lid] == expected
+    head = [i for i, t in enumerate(tr.sample_t_ms) if t < fs.HEAD_MS]
+    assert robot["wellbeing_head"]["t_s"] == [tr.sample_t_ms[i] / 1000 for i in head]
+    assert robot["wellbeing_head"]["w"] == [tr.sample_wellbeing[i] for i in head]
     t0 = sim.scenario.learning.learners[0][1].exploration.t0
     assert robot["temperature"]["dyna_q_plus"][0] < t0
     assert max(t for t in robot["temperature"]["dyna_q_plus"] if t is not None) <= t0

@@ -60,7 +60,7 @@ def columns(trajectory, names=COLUMNS + SAMPLES):
 @pytest.mark.parametrize("seed", [0, 7])
 def test_q_learning_through_the_env_learns_the_q_table_of_minisim_run(seed):
     scenario = load_scenario(LOCKDOWN, {**ONLY_Q, "duration": "1d"})
-    run = simulation.run(scenario, seed).robots["robot"]
+    run = simulation.run(scenario, seed, keep_steps=True).robots["robot"]
     env = make(overrides=ONLY_Q, duration="1d")
     learner = drive_q_learning(env, scenario, seed)
     expected = run.learners["q_learning"]

@@ -20,7 +20,7 @@ def _trajectory_columns(result, robot="robot"):
 
 def _collect(scenario, seed, **kw):
     records = []
-    result = simulation.run(scenario, seed, subscribers=[records.append], **kw)
+    result = simulation.run(scenario, seed, subscribers=[records.append], keep_steps=True, **kw)
     return result, records
 
 
@@ -60,8 +60,8 @@ def test_same_seed_gives_the_same_summary_and_records():
 
 def test_different_seeds_give_different_runs():
     scenario = household_scenario(duration_ms=12 * HOUR)
-    a = simulation.run(scenario, 1)
-    b = simulation.run(scenario, 2)
+    a = simulation.run(scenario, 1, keep_steps=True)
+    b = simulation.run(scenario, 2, keep_steps=True)
     assert _trajectory_columns(a) != _trajectory_columns(b)
 
 
@@ -133,7 +133,7 @@ def test_twins_meet_the_same_people_and_perception_noise():
 def test_shared_mode_learners_all_learn_from_every_step():
     result = simulation.run(household_scenario(duration_ms=6 * HOUR), 4)
     robot = result.robots["robot"]
-    n = len(robot.trajectory)
+    n = robot.tally.actions
     assert n > 100
     assert all(lr.real_updates == n for lr in robot.learners.values())
     assert robot.learners["dyna_q_plus"].planning_updates > 0
@@ -142,9 +142,9 @@ def test_shared_mode_learners_all_learn_from_every_step():
 
 def test_slicing_does_not_change_the_results(monkeypatch):
     scenario = household_scenario(duration_ms=6 * HOUR)
-    a = simulation.run(scenario, 8)
+    a = simulation.run(scenario, 8, keep_steps=True)
     monkeypatch.setattr(simulation, "SLICE_MS", 7 * 60_000 + 3)
-    b = simulation.run(scenario, 8)
+    b = simulation.run(scenario, 8, keep_steps=True)
     assert _trajectory_columns(a) == _trajectory_columns(b)
 
 
@@ -156,7 +156,7 @@ def test_a_stop_request_ends_the_run_early_and_keeps_what_was_done():
         calls.append(1)
         return len(calls) > 3
 
-    result = simulation.run(scenario, 1, should_stop=stop)
+    result = simulation.run(scenario, 1, should_stop=stop, keep_steps=True)
     assert result.interrupted
     assert result.sim_ms == 3 * simulation.SLICE_MS
     assert len(result.robots["robot"].trajectory) > 0

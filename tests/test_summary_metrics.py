@@ -28,7 +28,7 @@ def runs():
     scenario = load_scenario(SCENARIO, {"duration": "3h", "metrics.window": "1h"})
     out = {}
     for mode in ("shared", "twins"):
-        result = simulation.run(scenario, 0, mode=mode)
+        result = simulation.run(scenario, 0, mode=mode, keep_steps=True)
         out[mode] = result, summarize(result)
     return out
 
@@ -109,4 +109,4 @@ def test_both_wellbeing_windows_hold_the_same_samples(runs, mode):
             w for x, w in zip(t, robot.trajectory.sample_wellbeing, strict=True) if x in last
         ) / len(last)
         entry = summary if mode == "shared" else summary["learners"][robot.name]
-        assert entry["wellbeing"]["last_1h_mean"] == pytest.approx(mean_last, rel=1e-12)
+        assert entry["wellbeing"]["last_1h_mean"] == mean_last  # the same sum, in order

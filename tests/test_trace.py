@@ -48,7 +48,7 @@ HOUSEHOLD_TOPICS = frozenset(
 
 def write_trace(path, scenario, seed=0, mode="shared"):
     with TraceWriter(path, scenario, seed=seed, mode=mode) as writer:
-        result = simulation.run(scenario, seed, mode=mode, subscribers=[writer])
+        result = simulation.run(scenario, seed, mode=mode, subscribers=[writer], keep_steps=True)
     return result, writer
 
 

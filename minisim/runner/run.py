@@ -41,6 +41,8 @@ class RunSpec:
     no summary is built or written. ``warmup_ms``: where the value (:mod:`minisim.value`)
     starts; None means the scenario's ``[metrics] warmup``. ``oracle``: the oracle's policy
     for the scenario, to report each learner's regret (:func:`minisim.evaluate.judge`).
+    ``keep_steps``: keep every step of the run in memory (the Gymnasium env's ``trajectory``);
+    without it memory does not grow with the run's length.
     """
 
     scenario: Scenario
@@ -55,6 +57,7 @@ class RunSpec:
     warmup_ms: int | None = None
     oracle: tuple[int, ...] | None = None
     oracle_source: Mapping[str, Any] | None = None
+    keep_steps: bool = False
 
     @property
     def effective_mode(self) -> str:
@@ -132,13 +135,19 @@ class Run:
             subs.append(self.writer)
         try:
             self.simulation = Simulation(
-                spec.scenario, spec.seed, mode=mode, subscribers=subs, external=external
+                spec.scenario,
+                spec.seed,
+                mode=mode,
+                subscribers=subs,
+                external=external,
+                warmup_ms=spec.warmup_ms,
+                keep_steps=spec.keep_steps,
             )
             self._tails = None
             if spec.series:
                 from minisim import figure_series
 
-                self._tails = figure_series.add_tail_samplers(self.simulation)
+                self._tails = figure_series.collect(self.simulation)
         except BaseException:
             self.abort()
             raise
@@ -169,7 +178,7 @@ class Run:
         if warmup is None:
             warmup = self.spec.scenario.metrics.warmup_ms
         values = {
-            name: value_figures(robot.trajectory, warmup, result.sim_ms)
+            name: value_figures(robot.tally, warmup, result.sim_ms)
             for name, robot in result.robots.items()
         }
         summary: dict[str, Any] = {}
@@ -187,6 +196,8 @@ class Run:
             from minisim import figure_series
 
             series = figure_series.extract(result, self._tails)
+        for robot in result.robots.values():
+            robot.tally.close()  # its series' temporary files: everything is read
         path = self.spec.summary_path
         if path is not None:
             outputs.write_json(path, summary)
