@@ -104,13 +104,22 @@ class SpilledSeries(Sequence[float]):
             self._spill()
 
     def _spill(self) -> None:
-        f = self._file
-        if f is None:
-            # Open for the series' life (closed by close() or with the series): not a with-block.
-            f = self._file = tempfile.TemporaryFile(prefix="minisim-series-")  # noqa: SIM115
-        f.seek(self._on_disk * _ITEM)
-        self._buf.tofile(f)
-        f.flush()
+        try:
+            f = self._file
+            if f is None:
+                # Open for the series' life (closed by close() or with it): not a with-block.
+                f = self._file = tempfile.TemporaryFile(prefix="minisim-series-")  # noqa: SIM115
+            f.seek(self._on_disk * _ITEM)
+            self._buf.tofile(f)
+            f.flush()
+        except OSError as exc:
+            # An unnamed file has no name to report: say where it was and what it is for.
+            raise OSError(
+                exc.errno,
+                f"{exc.strerror or exc} (a long run keeps D-14's series in temporary files "
+                "there: free space or point TMPDIR elsewhere)",
+                tempfile.gettempdir(),
+            ) from exc
         self._on_disk += len(self._buf)
         self._buf = array("d")
 
