@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -32,7 +33,7 @@ import numpy as np
 from minisim.config import Scenario
 from minisim.runner.keys import key_of, scenario_digest
 from minisim.scenario import Issue, ScenarioError, load_scenario
-from minisim.scenario.checker import Checker, found
+from minisim.scenario.checker import Checker, PathIndex, found
 from minisim.scenario.errors import error_from_issues
 from minisim.scenario.overrides import path_tokens
 from minisim.scenario.toml_text import read_toml
@@ -44,6 +45,9 @@ _TABLES = ("set", "grid", "labels")
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
 #: At most this many rejected combinations are listed (they usually share one cause).
 _MAX_COMBINATIONS = 10
+#: At most this many cells per sweep: each is checked against the loader (~1 ms) and kept with
+#: its resolved scenario (~12 KB) before the first run, so a larger grid is refused at once.
+MAX_CELLS = 10_000
 
 
 class SweepError(ScenarioError):
@@ -143,8 +147,23 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]
     return out
 
 
-def _overlap(a: str, b: str) -> bool:
-    return a == b or b.startswith((a + ".", a + "[")) or a.startswith((b + ".", b + "["))
+def _value_key(value: object) -> object:
+    """A hashable key equal for values :func:`_same` calls equal (the same setting), so repeated
+    values are found in one pass: numbers by value (``0`` and ``0.0``), booleans apart from
+    them, anything else by type and content (arrays and tables frozen, compared as ``==``)."""
+    if isinstance(value, bool):
+        return ("bool", value)
+    if isinstance(value, int | float):
+        return ("number", value)
+    return (type(value), _frozen(value))
+
+
+def _frozen(value: object) -> object:
+    if isinstance(value, list):
+        return tuple(_frozen(v) for v in value)
+    if isinstance(value, dict):
+        return frozenset((k, _frozen(v)) for k, v in value.items())
+    return value
 
 
 def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | None:
@@ -180,6 +199,7 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | Non
 
     fixed: dict[str, Any] = {}
     owner: dict[str, str] = {}  # override path -> the sweep key that sets it
+    claimed = PathIndex()  # the same paths, looked up by overlap in linear time
 
     def claim(path: str, key: str) -> bool:
         try:
@@ -187,11 +207,12 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | Non
         except ValueError as err:
             ck.error(key, str(err))
             return False
-        for other, other_key in owner.items():
-            if _overlap(path, other):
-                ck.error(key, f"overlaps {other_key}: give each setting once")
-                return False
+        other = claimed.first_overlap(path)
+        if other is not None:
+            ck.error(key, f"overlaps {owner[other]}: give each setting once")
+            return False
         owner[path] = key
+        claimed.add(path)
         return True
 
     if "learners" in raw:
@@ -235,8 +256,9 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | Non
             ck.error(key, f"expected a non-empty array of values, found {found(values)}")
             continue
         bad = False
+        first_of: dict[object, int] = {}
         for j, value in enumerate(values):
-            first = next(i for i, v in enumerate(values) if _same(v, value))
+            first = first_of.setdefault(_value_key(value), j)
             if first < j:
                 ck.error(f"{key}[{j}]", f"the same value as [{first}]: give each value once")
                 bad = True
@@ -262,6 +284,14 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | Non
             ck.error(key, "expected each label once")
         else:
             labels[path] = tuple(names)
+    cells = math.prod(len(values) for _, values, _ in axes)
+    if cells > MAX_CELLS:
+        shape = " x ".join(str(len(values)) for _, values, _ in axes)
+        ck.error(
+            "grid",
+            f"{cells:,} cells ({shape}): a sweep has at most {MAX_CELLS:,} (each is checked and "
+            "kept before the first run); split it or thin an axis",
+        )
     out["fixed"] = fixed
     out["owner"] = owner
     out["axes"] = [

@@ -20,6 +20,7 @@ __all__ = [
     "BAD",
     "Checker",
     "Invalid",
+    "PathIndex",
     "alternatives",
     "found",
     "holder",
@@ -97,6 +98,44 @@ def _covers(path: str, key: str) -> bool:
     )
 
 
+class PathIndex:
+    """Dotted key paths in the order added, looked up by :func:`_covers`'s overlap (the same
+    path, one holding the other) in time linear in the key's length, not in the number of
+    paths: a file with thousands of overrides is checked in a moment, not in quadratic time."""
+
+    def __init__(self, paths: Iterable[str] = ()) -> None:
+        self._paths: list[str] = []
+        self._order: dict[str, int] = {}
+        self._below: dict[str, int] = {}  # a proper prefix -> the first path under it
+        for path in paths:
+            self.add(path)
+
+    def add(self, path: str) -> None:
+        if path in self._order:
+            return
+        n = self._order[path] = len(self._paths)
+        self._paths.append(path)
+        for i, ch in enumerate(path):
+            if ch in ".[":
+                self._below.setdefault(path[:i], n)
+
+    def first_overlap(self, key: str) -> str | None:
+        """The first path added that is ``key``, holds it or (``key`` non-empty) is held by it;
+        None if there is none."""
+        order = self._order
+        best = order.get(key)
+        for i, ch in enumerate(key):
+            if ch in ".[":
+                j = order.get(key[:i])
+                if j is not None and (best is None or j < best):
+                    best = j
+        if key:
+            j = self._below.get(key)
+            if j is not None and (best is None or j < best):
+                best = j
+        return None if best is None else self._paths[best]
+
+
 class Checker:
     """Collects issues as the walker goes, so all of them are reported together.
 
@@ -116,6 +155,7 @@ class Checker:
     ) -> None:
         self.source = source
         self.overrides = dict(overrides or {})
+        self._override_index = PathIndex(self.overrides)
         self.note = note or (lambda path, value: f" (from override {path} = {value!r})")
         self.sources = dict(sources or {})
         self.issues: list[Issue] = []
@@ -125,13 +165,13 @@ class Checker:
         return holder(self.sources, key, self.source)
 
     def error(self, key: str, message: str) -> None:
-        """Report ``message`` at ``key``, naming the override it comes from, if any."""
-        for path, value in self.overrides.items():
-            if _covers(path, key):
-                note = self.note(path, value)
-                issue = Issue(self.source, key, message + note, override=path, note=note)
-                self.issues.append(issue)
-                return
+        """Report ``message`` at ``key``, naming the override it comes from, if any (the first
+        given that :func:`_covers` it)."""
+        path = self._override_index.first_overlap(key)
+        if path is not None:
+            note = self.note(path, self.overrides[path])
+            self.issues.append(Issue(self.source, key, message + note, override=path, note=note))
+            return
         self.issues.append(Issue(self.source_of(key), key, message))
 
     def value(self, raw: object, key: str, convert: Convert) -> typing.Any:
