@@ -1,4 +1,5 @@
-"""What a run produces: one robot's trajectory, its learners' final state, the run's result.
+"""What a run produces: one robot's tally (and, if kept, trajectory: both defined in
+:mod:`minisim.tally`), its learners' final state, the run's result.
 
 Plain records, no SimPy: the summary, the figure series and the faces read these without
 importing the simulation (the layering of docs/architecture: results sit below the runner).
@@ -6,41 +7,13 @@ importing the simulation (the layering of docs/architecture: results sit below t
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import attrs
 import numpy as np
 
 from minisim.config import Scenario
+from minisim.tally import Tally, Trajectory
 
-if TYPE_CHECKING:
-    from minisim.tally import Tally
-
-
-@attrs.define
-class Trajectory:
-    """One robot's real steps, one entry per executed behaviour (column lists, cheap to append).
-
-    Kept only on request (``keep_steps``: tests, the Gymnasium env), since it grows with the run;
-    the summary reads the run's :class:`~minisim.tally.Tally` instead.
-
-    ``t_ms`` is the step's end; ``q_after[learner]`` holds Q(state, action) after that learner's
-    update of the step (the series convergence metrics need, D-14).
-    """
-
-    t_ms: list[int] = attrs.field(factory=list)
-    state: list[int] = attrs.field(factory=list)
-    action: list[int] = attrs.field(factory=list)
-    outcome: list[str] = attrs.field(factory=list)
-    reward: list[float] = attrs.field(factory=list)
-    duration_ms: list[int] = attrs.field(factory=list)
-    next_state: list[int] = attrs.field(factory=list)
-    q_after: dict[str, list[float]] = attrs.field(factory=dict)
-    sample_t_ms: list[int] = attrs.field(factory=list)
-    sample_wellbeing: list[float] = attrs.field(factory=list)
-
-    def __len__(self) -> int:
-        return len(self.t_ms)
+__all__ = ["LearnerResult", "RobotResult", "RunResult", "Tally", "Trajectory"]
 
 
 @attrs.define

@@ -25,8 +25,9 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, overload
 
+import attrs
+
 from minisim.events import FAILED, LOST, SUCCESS
-from minisim.results import Trajectory
 from minisim.spaces import N_ACTIONS, N_STATES, PAPER_POLICY
 
 #: Values a :class:`SpilledSeries` keeps in memory before it writes them to its file (16 KB).
@@ -36,6 +37,32 @@ READ_VALUES = 8192
 _ITEM = array("d").itemsize
 
 _NEUMAIER = sys.version_info >= (3, 12)
+
+
+@attrs.define
+class Trajectory:
+    """One robot's real steps, one entry per executed behaviour (column lists, cheap to append).
+
+    Kept only on request (``keep_steps``: tests, the Gymnasium env), since it grows with the run;
+    the summary reads the run's :class:`Tally` instead.
+
+    ``t_ms`` is the step's end; ``q_after[learner]`` holds Q(state, action) after that learner's
+    update of the step (the series convergence metrics need, D-14).
+    """
+
+    t_ms: list[int] = attrs.field(factory=list)
+    state: list[int] = attrs.field(factory=list)
+    action: list[int] = attrs.field(factory=list)
+    outcome: list[str] = attrs.field(factory=list)
+    reward: list[float] = attrs.field(factory=list)
+    duration_ms: list[int] = attrs.field(factory=list)
+    next_state: list[int] = attrs.field(factory=list)
+    q_after: dict[str, list[float]] = attrs.field(factory=dict)
+    sample_t_ms: list[int] = attrs.field(factory=list)
+    sample_wellbeing: list[float] = attrs.field(factory=list)
+
+    def __len__(self) -> int:
+        return len(self.t_ms)
 
 
 class RunningSum:
