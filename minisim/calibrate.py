@@ -80,6 +80,10 @@ def _claims_summary(output: Any) -> dict[str, Any]:
     return {"summary": summary}
 
 
+class RunFailed(RuntimeError):
+    """A run of the calibration raised in its worker (the message says which and why)."""
+
+
 Runner = Callable[[list[PointTask]], list[Mapping[str, Any]]]
 
 
@@ -154,7 +158,7 @@ class Search:
         if failed:
             first = failed[0]
             error = "missing" if first is None else first.get("error")
-            raise RuntimeError(f"a run of the point {dict(values)} failed: {error}")
+            raise RunFailed(f"a run of the point {dict(values)} failed: {error}")
         table = {r["id"]: r for r in claims([r["summary"] for r in rows], "search")}
         targets = {}
         for t in cal.targets:
@@ -324,7 +328,7 @@ def validate(
         for t in tasks:
             r = by_key.get(t.key)
             if r is None or r.get("status") != "ok":
-                raise RuntimeError(f"a validation run failed: {None if r is None else r['error']}")
+                raise RunFailed(f"a validation run failed: {None if r is None else r['error']}")
             summaries.append(r["summary"])
         rows_by[label] = {r["id"]: r for r in claims(summaries, label)}
     out = []

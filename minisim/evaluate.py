@@ -124,6 +124,11 @@ def tasks(
     return out
 
 
+class EvaluationFailed(RuntimeError):
+    """A task of an evaluation raised in its worker (the row's error says what): the command
+    reports it and exits 1, keeping the evaluations written so far."""
+
+
 class Table:
     """Per (policy, seed) figures gathered from task rows: the raw material of every comparison."""
 
@@ -132,7 +137,7 @@ class Table:
 
     def add_row(self, row: Mapping[str, Any], task: EvalTask) -> None:
         if row.get("status") != "ok":
-            raise RuntimeError(f"a policy evaluation failed: {row.get('error')}")
+            raise EvaluationFailed(f"a policy evaluation failed: {row.get('error')}")
         for policy, figures in zip(task.policies, row["values"], strict=True):
             self._by[policy, task.seed] = figures
 

@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from minisim.events import FAILED, LOST
 from minisim.metrics import binned_means, visit_temperatures
-from minisim.results import Trajectory
-from minisim.spaces import BEHAVIOURS
+from minisim.spaces import BEHAVIOURS, N_ACTIONS, N_STATES
+
+if TYPE_CHECKING:
+    from minisim.results import Trajectory
 
 BIN_MS = 3_600_000
 FAILED_OUTCOMES = (FAILED, LOST)
@@ -162,3 +164,129 @@ def trajectory_series(
         temperatures=temps,
         end_ms=end_ms,
     )
+
+
+class HourlySeries:
+    """:func:`series` built as the run goes, for the summary's ``hourly`` key without keeping the
+    run's steps (memory grows with its hours, not its steps: kilobytes for a year).
+
+    Fed by the robot's tally (:meth:`step` for each real step, :meth:`sample` for each regular
+    wellbeing sample, both in time order); :meth:`series` gives, at any time, exactly what
+    :func:`series` of the run's columns gives: each figure adds the same values in the same order
+    (covered time and counts are whole milliseconds and integers; a bin's samples are summed
+    with :func:`math.fsum` when the bin is complete; temperatures wait in their bin until it is
+    complete, so that a step ending exactly at the run's end can still join the last bin as
+    :func:`~minisim.metrics.binned_means` has it).
+    """
+
+    def __init__(self, schedules: Mapping[str, Callable[[int], float | None] | None]) -> None:
+        self.bin_ms = BIN_MS
+        self._schedules = dict(schedules)
+        self._visits = [0] * N_STATES
+        self._covered: list[list[int]] = [[] for _ in range(N_ACTIONS)]
+        self._failures: list[int] = []
+        self._well: list[tuple[float, float, float] | None] = []  # complete bins: mean, min, max
+        self._bin_samples: list[float] = []
+        self._bin = 0  # the bin the samples in _bin_samples belong to
+        self._last_t = -1  # the newest sample's time: the only one that can lie at the end
+        self._temp_sums: dict[str, list[float]] = {lid: [] for lid in schedules}
+        self._temp_counts: dict[str, list[int]] = {lid: [] for lid in schedules}
+        self._pending_bin = -1  # the bin of the temperatures not yet added
+        self._pending: list[tuple[str, float]] = []
+
+    @staticmethod
+    def _grow(xs: list, k: int, zero: object) -> None:
+        while len(xs) <= k:
+            xs.append(zero)
+
+    def step(self, end_ms: int, s: int, a: int, outcome: str, duration_ms: int) -> None:
+        bin_ms = self.bin_ms
+        start = max(0, end_ms - duration_ms)
+        row = self._covered[a]
+        k = start // bin_ms
+        while start < end_ms:
+            stop = min(end_ms, (k + 1) * bin_ms)
+            self._grow(row, k, 0)
+            row[k] += stop - start
+            start, k = stop, k + 1
+        if outcome in FAILED_OUTCOMES:
+            k = max(0, end_ms) // bin_ms
+            self._grow(self._failures, k, 0)
+            self._failures[k] += 1
+        n = self._visits[s]
+        self._visits[s] = n + 1
+        k = end_ms // bin_ms
+        if k != self._pending_bin:
+            self._fold(self._temp_sums, self._temp_counts, self._pending, self._pending_bin)
+            self._pending = []
+            self._pending_bin = k
+        for lid, schedule in self._schedules.items():
+            t = None if schedule is None else schedule(n)
+            if t is not None:
+                self._pending.append((lid, t))
+
+    def _fold(self, sums, counts, pending, k: int) -> None:
+        for lid, v in pending:
+            self._grow(sums[lid], k, 0.0)
+            self._grow(counts[lid], k, 0)
+            sums[lid][k] += v
+            counts[lid][k] += 1
+
+    def sample(self, t_ms: int, w: float) -> None:
+        k = t_ms // self.bin_ms
+        if k != self._bin:
+            self._close_bin()
+            self._grow(self._well, k - 1, None)
+            self._bin = k
+        self._bin_samples.append(w)
+        self._last_t = t_ms
+
+    def _close_bin(self) -> None:
+        self._grow(self._well, self._bin, None)
+        b = self._bin_samples
+        self._well[self._bin] = (math.fsum(b) / len(b), min(b), max(b)) if b else None
+        self._bin_samples = []
+
+    def series(self, end_ms: int) -> dict[str, Any]:
+        """:func:`series` of everything fed so far, for a run ending at ``end_ms``."""
+        bin_ms = self.bin_ms
+        n = n_bins(end_ms, bin_ms)
+        well = list(self._well)
+        b = self._bin_samples
+        if self._last_t >= end_ms and b:
+            b = b[:-1]  # a sample at the run's end is not in [0, end)
+        self._grow(well, self._bin, None)
+        well[self._bin] = (math.fsum(b) / len(b), min(b), max(b)) if b else well[self._bin]
+        well = (well + [None] * n)[:n]
+        lengths = [min(end_ms, (k + 1) * bin_ms) - k * bin_ms for k in range(n)]
+        shares = {}
+        for name, row in zip(BEHAVIOURS, self._covered, strict=True):
+            covered = (row + [0] * n)[:n]
+            shares[name] = [
+                round(c / length, 4) if length > 0 else 0.0
+                for c, length in zip(covered, lengths, strict=True)
+            ]
+        failures = (self._failures + [0] * n)[:n]
+        failures[-1] += sum(self._failures[n:])
+        sums = {lid: list(v) for lid, v in self._temp_sums.items()}
+        counts = {lid: list(v) for lid, v in self._temp_counts.items()}
+        if self._pending:
+            self._fold(sums, counts, self._pending, min(self._pending_bin, n - 1))
+        temperature = {}
+        for lid in sums:
+            s = sums[lid][:n] + [0.0] * (n - len(sums[lid]))
+            c = counts[lid][:n] + [0] * (n - len(counts[lid]))
+            temperature[lid] = [
+                _significant(x / m) if m else None for x, m in zip(s, c, strict=True)
+            ]
+        return {
+            "bin_seconds": bin_ms / 1000,
+            "wellbeing": {
+                "mean": [None if w is None else _round(w[0], 2) for w in well],
+                "min": [None if w is None else _round(w[1], 2) for w in well],
+                "max": [None if w is None else _round(w[2], 2) for w in well],
+            },
+            "behaviours": shares,
+            "failures": failures,
+            "temperature": temperature,
+        }

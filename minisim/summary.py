@@ -2,45 +2,41 @@
 
 from __future__ import annotations
 
-from collections import Counter
 from typing import Any
 
 from minisim.events import FAILED, LOST, SUCCESS
-from minisim.hourly import trajectory_series
 from minisim.metrics import (
     agreeing_states,
     average_convergence,
     common_states,
-    state_convergence,
+    series_convergence,
     tied_states,
-    window_means,
 )
-from minisim.results import RobotResult, RunResult, Trajectory
+from minisim.results import RobotResult, RunResult
 from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
+from minisim.tally import Tally
 
 
-def _robot_figures(trajectory: Trajectory, end_ms: int, window_ms: int) -> dict[str, Any]:
-    first, last = window_means(
-        trajectory.sample_t_ms, trajectory.sample_wellbeing, end_ms, window_ms
-    )
-    outcomes = Counter(trajectory.outcome)
+def _robot_figures(tally: Tally, end_ms: int, window_ms: int) -> dict[str, Any]:
+    if window_ms != tally.window_ms:
+        raise ValueError(f"the tally kept {tally.window_ms} ms windows, not {window_ms}")
+    first, last = tally.window_means(end_ms)
+    outcomes = tally.outcomes
     hours = window_ms / 3_600_000
     tag = f"{hours:g}h"
     return {
-        "actions": len(trajectory),
+        "actions": tally.actions,
         "failures": outcomes[FAILED] + outcomes[LOST],
         "outcomes": {k: outcomes[k] for k in (SUCCESS, FAILED, LOST)},
         "wellbeing": {f"first_{tag}_mean": first, f"last_{tag}_mean": last},
     }
 
 
-def _hourly(robot: RobotResult, end_ms: int) -> dict[str, Any]:
+def _hourly(robot: RobotResult, end_ms: int) -> dict[str, Any] | None:
     """The robot's per-hour series (:mod:`minisim.hourly`), for ``minisim plot``: a picture of
     the whole run from the summary alone, no trace needed."""
-    schedules = {
-        lid: getattr(lr.exploration, "temperature", None) for lid, lr in robot.learners.items()
-    }
-    return trajectory_series(robot.trajectory, schedules, end_ms)
+    hourly = robot.tally.hourly
+    return None if hourly is None else hourly.series(end_ms)
 
 
 def _mean(xs: list[float | None]) -> float | None:
@@ -73,19 +69,14 @@ def summarize(result: RunResult) -> dict[str, Any]:
     learners: dict[str, Any] = {}
     if result.mode == "shared":
         robot = result.robots["robot"]
-        out.update(_robot_figures(robot.trajectory, result.sim_ms, window))
+        out.update(_robot_figures(robot.tally, result.sim_ms, window))
         out["acting"] = scenario.learning.acting
         out["hourly"] = _hourly(robot, result.sim_ms)
     # D-14's per-state figures of every learner, then the states all of them have: in shared
     # mode every learner lives the same steps, so that is each learner's own set; in twins mode
     # the learners' means are taken over it, so they compare like with like (docs/model.md §9).
     figures = {
-        lid: state_convergence(
-            robot.trajectory.state,
-            robot.trajectory.action,
-            robot.trajectory.q_after[lid],
-            PAPER_POLICY,
-        )
+        lid: series_convergence(robot.tally.d14[lid])
         for robot in result.robots.values()
         for lid in robot.learners
     }
@@ -107,7 +98,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
             }
             if result.mode == "twins":
                 entry["convergence_own"] = average_convergence(figures[lid])
-                entry.update(_robot_figures(robot.trajectory, result.sim_ms, window))
+                entry.update(_robot_figures(robot.tally, result.sim_ms, window))
                 entry["hourly"] = _hourly(robot, result.sim_ms)
             learners[lid] = entry
     if result.mode == "twins":

@@ -14,6 +14,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from minisim.cli.common import (
+    EXIT_FAILED,
     EXIT_INTERRUPTED,
     StopFlag,
     Stopped,
@@ -84,8 +85,13 @@ def cmd_calibrate(args: argparse.Namespace, console: Console, err: Console) -> i
                 "continue"
             )
             return EXIT_INTERRUPTED
-        except RuntimeError as exc:
-            raise UsageError(f"{args.calibration}: {exc}") from None
+        except cb.RunFailed as exc:
+            err.print(
+                f"[bold red]error:[/] {escape(str(exc))}; the runs so far are in "
+                f"{escape(str(out / 'evaluations.jsonl'))}",
+                highlight=False,
+            )
+            return EXIT_FAILED
         finally:
             results.close()
             backend.close()

@@ -85,19 +85,31 @@ def cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> i
             highlight=False,
         )
         return EXIT_FAILED
-    oracles = _reading_oracles(args, tasks, readings, out, console, err) if args.oracle else None
-    if args.oracle and oracles is None:
-        return EXIT_INTERRUPTED
-    with err.status("report and figures"):
-        table = reproduce.write_outputs(
-            out,
-            scenario.name,
-            args.seeds,
-            by_reading,
-            args.workers if not args.dask else None,
-            scenarios={t.reading: t.scenario for t in tasks},
-            oracles=oracles,
+    from minisim.evaluate import EvaluationFailed
+
+    try:
+        oracles = None
+        if args.oracle:
+            oracles = _reading_oracles(args, tasks, readings, out, console, err)
+        if args.oracle and oracles is None:
+            return EXIT_INTERRUPTED
+        with err.status("report and figures"):
+            table = reproduce.write_outputs(
+                out,
+                scenario.name,
+                args.seeds,
+                by_reading,
+                args.workers if not args.dask else None,
+                scenarios={t.reading: t.scenario for t in tasks},
+                oracles=oracles,
+            )
+    except EvaluationFailed as exc:
+        err.print(
+            f"[bold red]error:[/] {escape(str(exc))}; the runs are kept in {escape(str(path))}: "
+            "rerun with --resume",
+            highlight=False,
         )
+        return EXIT_FAILED
     if not args.quiet:
         console.print(_claims_table(table, readings[0]))
     held = sum(1 for r in table if r["holds"])

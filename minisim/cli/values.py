@@ -12,6 +12,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from minisim.cli.common import (
+    EXIT_FAILED,
     EXIT_INTERRUPTED,
     SHORT,
     StopFlag,
@@ -75,6 +76,9 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
         except Stopped:
             console.print("[yellow]stopped[/]: nothing written")
             return EXIT_INTERRUPTED
+        except ev.EvaluationFailed as exc:
+            err.print(f"[bold red]error:[/] {escape(str(exc))}; nothing written", highlight=False)
+            return EXIT_FAILED
         finally:
             results.close()
             backend.close()
@@ -103,6 +107,7 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
 
 def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim import oracle
+    from minisim.evaluate import EvaluationFailed
     from minisim.runner import outputs
 
     check_executor(args)
@@ -153,6 +158,13 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
                 "run the same command again to continue"
             )
             return EXIT_INTERRUPTED
+        except EvaluationFailed as exc:
+            err.print(
+                f"[bold red]error:[/] {escape(str(exc))}; the evaluations so far are in "
+                f"{escape(str(evaluations))}",
+                highlight=False,
+            )
+            return EXIT_FAILED
         finally:
             results.close()
             backend.close()
