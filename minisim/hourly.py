@@ -22,14 +22,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from minisim.events import FAILED, LOST
-from minisim.metrics import binned_means, visit_temperatures
+from minisim.metrics import binned_means
 from minisim.spaces import BEHAVIOURS, N_ACTIONS, N_STATES
-
-if TYPE_CHECKING:
-    from minisim.results import Trajectory
 
 BIN_MS = 3_600_000
 FAILED_OUTCOMES = (FAILED, LOST)
@@ -140,30 +137,6 @@ def series(
             lid: temperature_bins(t, v, end_ms, bin_ms) for lid, (t, v) in temperatures.items()
         },
     }
-
-
-def trajectory_series(
-    trajectory: Trajectory,
-    temperature: Mapping[str, Callable[[int], float | None] | None],
-    end_ms: int,
-) -> dict[str, Any]:
-    """The per-hour series of one robot's trajectory; ``temperature[lid]`` is that learner's
-    schedule T(t_A(s)) (None for a learner without one, e.g. a fixed policy)."""
-    tr = trajectory
-    temps = {
-        lid: (tr.t_ms, visit_temperatures(tr.state, fn) if fn else [None] * len(tr))
-        for lid, fn in temperature.items()
-    }
-    return series(
-        sample_t_ms=tr.sample_t_ms,
-        sample_wellbeing=tr.sample_wellbeing,
-        step_end_ms=tr.t_ms,
-        step_duration_ms=tr.duration_ms,
-        step_action=tr.action,
-        step_outcome=tr.outcome,
-        temperatures=temps,
-        end_ms=end_ms,
-    )
 
 
 class HourlySeries:

@@ -29,6 +29,8 @@ import attrs
 
 from minisim.events import FAILED, LOST, SUCCESS
 from minisim.hourly import HourlySeries
+from minisim.hourly import series as hourly_series
+from minisim.metrics import visit_temperatures
 from minisim.spaces import N_ACTIONS, N_STATES, PAPER_POLICY
 
 #: Values a :class:`SpilledSeries` keeps in memory before it writes them to its file (16 KB).
@@ -456,3 +458,27 @@ class Tally:
         for series in self.d14.values():
             for s in series:
                 s.close()
+
+
+def trajectory_series(
+    trajectory: Trajectory,
+    temperature: Mapping[str, Callable[[int], float | None] | None],
+    end_ms: int,
+) -> dict[str, Any]:
+    """The per-hour series of one robot's trajectory; ``temperature[lid]`` is that learner's
+    schedule T(t_A(s)) (None for a learner without one, e.g. a fixed policy)."""
+    tr = trajectory
+    temps = {
+        lid: (tr.t_ms, visit_temperatures(tr.state, fn) if fn else [None] * len(tr))
+        for lid, fn in temperature.items()
+    }
+    return hourly_series(
+        sample_t_ms=tr.sample_t_ms,
+        sample_wellbeing=tr.sample_wellbeing,
+        step_end_ms=tr.t_ms,
+        step_duration_ms=tr.duration_ms,
+        step_action=tr.action,
+        step_outcome=tr.outcome,
+        temperatures=temps,
+        end_ms=end_ms,
+    )

@@ -12,7 +12,6 @@ from conftest import LOCKDOWN
 
 from minisim import runner, simulation, value
 from minisim.config import HOUR
-from minisim.hourly import trajectory_series
 from minisim.learners.dyna_q_plus import BONUS_TABLE
 from minisim.metrics import (
     converged_value,
@@ -23,7 +22,7 @@ from minisim.metrics import (
 )
 from minisim.scenario import load_scenario
 from minisim.spaces import PAPER_POLICY
-from minisim.tally import RunningSum, SpilledSeries
+from minisim.tally import RunningSum, SpilledSeries, trajectory_series
 
 
 def _awkward_floats(rng: random.Random, n: int) -> list[float]:
