@@ -269,7 +269,7 @@ def test_trace_is_the_trace_of_minisim_run(tmp_path):
     assert path.exists() and not path.with_name(path.name + ".part").exists()
     messages, _, _ = read_all(path)
     assert {t for t, *_ in messages} >= HOUSEHOLD_TOPICS
-    ends = [m for t, _, m, _ in messages if t == "/behaviour" and m["event"] == "end"]
+    ends = [m["ended"] for t, _, m, _ in messages if t == "/behaviour" and m["ended"]["outcome"]]
     assert [m["behaviour"] for m in ends] == env.unwrapped.trajectory.action
 
     # minisim run's trace of the same run: the same messages on every topic of the world.

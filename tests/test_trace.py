@@ -42,8 +42,12 @@ HOUSEHOLD_TOPICS = frozenset(
         "/music_player",
         "/behaviour",
         "/log",
+        "/overview/minute",
+        "/overview/hour",
     }
 )
+#: The learners' topics of a shared-mode run.
+LEARNER_TOPICS = frozenset({"/learners/step", "/learners/minute", "/learners/hour"})
 
 
 def write_trace(path, scenario, seed=0, mode="shared"):
@@ -124,9 +128,9 @@ def test_topics_of_the_contract_are_all_there(day_trace):
     path, *_ = day_trace
     messages, summary, _ = read_all(path)
     topics = {t for t, *_ in messages}
-    expected = set(HOUSEHOLD_TOPICS)
+    expected = set(HOUSEHOLD_TOPICS | LEARNER_TOPICS)
     for lid in ("q_learning", "q_lambda", "dyna_q_plus"):
-        expected |= {f"/learner/{lid}/step", f"/learner/{lid}/qtable"}
+        expected |= {f"/learner/{lid}/qtable"}
     assert expected <= topics
     names = {summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
     assert "foxglove.Log" in names and "minisim.Drives" in names
@@ -159,11 +163,21 @@ def test_learner_steps_and_behaviours_match_the_run(day_trace):
     path, _, result, _ = day_trace
     messages, *_ = read_all(path)
     traj = result.robots["robot"].trajectory
-    ends = [m for t, _, m, _ in messages if t == "/behaviour" and m["event"] == "end"]
+    behaviours = [(t, m) for topic, t, m, _ in messages if topic == "/behaviour"]
+    ends = [m["ended"] for _, m in behaviours if m["ended"]["outcome"]]
     assert [m["behaviour"] for m in ends] == traj.action
     assert [m["outcome"] for m in ends] == traj.outcome
-    steps = [m for t, _, m, _ in messages if t == "/learner/q_lambda/step"]
-    assert [m["q_after"] for m in steps] == traj.q_after["q_lambda"]
+    assert [m["reward"] for m in ends] == traj.reward
+    assert [round(m["duration_s"] * 1000) for m in ends] == traj.duration_ms
+    # One message per start; the end of each behaviour rides on the next one's start.
+    assert all(m["running"] for _, m in behaviours)
+    assert not behaviours[0][1]["ended"]["outcome"]
+    for (_, before), (_, after) in zip(behaviours, behaviours[1:], strict=False):
+        assert after["ended"]["behaviour"] == before["behaviour"]
+    steps = [m for t, _, m, _ in messages if t == "/learners/step"]
+    assert [m["action"] for m in steps] == traj.action
+    for lid in ("q_learning", "q_lambda", "dyna_q_plus"):
+        assert [m[lid]["q_after"] for m in steps] == traj.q_after[lid]
     last_q = [m for t, _, m, _ in messages if t == "/learner/dyna_q_plus/qtable"][-1]
     q = result.robots["robot"].learners["dyna_q_plus"].q
     assert [
@@ -259,7 +273,8 @@ def test_twins_trace_prefixes_robot_topics_and_logs_people_once(tmp_path):
     messages, *_ = read_all(path)
     topics = {t for t, *_ in messages}
     for lid in result.robots:
-        assert {f"/{lid}/drives", f"/{lid}/behaviour", f"/learner/{lid}/step"} <= topics
+        assert {f"/{lid}/drives", f"/{lid}/behaviour", f"/{lid}/learners/step"} <= topics
+        assert {f"/{lid}/overview/minute", f"/{lid}/learners/hour"} <= topics
     assert "/drives" not in topics
     presence = [(t, m) for topic, t, m, _ in messages if topic == "/household/presence"]
     # The twins share one household: its people are logged once, as in a shared-mode run.

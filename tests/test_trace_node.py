@@ -51,6 +51,22 @@ _N = "number"
 _I = "integer"
 _S = "string"
 _B = "boolean"
+OVERVIEW = (
+    "minisim.Overview",
+    {
+        **{k: "object" for k in ("tiredness", "boredom", "social", "knowledge", "wellbeing")},
+        **{k: "object" for k in ("share", "with_robot", "people", "perception")},
+        "period_s": _N,
+        "behaviours": _I,
+        "failures": _I,
+        "losses": _I,
+        "reward": _N,
+    },
+)
+LEARNER_OVERVIEW = (
+    "minisim.LearnerOverview",
+    {"learner": _S, "period_s": _N, "updates": _I, "temperature": _N, "reward": _N},
+)
 ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
     "/drives": (
         "minisim.Drives",
@@ -84,18 +100,33 @@ ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
     "/behaviour": (
         "minisim.Behaviour",
         {
-            "event": _S,
             "behaviour": _I,
             "behaviour_name": _S,
             "state": _I,
             "state_name": _S,
             "feasible": _B,
-            "outcome": _S,
-            "duration_s": _N,
+            "running": _B,
+            "ended": "object",
+        },
+    ),
+    "/overview/minute": OVERVIEW,
+    "/overview/hour": OVERVIEW,
+}
+#: The learners' topics, robot topics too (prefixed in twins mode: each twin has one learner).
+LEARNER_ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
+    "/learners/step": (
+        "minisim.LearnersStep",
+        {
+            "state": _I,
+            "state_name": _S,
+            "action": _I,
+            "action_name": _S,
             "reward": _N,
             "next_state": _I,
         },
     ),
+    "/learners/minute": LEARNER_OVERVIEW,
+    "/learners/hour": LEARNER_OVERVIEW,
 }
 HOUSEHOLD_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
     "/household/presence": (
@@ -109,24 +140,44 @@ HOUSEHOLD_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
         },
     ),
 }
-LEARNER_STEP = (
-    "minisim.LearnerStep",
-    {
+#: Nested objects: (schema, field) -> {field: type}.
+NESTED: dict[tuple[str, str], dict[str, str]] = {
+    ("minisim.Behaviour", "ended"): {
+        "behaviour": _I,
+        "behaviour_name": _S,
         "state": _I,
-        "action": _I,
+        "state_name": _S,
         "next_state": _I,
-        "planning_updates": _I,
-        "action_name": _S,
-        **{k: _N for k in ("reward", "q_before", "q_after", "alpha", "temperature")},
+        "outcome": _S,
+        "duration_s": _N,
+        "reward": _N,
     },
-)
+    **{
+        ("minisim.Overview", k): {"mean": _N, "min": _N, "max": _N}
+        for k in ("tiredness", "boredom", "social", "knowledge", "wellbeing")
+    },
+    ("minisim.Overview", "share"): {b: _N for b in (*BEHAVIOURS, "idle")},
+    ("minisim.Overview", "with_robot"): {"someone": _N, "count": _N},
+    ("minisim.Overview", "perception"): {
+        **{k: _N for k in ("user_miss", "user_false", "music_miss", "music_false")},
+        "misses": _I,
+        "false_detections": _I,
+    },
+}
+LEARNER_UPDATE = {
+    "q_before": _N,
+    "q_after": _N,
+    "alpha": _N,
+    "temperature": _N,
+    "planning_updates": _I,
+}
 LEARNER_QTABLE = ("minisim.QTable", {"rows": "array"})
 QTABLE_ROW = {"state": _S, **{b: _N for b in BEHAVIOURS}, "greedy": _S, "paper": _S}
 # Integer fields that are enums (oneOf {title, const}) and their titles, in const order.
 ENUMS: dict[str, dict[str, tuple[str, ...]]] = {
     "minisim.Motivations": {"dominant": MOTIVATIONS, "state": STATE_LABELS},
     "minisim.Behaviour": {"behaviour": BEHAVIOURS, "state": STATE_LABELS},
-    "minisim.LearnerStep": {
+    "minisim.LearnersStep": {
         "state": STATE_LABELS,
         "action": BEHAVIOURS,
         "next_state": STATE_LABELS,
@@ -139,11 +190,10 @@ def contract(mode: str = "shared") -> dict[str, tuple[str, dict[str, str]]]:
     topics: dict[str, tuple[str, dict[str, str]]] = {}
     prefixes = [""] if mode == "shared" else [f"/{learner}" for learner in LEARNERS]
     for prefix in prefixes:
-        for topic, spec in ROBOT_TOPICS.items():
+        for topic, spec in (ROBOT_TOPICS | LEARNER_ROBOT_TOPICS).items():
             topics[prefix + topic] = spec
     topics.update(HOUSEHOLD_TOPICS)
     for learner in LEARNERS:
-        topics[f"/learner/{learner}/step"] = LEARNER_STEP
         topics[f"/learner/{learner}/qtable"] = LEARNER_QTABLE
     return topics
 
@@ -476,6 +526,17 @@ def _check_contract(path: Path, report: dict, expected: dict[str, tuple[str, dic
         for field, titles in ENUMS.get(name, {}).items():
             alternatives = [(alt["const"], alt["title"]) for alt in props[field]["oneOf"]]
             assert alternatives == list(enumerate(titles)), f"{topic}.{field} enum"
+        for (schema_name, field), nested in NESTED.items():
+            if schema_name == name:
+                inner = props[field]["properties"]
+                assert {k: inner.get(k, {}).get("type") for k in nested} == nested, field
+        if name == "minisim.LearnersStep":
+            own = [LEARNERS[LEARNERS.index(t)] for t in topic.split("/") if t in LEARNERS]
+            for learner in own or LEARNERS:
+                inner = props[learner]["properties"]
+                assert {k: inner.get(k, {}).get("type") for k in LEARNER_UPDATE} == LEARNER_UPDATE
+        if name == "minisim.Overview":
+            assert set(props["people"]["properties"]) == {"Ana", "Luis"}, topic
         if name == "minisim.QTable":
             row = props["rows"]["items"]["properties"]
             assert {k: row.get(k, {}).get("type") for k in QTABLE_ROW} == QTABLE_ROW

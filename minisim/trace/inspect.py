@@ -58,8 +58,9 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
             qtable_topics = [t for t in topics if t.endswith("/qtable")]
             outcomes: dict[str, Counter] = defaultdict(Counter)
             for _, channel, message in reader.iter_messages(topics=behaviour_topics):
-                m = orjson.loads(message.data)
-                if m["event"] == "end":
+                # Each message carries the behaviour that ended at its instant, if any.
+                m = orjson.loads(message.data)["ended"]
+                if m["outcome"]:
                     robot = channel.topic[: -len("/behaviour")] or "robot"
                     outcomes[f"{robot}:{m['behaviour_name']}"][m["outcome"]] += 1
             policies: dict[str, list[tuple[str, str, str]]] = {}

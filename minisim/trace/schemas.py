@@ -90,39 +90,125 @@ PERCEPTION_SCHEMA = _object(
 MUSIC_SCHEMA = _object(
     "minisim.MusicPlayer", "The music player switched on or off (D-7).", {"on": BOOLEAN}
 )
+_ENDED = {
+    "type": "object",
+    "description": "The behaviour that ended at this instant (behaviour -1, outcome '' if none).",
+    "properties": {
+        "behaviour": INTEGER,
+        "behaviour_name": STRING,
+        "state": INTEGER,
+        "state_name": STRING,
+        "next_state": INTEGER,
+        "outcome": STRING,
+        "duration_s": NUMBER,
+        "reward": NUMBER,
+    },
+}
 BEHAVIOUR_SCHEMA = _object(
     "minisim.Behaviour",
-    "A behaviour's start (outcome 'running') and end (success, failed at start, lost mid-way; "
-    "D-6), with its duration and reward (Eq. 9). next_state is -1 at the start.",
+    "One message per decision: the behaviour that starts now (running from here on; running is "
+    "false only on a last message whose behaviour ended with nothing after it) and, in 'ended', "
+    "the one that ended at the same instant: its outcome (success, failed at start, lost "
+    "mid-way; D-6), duration (it started duration_s earlier), reward (Eq. 9) and next state.",
     {
-        "event": STRING,
         "behaviour": BEHAVIOUR,
         "behaviour_name": STRING,
         "state": STATE,
         "state_name": STRING,
         "feasible": BOOLEAN,
-        "outcome": STRING,
-        "duration_s": NUMBER,
-        "reward": NUMBER,
-        "next_state": INTEGER,
+        "running": BOOLEAN,
+        "ended": _ENDED,
     },
 )
-LEARNER_STEP_SCHEMA = _object(
-    "minisim.LearnerStep",
-    "One real update of a learner: Q(state, action) before and after (after planning, for "
-    "Dyna-Q+), the step size, the temperature it chose with (0: not Boltzmann) and how many "
-    "planning backups followed.",
-    {
-        "state": STATE,
-        "action": BEHAVIOUR,
-        "action_name": STRING,
-        "reward": NUMBER,
-        "next_state": STATE,
+_UPDATE = {
+    "type": "object",
+    "properties": {
         "q_before": NUMBER,
         "q_after": NUMBER,
         "alpha": NUMBER,
         "temperature": NUMBER,
         "planning_updates": INTEGER,
+    },
+}
+
+
+def learners_step_schema(learners: list[str]) -> dict[str, Any]:
+    """One message per decision with every learner's real update of the same transition."""
+    return _object(
+        "minisim.LearnersStep",
+        "The transition every learner learnt from at a decision (state, action, Eq. 9 reward, "
+        "next state) and, per learner, Q(state, action) before and after (after planning, for "
+        "Dyna-Q+), the step size, the temperature it chose with (0: not Boltzmann) and how many "
+        "planning backups followed.",
+        {
+            "state": STATE,
+            "state_name": STRING,
+            "action": BEHAVIOUR,
+            "action_name": STRING,
+            "reward": NUMBER,
+            "next_state": STATE,
+            **{lid: _UPDATE for lid in learners},
+        },
+    )
+
+
+_STATS = {
+    "type": "object",
+    "properties": {"mean": NUMBER, "min": NUMBER, "max": NUMBER},
+}
+
+
+def overview_schema(people: list[str]) -> dict[str, Any]:
+    """A period of one robot's life (minisim.trace.overview)."""
+    return _object(
+        "minisim.Overview",
+        "One period (a simulated minute or hour) of the robot's life, stamped at its end: "
+        "time-weighted mean, min and max of each drive and of the wellbeing over the exact "
+        "piecewise-linear paths, the share of time in each behaviour (idle: none runs), the "
+        "behaviours that ended in it with their failures, losses and mean Eq. 9 reward, the "
+        "share of time someone was with the robot, the mean number with it and each person's "
+        "share, and the shares of time each sensor missed or invented what is there.",
+        {
+            "period_s": NUMBER,
+            **{name: _STATS for name in (*DRIVES, "wellbeing")},
+            "share": {
+                "type": "object",
+                "properties": {name: NUMBER for name in (*BEHAVIOURS, "idle")},
+            },
+            "behaviours": INTEGER,
+            "failures": INTEGER,
+            "losses": INTEGER,
+            "reward": NUMBER,
+            "with_robot": {
+                "type": "object",
+                "properties": {"someone": NUMBER, "count": NUMBER},
+            },
+            "people": {"type": "object", "properties": {p: NUMBER for p in people}},
+            "perception": {
+                "type": "object",
+                "properties": {
+                    "user_miss": NUMBER,
+                    "user_false": NUMBER,
+                    "music_miss": NUMBER,
+                    "music_false": NUMBER,
+                    "misses": INTEGER,
+                    "false_detections": INTEGER,
+                },
+            },
+        },
+    )
+
+
+LEARNERS_OVERVIEW_SCHEMA = _object(
+    "minisim.LearnerOverview",
+    "One period of the acting learner (its id in 'learner'): how many real updates it made, "
+    "their mean Boltzmann temperature (0: not Boltzmann) and mean Eq. 9 reward (0 if none).",
+    {
+        "learner": STRING,
+        "period_s": NUMBER,
+        "updates": INTEGER,
+        "temperature": NUMBER,
+        "reward": NUMBER,
     },
 )
 QTABLE_SCHEMA = _object(
@@ -166,16 +252,12 @@ LOG_SCHEMA = {
 }
 INFO, WARNING = 2, 3
 
-#: Robot topics (prefixed by ``/<robot id>`` in twins mode) and their schemas.
-ROBOT_TOPICS: dict[str, dict[str, Any]] = {
-    "/drives": DRIVES_SCHEMA,
-    "/stimuli": STIMULI_SCHEMA,
-    "/motivations": MOTIVATIONS_SCHEMA,
-    "/perception": PERCEPTION_SCHEMA,
-    "/music_player": MUSIC_SCHEMA,
-    "/behaviour": BEHAVIOUR_SCHEMA,
-    "/log": LOG_SCHEMA,
-}
+#: Robot topics, prefixed by ``/<robot id>`` in twins mode (``/log`` too).
+DRIVES_TOPIC, STIMULI_TOPIC, MOTIVATIONS_TOPIC = "/drives", "/stimuli", "/motivations"
+PERCEPTION_TOPIC, MUSIC_TOPIC, BEHAVIOUR_TOPIC = "/perception", "/music_player", "/behaviour"
+LOG_TOPIC, LEARNERS_STEP_TOPIC = "/log", "/learners/step"
+OVERVIEW_TOPICS = {"minute": "/overview/minute", "hour": "/overview/hour"}
+LEARNERS_OVERVIEW_TOPICS = {"minute": "/learners/minute", "hour": "/learners/hour"}
 PRESENCE_TOPIC = "/household/presence"
 
 
@@ -185,5 +267,5 @@ def robot_topic(mode: str, robot: str, topic: str) -> str:
 
 
 def learner_topic(learner: str, what: str) -> str:
-    """``/learner/<id>/step`` or ``/learner/<id>/qtable``."""
+    """``/learner/<id>/qtable``."""
     return f"/learner/{learner}/{what}"

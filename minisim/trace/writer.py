@@ -9,11 +9,14 @@ logged only where a slope changes: where an event changed a rate (unless every s
 before), where a variable reaches a bound and the tick before (the last step onto a bound is
 partial), and, for a drive whose ideal lies inside its range, around where its deficit turns.
 Linear interpolation between the logged points gives every tick's value. Those points are known
-only once the segment ends, so messages pass through a small reorder buffer and are written in
-non-decreasing log_time.
+only once the segment ends, and the overview of an hour (:mod:`.overview`) once the path is known
+past its end, so messages pass through a reorder buffer and are written in non-decreasing
+log_time.
 
-The MCAP writer itself runs in a second process (:class:`_Sink`): it costs about as much as the
-rest of the trace, and on two cores it then runs alongside the simulation.
+Fewer, richer messages: one ``/behaviour`` message per decision (the behaviour that starts and
+the one that ended at that instant) and one ``/learners/step`` per decision (every learner's
+update), instead of two and three. The file is written by :class:`.mcapfile.McapFile` (messages
+framed by hand, chunks compressed on a thread), in this process.
 
 Crash safety: the file is written as ``<name>.part``, flushed every ``[trace] flush_every`` of
 simulated time, finished in :meth:`TraceWriter.close` (the CLI calls it in ``finally`` and after
@@ -23,17 +26,18 @@ SIGINT/SIGTERM stop the run), and renamed to ``<name>`` on success.
 from __future__ import annotations
 
 import calendar
-import contextlib
 import multiprocessing as mp
+import operator
 import os
+import pickle
 import signal
 from bisect import bisect_right
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
+import attrs
 import orjson
-from mcap.writer import CompressionType, Writer
 
 from minisim import __version__
 from minisim import events as ev
@@ -42,10 +46,23 @@ from minisim.drives import FIXED, advance, to_fixed
 from minisim.events import FAILED, LOST
 from minisim.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
 from minisim.trace import schemas as sc
+from minisim.trace.mcapfile import McapFile
+from minisim.trace.overview import Overview
 
 CHUNK_SIZE = 1 << 20
 _DEFICITS = tuple(f"deficit_{name}" for name in DRIVES)
 _DRAIN_EVERY = 4096
+_NO_END = {
+    "behaviour": -1,
+    "behaviour_name": "",
+    "state": -1,
+    "state_name": "",
+    "next_state": -1,
+    "outcome": "",
+    "duration_s": 0.0,
+    "reward": 0.0,
+}
+_SENSORS = {"user": 0, "music": 1}
 
 
 def start_ns(scenario: Scenario) -> int:
@@ -66,147 +83,44 @@ class _Segment:
         self.tick, self.values, self.rates = tick, values, rates
 
 
-class _Commands:
-    """Carries out the writer commands (``channel``, ``messages``, ``flush``, ``finish``) on an
-    MCAP file; in the sink process, or in-process where no child process may be started."""
+class _Robot:
+    """What the writer keeps per robot: its channels, drive segment, pending records."""
 
-    def __init__(
-        self,
-        part: str,
-        library: str,
-        t0: int,
-        metadata: dict[str, str],
-        attachments: tuple[tuple[str, bytes], ...],
-    ) -> None:
-        self._file = open(part, "wb")  # noqa: SIM115 - closed by finish()
-        writer = self._writer = Writer(
-            self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD
-        )
-        writer.start(profile="", library=library)
-        writer.add_metadata("minisim", metadata)
-        for name, data in attachments:
-            writer.add_attachment(t0, t0, name, "application/toml", data)
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[int, int] = {}
+    __slots__ = (
+        "name",
+        "segment",
+        "previous",
+        "next_sample",
+        "perceived",
+        "ended",
+        "steps",
+        "overview",
+        "drives",
+        "stimuli",
+        "motivations",
+        "behaviour",
+        "learners",
+    )
 
-    def __call__(self, command: tuple) -> bool:
-        """Execute one command; False once it was ``finish``."""
-        kind = command[0]
-        writer = self._writer
-        if kind == "messages":
-            add, channels = writer.add_message, self._channels
-            # The MCAP sequence number is the message's emission order in the run.
-            for log_ns, seq, cid, data in command[1]:
-                add(channels[cid], log_ns, data, log_ns, seq)
-        elif kind == "channel":
-            _, cid, topic, title, schema = command
-            if title not in self._schemas:
-                self._schemas[title] = writer.register_schema(title, "jsonschema", schema)
-            self._channels[cid] = writer.register_channel(topic, "json", self._schemas[title])
-        elif kind == "flush":
-            writer.flush()
-        else:  # "finish"
-            self.finish()
-            return False
-        return True
-
-    def finish(self) -> None:
-        if not self._file.closed:
-            self._writer.finish()
-            self._file.close()
+    def __init__(self, name: str, overview: Overview) -> None:
+        self.name = name
+        self.segment: _Segment | None = None
+        self.previous: tuple[_Segment, int] | None = None
+        self.next_sample = 0
+        self.perceived = {"user": False, "music": False}
+        self.ended: ev.BehaviourEnded | None = None  # waiting for the start at its instant
+        self.steps: list[ev.LearnerStep] = []  # this decision's updates, one per learner
+        self.overview = overview
+        # Channel ids, registered at the run's start.
+        self.drives = self.stimuli = self.motivations = self.behaviour = self.learners = 0
 
 
-def _sink_main(
-    conn: Connection,
-    inherited: Connection | None,
-    part: str,
-    library: str,
-    t0: int,
-    metadata: dict[str, str],
-    attachments: tuple[tuple[str, bytes], ...],
-) -> None:
-    """The writing process: owns the MCAP writer and carries out the parent's commands.
+class _Core:
+    """Turns a run's records into the trace at ``path.part`` (in the writer process, or in
+    this one where no child process may be started)."""
 
-    It ignores SIGINT/SIGTERM (the parent decides when the run ends) and, if the parent dies
-    (the pipe closes), finishes the file it has, left as ``.part`` for ``minisim recover``.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if inherited is not None:
-        # A forked child holds a copy of the parent's end of the pipe: closed, so that the
-        # parent's death reaches recv() as EOF instead of leaving this process waiting forever.
-        inherited.close()
-    commands = _Commands(part, library, t0, metadata, attachments)
-    try:
-        while commands(conn.recv()):
-            pass
-    except EOFError:
-        pass
-    commands.finish()
-
-
-class _Sink:
-    """The MCAP writer in a process of its own.
-
-    mcap-python's ``add_message`` costs ~3.5 µs here, about as much as the rest of the trace;
-    in a second process it runs alongside the simulation. Commands go through a pipe in batches,
-    in the order an in-process writer would have executed them, so the bytes are the same. A
-    daemon process (a worker of a process pool, of Gymnasium's AsyncVectorEnv) may not start
-    children: there the commands run in-process, to the same bytes.
-    """
-
-    def __init__(
-        self,
-        part: Path,
-        library: str,
-        t0: int,
-        metadata: dict[str, str],
-        attachments: tuple[tuple[str, bytes], ...],
-    ) -> None:
-        args = (str(part), library, t0, metadata, attachments)
-        self._local: _Commands | None = None
-        if mp.current_process().daemon:
-            self._local = _Commands(*args)
-            return
-        methods = mp.get_all_start_methods()
-        ctx = mp.get_context("fork" if "fork" in methods else "spawn")
-        self._conn, child = ctx.Pipe()
-        inherited = self._conn if ctx.get_start_method() == "fork" else None
-        self._process = ctx.Process(
-            target=_sink_main,
-            args=(child, inherited, *args),
-            name="minisim-trace-writer",
-            daemon=True,
-        )
-        self._process.start()
-        child.close()
-
-    def send(self, command: tuple) -> None:
-        if self._local is not None:
-            self._local(command)
-        else:
-            self._conn.send(command)
-
-    def finish(self) -> None:
-        """Have the process finish the file, and wait for it."""
-        if self._local is not None:
-            self._local.finish()
-            return
-        with contextlib.suppress(OSError):  # it is gone already: the exit code says how
-            self._conn.send(("finish",))
-        self._conn.close()
-        self._process.join()
-        if self._process.exitcode != 0:
-            raise OSError(f"the trace writer process failed (exit code {self._process.exitcode})")
-
-
-class TraceWriter:
-    """Writes every record of a run to ``path`` (via ``path.part``). Use as a subscriber."""
-
-    def __init__(self, path: Path | str, scenario: Scenario, *, seed: int, mode: str) -> None:
-        self.path = Path(path)
-        self.part = self.path.with_name(self.path.name + ".part")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+    def __init__(self, path: Path, scenario: Scenario, *, seed: int, mode: str) -> None:
+        self.part = path.with_name(path.name + ".part")
         self.scenario, self.mode = scenario, mode
         self._t0 = start_ns(scenario)
         model = scenario.model
@@ -235,21 +149,28 @@ class TraceWriter:
         attachments = []
         if scenario.source_text:
             name = Path(scenario.source_path).name or f"{scenario.name}.toml"
-            attachments.append((name, scenario.source_text.encode()))
+            attachments.append((self._t0, name, "application/toml", scenario.source_text.encode()))
         for path, text in scenario.extends_sources:
-            attachments.append((Path(path).name, text.encode()))
-        self._sink = _Sink(
-            self.part, f"minisim {__version__}", self._t0, metadata, tuple(attachments)
-        )
+            attachments.append((self._t0, Path(path).name, "application/toml", text.encode()))
+        self._file = open(self.part, "wb")  # noqa: SIM115 - closed by close()
+        try:
+            self._mcap = McapFile(
+                self._file,
+                f"minisim {__version__}",
+                chunk_size=CHUNK_SIZE,
+                metadata={"minisim": metadata},
+                attachments=attachments,
+            )
+        except BaseException:
+            self._file.close()
+            raise
         self._channels: dict[str, int] = {}
         self._buffer: list[tuple[int, int, int, bytes]] = []
+        self._drain_at = _DRAIN_EVERY
         self._seq = 0
-        self._robots: list[str] = []
+        self._robots: dict[str, _Robot] = {}
         self._first_robot = ""
-        self._segments: dict[str, _Segment] = {}
-        self._previous: dict[str, tuple[_Segment, int]] = {}
-        self._next_sample: dict[str, int] = {}
-        self._perceived: dict[str, dict[str, bool]] = {}
+        self._learners: tuple[str, ...] = ()
         self._with_robot: dict[str, bool] = {}  # person: truly with the robot
         self.messages = 0
         self._closed = False
@@ -277,18 +198,16 @@ class TraceWriter:
         """The channel of ``topic``, registered (with its schema) on first use."""
         cid = self._channels.get(topic)
         if cid is None:
-            cid = self._channels[topic] = len(self._channels)
-            self._sink.send(("channel", cid, topic, schema["title"], orjson.dumps(schema)))
+            cid = self._channels[topic] = self._mcap.channel(
+                topic, schema["title"], orjson.dumps(schema)
+            )
         return cid
 
-    def _put(self, t_ms: int, topic: str, schema: dict[str, Any], message: dict[str, Any]) -> None:
-        cid = self._channels.get(topic)
-        if cid is None:
-            cid = self._channel(topic, schema)
+    def _put(self, t_ms: int, cid: int, message: dict[str, Any]) -> None:
         self._seq = seq = self._seq + 1
         buffer = self._buffer
         buffer.append((self._t0 + t_ms * 1_000_000, seq, cid, orjson.dumps(message)))
-        if len(buffer) >= _DRAIN_EVERY:
+        if len(buffer) >= self._drain_at:
             self._drain()
 
     def _log(self, t_ms: int, robot: str, level: int, text: str) -> None:
@@ -301,7 +220,7 @@ class TraceWriter:
             "file": "",
             "line": 0,
         }
-        self._put(t_ms, self._topic(robot, "/log"), sc.LOG_SCHEMA, message)
+        self._put(t_ms, self._channel(self._topic(robot, sc.LOG_TOPIC), sc.LOG_SCHEMA), message)
 
     def _topic(self, robot: str, topic: str) -> str:
         return sc.robot_topic(self.mode, robot, topic)
@@ -309,12 +228,19 @@ class TraceWriter:
     def _watermark_ms(self) -> int:
         """No message still to come has an earlier time than this: every robot has an open drive
         segment from t = 0 on, its points are not yet written, and its later records come later
-        still. (In twins mode the robots' records interleave slice by slice: the slowest rules.)
+        still; an hour's overview comes once the hour is over, stamped inside it. (In twins mode
+        the robots' records interleave slice by slice: the slowest rules.)
         """
-        segments = self._segments
-        if len(segments) < len(self._robots):
-            return 0
-        return min(seg.tick for seg in segments.values()) * self._tick_ms
+        mark = None
+        tick_ms = self._tick_ms
+        for robot in self._robots.values():
+            seg = robot.segment
+            if seg is None:
+                return 0
+            t = min(seg.tick * tick_ms, robot.overview.hour_start)
+            if mark is None or t < mark:
+                mark = t
+        return 0 if mark is None else mark
 
     def _drain(self, everything: bool = False) -> None:
         buffer = self._buffer
@@ -325,9 +251,15 @@ class TraceWriter:
             limit = self._t0 + self._watermark_ms() * 1_000_000
             cut = bisect_right(buffer, (limit, float("inf")))
         if cut:
-            self._sink.send(("messages", buffer[:cut]))
+            self._mcap.messages(buffer[:cut] if cut < len(buffer) else buffer)
         self.messages += cut
-        del buffer[:cut]
+        if cut < len(buffer):
+            del buffer[:cut]
+        else:
+            self._buffer = []
+        # What must wait (an hour's messages before its overview) waits without being sorted
+        # again at every message.
+        self._drain_at = len(self._buffer) + _DRAIN_EVERY
 
     def _maybe_flush(self, t_ms: int) -> None:
         if t_ms < self._next_flush:
@@ -335,31 +267,35 @@ class TraceWriter:
         mark = self._watermark_ms()
         if mark >= self._next_flush:
             self._drain()
-            self._sink.send(("flush",))
+            self._mcap.flush()
             while self._next_flush <= mark:
                 self._next_flush += self._flush_every
 
     # ------------------------------------------------------------------ drives (lossless)
     def _drives(self, r: ev.Drives) -> None:
         tick = r.t_ms // self._tick_ms
-        seg = self._segments.get(r.robot)
+        robot = self._robots[r.robot]
+        seg = robot.segment
         if seg is not None and seg.tick == tick:
             seg.rates = r.rates_fp  # same tick, same values: only the slope from here changes
             return
         if seg is not None:
-            self._close_segment(r.robot, seg, tick)
-        self._segments[r.robot] = _Segment(tick, r.values_fp, r.rates_fp)
+            self._close_segment(robot, seg, tick)
+            overview = robot.overview
+            overview.known_until(tick * self._tick_ms, r.values_fp)
+            self._overview(robot, overview.complete(tick * self._tick_ms))
+        robot.segment = _Segment(tick, r.values_fp, r.rates_fp)
         self._maybe_flush(r.t_ms)
 
-    def _close_segment(self, robot: str, seg: _Segment, until: int, last: bool = False) -> None:
+    def _close_segment(self, robot: _Robot, seg: _Segment, until: int, last: bool = False) -> None:
         """Log the points of ``seg`` in ticks [seg.tick, until) (and at ``until - 1`` if ``last``:
         the run's final tick ends every path)."""
         v, r, lo, hi, ideals = seg.values, seg.rates, self._lo, self._hi, self._ideal
         start, span = seg.tick, until - seg.tick
         drive_ticks: set[int] = set()
         stim_ticks: set[int] = set()
-        prev = self._previous.get(robot)
-        self._previous[robot] = (seg, span)
+        prev = robot.previous
+        robot.previous = (seg, span)
         # drives.advance and ticks_to_bound, inlined: this runs at every change of slope.
         for i in range(6):
             x0, ri, lo_i, hi_i = v[i], r[i], lo[i], hi[i]
@@ -406,56 +342,100 @@ class TraceWriter:
             stim_ticks.add(until - 1)
         tick_ms = self._tick_ms
         for tick in sorted(drive_ticks):
-            self._put_drives(robot, tick * tick_ms, seg, tick - start)
+            self._put_drives(robot, tick * tick_ms, seg, tick - start, True)
         for tick in sorted(stim_ticks):
             self._put_stimuli(robot, tick * tick_ms, seg, tick - start)
         if self._sample_ms:
             self._samples(robot, seg, until)
 
-    def _samples(self, robot: str, seg: _Segment, until: int) -> None:
+    def _samples(self, robot: _Robot, seg: _Segment, until: int) -> None:
         # [trace] drives_hz: regular samples; a sample between ticks holds the last tick's value.
-        t = self._next_sample.get(robot, 0)
+        t = robot.next_sample
         end = until * self._tick_ms
         while t < end:
             if t >= seg.tick * self._tick_ms:
                 k = t // self._tick_ms - seg.tick
-                self._put_drives(robot, t, seg, k)
+                self._put_drives(robot, t, seg, k, False)
                 self._put_stimuli(robot, t, seg, k)
             t += self._sample_ms
-        self._next_sample[robot] = t
+        robot.next_sample = t
 
-    def _at(self, seg: _Segment, i: int, k: int) -> int:
-        return advance(seg.values[i], seg.rates[i], k, self._lo[i], self._hi[i])
-
-    def _put_drives(self, robot: str, t_ms: int, seg: _Segment, k: int) -> None:
-        x = [self._at(seg, i, k) for i in range(4)]
-        d = [abs(x[i] - self._ideal[i]) / FIXED for i in range(4)]
+    def _put_drives(self, robot: _Robot, t_ms: int, seg: _Segment, k: int, kink: bool) -> None:
+        values, rates, lo, hi = seg.values, seg.rates, self._lo, self._hi
+        x = [advance(values[i], rates[i], k, lo[i], hi[i]) for i in range(4)]
+        ideal = self._ideal
+        d0, d1, d2, d3 = (abs(x[i] - ideal[i]) / FIXED for i in range(4))
+        wellbeing = 100.0 - (d0 + d1 + d2 + d3) / 4
         message = {
             DRIVES[0]: x[0] / FIXED,
             DRIVES[1]: x[1] / FIXED,
             DRIVES[2]: x[2] / FIXED,
             DRIVES[3]: x[3] / FIXED,
-            _DEFICITS[0]: d[0],
-            _DEFICITS[1]: d[1],
-            _DEFICITS[2]: d[2],
-            _DEFICITS[3]: d[3],
-            "wellbeing": 100.0 - (d[0] + d[1] + d[2] + d[3]) / 4,
+            _DEFICITS[0]: d0,
+            _DEFICITS[1]: d1,
+            _DEFICITS[2]: d2,
+            _DEFICITS[3]: d3,
+            "wellbeing": wellbeing,
         }
-        self._put(t_ms, self._topic(robot, "/drives"), sc.DRIVES_SCHEMA, message)
+        self._put(t_ms, robot.drives, message)
+        if kink:  # a breakpoint of the path (regular samples lie on it and add nothing)
+            robot.overview.point(t_ms, x, wellbeing)
 
-    def _put_stimuli(self, robot: str, t_ms: int, seg: _Segment, k: int) -> None:
-        message = {"user": self._at(seg, 4, k) / FIXED, "music": self._at(seg, 5, k) / FIXED}
-        self._put(t_ms, self._topic(robot, "/stimuli"), sc.STIMULI_SCHEMA, message)
+    def _put_stimuli(self, robot: _Robot, t_ms: int, seg: _Segment, k: int) -> None:
+        v, r, lo, hi = seg.values, seg.rates, self._lo, self._hi
+        message = {
+            "user": advance(v[4], r[4], k, lo[4], hi[4]) / FIXED,
+            "music": advance(v[5], r[5], k, lo[5], hi[5]) / FIXED,
+        }
+        self._put(t_ms, robot.stimuli, message)
+
+    # ------------------------------------------------------------------ overview
+    def _overview(self, robot: _Robot, periods: list) -> None:
+        """Buffer the finished periods' messages. Not drained in between: the hour's start no
+        longer holds the watermark back, and its later minutes are still to be buffered."""
+        if not periods:
+            return
+        topic, channel, buffer, t0 = self._topic, self._channel, self._buffer, self._t0
+        schema = sc.overview_schema(robot.overview.people)
+        for t_ms, kind, message, learner in periods:
+            self._seq += 1
+            cid = channel(topic(robot.name, sc.OVERVIEW_TOPICS[kind]), schema)
+            buffer.append((t0 + t_ms * 1_000_000, self._seq, cid, orjson.dumps(message)))
+            if learner is not None:
+                learner["learner"] = robot.overview.learner
+                cid = channel(
+                    topic(robot.name, sc.LEARNERS_OVERVIEW_TOPICS[kind]),
+                    sc.LEARNERS_OVERVIEW_SCHEMA,
+                )
+                self._seq += 1
+                buffer.append((t0 + t_ms * 1_000_000, self._seq, cid, orjson.dumps(learner)))
 
     # ------------------------------------------------------------------ other records
     def _run_started(self, r: ev.RunStarted) -> None:
-        self._robots = list(r.robots)
-        self._first_robot = self._robots[0]
-        for robot in self._robots:
-            self._perceived[robot] = {"user": False, "music": False}
+        self._first_robot = r.robots[0]
+        self._learners = r.learners
+        people = [p.name for p in self.scenario.people]
+        acting = self.scenario.learning.acting
+        topic, channel = self._topic, self._channel
+        for name in r.robots:
+            if self.mode == "twins":
+                mine = [name] if name in r.learners else []
+                learner = name if mine else None
+            else:
+                mine = list(r.learners)
+                learner = acting if acting in mine else (mine[0] if mine else None)
+            robot = self._robots[name] = _Robot(name, Overview(people, self._ideal, learner))
+            robot.drives = channel(topic(name, sc.DRIVES_TOPIC), sc.DRIVES_SCHEMA)
+            robot.stimuli = channel(topic(name, sc.STIMULI_TOPIC), sc.STIMULI_SCHEMA)
+            robot.motivations = channel(topic(name, sc.MOTIVATIONS_TOPIC), sc.MOTIVATIONS_SCHEMA)
+            robot.behaviour = channel(topic(name, sc.BEHAVIOUR_TOPIC), sc.BEHAVIOUR_SCHEMA)
+            if mine:
+                robot.learners = channel(
+                    topic(name, sc.LEARNERS_STEP_TOPIC), sc.learners_step_schema(mine)
+                )
             self._log(
                 0,
-                robot,
+                name,
                 sc.INFO,
                 f"run of {r.scenario} started: seed {r.seed}, "
                 f"{r.mode} mode, learners {', '.join(r.learners)}",
@@ -463,13 +443,20 @@ class TraceWriter:
 
     def _run_ended(self, r: ev.RunEnded) -> None:
         end_tick = r.t_ms // self._tick_ms
-        for robot, seg in self._segments.items():
-            self._close_segment(robot, seg, end_tick + 1, last=True)
+        for robot in self._robots.values():
+            self._write_steps(robot)
+            if robot.ended is not None:
+                self._write_behaviour(robot, robot.ended.t_ms, None, robot.ended)
+            if robot.segment is not None:
+                self._close_segment(robot, robot.segment, end_tick + 1, last=True)
+            self._overview(robot, robot.overview.finish(r.t_ms))
             how = "interrupted" if r.interrupted else "ended"
-            self._log(r.t_ms, robot, sc.WARNING if r.interrupted else sc.INFO, f"run {how}")
-        self._segments.clear()
+            self._log(r.t_ms, robot.name, sc.WARNING if r.interrupted else sc.INFO, f"run {how}")
+        for robot in self._robots.values():
+            robot.segment = None
 
     def _presence(self, r: ev.Presence) -> None:
+        self._robots[r.robot].overview.presence(r.t_ms, r.person, r.present, r.count)
         # The people are the same in every twin's household: log them once.
         if r.robot != self._first_robot:
             return
@@ -482,13 +469,15 @@ class TraceWriter:
             "someone_with_robot": r.count > 0,
             "people_with_robot": ", ".join(with_robot),
         }
-        self._put(r.t_ms, sc.PRESENCE_TOPIC, sc.PRESENCE_SCHEMA, message)
+        self._put(r.t_ms, self._channel(sc.PRESENCE_TOPIC, sc.PRESENCE_SCHEMA), message)
         verb = "arrives" if r.present else "leaves"
         self._log(r.t_ms, r.robot, sc.INFO, f"{r.person} {verb} ({r.count} with the robot)")
 
     def _perception(self, r: ev.Perception) -> None:
-        now = self._perceived[r.robot]
+        robot = self._robots[r.robot]
+        now = robot.perceived
         now[r.sensor] = r.perceived
+        robot.overview.perceived(r.t_ms, _SENSORS[r.sensor], r.perceived)
         message = {
             "sensor": r.sensor,
             "perceived": r.perceived,
@@ -497,70 +486,125 @@ class TraceWriter:
             "user": now["user"],
             "music": now["music"],
         }
-        self._put(r.t_ms, self._topic(r.robot, "/perception"), sc.PERCEPTION_SCHEMA, message)
+        topic = self._topic(r.robot, sc.PERCEPTION_TOPIC)
+        self._put(r.t_ms, self._channel(topic, sc.PERCEPTION_SCHEMA), message)
 
     def _music(self, r: ev.Music) -> None:
-        self._put(r.t_ms, self._topic(r.robot, "/music_player"), sc.MUSIC_SCHEMA, {"on": r.on})
+        self._robots[r.robot].overview.music(r.t_ms, r.on)
+        topic = self._topic(r.robot, sc.MUSIC_TOPIC)
+        self._put(r.t_ms, self._channel(topic, sc.MUSIC_SCHEMA), {"on": r.on})
         self._log(r.t_ms, r.robot, sc.INFO, f"music player {'on' if r.on else 'off'}")
 
     def _decision(self, r: ev.Decision) -> None:
-        message = dict(zip(MOTIVATIONS, r.motivations, strict=True))
-        message.update(
-            dominant=r.dominant,
-            dominant_name=MOTIVATIONS[r.dominant],
-            state=r.state,
-            state_name=STATE_LABELS[r.state],
-            wellbeing=r.wellbeing,
-        )
-        self._put(r.t_ms, self._topic(r.robot, "/motivations"), sc.MOTIVATIONS_SCHEMA, message)
-
-    def _behaviour_started(self, r: ev.BehaviourStarted) -> None:
+        m = r.motivations
         message = {
-            "event": "start",
-            "behaviour": r.behaviour,
-            "behaviour_name": BEHAVIOURS[r.behaviour],
-            "state": max(r.state, 0),
-            "state_name": STATE_LABELS[r.state] if r.state >= 0 else "",
-            "feasible": r.feasible,
-            "outcome": "running",
-            "duration_s": 0.0,
-            "reward": 0.0,
-            "next_state": -1,
-        }
-        self._put(r.t_ms, self._topic(r.robot, "/behaviour"), sc.BEHAVIOUR_SCHEMA, message)
-
-    def _behaviour_ended(self, r: ev.BehaviourEnded) -> None:
-        message = {
-            "event": "end",
-            "behaviour": r.behaviour,
-            "behaviour_name": BEHAVIOURS[r.behaviour],
+            MOTIVATIONS[0]: m[0],
+            MOTIVATIONS[1]: m[1],
+            MOTIVATIONS[2]: m[2],
+            MOTIVATIONS[3]: m[3],
+            "dominant": r.dominant,
+            "dominant_name": MOTIVATIONS[r.dominant],
             "state": r.state,
             "state_name": STATE_LABELS[r.state],
-            "feasible": r.outcome != FAILED,
-            "outcome": r.outcome,
-            "duration_s": r.duration_ms / 1000,
-            "reward": r.reward,
-            "next_state": r.next_state,
+            "wellbeing": r.wellbeing,
         }
-        self._put(r.t_ms, self._topic(r.robot, "/behaviour"), sc.BEHAVIOUR_SCHEMA, message)
+        self._put(r.t_ms, self._robots[r.robot].motivations, message)
+
+    def _behaviour_started(self, r: ev.BehaviourStarted) -> None:
+        robot = self._robots[r.robot]
+        robot.overview.behaviour.set(r.t_ms, r.behaviour)
+        ended = robot.ended
+        if ended is not None and ended.t_ms != r.t_ms:  # not at this instant: on its own
+            self._write_behaviour(robot, ended.t_ms, None, ended)
+            ended = None
+        robot.ended = None
+        self._write_behaviour(robot, r.t_ms, r, ended)
+
+    def _write_behaviour(
+        self,
+        robot: _Robot,
+        t_ms: int,
+        started: ev.BehaviourStarted | None,
+        ended: ev.BehaviourEnded | None,
+    ) -> None:
+        """One ``/behaviour`` message: ``started`` runs from ``t_ms`` on, ``ended`` ended
+        there; with no start (a run that stopped right after an end) the ended one is repeated
+        at the top with ``running`` false."""
+        if ended is None:
+            end = _NO_END
+        else:
+            end = {
+                "behaviour": ended.behaviour,
+                "behaviour_name": BEHAVIOURS[ended.behaviour],
+                "state": ended.state,
+                "state_name": STATE_LABELS[ended.state],
+                "next_state": ended.next_state,
+                "outcome": ended.outcome,
+                "duration_s": ended.duration_ms / 1000,
+                "reward": ended.reward,
+            }
+        if started is not None:
+            b, state, feasible = started.behaviour, started.state, started.feasible
+        else:
+            b, state, feasible = ended.behaviour, ended.state, ended.outcome != FAILED
+        message = {
+            "behaviour": b,
+            "behaviour_name": BEHAVIOURS[b],
+            "state": max(state, 0),
+            "state_name": STATE_LABELS[state] if state >= 0 else "",
+            "feasible": feasible,
+            "running": started is not None,
+            "ended": end,
+        }
+        self._put(t_ms, robot.behaviour, message)
+
+    def _behaviour_ended(self, r: ev.BehaviourEnded) -> None:
+        robot = self._robots[r.robot]
+        self._write_steps(robot)
+        if robot.ended is not None:  # two ends without a start between: the first on its own
+            self._write_behaviour(robot, robot.ended.t_ms, None, robot.ended)
+        robot.ended = r
+        overview = robot.overview
+        overview.behaviour.set(r.t_ms, len(BEHAVIOURS))  # idle until the next start
+        overview.ended(r.t_ms, r.outcome, r.reward)
         if r.outcome in (FAILED, LOST):
             why = "its needs were missing at the start" if r.outcome == FAILED else "lost its needs"
             self._log(r.t_ms, r.robot, sc.INFO, f"{BEHAVIOURS[r.behaviour]} {r.outcome}: {why}")
 
     def _learner_step(self, r: ev.LearnerStep) -> None:
-        message = {
-            "state": r.state,
-            "action": r.action,
-            "action_name": BEHAVIOURS[r.action],
-            "reward": r.reward,
-            "next_state": r.next_state,
-            "q_before": r.q_before,
-            "q_after": r.q_after,
-            "alpha": r.alpha,
-            "temperature": 0.0 if r.temperature is None else r.temperature,
-            "planning_updates": r.planning_updates,
+        robot = self._robots[r.robot]
+        steps = robot.steps
+        if steps and (steps[0].t_ms != r.t_ms or any(s.learner == r.learner for s in steps)):
+            self._write_steps(robot)  # another decision's: not expected, kept all the same
+        steps.append(r)
+        overview = robot.overview
+        if r.learner == overview.learner:
+            overview.step(r.t_ms, 0.0 if r.temperature is None else r.temperature, r.reward)
+
+    def _write_steps(self, robot: _Robot) -> None:
+        """The ``/learners/step`` message of the updates collected for this decision."""
+        steps = robot.steps
+        if not steps:
+            return
+        first = steps[0]
+        message: dict[str, Any] = {
+            "state": first.state,
+            "state_name": STATE_LABELS[first.state],
+            "action": first.action,
+            "action_name": BEHAVIOURS[first.action],
+            "reward": first.reward,
+            "next_state": first.next_state,
         }
-        self._put(r.t_ms, sc.learner_topic(r.learner, "step"), sc.LEARNER_STEP_SCHEMA, message)
+        for s in steps:
+            message[s.learner] = {
+                "q_before": s.q_before,
+                "q_after": s.q_after,
+                "alpha": s.alpha,
+                "temperature": 0.0 if s.temperature is None else s.temperature,
+                "planning_updates": s.planning_updates,
+            }
+        self._put(first.t_ms, robot.learners, message)
+        robot.steps = []
 
     def _qtable(self, r: ev.QTable) -> None:
         rows = []
@@ -570,9 +614,127 @@ class TraceWriter:
             entry["greedy"] = BEHAVIOURS[row.index(max(row))]
             entry["paper"] = BEHAVIOURS[PAPER_POLICY[s]]
             rows.append(entry)
-        self._put(r.t_ms, sc.learner_topic(r.learner, "qtable"), sc.QTABLE_SCHEMA, {"rows": rows})
+        cid = self._channel(sc.learner_topic(r.learner, "qtable"), sc.QTABLE_SCHEMA)
+        self._put(r.t_ms, cid, {"rows": rows})
 
     # ------------------------------------------------------------------ the end
+    def finish(self) -> None:
+        """Write what is buffered and finish the file (left at ``.part``)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            try:
+                self._drain(everything=True)
+            finally:
+                self._mcap.finish()
+        finally:
+            self._file.close()
+
+
+def _writer_main(
+    conn: Connection,
+    inherited: Connection | None,
+    path: Path,
+    scenario: Scenario,
+    seed: int,
+    mode: str,
+) -> None:
+    """The writing process: rebuilds the parent's records and writes the trace.
+
+    It ignores SIGINT/SIGTERM (the parent decides when the run ends) and, if the parent dies
+    (the pipe closes), finishes the file it has, left as ``.part`` for ``minisim recover``.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if inherited is not None:
+        # A forked child holds a copy of the parent's end of the pipe: closed, so that the
+        # parent's death reaches recv_bytes() as EOF instead of leaving this process waiting.
+        inherited.close()
+    core = _Core(path, scenario, seed=seed, mode=mode)
+    finished = False
+    try:
+        while data := conn.recv_bytes():
+            for cls, fields in pickle.loads(data):
+                core(cls(*fields))
+        finished = True
+    except EOFError:
+        pass
+    finally:
+        core.finish()
+    if finished:
+        conn.send(core.messages)
+
+
+#: Records forwarded per batch to the writing process (at most: also at every flush time).
+_BATCH = 2048
+
+
+class TraceWriter:
+    """Writes every record of a run to ``path`` (via ``path.part``). Use as a subscriber.
+
+    Profiled, writing the trace cost about twice the simulation in Python (the lossless drive
+    points, the overview, JSON, MCAP framing): here it runs in a second process, and the
+    subscriber only turns each record into a tuple of its fields and forwards them in pickled
+    batches (the cheapest step found). The process rebuilds the records and runs the same
+    code (:class:`_Core`) on the same sequence, so the bytes do not depend on the batching. A
+    daemon process (a worker of a process pool, of Gymnasium's AsyncVectorEnv) may not start
+    children: there the records go to :class:`_Core` in this process, to the same bytes.
+    """
+
+    def __init__(self, path: Path | str, scenario: Scenario, *, seed: int, mode: str) -> None:
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.messages = 0
+        self._closed = False
+        self._flush_every = scenario.trace.flush_every_ms
+        self._next_send = self._flush_every
+        self._buffer: list[tuple[type, tuple]] = []
+        self._core: _Core | None = None
+        if mp.current_process().daemon:
+            self._core = _Core(self.path, scenario, seed=seed, mode=mode)
+            return
+        self._fields = {
+            cls: operator.attrgetter(*(a.name for a in attrs.fields(cls))) for cls in _RECORDS
+        }
+        self._fields[ev.Sample] = None  # the trace does not use them: not sent
+        methods = mp.get_all_start_methods()
+        ctx = mp.get_context("fork" if "fork" in methods else "spawn")
+        self._conn, child = ctx.Pipe()
+        inherited = self._conn if ctx.get_start_method() == "fork" else None
+        self._process = ctx.Process(
+            target=_writer_main,
+            args=(child, inherited, self.path, scenario, seed, mode),
+            name="minisim-trace-writer",
+            daemon=True,
+        )
+        self._process.start()
+        child.close()
+
+    def __call__(self, record: ev.Record) -> None:
+        core = self._core
+        if core is not None:
+            core(record)
+            return
+        cls = type(record)
+        fields = self._fields[cls]
+        if fields is None:
+            return
+        buffer = self._buffer
+        buffer.append((cls, fields(record)))
+        if len(buffer) >= _BATCH or record.t_ms >= self._next_send:
+            self._send(record.t_ms)
+
+    def _send(self, t_ms: int) -> None:
+        """Forward the batch; the next one goes at the latest when the records pass the next
+        flush time, so the process can flush what a crash must not lose."""
+        if self._buffer:
+            self._conn.send_bytes(pickle.dumps(self._buffer, protocol=pickle.HIGHEST_PROTOCOL))
+            self._buffer = []
+        every = self._flush_every
+        self._next_send = (t_ms // every + 1) * every
+
     def close(self, success: bool = True) -> Path:
         """Write what is buffered, finish the file and, on success, rename it from ``.part``.
 
@@ -581,10 +743,22 @@ class TraceWriter:
         if self._closed:
             return self.path if success else self.part
         self._closed = True
-        try:
-            self._drain(everything=True)
-        finally:
-            self._sink.finish()
+        if self._core is not None:
+            self._core.finish()
+            self.messages = self._core.messages
+        else:
+            try:
+                self._send(0)
+                self._conn.send_bytes(b"")
+                self.messages = self._conn.recv()
+            except (OSError, EOFError):
+                pass  # it is gone already: the exit code says how
+            self._conn.close()
+            self._process.join()
+            if self._process.exitcode != 0:
+                raise OSError(
+                    f"the trace writer process failed (exit code {self._process.exitcode})"
+                )
         if success:
             os.replace(self.part, self.path)
             return self.path
@@ -595,3 +769,19 @@ class TraceWriter:
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
         self.close(success=exc_type is None)
+
+
+_RECORDS = (
+    ev.RunStarted,
+    ev.RunEnded,
+    ev.Presence,
+    ev.Perception,
+    ev.Music,
+    ev.Drives,
+    ev.Decision,
+    ev.BehaviourStarted,
+    ev.BehaviourEnded,
+    ev.LearnerStep,
+    ev.QTable,
+    ev.Sample,
+)

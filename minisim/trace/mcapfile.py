@@ -1,0 +1,317 @@
+"""An MCAP file written for speed: message records framed by hand, chunks compressed off the GIL.
+
+mcap-python's ``Writer.add_message`` builds a record object and writes it field by field (about
+6 µs per message here, most of what the trace used to cost). A trace's messages arrive in
+batches already in log-time order, so this writer frames each message with one ``struct`` call
+into the open chunk and keeps the chunk's message index as flat integer lists. Finished chunks
+are compressed (zstd) and written by a background thread: compression releases the GIL, so it
+overlaps the simulation on a second core, and the thread takes chunks in order, so the bytes do
+not depend on timing. The rarer records (header, schemas, channels, metadata, attachments,
+indexes, summary) use ``mcap.records``, so the layout is the one ``mcap.writer.Writer`` writes:
+schemas and channels inside the chunk of their first message and repeated in the summary, a
+message index per channel after each chunk, statistics, chunk/attachment/metadata indexes and
+summary offsets.
+"""
+
+from __future__ import annotations
+
+import queue
+import struct
+import sys
+import threading
+import zlib
+from array import array
+from typing import BinaryIO
+
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+MAGIC = b"\x89MCAP0\r\n"
+#: A message record's opcode, length, channel id, sequence, log time and publish time.
+_MESSAGE = struct.Struct("<BQHIQQ")
+_MESSAGE_OVERHEAD = _MESSAGE.size  # 31 bytes before the data
+_INDEX_HEAD = struct.Struct("<BQHI")  # a message index's opcode, length, channel, array size
+_BIG_ENDIAN = sys.byteorder == "big"
+_ZSTD_LEVEL = 3  # zstandard.compress's default, as mcap-python uses
+
+
+def _u64_bytes(values: list[int]) -> bytes:
+    a = array("Q", values)
+    if _BIG_ENDIAN:
+        a.byteswap()
+    return a.tobytes()
+
+
+class McapFile:
+    """One MCAP file being written: :meth:`channel`, then :meth:`messages` in non-decreasing
+    log time, :meth:`flush` to push everything written so far to disk, :meth:`finish`."""
+
+    def __init__(
+        self,
+        file: BinaryIO,
+        library: str,
+        *,
+        chunk_size: int,
+        metadata: dict[str, dict[str, str]],
+        attachments: list[tuple[int, str, str, bytes]],
+    ) -> None:
+        self._file = file
+        self._chunk_size = chunk_size
+        self._schemas: dict[tuple[str, bytes], Schema] = {}  # by name and text
+        self._channels: list[Channel] = []
+        self._counts: list[int] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._new_chunk()
+        out = RecordBuilder()
+        Header(profile="", library=library).write(out)
+        file.write(MAGIC + out.end())
+        for name, data in metadata.items():
+            Metadata(name=name, metadata=data).write(out)
+            record = out.end()
+            self._metadata_indexes.append(MetadataIndex(file.tell(), len(record), name))
+            file.write(record)
+        for log_ns, name, media_type, data in attachments:
+            Attachment(
+                create_time=log_ns, log_time=log_ns, name=name, media_type=media_type, data=data
+            ).write(out)
+            record = out.end()
+            self._attachment_indexes.append(
+                AttachmentIndex(
+                    offset=file.tell(),
+                    length=len(record),
+                    create_time=log_ns,
+                    log_time=log_ns,
+                    data_size=len(data),
+                    name=name,
+                    media_type=media_type,
+                )
+            )
+            file.write(record)
+        # The thread that compresses and writes finished chunks, in order.
+        self._jobs: queue.Queue = queue.Queue(maxsize=8)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="minisim-mcap", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ the chunk in progress
+    def _new_chunk(self) -> None:
+        self._parts: list[bytes] = []
+        self._size = 0
+        self._index: dict[int, list[int]] = {}
+        self._chunk_start = -1
+        self._chunk_end = 0
+
+    def channel(self, topic: str, schema_name: str, schema: bytes) -> int:
+        """Register ``topic`` (its schema the first time it is seen); its channel id."""
+        out = RecordBuilder()
+        known = self._schemas.get((schema_name, schema))
+        if known is None:
+            known = self._schemas[schema_name, schema] = Schema(
+                id=len(self._schemas) + 1, name=schema_name, encoding="jsonschema", data=schema
+            )
+            known.write(out)
+        cid = len(self._channels) + 1
+        channel = Channel(
+            id=cid, topic=topic, message_encoding="json", schema_id=known.id, metadata={}
+        )
+        channel.write(out)
+        self._channels.append(channel)
+        self._counts.append(0)
+        record = out.end()
+        self._parts.append(record)
+        self._size += len(record)
+        return cid
+
+    def messages(self, batch: list[tuple[int, int, int, bytes]]) -> None:
+        """Append ``(log_ns, sequence, channel id, data)`` messages, in non-decreasing time."""
+        parts, index, counts, pack = self._parts, self._index, self._counts, _MESSAGE.pack
+        size, limit = self._size, self._chunk_size
+        for log_ns, seq, cid, data in batch:
+            entries = index.get(cid)
+            if entries is None:
+                if not index:
+                    self._chunk_start = log_ns
+                entries = index[cid] = []
+            entries.append(log_ns)
+            entries.append(size)
+            n = len(data)
+            parts.append(pack(Opcode.MESSAGE, 22 + n, cid, seq, log_ns, log_ns))
+            parts.append(data)
+            size += _MESSAGE_OVERHEAD + n
+            counts[cid - 1] += 1
+            if size > limit:
+                self._chunk_end = log_ns
+                self._end_chunk()
+                parts, index, size = self._parts, self._index, 0
+        self._size = size
+        if batch and index:
+            self._chunk_end = batch[-1][0]
+
+    def _end_chunk(self) -> None:
+        """Hand the chunk in progress (if it holds messages) to the writing thread."""
+        if not self._index:
+            return
+        self._put(("chunk", self._parts, self._index, self._chunk_start, self._chunk_end))
+        self._new_chunk()
+
+    def flush(self) -> None:
+        """End the chunk in progress and have everything so far written to the file."""
+        self._end_chunk()
+        self._put(("flush",))
+
+    # ------------------------------------------------------------------ the writing thread
+    def _put(self, job: tuple) -> None:
+        if self._error is not None:
+            raise OSError(f"writing the trace failed: {self._error}") from self._error
+        self._jobs.put(job)
+
+    def _work(self) -> None:
+        compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
+        file = self._file
+        while True:
+            job = self._jobs.get()
+            try:
+                if job[0] == "chunk":
+                    self._write_chunk(file, compressor, *job[1:])
+                elif job[0] == "flush":
+                    file.flush()
+                else:  # "stop"
+                    return
+            except BaseException as exc:  # reported to the main thread at its next call
+                self._error = exc
+                return
+            finally:
+                self._jobs.task_done()
+
+    def _write_chunk(
+        self,
+        file: BinaryIO,
+        compressor: zstandard.ZstdCompressor,
+        parts: list[bytes],
+        index: dict[int, list[int]],
+        start_ns: int,
+        end_ns: int,
+    ) -> None:
+        data = b"".join(parts)
+        compressed = compressor.compress(data)
+        out = RecordBuilder()
+        Chunk(
+            compression="zstd",
+            data=compressed,
+            message_start_time=start_ns,
+            message_end_time=end_ns,
+            uncompressed_crc=zlib.crc32(data),
+            uncompressed_size=len(data),
+        ).write(out)
+        chunk = out.end()
+        chunk_offset = file.tell()
+        file.write(chunk)
+        index_offset = chunk_offset + len(chunk)
+        offsets = {}
+        records = []
+        position = index_offset
+        for cid, entries in index.items():
+            body = _u64_bytes(entries)
+            record = _INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), cid, len(body)) + body
+            offsets[cid] = position
+            position += len(record)
+            records.append(record)
+        file.write(b"".join(records))
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=start_ns,
+                message_end_time=end_ns,
+                chunk_start_offset=chunk_offset,
+                chunk_length=len(chunk),
+                message_index_offsets=offsets,
+                message_index_length=position - index_offset,
+                compression="zstd",
+                compressed_size=len(compressed),
+                uncompressed_size=len(data),
+            )
+        )
+
+    # ------------------------------------------------------------------ the end
+    def finish(self) -> None:
+        """Write the last chunk, the data end, the summary and the footer (not closing the
+        file). After an error in the writing thread the file is left as it is and that error
+        is raised."""
+        try:
+            self._end_chunk()
+        finally:
+            if self._thread.is_alive():
+                self._jobs.put(("stop",))
+                self._thread.join()
+        if self._error is not None:
+            raise OSError(f"writing the trace failed: {self._error}") from self._error
+        file = self._file
+        out = RecordBuilder()
+        DataEnd(data_section_crc=0).write(out)
+        file.write(out.end())
+        summary_start = file.tell()
+        groups: list[tuple[int, bytes]] = []
+
+        def group(opcode: int, records: list) -> None:
+            for record in records:
+                record.write(out)
+            groups.append((opcode, out.end()))
+
+        group(Opcode.SCHEMA, list(self._schemas.values()))
+        group(Opcode.CHANNEL, self._channels)
+        chunks = self._chunk_indexes
+        group(
+            Opcode.STATISTICS,
+            [
+                Statistics(
+                    message_count=sum(self._counts),
+                    schema_count=len(self._schemas),
+                    channel_count=len(self._channels),
+                    attachment_count=len(self._attachment_indexes),
+                    metadata_count=len(self._metadata_indexes),
+                    chunk_count=len(chunks),
+                    message_start_time=chunks[0].message_start_time if chunks else 0,
+                    message_end_time=max((c.message_end_time for c in chunks), default=0),
+                    channel_message_counts={
+                        cid: n for cid, n in enumerate(self._counts, start=1) if n
+                    },
+                )
+            ],
+        )
+        group(Opcode.CHUNK_INDEX, chunks)
+        group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        position = summary_start
+        offsets = []
+        for opcode, data in groups:
+            offsets.append(SummaryOffset(opcode, position, len(data)))
+            position += len(data)
+        summary_offset_start = position
+        for offset in offsets:
+            offset.write(out)
+        summary = b"".join(data for _, data in groups) + out.end()
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(
+            struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc
+        )
+        Footer(
+            summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc
+        ).write(out)
+        file.write(summary + out.end() + MAGIC)
