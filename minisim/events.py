@@ -12,7 +12,7 @@ build, and a traced run builds ~10 per behaviour. Treat them as immutable all th
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import attrs
 
@@ -190,14 +190,25 @@ class Bus(list):
     """One stream of records: a list of subscribers, called in subscription order.
 
     It is a list so that ``if bus:`` — asked before building any record — is a C-level truth test:
-    emitters check it ~10 times per behaviour, and a run nobody listens to pays only that.
+    emitters check it ~10 times per behaviour, and a run nobody listens to pays only that. With
+    a single subscriber (a traced run: the trace writer) :meth:`emit` *is* that subscriber, one
+    Python call less per record (~160,000 in the five-day run); subscribe through the
+    constructor or :meth:`subscribe`, which keep it bound.
     """
 
-    __slots__ = ()
+    __slots__ = ("emit",)
+
+    def __init__(self, subscribers: Iterable[Callable[[Record], None]] = ()) -> None:
+        super().__init__(subscribers)
+        self._bind()
 
     def subscribe(self, subscriber: Callable[[Record], None]) -> None:
         self.append(subscriber)
+        self._bind()
 
-    def emit(self, record: Record) -> None:
+    def _bind(self) -> None:
+        self.emit: Callable[[Record], None] = self[0] if len(self) == 1 else self._emit_all
+
+    def _emit_all(self, record: Record) -> None:
         for subscriber in self:
             subscriber(record)

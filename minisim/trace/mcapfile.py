@@ -76,6 +76,7 @@ class McapFile:
         self._schemas: dict[tuple[str, bytes], Schema] = {}  # by name and text
         self._channels: list[Channel] = []
         self._counts: list[int] = []
+        self._sequence = 0
         self._chunk_indexes: list[ChunkIndex] = []
         self._attachment_indexes: list[AttachmentIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
@@ -140,28 +141,28 @@ class McapFile:
         self._size += len(record)
         return cid
 
-    def messages(self, batch: list[tuple[int, int, int, bytes]]) -> None:
-        """Append ``(log_ns, sequence, channel id, data)`` messages, in non-decreasing time."""
+    def messages(self, batch: list[tuple[int, int, bytes]]) -> None:
+        """Append ``(log_ns, channel id, data)`` messages, in non-decreasing time; a message's
+        sequence number is its place in the file."""
         parts, index, counts, pack = self._parts, self._index, self._counts, _MESSAGE.pack
-        size, limit = self._size, self._chunk_size
-        for log_ns, seq, cid, data in batch:
+        size, limit, seq = self._size, self._chunk_size, self._sequence
+        for log_ns, cid, data in batch:
             entries = index.get(cid)
             if entries is None:
                 if not index:
                     self._chunk_start = log_ns
                 entries = index[cid] = []
-            entries.append(log_ns)
-            entries.append(size)
+            entries += (log_ns, size)
             n = len(data)
-            parts.append(pack(Opcode.MESSAGE, 22 + n, cid, seq, log_ns, log_ns))
-            parts.append(data)
+            seq += 1
+            parts += (pack(Opcode.MESSAGE, 22 + n, cid, seq, log_ns, log_ns), data)
             size += _MESSAGE_OVERHEAD + n
             counts[cid - 1] += 1
             if size > limit:
                 self._chunk_end = log_ns
                 self._end_chunk()
                 parts, index, size = self._parts, self._index, 0
-        self._size = size
+        self._size, self._sequence = size, seq
         if batch and index:
             self._chunk_end = batch[-1][0]
 

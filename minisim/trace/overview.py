@@ -120,7 +120,7 @@ class Overview:
         self.learner = learner
         self.hour_start = 0  # the pending hour [hour_start, hour_start + HOUR)
         self._points: list[tuple[float, ...]] = []  # (t, 4 drives, wellbeing)
-        self._known: tuple[float, ...] | None = None  # the path's value where knowledge ends
+        self._known_fp: tuple[int, tuple[int, ...]] | None = None  # where knowledge ends
         self.behaviour = _Steps(IDLE)
         self.someone = _Steps(0)  # number of people with the robot
         self.person = {p: _Steps(0) for p in people}
@@ -138,8 +138,14 @@ class Overview:
 
     def known_until(self, t_ms: int, x: tuple[int, ...]) -> None:
         """The drive path is known up to ``t_ms``, where the drives are ``x`` (fixed point)."""
-        d = sum(abs(x[i] - self._ideals[i]) for i in range(4)) / FIXED
-        self._known = (t_ms, x[0] / FIXED, x[1] / FIXED, x[2] / FIXED, x[3] / FIXED, 100.0 - d / 4)
+        self._known_fp = (t_ms, x)  # turned into a point only if an hour ends after the last
+
+    def _known(self) -> tuple[float, ...] | None:
+        if self._known_fp is None:
+            return None
+        t_ms, x = self._known_fp
+        d = [abs(x[i] - self._ideals[i]) / FIXED for i in range(4)]
+        return (t_ms, *(x[i] / FIXED for i in range(4)), 100.0 - (d[0] + d[1] + d[2] + d[3]) / 4)
 
     def presence(self, t: int, person: str, present: bool, count: int) -> None:
         self.someone.set(t, count)
@@ -185,7 +191,7 @@ class Overview:
 
     def _path_points(self, h1: int) -> np.ndarray:
         points = self._points
-        known = self._known
+        known = self._known() if not points or points[-1][0] < h1 else None
         if (not points or points[-1][0] < h1) and (
             known is not None and (not points or known[0] > points[-1][0])
         ):

@@ -30,7 +30,9 @@ import multiprocessing as mp
 import operator
 import os
 import pickle
+import queue
 import signal
+import threading
 from bisect import bisect_right
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -63,6 +65,7 @@ _NO_END = {
     "reward": 0.0,
 }
 _SENSORS = {"user": 0, "music": 1}
+_TIME = operator.itemgetter(0)
 
 
 def start_ns(scenario: Scenario) -> int:
@@ -165,16 +168,15 @@ class _Core:
             self._file.close()
             raise
         self._channels: dict[str, int] = {}
-        self._buffer: list[tuple[int, int, int, bytes]] = []
+        self._buffer: list[tuple[int, int, bytes]] = []  # (log ns, channel, data)
         self._drain_at = _DRAIN_EVERY
-        self._seq = 0
         self._robots: dict[str, _Robot] = {}
         self._first_robot = ""
         self._learners: tuple[str, ...] = ()
         self._with_robot: dict[str, bool] = {}  # person: truly with the robot
         self.messages = 0
         self._closed = False
-        self._handlers = {
+        self.handlers = {
             ev.RunStarted: self._run_started,
             ev.RunEnded: self._run_ended,
             ev.Drives: self._drives,
@@ -191,7 +193,7 @@ class _Core:
 
     # ------------------------------------------------------------------ subscriber
     def __call__(self, record: ev.Record) -> None:
-        self._handlers[type(record)](record)
+        self.handlers[type(record)](record)
 
     # ------------------------------------------------------------------ writing
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
@@ -204,9 +206,10 @@ class _Core:
         return cid
 
     def _put(self, t_ms: int, cid: int, message: dict[str, Any]) -> None:
-        self._seq = seq = self._seq + 1
+        # Buffered in emission order; the sort by time is stable, so messages of one instant
+        # keep that order.
         buffer = self._buffer
-        buffer.append((self._t0 + t_ms * 1_000_000, seq, cid, orjson.dumps(message)))
+        buffer.append((self._t0 + t_ms * 1_000_000, cid, orjson.dumps(message)))
         if len(buffer) >= self._drain_at:
             self._drain()
 
@@ -244,12 +247,12 @@ class _Core:
 
     def _drain(self, everything: bool = False) -> None:
         buffer = self._buffer
-        buffer.sort()
+        buffer.sort(key=_TIME)
         if everything:
             cut = len(buffer)
         else:
             limit = self._t0 + self._watermark_ms() * 1_000_000
-            cut = bisect_right(buffer, (limit, float("inf")))
+            cut = bisect_right(buffer, limit, key=_TIME)
         if cut:
             self._mcap.messages(buffer[:cut] if cut < len(buffer) else buffer)
         self.messages += cut
@@ -398,17 +401,15 @@ class _Core:
         topic, channel, buffer, t0 = self._topic, self._channel, self._buffer, self._t0
         schema = sc.overview_schema(robot.overview.people)
         for t_ms, kind, message, learner in periods:
-            self._seq += 1
             cid = channel(topic(robot.name, sc.OVERVIEW_TOPICS[kind]), schema)
-            buffer.append((t0 + t_ms * 1_000_000, self._seq, cid, orjson.dumps(message)))
+            buffer.append((t0 + t_ms * 1_000_000, cid, orjson.dumps(message)))
             if learner is not None:
                 learner["learner"] = robot.overview.learner
                 cid = channel(
                     topic(robot.name, sc.LEARNERS_OVERVIEW_TOPICS[kind]),
                     sc.LEARNERS_OVERVIEW_SCHEMA,
                 )
-                self._seq += 1
-                buffer.append((t0 + t_ms * 1_000_000, self._seq, cid, orjson.dumps(learner)))
+                buffer.append((t0 + t_ms * 1_000_000, cid, orjson.dumps(learner)))
 
     # ------------------------------------------------------------------ other records
     def _run_started(self, r: ev.RunStarted) -> None:
@@ -652,11 +653,12 @@ def _writer_main(
         # parent's death reaches recv_bytes() as EOF instead of leaving this process waiting.
         inherited.close()
     core = _Core(path, scenario, seed=seed, mode=mode)
+    handlers = core.handlers
     finished = False
     try:
         while data := conn.recv_bytes():
             for cls, fields in pickle.loads(data):
-                core(cls(*fields))
+                handlers[cls](cls(*fields))
         finished = True
     except EOFError:
         pass
@@ -682,19 +684,25 @@ class TraceWriter:
     children: there the records go to :class:`_Core` in this process, to the same bytes.
     """
 
+    def __new__(cls, *args: Any, **kwargs: Any) -> TraceWriter:
+        if cls is TraceWriter and mp.current_process().daemon:
+            cls = _InProcessTraceWriter
+        return super().__new__(cls)
+
     def __init__(self, path: Path | str, scenario: Scenario, *, seed: int, mode: str) -> None:
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.messages = 0
         self._closed = False
+        self._core: _Core | None = None
+        self._start(scenario, seed, mode)
+
+    def _start(self, scenario: Scenario, seed: int, mode: str) -> None:
+        """Start the writing process."""
         self._flush_every = scenario.trace.flush_every_ms
         self._next_send = self._flush_every
         self._buffer: list[tuple[type, tuple]] = []
-        self._core: _Core | None = None
-        if mp.current_process().daemon:
-            self._core = _Core(self.path, scenario, seed=seed, mode=mode)
-            return
         self._fields = {
             cls: operator.attrgetter(*(a.name for a in attrs.fields(cls))) for cls in _RECORDS
         }
@@ -711,26 +719,37 @@ class TraceWriter:
         )
         self._process.start()
         child.close()
+        # Batches go through the pipe from a thread: a full pipe (the process busy) then never
+        # stops the simulation, which goes on while the thread waits in write().
+        self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._send_error: BaseException | None = None
+        self._sender = threading.Thread(target=self._send_all, name="minisim-trace-send")
+        self._sender.daemon = True
+        self._sender.start()
+
+    def _send_all(self) -> None:
+        conn, outbox = self._conn, self._outbox
+        while (data := outbox.get()) is not None:
+            try:
+                conn.send_bytes(data)
+            except BaseException as exc:  # the process is gone: close() reports its exit code
+                self._send_error = exc
+                return
 
     def __call__(self, record: ev.Record) -> None:
-        core = self._core
-        if core is not None:
-            core(record)
-            return
         cls = type(record)
         fields = self._fields[cls]
-        if fields is None:
-            return
-        buffer = self._buffer
-        buffer.append((cls, fields(record)))
-        if len(buffer) >= _BATCH or record.t_ms >= self._next_send:
-            self._send(record.t_ms)
+        if fields is not None:
+            buffer = self._buffer
+            buffer.append((cls, fields(record)))
+            if len(buffer) >= _BATCH or record.t_ms >= self._next_send:
+                self._send(record.t_ms)
 
     def _send(self, t_ms: int) -> None:
         """Forward the batch; the next one goes at the latest when the records pass the next
         flush time, so the process can flush what a crash must not lose."""
         if self._buffer:
-            self._conn.send_bytes(pickle.dumps(self._buffer, protocol=pickle.HIGHEST_PROTOCOL))
+            self._outbox.put(pickle.dumps(self._buffer, protocol=pickle.HIGHEST_PROTOCOL))
             self._buffer = []
         every = self._flush_every
         self._next_send = (t_ms // every + 1) * every
@@ -747,10 +766,13 @@ class TraceWriter:
             self._core.finish()
             self.messages = self._core.messages
         else:
+            self._send(0)
+            self._outbox.put(b"")  # the end of the records
+            self._outbox.put(None)  # the end of the thread
+            self._sender.join()
             try:
-                self._send(0)
-                self._conn.send_bytes(b"")
-                self.messages = self._conn.recv()
+                if self._send_error is None:
+                    self.messages = self._conn.recv()
             except (OSError, EOFError):
                 pass  # it is gone already: the exit code says how
             self._conn.close()
@@ -769,6 +791,16 @@ class TraceWriter:
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
         self.close(success=exc_type is None)
+
+
+class _InProcessTraceWriter(TraceWriter):
+    """A :class:`TraceWriter` in a daemon process: the records go to :class:`_Core` here."""
+
+    def _start(self, scenario: Scenario, seed: int, mode: str) -> None:
+        self._core = _Core(self.path, scenario, seed=seed, mode=mode)
+
+    def __call__(self, record: ev.Record) -> None:
+        self._core.handlers[type(record)](record)
 
 
 _RECORDS = (
