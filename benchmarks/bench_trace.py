@@ -1,7 +1,10 @@
-"""Benchmark: the 5-day lockdown run with and without the MCAP trace.
+"""Benchmark: the 5-day lockdown run with and without the MCAP trace, in one process.
 
-Prints the median wall time of several runs without the trace, with the trace (simulation plus
-writer, file finished), the ratio, the file's size and the messages per topic.
+Prints the median wall time of several runs without the trace and with it (simulation plus
+writer, file finished and renamed), the ratio, this process's CPU time for both (the writing
+process's is not in it: it runs alongside), the cost per message, the file's size and the
+messages per topic. Runs are interleaved so that machine noise hits both alike; on a shared
+machine read the CPU times too (``os.getloadavg()`` is printed).
 
     python benchmarks/bench_trace.py [--repeats 5] [--scenario PATH]
 """
@@ -9,6 +12,7 @@ writer, file finished), the ratio, the file's size and the messages per topic.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -23,11 +27,17 @@ from minisim.trace.writer import TraceWriter
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def traced(scenario, path: Path) -> tuple[float, int]:
-    t0 = time.perf_counter()
+def timed(run) -> tuple[float, float, object]:
+    """Wall and CPU seconds of ``run()`` (CPU: this process, all its threads) and its result."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = run()
+    return time.perf_counter() - wall, time.process_time() - cpu, result
+
+
+def traced(scenario, path: Path) -> int:
     with TraceWriter(path, scenario, seed=0, mode=scenario.learning.mode) as writer:
         simulation.run(scenario, 0, subscribers=[writer])
-    return time.perf_counter() - t0, writer.messages
+    return writer.messages
 
 
 def main() -> None:
@@ -36,15 +46,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     scenario = load_scenario(args.scenario)
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
         bare, with_trace = [], []
         for _ in range(args.repeats):  # interleaved so machine noise hits both alike
-            t0 = time.perf_counter()
-            simulation.run(scenario, 0)
-            bare.append(time.perf_counter() - t0)
-            seconds, messages = traced(scenario, path)
-            with_trace.append(seconds)
+            bare.append(timed(lambda: simulation.run(scenario, 0))[:2])
+            wall, cpu, messages = timed(lambda: traced(scenario, path))
+            with_trace.append((wall, cpu))
         size = path.stat().st_size
         with path.open("rb") as f:
             summary = make_reader(f).get_summary()
@@ -52,12 +61,21 @@ def main() -> None:
             ch.topic: summary.statistics.channel_message_counts.get(cid, 0)
             for cid, ch in summary.channels.items()
         }
-    t_bare, t_trace = statistics.median(bare), statistics.median(with_trace)
+    t_bare = statistics.median(w for w, _ in bare)
+    t_trace = statistics.median(w for w, _ in with_trace)
+    c_bare = statistics.median(c for _, c in bare)
+    c_trace = statistics.median(c for _, c in with_trace)
     print(f"scenario {scenario.name}, seed 0, {args.repeats} runs each (medians)")
-    print(f"without trace : {t_bare:.3f} s")
+    print(f"load average  : {load_before:.2f} before, {os.getloadavg()[0]:.2f} after")
+    print(f"without trace : {t_bare:.3f} s  (CPU {c_bare:.3f} s)")
+    extra, extra_cpu = t_trace - t_bare, c_trace - c_bare
     print(
-        f"with trace    : {t_trace:.3f} s  ({t_trace / t_bare:.2f}x; writer share "
-        f"{t_trace - t_bare:.3f} s, {1e6 * (t_trace - t_bare) / messages:.1f} µs per message)"
+        f"with trace    : {t_trace:.3f} s  (CPU {c_trace:.3f} s in this process)  "
+        f"{t_trace / t_bare:.2f}x"
+    )
+    print(
+        f"per message   : {1e6 * extra / messages:.2f} µs of wall time, "
+        f"{1e6 * extra_cpu / messages:.2f} µs of this process's CPU"
     )
     print(f"trace file    : {size / 1e6:.2f} MB, {messages} messages")
     for topic, n in sorted(counts.items()):

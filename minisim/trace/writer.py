@@ -26,6 +26,7 @@ SIGINT/SIGTERM stop the run), and renamed to ``<name>`` on success.
 from __future__ import annotations
 
 import calendar
+import collections
 import multiprocessing as mp
 import operator
 import os
@@ -44,15 +45,15 @@ import orjson
 from minisim import __version__
 from minisim import events as ev
 from minisim.config import Scenario
-from minisim.drives import FIXED, advance, to_fixed
+from minisim.drives import FIXED, to_fixed
 from minisim.events import FAILED, LOST
 from minisim.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
 from minisim.trace import schemas as sc
 from minisim.trace.mcapfile import McapFile
 from minisim.trace.overview import Overview
 
+assert DRIVES == ("tiredness", "boredom", "social", "knowledge")  # spelt out in _put_drives
 CHUNK_SIZE = 1 << 20
-_DEFICITS = tuple(f"deficit_{name}" for name in DRIVES)
 _DRAIN_EVERY = 4096
 _NO_END = {
     "behaviour": -1,
@@ -302,6 +303,15 @@ class _Core:
         # drives.advance and ticks_to_bound, inlined: this runs at every change of slope.
         for i in range(6):
             x0, ri, lo_i, hi_i = v[i], r[i], lo[i], hi[i]
+            if prev is not None and (x0 == lo_i and ri <= 0 or x0 == hi_i and ri >= 0):
+                # Held at a bound for the whole segment (most stimuli, most of the time): no
+                # bound to reach, no ideal to cross; a kink at the start only if it moved into
+                # the bound (or its deficit turned there) on the previous segment's last step.
+                p, pspan = prev
+                x = p.values[i] + (pspan - 1) * p.rates[i]
+                if x != x0 and (lo_i if x < lo_i else hi_i if x > hi_i else x) != x0:
+                    (drive_ticks if i < 4 else stim_ticks).add(start)
+                continue
             ticks = drive_ticks if i < 4 else stim_ticks
             x = x0 + ri
             after = lo_i if x < lo_i else hi_i if x > hi_i else x
@@ -364,33 +374,48 @@ class _Core:
         robot.next_sample = t
 
     def _put_drives(self, robot: _Robot, t_ms: int, seg: _Segment, k: int, kink: bool) -> None:
-        values, rates, lo, hi = seg.values, seg.rates, self._lo, self._hi
-        x = [advance(values[i], rates[i], k, lo[i], hi[i]) for i in range(4)]
-        ideal = self._ideal
-        d0, d1, d2, d3 = (abs(x[i] - ideal[i]) / FIXED for i in range(4))
+        # drives.advance inlined (this and _put_stimuli make most of the messages).
+        v, r, lo, hi, ideal = seg.values, seg.rates, self._lo, self._hi, self._ideal
+        x = []
+        for i in (0, 1, 2, 3):
+            xi = v[i] + k * r[i]
+            x.append(lo[i] if xi < lo[i] else hi[i] if xi > hi[i] else xi)
+        x0, x1, x2, x3 = x
+        d0 = abs(x0 - ideal[0]) / FIXED
+        d1 = abs(x1 - ideal[1]) / FIXED
+        d2 = abs(x2 - ideal[2]) / FIXED
+        d3 = abs(x3 - ideal[3]) / FIXED
         wellbeing = 100.0 - (d0 + d1 + d2 + d3) / 4
         message = {
-            DRIVES[0]: x[0] / FIXED,
-            DRIVES[1]: x[1] / FIXED,
-            DRIVES[2]: x[2] / FIXED,
-            DRIVES[3]: x[3] / FIXED,
-            _DEFICITS[0]: d0,
-            _DEFICITS[1]: d1,
-            _DEFICITS[2]: d2,
-            _DEFICITS[3]: d3,
+            "tiredness": x0 / FIXED,
+            "boredom": x1 / FIXED,
+            "social": x2 / FIXED,
+            "knowledge": x3 / FIXED,
+            "deficit_tiredness": d0,
+            "deficit_boredom": d1,
+            "deficit_social": d2,
+            "deficit_knowledge": d3,
             "wellbeing": wellbeing,
         }
-        self._put(t_ms, robot.drives, message)
+        buffer = self._buffer
+        buffer.append((self._t0 + t_ms * 1_000_000, robot.drives, orjson.dumps(message)))
         if kink:  # a breakpoint of the path (regular samples lie on it and add nothing)
             robot.overview.point(t_ms, x, wellbeing)
+        if len(buffer) >= self._drain_at:
+            self._drain()
 
     def _put_stimuli(self, robot: _Robot, t_ms: int, seg: _Segment, k: int) -> None:
         v, r, lo, hi = seg.values, seg.rates, self._lo, self._hi
+        user = v[4] + k * r[4]
+        music = v[5] + k * r[5]
         message = {
-            "user": advance(v[4], r[4], k, lo[4], hi[4]) / FIXED,
-            "music": advance(v[5], r[5], k, lo[5], hi[5]) / FIXED,
+            "user": (lo[4] if user < lo[4] else hi[4] if user > hi[4] else user) / FIXED,
+            "music": (lo[5] if music < lo[5] else hi[5] if music > hi[5] else music) / FIXED,
         }
-        self._put(t_ms, robot.stimuli, message)
+        buffer = self._buffer
+        buffer.append((self._t0 + t_ms * 1_000_000, robot.stimuli, orjson.dumps(message)))
+        if len(buffer) >= self._drain_at:
+            self._drain()
 
     # ------------------------------------------------------------------ overview
     def _overview(self, robot: _Robot, periods: list) -> None:
@@ -653,12 +678,15 @@ def _writer_main(
         # parent's death reaches recv_bytes() as EOF instead of leaving this process waiting.
         inherited.close()
     core = _Core(path, scenario, seed=seed, mode=mode)
-    handlers = core.handlers
+    # Each record rebuilt as a named tuple of its fields: the handlers read the same names, and
+    # a tuple is built in C (an attrs record's __init__ is Python).
+    rebuild = {cls: (core.handlers[cls], _mirror(cls)._make) for cls in _RECORDS}
     finished = False
     try:
         while data := conn.recv_bytes():
             for cls, fields in pickle.loads(data):
-                handlers[cls](cls(*fields))
+                handle, make = rebuild[cls]
+                handle(make(fields))
         finished = True
     except EOFError:
         pass
@@ -666,6 +694,15 @@ def _writer_main(
         core.finish()
     if finished:
         conn.send(core.messages)
+
+
+def _mirror(cls: type) -> type:
+    """A named tuple with the fields of record class ``cls`` (and its ``error`` property)."""
+    base = collections.namedtuple(cls.__name__, [a.name for a in attrs.fields(cls)])
+    namespace: dict[str, Any] = {"__slots__": ()}
+    if cls is ev.Perception:
+        namespace["error"] = ev.Perception.error
+    return type(cls.__name__, (base,), namespace)
 
 
 #: Records forwarded per batch to the writing process (at most: also at every flush time).
