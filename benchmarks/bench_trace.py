@@ -1,10 +1,11 @@
 """Benchmark: the 5-day lockdown run with and without the MCAP trace, in one process.
 
 Prints the median wall time of several runs without the trace and with it (simulation plus
-writer, file finished and renamed), the ratio, this process's CPU time for both (the writing
-process's is not in it: it runs alongside), the cost per message, the file's size and the
-messages per topic. Runs are interleaved so that machine noise hits both alike; on a shared
-machine read the CPU times too (``os.getloadavg()`` is printed).
+writer, file finished and renamed), the ratio, the CPU times, the cost per message, the file's
+size and the messages per topic. Runs are interleaved so that machine noise hits both alike.
+The CPU times (this process; the writing process) say what the wall time will be on an
+otherwise idle machine with two cores (about the larger of the two): on a shared machine the
+writing process waits for a core (``os.getloadavg()`` is printed).
 
     python benchmarks/bench_trace.py [--repeats 5] [--scenario PATH]
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import tempfile
 import time
@@ -27,11 +29,22 @@ from minisim.trace.writer import TraceWriter
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def timed(run) -> tuple[float, float, object]:
-    """Wall and CPU seconds of ``run()`` (CPU: this process, all its threads) and its result."""
-    wall, cpu = time.perf_counter(), time.process_time()
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def timed(run) -> tuple[float, float, float, object]:
+    """Wall and CPU seconds of ``run()`` (CPU: this process with all its threads, and its
+    finished children: the writing process) and its result."""
+    wall, cpu, children = time.perf_counter(), time.process_time(), _children_cpu()
     result = run()
-    return time.perf_counter() - wall, time.process_time() - cpu, result
+    return (
+        time.perf_counter() - wall,
+        time.process_time() - cpu,
+        _children_cpu() - children,
+        result,
+    )
 
 
 def traced(scenario, path: Path) -> int:
@@ -52,8 +65,8 @@ def main() -> None:
         bare, with_trace = [], []
         for _ in range(args.repeats):  # interleaved so machine noise hits both alike
             bare.append(timed(lambda: simulation.run(scenario, 0))[:2])
-            wall, cpu, messages = timed(lambda: traced(scenario, path))
-            with_trace.append((wall, cpu))
+            wall, cpu, child, messages = timed(lambda: traced(scenario, path))
+            with_trace.append((wall, cpu, child))
         size = path.stat().st_size
         with path.open("rb") as f:
             summary = make_reader(f).get_summary()
@@ -62,20 +75,23 @@ def main() -> None:
             for cid, ch in summary.channels.items()
         }
     t_bare = statistics.median(w for w, _ in bare)
-    t_trace = statistics.median(w for w, _ in with_trace)
+    t_trace = statistics.median(w for w, _, _ in with_trace)
     c_bare = statistics.median(c for _, c in bare)
-    c_trace = statistics.median(c for _, c in with_trace)
+    c_trace = statistics.median(c for _, c, _ in with_trace)
+    c_child = statistics.median(c for _, _, c in with_trace)
     print(f"scenario {scenario.name}, seed 0, {args.repeats} runs each (medians)")
     print(f"load average  : {load_before:.2f} before, {os.getloadavg()[0]:.2f} after")
     print(f"without trace : {t_bare:.3f} s  (CPU {c_bare:.3f} s)")
     extra, extra_cpu = t_trace - t_bare, c_trace - c_bare
+    print(f"with trace    : {t_trace:.3f} s  {t_trace / t_bare:.2f}x")
     print(
-        f"with trace    : {t_trace:.3f} s  (CPU {c_trace:.3f} s in this process)  "
-        f"{t_trace / t_bare:.2f}x"
+        f"  CPU         : {c_trace:.3f} s in this process ({c_trace / c_bare:.2f}x), "
+        f"{c_child:.3f} s in the writing process"
     )
     print(
-        f"per message   : {1e6 * extra / messages:.2f} µs of wall time, "
-        f"{1e6 * extra_cpu / messages:.2f} µs of this process's CPU"
+        f"per message   : {1e6 * extra / messages:.2f} µs of wall time; CPU "
+        f"{1e6 * extra_cpu / messages:.2f} µs here, {1e6 * c_child / messages:.2f} µs in the "
+        "writing process"
     )
     print(f"trace file    : {size / 1e6:.2f} MB, {messages} messages")
     for topic, n in sorted(counts.items()):

@@ -465,3 +465,27 @@ def test_a_trace_carries_every_file_its_scenario_extends(tmp_path):
         "noisy-perception.toml": (root / "noisy-perception.toml").read_text(),
         "lockdown-house.toml": (root / "lockdown-house.toml").read_text(),
     }
+
+
+def test_a_writer_never_closed_does_not_keep_the_program_from_ending(tmp_path):
+    """The writing process ignores SIGTERM: without close() the program must still exit (the
+    pipe closes at exit, the process ends), leaving a .part that recover reads."""
+    out = tmp_path / "forgot.mcap"
+    script = (
+        "from pathlib import Path\n"
+        "from minisim import simulation\n"
+        "from minisim.scenario import load_scenario\n"
+        "from minisim.trace.writer import TraceWriter\n"
+        f"sc = load_scenario({str(LOCKDOWN)!r}, {{'duration': '2h'}})\n"
+        f"w = TraceWriter(Path({str(out)!r}), sc, seed=0, mode='shared')\n"
+        "simulation.run(sc, 0, subscribers=[w])\n"
+    )
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", script], timeout=120, check=False)
+    assert proc.returncode == 0
+    part = Path(f"{out}.part")
+    assert part.exists() and not out.exists()
+    p = run_minisim("recover", part, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr

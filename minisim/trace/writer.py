@@ -34,6 +34,7 @@ import pickle
 import queue
 import signal
 import threading
+import weakref
 from bisect import bisect_right
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -763,6 +764,10 @@ class TraceWriter:
         self._sender = threading.Thread(target=self._send_all, name="minisim-trace-send")
         self._sender.daemon = True
         self._sender.start()
+        # A writer never closed (the program ends without close()): at exit the pipe closes,
+        # so the process sees EOF and ends too, its file left as ``.part`` (it ignores SIGTERM,
+        # and multiprocessing's exit handler would otherwise wait for it forever).
+        self._abandon = weakref.finalize(self, self._conn.close)
 
     def _send_all(self) -> None:
         conn, outbox = self._conn, self._outbox
@@ -812,6 +817,7 @@ class TraceWriter:
                     self.messages = self._conn.recv()
             except (OSError, EOFError):
                 pass  # it is gone already: the exit code says how
+            self._abandon.detach()
             self._conn.close()
             self._process.join()
             if self._process.exitcode != 0:
