@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import calendar
 import collections
+import gc
 import multiprocessing as mp
 import operator
 import os
@@ -678,6 +679,9 @@ def _writer_main(
         # A forked child holds a copy of the parent's end of the pipe: closed, so that the
         # parent's death reaches recv_bytes() as EOF instead of leaving this process waiting.
         inherited.close()
+        # The parent's objects, inherited, are never garbage here: out of the collector's way
+        # (its passes would walk them all, and touching them copies their pages).
+        gc.freeze()
     core = _Core(path, scenario, seed=seed, mode=mode)
     # Each record rebuilt as a named tuple of its fields: the handlers read the same names, and
     # a tuple is built in C (an attrs record's __init__ is Python).
