@@ -16,7 +16,7 @@ log_time.
 Fewer, richer messages: one ``/behaviour`` message per decision (the behaviour that starts and
 the one that ended at that instant) and one ``/learners/step`` per decision (every learner's
 update), instead of two and three. The file is written by :class:`.mcapfile.McapFile` (messages
-framed by hand, chunks compressed on a thread), in this process.
+framed by hand, chunks compressed on a thread), in a process of its own (:class:`TraceWriter`).
 
 Crash safety: the file is written as ``<name>.part``, flushed every ``[trace] flush_every`` of
 simulated time, finished in :meth:`TraceWriter.close` (the CLI calls it in ``finally`` and after
@@ -771,7 +771,7 @@ class TraceWriter:
         # A writer never closed (the program ends without close()): at exit the pipe closes,
         # so the process sees EOF and ends too, its file left as ``.part`` (it ignores SIGTERM,
         # and multiprocessing's exit handler would otherwise wait for it forever).
-        self._abandon = weakref.finalize(self, self._conn.close)
+        self._abandon = weakref.finalize(self, _abandon, self._outbox, self._sender, self._conn)
 
     def _send_all(self) -> None:
         conn, outbox = self._conn, self._outbox
@@ -838,6 +838,14 @@ class TraceWriter:
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
         self.close(success=exc_type is None)
+
+
+def _abandon(outbox: queue.SimpleQueue, sender: threading.Thread, conn: Connection) -> None:
+    """What a writer never closed does at exit: the batches already sent go through, then the
+    pipe closes (the records not yet batched are lost, as in a crash)."""
+    outbox.put(None)
+    sender.join(timeout=60)
+    conn.close()
 
 
 class _InProcessTraceWriter(TraceWriter):
