@@ -241,7 +241,12 @@ def _step_temperatures(topic: str, m: Mapping[str, Any]) -> Iterator[tuple[str, 
     if lid is not None:
         yield lid, m.get("temperature")
         return
-    for value in m.values():
+    for key, value in m.items():
+        if isinstance(value, dict) and "temperature" in value:
+            # ``/learners/step``: one object per learner, by its id.
+            if isinstance(key, str):
+                yield key, value["temperature"]
+            continue
         if isinstance(value, dict):
             items: Iterable[tuple[object, object]] = value.items()
         elif isinstance(value, list):
@@ -283,7 +288,14 @@ class _Steps:
         self.outcome: list[str] = []
 
     def add(self, t_ms: int, m: Mapping[str, Any]) -> None:
-        """An end-of-behaviour message (a start, or one lacking a field, is skipped)."""
+        """A ``/behaviour`` message: the behaviour that ended at its instant (its ``ended``
+        object; a message with no end, or one lacking a field, adds nothing). Traces of before
+        the merged ``/behaviour`` topic had separate end messages (``event = "end"``)."""
+        if "ended" in m:
+            m = m["ended"]
+            if not isinstance(m, dict):
+                return
+            m = {**m, "event": "end"}
         outcome = m.get("outcome")
         if m.get("event", "end") != "end" or outcome not in ("success", *hourly.FAILED_OUTCOMES):
             return
