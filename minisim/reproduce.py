@@ -569,14 +569,34 @@ def calibrated_markdown(
     for key in dict.fromkeys(cause_of(rows[i]["claim"]) for i in missing):
         claims_here = ", ".join(f"`{i}`" for i in missing if cause_of(rows[i]["claim"]) == key)
         lines.append(f"- {claims_here}: {CAUSES[key]}")
-        if key == "mse" and scale["calibrated"] and scale["default"]:
+        mse, mse_base = rows.get("fig5_mse_dyna"), base.get("fig5_mse_dyna")
+        if (
+            key == "mse"
+            and scale["calibrated"]
+            and scale["default"]
+            and mse
+            and mse_base
+            and mse["ours_mean"]
+            and mse_base["ours_mean"]
+        ):
             ratio = (scale["calibrated"] / scale["default"]) ** 2
+            grown = mse["ours_mean"] / mse_base["ours_mean"]
+            explained = 2 / 3 <= grown / ratio <= 3 / 2
             lines.append(
                 f"  - Measured: the mean |reward| per step is {scale['calibrated']:.3g} "
-                f"calibrated and {scale['default']:.3g} under `default`; an MSE in squared "
-                f"reward units scales with its square ({ratio:.3g}×), so a fixed bound such as "
-                "0.01 is a statement about the reward's scale (D-5's durations, D-18's time "
-                "base) as much as about learning."
+                f"calibrated and {scale['default']:.3g} under `default` (squared: {ratio:.3g}×); "
+                f"Dyna-Q+'s MSE is {mse['ours_mean']:.3g} against {mse_base['ours_mean']:.3g} "
+                f"({grown:.3g}×). "
+                + (
+                    "The MSE moves with the reward's squared scale, so a fixed bound such as "
+                    "0.01 is a statement about that scale (D-5's durations, D-18's time base) "
+                    "as much as about learning."
+                    if explained
+                    else "The reward's scale does not explain the change: the MSE measures how "
+                    "much Q(s, a*) still moves over the last 10 % of its executions, which "
+                    "depends on how varied the rewards of a pair are in this world; neither "
+                    "reading comes near 0.01."
+                )
             )
         naive, learnt = rows.get("fig8a_naive"), rows.get("fig8b_learnt")
         if (
@@ -868,11 +888,17 @@ def values_markdown(values: Mapping[str, Any]) -> list[str]:
         "while it gains value, and a learner that reproduced Fig. 7 exactly would still leave "
         "those points on the table. A learner is therefore judged by the value of its greedy "
         "policy (the columns above) and by its regret against the oracle, the best policy a "
-        "documented search finds for the reading's world. The oracle is not computed here (it "
-        "costs minutes per reading): `minisim oracle SCENARIO --set KEY=VALUE ...` (the "
-        "reading's overrides) finds it, and `minisim run SCENARIO --oracle oracle.json` "
-        "reports each learner's `regret` and `oracle_agreement` beside `policy_agreement`. "
-        f"These numbers are in `{VALUES}`, with each learner's paired difference against "
+        "documented search finds for the reading's world. "
+        + (
+            "Both are above, per reading."
+            if with_oracle
+            else "The oracle is not computed here (it costs minutes per reading): "
+            "`minisim reproduce --oracle` adds it, `minisim oracle SCENARIO --set KEY=VALUE ...` "
+            "(the reading's overrides) finds it alone, and `minisim run SCENARIO --oracle "
+            "oracle.json` reports each learner's `regret` and `oracle_agreement` beside "
+            "`policy_agreement`."
+        )
+        + f" These numbers are in `{VALUES}`, with each learner's paired difference against "
         "*Fig. 7, judged* (`vs_fig7_judged`).",
     ]
     return lines
