@@ -97,11 +97,6 @@ def test_a_summary_on_a_full_disk_fails_with_one_message_and_leaves_nothing(moun
     assert names == ["filler"]  # no .summary.json.tmp left behind
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 14: the trace writer's process prints a traceback on ENOSPC and the parent "
-    "reports 'Broken pipe' instead of the full disk (minisim/trace/writer.py)",
-)
 def test_a_trace_on_a_full_disk_fails_with_one_message_and_keeps_its_part(mountable, tmp_path):
     done, names = in_tmpfs(tmp_path, "256k", _run("$D/x.mcap", "--duration", "1d"))
     assert done.returncode == 1, done.stderr

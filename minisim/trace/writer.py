@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import calendar
 import collections
+import contextlib
 import gc
 import multiprocessing as mp
 import operator
@@ -682,7 +683,11 @@ def _writer_main(
         # The parent's objects, inherited, are never garbage here: out of the collector's way
         # (its passes would walk them all, and touching them copies their pages).
         gc.freeze()
-    core = _Core(path, scenario, seed=seed, mode=mode)
+    try:
+        core = _Core(path, scenario, seed=seed, mode=mode)
+    except OSError as exc:
+        _report(conn, exc)
+        return
     # Each record rebuilt as a named tuple of its fields: the handlers read the same names, and
     # a tuple is built in C (an attrs record's __init__ is Python).
     rebuild = {cls: (core.handlers[cls], _mirror(cls)._make) for cls in _RECORDS}
@@ -695,10 +700,29 @@ def _writer_main(
         finished = True
     except EOFError:
         pass
-    finally:
+    except OSError as exc:  # a full disk, an I/O error: the parent says it, in one line
+        with contextlib.suppress(OSError):
+            core.finish()  # what can still be written stays in the .part
+        _report(conn, exc)
+        return
+    try:
         core.finish()
+    except OSError as exc:
+        _report(conn, exc)
+        return
     if finished:
         conn.send(core.messages)
+
+
+def _report(conn: Connection, exc: OSError) -> None:
+    """Tell the parent why the trace cannot be written (it raises it from ``close()``)."""
+    cause = exc
+    while cause.__cause__ is not None and isinstance(cause.__cause__, OSError):
+        cause = cause.__cause__
+    text = cause.strerror or str(cause)
+    with contextlib.suppress(OSError, EOFError):
+        name = getattr(cause, "filename", None)
+        conn.send(("error", f"{name}: {text}" if name else text))
 
 
 def _mirror(cls: type) -> type:
@@ -816,14 +840,16 @@ class TraceWriter:
             self._outbox.put(b"")  # the end of the records
             self._outbox.put(None)  # the end of the thread
             self._sender.join()
-            try:
-                if self._send_error is None:
-                    self.messages = self._conn.recv()
-            except (OSError, EOFError):
-                pass  # it is gone already: the exit code says how
+            reply: object = None
+            with contextlib.suppress(OSError, EOFError):  # gone: the exit code says how
+                reply = self._conn.recv()
             self._abandon.detach()
             self._conn.close()
             self._process.join()
+            if isinstance(reply, tuple) and reply[:1] == ("error",):
+                raise OSError(f"cannot write the trace {self.part}: {reply[1]}")
+            if isinstance(reply, int):
+                self.messages = reply
             if self._process.exitcode != 0:
                 raise OSError(
                     f"the trace writer process failed (exit code {self._process.exitcode})"
