@@ -92,7 +92,7 @@ def test_a_summary_on_a_full_disk_fails_with_one_message_and_leaves_nothing(moun
         tmp_path, "64k", f'{FILL} "$D/filler" && {_run("$D/x.mcap", "--no-trace")}'
     )
     assert done.returncode == 1, done.stderr
-    assert "No space left on device" in done.stderr
+    assert "x.summary.json: No space left on device" in done.stderr  # which file, and why
     assert "Traceback" not in done.stderr and len(done.stderr.splitlines()) == 1
     assert names == ["filler"]  # no .summary.json.tmp left behind
 
