@@ -105,16 +105,29 @@ def met(ci: Sequence[float | None], mean: float | None, band: tuple[float, float
     return bool(low is not None and band[0] <= low and high <= band[1])
 
 
+def point_tasks(
+    cal: Calibration, values: Mapping[str, float], seeds: Sequence[int]
+) -> list[PointTask]:
+    """The runs of one point on ``seeds`` (``{}``: the base scenario); a task's key is its
+    resolved scenario's run key, so the same scenario and seed are one run wherever asked."""
+    from minisim.runner.keys import run_key
+    from minisim.scenario import load_scenario
+
+    overrides = cal.overrides(values)
+    scenario = load_scenario(cal.scenario_path, overrides)
+    return [
+        PointTask(f"{run_key(scenario, s)}/seed{s}", dict(values), s, scenario, overrides)
+        for s in seeds
+    ]
+
+
 class Search:
     """One calibration's evaluations and the points' scores."""
 
     def __init__(self, calibration: Calibration, run: Runner, on_point=None) -> None:
-        from minisim.scenario import load_scenario
-
         self.cal = calibration
         self.run = run
         self.on_point = on_point
-        self._load = load_scenario
         self.points: list[dict[str, Any]] = []
         self._by_values: dict[tuple[float, ...], dict[str, Any]] = {}
 
@@ -122,28 +135,18 @@ class Search:
     def values_at(self, u: Sequence[float]) -> dict[str, float]:
         return {p.key: p.at(x) for p, x in zip(self.cal.parameters, u, strict=True)}
 
-    def tasks(self, values: Mapping[str, float], seeds: Sequence[int]) -> list[PointTask]:
-        from minisim.runner.keys import run_key
-
-        overrides = self.cal.overrides(values)
-        scenario = self._load(self.cal.scenario_path, overrides)
-        return [
-            PointTask(f"{run_key(scenario, s)}/seed{s}", dict(values), s, scenario, overrides)
-            for s in seeds
-        ]
-
     def evaluate(self, many: Sequence[Mapping[str, float]], stage: str) -> list[dict[str, Any]]:
         """Score the points not scored yet (their runs batched together); every point's record."""
-        todo = []
+        todo: dict[tuple[float, ...], Mapping[str, float]] = {}
         for values in many:
             key = tuple(values[p.key] for p in self.cal.parameters)
-            if key not in self._by_values and key not in {k for k, _ in todo}:
-                todo.append((key, values))
-        plans = {key: self.tasks(values, self.cal.seeds) for key, values in todo}
+            if key not in self._by_values:
+                todo.setdefault(key, values)
+        plans = {key: point_tasks(self.cal, values, self.cal.seeds) for key, values in todo.items()}
         if plans:
             rows = self.run([t for tasks in plans.values() for t in tasks])
             by_key = {r["run"]: r for r in rows}
-            for key, values in todo:
+            for key, values in todo.items():
                 record = self._score(values, [by_key.get(t.key) for t in plans[key]])
                 record.update(index=len(self.points), stage=stage)
                 self.points.append(record)
@@ -308,20 +311,9 @@ def validate(
     calibration: Calibration, values: Mapping[str, float], run: Runner
 ) -> list[dict[str, Any]]:
     """Every claim under the fitted point and under the base scenario, on the validation seeds."""
-    search = Search(calibration, run)
     rows_by = {}
-    for label, point in (("fitted", values), ("base", None)):
-        if point is None:
-            overrides = dict(calibration.fixed)
-            scenario = search._load(calibration.scenario_path, overrides)
-            from minisim.runner.keys import run_key
-
-            tasks = [
-                PointTask(f"{run_key(scenario, s)}/seed{s}", {}, s, scenario, overrides)
-                for s in calibration.validation_seeds
-            ]
-        else:
-            tasks = search.tasks(point, calibration.validation_seeds)
+    for label, point in (("fitted", values), ("base", {})):
+        tasks = point_tasks(calibration, point, calibration.validation_seeds)
         rows = run(tasks)
         by_key = {r["run"]: r for r in rows}
         summaries = []

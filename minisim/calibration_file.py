@@ -104,10 +104,12 @@ class Calibration:
     base: Scenario = attrs.field(repr=False, eq=False)
 
     def overrides(self, values: Mapping[str, float]) -> dict[str, Any]:
-        """The scenario overrides of one point (``values`` by parameter key)."""
+        """The scenario overrides of one point (``values`` by parameter key; a parameter left
+        out keeps the base scenario's value, so ``{}`` is the base scenario with [set])."""
         out = dict(self.fixed)
         for p in self.parameters:
-            out[p.key] = p.override(values[p.key])
+            if p.key in values:
+                out[p.key] = p.override(values[p.key])
         return out
 
 
