@@ -191,7 +191,19 @@ def _parameter(ck: Checker, key: str, raw: object, where: str) -> Parameter | No
     return Parameter(key, ends["low"], ends["high"], duration=duration, log=log)
 
 
+#: Keys of a scenario file: given one, say so rather than list every key as unknown.
+_SCENARIO_KEYS = ("person", "model", "learners", "learning", "perception", "start", "duration")
+
+
 def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
+    if "parameters" not in raw and any(k in raw for k in _SCENARIO_KEYS):
+        ck.error(
+            "",
+            "this is a scenario file, not a calibration file; a calibration file names its "
+            'scenario (scenario = "...") and the parameters and claims to fit '
+            "(scenarios/calibrations/README.md)",
+        )
+        return {}
     ck.unknown(raw, "", (*_TOP, *_TABLES))
     out: dict[str, Any] = named(ck, raw, path)
     scenario = raw.get("scenario")

@@ -294,3 +294,10 @@ def test_parse_reports_every_problem_at_once(tmp_path: Path) -> None:
     message = str(info.value)
     for part in ("bogus", "missing high", "listed twice", "search.seeds"):
         assert part in message
+
+
+def test_a_scenario_given_as_a_calibration_file_is_named_as_such(capsys) -> None:
+    assert main(["calibrate", str(LOCKDOWN), "--out", "unused"]) == 2
+    err = capsys.readouterr().err
+    assert "this is a scenario file, not a calibration file" in err
+    assert len(err.strip().splitlines()) == 1
