@@ -22,7 +22,7 @@ from minisim import simulation
 from minisim.config import DAY, HOUR
 from minisim.drives import FIXED
 from minisim.scenario import load_scenario
-from minisim.spaces import N_STATES, state_label
+from minisim.spaces import BEHAVIOURS, N_STATES, state_label
 from minisim.summary import summarize
 from minisim.trace.inspect import SHORT, inspect_trace, render
 from minisim.trace.writer import TraceWriter, start_ns
@@ -180,9 +180,13 @@ def test_learner_steps_and_behaviours_match_the_run(day_trace):
         assert [m[lid]["q_after"] for m in steps] == traj.q_after[lid]
     last_q = [m for t, _, m, _ in messages if t == "/learner/dyna_q_plus/qtable"][-1]
     q = result.robots["robot"].learners["dyna_q_plus"].q
+    # The table is for reading: greedy and paper first, values to 3 decimals (the exact ones
+    # are the steps' q_after, checked above); the greedy action is that of the exact values.
+    assert all(list(row)[:3] == ["state", "greedy", "paper"] for row in last_q["rows"])
     assert [
         [row[b] for b in row if b not in ("state", "greedy", "paper")] for row in last_q["rows"]
-    ] == q.tolist()
+    ] == [[round(x, 3) for x in qs] for qs in q.tolist()]
+    assert [row["greedy"] for row in last_q["rows"]] == [BEHAVIOURS[a] for a in q.argmax(axis=1)]
 
 
 def _max_error(points, truth):
@@ -489,3 +493,29 @@ def test_a_writer_never_closed_does_not_keep_the_program_from_ending(tmp_path):
     assert part.exists() and not out.exists()
     p = run_minisim("recover", part, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
+
+
+def test_presence_perception_and_music_are_closed_at_the_end_of_the_run(day_trace):
+    """A viewer draws a state until its next message: the run's end repeats the state of each
+    person, sensor and the music player, so the last band reaches the end."""
+    path, scenario, *_ = day_trace
+    messages, *_ = read_all(path)
+    end = max(t for _, t, _, _ in messages)
+
+    def split(topic):
+        found = [(t, m) for name, t, m, _ in messages if name == topic]
+        before = [m for t, m in found if t < end]
+        return before, [m for t, m in found if t == end]
+
+    presence, closing = split("/household/presence")
+    assert [m["person"] for m in closing] == [p.name for p in scenario.people]
+    for m in closing:
+        assert m["present"] == [b for b in presence if b["person"] == m["person"]][-1]["present"]
+        household = ("count", "someone_with_robot", "people_with_robot")
+        assert [m[k] for k in household] == [presence[-1][k] for k in household]
+    perception, closing = split("/perception")
+    last_of = {m["sensor"]: m for m in perception}
+    assert sorted(last_of) == ["music", "user"]
+    assert closing == [last_of["music"], last_of["user"]]
+    music, closing = split("/music_player")
+    assert closing == [music[-1]]

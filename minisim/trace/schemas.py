@@ -221,9 +221,9 @@ QTABLE_SCHEMA = _object(
                 "type": "object",
                 "properties": {
                     "state": STRING,
-                    **{name: NUMBER for name in BEHAVIOURS},
                     "greedy": STRING,
                     "paper": STRING,
+                    **{name: NUMBER for name in BEHAVIOURS},
                 },
             },
         }

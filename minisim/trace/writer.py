@@ -99,6 +99,8 @@ class _Robot:
         "previous",
         "next_sample",
         "perceived",
+        "last_perception",
+        "music_on",
         "ended",
         "steps",
         "overview",
@@ -115,6 +117,8 @@ class _Robot:
         self.previous: tuple[_Segment, int] | None = None
         self.next_sample = 0
         self.perceived = {"user": False, "music": False}
+        self.last_perception: dict[str, dict[str, Any]] = {}  # by sensor: its latest message
+        self.music_on: bool | None = None
         self.ended: ev.BehaviourEnded | None = None  # waiting for the start at its instant
         self.steps: list[ev.LearnerStep] = []  # this decision's updates, one per learner
         self.overview = overview
@@ -479,10 +483,37 @@ class _Core:
             if robot.segment is not None:
                 self._close_segment(robot, robot.segment, end_tick + 1, last=True)
             self._overview(robot, robot.overview.finish(r.t_ms))
+            self._close_states(robot, r.t_ms)
             how = "interrupted" if r.interrupted else "ended"
             self._log(r.t_ms, robot.name, sc.WARNING if r.interrupted else sc.INFO, f"run {how}")
         for robot in self._robots.values():
             robot.segment = None
+
+    def _close_states(self, robot: _Robot, t_ms: int) -> None:
+        """Repeat, at the run's end, the latest presence, perception and music message: a
+        viewer draws a state until its next message, so the last state would otherwise stop
+        at its change instead of reaching the end of the run."""
+        if robot.name == self._first_robot:
+            cid = self._channel(sc.PRESENCE_TOPIC, sc.PRESENCE_SCHEMA)
+            for person in self._with_robot:
+                self._put(t_ms, cid, self._presence_message(person))
+        if robot.last_perception:
+            cid = self._channel(self._topic(robot.name, sc.PERCEPTION_TOPIC), sc.PERCEPTION_SCHEMA)
+            for sensor in sorted(robot.last_perception):
+                self._put(t_ms, cid, robot.last_perception[sensor])
+        if robot.music_on is not None:
+            cid = self._channel(self._topic(robot.name, sc.MUSIC_TOPIC), sc.MUSIC_SCHEMA)
+            self._put(t_ms, cid, {"on": robot.music_on})
+
+    def _presence_message(self, person: str) -> dict[str, Any]:
+        with_robot = [p for p, there in self._with_robot.items() if there]
+        return {
+            "person": person,
+            "present": self._with_robot[person],
+            "count": len(with_robot),
+            "someone_with_robot": bool(with_robot),
+            "people_with_robot": ", ".join(with_robot),
+        }
 
     def _presence(self, r: ev.Presence) -> None:
         self._robots[r.robot].overview.presence(r.t_ms, r.person, r.present, r.count)
@@ -490,14 +521,9 @@ class _Core:
         if r.robot != self._first_robot:
             return
         self._with_robot[r.person] = r.present
-        with_robot = [p for p, there in self._with_robot.items() if there]
-        message = {
-            "person": r.person,
-            "present": r.present,
-            "count": r.count,
-            "someone_with_robot": r.count > 0,
-            "people_with_robot": ", ".join(with_robot),
-        }
+        message = self._presence_message(r.person)
+        message["count"] = r.count
+        message["someone_with_robot"] = r.count > 0
         self._put(r.t_ms, self._channel(sc.PRESENCE_TOPIC, sc.PRESENCE_SCHEMA), message)
         verb = "arrives" if r.present else "leaves"
         self._log(r.t_ms, r.robot, sc.INFO, f"{r.person} {verb} ({r.count} with the robot)")
@@ -515,11 +541,14 @@ class _Core:
             "user": now["user"],
             "music": now["music"],
         }
+        robot.last_perception[r.sensor] = message
         topic = self._topic(r.robot, sc.PERCEPTION_TOPIC)
         self._put(r.t_ms, self._channel(topic, sc.PERCEPTION_SCHEMA), message)
 
     def _music(self, r: ev.Music) -> None:
-        self._robots[r.robot].overview.music(r.t_ms, r.on)
+        robot = self._robots[r.robot]
+        robot.overview.music(r.t_ms, r.on)
+        robot.music_on = r.on
         topic = self._topic(r.robot, sc.MUSIC_TOPIC)
         self._put(r.t_ms, self._channel(topic, sc.MUSIC_SCHEMA), {"on": r.on})
         self._log(r.t_ms, r.robot, sc.INFO, f"music player {'on' if r.on else 'off'}")
@@ -638,10 +667,14 @@ class _Core:
     def _qtable(self, r: ev.QTable) -> None:
         rows = []
         for s, row in enumerate(r.q):
-            entry: dict[str, Any] = {"state": STATE_LABELS[s]}
-            entry.update(zip(BEHAVIOURS, row, strict=True))
-            entry["greedy"] = BEHAVIOURS[row.index(max(row))]
-            entry["paper"] = BEHAVIOURS[PAPER_POLICY[s]]
+            # The greedy and the paper's action first, and values to 3 decimals: a table read
+            # at a glance (the exact values are in /learners/step).
+            entry: dict[str, Any] = {
+                "state": STATE_LABELS[s],
+                "greedy": BEHAVIOURS[row.index(max(row))],
+                "paper": BEHAVIOURS[PAPER_POLICY[s]],
+            }
+            entry.update(zip(BEHAVIOURS, [round(q, 3) for q in row], strict=True))
             rows.append(entry)
         cid = self._channel(sc.learner_topic(r.learner, "qtable"), sc.QTABLE_SCHEMA)
         self._put(r.t_ms, cid, {"rows": rows})
