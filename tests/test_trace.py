@@ -519,3 +519,26 @@ def test_presence_perception_and_music_are_closed_at_the_end_of_the_run(day_trac
     assert closing == [last_of["music"], last_of["user"]]
     music, closing = split("/music_player")
     assert closing == [music[-1]]
+
+
+def test_log_recent_holds_the_latest_ten_lines_newest_first(day_trace):
+    """/log/recent is the Log's history at any seek: each message the last 10 /log lines."""
+    path, *_ = day_trace
+    messages, *_ = read_all(path)
+    levels = ("UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL")
+    logged, recents = [], 0
+    for topic, _t, m, _ in messages:
+        if topic == "/log":
+            when = dt.datetime.fromtimestamp(m["timestamp"]["sec"], dt.UTC)
+            ms = m["timestamp"]["nsec"] // 1_000_000
+            logged.append(
+                {
+                    "time": f"{when:%Y-%m-%d %H:%M:%S}.{ms:03d}",
+                    "level": levels[m["level"]],
+                    "message": m["message"],
+                }
+            )
+        elif topic == "/log/recent":
+            recents += 1
+            assert m["lines"] == logged[::-1][:10]
+    assert recents == len(logged) > 10

@@ -97,6 +97,7 @@ ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
         "foxglove.Log",
         {"timestamp": "object", "level": _I, "message": _S, "name": _S, "file": _S, "line": _I},
     ),
+    "/log/recent": ("minisim.LogRecent", {"lines": "array"}),
     "/behaviour": (
         "minisim.Behaviour",
         {
@@ -173,6 +174,7 @@ LEARNER_UPDATE = {
 }
 LEARNER_QTABLE = ("minisim.QTable", {"rows": "array"})
 QTABLE_ROW = {"state": _S, **{b: _N for b in BEHAVIOURS}, "greedy": _S, "paper": _S}
+LOG_LINE = {"time": _S, "level": _S, "message": _S}
 # Integer fields that are enums (oneOf {title, const}) and their titles, in const order.
 ENUMS: dict[str, dict[str, tuple[str, ...]]] = {
     "minisim.Motivations": {"dominant": MOTIVATIONS, "state": STATE_LABELS},
@@ -540,6 +542,9 @@ def _check_contract(path: Path, report: dict, expected: dict[str, tuple[str, dic
         if name == "minisim.QTable":
             row = props["rows"]["items"]["properties"]
             assert {k: row.get(k, {}).get("type") for k in QTABLE_ROW} == QTABLE_ROW
+        if name == "minisim.LogRecent":
+            line = props["lines"]["items"]["properties"]
+            assert {k: line.get(k, {}).get("type") for k in LOG_LINE} == LOG_LINE
 
 
 @needs_node

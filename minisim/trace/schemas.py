@@ -251,11 +251,28 @@ LOG_SCHEMA = {
     },
 }
 INFO, WARNING = 2, 3
+#: How many log lines ``/log/recent`` holds: one page of a Table panel (it shows 10 rows).
+RECENT_LINES = 10
+LOG_RECENT_SCHEMA = _object(
+    "minisim.LogRecent",
+    "The latest log lines, newest first: what a viewer shows at any seek (a Log panel only "
+    "builds its history while playing).",
+    {
+        "lines": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {"time": STRING, "level": STRING, "message": STRING},
+            },
+        }
+    },
+)
 
 #: Robot topics, prefixed by ``/<robot id>`` in twins mode (``/log`` too).
 DRIVES_TOPIC, STIMULI_TOPIC, MOTIVATIONS_TOPIC = "/drives", "/stimuli", "/motivations"
 PERCEPTION_TOPIC, MUSIC_TOPIC, BEHAVIOUR_TOPIC = "/perception", "/music_player", "/behaviour"
 LOG_TOPIC, LEARNERS_STEP_TOPIC = "/log", "/learners/step"
+LOG_RECENT_TOPIC = "/log/recent"
 OVERVIEW_TOPICS = {"minute": "/overview/minute", "hour": "/overview/hour"}
 LEARNERS_OVERVIEW_TOPICS = {"minute": "/learners/minute", "hour": "/learners/hour"}
 PRESENCE_TOPIC = "/household/presence"

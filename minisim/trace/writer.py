@@ -28,6 +28,7 @@ from __future__ import annotations
 import calendar
 import collections
 import contextlib
+import datetime as dt
 import gc
 import multiprocessing as mp
 import operator
@@ -109,6 +110,7 @@ class _Robot:
         "motivations",
         "behaviour",
         "learners",
+        "recent",
     )
 
     def __init__(self, name: str, overview: Overview) -> None:
@@ -124,6 +126,9 @@ class _Robot:
         self.overview = overview
         # Channel ids, registered at the run's start.
         self.drives = self.stimuli = self.motivations = self.behaviour = self.learners = 0
+        self.recent: collections.deque[dict[str, str]] = collections.deque(
+            maxlen=sc.RECENT_LINES
+        )  # /log/recent's lines, oldest first
 
 
 class _Core:
@@ -232,6 +237,17 @@ class _Core:
             "line": 0,
         }
         self._put(t_ms, self._channel(self._topic(robot, sc.LOG_TOPIC), sc.LOG_SCHEMA), message)
+        recent = self._robots[robot].recent
+        when = dt.datetime.fromtimestamp(ns // 1_000_000_000, dt.UTC)
+        recent.append(
+            {
+                "time": f"{when:%Y-%m-%d %H:%M:%S}.{t_ms % 1000:03d}",
+                "level": sc.LOG_LEVELS[level],
+                "message": text,
+            }
+        )
+        cid = self._channel(self._topic(robot, sc.LOG_RECENT_TOPIC), sc.LOG_RECENT_SCHEMA)
+        self._put(t_ms, cid, {"lines": list(reversed(recent))})
 
     def _topic(self, robot: str, topic: str) -> str:
         return sc.robot_topic(self.mode, robot, topic)
