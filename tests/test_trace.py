@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import orjson
 import pytest
 from conftest import household_scenario, run_minisim, start_long_run, with_model
@@ -185,7 +186,7 @@ def test_learner_steps_and_behaviours_match_the_run(day_trace):
     assert all(list(row)[:3] == ["state", "greedy", "paper"] for row in last_q["rows"])
     assert [
         [row[b] for b in row if b not in ("state", "greedy", "paper")] for row in last_q["rows"]
-    ] == [[round(x, 3) for x in qs] for qs in q.tolist()]
+    ] == np.round(q, 3).tolist()
     assert [row["greedy"] for row in last_q["rows"]] == [BEHAVIOURS[a] for a in q.argmax(axis=1)]
 
 

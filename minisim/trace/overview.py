@@ -136,6 +136,12 @@ class Overview:
             (t_ms, x[0] / FIXED, x[1] / FIXED, x[2] / FIXED, x[3] / FIXED, wellbeing)
         )
 
+    def add_point(
+        self, t_ms: int, tiredness: float, boredom: float, social: float, knowledge: float, w: float
+    ) -> None:
+        """:meth:`point` with the drives already divided by ``FIXED`` (the batched writer)."""
+        self._points.append((t_ms, tiredness, boredom, social, knowledge, w))
+
     def known_until(self, t_ms: int, x: tuple[int, ...]) -> None:
         """The drive path is known up to ``t_ms``, where the drives are ``x`` (fixed point)."""
         self._known_fp = (t_ms, x)  # turned into a point only if an hour ends after the last
