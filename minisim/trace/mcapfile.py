@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import queue
 import struct
-import sys
 import threading
 import zlib
-from array import array
 from typing import BinaryIO
 
+import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -46,16 +45,24 @@ MAGIC = b"\x89MCAP0\r\n"
 #: A message record's opcode, length, channel id, sequence, log time and publish time.
 _MESSAGE = struct.Struct("<BQHIQQ")
 _MESSAGE_OVERHEAD = _MESSAGE.size  # 31 bytes before the data
+_HEADER = np.dtype(
+    [
+        ("opcode", "u1"),
+        ("length", "<u8"),
+        ("channel", "<u2"),
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+    ]
+)  # packed: the same 31 bytes as _MESSAGE
+assert _HEADER.itemsize == _MESSAGE.size
 _INDEX_HEAD = struct.Struct("<BQHI")  # a message index's opcode, length, channel, array size
-_BIG_ENDIAN = sys.byteorder == "big"
 _ZSTD_LEVEL = 3  # zstandard.compress's default, as mcap-python uses
 
 
-def _u64_bytes(values: list[int]) -> bytes:
-    a = array("Q", values)
-    if _BIG_ENDIAN:
-        a.byteswap()
-    return a.tobytes()
+def _u64_bytes(pairs: list[np.ndarray]) -> bytes:
+    """A channel's (log time, offset) pairs as a message index's little-endian u64 array."""
+    return np.concatenate(pairs).astype("<u8").tobytes()
 
 
 class McapFile:
@@ -116,7 +123,7 @@ class McapFile:
     def _new_chunk(self) -> None:
         self._parts: list[bytes] = []
         self._size = 0
-        self._index: dict[int, list[int]] = {}
+        self._index: dict[int, list[np.ndarray]] = {}  # channel: (log ns, offset) pairs
         self._chunk_start = -1
         self._chunk_end = 0
 
@@ -143,28 +150,67 @@ class McapFile:
 
     def messages(self, batch: list[tuple[int, int, bytes]]) -> None:
         """Append ``(log_ns, channel id, data)`` messages, in non-decreasing time; a message's
-        sequence number is its place in the file."""
-        parts, index, counts, pack = self._parts, self._index, self._counts, _MESSAGE.pack
-        size, limit, seq = self._size, self._chunk_size, self._sequence
-        for log_ns, cid, data in batch:
-            entries = index.get(cid)
-            if entries is None:
-                if not index:
-                    self._chunk_start = log_ns
-                entries = index[cid] = []
-            entries += (log_ns, size)
-            n = len(data)
-            seq += 1
-            parts += (pack(Opcode.MESSAGE, 22 + n, cid, seq, log_ns, log_ns), data)
-            size += _MESSAGE_OVERHEAD + n
-            counts[cid - 1] += 1
-            if size > limit:
-                self._chunk_end = log_ns
+        sequence number is its place in the file. A chunk ends after the message that takes
+        it past ``chunk_size``. The headers and the index entries of a run of messages are
+        computed together (numpy), not one message at a time."""
+        n = len(batch)
+        if not n:
+            return
+        ns, cids, datas = zip(*batch, strict=True)
+        lens = np.fromiter(map(len, datas), dtype=np.int64, count=n)
+        ns_a = np.array(ns, dtype=np.int64)
+        cid_a = np.array(cids, dtype=np.int64)
+        total = _MESSAGE_OVERHEAD + lens
+        i = 0
+        while i < n:
+            after = self._size + np.cumsum(total[i:])  # the chunk's size after each message
+            over = np.flatnonzero(after > self._chunk_size)
+            j = i + int(over[0]) + 1 if over.size else n
+            self._append(ns_a[i:j], cid_a[i:j], lens[i:j], after[: j - i], datas[i:j])
+            if over.size:
+                self._chunk_end = ns[j - 1]
                 self._end_chunk()
-                parts, index, size = self._parts, self._index, 0
-        self._size, self._sequence = size, seq
-        if batch and index:
-            self._chunk_end = batch[-1][0]
+            i = j
+        if self._index:
+            self._chunk_end = ns[-1]
+
+    def _append(
+        self,
+        ns: np.ndarray,
+        cids: np.ndarray,
+        lens: np.ndarray,
+        after: np.ndarray,
+        datas: tuple[bytes, ...],
+    ) -> None:
+        """Messages that all go into the chunk in progress; ``after``: its size after each."""
+        m = len(ns)
+        if not self._index:
+            self._chunk_start = int(ns[0])
+        head = np.empty(m, dtype=_HEADER)
+        head["opcode"] = Opcode.MESSAGE
+        head["length"] = _MESSAGE_OVERHEAD - 9 + lens
+        head["channel"] = cids
+        head["sequence"] = np.arange(self._sequence + 1, self._sequence + m + 1)
+        head["log_time"] = ns
+        head["publish_time"] = ns
+        raw = head.tobytes()
+        size = _MESSAGE_OVERHEAD
+        parts: list[bytes] = [b""] * (2 * m)
+        parts[::2] = [raw[k : k + size] for k in range(0, len(raw), size)]
+        parts[1::2] = datas
+        self._parts += parts
+        offsets = after - (_MESSAGE_OVERHEAD + lens)  # where each message starts
+        channels, first, counts = np.unique(cids, return_index=True, return_counts=True)
+        index = self._index
+        for k in np.argsort(first, kind="stable"):  # channels in order of first appearance
+            cid = int(channels[k])
+            mine = cids == cid
+            pairs = np.empty((int(counts[k]), 2), dtype=np.int64)
+            pairs[:, 0], pairs[:, 1] = ns[mine], offsets[mine]
+            index.setdefault(cid, []).append(pairs)
+            self._counts[cid - 1] += int(counts[k])
+        self._size = int(after[-1])
+        self._sequence += m
 
     def _end_chunk(self) -> None:
         """Hand the chunk in progress (if it holds messages) to the writing thread."""

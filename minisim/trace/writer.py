@@ -833,8 +833,10 @@ def _writer_main(
         _report(conn, exc)
         return
     # Each record rebuilt as a named tuple of its fields: the handlers read the same names, and
-    # a tuple is built in C (an attrs record's __init__ is Python).
-    rebuild = {cls: (core.handlers[cls], _mirror(cls)._make) for cls in _RECORDS}
+    # the tuple is built in C (tuple.__new__ on the fields' tuple: an attrs record's __init__
+    # and a named tuple's _make are Python).
+    rebuild = {cls: (core.handlers[cls], _mirror(cls)) for cls in _RECORDS}
+    new = tuple.__new__
     # No garbage collection while records stream in: what this process builds (records,
     # messages, buffers) holds no reference cycles, and the collector's passes over the
     # buffered messages cost as much as unpickling (measured: 3x on rebuilding the records).
@@ -844,8 +846,8 @@ def _writer_main(
     try:
         while data := conn.recv_bytes():
             for cls, fields in pickle.loads(data):
-                handle, make = rebuild[cls]
-                handle(make(fields))
+                handle, mirror = rebuild[cls]
+                handle(new(mirror, fields))
         finished = True
     except EOFError:
         pass
