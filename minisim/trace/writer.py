@@ -11,7 +11,9 @@ partial), and, for a drive whose ideal lies inside its range, around where its d
 Linear interpolation between the logged points gives every tick's value. Those points are known
 only once the segment ends, and the overview of an hour (:mod:`.overview`) once the path is known
 past its end, so messages pass through a reorder buffer and are written in non-decreasing
-log_time.
+log_time. Closed segments are kept and their points found many at a time (:mod:`.kinks`, the
+same rule as :meth:`_Core._close_segment`, which still serves ``[trace] drives_hz`` and the run's
+last segment): the same messages, and in shared mode the same bytes.
 
 Fewer, richer messages: one ``/behaviour`` message per decision (the behaviour that starts and
 the one that ended at that instant) and one ``/learners/step`` per decision (every learner's
