@@ -572,7 +572,18 @@ def test_simulator_twins_trace_is_valid_and_complete(tmp_path):
 
 
 # -- The layout ----------------------------------------------------------------------------------
-PANEL_TOPIC_KEYS = {"Plot": "paths", "StateTransitions": "paths", "RosOut": "topicToRender"}
+# traces/foxglove-layout.json: one Tab panel, "Overview" (whole run, from the overview topics) and
+# "Detail" (the lossless topics, to zoom in). A user script splits a Q table in two Tables.
+SCRIPT_PREFIX = "/studio_script/"
+PANEL_KINDS = {"Plot", "StateTransitions", "Table", "Tab"}
+#: What the Overview tab may read: the coarse topics (and the household's ~100 messages in five
+#: days), so it fills in seconds even on a five-day trace.
+OVERVIEW_TOPICS = {"/overview/hour", "/learners/hour", "/household/presence"}
+TABLE_PAGE = 10  # Lichtblick's Table shows 10 rows per page (a React state, not a setting)
+
+
+def _layout() -> dict:
+    return json.loads(LAYOUT.read_text(encoding="utf-8"))
 
 
 def _leaves(node) -> list[str]:
@@ -585,61 +596,189 @@ def _leaves(node) -> list[str]:
     return _leaves(node["first"]) + _leaves(node["second"])
 
 
+def _tabs(layout: dict) -> dict[str, list[str]]:
+    """Tab title -> the panel ids in it (the layout is one Tab panel)."""
+    assert isinstance(layout["layout"], str) and layout["layout"].startswith("Tab!")
+    tab = layout["configById"][layout["layout"]]
+    return {t["title"]: _leaves(t["layout"]) for t in tab["tabs"]}
+
+
+def _panel_paths(panel_id: str, config: dict) -> list[str]:
+    """The message paths (or topics) a panel reads."""
+    kind = panel_id.split("!")[0]
+    if kind in ("Plot", "StateTransitions"):
+        assert config["paths"], panel_id
+        for path in config["paths"]:
+            assert path["timestampMethod"] == "receiveTime", panel_id
+            assert path.get("enabled", True) is True, panel_id
+        return [path["value"] for path in config["paths"]]
+    if kind == "Table":
+        return [config["topicPath"]]
+    return []
+
+
 def _layout_paths(layout: dict) -> list[tuple[str, str]]:
-    """(panel id, message path or topic) for everything the layout reads."""
-    refs = []
-    for panel_id, config in layout["configById"].items():
-        kind = panel_id.split("!")[0]
-        if kind in ("Plot", "StateTransitions"):
-            assert config["paths"], panel_id
-            for path in config["paths"]:
-                assert path["timestampMethod"] in ("receiveTime", "headerStamp"), panel_id
-                assert path.get("enabled", True) is True, panel_id
-                refs.append((panel_id, path["value"]))
-        elif kind == "RosOut":
-            refs.append((panel_id, config["topicToRender"]))
-        elif kind == "Table":
-            refs.append((panel_id, config["topicPath"]))
-        else:
-            pytest.fail(f"unexpected panel type {kind!r} in {panel_id}")
-    return refs
+    return [
+        (panel_id, ref)
+        for panel_id, config in layout["configById"].items()
+        for ref in _panel_paths(panel_id, config)
+    ]
+
+
+def _scripts(layout: dict) -> dict[str, dict]:
+    """User-script output topic -> {inputs, fields: {name: (start, end)}, row_type: [fields]}."""
+    import re
+
+    out = {}
+    for script in layout["userNodes"].values():
+        src = script["sourceCode"]
+        output = re.search(r'export const output = "([^"]+)";', src).group(1)
+        inputs = re.search(r"export const inputs = \[([^\]]*)\];", src).group(1)
+        row = re.search(r"type Row = \{([^}]*)\};", src).group(1)
+        out[output] = {
+            "inputs": re.findall(r'"([^"]+)"', inputs),
+            "fields": {
+                name: (int(a), int(b))
+                for name, a, b in re.findall(r"(\w+): rows\.slice\((\d+), (\d+)\)", src)
+            },
+            "row_type": re.findall(r"(\w+): (?:string|number);", row),
+        }
+    return out
+
+
+def _resolve(message: dict, field_path: str) -> list:
+    """A plain `.a.b` message path on a decoded message ([] where a field is missing)."""
+    value = message
+    for name in field_path.split("."):
+        if not isinstance(value, dict) or name not in value:
+            return []
+        value = value[name]
+    return [value]
 
 
 def test_layout_is_importable_and_matches_the_contract():
-    layout = json.loads(LAYOUT.read_text(encoding="utf-8"))
+    layout = _layout()
     assert set(layout) >= {"configById", "layout", "globalVariables", "userNodes", "playbackConfig"}
-    leaves = _leaves(layout["layout"])
-    assert len(leaves) == len(set(leaves)), "a panel id appears twice in the mosaic"
-    assert sorted(leaves) == sorted(layout["configById"]), "panels without config or unused configs"
-    assert all("!" in leaf for leaf in leaves), "panel ids are Type!name"
-    kinds = {leaf.split("!")[0] for leaf in leaves}
-    assert kinds == {"Plot", "StateTransitions", "RosOut", "Table"}
+    tabs = _tabs(layout)
+    assert list(tabs) == ["Overview", "Detail"], "the Overview tab is the one open on import"
+    assert layout["configById"][layout["layout"]]["activeTabIdx"] == 0
+    leaves = [leaf for ids in tabs.values() for leaf in ids]
+    assert len(leaves) == len(set(leaves)), "a panel appears twice"
+    assert sorted([layout["layout"], *leaves]) == sorted(layout["configById"]), "unused configs"
+    assert {leaf.split("!")[0] for leaf in leaves} == PANEL_KINDS - {"Tab"}
+    for panel_id, config in layout["configById"].items():
+        assert panel_id.split("!")[0] in PANEL_KINDS, panel_id
+        if not panel_id.startswith("Tab!"):
+            title = config["lichtblickPanelTitle"]
+            assert title and config["foxglovePanelTitle"] == title, panel_id
+        if panel_id.startswith("Plot!"):
+            # "top" makes the legend sidebarDimension px high: it hid wellbeing at 1920x1080
+            assert config["legendDisplay"] in ("left", "none"), panel_id
+            assert config["xAxisVal"] == "timestamp" and config["isSynced"], panel_id
+            assert "followingViewWidth" not in config, f"{panel_id}: stale after a paused seek"
+        if panel_id.startswith("StateTransitions!"):
+            assert config["isSynced"], panel_id
 
     topics = contract("shared")
+    scripts = _scripts(layout)
+    for output, script in scripts.items():
+        assert output.startswith(SCRIPT_PREFIX), output
+        assert all(t in topics for t in script["inputs"]), script["inputs"]
+        assert script["row_type"] == list(QTABLE_ROW_ORDER), "the script's Row type"
     for panel_id, ref in _layout_paths(layout):
         topic, _, field_path = ref.partition(".")
+        assert field_path and "[" not in ref and "{" not in ref, f"{panel_id}: {ref}"
+        if topic.startswith(SCRIPT_PREFIX):
+            assert field_path in scripts[topic]["fields"], f"{panel_id}: {ref}"
+            continue
         assert topic in topics, f"{panel_id}: {topic} is not a contract topic"
-        if field_path:
-            field = field_path.split(".")[0].split("[")[0]
-            assert field in topics[topic][1], f"{panel_id}: {ref} is not a contract field"
+        name, fields = topics[topic]
+        first, _, rest = field_path.partition(".")
+        assert first in fields, f"{panel_id}: {ref} is not a contract field"
+        if rest:
+            nested = NESTED.get((name, first), {})
+            assert rest.split(".")[0] in nested, f"{panel_id}: {ref} is not a contract field"
 
+    # The Overview tab reads only the coarse topics; the Detail tab has the lossless ones.
     configs = layout["configById"]
-    drives = {p["value"] for p in configs["Plot!drives"]["paths"]}
-    assert drives == {f"/drives.{f}" for f in ("tiredness", "boredom", "social", "knowledge")} | {
-        "/drives.wellbeing"
+    overview_reads = {
+        ref.partition(".")[0] for i in tabs["Overview"] for ref in _panel_paths(i, configs[i])
     }
-    assert {p["value"] for p in configs["Plot!motivations"]["paths"]} == {
-        f"/motivations.{m}" for m in MOTIVATIONS
-    }
-    assert {p["value"] for p in configs["Plot!stimuli"]["paths"]} == {
-        "/stimuli.user",
-        "/stimuli.music",
-    }
-    assert [p["value"] for p in configs["StateTransitions!behaviour"]["paths"]] == [
+    script_inputs = {t for s in scripts.values() for t in s["inputs"]}
+    assert overview_reads - set(scripts) <= OVERVIEW_TOPICS
+    assert overview_reads & set(scripts), "the Q table is on the Overview tab"
+    assert script_inputs == {"/learner/dyna_q_plus/qtable"}
+    overview = {ref for i in tabs["Overview"] for ref in _panel_paths(i, configs[i])}
+    assert {"/overview/hour.wellbeing.mean", "/overview/hour.wellbeing.min"} <= overview
+    assert {"/overview/hour.wellbeing.max", "/learners/hour.temperature"} <= overview
+    assert {f"/overview/hour.share.{b}" for b in (*BEHAVIOURS, "idle")} <= overview
+    assert {"/overview/hour.failures", "/overview/hour.losses"} <= overview
+    assert "/overview/hour.with_robot.someone" in overview
+    assert {ref for ref in overview if ref.startswith("/household/presence")}
+
+    detail = {i: [r for r in _panel_paths(i, configs[i])] for i in tabs["Detail"]}
+    assert detail["Plot!drives"] == [
+        f"/drives.{f}" for f in ("tiredness", "boredom", "social", "knowledge", "wellbeing")
+    ]
+    assert detail["Plot!motivations"] == [f"/motivations.{m}" for m in MOTIVATIONS]
+    assert detail["Plot!stimuli"] == ["/stimuli.user", "/stimuli.music"]
+    assert detail["StateTransitions!behaviour"] == [
         "/behaviour.behaviour_name",
         "/motivations.dominant_name",
         "/household/presence.someone_with_robot",
         "/perception.user",
     ]
-    assert configs["RosOut!log"]["topicToRender"] == "/log"
-    assert configs["Table!qtable"]["topicPath"] == "/learner/dyna_q_plus/qtable.rows"
+    assert detail["Table!log"] == ["/log/recent.lines"]
+
+
+#: The Q table's row fields in the order the writer puts them (the Table's column order).
+QTABLE_ROW_ORDER = ("state", "greedy", "paper", *BEHAVIOURS)
+
+
+@needs_writer
+def test_layout_paths_resolve_in_a_real_trace(tmp_path):
+    """Every panel of the layout finds data of the right kind in a real trace, the Tables fit one
+    page, and the state bands reach the end of the run."""
+    from mcap.reader import make_reader
+
+    path = _run_minisim(tmp_path)
+    messages: dict[str, list[tuple[int, dict]]] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        end_ns = reader.get_summary().statistics.message_end_time
+        for _, channel, message in reader.iter_messages():
+            messages.setdefault(channel.topic, []).append(
+                (message.log_time, json.loads(message.data))
+            )
+    layout = _layout()
+    scripts = _scripts(layout)
+    # The user script's output, computed as the script does
+    for output, script in scripts.items():
+        (source,) = script["inputs"]
+        messages[output] = [
+            (t, {name: msg["rows"][a:b] for name, (a, b) in script["fields"].items()})
+            for t, msg in messages[source]
+        ]
+        rows = messages[source][-1][1]["rows"]
+        assert [r["state"] for r in rows] == list(STATE_LABELS)
+        assert all(tuple(r) == QTABLE_ROW_ORDER for r in rows), "state, greedy, paper first"
+        halves = [rows[a:b] for a, b in script["fields"].values()]
+        assert [r for half in halves for r in half] == rows, "the halves hold all 16 states"
+
+    for panel_id, ref in _layout_paths(layout):
+        kind = panel_id.split("!")[0]
+        topic, _, field_path = ref.partition(".")
+        assert messages.get(topic), f"{panel_id}: no messages on {topic}"
+        values = [v for _, msg in messages[topic] for v in _resolve(msg, field_path)]
+        assert len(values) == len(messages[topic]), f"{panel_id}: {ref} missing in messages"
+        if kind == "Plot":
+            assert all(isinstance(v, int | float) and not isinstance(v, bool) for v in values), ref
+        elif kind == "StateTransitions":
+            assert all(isinstance(v, str | bool | int) for v in values), ref
+            assert len(set(values)) >= 2, f"{panel_id}: {ref} never changes in 6 h"
+            if topic in ("/household/presence", "/perception"):
+                assert messages[topic][-1][0] == end_ns, f"{ref}: band stops before the end"
+        elif kind == "Table":
+            assert all(isinstance(v, list) and v for v in values), ref
+            assert max(len(v) for v in values) <= TABLE_PAGE, f"{ref}: more than one page"
+            assert all(isinstance(row, dict) for v in values for row in v), ref
