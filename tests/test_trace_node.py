@@ -586,6 +586,16 @@ def _layout() -> dict:
     return json.loads(LAYOUT.read_text(encoding="utf-8"))
 
 
+def test_the_shipped_layout_is_the_one_its_script_writes():
+    """traces/make_layout.py is the layout's source: the shipped JSON must be its output."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_layout", REPO / "traces" / "make_layout.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert json.dumps(module.build(), indent=2) + "\n" == LAYOUT.read_text(encoding="utf-8")
+
+
 def _leaves(node) -> list[str]:
     if isinstance(node, str):
         return [node]

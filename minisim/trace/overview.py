@@ -150,8 +150,9 @@ class Overview:
         if self._known_fp is None:
             return None
         t_ms, x = self._known_fp
-        d = [abs(x[i] - self._ideals[i]) / FIXED for i in range(4)]
-        return (t_ms, *(x[i] / FIXED for i in range(4)), 100.0 - (d[0] + d[1] + d[2] + d[3]) / 4)
+        deficits = sum(abs(x[i] - self._ideals[i]) for i in range(4))
+        # As the writer's points: the float nearest the exact wellbeing.
+        return (t_ms, *(x[i] / FIXED for i in range(4)), (400 * FIXED - deficits) / (4 * FIXED))
 
     def presence(self, t: int, person: str, present: bool, count: int) -> None:
         self.someone.set(t, count)

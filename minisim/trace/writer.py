@@ -76,6 +76,10 @@ _NO_END = {
 _SENSORS = {"user": 0, "music": 1}
 _TIME = operator.itemgetter(0)
 _PAPER_NAMES = [BEHAVIOURS[b] for b in PAPER_POLICY]
+#: Eq. 10's wellbeing, 100 - mean deficit, in fixed point times 4: computed from the exact
+#: integers, each wellbeing is the float nearest its exact value (10.2, not 10.200000000000003,
+#: which is what a viewer's legend would print).
+_WELL_FP = 400 * FIXED
 _ZEROS = (0,) * 12  # a first segment's "previous" values and rates
 _DEFER = 2048  # closed segments whose points are found together, at most
 
@@ -369,11 +373,9 @@ class _Core:
         is_drive = group == 0
         d = np.flatnonzero(is_drive)
         xd = x[d, :4]
-        deficits = np.abs(xd - self._ideal_a) / FIXED
-        d0, d1, d2, d3 = deficits.T.tolist()
-        # Summed left to right, as the scalar rule does: the same floats.
-        total = ((deficits[:, 0] + deficits[:, 1]) + deficits[:, 2]) + deficits[:, 3]
-        wellbeing = (100.0 - total / 4).tolist()
+        deficits_fp = np.abs(xd - self._ideal_a)
+        d0, d1, d2, d3 = (deficits_fp / FIXED).T.tolist()
+        wellbeing = ((_WELL_FP - deficits_fp.sum(axis=1)) / (4 * FIXED)).tolist()
         x0, x1, x2, x3 = (xd / FIXED).T.tolist()
         t_d = t_ms[d].tolist()
         seg_d = seg[d].tolist()
@@ -496,11 +498,10 @@ class _Core:
             xi = v[i] + k * r[i]
             x.append(lo[i] if xi < lo[i] else hi[i] if xi > hi[i] else xi)
         x0, x1, x2, x3 = x
-        d0 = abs(x0 - ideal[0]) / FIXED
-        d1 = abs(x1 - ideal[1]) / FIXED
-        d2 = abs(x2 - ideal[2]) / FIXED
-        d3 = abs(x3 - ideal[3]) / FIXED
-        wellbeing = 100.0 - (d0 + d1 + d2 + d3) / 4
+        d0, d1 = abs(x0 - ideal[0]), abs(x1 - ideal[1])
+        d2, d3 = abs(x2 - ideal[2]), abs(x3 - ideal[3])
+        wellbeing = (_WELL_FP - (d0 + d1 + d2 + d3)) / (4 * FIXED)
+        d0, d1, d2, d3 = d0 / FIXED, d1 / FIXED, d2 / FIXED, d3 / FIXED
         message = {
             "tiredness": x0 / FIXED,
             "boredom": x1 / FIXED,
@@ -663,17 +664,19 @@ class _Core:
         self._log(r.t_ms, r.robot, sc.INFO, f"music player {'on' if r.on else 'off'}")
 
     def _decision(self, r: ev.Decision) -> None:
+        # To 9 decimals: what the float arithmetic of Eq. 7 adds beyond that is noise
+        # (0.09999999999999432), which a viewer's legend prints in full.
         m = r.motivations
         message = {
-            MOTIVATIONS[0]: m[0],
-            MOTIVATIONS[1]: m[1],
-            MOTIVATIONS[2]: m[2],
-            MOTIVATIONS[3]: m[3],
+            MOTIVATIONS[0]: round(m[0], 9),
+            MOTIVATIONS[1]: round(m[1], 9),
+            MOTIVATIONS[2]: round(m[2], 9),
+            MOTIVATIONS[3]: round(m[3], 9),
             "dominant": r.dominant,
             "dominant_name": MOTIVATIONS[r.dominant],
             "state": r.state,
             "state_name": STATE_LABELS[r.state],
-            "wellbeing": r.wellbeing,
+            "wellbeing": round(r.wellbeing, 9),
         }
         self._put(r.t_ms, self._robots[r.robot].motivations, message)
 
