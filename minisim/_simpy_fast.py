@@ -7,8 +7,8 @@ listed below and checked when this module is imported, against a real :class:`si
 and :class:`simpy.events.Timeout`: if SimPy changed them, importing minisim fails with
 :class:`SimPyInternalsChanged`, naming what is missing and the supported range
 (:data:`SUPPORTED`, the pin in pyproject.toml). Nothing else in minisim touches SimPy's private
-names; callers use :func:`now`, :func:`fast_timeout`, :func:`urgent_timeout` and
-:func:`schedule_succeeded`.
+names; callers use :func:`now`, :func:`fast_timeout`, :func:`urgent_timeout`,
+:func:`schedule_succeeded` and :func:`run_until`.
 
 What is relied on (SimPy 4.1):
 
@@ -16,6 +16,11 @@ What is relied on (SimPy 4.1):
   of ``(time, priority, event id, event)``) and ``Environment._eid`` (the counter behind the event
   ids): ``Environment.schedule`` is ``heappush(_queue, (_now + delay, priority, next(_eid),
   event))``.
+- ``Environment.run(until=t)`` for a number t queues an until-event at ``(t, URGENT, next id)``
+  and processes events (``Environment.step``: pop the heap's head, set ``_now``, take the event's
+  callbacks, set them to None, call each, crash on a failed event not ``_defused``) until that
+  event comes up; :func:`run_until` does the same without building the event or calling
+  ``step`` per event.
 - ``Timeout.__init__`` sets exactly ``env``, ``callbacks``, ``_value``, ``_delay`` and ``_ok``
   (SimPy inlines ``Event.__init__`` there); a Timeout built with ``object.__new__`` and those
   five fields is one SimPy built. ``Event._ok`` and ``Event._value`` are what ``succeed`` sets.
@@ -24,7 +29,7 @@ What is relied on (SimPy 4.1):
 from __future__ import annotations
 
 from collections.abc import Callable
-from heapq import heappush
+from heapq import heappop, heappush
 from importlib.metadata import PackageNotFoundError, version
 from operator import attrgetter
 from typing import Any
@@ -151,3 +156,35 @@ def schedule_succeeded(event: Event, value: object, priority: int, delay: int = 
     event._value = value
     event.env.schedule(event, priority, delay)
     return event
+
+
+def run_until(env: simpy.Environment, until: int) -> None:
+    """``env.run(until=until)`` for a number: the same events processed in the same order, the
+    same event ids used, the clock left at ``until``.
+
+    SimPy queues an until-event at ``(until, URGENT, next id)`` and steps until it comes up: the
+    events before it in the heap's order are processed, everything else (NORMAL events at
+    ``until``, and URGENT ones queued there after it) waits for the next run. Here that key is
+    compared with the heap's head instead, and each event's callbacks are called in this loop
+    rather than in one ``Environment.step`` call each.
+    """
+    if until <= env._now:
+        raise ValueError(f"until ({until}) must be greater than the current simulation time")
+    stop = (until, URGENT, next(env._eid))  # the until-event's key (it takes an id too)
+    # SimPy's until-event also takes a second id when it stops the run (Environment.step
+    # queues it again, spent, at priority -1, where the next run finds it and does nothing):
+    # the same ids, so that every later event gets the id it gets under env.run.
+    next(env._eid)
+    queue = env._queue
+    while queue and queue[0] < stop:
+        env._now, _, _, event = heappop(queue)
+        callbacks, event.callbacks = event.callbacks, None
+        for callback in callbacks:
+            callback(event)
+        if not event._ok and not hasattr(event, "_defused"):
+            # As Environment.step: a failed event nobody defused crashes the run (a copy of
+            # its exception, caused by it).
+            exc = type(event._value)(*event._value.args)
+            exc.__cause__ = event._value
+            raise exc
+    env._now = until

@@ -23,6 +23,7 @@ import simpy
 
 from minisim import events as ev
 from minisim import seeding
+from minisim._simpy_fast import run_until
 from minisim.agent import ExternalAgent, learner_process, robot_life
 from minisim.config import DAY, HOUR, Learner, Model, Scenario
 from minisim.hourly import HourlySeries
@@ -282,7 +283,7 @@ class Simulation:
                 break
             self.done_ms = min(total, self.done_ms + SLICE_MS)
             for world in self.worlds.values():
-                world.env.run(until=self.done_ms)
+                run_until(world.env, self.done_ms)
             if progress is not None:
                 progress(self.done_ms, total)
         self.wall_seconds += time.perf_counter() - wall0

@@ -157,6 +157,77 @@ def test_schedule_succeeded_is_succeed_with_a_priority_and_a_delay():
         fast.schedule_succeeded(first, 4, NORMAL)
 
 
+def _busy_world(run, until_list):
+    """A world with ties at the slice boundaries (NORMAL and URGENT events queued before and
+    during a slice, at its end), run slice by slice with ``run(env, until)``: what was
+    processed when, and the heap left behind."""
+    env = simpy.Environment()
+    log = []
+
+    def note(tag):
+        return lambda e: log.append((env.now, tag, e.value if e.ok else None))
+
+    def proc(name, delays):
+        for d in delays:
+            try:
+                value = yield env.timeout(d, value=(name, d))
+                log.append((env.now, name, value))
+            except simpy.Interrupt as i:
+                log.append((env.now, name, "interrupted", i.cause))
+            # Queued during a slice, at the instant the next slice ends.
+            fast.urgent_timeout(env, 100 - env.now % 100).callbacks.append(note("urgent-late"))
+
+    p = env.process(proc("a", [30, 70, 0, 100, 50, 50]))
+    env.process(proc("b", [100, 100, 1, 99]))
+    for t in (100, 200, 300):
+        fast.urgent_timeout(env, t).callbacks.append(note("urgent-early"))
+        env.timeout(t).callbacks.append(note("normal"))
+
+    def interrupter():
+        yield env.timeout(200)
+        p.interrupt("lost")
+
+    env.process(interrupter())
+    for until in until_list:
+        run(env, until)
+        log.append(("slice", until, env.now, next(env._eid)))
+    return log, entries(env)
+
+
+def test_run_until_processes_what_env_run_until_would():
+    slices = [100, 200, 250, 300, 1_000]
+    public, left = _busy_world(lambda env, t: env.run(until=t), slices)
+    fast_, fast_left = _busy_world(fast.run_until, slices)
+    # The same events at the same times in the same order, the same event ids taken.
+    assert fast_ == public
+    assert [x for x in public if x[0] == "slice"][-1] == ("slice", 1_000, 1_000, 48)
+    # SimPy leaves its spent until-event queued (a no-op the next run pops first); nothing else.
+    assert fast_left == []
+    assert len(left) == 1 and left[0][:2] == (1_000, -1) and left[0][3] is simpy.Event
+
+
+def test_run_until_refuses_a_past_end_and_crashes_on_a_failed_event_like_env_run():
+    env = simpy.Environment()
+    env.run(until=5)
+    with pytest.raises(ValueError, match="must be greater"):
+        fast.run_until(env, 5)
+
+    def boom():
+        yield env.timeout(1)
+        raise KeyError("x")
+
+    for run in (lambda e, t: e.run(until=t), fast.run_until):
+        env = simpy.Environment()
+        env.process(boom())
+        with pytest.raises(KeyError) as info:
+            run(env, 10)
+        assert isinstance(info.value.__cause__, KeyError) and env.now == 1
+    # An empty heap: the clock still moves to the end.
+    env = simpy.Environment()
+    fast.run_until(env, 42)
+    assert env.now == 42 and env._queue == []
+
+
 # ----------------------------------------------------------------------------- the import check
 def test_the_installed_simpy_passes_the_check():
     fast.check_simpy()
