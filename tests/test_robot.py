@@ -84,6 +84,61 @@ def test_without_restart_the_player_keeps_its_end_time():
     assert switches == [(0, True), (120_000, False)]
 
 
+class ProcessPlayer:
+    """The player as a SimPy process that sleeps until the end time (what MusicPlayer was): the
+    reference for the order of its events among others at the same instants."""
+
+    def __init__(self, env, on_ms, restart, on_change):
+        self.env, self.on, self.off_at = env, False, 0
+        self._on_ms, self._restart, self._on_change = on_ms, restart, on_change
+        self._timer = None
+
+    def turn_on(self):
+        if self.on:
+            if self._restart:
+                self.off_at = self.env.now + self._on_ms
+            return
+        self.on = True
+        self.off_at = self.env.now + self._on_ms
+        self._on_change(True)
+        if self._timer is None or not self._timer.is_alive:
+            self._timer = self.env.process(self._auto_off())
+
+    def _auto_off(self):
+        while self.env.now < self.off_at:
+            yield self.env.timeout(self.off_at - self.env.now)
+        self.on = False
+        self._on_change(False)
+
+
+@pytest.mark.parametrize("restart", [True, False])
+def test_the_player_switches_off_among_tied_events_as_a_sleeping_process_would(restart):
+    def world(make):
+        env = simpy.Environment()
+        log = []
+        player = make(env, 120_000, restart, lambda on: log.append((env.now, "switch", on)))
+
+        def user(delays):
+            # Turns the music on, then waits: some waits end exactly when the music goes off,
+            # queued before, at and after the player's own wake-ups.
+            for d in delays:
+                player.turn_on()
+                yield env.timeout(d)
+                log.append((env.now, "woke", d))
+                yield env.timeout(0)
+                log.append((env.now, "woke", 0))
+
+        env.process(user([120_000, 60_000, 60_000, 120_000, 1, 119_999, 240_000]))
+        env.process(user([60_000, 180_000, 3, 120_000]))
+        env.process(user([900_000, 120_000, 500_000, 120_000, 120_000]))
+        env.run(until=4_000_000)
+        return log
+
+    reference = world(ProcessPlayer)
+    assert world(MusicPlayer) == reference
+    assert sum(1 for x in reference if x[1] == "switch") >= 4
+
+
 def test_dance_fails_with_the_music_off():
     model = fixed_model()
     env, robot, _ = build(model)
