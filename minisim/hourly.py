@@ -155,12 +155,19 @@ class HourlySeries:
     def __init__(self, schedules: Mapping[str, Callable[[int], float | None] | None]) -> None:
         self.bin_ms = BIN_MS
         self._schedules = dict(schedules)
+        # Only the learners with a temperature cost anything per step (a fixed policy has none).
+        self._temperatures = [(lid, f) for lid, f in self._schedules.items() if f is not None]
         self._visits = [0] * N_STATES
-        self._covered: list[list[int]] = [[] for _ in range(N_ACTIONS)]
-        self._failures: list[int] = []
+        # Per bin: the time covered by each behaviour, then the failures ending in the bin.
+        self._bins: list[list[int]] = [[0] * (N_ACTIONS + 1)]
+        # The bin the newest step ended in, and its span: a step inside it (most of them) adds
+        # to that row and nothing else.
+        self._row = self._bins[0]
+        self._lo, self._hi = 0, BIN_MS
         self._well: list[tuple[float, float, float] | None] = []  # complete bins: mean, min, max
         self._bin_samples: list[float] = []
         self._bin = 0  # the bin the samples in _bin_samples belong to
+        self._next_bin_ms = BIN_MS  # where that bin ends
         self._last_t = -1  # the newest sample's time: the only one that can lie at the end
         self._temp_sums: dict[str, list[float]] = {lid: [] for lid in schedules}
         self._temp_counts: dict[str, list[int]] = {lid: [] for lid in schedules}
@@ -173,28 +180,45 @@ class HourlySeries:
             xs.append(zero)
 
     def step(self, end_ms: int, s: int, a: int, outcome: str, duration_ms: int) -> None:
-        bin_ms = self.bin_ms
+        if self._lo <= end_ms - duration_ms and end_ms < self._hi:
+            row = self._row
+            row[a] += duration_ms
+            if outcome in FAILED_OUTCOMES:
+                row[N_ACTIONS] += 1
+        else:
+            self._step_across(end_ms, a, outcome, duration_ms)
+        if self._temperatures:
+            self._temperature(end_ms, s)
+
+    def _step_across(self, end_ms: int, a: int, outcome: str, duration_ms: int) -> None:
+        # A step outside the newest step's bin: split its time between the bins it covers.
+        bin_ms, bins = self.bin_ms, self._bins
         start = max(0, end_ms - duration_ms)
-        row = self._covered[a]
         k = start // bin_ms
         while start < end_ms:
             stop = min(end_ms, (k + 1) * bin_ms)
-            self._grow(row, k, 0)
-            row[k] += stop - start
+            while len(bins) <= k:
+                bins.append([0] * (N_ACTIONS + 1))
+            bins[k][a] += stop - start
             start, k = stop, k + 1
+        k = max(0, end_ms) // bin_ms
+        while len(bins) <= k:
+            bins.append([0] * (N_ACTIONS + 1))
+        self._row = bins[k]
+        self._lo, self._hi = k * bin_ms, (k + 1) * bin_ms
         if outcome in FAILED_OUTCOMES:
-            k = max(0, end_ms) // bin_ms
-            self._grow(self._failures, k, 0)
-            self._failures[k] += 1
+            self._row[N_ACTIONS] += 1
+
+    def _temperature(self, end_ms: int, s: int) -> None:
         n = self._visits[s]
         self._visits[s] = n + 1
-        k = end_ms // bin_ms
+        k = end_ms // self.bin_ms
         if k != self._pending_bin:
             self._fold(self._temp_sums, self._temp_counts, self._pending, self._pending_bin)
             self._pending = []
             self._pending_bin = k
-        for lid, schedule in self._schedules.items():
-            t = None if schedule is None else schedule(n)
+        for lid, schedule in self._temperatures:
+            t = schedule(n)
             if t is not None:
                 self._pending.append((lid, t))
 
@@ -206,19 +230,20 @@ class HourlySeries:
             counts[lid][k] += 1
 
     def sample(self, t_ms: int, w: float) -> None:
-        k = t_ms // self.bin_ms
-        if k != self._bin:
-            self._close_bin()
-            self._grow(self._well, k - 1, None)
-            self._bin = k
+        if t_ms >= self._next_bin_ms:
+            self._close_bin(t_ms // self.bin_ms)
         self._bin_samples.append(w)
         self._last_t = t_ms
 
-    def _close_bin(self) -> None:
+    def _close_bin(self, k: int) -> None:
+        # The samples' bin is complete: summarize it and start bin k.
         self._grow(self._well, self._bin, None)
         b = self._bin_samples
         self._well[self._bin] = (math.fsum(b) / len(b), min(b), max(b)) if b else None
         self._bin_samples = []
+        self._grow(self._well, k - 1, None)
+        self._bin = k
+        self._next_bin_ms = (k + 1) * self.bin_ms
 
     def series(self, end_ms: int) -> dict[str, Any]:
         """:func:`series` of everything fed so far, for a run ending at ``end_ms``."""
@@ -232,15 +257,16 @@ class HourlySeries:
         well[self._bin] = (math.fsum(b) / len(b), min(b), max(b)) if b else well[self._bin]
         well = (well + [None] * n)[:n]
         lengths = [min(end_ms, (k + 1) * bin_ms) - k * bin_ms for k in range(n)]
+        bins = self._bins + [[0] * (N_ACTIONS + 1) for _ in range(n - len(self._bins))]
         shares = {}
-        for name, row in zip(BEHAVIOURS, self._covered, strict=True):
-            covered = (row + [0] * n)[:n]
+        for a, name in enumerate(BEHAVIOURS):
             shares[name] = [
-                round(c / length, 4) if length > 0 else 0.0
-                for c, length in zip(covered, lengths, strict=True)
+                round(row[a] / length, 4) if length > 0 else 0.0
+                for row, length in zip(bins[:n], lengths, strict=True)
             ]
-        failures = (self._failures + [0] * n)[:n]
-        failures[-1] += sum(self._failures[n:])
+        failures = [row[N_ACTIONS] for row in bins]
+        failures[n - 1] += sum(failures[n:])
+        failures = failures[:n]
         sums = {lid: list(v) for lid, v in self._temp_sums.items()}
         counts = {lid: list(v) for lid, v in self._temp_counts.items()}
         if self._pending:

@@ -135,6 +135,72 @@ def test_the_tally_gives_the_columns_numbers(mode, stop_after):
         assert tally.hourly.series(end) == trajectory_series(steps, schedules, end)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_the_streamed_hourly_series_is_that_of_the_columns(seed):
+    """Synthetic steps and samples at awkward places (steps over several hours, ending on an
+    hour, hours without any, a sample or a step at the end), read at ends all along: what
+    HourlySeries streams is what hourly.series gives of the columns fed so far."""
+    from minisim.events import FAILED, LOST, SUCCESS
+    from minisim.hourly import BIN_MS, HourlySeries
+    from minisim.hourly import series as hourly_series
+
+    rng = random.Random(seed)
+    schedules = {"a": lambda n: 100.0 / (n + 1), "none": None, "b": lambda n: None if n % 3 else n}
+    hourly = HourlySeries(schedules)
+    cols = {k: [] for k in ("end", "dur", "action", "outcome", "state", "st", "sw")}
+    sample_every = rng.choice([60_000, 7 * 60_000, 2 * BIN_MS])
+    next_sample = 0
+    t = 0
+    checked = 0
+    for _ in range(300):
+        gap = rng.choice([0, 0, 1, 500, 30_000, BIN_MS, 3 * BIN_MS])
+        dur = rng.choice([1, 2_000, 45_000, 2 * BIN_MS + 7, BIN_MS - (t + gap) % BIN_MS])
+        end = t + gap + dur
+        while next_sample <= end:
+            w = rng.random() * 100
+            hourly.sample(next_sample, w)
+            cols["st"].append(next_sample)
+            cols["sw"].append(w)
+            last_sample, next_sample = next_sample, next_sample + sample_every
+        s, a = rng.randrange(16), rng.randrange(8)
+        outcome = rng.choice([SUCCESS, SUCCESS, FAILED, LOST])
+        hourly.step(end, s, a, outcome, dur)
+        step = {"end": end, "dur": dur, "action": a, "outcome": outcome, "state": s}
+        for key, v in step.items():
+            cols[key].append(v)
+        t = end
+        if rng.random() < 0.2:
+            # A run ending here (with the sample at the end, if one is there) or a little later.
+            at = rng.choice([t, t + 1, next_sample]) if last_sample <= t else last_sample
+            temps = {
+                lid: (cols["end"], [None if f is None else f(n) for n in _visits(cols["state"])])
+                for lid, f in schedules.items()
+            }
+            expected = hourly_series(
+                sample_t_ms=cols["st"],
+                sample_wellbeing=cols["sw"],
+                step_end_ms=cols["end"],
+                step_duration_ms=cols["dur"],
+                step_action=cols["action"],
+                step_outcome=cols["outcome"],
+                temperatures=temps,
+                end_ms=max(at, 1),
+            )
+            assert hourly.series(max(at, 1)) == expected, at
+            checked += 1
+    assert checked > 20
+
+
+def _visits(states):
+    """Per step, how many earlier steps were in its state (t_A(s) of the temperature)."""
+    seen = [0] * 16
+    out = []
+    for s in states:
+        out.append(seen[s])
+        seen[s] += 1
+    return out
+
+
 def test_the_value_at_another_warmup_is_refused_not_guessed():
     result = _with_steps({"duration": "2h"})
     tally = result.robots["robot"].tally
