@@ -8,7 +8,7 @@ and :class:`simpy.events.Timeout`: if SimPy changed them, importing minisim fail
 :class:`SimPyInternalsChanged`, naming what is missing and the supported range
 (:data:`SUPPORTED`, the pin in pyproject.toml). Nothing else in minisim touches SimPy's private
 names; callers use :func:`now`, :func:`fast_timeout`, :func:`urgent_timeout`,
-:func:`schedule_succeeded` and :func:`run_until`.
+:func:`schedule_succeeded`, :func:`run_until` and :func:`wake`.
 
 What is relied on (SimPy 4.1):
 
@@ -21,6 +21,13 @@ What is relied on (SimPy 4.1):
   callbacks, set them to None, call each, crash on a failed event not ``_defused``) until that
   event comes up; :func:`run_until` does the same without building the event or calling
   ``step`` per event.
+- ``process.interrupt(cause)`` queues an ``Interruption`` at ``(now, URGENT, next id)`` that,
+  when processed, does nothing if the process has ended, else removes ``process._resume`` from
+  the callbacks of the event the process waits for (``process._target``) and resumes the
+  process (``Process._resume``) with an :class:`~simpy.exceptions.Interrupt` to throw;
+  :func:`wake` queues the same, resuming it with a value instead (no exception to build, copy
+  and throw). ``process._value`` is ``PENDING`` while the process lives, and
+  ``env._active_proc`` is the process running now.
 - ``Timeout.__init__`` sets exactly ``env``, ``callbacks``, ``_value``, ``_delay`` and ``_ok``
   (SimPy inlines ``Event.__init__`` there); a Timeout built with ``object.__new__`` and those
   five fields is one SimPy built. ``Event._ok`` and ``Event._value`` are what ``succeed`` sets.
@@ -35,7 +42,7 @@ from operator import attrgetter
 from typing import Any
 
 import simpy
-from simpy.events import NORMAL, URGENT, Event, Timeout
+from simpy.events import NORMAL, PENDING, URGENT, Event, Timeout
 
 #: The SimPy versions these internals are known to hold for (pyproject.toml pins the same).
 SUPPORTED = "simpy>=4.1,<5"
@@ -45,6 +52,9 @@ ENVIRONMENT_FIELDS = ("_now", "_queue", "_eid")
 
 #: The fields ``Timeout.__init__`` sets: :func:`fast_timeout` sets all of them, and only them.
 TIMEOUT_FIELDS = ("env", "callbacks", "_value", "_delay", "_ok")
+
+#: Private fields of ``simpy.events.Process`` that :func:`wake` uses.
+PROCESS_FIELDS = ("_target", "_resume", "_value")
 
 #: Private fields of ``simpy.events.Event`` that :func:`schedule_succeeded` sets.
 EVENT_FIELDS = ("_ok", "_value")
@@ -101,6 +111,19 @@ def check_simpy(
     env.step()
     if env._now != 3 or env.now != 3:
         raise _fail(f"attribute {environment.__name__}._now (the time behind now)")
+
+    def waits():
+        yield env.timeout(1)
+
+    p = simpy.Process(env, waits())
+    env.step()  # its initialisation: now it waits for the timeout
+    for name in PROCESS_FIELDS:
+        if not hasattr(p, name):
+            raise _fail(f"attribute Process.{name}")
+    if p._value is not simpy.events.PENDING or p._resume not in p._target.callbacks:
+        raise _fail("Process._target/_resume (the waited event's callbacks hold _resume)")
+    if not hasattr(env, "_active_proc"):
+        raise _fail(f"attribute {environment.__name__}._active_proc")
     e = event(env)
     e.succeed("x")
     for name in EVENT_FIELDS:
@@ -188,3 +211,26 @@ def run_until(env: simpy.Environment, until: int) -> None:
             exc.__cause__ = event._value
             raise exc
     env._now = until
+
+
+def wake(process: simpy.Process, value: object) -> None:
+    """``process.interrupt()`` that hands the process ``value`` as the value of the event it
+    waits for, instead of throwing :class:`~simpy.exceptions.Interrupt` into it: queued where
+    the interruption would be (URGENT, now, the next event id), refused where it would be (a
+    process that ended, or the one running now), and a no-op if the process has ended by the
+    time it comes up. The event it waited for stays queued, without that callback."""
+    env = process.env
+    if process._value is not PENDING:
+        raise RuntimeError(f"{process} has terminated and cannot be interrupted.")
+    if process is env._active_proc:
+        raise RuntimeError("A process is not allowed to interrupt itself.")
+    t = urgent_timeout(env, 0)
+    t._value = value
+
+    def resume(event: Event) -> None:
+        if process._value is not PENDING:
+            return
+        process._target.callbacks.remove(process._resume)
+        process._resume(event)
+
+    t.callbacks.append(resume)
