@@ -74,6 +74,7 @@ def robot_life(
         (name, learner, learner.update, tally.learner_sink(name)) for name, learner in learners
     ]
     record = tally.step
+    execute, decide_state = robot.execute, robot.decide_state
     yield from robot.wait_for_dominance()
     s = robot.perceived_state()
     while True:
@@ -82,9 +83,8 @@ def robot_life(
         else:
             a = yield pause(s)
         # Unpacked: reading a NamedTuple's fields by name takes CPython's generic attribute path.
-        _, outcome, _, duration_ms, before, after = yield from robot.execute(a)
-        robot.decide_dominant()
-        s2 = robot.perceived_state()
+        _, outcome, _, duration_ms, before, after = yield from execute(a)
+        s2 = decide_state()  # decide_dominant() and perceived_state() in one
         r = eq.reward(
             before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, reward_deficits
         )

@@ -10,15 +10,18 @@ the clock up to now before changing a rate (the order at an instant is documente
 from __future__ import annotations
 
 from collections.abc import Callable, Generator
+from functools import partial
+from math import exp
 from typing import NamedTuple
 
 import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
-from minisim._simpy_fast import fast_timeout
+from minisim._simpy_fast import fast_timeout, now, wake
 from minisim.clock import ExactClock, make_clock
 from minisim.config import Model
+from minisim.distributions import LogNormal, Uniform
 from minisim.events import FAILED, LOST, SUCCESS
 from minisim.household.music import MusicPlayer
 from minisim.household.perception import Sensor
@@ -29,6 +32,22 @@ TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
 USER, MUSIC = STIMULI.index("user"), STIMULI.index("music")
 _F = eq.FIXED
 _tuple_new = tuple.__new__
+
+
+def _sampler(distribution: object, stream: Stream) -> Callable[[], int]:
+    """``lambda: distribution.sample(stream)``, for the distributions of the defaults with
+    their arithmetic (:mod:`minisim.distributions`) inlined: one call per draw, not three."""
+    if isinstance(distribution, LogNormal):
+        median, sigma, normal = distribution.median_ms, distribution.sigma, stream.normal
+        return lambda: max(1, round(median * exp(sigma * normal())))
+    if isinstance(distribution, Uniform):
+        low, span, uniform = (
+            distribution.low_ms,
+            distribution.high_ms - distribution.low_ms,
+            stream.uniform,
+        )
+        return lambda: max(1, round(low + span * uniform()))
+    return partial(distribution.sample, stream)  # type: ignore[attr-defined]
 
 
 class Outcome(NamedTuple):
@@ -76,11 +95,14 @@ class Robot:
         self._decay = [-eq.to_fixed(s.decay) for s in model.stimuli]
         self._ideals = [d.ideal for d in model.drives]
         self._boosts = [tuple(STIMULI.index(k) for k in d.stimuli) for d in model.drives]
-        # Per motivation, (stimuli boosting it, N_i * scale): Eq. 7 as drives.motivations
-        # computes it, with the divisor's product precomputed (the same product, the same bits).
+        # Per motivation some stimulus boosts, (its index, the stimuli, N_i * scale): Eq. 7 as
+        # drives.motivations computes it, with the divisor's product precomputed (the same
+        # product, the same bits); the others are their deficits.
         scale = model.stimulus_scale
-        self._boost_terms = [(ks, len(ks) * scale) for ks in self._boosts]
-        self._samplers = [b.duration.sample for b in model.behaviours]
+        self._boosted = [(i, ks, len(ks) * scale) for i, ks in enumerate(self._boosts) if ks]
+        self._threshold_rule = model.dominance == "threshold"  # D-3
+        self._threshold = model.dominance_threshold
+        self._samplers = [_sampler(b.duration, durations) for b in model.behaviours]
         self._needs = [(("user" in b.needs), ("music" in b.needs)) for b in model.behaviours]
         self._need_truth = model.need_rule == "present_and_perceived"
         self._hold = model.track_hold_ms  # D-19
@@ -105,8 +127,8 @@ class Robot:
         self.clock.rates[4:] = [self._decay[USER], self._decay[MUSIC]]
 
         self.present = 0  # people truly with the robot
-        self.user = Sensor(env, "user", self._on_user_perceived)
-        self.music_sensor = Sensor(env, "music", self._on_music_perceived)
+        self.user = Sensor(env, "user", partial(self._set_stimulus, USER))
+        self.music_sensor = Sensor(env, "music", partial(self._set_stimulus, MUSIC))
         self.music = MusicPlayer(env, model.music_on_ms, model.music_restart, self._on_music)
         self.dominant_motivation: int | None = None
         self.last_motivations: list[float] = []  # as of the last decide_dominant()
@@ -149,18 +171,22 @@ class Robot:
 
     def motivations(self) -> list[float]:
         """Eq. 7 (:func:`minisim.drives.motivations` inlined: this runs at every decision)."""
-        d = self.deficits()
-        v = self.clock.values
+        self.clock.sync()
+        return self._synced_motivations()
+
+    def _synced_motivations(self) -> list[float]:
+        # The clock is already at now. A motivation no stimulus boosts is its deficit.
+        clock = self.clock
+        d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        v = clock.values
         stimuli = (v[4] / _F, v[5] / _F)
-        out = []
-        for di, (ks, divisor) in zip(d, self._boost_terms):  # noqa: B905 (4 and 4; strict= is slow)
-            if ks:
-                total = 0.0
-                for k in ks:
-                    total += stimuli[k]
-                out.append(di + di * total / divisor)
-            else:
-                out.append(di)
+        out = list(d)
+        for i, ks, divisor in self._boosted:
+            total = 0.0
+            for k in ks:
+                total += stimuli[k]
+            di = d[i]
+            out[i] = di + di * total / divisor
         return out
 
     def decide_dominant(self) -> int | None:
@@ -170,9 +196,36 @@ class Robot:
         every tick while it idles before any motivation has passed the threshold. "The last one"
         of D-3 is therefore the dominant motivation of the previous decision.
         """
-        self.last_motivations = self.motivations()
-        self.dominant_motivation = self._dominant(self.last_motivations)
+        self.clock.sync()
+        return self._decide_synced()
+
+    def _decide_synced(self) -> int | None:
+        # decide_dominant() with the clock already at now; D-3's threshold rule
+        # (drives.dominant) inlined for the four motivations, the other rules asked of it.
+        m = self.last_motivations = self._synced_motivations()
+        if self._threshold_rule:
+            m0, m1, m2, m3 = m
+            best, value = 0, m0
+            if m1 > value:
+                best, value = 1, m1
+            if m2 > value:
+                best, value = 2, m2
+            if m3 > value:
+                best, value = 3, m3
+            if value > self._threshold:
+                self.dominant_motivation = best
+            return self.dominant_motivation
+        self.dominant_motivation = self._dominant(m)
         return self.dominant_motivation
+
+    def decide_state(self) -> int:
+        """:meth:`decide_dominant` then :meth:`perceived_state`, at a decision point right after
+        a behaviour (the clock is at now: :meth:`execute` synced it at its end)."""
+        if self.clock.now_ms != now(self.env):
+            self.clock.sync()
+        m = self._decide_synced()
+        assert m is not None
+        return m * 4 + (2 if self.user.perceived else 0) + (1 if self.music_sensor.perceived else 0)
 
     def _dominant(self, motivations: list[float]) -> int | None:
         m = self.model
@@ -208,35 +261,35 @@ class Robot:
     def on_presence(self, person: str, present: bool) -> None:
         self.present += 1 if present else -1
         if self.bus:
-            self.bus.emit(ev.Presence(self.env.now, self.name, person, present, self.present))
+            self.bus.emit(ev.Presence(now(self.env), self.name, person, present, self.present))
         self.user.set_truth(self.present > 0)
-        self._check_needs()
-
-    def _on_user_perceived(self, perceived: bool) -> None:
-        self._set_stimulus(USER, perceived, self.user)
+        if self.running is not None:
+            self._check_needs()
 
     def _on_music(self, on: bool) -> None:
         if self.bus:
-            self.bus.emit(ev.Music(self.env.now, self.name, on))
+            self.bus.emit(ev.Music(now(self.env), self.name, on))
         self.music_sensor.set_truth(on)
-        self._check_needs()
+        if self.running is not None:
+            self._check_needs()
 
-    def _on_music_perceived(self, perceived: bool) -> None:
-        self._set_stimulus(MUSIC, perceived, self.music_sensor)
-
-    def _set_stimulus(self, k: int, perceived: bool, sensor: Sensor) -> None:
+    def _set_stimulus(self, k: int, perceived: bool) -> None:
+        # Sensor k (USER, MUSIC) now perceives, or stops perceiving, its stimulus.
+        clock = self.clock
+        clock.sync()
+        t = clock.now_ms  # the time, read by the sync
         if perceived:
-            self._back_at[k] = self.env.now
+            self._back_at[k] = t
+            clock.rates[4 + k] = self._gain[k]
         else:
-            self._lost_at[k] = self.env.now
-        self.clock.sync()
-        self.clock.rates[4 + k] = self._gain[k] if perceived else self._decay[k]
+            self._lost_at[k] = t
+            clock.rates[4 + k] = self._decay[k]
         if self.bus:
-            self.bus.emit(
-                ev.Perception(self.env.now, self.name, sensor.name, perceived, sensor.truth)
-            )
+            sensor = self.user if k == USER else self.music_sensor
+            self.bus.emit(ev.Perception(t, self.name, sensor.name, perceived, sensor.truth))
             self.emit_drives()
-        self._check_needs(k if self._hold and not perceived else None)
+        if self.running is not None:
+            self._check_needs(k if self._hold and not perceived else None)
 
     def _check_needs(self, lost: int | None = None) -> None:
         """D-6: a behaviour that loses what it needs stops there and fails.
@@ -282,23 +335,15 @@ class Robot:
         self._lose()
 
     def _lose(self) -> None:
+        # As process.interrupt(LOST) would, but the process gets LOST from its wait.
         self._losing = True
-        self._process.interrupt(LOST)
+        wake(self._process, LOST)
 
     def emit_drives(self) -> None:
         """Tell subscribers the drives and stimuli now and their rates from now on."""
         c = self.clock
         c.sync()
         self.bus.emit(ev.Drives(self.env.now, self.name, tuple(c.values), tuple(c.rates)))
-
-    def _apply(self, behaviour: int | None) -> None:
-        # The caller synced the clock at this instant.
-        self.running = behaviour
-        self.clock.rates[:4] = (
-            self._idle_rates if behaviour is None else self._behaviour_rates[behaviour]
-        )
-        if self.bus:
-            self.emit_drives()
 
     # ----------------------------------------------------------------- processes
     def bind(self, process: simpy.Process) -> None:
@@ -316,39 +361,48 @@ class Robot:
 
         Needs missing at the start: a failed attempt of ``failure_ms`` with no effects (D-6).
         Otherwise its effects apply for a duration drawn now (D-5) unless what it needs is lost
-        first (interrupt, outcome ``lost``; effects so far stay). A successful turn_on_music
-        switches the player on at its end.
+        first (the process is woken with ``LOST``, outcome ``lost``; effects so far stay). A
+        successful turn_on_music switches the player on at its end.
         """
         env, clock = self.env, self.clock
-        clock.sync()
-        start = clock.now_ms  # the time, read by the sync
-        before = self._synced_deficits()
-        feasible = self.needs_met(behaviour)
-        if self.bus:
+        if clock.now_ms != now(env):  # a decision point has just synced it, most of the time
+            clock.sync()
+        start = clock.now_ms
+        before = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        need_user, need_music = self._needs[behaviour]
+        feasible = not (need_user or need_music) or self.needs_met(behaviour)
+        bus = self.bus
+        if bus:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
-            self.bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
+            bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
             yield fast_timeout(env, self.model.failure_ms)
             outcome = FAILED
             clock.sync()
         else:
-            duration = self._samplers[behaviour](self._durations)
+            duration = self._samplers[behaviour]()
             if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales
                 duration = max(1, round(duration * self._duration_scale))
             self._execution += 1
             self._losing = False
-            self._apply(behaviour)
+            self.running = behaviour  # its effects apply (D-4), from the next tick on
+            clock.rates[:4] = self._behaviour_rates[behaviour]
+            if bus:
+                self.emit_drives()
             try:
-                yield fast_timeout(env, duration)
-                outcome = SUCCESS
+                # None when it ran its course; LOST when _lose() woke the process first.
+                outcome = SUCCESS if (yield fast_timeout(env, duration)) is None else LOST
             except simpy.Interrupt:
                 outcome = LOST
             clock.sync()
-            self._apply(None)
+            self.running = None
+            clock.rates[:4] = self._idle_rates
+            if bus:
+                self.emit_drives()
             self._losing = False
             if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
                 self.music.turn_on()
-        after = self._synced_deficits()
+        after = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
         # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
         end = clock.now_ms  # the time, read by the sync after the wait
         return _tuple_new(Outcome, (behaviour, outcome, start, end - start, before, after))

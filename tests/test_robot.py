@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 import simpy
 
+from minisim import drives as eq
 from minisim import events as ev
 from minisim import seeding
 from minisim.config import Fixed, Model
+from minisim.distributions import Exponential, LogNormal, Uniform
 from minisim.household.music import MusicPlayer
 from minisim.household.perception import NO_BURSTS, ScriptedBursts
-from minisim.robot import FAILED, LOST, SUCCESS, Robot
-from minisim.spaces import BEHAVIOURS
+from minisim.robot import FAILED, LOST, SUCCESS, Robot, _sampler
+from minisim.spaces import BEHAVIOURS, STIMULI, encode_state
 
 DANCE = BEHAVIOURS.index("dance")
 PLAY = BEHAVIOURS.index("play_game")
@@ -297,3 +299,55 @@ def test_an_event_on_a_tick_acts_from_the_next_tick():
         out.append(robot.values()[4])
 
     assert run_script(env, robot, script) == [0.0, pytest.approx(2.0)]
+
+
+@pytest.mark.parametrize(
+    "distribution",
+    [
+        LogNormal(median_ms=54_000, sigma=0.3),
+        LogNormal(median_ms=1, sigma=3.0),  # many draws round to the 1 ms floor
+        Uniform(low_ms=5_000, high_ms=20_000),
+        Uniform(low_ms=0, high_ms=1),
+        Fixed(30_000),
+        Exponential(mean_ms=2_000),
+    ],
+)
+def test_the_robots_duration_draws_are_the_distributions_own(distribution):
+    a = seeding.stream(np.random.SeedSequence(7))
+    b = seeding.stream(np.random.SeedSequence(7))
+    draw = _sampler(distribution, b)
+    # Past a block boundary of the stream (1024 variates), interleaved with other draws.
+    for i in range(3_000):
+        assert draw() == distribution.sample(a), i
+        if i % 7 == 0:
+            assert a.uniform() == b.uniform()
+
+
+@pytest.mark.parametrize("rule", ["threshold", "hysteresis"])
+def test_the_robots_decisions_are_drives_dominant_of_eq_7(rule):
+    """decide_dominant / decide_state against drives.motivations and drives.dominant, over many
+    states of drives and stimuli (ties included: the deficits move in steps of 0.1)."""
+    model = Model(dominance=rule)
+    rng = np.random.default_rng(3)
+    env, robot, _ = build(model)
+    boosts = [tuple(STIMULI.index(k) for k in d.stimuli) for d in model.drives]
+    previous = None
+    for _ in range(2_000):
+        values = [round(float(x), 1) for x in rng.choice([0, 10, 20, 35, 50, 80, 100], 6)]
+        robot.clock.values[:] = [round(x * 1_000_000) for x in values]
+        robot._deficits_tick = -1  # the values were set from outside: no cached deficits
+        robot.user.perceived, robot.music_sensor.perceived = (
+            bool(x) for x in rng.integers(2, size=2)
+        )
+        deficits = [abs(x - d.ideal) for x, d in zip(values[:4], model.drives, strict=True)]
+        motivations = eq.motivations(deficits, values[4:], boosts, model.stimulus_scale)
+        expected = eq.dominant(motivations, model.dominance_threshold, previous, rule)
+        if expected is None:
+            assert robot.decide_dominant() is None
+            continue
+        state = robot.decide_state()
+        assert robot.last_motivations == motivations
+        assert robot.dominant_motivation == expected
+        assert state == robot.perceived_state()
+        assert state == encode_state(expected, robot.user.perceived, robot.music_sensor.perceived)
+        previous = expected
