@@ -12,15 +12,23 @@ t, so a rate changed by an event at t takes effect from the next tick on. Both i
   rate with clipping. :meth:`sync` has nothing left to do.
 
 Callers change rates only right after ``sync()``.
+
+Between two syncs the rates are constant, so the values at any instant in between are known in
+closed form: an :class:`ExactClock` can hand out regular samples of them without waking
+(:attr:`ExactClock.due_ms`, :meth:`minisim.robot.Robot.sample_lazily`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import sys
+from collections.abc import Callable, Sequence
 
 import simpy
 
 from minisim._simpy_fast import now, urgent_timeout
+
+#: ``due_ms`` of a clock nobody reads between syncs: later than any run (an int, as times are).
+NEVER = sys.maxsize
 
 
 class ExactClock:
@@ -31,7 +39,19 @@ class ExactClock:
     after one, the current time, without another read of SimPy's clock.
     """
 
-    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "tick", "now_ms", "_pinned")
+    __slots__ = (
+        "env",
+        "tick_ms",
+        "values",
+        "rates",
+        "lo",
+        "hi",
+        "tick",
+        "now_ms",
+        "_pinned",
+        "due_ms",
+        "on_due",
+    )
 
     def __init__(
         self,
@@ -52,6 +72,11 @@ class ExactClock:
         # Per variable, the rate with which sync() last left it on a bound (0 if it did not):
         # while its rate is still that one, it is still there (see sync).
         self._pinned = [0] * len(self.values)
+        # A sync at or after ``due_ms`` first calls ``on_due(t)`` with the clock as the last
+        # sync left it (the values at ``tick``, the rates in force since): a reader of the
+        # values at instants up to t (regular samples), without events of its own.
+        self.due_ms = NEVER
+        self.on_due: Callable[[int], None] | None = None
         self._start()
 
     def _start(self) -> None:
@@ -62,6 +87,8 @@ class ExactClock:
         # now(): a C-level read of SimPy's field behind the env.now property, which would be a
         # Python call (this runs at every event).
         self.now_ms = t = now(self.env)
+        if t >= self.due_ms:
+            self.on_due(t)  # type: ignore[misc]
         now_tick = t // self.tick_ms
         k = now_tick - self.tick
         if k:

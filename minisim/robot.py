@@ -407,6 +407,53 @@ class Robot:
         end = clock.now_ms  # the time, read by the sync after the wait
         return _tuple_new(Outcome, (behaviour, outcome, start, end - start, before, after))
 
+    def sample_lazily(self, every_ms: int, record: Callable[[int, float], None]) -> None:
+        """What :meth:`sampler` records, without its process: each sample is computed when the
+        clock next syncs at or after its time (or at :meth:`flush_samples`), from the values
+        the closed form gives at that instant (rates are constant between syncs, D-1).
+
+        The records are the sampler's, in the same order; only their moment differs (a sample
+        is not a record on the bus: a run with subscribers keeps the process). The values at
+        an instant do not depend on the events at it (its tick comes first), nor does the
+        sample change anything, so the rest of the run is as with the process. Exact
+        integrator only (the tick integrator syncs by itself at every tick).
+        """
+        if type(self.clock) is not ExactClock:
+            raise ValueError("lazy samples need the exact integrator's closed form")
+        self._sample_every, self._record = every_ms, record
+        self.clock.due_ms = 0
+        self.clock.on_due = self._samples_due
+
+    def _samples_due(self, t: int) -> None:
+        self._catch_up(t + 1)
+
+    def flush_samples(self, end_ms: int) -> None:
+        """Record the lazy samples before ``end_ms`` not recorded yet (those a sampler process
+        would have recorded running to ``end_ms``, the end of a slice)."""
+        if self.clock.due_ms < end_ms:
+            self._catch_up(end_ms)
+
+    def _catch_up(self, end_ms: int) -> None:
+        # The samples at instants before end_ms not yet recorded; the clock is as the last sync
+        # left it, so the drives at tick m are clip(v + (m - tick) * rate), as sync() would
+        # compute them there, and the deficits and wellbeing are those of deficits().
+        clock = self.clock
+        v, r, lo, hi = clock.values, clock.rates, clock.lo, clock.hi
+        tick, tick_ms = clock.tick, clock.tick_ms
+        i0, i1, i2, i3 = self._ideals
+        every, record = self._sample_every, self._record
+        t = clock.due_ms
+        while t < end_ms:
+            k = t // tick_ms - tick
+            x = []
+            for i in range(4):
+                xi = v[i] + k * r[i]
+                x.append(lo[i] if xi <= lo[i] else hi[i] if xi >= hi[i] else xi)
+            d = (abs(x[0] / _F - i0), abs(x[1] / _F - i1), abs(x[2] / _F - i2), abs(x[3] / _F - i3))
+            record(t, eq.wellbeing(d))
+            t += every
+        clock.due_ms = t
+
     def sampler(self, every_ms: int, record: Callable[[int, float], None]):
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0, handing each
         ``(t_ms, wellbeing)`` to ``record`` (which keeps what it needs: memory stays flat)."""

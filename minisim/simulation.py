@@ -101,6 +101,7 @@ class _World:
     tally: Tally
     learners: list[tuple[str, object]]
     external: ExternalAgent | None = None
+    lazy_samples: bool = False  # Robot.sample_lazily: flush them at the end of each slice
 
     @property
     def trajectory(self) -> Trajectory | None:
@@ -176,7 +177,14 @@ def _build_world(
     tally.hourly = HourlySeries(
         {lid: getattr(lr.exploration, "temperature", None) for lid, lr in learners}
     )
-    env.process(robot.sampler(metrics.sample_ms, tally.sample))
+    # The wellbeing samples: a sampler process where someone may look while the run goes (the
+    # bus hears each sample; an external agent reads the tally at its decision points), else
+    # computed when the clock next moves (the same samples, without their events).
+    lazy = not bus and acting is not None and scenario.model.integrator == "exact"
+    if lazy:
+        robot.sample_lazily(metrics.sample_ms, tally.sample)
+    else:
+        env.process(robot.sampler(metrics.sample_ms, tally.sample))
     rule = scenario.model.reward_deficits
     external = None
     if acting is None:
@@ -185,7 +193,7 @@ def _build_world(
     else:
         life = learner_process(robot, learners, acting, tally, rule)
     robot.bind(env.process(life))
-    return _World(env, robot, tally, learners, external)
+    return _World(env, robot, tally, learners, external, lazy)
 
 
 def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: ev.Bus):
@@ -284,6 +292,8 @@ class Simulation:
             self.done_ms = min(total, self.done_ms + SLICE_MS)
             for world in self.worlds.values():
                 run_until(world.env, self.done_ms)
+                if world.lazy_samples:
+                    world.robot.flush_samples(self.done_ms)
             if progress is not None:
                 progress(self.done_ms, total)
         self.wall_seconds += time.perf_counter() - wall0

@@ -148,6 +148,70 @@ def test_slicing_does_not_change_the_results(monkeypatch):
     assert _trajectory_columns(a) == _trajectory_columns(b)
 
 
+def _samples_and_tally(result):
+    out = {}
+    for name, robot in result.robots.items():
+        t, tally = robot.trajectory, robot.tally
+        out[name] = (
+            t.sample_t_ms,
+            t.sample_wellbeing,
+            tally.window_means(result.sim_ms),
+            tally.value(tally.warmup_ms, result.sim_ms),
+            tally.hourly.series(result.sim_ms),
+        )
+    return out
+
+
+@pytest.mark.parametrize(
+    ("mode", "sample_ms", "slice_ms", "stops"),
+    [
+        ("shared", 60_000, None, None),
+        ("twins", 7 * 60_000 + 100, 13 * 60_000 + 7, None),  # samples off the tick grid too
+        ("shared", 1_000, 45 * 60_000, 3),  # a stop request: samples end at that slice
+        ("shared", 60_000, 60_000, None),  # slices ending on sample instants
+    ],
+)
+def test_lazy_samples_are_the_sampler_processs(monkeypatch, mode, sample_ms, slice_ms, stops):
+    """Without subscribers the samples are computed when the clock moves (no sampler process):
+    the same samples, values and figures as the process gives (a subscriber keeps it)."""
+    scenario = household_scenario(duration_ms=7 * HOUR)
+    scenario = attrs.evolve(
+        scenario, metrics=attrs.evolve(scenario.metrics, sample_ms=sample_ms, window_ms=HOUR)
+    )
+    if slice_ms is not None:
+        monkeypatch.setattr(simulation, "SLICE_MS", slice_ms)
+
+    def run(**kw):
+        calls = []
+
+        def stop():
+            calls.append(1)
+            return stops is not None and len(calls) > stops
+
+        return simulation.run(scenario, 5, mode=mode, keep_steps=True, should_stop=stop, **kw)
+
+    lazy = run()
+    with_process = run(subscribers=[lambda record: None])
+    assert lazy.sim_ms == with_process.sim_ms
+    assert _samples_and_tally(lazy) == _samples_and_tally(with_process)
+    assert _trajectory_columns(lazy, next(iter(lazy.robots))) == _trajectory_columns(
+        with_process, next(iter(lazy.robots))
+    )
+    (t_ms, *_), *_ = _samples_and_tally(lazy).values()
+    assert t_ms == list(range(0, lazy.sim_ms, sample_ms))
+
+
+def test_a_lazy_run_has_no_sampler_process():
+    sim = simulation.Simulation(household_scenario(duration_ms=HOUR), 0)
+    assert [w.lazy_samples for w in sim.worlds.values()] == [True]
+    traced = simulation.Simulation(household_scenario(duration_ms=HOUR), 0, subscribers=[print])
+    assert [w.lazy_samples for w in traced.worlds.values()] == [False]
+    tick = simulation.Simulation(
+        with_model(household_scenario(duration_ms=HOUR), integrator="tick"), 0
+    )
+    assert [w.lazy_samples for w in tick.worlds.values()] == [False]
+
+
 def test_a_stop_request_ends_the_run_early_and_keeps_what_was_done():
     scenario = household_scenario(duration_ms=DAY)
     calls = []
