@@ -425,7 +425,7 @@ class Robot:
         self.clock.on_due = self._samples_due
 
     def _samples_due(self, t: int) -> None:
-        self._catch_up(t + 1)
+        self._catch_up(t + 1)  # the samples at or before now
 
     def flush_samples(self, end_ms: int) -> None:
         """Record the lazy samples before ``end_ms`` not recorded yet (those a sampler process
@@ -436,21 +436,30 @@ class Robot:
     def _catch_up(self, end_ms: int) -> None:
         # The samples at instants before end_ms not yet recorded; the clock is as the last sync
         # left it, so the drives at tick m are clip(v + (m - tick) * rate), as sync() would
-        # compute them there, and the deficits and wellbeing are those of deficits().
+        # compute them there, and the deficits and wellbeing are those of deficits() and
+        # drives.wellbeing (sum() of the four, divided by four).
         clock = self.clock
-        v, r, lo, hi = clock.values, clock.rates, clock.lo, clock.hi
+        v0, v1, v2, v3 = clock.values[:4]
+        r0, r1, r2, r3 = clock.rates[:4]
+        lo0, lo1, lo2, lo3 = clock.lo[:4]
+        hi0, hi1, hi2, hi3 = clock.hi[:4]
         tick, tick_ms = clock.tick, clock.tick_ms
         i0, i1, i2, i3 = self._ideals
         every, record = self._sample_every, self._record
         t = clock.due_ms
         while t < end_ms:
             k = t // tick_ms - tick
-            x = []
-            for i in range(4):
-                xi = v[i] + k * r[i]
-                x.append(lo[i] if xi <= lo[i] else hi[i] if xi >= hi[i] else xi)
-            d = (abs(x[0] / _F - i0), abs(x[1] / _F - i1), abs(x[2] / _F - i2), abs(x[3] / _F - i3))
-            record(t, eq.wellbeing(d))
+            x0 = v0 + k * r0
+            x1 = v1 + k * r1
+            x2 = v2 + k * r2
+            x3 = v3 + k * r3
+            d = (
+                abs((lo0 if x0 <= lo0 else hi0 if x0 >= hi0 else x0) / _F - i0),
+                abs((lo1 if x1 <= lo1 else hi1 if x1 >= hi1 else x1) / _F - i1),
+                abs((lo2 if x2 <= lo2 else hi2 if x2 >= hi2 else x2) / _F - i2),
+                abs((lo3 if x3 <= lo3 else hi3 if x3 >= hi3 else x3) / _F - i3),
+            )
+            record(t, 100.0 - sum(d) / 4)
             t += every
         clock.due_ms = t
 

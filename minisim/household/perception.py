@@ -118,6 +118,10 @@ class Sensor:
     def set_truth(self, truth: bool) -> None:
         if truth != self.truth:
             self.truth = truth
+            timer = self._timer
+            if timer is not None and timer.callbacks:
+                # The wake-up planned under the earlier truth: let it come up doing nothing.
+                timer.callbacks.clear()
             self._refresh()
 
     def _refresh(self, _event: simpy.Event | None = None) -> None:
@@ -125,7 +129,9 @@ class Sensor:
             return  # a wake-up planned under an earlier truth
         t = now(self.env)
         bursts = self.miss if self.truth else self.false
-        active = bursts.active(t)
+        if bursts.end <= t:
+            bursts.active(t)  # move on to the burst covering or following t
+        active = bursts.start <= t  # bursts.active(t), without the call when it is current
         perceived = self.truth != active
         nxt = bursts.end if active else bursts.start  # bursts.next_change(t), one call less
         if nxt != NEVER:
