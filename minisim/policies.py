@@ -179,12 +179,11 @@ class FixedPolicy:
         if len(policy) != N_STATES:
             raise ValueError(f"a policy has {N_STATES} actions, got {len(policy)}")
         self.policy = tuple(int(a) for a in policy)
+        #: ``select(state)``: the policy's action, as the tuple's own (C) lookup.
+        self.select = self.policy.__getitem__
         self.exploration = None
         self.real_updates = 0
         self.planning_updates = 0
-
-    def select(self, state: int) -> int:
-        return self.policy[state]
 
     def update(self, s: int, a: int, r: float, s2: int, terminal: bool = False):
         """Count the step; learn nothing. Returns the (q_before, q_after, α, δ, planning)

@@ -200,9 +200,20 @@ class Robot:
         return self._decide_synced()
 
     def _decide_synced(self) -> int | None:
-        # decide_dominant() with the clock already at now; D-3's threshold rule
-        # (drives.dominant) inlined for the four motivations, the other rules asked of it.
-        m = self.last_motivations = self._synced_motivations()
+        # decide_dominant() with the clock already at now: _synced_motivations() inlined, and
+        # D-3's threshold rule (drives.dominant) for the four motivations, the other rules
+        # asked of it.
+        clock = self.clock
+        d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        v = clock.values
+        stimuli = (v[4] / _F, v[5] / _F)
+        m = self.last_motivations = list(d)
+        for i, ks, divisor in self._boosted:
+            total = 0.0
+            for k in ks:
+                total += stimuli[k]
+            di = d[i]
+            m[i] = di + di * total / divisor
         if self._threshold_rule:
             m0, m1, m2, m3 = m
             best, value = 0, m0
@@ -297,9 +308,13 @@ class Robot:
         D-19: when ``lost`` (a sensor that just stopped perceiving) is the only reason and the
         hold time is positive, the loss counts only if the sensor stays lost for the whole hold:
         the verdict is deferred to ``lost_at + hold``."""
-        if self.running is None or self._losing or self.needs_met(self.running):
+        running = self.running
+        if running is None or self._losing:
             return
-        if lost is not None and self._met_but_for(self.running, lost):
+        need_user, need_music = self._needs[running]
+        if not (need_user or need_music) or self.needs_met(running):
+            return
+        if lost is not None and self._met_but_for(running, lost):
             deadline = self.env.now + self._hold
             check = self.env.timeout(self._hold)
             check.callbacks.append(
@@ -422,19 +437,16 @@ class Robot:
             raise ValueError("lazy samples need the exact integrator's closed form")
         self._sample_every, self._record = every_ms, record
         self.clock.due_ms = 0
-        self.clock.on_due = self._samples_due
-
-    def _samples_due(self, t: int) -> None:
-        self._catch_up(t + 1)  # the samples at or before now
+        self.clock.on_due = self._samples_due  # at a sync at t: the samples up to t
 
     def flush_samples(self, end_ms: int) -> None:
         """Record the lazy samples before ``end_ms`` not recorded yet (those a sampler process
         would have recorded running to ``end_ms``, the end of a slice)."""
         if self.clock.due_ms < end_ms:
-            self._catch_up(end_ms)
+            self._samples_due(end_ms - 1)
 
-    def _catch_up(self, end_ms: int) -> None:
-        # The samples at instants before end_ms not yet recorded; the clock is as the last sync
+    def _samples_due(self, last_ms: int) -> None:
+        # The samples at instants up to last_ms not yet recorded; the clock is as the last sync
         # left it, so the drives at tick m are clip(v + (m - tick) * rate), as sync() would
         # compute them there, and the deficits and wellbeing are those of deficits() and
         # drives.wellbeing (sum() of the four, divided by four).
@@ -447,7 +459,7 @@ class Robot:
         i0, i1, i2, i3 = self._ideals
         every, record = self._sample_every, self._record
         t = clock.due_ms
-        while t < end_ms:
+        while t <= last_ms:
             k = t // tick_ms - tick
             x0 = v0 + k * r0
             x1 = v1 + k * r1
