@@ -11,7 +11,8 @@ t, so a rate changed by an event at t takes effect from the next tick on. Both i
   URGENT priority so it runs before the NORMAL events of the same instant, and adds one tick's
   rate with clipping. :meth:`sync` has nothing left to do.
 
-Callers change rates only right after ``sync()``.
+Callers change rates only right after ``sync()``, or one variable's rate with
+:meth:`ExactClock.set_rate`, which brings only that variable up to now.
 
 Between two syncs the rates are constant, so the values at any instant in between are known in
 closed form: an :class:`ExactClock` can hand out regular samples of them without waking
@@ -102,10 +103,12 @@ class ExactClock:
             for ri in self.rates:  # not enumerate(): no (i, ri) tuple per variable
                 if ri and ri != pinned[i]:
                     x = v[i] + k * ri
-                    if x <= lo[i]:
+                    # Past a bound, it went there with this rate and stays; exactly on one, it
+                    # may have come from the other side (set_rate's lines), so it is not pinned.
+                    if x < lo[i]:
                         v[i] = lo[i]
                         pinned[i] = ri
-                    elif x >= hi[i]:
+                    elif x > hi[i]:
                         v[i] = hi[i]
                         pinned[i] = ri
                     else:
@@ -113,6 +116,36 @@ class ExactClock:
                         pinned[i] = 0
                 i += 1  # noqa: SIM113
             self.tick = now_tick
+
+    def set_rate(self, i: int, rate: int) -> None:
+        """Change variable i's rate from now on (from the next tick), without a sync of the
+        others: what ``sync(); rates[i] = rate`` does, for one variable.
+
+        The variable is brought to now and kept as the line the new rate draws through that
+        point, written as its (virtual, maybe out-of-bounds) value at ``tick``, where the others
+        are, so that the next sync's closed form, clipped, gives its values from now on. A
+        variable the new rate pushes into the bound it sits on stays there (pinned, as sync()
+        leaves one). ``values[i]`` is therefore its value only after the next sync(), which
+        every reader does first; lazy readers (``on_due``) are served before the change.
+        """
+        t = now(self.env)
+        if t >= self.due_ms:
+            self.on_due(t)  # type: ignore[misc]
+        d = t // self.tick_ms - self.tick  # ticks from the others' tick to now
+        v, pinned = self.values, self._pinned
+        x, ri = v[i], self.rates[i]
+        lo, hi = self.lo[i], self.hi[i]
+        if d and ri and ri != pinned[i]:
+            x += d * ri
+            x = lo if x <= lo else hi if x >= hi else x
+        # x: the value now, on the tick grid
+        if (rate > 0 and x >= hi) or (rate < 0 and x <= lo):
+            v[i] = x
+            pinned[i] = rate
+        else:
+            v[i] = x - d * rate
+            pinned[i] = 0
+        self.rates[i] = rate
 
 
 class TickClock(ExactClock):
@@ -143,6 +176,11 @@ class TickClock(ExactClock):
                 x = v[i] + r[i]
                 v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
             self.tick += 1
+
+    def set_rate(self, i: int, rate: int) -> None:
+        """Change variable i's rate from now on: every variable is at now already."""
+        self.sync()
+        self.rates[i] = rate
 
 
 def make_clock(

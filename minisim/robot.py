@@ -286,15 +286,14 @@ class Robot:
 
     def _set_stimulus(self, k: int, perceived: bool) -> None:
         # Sensor k (USER, MUSIC) now perceives, or stops perceiving, its stimulus.
-        clock = self.clock
-        clock.sync()
-        t = clock.now_ms  # the time, read by the sync
+        # Only the stimulus' own variable is brought to now (the drives' rates do not change).
+        t = now(self.env)
         if perceived:
             self._back_at[k] = t
-            clock.rates[4 + k] = self._gain[k]
+            self.clock.set_rate(4 + k, self._gain[k])
         else:
             self._lost_at[k] = t
-            clock.rates[4 + k] = self._decay[k]
+            self.clock.set_rate(4 + k, self._decay[k])
         if self.bus:
             sensor = self.user if k == USER else self.music_sensor
             self.bus.emit(ev.Perception(t, self.name, sensor.name, perceived, sensor.truth))
