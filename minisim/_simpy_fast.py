@@ -8,7 +8,8 @@ and :class:`simpy.events.Timeout`: if SimPy changed them, importing minisim fail
 :class:`SimPyInternalsChanged`, naming what is missing and the supported range
 (:data:`SUPPORTED`, the pin in pyproject.toml). Nothing else in minisim touches SimPy's private
 names; callers use :func:`now`, :func:`fast_timeout`, :func:`urgent_timeout`,
-:func:`schedule_succeeded`, :func:`run_until` and :func:`wake`.
+:func:`schedule_succeeded`, :func:`run_until`, :func:`wake`, and the wake-ups of :func:`sleep`,
+:func:`call_later` and :func:`call_urgent`.
 
 What is relied on (SimPy 4.1):
 
@@ -28,6 +29,10 @@ What is relied on (SimPy 4.1):
   :func:`wake` queues the same, resuming it with a value instead (no exception to build, copy
   and throw). ``process._value`` is ``PENDING`` while the process lives, and
   ``env._active_proc`` is the process running now.
+- Of an event that comes up, ``Environment.step`` (and :func:`run_until`) reads ``callbacks``
+  and ``_ok`` (``_defused`` and ``_value`` only of a failed one), and a process waiting for it
+  (``Process._resume``) reads ``_ok``, ``_value`` and ``callbacks``: a :class:`Wakeup` is an
+  event that has succeeded with the value None and has only those.
 - ``Timeout.__init__`` sets exactly ``env``, ``callbacks``, ``_value``, ``_delay`` and ``_ok``
   (SimPy inlines ``Event.__init__`` there); a Timeout built with ``object.__new__`` and those
   five fields is one SimPy built. ``Event._ok`` and ``Event._value`` are what ``succeed`` sets.
@@ -124,6 +129,17 @@ def check_simpy(
         raise _fail("Process._target/_resume (the waited event's callbacks hold _resume)")
     if not hasattr(env, "_active_proc"):
         raise _fail(f"attribute {environment.__name__}._active_proc")
+    got = []
+
+    def sleeper():
+        got.append((yield sleep(env, 2)))
+
+    env.process(sleeper())
+    call_later(env, 1, lambda w: got.append(("called", w.callbacks)))
+    while env._queue:
+        env.step()
+    if got != [("called", None), None] or env._now != 5:
+        raise _fail(f"event loop reading only callbacks/_ok/_value of {environment.__name__}")
     e = event(env)
     e.succeed("x")
     for name in EVENT_FIELDS:
@@ -132,8 +148,6 @@ def check_simpy(
     if e._ok is not True or e._value != "x":
         raise _fail(f"attributes {event.__name__}._ok/_value (what succeed() sets)")
 
-
-check_simpy()
 
 #: ``now(env)`` is ``env.now``: a C-level read of ``env._now``, not the property's Python call.
 now: Callable[[simpy.Environment], Any] = attrgetter("_now")
@@ -167,6 +181,49 @@ fast_timeout = _timeout_at(NORMAL)
 #: A Timeout processed before the NORMAL events of its instant (what
 #: ``env.schedule(timeout, URGENT, delay)`` would queue).
 urgent_timeout = _timeout_at(URGENT)
+
+
+class Wakeup:
+    """An event that has succeeded with the value None, reduced to what SimPy reads of one that
+    comes up (module docstring): ``callbacks``, and ``_ok`` and ``_value`` as class constants.
+    A process may wait for it (:func:`sleep`) or it may call functions (:func:`call_later`);
+    it is queued at once, as a Timeout is, for half the cost of building one."""
+
+    __slots__ = ("callbacks",)
+    _ok = True
+    _value = None
+
+
+def _wakeup_at(priority: int) -> Callable[..., Wakeup]:
+    def call_later(
+        env: simpy.Environment, delay: int, callback: Callable[[Wakeup], object] | None = None
+    ) -> Wakeup:
+        if delay < 0:
+            raise ValueError(f"Negative delay {delay}")
+        w = _new(Wakeup)
+        w.callbacks = [] if callback is None else [callback]
+        heappush(env._queue, (env._now + delay, priority, next(env._eid), w))
+        return w
+
+    return call_later
+
+
+#: ``call_later(env, delay, callback)``: ``callback(event)`` when a wake-up queued as
+#: ``env.timeout(delay)`` would be (NORMAL priority, the next event id) comes up.
+call_later = _wakeup_at(NORMAL)
+#: ``call_urgent(env, delay, callback)``: the same at URGENT priority.
+call_urgent = _wakeup_at(URGENT)
+
+
+def sleep(env: simpy.Environment, delay: int) -> Wakeup:
+    """``yield sleep(env, delay)`` in a process: waits as for ``env.timeout(delay)`` (the same
+    heap entry), resumed with None. (``call_later(env, delay)`` without its call.)"""
+    if delay < 0:
+        raise ValueError(f"Negative delay {delay}")
+    w = _new(Wakeup)
+    w.callbacks = []
+    heappush(env._queue, (env._now + delay, NORMAL, next(env._eid), w))
+    return w
 
 
 def schedule_succeeded(event: Event, value: object, priority: int, delay: int = 0) -> Event:
@@ -234,3 +291,7 @@ def wake(process: simpy.Process, value: object) -> None:
         process._resume(event)
 
     t.callbacks.append(resume)
+
+
+# Checked at import, against the installed SimPy (the module docstring).
+check_simpy()

@@ -101,7 +101,9 @@ class ExactClock:
             v, lo, hi, pinned = self.values, self.lo, self.hi, self._pinned
             i = 0
             for ri in self.rates:  # not enumerate(): no (i, ri) tuple per variable
-                if ri and ri != pinned[i]:
+                # (a zero rate is never pinned: it skips here too, unless the variable was
+                # pinned with another rate, when it is recomputed once, unchanged)
+                if ri != pinned[i]:
                     x = v[i] + k * ri
                     # Past a bound, it went there with this rate and stays; exactly on one, it
                     # may have come from the other side (set_rate's lines), so it is not pinned.

@@ -18,7 +18,7 @@ import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
-from minisim._simpy_fast import fast_timeout, now, wake
+from minisim._simpy_fast import now, sleep, wake
 from minisim.clock import ExactClock, make_clock
 from minisim.config import Model
 from minisim.distributions import LogNormal, Uniform
@@ -100,6 +100,10 @@ class Robot:
         # product, the same bits); the others are their deficits.
         scale = model.stimulus_scale
         self._boosted = [(i, ks, len(ks) * scale) for i, ks in enumerate(self._boosts) if ks]
+        # The same, by how many stimuli boost it (a decision adds one or two without a loop).
+        self._boosted_by_one = [(i, ks[0], n) for i, ks, n in self._boosted if len(ks) == 1]
+        self._boosted_by_two = [(i, *ks, n) for i, ks, n in self._boosted if len(ks) == 2]
+        self._boosted_by_more = [(i, ks, n) for i, ks, n in self._boosted if len(ks) > 2]
         self._threshold_rule = model.dominance == "threshold"  # D-3
         self._threshold = model.dominance_threshold
         self._samplers = [_sampler(b.duration, durations) for b in model.behaviours]
@@ -206,14 +210,22 @@ class Robot:
         clock = self.clock
         d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
         v = clock.values
-        stimuli = (v[4] / _F, v[5] / _F)
         m = self.last_motivations = list(d)
-        for i, ks, divisor in self._boosted:
-            total = 0.0
-            for k in ks:
-                total += stimuli[k]
-            di = d[i]
-            m[i] = di + di * total / divisor
+        if v[4] or v[5]:  # no stimulus: every motivation is its deficit (d + d * 0.0 / N is d)
+            stimuli = (v[4] / _F, v[5] / _F)
+            # The sum of one or two stimuli (0.0 + s, then + s': the bits of the loop's sum).
+            for i, k, divisor in self._boosted_by_one:
+                di = d[i]
+                m[i] = di + di * stimuli[k] / divisor
+            for i, k, k2, divisor in self._boosted_by_two:
+                di = d[i]
+                m[i] = di + di * (stimuli[k] + stimuli[k2]) / divisor
+            for i, ks, divisor in self._boosted_by_more:
+                total = 0.0
+                for k in ks:
+                    total += stimuli[k]
+                di = d[i]
+                m[i] = di + di * total / divisor
         if self._threshold_rule:
             m0, m1, m2, m3 = m
             best, value = 0, m0
@@ -390,7 +402,7 @@ class Robot:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
             bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
-            yield fast_timeout(env, self.model.failure_ms)
+            yield sleep(env, self.model.failure_ms)
             outcome = FAILED
             clock.sync()
         else:
@@ -405,7 +417,7 @@ class Robot:
                 self.emit_drives()
             try:
                 # None when it ran its course; LOST when _lose() woke the process first.
-                outcome = SUCCESS if (yield fast_timeout(env, duration)) is None else LOST
+                outcome = SUCCESS if (yield sleep(env, duration)) is None else LOST
             except simpy.Interrupt:
                 outcome = LOST
             clock.sync()
@@ -416,7 +428,17 @@ class Robot:
             self._losing = False
             if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
                 self.music.turn_on()
-        after = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        if clock.tick == self._deficits_tick:
+            after = self._deficits
+        else:  # _synced_deficits() inlined: a new tick, most of the time
+            v, (i0, i1, i2, i3) = clock.values, self._ideals
+            after = self._deficits = (
+                abs(v[0] / _F - i0),
+                abs(v[1] / _F - i1),
+                abs(v[2] / _F - i2),
+                abs(v[3] / _F - i3),
+            )
+            self._deficits_tick = clock.tick
         # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
         end = clock.now_ms  # the time, read by the sync after the wait
         return _tuple_new(Outcome, (behaviour, outcome, start, end - start, before, after))
@@ -484,4 +506,4 @@ class Robot:
             record(t, w)
             if self.bus:
                 self.bus.emit(ev.Sample(t, self.name, w))
-            yield fast_timeout(env, every_ms)
+            yield sleep(env, every_ms)

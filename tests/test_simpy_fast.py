@@ -286,6 +286,61 @@ def test_a_process_may_not_wake_itself():
         env.run()
 
 
+def _waking_world(sleep, later, urgent):
+    """Processes sleeping and callbacks called, with ties at every instant, interrupted (SimPy's
+    interrupt and wake) while they sleep: the log of who ran when, with what."""
+    env = simpy.Environment()
+    log = []
+
+    def sleeper(name, delays):
+        for d in delays:
+            try:
+                value = yield sleep(env, d)
+            except simpy.Interrupt as i:
+                value = ("interrupt", i.cause)
+            log.append((env.now, name, value))
+            later(env, d % 3, lambda e, n=name: log.append((env.now, n, "later")))
+            urgent(env, 0, lambda e, n=name: log.append((env.now, n, "urgent")))
+
+    a = env.process(sleeper("a", [100, 0, 50, 200, 3]))
+    b = env.process(sleeper("b", [100, 100, 1, 49]))
+
+    def interrupter():
+        yield env.timeout(100)
+        a.interrupt("now")
+        yield env.timeout(50)
+        fast.wake(b, "woken")
+
+    env.process(interrupter())
+    env.run(until=1_000)
+    return log, [e[:3] for e in env._queue]
+
+
+def test_wakeups_come_up_where_timeouts_would():
+    def timeout(env, d):
+        return env.timeout(d)
+
+    def later(env, d, fn):
+        env.timeout(d).callbacks.append(fn)
+
+    def urgent(env, d, fn):
+        fast.urgent_timeout(env, d).callbacks.append(fn)
+
+    public = _waking_world(timeout, later, urgent)
+    assert _waking_world(fast.sleep, fast.call_later, fast.call_urgent) == public
+    assert ("interrupt", "now") in [x[2] for x in public[0]]
+    assert "woken" in [x[2] for x in public[0]]
+    # The same heap entries as the Timeouts they stand for.
+    a, b = prepared(), prepared()
+    a.timeout(7)
+    fast.sleep(b, 7)
+    fast.urgent_timeout(a, 0)
+    fast.call_urgent(b, 0, print)
+    assert [e[:3] for e in a._queue] == [e[:3] for e in b._queue]
+    with pytest.raises(ValueError, match="Negative delay -1"):
+        fast.call_later(b, -1, print)
+
+
 # ----------------------------------------------------------------------------- the import check
 def test_the_installed_simpy_passes_the_check():
     fast.check_simpy()

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import simpy
 
-from minisim._simpy_fast import fast_timeout, now, urgent_timeout
+from minisim._simpy_fast import call_later, call_urgent, now
 
 
 class MusicPlayer:
@@ -50,13 +50,13 @@ class MusicPlayer:
         if not self._sleeping:
             self._sleeping = True
             # Where a process started now would first run: URGENT, at this instant.
-            urgent_timeout(self.env, 0).callbacks.append(self._sleep)
+            call_urgent(self.env, 0, self._sleep)
 
     def _sleep(self, _event: object) -> None:
         # Sleep until the current end time; a restart moves it, so sleep again.
         t = now(self.env)
         if t < self.off_at:
-            fast_timeout(self.env, self.off_at - t).callbacks.append(self._sleep)
+            call_later(self.env, self.off_at - t, self._sleep)
             return
         self._sleeping = False
         self.on = False

@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable
 
 import simpy
 
-from minisim._simpy_fast import fast_timeout, now
+from minisim._simpy_fast import Wakeup, call_later, now
 from minisim.seeding import Stream
 
 NEVER = float("inf")
@@ -106,7 +106,7 @@ class Sensor:
         self.miss: RandomBursts | ScriptedBursts = NO_BURSTS
         self.false: RandomBursts | ScriptedBursts = NO_BURSTS
         self.on_change = on_change
-        self._timer: simpy.Event | None = None
+        self._timer: Wakeup | None = None
 
     def set_noise(
         self, miss: RandomBursts | ScriptedBursts, false: RandomBursts | ScriptedBursts
@@ -124,7 +124,7 @@ class Sensor:
                 timer.callbacks.clear()
             self._refresh()
 
-    def _refresh(self, _event: simpy.Event | None = None) -> None:
+    def _refresh(self, _event: Wakeup | None = None) -> None:
         if _event is not None and _event is not self._timer:
             return  # a wake-up planned under an earlier truth
         t = now(self.env)
@@ -135,8 +135,7 @@ class Sensor:
         perceived = self.truth != active
         nxt = bursts.end if active else bursts.start  # bursts.next_change(t), one call less
         if nxt != NEVER:
-            self._timer = timer = fast_timeout(self.env, nxt - t)
-            timer.callbacks.append(self._refresh)
+            self._timer = call_later(self.env, nxt - t, self._refresh)
         else:
             self._timer = None
         if perceived != self.perceived:
