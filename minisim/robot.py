@@ -242,13 +242,49 @@ class Robot:
         return self.dominant_motivation
 
     def decide_state(self) -> int:
-        """:meth:`decide_dominant` then :meth:`perceived_state`, at a decision point right after
-        a behaviour (the clock is at now: :meth:`execute` synced it at its end)."""
-        if self.clock.now_ms != now(self.env):
-            self.clock.sync()
-        m = self._decide_synced()
-        assert m is not None
-        return m * 4 + (2 if self.user.perceived else 0) + (1 if self.music_sensor.perceived else 0)
+        """:meth:`decide_dominant` then :meth:`perceived_state`, at a decision point after the
+        first (a dominant motivation exists). The learner process calls it after every
+        behaviour: _decide_synced() is inlined (the same arithmetic, tested against it)."""
+        clock = self.clock
+        if clock.now_ms != now(self.env):  # execute() synced it at its end
+            clock.sync()
+        d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        v = clock.values
+        m = self.last_motivations = list(d)
+        if v[4] or v[5]:
+            stimuli = (v[4] / _F, v[5] / _F)
+            for i, k, divisor in self._boosted_by_one:
+                di = d[i]
+                m[i] = di + di * stimuli[k] / divisor
+            for i, k, k2, divisor in self._boosted_by_two:
+                di = d[i]
+                m[i] = di + di * (stimuli[k] + stimuli[k2]) / divisor
+            for i, ks, divisor in self._boosted_by_more:
+                total = 0.0
+                for k in ks:
+                    total += stimuli[k]
+                di = d[i]
+                m[i] = di + di * total / divisor
+        if self._threshold_rule:
+            m0, m1, m2, m3 = m
+            best, value = 0, m0
+            if m1 > value:
+                best, value = 1, m1
+            if m2 > value:
+                best, value = 2, m2
+            if m3 > value:
+                best, value = 3, m3
+            if value > self._threshold:
+                self.dominant_motivation = best
+            dominant = self.dominant_motivation
+        else:
+            dominant = self.dominant_motivation = self._dominant(m)
+        assert dominant is not None
+        return (
+            dominant * 4
+            + (2 if self.user.perceived else 0)
+            + (1 if self.music_sensor.perceived else 0)
+        )
 
     def _dominant(self, motivations: list[float]) -> int | None:
         m = self.model
@@ -323,7 +359,12 @@ class Robot:
         if running is None or self._losing:
             return
         need_user, need_music = self._needs[running]
-        if not (need_user or need_music) or self.needs_met(running):
+        if not (need_user or need_music):
+            return
+        truth = self._need_truth  # needs_met(running), inlined
+        if (not need_user or (self.user.perceived and (self.present > 0 or not truth))) and (
+            not need_music or (self.music_sensor.perceived and (self.music.on or not truth))
+        ):
             return
         if lost is not None and self._met_but_for(running, lost):
             deadline = self.env.now + self._hold

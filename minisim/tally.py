@@ -79,9 +79,10 @@ class RunningSum:
         self._c = 0.0
         self.n = 0
 
-    def add(self, x: float) -> None:
-        self.n += 1
-        if _NEUMAIER:
+    if _NEUMAIER:
+
+        def add(self, x: float) -> None:
+            self.n += 1
             total = self._total
             t = total + x
             if abs(total) >= abs(x):
@@ -89,7 +90,11 @@ class RunningSum:
             else:
                 self._c += (x - t) + total
             self._total = t
-        else:
+
+    else:
+
+        def add(self, x: float) -> None:
+            self.n += 1
             self._total += x
 
     def copy(self) -> RunningSum:
@@ -387,7 +392,12 @@ class Tally:
 
             def add(s: int, a: int, q: float) -> None:
                 if a == reference[s]:
-                    series[s].append(q)
+                    # series[s].append(q), inlined (one call fewer per step)
+                    one = series[s]
+                    buf = one._buf
+                    buf.append(q)
+                    if len(buf) >= one._spill_values:
+                        one._spill()
 
             return add
         column = self.steps.q_after.setdefault(lid, [])

@@ -351,3 +351,26 @@ def test_the_robots_decisions_are_drives_dominant_of_eq_7(rule):
         assert state == robot.perceived_state()
         assert state == encode_state(expected, robot.user.perceived, robot.music_sensor.perceived)
         previous = expected
+
+
+@pytest.mark.parametrize("need_rule", ["present_and_perceived", "perceived"])
+def test_a_running_behaviour_is_lost_exactly_when_its_needs_are_not_met(need_rule):
+    """_check_needs (which inlines needs_met) against needs_met, over every behaviour and every
+    combination of what is perceived and what is true (D-6)."""
+    import itertools
+
+    env, robot, _ = build(Model(need_rule=need_rule))
+    lost = []
+    robot._lose = lambda: lost.append(1)
+    for b, user, music, present, on in itertools.product(
+        range(len(BEHAVIOURS)), *[(False, True)] * 4
+    ):
+        robot.running, robot._losing = b, False
+        robot.user.perceived, robot.music_sensor.perceived = user, music
+        robot.present, robot.music.on = int(present), on
+        lost.clear()
+        robot._check_needs()
+        assert bool(lost) == (not robot.needs_met(b)), (b, user, music, present, on)
+    robot.running = None
+    robot._check_needs()
+    assert not lost
