@@ -8,8 +8,8 @@ and :class:`simpy.events.Timeout`: if SimPy changed them, importing minisim fail
 :class:`SimPyInternalsChanged`, naming what is missing and the supported range
 (:data:`SUPPORTED`, the pin in pyproject.toml). Nothing else in minisim touches SimPy's private
 names; callers use :func:`now`, :func:`fast_timeout`, :func:`urgent_timeout`,
-:func:`schedule_succeeded`, :func:`run_until`, :func:`wake`, and the wake-ups of :func:`sleep`,
-:func:`call_later` and :func:`call_urgent`.
+:func:`schedule_succeeded`, :func:`run_until`, :func:`wake`, :func:`redirect`, and the wake-ups
+of :func:`sleep`, :func:`call_later` and :func:`call_urgent`.
 
 What is relied on (SimPy 4.1):
 
@@ -224,6 +224,23 @@ def sleep(env: simpy.Environment, delay: int) -> Wakeup:
     w.callbacks = []
     heappush(env._queue, (env._now + delay, NORMAL, next(env._eid), w))
     return w
+
+
+class _Redirected(Wakeup):
+    """A wake-up with a value of its own (:func:`redirect`)."""
+
+    __slots__ = ("_value",)
+
+
+def redirect(env: simpy.Environment, event: Wakeup, value: object = None) -> None:
+    """Whatever waits for ``event`` (its callbacks: a process, functions) is handed to a wake-up
+    that comes up now, at URGENT priority, with ``value``; ``event`` comes up later doing
+    nothing. For a process waiting for it, that is :func:`wake` (an interrupt that hands a
+    value, queued where it would be), for waiters of any kind; the caller knows they wait."""
+    w = _new(_Redirected)
+    w.callbacks, event.callbacks = event.callbacks, []
+    w._value = value
+    heappush(env._queue, (env._now, URGENT, next(env._eid), w))
 
 
 def schedule_succeeded(event: Event, value: object, priority: int, delay: int = 0) -> Event:

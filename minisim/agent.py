@@ -1,4 +1,4 @@
-"""The robot's life as a SimPy process (docs/model.md §7-8): reacts to each behaviour's completion.
+"""The robot's life (docs/model.md §7-8): reacts to each behaviour's completion.
 
 At every completion it computes the reward (Eq. 9), re-evaluates the dominant motivation and the
 perceived next state, lets every learner update from the transition, and has the acting learner
@@ -6,7 +6,7 @@ choose the next behaviour. In ``shared`` mode (D-13's default) several learners 
 transitions one of them chooses; in ``twins`` mode each robot has one learner that both acts and
 learns.
 
-The same process serves an agent outside SimPy (:mod:`minisim.gym`): instead of asking a learner,
+The same life serves an agent outside SimPy (:mod:`minisim.gym`): instead of asking a learner,
 it pauses the simulation at each decision point (:class:`ExternalAgent`) and resumes with the
 action handed in, so an outside agent lives exactly the steps a built-in learner would.
 """
@@ -20,14 +20,14 @@ import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
+from minisim._simpy_fast import call_later, call_urgent, schedule_succeeded
 from minisim._simpy_fast import now as sim_now
-from minisim._simpy_fast import schedule_succeeded
 from minisim.robot import SUCCESS, Robot
 from minisim.tally import Tally
 
 
 class Learner(Protocol):
-    """What the learner process needs of a learner (see :mod:`minisim.learners`)."""
+    """What the robot's life needs of a learner (see :mod:`minisim.learners`)."""
 
     def select(self, state: int) -> int: ...
 
@@ -36,61 +36,80 @@ class Learner(Protocol):
     def temperature(self, state: int) -> float | None: ...
 
 
-def learner_process(
-    robot: Robot,
-    learners: Sequence[tuple[str, Learner]],
-    acting: str,
-    tally: Tally,
-    reward_deficits: str,
-):
-    """SimPy process of one robot's learning life (bind it to the robot: it runs the behaviours).
-
-    The acting learner picks every behaviour; see :func:`robot_life`.
-    """
-    select = dict(learners)[acting].select
-    return robot_life(robot, learners, tally, reward_deficits, select=select)
-
-
-def robot_life(
-    robot: Robot,
-    learners: Sequence[tuple[str, Learner]],
-    tally: Tally,
-    reward_deficits: str,
-    *,
-    select: Callable[[int], int] | None = None,
-    pause: Callable[[int], simpy.Event] | None = None,
-):
-    """SimPy process: the robot's steps (execute, reward, next state, updates, the tally).
+class RobotLife:
+    """One robot's steps (execute, reward, next state, updates, the tally), each run by the
+    event that ends the behaviour before it: the wake-up of :meth:`Robot.begin` calls
+    :meth:`_ended`, which starts the next behaviour, so a step costs no SimPy process (the
+    events, and their order, are those of a process that yields each behaviour's wake-up).
 
     At each decision point the next behaviour comes from ``select(state)`` or, if ``select`` is
-    None, from the event that ``pause(state)`` returns (:class:`ExternalAgent`). The first step
-    waits until a motivation first passes the threshold (D-3).
+    None, from the event that ``pause(state)`` returns (:class:`ExternalAgent`), whose value is
+    the behaviour. The first step waits until a motivation first passes the threshold (D-3).
     """
-    bus = robot.bus
-    env = robot.env
-    # Bound once: the learners are of different classes, so ``learner.update`` looked up in the
-    # loop would miss CPython's per-type lookup cache at every step.
-    series = [
-        (name, learner, learner.update, tally.learner_sink(name)) for name, learner in learners
-    ]
-    record = tally.step
-    execute, decide_state = robot.execute, robot.decide_state
-    yield from robot.wait_for_dominance()
-    s = robot.perceived_state()
-    while True:
-        if select is not None:
-            a = select(s)
+
+    def __init__(
+        self,
+        robot: Robot,
+        learners: Sequence[tuple[str, Learner]],
+        tally: Tally,
+        reward_deficits: str,
+        *,
+        select: Callable[[int], int] | None = None,
+        pause: Callable[[int], simpy.Event] | None = None,
+    ) -> None:
+        if (select is None) == (pause is None):
+            raise ValueError("a robot's life needs either select or pause")
+        self.robot, self.env = robot, robot.env
+        # Bound once: the learners are of different classes, so ``learner.update`` looked up in
+        # every step would miss CPython's per-type lookup cache.
+        self._series = [
+            (name, learner, learner.update, tally.learner_sink(name)) for name, learner in learners
+        ]
+        self._record = tally.step
+        self._rule = reward_deficits
+        self._select, self._pause = select, pause
+        self._on_end = self._ended  # one bound method for every wake-up
+        self._on_idle = self._idle
+        #: The perceived state of the step under way and its behaviour.
+        self.state = -1
+        self.action = -1
+
+    def start(self) -> None:
+        """Begin now: the first look at the motivations comes where a SimPy process started now
+        would first run (URGENT, at this instant)."""
+        call_urgent(self.env, 0, self._on_idle)
+
+    def _idle(self, _event: object = None) -> None:
+        # Robot.wait_for_dominance (D-3): idle, tick by tick, until a motivation has passed the
+        # threshold; then the first decision.
+        robot = self.robot
+        if robot.decide_dominant() is None:
+            call_later(self.env, robot.model.tick_ms, self._on_idle)
+            return
+        self._decide(robot.perceived_state())
+
+    def _decide(self, s: int) -> None:
+        self.state = s
+        if self._select is not None:
+            a = self.action = self._select(s)
+            self.robot.begin(a, self._on_end)
         else:
-            a = yield pause(s)
+            self._pause(s).callbacks.append(self._acted)  # type: ignore[misc]
+
+    def _acted(self, event: simpy.Event) -> None:
+        a = self.action = event.value
+        self.robot.begin(a, self._on_end)
+
+    def _ended(self, _event: object) -> None:
+        robot, bus = self.robot, self.robot.bus
+        s, a = self.state, self.action
         # Unpacked: reading a NamedTuple's fields by name takes CPython's generic attribute path.
-        _, outcome, _, duration_ms, before, after = yield from execute(a)
-        s2 = decide_state()  # decide_dominant() and perceived_state() in one
-        r = eq.reward(
-            before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, reward_deficits
-        )
-        now = sim_now(env)  # a C-level read of SimPy's clock (minisim._simpy_fast)
-        record(now, s, a, outcome, r, duration_ms, s2)
-        for name, learner, update, add_q_after in series:
+        _, outcome, _, duration_ms, before, after = robot.finish()
+        s2 = robot.decide_state()  # decide_dominant() and perceived_state() in one
+        r = eq.reward(before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, self._rule)
+        now = sim_now(self.env)  # a C-level read of SimPy's clock (minisim._simpy_fast)
+        self._record(now, s, a, outcome, r, duration_ms, s2)
+        for name, learner, update, add_q_after in self._series:
             if bus:
                 temperature = learner.temperature(s)
             q_before, q_after, alpha, _, planning_updates = update(s, a, r, s2)
@@ -119,7 +138,27 @@ def robot_life(
                     now, robot.name, tuple(robot.last_motivations), s2 >> 2, s2, robot.wellbeing()
                 )
             )
-        s = s2
+        # The next decision (_decide, inlined for the built-in learners).
+        self.state = s2
+        select = self._select
+        if select is not None:
+            a = self.action = select(s2)
+            robot.begin(a, self._on_end)
+        else:
+            self._pause(s2).callbacks.append(self._acted)  # type: ignore[misc]
+
+
+def learner_life(
+    robot: Robot,
+    learners: Sequence[tuple[str, Learner]],
+    acting: str,
+    tally: Tally,
+    reward_deficits: str,
+) -> RobotLife:
+    """One robot's learning life: the acting learner picks every behaviour (see
+    :class:`RobotLife`; :meth:`RobotLife.start` it)."""
+    select = dict(learners)[acting].select
+    return RobotLife(robot, learners, tally, reward_deficits, select=select)
 
 
 #: Priority of the events :class:`ExternalAgent` schedules: ahead of SimPy's URGENT (0) and
@@ -138,12 +177,12 @@ class _Now(simpy.Event):
 class ExternalAgent:
     """The decision points of one robot, handed to code outside SimPy (the Gymnasium env).
 
-    The robot's process (:func:`robot_life` with ``pause=self.pause``) waits at each decision
+    The robot's life (:class:`RobotLife` with ``pause=self.pause``) waits at each decision
     point for the event :meth:`pause` returns; :meth:`act` triggers it with the behaviour and
     steps the simulation to the next decision point or to ``end_ms``. Stepping stops right after
-    the event at which the process paused, and the action is processed ahead of every other event
-    at its instant, so nothing happens between a decision and the start of its behaviour (as in
-    :func:`learner_process`, where they are one Python step). The end is an event ahead of all
+    the event at which the life paused, and the action is processed ahead of every other event
+    at its instant, so nothing happens between a decision and the start of its behaviour (as
+    with a built-in learner, where they are one Python step). The end is an event ahead of all
     others at ``end_ms``: the run covers ``[0, end_ms)``, as ``env.run(until=end_ms)`` in
     :class:`~minisim.simulation.Simulation`.
     """
@@ -164,7 +203,7 @@ class ExternalAgent:
         self.ended = self._stop = True
 
     def pause(self, state: int) -> simpy.Event:
-        """Called by the robot's process at a decision point: stop stepping, await the action."""
+        """Called by the robot's life at a decision point: stop stepping, await the action."""
         self.state = state
         self._stop = True
         self._action = action = _Now(self.env)

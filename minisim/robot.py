@@ -18,7 +18,7 @@ import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
-from minisim._simpy_fast import now, sleep, wake
+from minisim._simpy_fast import Wakeup, call_later, now, redirect, sleep
 from minisim.clock import ExactClock, make_clock
 from minisim.config import Model
 from minisim.distributions import LogNormal, Uniform
@@ -137,7 +137,12 @@ class Robot:
         self.dominant_motivation: int | None = None
         self.last_motivations: list[float] = []  # as of the last decide_dominant()
         self.running: int | None = None  # behaviour whose effects are applied
-        self._process: simpy.Process | None = None
+        # The behaviour begin() started: its wake-up, what it is, when, the deficits then.
+        self._waiting: Wakeup | None = None
+        self._behaviour = -1
+        self._feasible = False
+        self._start_ms = 0
+        self._before: tuple[float, ...] = ()
         self._losing = False
         self._deficits: tuple[float, ...] = ()
         self._deficits_tick = -1
@@ -402,9 +407,10 @@ class Robot:
         self._lose()
 
     def _lose(self) -> None:
-        # As process.interrupt(LOST) would, but the process gets LOST from its wait.
+        # The behaviour ends now: what waits for its end is handed a wake-up at once (URGENT,
+        # where an interrupt of a process waiting for it would come), and finish() sees why.
         self._losing = True
-        wake(self._process, LOST)
+        redirect(self.env, self._waiting, LOST)
 
     def emit_drives(self) -> None:
         """Tell subscribers the drives and stimuli now and their rates from now on."""
@@ -413,10 +419,6 @@ class Robot:
         self.bus.emit(ev.Drives(self.env.now, self.name, tuple(c.values), tuple(c.rates)))
 
     # ----------------------------------------------------------------- processes
-    def bind(self, process: simpy.Process) -> None:
-        """The process that runs :meth:`execute` (it is interrupted when needs are lost)."""
-        self._process = process
-
     def wait_for_dominance(self) -> Generator[simpy.Event, object, int]:
         """D-3: idle, tick by tick, until some motivation has passed the threshold."""
         while (m := self.decide_dominant()) is None:
@@ -424,47 +426,67 @@ class Robot:
         return m
 
     def execute(self, behaviour: int) -> Generator[simpy.Event, object, Outcome]:
-        """Run one behaviour to its end (``yield from`` it inside the bound process).
+        """Run one behaviour to its end (``yield from`` it inside a process): :meth:`begin`,
+        wait for its end, :meth:`finish`.
 
         Needs missing at the start: a failed attempt of ``failure_ms`` with no effects (D-6).
         Otherwise its effects apply for a duration drawn now (D-5) unless what it needs is lost
-        first (the process is woken with ``LOST``, outcome ``lost``; effects so far stay). A
-        successful turn_on_music switches the player on at its end.
+        first (outcome ``lost``; effects so far stay). A successful turn_on_music switches the
+        player on at its end.
         """
+        try:
+            yield self.begin(behaviour)
+        except simpy.Interrupt:  # someone else's interrupt also ends it as lost
+            self._losing = True
+        return self.finish()
+
+    def begin(self, behaviour: int, then: Callable[[Wakeup], object] | None = None) -> Wakeup:
+        """Start ``behaviour`` now (the first half of :meth:`execute`): the wake-up that comes
+        up when it ends (at its drawn end, or at once, URGENT, when what it needs is lost:
+        whatever waits for the wake-up then waits for that one). ``then`` is called with it
+        (a process may instead wait for it); :meth:`finish` then ends the behaviour."""
         env, clock = self.env, self.clock
         if clock.now_ms != now(env):  # a decision point has just synced it, most of the time
             clock.sync()
-        start = clock.now_ms
-        before = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        self._start_ms = start = clock.now_ms
+        self._before = (
+            self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        )
+        self._behaviour = behaviour
         need_user, need_music = self._needs[behaviour]
-        feasible = not (need_user or need_music) or self.needs_met(behaviour)
+        feasible = self._feasible = not (need_user or need_music) or self.needs_met(behaviour)
         bus = self.bus
         if bus:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
             bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
-            yield sleep(env, self.model.failure_ms)
+            return call_later(env, self.model.failure_ms, then)
+        duration = self._samplers[behaviour]()
+        if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales
+            duration = max(1, round(duration * self._duration_scale))
+        self._execution += 1
+        self._losing = False
+        self.running = behaviour  # its effects apply (D-4), from the next tick on
+        clock.rates[:4] = self._behaviour_rates[behaviour]
+        if bus:
+            self.emit_drives()
+        self._waiting = w = call_later(env, duration, then)
+        return w
+
+    def finish(self) -> Outcome:
+        """End the behaviour :meth:`begin` started, now that its wake-up has come up: how it
+        went, and the deficits at its start and end."""
+        clock = self.clock
+        clock.sync()
+        behaviour = self._behaviour
+        if not self._feasible:
             outcome = FAILED
-            clock.sync()
         else:
-            duration = self._samplers[behaviour]()
-            if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales
-                duration = max(1, round(duration * self._duration_scale))
-            self._execution += 1
-            self._losing = False
-            self.running = behaviour  # its effects apply (D-4), from the next tick on
-            clock.rates[:4] = self._behaviour_rates[behaviour]
-            if bus:
-                self.emit_drives()
-            try:
-                # None when it ran its course; LOST when _lose() woke the process first.
-                outcome = SUCCESS if (yield sleep(env, duration)) is None else LOST
-            except simpy.Interrupt:
-                outcome = LOST
-            clock.sync()
+            # LOST when _lose() handed the wake-up's waiters one of its own.
+            outcome = LOST if self._losing else SUCCESS
             self.running = None
             clock.rates[:4] = self._idle_rates
-            if bus:
+            if self.bus:
                 self.emit_drives()
             self._losing = False
             if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
@@ -481,8 +503,9 @@ class Robot:
             )
             self._deficits_tick = clock.tick
         # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
+        start = self._start_ms
         end = clock.now_ms  # the time, read by the sync after the wait
-        return _tuple_new(Outcome, (behaviour, outcome, start, end - start, before, after))
+        return _tuple_new(Outcome, (behaviour, outcome, start, end - start, self._before, after))
 
     def sample_lazily(self, every_ms: int, record: Callable[[int, float], None]) -> None:
         """What :meth:`sampler` records, without its process: each sample is computed when the

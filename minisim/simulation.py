@@ -24,7 +24,7 @@ import simpy
 from minisim import events as ev
 from minisim import seeding
 from minisim._simpy_fast import run_until
-from minisim.agent import ExternalAgent, learner_process, robot_life
+from minisim.agent import ExternalAgent, RobotLife, learner_life
 from minisim.config import DAY, HOUR, Learner, Model, Scenario
 from minisim.hourly import HourlySeries
 from minisim.household.people import intervals, person_process
@@ -189,10 +189,10 @@ def _build_world(
     external = None
     if acting is None:
         external = ExternalAgent(env, scenario.duration_ms)
-        life = robot_life(robot, learners, tally, rule, pause=external.pause)
+        life = RobotLife(robot, learners, tally, rule, pause=external.pause)
     else:
-        life = learner_process(robot, learners, acting, tally, rule)
-    robot.bind(env.process(life))
+        life = learner_life(robot, learners, acting, tally, rule)
+    life.start()
     return _World(env, robot, tally, learners, external, lazy)
 
 

@@ -57,7 +57,7 @@ def play_once(env: simpy.Environment, robot: Robot, start_ms: int = 1_000):
         out.append((yield from robot.execute(PLAY)))
 
     at(env, 0, robot.on_presence, "ana", True)
-    robot.bind(env.process(proc()))
+    env.process(proc())
     env.run()
     return out[0]
 
@@ -155,7 +155,7 @@ def test_a_hold_check_does_not_reach_into_the_next_behaviour() -> None:
         yield env.timeout(1_000)
         outcomes.append((yield from robot.execute(PLAY)))
 
-    robot.bind(env.process(proc()))
+    env.process(proc())
     env.run()
     assert [o.outcome for o in outcomes] == [SUCCESS, SUCCESS]
 
@@ -170,7 +170,7 @@ def test_the_hold_applies_to_the_music_too() -> None:
         yield env.timeout(1_000)
         out.append((yield from robot.execute(DANCE)))
 
-    robot.bind(env.process(proc()))
+    env.process(proc())
     env.run()
     (o,) = out
     assert o.outcome == LOST and o.start_ms + o.duration_ms == 17_000
@@ -224,7 +224,7 @@ def test_duration_scale_multiplies_every_drawn_duration(scale: float) -> None:
             for _ in range(5):
                 got.append((yield from robot.execute(BEHAVIOURS.index("sleep"))).duration_ms)
 
-        robot.bind(env.process(proc()))
+        env.process(proc())
         env.run()
         durations.append(got)
     unscaled, scaled = durations

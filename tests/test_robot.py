@@ -38,13 +38,13 @@ def build(model: Model):
 
 
 def run_script(env, robot, script):
-    """Run ``script`` (a generator using robot.execute) as the robot's bound process."""
+    """Run ``script`` (a generator using robot.execute) as a process."""
     outcomes = []
 
     def proc():
         yield from script(outcomes)
 
-    robot.bind(env.process(proc()))
+    env.process(proc())
     env.run()
     return outcomes
 

@@ -274,6 +274,51 @@ def test_wake_resumes_a_process_where_and_when_an_interrupt_would():
     assert ["lost" in x for x in public[0]].count(True) >= 3
 
 
+def test_redirect_hands_a_sleeping_process_a_value_where_an_interrupt_would():
+    """Processes sleeping on wake-ups, woken by redirecting them (and, for the reference,
+    interrupted), amid ties: the same log, the same heap, callbacks moved along."""
+
+    def world(redirected):
+        env = simpy.Environment()
+        log = []
+        waits = {}
+
+        def sleeper(name, delays):
+            for d in delays:
+                waits[name] = w = fast.sleep(env, d)
+                try:
+                    value = yield w
+                except simpy.Interrupt as i:
+                    value = i.cause
+                log.append((env.now, name, value))
+
+        procs = {n: env.process(sleeper(n, ds)) for n, ds in [("a", [100, 0, 50]), ("b", [100, 9])]}
+
+        def interrupter():
+            yield env.timeout(100)
+            for name in ("a", "b"):
+                if redirected:
+                    fast.redirect(env, waits[name], "lost")
+                else:
+                    procs[name].interrupt("lost")
+            fast.call_urgent(env, 0, lambda e: log.append((env.now, "urgent")))
+            yield env.timeout(0)
+            log.append((env.now, "interrupter"))
+
+        env.process(interrupter())
+        env.run(until=1_000)
+        return log, [e[:3] for e in env._queue]
+
+    assert world(True) == world(False)
+    assert (100, "a", "lost") in world(True)[0]
+    env = simpy.Environment()
+    called = []
+    w = fast.call_later(env, 10, lambda e: called.append(("was", e._value)))
+    fast.redirect(env, w, 7)
+    env.run(until=20)
+    assert called == [("was", 7)] and w.callbacks is None
+
+
 def test_a_process_may_not_wake_itself():
     env = simpy.Environment()
 
