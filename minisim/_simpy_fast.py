@@ -1,15 +1,17 @@
 """Every use of SimPy's private internals, in one module.
 
-The hot paths skip two of SimPy's public layers, each a Python call per use: the ``env.now``
-property (read at every event) and ``env.timeout`` (``Timeout.__init__`` then
-``Environment.schedule``, ~15 % of what a timeout costs). Doing so relies on private names,
+The hot paths skip SimPy's public layers where each is a Python call per use: the ``env.now``
+property (read at every event), ``env.timeout`` (``Timeout.__init__`` then
+``Environment.schedule``, ~15 % of what a timeout costs; or a lighter :class:`Wakeup`),
+``Environment.step`` per event (:func:`run_until`) and an interrupt's exception (:func:`redirect`).
+Doing so relies on private names,
 listed below and checked when this module is imported, against a real :class:`simpy.Environment`
 and :class:`simpy.events.Timeout`: if SimPy changed them, importing minisim fails with
 :class:`SimPyInternalsChanged`, naming what is missing and the supported range
 (:data:`SUPPORTED`, the pin in pyproject.toml). Nothing else in minisim touches SimPy's private
 names; callers use :func:`now`, :func:`fast_timeout`, :func:`urgent_timeout`,
-:func:`schedule_succeeded`, :func:`run_until`, :func:`wake`, :func:`redirect`, and the wake-ups
-of :func:`sleep`, :func:`call_later` and :func:`call_urgent`.
+:func:`schedule_succeeded`, :func:`run_until`, :func:`redirect`, and the wake-ups of
+:func:`sleep`, :func:`call_later` and :func:`call_urgent`.
 
 What is relied on (SimPy 4.1):
 
@@ -23,12 +25,10 @@ What is relied on (SimPy 4.1):
   event comes up; :func:`run_until` does the same without building the event or calling
   ``step`` per event.
 - ``process.interrupt(cause)`` queues an ``Interruption`` at ``(now, URGENT, next id)`` that,
-  when processed, does nothing if the process has ended, else removes ``process._resume`` from
-  the callbacks of the event the process waits for (``process._target``) and resumes the
-  process (``Process._resume``) with an :class:`~simpy.exceptions.Interrupt` to throw;
-  :func:`wake` queues the same, resuming it with a value instead (no exception to build, copy
-  and throw). ``process._value`` is ``PENDING`` while the process lives, and
-  ``env._active_proc`` is the process running now.
+  when processed, removes ``process._resume`` from the callbacks of the event the process waits
+  for and resumes the process with an :class:`~simpy.exceptions.Interrupt` to throw;
+  :func:`redirect` queues a wake-up there that resumes the waiters of an event with a value
+  instead (no exception to build, copy and throw).
 - Of an event that comes up, ``Environment.step`` (and :func:`run_until`) reads ``callbacks``
   and ``_ok`` (``_defused`` and ``_value`` only of a failed one), and a process waiting for it
   (``Process._resume``) reads ``_ok``, ``_value`` and ``callbacks``: a :class:`Wakeup` is an
@@ -47,7 +47,7 @@ from operator import attrgetter
 from typing import Any
 
 import simpy
-from simpy.events import NORMAL, PENDING, URGENT, Event, Timeout
+from simpy.events import NORMAL, URGENT, Event, Timeout
 
 #: The SimPy versions these internals are known to hold for (pyproject.toml pins the same).
 SUPPORTED = "simpy>=4.1,<5"
@@ -57,9 +57,6 @@ ENVIRONMENT_FIELDS = ("_now", "_queue", "_eid")
 
 #: The fields ``Timeout.__init__`` sets: :func:`fast_timeout` sets all of them, and only them.
 TIMEOUT_FIELDS = ("env", "callbacks", "_value", "_delay", "_ok")
-
-#: Private fields of ``simpy.events.Process`` that :func:`wake` uses.
-PROCESS_FIELDS = ("_target", "_resume", "_value")
 
 #: Private fields of ``simpy.events.Event`` that :func:`schedule_succeeded` sets.
 EVENT_FIELDS = ("_ok", "_value")
@@ -117,18 +114,6 @@ def check_simpy(
     if env._now != 3 or env.now != 3:
         raise _fail(f"attribute {environment.__name__}._now (the time behind now)")
 
-    def waits():
-        yield env.timeout(1)
-
-    p = simpy.Process(env, waits())
-    env.step()  # its initialisation: now it waits for the timeout
-    for name in PROCESS_FIELDS:
-        if not hasattr(p, name):
-            raise _fail(f"attribute Process.{name}")
-    if p._value is not simpy.events.PENDING or p._resume not in p._target.callbacks:
-        raise _fail("Process._target/_resume (the waited event's callbacks hold _resume)")
-    if not hasattr(env, "_active_proc"):
-        raise _fail(f"attribute {environment.__name__}._active_proc")
     got = []
 
     def sleeper():
@@ -235,8 +220,8 @@ class _Redirected(Wakeup):
 def redirect(env: simpy.Environment, event: Wakeup, value: object = None) -> None:
     """Whatever waits for ``event`` (its callbacks: a process, functions) is handed to a wake-up
     that comes up now, at URGENT priority, with ``value``; ``event`` comes up later doing
-    nothing. For a process waiting for it, that is :func:`wake` (an interrupt that hands a
-    value, queued where it would be), for waiters of any kind; the caller knows they wait."""
+    nothing. For a process waiting for it, that is ``process.interrupt()`` (queued where the
+    interruption would be) handing it a value instead of throwing; the caller knows who waits."""
     w = _new(_Redirected)
     w.callbacks, event.callbacks = event.callbacks, []
     w._value = value
@@ -285,29 +270,6 @@ def run_until(env: simpy.Environment, until: int) -> None:
             exc.__cause__ = event._value
             raise exc
     env._now = until
-
-
-def wake(process: simpy.Process, value: object) -> None:
-    """``process.interrupt()`` that hands the process ``value`` as the value of the event it
-    waits for, instead of throwing :class:`~simpy.exceptions.Interrupt` into it: queued where
-    the interruption would be (URGENT, now, the next event id), refused where it would be (a
-    process that ended, or the one running now), and a no-op if the process has ended by the
-    time it comes up. The event it waited for stays queued, without that callback."""
-    env = process.env
-    if process._value is not PENDING:
-        raise RuntimeError(f"{process} has terminated and cannot be interrupted.")
-    if process is env._active_proc:
-        raise RuntimeError("A process is not allowed to interrupt itself.")
-    t = urgent_timeout(env, 0)
-    t._value = value
-
-    def resume(event: Event) -> None:
-        if process._value is not PENDING:
-            return
-        process._target.callbacks.remove(process._resume)
-        process._resume(event)
-
-    t.callbacks.append(resume)
 
 
 # Checked at import, against the installed SimPy (the module docstring).

@@ -228,52 +228,6 @@ def test_run_until_refuses_a_past_end_and_crashes_on_a_failed_event_like_env_run
     assert env.now == 42 and env._queue == []
 
 
-def _woken_world(interrupt):
-    """Sleepers interrupted (``interrupt(process, "lost")``) amid ties: at the instant of another
-    event, twice at one instant, after their end, while waiting a zero delay."""
-    env = simpy.Environment()
-    log = []
-
-    def sleeper(name, delays):
-        for d in delays:
-            try:
-                value = yield env.timeout(d)
-            except simpy.Interrupt as i:
-                value = i.cause
-            log.append((env.now, name, value, len(env._queue)))
-        return name
-
-    procs = [
-        env.process(sleeper("a", [100, 0, 50, 200])),
-        env.process(sleeper("b", [100, 100, 1])),
-    ]
-
-    def interrupter():
-        yield env.timeout(100)  # the instant both sleepers' first waits end
-        interrupt(procs[0], "lost")
-        yield env.timeout(0)
-        interrupt(procs[1], "lost")
-        yield env.timeout(50)
-        for p in procs:
-            if p.is_alive:
-                interrupt(p, "lost")
-        yield env.timeout(1_000)
-        for p in procs:
-            with pytest.raises(RuntimeError, match="has terminated"):
-                interrupt(p, "lost")
-
-    env.process(interrupter())
-    env.run(until=5_000)
-    return log, [p.value for p in procs], entries(env)
-
-
-def test_wake_resumes_a_process_where_and_when_an_interrupt_would():
-    public = _woken_world(lambda p, cause: p.interrupt(cause))
-    fast_ = _woken_world(fast.wake)
-    assert fast_ == public
-    assert ["lost" in x for x in public[0]].count(True) >= 3
-
-
 def test_redirect_hands_a_sleeping_process_a_value_where_an_interrupt_would():
     """Processes sleeping on wake-ups, woken by redirecting them (and, for the reference,
     interrupted), amid ties: the same log, the same heap, callbacks moved along."""
@@ -319,21 +273,9 @@ def test_redirect_hands_a_sleeping_process_a_value_where_an_interrupt_would():
     assert called == [("was", 7)] and w.callbacks is None
 
 
-def test_a_process_may_not_wake_itself():
-    env = simpy.Environment()
-
-    def selfish():
-        yield env.timeout(1)
-        fast.wake(me, "x")
-
-    me = env.process(selfish())
-    with pytest.raises(RuntimeError, match="not allowed to interrupt itself"):
-        env.run()
-
-
 def _waking_world(sleep, later, urgent):
     """Processes sleeping and callbacks called, with ties at every instant, interrupted (SimPy's
-    interrupt and wake) while they sleep: the log of who ran when, with what."""
+    interrupts) while they sleep: the log of who ran when, with what."""
     env = simpy.Environment()
     log = []
 
@@ -354,7 +296,7 @@ def _waking_world(sleep, later, urgent):
         yield env.timeout(100)
         a.interrupt("now")
         yield env.timeout(50)
-        fast.wake(b, "woken")
+        b.interrupt("woken")
 
     env.process(interrupter())
     env.run(until=1_000)
@@ -374,7 +316,7 @@ def test_wakeups_come_up_where_timeouts_would():
     public = _waking_world(timeout, later, urgent)
     assert _waking_world(fast.sleep, fast.call_later, fast.call_urgent) == public
     assert ("interrupt", "now") in [x[2] for x in public[0]]
-    assert "woken" in [x[2] for x in public[0]]
+    assert ("interrupt", "woken") in [x[2] for x in public[0]]
     # The same heap entries as the Timeouts they stand for.
     a, b = prepared(), prepared()
     a.timeout(7)
