@@ -150,6 +150,74 @@ class ExactClock:
         self.rates[i] = rate
 
 
+class ExactClock6(ExactClock):
+    """:class:`ExactClock` for six variables (the robot's four drives and two stimuli), its
+    sync() loop unrolled: the same arithmetic, a third fewer steps, at every behaviour's end."""
+
+    __slots__ = ()
+
+    def sync(self) -> None:
+        """Apply every tick up to and including the current instant."""
+        self.now_ms = t = now(self.env)
+        if t >= self.due_ms:
+            self.on_due(t)  # type: ignore[misc]
+        now_tick = t // self.tick_ms
+        k = now_tick - self.tick
+        if k:
+            # ExactClock.sync's loop, one block per variable.
+            v, lo, hi, p = self.values, self.lo, self.hi, self._pinned
+            r0, r1, r2, r3, r4, r5 = self.rates
+            if r0 != p[0]:
+                x = v[0] + k * r0
+                if x < lo[0]:
+                    v[0], p[0] = lo[0], r0
+                elif x > hi[0]:
+                    v[0], p[0] = hi[0], r0
+                else:
+                    v[0], p[0] = x, 0
+            if r1 != p[1]:
+                x = v[1] + k * r1
+                if x < lo[1]:
+                    v[1], p[1] = lo[1], r1
+                elif x > hi[1]:
+                    v[1], p[1] = hi[1], r1
+                else:
+                    v[1], p[1] = x, 0
+            if r2 != p[2]:
+                x = v[2] + k * r2
+                if x < lo[2]:
+                    v[2], p[2] = lo[2], r2
+                elif x > hi[2]:
+                    v[2], p[2] = hi[2], r2
+                else:
+                    v[2], p[2] = x, 0
+            if r3 != p[3]:
+                x = v[3] + k * r3
+                if x < lo[3]:
+                    v[3], p[3] = lo[3], r3
+                elif x > hi[3]:
+                    v[3], p[3] = hi[3], r3
+                else:
+                    v[3], p[3] = x, 0
+            if r4 != p[4]:
+                x = v[4] + k * r4
+                if x < lo[4]:
+                    v[4], p[4] = lo[4], r4
+                elif x > hi[4]:
+                    v[4], p[4] = hi[4], r4
+                else:
+                    v[4], p[4] = x, 0
+            if r5 != p[5]:
+                x = v[5] + k * r5
+                if x < lo[5]:
+                    v[5], p[5] = lo[5], r5
+                elif x > hi[5]:
+                    v[5], p[5] = hi[5], r5
+                else:
+                    v[5], p[5] = x, 0
+            self.tick = now_tick
+
+
 class TickClock(ExactClock):
     """Reference integrator that wakes on every tick (``[model] integrator = "tick"``)."""
 
@@ -194,5 +262,5 @@ def make_clock(
     hi: Sequence[int],
 ) -> ExactClock:
     """The integrator named by ``[model] integrator`` (D-1)."""
-    cls = {"exact": ExactClock, "tick": TickClock}[kind]
+    cls = {"exact": ExactClock6 if len(initial) == 6 else ExactClock, "tick": TickClock}[kind]
     return cls(env, tick_ms, initial, lo, hi)

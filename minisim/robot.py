@@ -19,7 +19,7 @@ import simpy
 from minisim import drives as eq
 from minisim import events as ev
 from minisim._simpy_fast import Wakeup, call_later, now, redirect, sleep
-from minisim.clock import ExactClock, make_clock
+from minisim.clock import ExactClock, TickClock, make_clock
 from minisim.config import Model
 from minisim.distributions import LogNormal, Uniform
 from minisim.events import FAILED, LOST, SUCCESS
@@ -518,7 +518,7 @@ class Robot:
         sample change anything, so the rest of the run is as with the process. Exact
         integrator only (the tick integrator syncs by itself at every tick).
         """
-        if type(self.clock) is not ExactClock:
+        if isinstance(self.clock, TickClock):
             raise ValueError("lazy samples need the exact integrator's closed form")
         self._sample_every, self._record = every_ms, record
         self.clock.due_ms = 0

@@ -8,7 +8,7 @@ import random
 import pytest
 import simpy
 
-from minisim.clock import ExactClock, TickClock
+from minisim.clock import ExactClock, ExactClock6, TickClock
 
 
 class Reference:
@@ -28,18 +28,18 @@ class Reference:
 
 
 @pytest.mark.parametrize("seed", range(8))
-@pytest.mark.parametrize("kind", [ExactClock, TickClock])
+@pytest.mark.parametrize("kind", [ExactClock, ExactClock6, TickClock])
 def test_the_clock_is_the_tick_by_tick_arithmetic(seed, kind):
     rng = random.Random(seed)
-    n, tick_ms = 5, 200
-    lo, hi = [0, -50, 0, 10, 0], [100, 50, 1000, 20, 7]
+    n, tick_ms = 6, 200
+    lo, hi = [0, -50, 0, 10, 0, 0], [100, 50, 1000, 20, 7, 100]
     start = [rng.randint(a, b) for a, b in zip(lo, hi, strict=True)]
     env = simpy.Environment()
     clock = kind(env, tick_ms, start, lo, hi)
     ref = Reference(start, lo, hi)
     sample_every = rng.choice([200, 1000, 333, 5000])
     samples = []
-    if kind is ExactClock:
+    if kind is not TickClock:
         clock.due_ms = 0
 
         def due(t):
@@ -82,7 +82,7 @@ def test_the_clock_is_the_tick_by_tick_arithmetic(seed, kind):
             assert clock.tick == ref.tick
     clock.sync()
     assert clock.values == ref.values
-    if kind is ExactClock:
+    if kind is not TickClock:
         got = dict((t, xs) for t, xs in samples)
         assert got == {t: xs for t, xs in expected_samples if t <= env.now}
 
