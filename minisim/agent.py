@@ -103,9 +103,8 @@ class RobotLife:
     def _ended(self, _event: object) -> None:
         robot, bus = self.robot, self.robot.bus
         s, a = self.state, self.action
-        # Unpacked: reading a NamedTuple's fields by name takes CPython's generic attribute path.
-        _, outcome, _, duration_ms, before, after = robot.finish()
-        s2 = robot.decide_state()  # decide_dominant() and perceived_state() in one
+        # finish(), then decide_dominant() and perceived_state(), in one
+        outcome, duration_ms, before, after, s2 = robot.conclude()
         r = eq.reward(before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, self._rule)
         now = sim_now(self.env)  # a C-level read of SimPy's clock (minisim._simpy_fast)
         self._record(now, s, a, outcome, r, duration_ms, s2)

@@ -108,6 +108,7 @@ class Robot:
         self._threshold = model.dominance_threshold
         self._samplers = [_sampler(b.duration, durations) for b in model.behaviours]
         self._needs = [(("user" in b.needs), ("music" in b.needs)) for b in model.behaviours]
+        self._needy = [u or m for u, m in self._needs]  # needs something: can be lost (D-6)
         self._need_truth = model.need_rule == "present_and_perceived"
         self._hold = model.track_hold_ms  # D-19
         self._duration_scale = model.duration_scale  # D-20
@@ -351,7 +352,8 @@ class Robot:
             sensor = self.user if k == USER else self.music_sensor
             self.bus.emit(ev.Perception(t, self.name, sensor.name, perceived, sensor.truth))
             self.emit_drives()
-        if self.running is not None:
+        running = self.running
+        if running is not None and self._needy[running]:
             self._check_needs(k if self._hold and not perceived else None)
 
     def _check_needs(self, lost: int | None = None) -> None:
@@ -506,6 +508,73 @@ class Robot:
         start = self._start_ms
         end = clock.now_ms  # the time, read by the sync after the wait
         return _tuple_new(Outcome, (behaviour, outcome, start, end - start, self._before, after))
+
+    def conclude(self) -> tuple[str, int, tuple[float, ...], tuple[float, ...], int]:
+        """:meth:`finish` then :meth:`decide_state`, in one (the learner's decision point after
+        each behaviour): ``(outcome, duration_ms, before, after, next state)``. The same
+        arithmetic as the two (tested against them), one call and one clock check fewer."""
+        clock = self.clock
+        clock.sync()
+        if not self._feasible:
+            outcome = FAILED
+        else:
+            outcome = LOST if self._losing else SUCCESS
+            self.running = None
+            clock.rates[:4] = self._idle_rates
+            if self.bus:
+                self.emit_drives()
+            self._losing = False
+            if outcome == SUCCESS and self._behaviour == TURN_ON_MUSIC:
+                self.music.turn_on()
+        v = clock.values
+        if clock.tick == self._deficits_tick:
+            d = self._deficits
+        else:
+            i0, i1, i2, i3 = self._ideals
+            d = self._deficits = (
+                abs(v[0] / _F - i0),
+                abs(v[1] / _F - i1),
+                abs(v[2] / _F - i2),
+                abs(v[3] / _F - i3),
+            )
+            self._deficits_tick = clock.tick
+        # decide_state(), the clock at now.
+        m = self.last_motivations = list(d)
+        if v[4] or v[5]:
+            stimuli = (v[4] / _F, v[5] / _F)
+            for i, k, divisor in self._boosted_by_one:
+                di = d[i]
+                m[i] = di + di * stimuli[k] / divisor
+            for i, k, k2, divisor in self._boosted_by_two:
+                di = d[i]
+                m[i] = di + di * (stimuli[k] + stimuli[k2]) / divisor
+            for i, ks, divisor in self._boosted_by_more:
+                total = 0.0
+                for k in ks:
+                    total += stimuli[k]
+                di = d[i]
+                m[i] = di + di * total / divisor
+        if self._threshold_rule:
+            m0, m1, m2, m3 = m
+            best, value = 0, m0
+            if m1 > value:
+                best, value = 1, m1
+            if m2 > value:
+                best, value = 2, m2
+            if m3 > value:
+                best, value = 3, m3
+            if value > self._threshold:
+                self.dominant_motivation = best
+            dominant = self.dominant_motivation
+        else:
+            dominant = self.dominant_motivation = self._dominant(m)
+        assert dominant is not None
+        s2 = (
+            dominant * 4
+            + (2 if self.user.perceived else 0)
+            + (1 if self.music_sensor.perceived else 0)
+        )
+        return outcome, clock.now_ms - self._start_ms, self._before, d, s2
 
     def sample_lazily(self, every_ms: int, record: Callable[[int, float], None]) -> None:
         """What :meth:`sampler` records, without its process: each sample is computed when the

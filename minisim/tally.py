@@ -372,8 +372,9 @@ class Tally:
                 self._failed_after_warmup += 1
         if self.figures is not None:
             self.figures.step(t_ms, s, a)
-        if self.hourly is not None:
-            self.hourly.step(t_ms, s, a, outcome, duration_ms)
+        hourly = self.hourly
+        if hourly is not None:
+            hourly.step(t_ms, s, a, outcome, duration_ms)
         steps = self.steps
         if steps is not None:
             steps.t_ms.append(t_ms)

@@ -201,6 +201,27 @@ def test_lazy_samples_are_the_sampler_processs(monkeypatch, mode, sample_ms, sli
     assert t_ms == list(range(0, lazy.sim_ms, sample_ms))
 
 
+@pytest.mark.parametrize("rule", ["threshold", "hysteresis"])
+def test_conclude_is_finish_then_decide_state(monkeypatch, rule):
+    """The learner's step end (Robot.conclude) is finish() and decide_state() in one: a day run
+    with it and with the two gives the same steps, samples and records."""
+    from minisim.robot import Robot
+
+    scenario = with_model(household_scenario(duration_ms=DAY), dominance=rule)
+    fused, fused_records = _collect(scenario, 4)
+
+    def reference(self):
+        o = self.finish()
+        return o.outcome, o.duration_ms, o.before, o.after, self.decide_state()
+
+    monkeypatch.setattr(Robot, "conclude", reference)
+    plain, plain_records = _collect(scenario, 4)
+    assert _trajectory_columns(fused) == _trajectory_columns(plain)
+    assert fused_records == plain_records
+    assert "lost" in fused.robots["robot"].trajectory.outcome
+    assert "failed" in fused.robots["robot"].trajectory.outcome
+
+
 def test_a_lazy_run_has_no_sampler_process():
     sim = simulation.Simulation(household_scenario(duration_ms=HOUR), 0)
     assert [w.lazy_samples for w in sim.worlds.values()] == [True]
