@@ -249,42 +249,10 @@ class Robot:
 
     def decide_state(self) -> int:
         """:meth:`decide_dominant` then :meth:`perceived_state`, at a decision point after the
-        first (a dominant motivation exists). The learner process calls it after every
-        behaviour: _decide_synced() is inlined (the same arithmetic, tested against it)."""
-        clock = self.clock
-        if clock.now_ms != now(self.env):  # execute() synced it at its end
-            clock.sync()
-        d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
-        v = clock.values
-        m = self.last_motivations = list(d)
-        if v[4] or v[5]:
-            stimuli = (v[4] / _F, v[5] / _F)
-            for i, k, divisor in self._boosted_by_one:
-                di = d[i]
-                m[i] = di + di * stimuli[k] / divisor
-            for i, k, k2, divisor in self._boosted_by_two:
-                di = d[i]
-                m[i] = di + di * (stimuli[k] + stimuli[k2]) / divisor
-            for i, ks, divisor in self._boosted_by_more:
-                total = 0.0
-                for k in ks:
-                    total += stimuli[k]
-                di = d[i]
-                m[i] = di + di * total / divisor
-        if self._threshold_rule:
-            m0, m1, m2, m3 = m
-            best, value = 0, m0
-            if m1 > value:
-                best, value = 1, m1
-            if m2 > value:
-                best, value = 2, m2
-            if m3 > value:
-                best, value = 3, m3
-            if value > self._threshold:
-                self.dominant_motivation = best
-            dominant = self.dominant_motivation
-        else:
-            dominant = self.dominant_motivation = self._dominant(m)
+        first (a dominant motivation exists)."""
+        if self.clock.now_ms != now(self.env):
+            self.clock.sync()
+        dominant = self._decide_synced()
         assert dominant is not None
         return (
             dominant * 4
@@ -512,7 +480,7 @@ class Robot:
     def conclude(self) -> tuple[str, int, tuple[float, ...], tuple[float, ...], int]:
         """:meth:`finish` then :meth:`decide_state`, in one (the learner's decision point after
         each behaviour): ``(outcome, duration_ms, before, after, next state)``. The same
-        arithmetic as the two (tested against them), one call and one clock check fewer."""
+        arithmetic as the two, _decide_synced() inlined (tested against them)."""
         clock = self.clock
         clock.sync()
         if not self._feasible:
@@ -538,7 +506,7 @@ class Robot:
                 abs(v[3] / _F - i3),
             )
             self._deficits_tick = clock.tick
-        # decide_state(), the clock at now.
+        # decide_state(), the clock at now: _decide_synced() and the state.
         m = self.last_motivations = list(d)
         if v[4] or v[5]:
             stimuli = (v[4] / _F, v[5] / _F)
