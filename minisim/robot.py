@@ -558,6 +558,7 @@ class Robot:
         if isinstance(self.clock, TickClock):
             raise ValueError("lazy samples need the exact integrator's closed form")
         self._sample_every, self._record = every_ms, record
+        self._drive_bounds = (*self.clock.lo[:4], *self.clock.hi[:4])
         self.clock.due_ms = 0
         self.clock.on_due = self._samples_due  # at a sync at t: the samples up to t
 
@@ -573,10 +574,9 @@ class Robot:
         # compute them there, and the deficits and wellbeing are those of deficits() and
         # drives.wellbeing (sum() of the four, divided by four).
         clock = self.clock
-        v0, v1, v2, v3 = clock.values[:4]
-        r0, r1, r2, r3 = clock.rates[:4]
-        lo0, lo1, lo2, lo3 = clock.lo[:4]
-        hi0, hi1, hi2, hi3 = clock.hi[:4]
+        v0, v1, v2, v3, _, _ = clock.values  # the drives (the stimuli do not count)
+        r0, r1, r2, r3, _, _ = clock.rates
+        lo0, lo1, lo2, lo3, hi0, hi1, hi2, hi3 = self._drive_bounds
         tick, tick_ms = clock.tick, clock.tick_ms
         i0, i1, i2, i3 = self._ideals
         every, record = self._sample_every, self._record

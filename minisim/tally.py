@@ -367,7 +367,12 @@ class Tally:
         self.actions += 1
         self.outcomes[outcome] += 1
         if t_ms >= self.warmup_ms:
-            self._rewards.add(reward)
+            if _NEUMAIER:
+                self._rewards.add(reward)
+            else:  # RunningSum.add, inlined
+                rewards = self._rewards
+                rewards.n += 1
+                rewards._total += reward
             if outcome != SUCCESS:
                 self._failed_after_warmup += 1
         if self.figures is not None:
