@@ -510,6 +510,7 @@ class Robot:
         m = self.last_motivations = list(d)
         if v[4] or v[5]:
             stimuli = (v[4] / _F, v[5] / _F)
+            # The sum of one or two stimuli (0.0 + s, then + s': the bits of the loop's sum).
             for i, k, divisor in self._boosted_by_one:
                 di = d[i]
                 m[i] = di + di * stimuli[k] / divisor

@@ -423,9 +423,14 @@ class Tally:
         # Only the newest sample can lie at the run's end (excluded from the value), so it
         # joins the value's sum once a later one exists.
         if newest is not None and newest[0] >= self.warmup_ms:
-            self._kept.add(newest[1])
-        self._newest = (t_ms, w)
-        self._ring.append((t_ms, w))
+            if _NEUMAIER:
+                self._kept.add(newest[1])
+            else:  # RunningSum.add, inlined
+                kept = self._kept
+                kept.n += 1
+                kept._total += newest[1]
+        self._newest = pair = (t_ms, w)
+        self._ring.append(pair)
         if self.figures is not None:
             self.figures.sample(t_ms, w)
         if self.hourly is not None:

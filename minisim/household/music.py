@@ -20,7 +20,7 @@ from minisim._simpy_fast import call_later, call_urgent, now
 class MusicPlayer:
     """The player's truth (on/off); ``on_change(on)`` is called at each switch."""
 
-    __slots__ = ("env", "on", "off_at", "_on_ms", "_restart", "_on_change", "_sleeping")
+    __slots__ = ("env", "on", "off_at", "_on_ms", "_restart", "_on_change", "_sleeping", "_wake")
 
     def __init__(
         self,
@@ -36,6 +36,7 @@ class MusicPlayer:
         self._restart = restart
         self._on_change = on_change
         self._sleeping = False  # a wake-up is queued: the player will turn itself off
+        self._wake = self._sleep  # one bound method for every wake-up
 
     def turn_on(self) -> None:
         """Switch on now (or restart the 120 s, D-7)."""
@@ -50,13 +51,13 @@ class MusicPlayer:
         if not self._sleeping:
             self._sleeping = True
             # Where a process started now would first run: URGENT, at this instant.
-            call_urgent(self.env, 0, self._sleep)
+            call_urgent(self.env, 0, self._wake)
 
     def _sleep(self, _event: object) -> None:
         # Sleep until the current end time; a restart moves it, so sleep again.
         t = now(self.env)
         if t < self.off_at:
-            call_later(self.env, self.off_at - t, self._sleep)
+            call_later(self.env, self.off_at - t, self._wake)
             return
         self._sleeping = False
         self.on = False

@@ -96,7 +96,17 @@ class Sensor:
     ``on_change(perceived)`` is called whenever the perceived value flips.
     """
 
-    __slots__ = ("env", "name", "truth", "perceived", "miss", "false", "on_change", "_timer")
+    __slots__ = (
+        "env",
+        "name",
+        "truth",
+        "perceived",
+        "miss",
+        "false",
+        "on_change",
+        "_timer",
+        "_on_timer",
+    )
 
     def __init__(self, env: simpy.Environment, name: str, on_change: Callable[[bool], None]):
         self.env = env
@@ -107,6 +117,7 @@ class Sensor:
         self.false: RandomBursts | ScriptedBursts = NO_BURSTS
         self.on_change = on_change
         self._timer: Wakeup | None = None
+        self._on_timer = self._refresh  # one bound method for every wake-up
 
     def set_noise(
         self, miss: RandomBursts | ScriptedBursts, false: RandomBursts | ScriptedBursts
@@ -135,7 +146,7 @@ class Sensor:
         perceived = self.truth != active
         nxt = bursts.end if active else bursts.start  # bursts.next_change(t), one call less
         if nxt != NEVER:
-            self._timer = call_later(self.env, nxt - t, self._refresh)
+            self._timer = call_later(self.env, nxt - t, self._on_timer)
         else:
             self._timer = None
         if perceived != self.perceived:
