@@ -180,6 +180,7 @@ class HourlySeries:
             xs.append(zero)
 
     def step(self, end_ms: int, s: int, a: int, outcome: str, duration_ms: int) -> None:
+        # Tally.step inlines the first branch when there are no temperatures: keep them alike.
         if self._lo <= end_ms - duration_ms and end_ms < self._hi:
             row = self._row
             row[a] += duration_ms

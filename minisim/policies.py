@@ -166,6 +166,11 @@ def resolve(spec: object, model: Model, where: str = "policy") -> tuple[int, ...
     raise PolicyError(f"{where}: expected a policy name, a table of the 16 states or a file")
 
 
+#: A fixed policy's update record: Q (its indicator) of the policy's own action, or of another.
+_CHOSEN = (1.0, 1.0, 0.0, 0.0, 0)
+_NOT_CHOSEN = (0.0, 0.0, 0.0, 0.0, 0)
+
+
 class FixedPolicy:
     """An agent that acts by ``policy`` and never learns: a learner for every place a learner
     runs (``minisim run``, twins, sweeps, evaluation).
@@ -189,8 +194,7 @@ class FixedPolicy:
         """Count the step; learn nothing. Returns the (q_before, q_after, α, δ, planning)
         record every learner returns."""
         self.real_updates += 1
-        q = 1.0 if self.policy[s] == a else 0.0
-        return q, q, 0.0, 0.0, 0
+        return _CHOSEN if self.policy[s] == a else _NOT_CHOSEN
 
     def temperature(self, state: int) -> float | None:
         return None

@@ -28,7 +28,7 @@ from typing import Any, overload
 import attrs
 
 from minisim.events import FAILED, LOST, SUCCESS
-from minisim.hourly import HourlySeries
+from minisim.hourly import FAILED_OUTCOMES, HourlySeries
 from minisim.hourly import series as hourly_series
 from minisim.metrics import visit_temperatures
 from minisim.spaces import N_ACTIONS, N_STATES, PAPER_POLICY
@@ -379,7 +379,15 @@ class Tally:
             self.figures.step(t_ms, s, a)
         hourly = self.hourly
         if hourly is not None:
-            hourly.step(t_ms, s, a, outcome, duration_ms)
+            # HourlySeries.step's common case inlined (a step inside the newest step's hour, no
+            # temperatures to bin): one call fewer per step.
+            if hourly._lo <= t_ms - duration_ms and t_ms < hourly._hi and not hourly._temperatures:
+                row = hourly._row
+                row[a] += duration_ms
+                if outcome in FAILED_OUTCOMES:
+                    row[N_ACTIONS] += 1
+            else:
+                hourly.step(t_ms, s, a, outcome, duration_ms)
         steps = self.steps
         if steps is not None:
             steps.t_ms.append(t_ms)
