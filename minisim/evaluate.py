@@ -35,7 +35,7 @@ from minisim.runner.keys import scenario_digest
 #: Figures a policy evaluation reports per (policy, seed) (:func:`minisim.value.figures`).
 FIGURES = ("wellbeing", "reward_per_step", "reward_per_hour", "failure_share")
 
-#: Policies per task: one twins run of this many robots (~0.05 s per robot-day).
+#: Policies per task: one twins run of this many robots (~0.04 s per robot-day).
 CHUNK = 8
 
 Policy = tuple[int, ...]
