@@ -11,16 +11,25 @@ t, so a rate changed by an event at t takes effect from the next tick on. Both i
   URGENT priority so it runs before the NORMAL events of the same instant, and adds one tick's
   rate with clipping. :meth:`sync` has nothing left to do.
 
-Callers change rates only right after ``sync()``.
+Callers change rates only right after ``sync()``, or one variable's rate with
+:meth:`ExactClock.set_rate`, which brings only that variable up to now.
+
+Between two syncs the rates are constant, so the values at any instant in between are known in
+closed form: an :class:`ExactClock` can hand out regular samples of them without waking
+(:attr:`ExactClock.due_ms`, :meth:`minisim.robot.Robot.sample_lazily`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import sys
+from collections.abc import Callable, Sequence
 
 import simpy
 
 from minisim._simpy_fast import now, urgent_timeout
+
+#: ``due_ms`` of a clock nobody reads between syncs: later than any run (an int, as times are).
+NEVER = sys.maxsize
 
 
 class ExactClock:
@@ -31,7 +40,19 @@ class ExactClock:
     after one, the current time, without another read of SimPy's clock.
     """
 
-    __slots__ = ("env", "tick_ms", "values", "rates", "lo", "hi", "tick", "now_ms", "_pinned")
+    __slots__ = (
+        "env",
+        "tick_ms",
+        "values",
+        "rates",
+        "lo",
+        "hi",
+        "tick",
+        "now_ms",
+        "_pinned",
+        "due_ms",
+        "on_due",
+    )
 
     def __init__(
         self,
@@ -52,6 +73,11 @@ class ExactClock:
         # Per variable, the rate with which sync() last left it on a bound (0 if it did not):
         # while its rate is still that one, it is still there (see sync).
         self._pinned = [0] * len(self.values)
+        # A sync at or after ``due_ms`` first calls ``on_due(t)`` with the clock as the last
+        # sync left it (the values at ``tick``, the rates in force since): a reader of the
+        # values at instants up to t (regular samples), without events of its own.
+        self.due_ms = NEVER
+        self.on_due: Callable[[int], None] | None = None
         self._start()
 
     def _start(self) -> None:
@@ -62,6 +88,8 @@ class ExactClock:
         # now(): a C-level read of SimPy's field behind the env.now property, which would be a
         # Python call (this runs at every event).
         self.now_ms = t = now(self.env)
+        if t >= self.due_ms:
+            self.on_due(t)  # type: ignore[misc]
         now_tick = t // self.tick_ms
         k = now_tick - self.tick
         if k:
@@ -73,18 +101,120 @@ class ExactClock:
             v, lo, hi, pinned = self.values, self.lo, self.hi, self._pinned
             i = 0
             for ri in self.rates:  # not enumerate(): no (i, ri) tuple per variable
-                if ri and ri != pinned[i]:
+                # (a zero rate is never pinned: it skips here too, unless the variable was
+                # pinned with another rate, when it is recomputed once, unchanged)
+                if ri != pinned[i]:
                     x = v[i] + k * ri
-                    if x <= lo[i]:
+                    # Past a bound, it went there with this rate and stays; exactly on one, it
+                    # may have come from the other side (set_rate's lines), so it is not pinned.
+                    if x < lo[i]:
                         v[i] = lo[i]
                         pinned[i] = ri
-                    elif x >= hi[i]:
+                    elif x > hi[i]:
                         v[i] = hi[i]
                         pinned[i] = ri
                     else:
                         v[i] = x
                         pinned[i] = 0
                 i += 1  # noqa: SIM113
+            self.tick = now_tick
+
+    def set_rate(self, i: int, rate: int) -> None:
+        """Change variable i's rate from now on (from the next tick), without a sync of the
+        others: what ``sync(); rates[i] = rate`` does, for one variable.
+
+        The variable is brought to now and kept as the line the new rate draws through that
+        point, written as its (virtual, maybe out-of-bounds) value at ``tick``, where the others
+        are, so that the next sync's closed form, clipped, gives its values from now on. A
+        variable the new rate pushes into the bound it sits on stays there (pinned, as sync()
+        leaves one). ``values[i]`` is therefore its value only after the next sync(), which
+        every reader does first; lazy readers (``on_due``) are served before the change.
+        """
+        t = now(self.env)
+        if t >= self.due_ms:
+            self.on_due(t)  # type: ignore[misc]
+        d = t // self.tick_ms - self.tick  # ticks from the others' tick to now
+        v, pinned = self.values, self._pinned
+        x, ri = v[i], self.rates[i]
+        lo, hi = self.lo[i], self.hi[i]
+        if d and ri and ri != pinned[i]:
+            x += d * ri
+            x = lo if x <= lo else hi if x >= hi else x
+        # x: the value now, on the tick grid
+        if (rate > 0 and x >= hi) or (rate < 0 and x <= lo):
+            v[i] = x
+            pinned[i] = rate
+        else:
+            v[i] = x - d * rate
+            pinned[i] = 0
+        self.rates[i] = rate
+
+
+class ExactClock6(ExactClock):
+    """:class:`ExactClock` for six variables (the robot's four drives and two stimuli), its
+    sync() loop unrolled: the same arithmetic, a third fewer steps, at every behaviour's end."""
+
+    __slots__ = ()
+
+    def sync(self) -> None:
+        """Apply every tick up to and including the current instant."""
+        self.now_ms = t = now(self.env)
+        if t >= self.due_ms:
+            self.on_due(t)  # type: ignore[misc]
+        now_tick = t // self.tick_ms
+        k = now_tick - self.tick
+        if k:
+            # ExactClock.sync's loop, one block per variable.
+            v, lo, hi, p = self.values, self.lo, self.hi, self._pinned
+            r0, r1, r2, r3, r4, r5 = self.rates
+            if r0 != p[0]:
+                x = v[0] + k * r0
+                if x < lo[0]:
+                    v[0], p[0] = lo[0], r0
+                elif x > hi[0]:
+                    v[0], p[0] = hi[0], r0
+                else:
+                    v[0], p[0] = x, 0
+            if r1 != p[1]:
+                x = v[1] + k * r1
+                if x < lo[1]:
+                    v[1], p[1] = lo[1], r1
+                elif x > hi[1]:
+                    v[1], p[1] = hi[1], r1
+                else:
+                    v[1], p[1] = x, 0
+            if r2 != p[2]:
+                x = v[2] + k * r2
+                if x < lo[2]:
+                    v[2], p[2] = lo[2], r2
+                elif x > hi[2]:
+                    v[2], p[2] = hi[2], r2
+                else:
+                    v[2], p[2] = x, 0
+            if r3 != p[3]:
+                x = v[3] + k * r3
+                if x < lo[3]:
+                    v[3], p[3] = lo[3], r3
+                elif x > hi[3]:
+                    v[3], p[3] = hi[3], r3
+                else:
+                    v[3], p[3] = x, 0
+            if r4 != p[4]:
+                x = v[4] + k * r4
+                if x < lo[4]:
+                    v[4], p[4] = lo[4], r4
+                elif x > hi[4]:
+                    v[4], p[4] = hi[4], r4
+                else:
+                    v[4], p[4] = x, 0
+            if r5 != p[5]:
+                x = v[5] + k * r5
+                if x < lo[5]:
+                    v[5], p[5] = lo[5], r5
+                elif x > hi[5]:
+                    v[5], p[5] = hi[5], r5
+                else:
+                    v[5], p[5] = x, 0
             self.tick = now_tick
 
 
@@ -117,6 +247,11 @@ class TickClock(ExactClock):
                 v[i] = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
             self.tick += 1
 
+    def set_rate(self, i: int, rate: int) -> None:
+        """Change variable i's rate from now on: every variable is at now already."""
+        self.sync()
+        self.rates[i] = rate
+
 
 def make_clock(
     kind: str,
@@ -127,5 +262,5 @@ def make_clock(
     hi: Sequence[int],
 ) -> ExactClock:
     """The integrator named by ``[model] integrator`` (D-1)."""
-    cls = {"exact": ExactClock, "tick": TickClock}[kind]
+    cls = {"exact": ExactClock6 if len(initial) == 6 else ExactClock, "tick": TickClock}[kind]
     return cls(env, tick_ms, initial, lo, hi)

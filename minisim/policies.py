@@ -166,6 +166,11 @@ def resolve(spec: object, model: Model, where: str = "policy") -> tuple[int, ...
     raise PolicyError(f"{where}: expected a policy name, a table of the 16 states or a file")
 
 
+#: A fixed policy's update record: Q (its indicator) of the policy's own action, or of another.
+_CHOSEN = (1.0, 1.0, 0.0, 0.0, 0)
+_NOT_CHOSEN = (0.0, 0.0, 0.0, 0.0, 0)
+
+
 class FixedPolicy:
     """An agent that acts by ``policy`` and never learns: a learner for every place a learner
     runs (``minisim run``, twins, sweeps, evaluation).
@@ -179,19 +184,17 @@ class FixedPolicy:
         if len(policy) != N_STATES:
             raise ValueError(f"a policy has {N_STATES} actions, got {len(policy)}")
         self.policy = tuple(int(a) for a in policy)
+        #: ``select(state)``: the policy's action, as the tuple's own (C) lookup.
+        self.select = self.policy.__getitem__
         self.exploration = None
         self.real_updates = 0
         self.planning_updates = 0
-
-    def select(self, state: int) -> int:
-        return self.policy[state]
 
     def update(self, s: int, a: int, r: float, s2: int, terminal: bool = False):
         """Count the step; learn nothing. Returns the (q_before, q_after, α, δ, planning)
         record every learner returns."""
         self.real_updates += 1
-        q = 1.0 if self.policy[s] == a else 0.0
-        return q, q, 0.0, 0.0, 0
+        return _CHOSEN if self.policy[s] == a else _NOT_CHOSEN
 
     def temperature(self, state: int) -> float | None:
         return None

@@ -10,15 +10,18 @@ the clock up to now before changing a rate (the order at an instant is documente
 from __future__ import annotations
 
 from collections.abc import Callable, Generator
+from functools import partial
+from math import exp
 from typing import NamedTuple
 
 import simpy
 
 from minisim import drives as eq
 from minisim import events as ev
-from minisim._simpy_fast import fast_timeout
-from minisim.clock import ExactClock, make_clock
+from minisim._simpy_fast import Wakeup, call_later, now, redirect, sleep
+from minisim.clock import ExactClock, TickClock, make_clock
 from minisim.config import Model
+from minisim.distributions import LogNormal, Uniform
 from minisim.events import FAILED, LOST, SUCCESS
 from minisim.household.music import MusicPlayer
 from minisim.household.perception import Sensor
@@ -29,6 +32,22 @@ TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
 USER, MUSIC = STIMULI.index("user"), STIMULI.index("music")
 _F = eq.FIXED
 _tuple_new = tuple.__new__
+
+
+def _sampler(distribution: object, stream: Stream) -> Callable[[], int]:
+    """``lambda: distribution.sample(stream)``, for the distributions of the defaults with
+    their arithmetic (:mod:`minisim.distributions`) inlined: one call per draw, not three."""
+    if isinstance(distribution, LogNormal):
+        median, sigma, normal = distribution.median_ms, distribution.sigma, stream.normal
+        return lambda: max(1, round(median * exp(sigma * normal())))
+    if isinstance(distribution, Uniform):
+        low, span, uniform = (
+            distribution.low_ms,
+            distribution.high_ms - distribution.low_ms,
+            stream.uniform,
+        )
+        return lambda: max(1, round(low + span * uniform()))
+    return partial(distribution.sample, stream)  # type: ignore[attr-defined]
 
 
 class Outcome(NamedTuple):
@@ -76,12 +95,20 @@ class Robot:
         self._decay = [-eq.to_fixed(s.decay) for s in model.stimuli]
         self._ideals = [d.ideal for d in model.drives]
         self._boosts = [tuple(STIMULI.index(k) for k in d.stimuli) for d in model.drives]
-        # Per motivation, (stimuli boosting it, N_i * scale): Eq. 7 as drives.motivations
-        # computes it, with the divisor's product precomputed (the same product, the same bits).
+        # Per motivation some stimulus boosts, (its index, the stimuli, N_i * scale): Eq. 7 as
+        # drives.motivations computes it, with the divisor's product precomputed (the same
+        # product, the same bits); the others are their deficits.
         scale = model.stimulus_scale
-        self._boost_terms = [(ks, len(ks) * scale) for ks in self._boosts]
-        self._samplers = [b.duration.sample for b in model.behaviours]
+        self._boosted = [(i, ks, len(ks) * scale) for i, ks in enumerate(self._boosts) if ks]
+        # The same, by how many stimuli boost it (a decision adds one or two without a loop).
+        self._boosted_by_one = [(i, ks[0], n) for i, ks, n in self._boosted if len(ks) == 1]
+        self._boosted_by_two = [(i, *ks, n) for i, ks, n in self._boosted if len(ks) == 2]
+        self._boosted_by_more = [(i, ks, n) for i, ks, n in self._boosted if len(ks) > 2]
+        self._threshold_rule = model.dominance == "threshold"  # D-3
+        self._threshold = model.dominance_threshold
+        self._samplers = [_sampler(b.duration, durations) for b in model.behaviours]
         self._needs = [(("user" in b.needs), ("music" in b.needs)) for b in model.behaviours]
+        self._needy = [u or m for u, m in self._needs]  # needs something: can be lost (D-6)
         self._need_truth = model.need_rule == "present_and_perceived"
         self._hold = model.track_hold_ms  # D-19
         self._duration_scale = model.duration_scale  # D-20
@@ -105,13 +132,18 @@ class Robot:
         self.clock.rates[4:] = [self._decay[USER], self._decay[MUSIC]]
 
         self.present = 0  # people truly with the robot
-        self.user = Sensor(env, "user", self._on_user_perceived)
-        self.music_sensor = Sensor(env, "music", self._on_music_perceived)
+        self.user = Sensor(env, "user", partial(self._set_stimulus, USER))
+        self.music_sensor = Sensor(env, "music", partial(self._set_stimulus, MUSIC))
         self.music = MusicPlayer(env, model.music_on_ms, model.music_restart, self._on_music)
         self.dominant_motivation: int | None = None
         self.last_motivations: list[float] = []  # as of the last decide_dominant()
         self.running: int | None = None  # behaviour whose effects are applied
-        self._process: simpy.Process | None = None
+        # The behaviour begin() started: its wake-up, what it is, when, the deficits then.
+        self._waiting: Wakeup | None = None
+        self._behaviour = -1
+        self._feasible = False
+        self._start_ms = 0
+        self._before: tuple[float, ...] = ()
         self._losing = False
         self._deficits: tuple[float, ...] = ()
         self._deficits_tick = -1
@@ -149,18 +181,22 @@ class Robot:
 
     def motivations(self) -> list[float]:
         """Eq. 7 (:func:`minisim.drives.motivations` inlined: this runs at every decision)."""
-        d = self.deficits()
-        v = self.clock.values
+        self.clock.sync()
+        return self._synced_motivations()
+
+    def _synced_motivations(self) -> list[float]:
+        # The clock is already at now. A motivation no stimulus boosts is its deficit.
+        clock = self.clock
+        d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        v = clock.values
         stimuli = (v[4] / _F, v[5] / _F)
-        out = []
-        for di, (ks, divisor) in zip(d, self._boost_terms):  # noqa: B905 (4 and 4; strict= is slow)
-            if ks:
-                total = 0.0
-                for k in ks:
-                    total += stimuli[k]
-                out.append(di + di * total / divisor)
-            else:
-                out.append(di)
+        out = list(d)
+        for i, ks, divisor in self._boosted:
+            total = 0.0
+            for k in ks:
+                total += stimuli[k]
+            di = d[i]
+            out[i] = di + di * total / divisor
         return out
 
     def decide_dominant(self) -> int | None:
@@ -170,9 +206,59 @@ class Robot:
         every tick while it idles before any motivation has passed the threshold. "The last one"
         of D-3 is therefore the dominant motivation of the previous decision.
         """
-        self.last_motivations = self.motivations()
-        self.dominant_motivation = self._dominant(self.last_motivations)
+        self.clock.sync()
+        return self._decide_synced()
+
+    def _decide_synced(self) -> int | None:
+        # decide_dominant() with the clock already at now: _synced_motivations() inlined, and
+        # D-3's threshold rule (drives.dominant) for the four motivations, the other rules
+        # asked of it.
+        clock = self.clock
+        d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        v = clock.values
+        m = self.last_motivations = list(d)
+        if v[4] or v[5]:  # no stimulus: every motivation is its deficit (d + d * 0.0 / N is d)
+            stimuli = (v[4] / _F, v[5] / _F)
+            # The sum of one or two stimuli (0.0 + s, then + s': the bits of the loop's sum).
+            for i, k, divisor in self._boosted_by_one:
+                di = d[i]
+                m[i] = di + di * stimuli[k] / divisor
+            for i, k, k2, divisor in self._boosted_by_two:
+                di = d[i]
+                m[i] = di + di * (stimuli[k] + stimuli[k2]) / divisor
+            for i, ks, divisor in self._boosted_by_more:
+                total = 0.0
+                for k in ks:
+                    total += stimuli[k]
+                di = d[i]
+                m[i] = di + di * total / divisor
+        if self._threshold_rule:
+            m0, m1, m2, m3 = m
+            best, value = 0, m0
+            if m1 > value:
+                best, value = 1, m1
+            if m2 > value:
+                best, value = 2, m2
+            if m3 > value:
+                best, value = 3, m3
+            if value > self._threshold:
+                self.dominant_motivation = best
+            return self.dominant_motivation
+        self.dominant_motivation = self._dominant(m)
         return self.dominant_motivation
+
+    def decide_state(self) -> int:
+        """:meth:`decide_dominant` then :meth:`perceived_state`, at a decision point after the
+        first (a dominant motivation exists)."""
+        if self.clock.now_ms != now(self.env):
+            self.clock.sync()
+        dominant = self._decide_synced()
+        assert dominant is not None
+        return (
+            dominant * 4
+            + (2 if self.user.perceived else 0)
+            + (1 if self.music_sensor.perceived else 0)
+        )
 
     def _dominant(self, motivations: list[float]) -> int | None:
         m = self.model
@@ -208,35 +294,35 @@ class Robot:
     def on_presence(self, person: str, present: bool) -> None:
         self.present += 1 if present else -1
         if self.bus:
-            self.bus.emit(ev.Presence(self.env.now, self.name, person, present, self.present))
+            self.bus.emit(ev.Presence(now(self.env), self.name, person, present, self.present))
         self.user.set_truth(self.present > 0)
-        self._check_needs()
-
-    def _on_user_perceived(self, perceived: bool) -> None:
-        self._set_stimulus(USER, perceived, self.user)
+        if self.running is not None:
+            self._check_needs()
 
     def _on_music(self, on: bool) -> None:
         if self.bus:
-            self.bus.emit(ev.Music(self.env.now, self.name, on))
+            self.bus.emit(ev.Music(now(self.env), self.name, on))
         self.music_sensor.set_truth(on)
-        self._check_needs()
+        if self.running is not None:
+            self._check_needs()
 
-    def _on_music_perceived(self, perceived: bool) -> None:
-        self._set_stimulus(MUSIC, perceived, self.music_sensor)
-
-    def _set_stimulus(self, k: int, perceived: bool, sensor: Sensor) -> None:
+    def _set_stimulus(self, k: int, perceived: bool) -> None:
+        # Sensor k (USER, MUSIC) now perceives, or stops perceiving, its stimulus.
+        # Only the stimulus' own variable is brought to now (the drives' rates do not change).
+        t = now(self.env)
         if perceived:
-            self._back_at[k] = self.env.now
+            self._back_at[k] = t
+            self.clock.set_rate(4 + k, self._gain[k])
         else:
-            self._lost_at[k] = self.env.now
-        self.clock.sync()
-        self.clock.rates[4 + k] = self._gain[k] if perceived else self._decay[k]
+            self._lost_at[k] = t
+            self.clock.set_rate(4 + k, self._decay[k])
         if self.bus:
-            self.bus.emit(
-                ev.Perception(self.env.now, self.name, sensor.name, perceived, sensor.truth)
-            )
+            sensor = self.user if k == USER else self.music_sensor
+            self.bus.emit(ev.Perception(t, self.name, sensor.name, perceived, sensor.truth))
             self.emit_drives()
-        self._check_needs(k if self._hold and not perceived else None)
+        running = self.running
+        if running is not None and self._needy[running]:
+            self._check_needs(k if self._hold and not perceived else None)
 
     def _check_needs(self, lost: int | None = None) -> None:
         """D-6: a behaviour that loses what it needs stops there and fails.
@@ -244,9 +330,18 @@ class Robot:
         D-19: when ``lost`` (a sensor that just stopped perceiving) is the only reason and the
         hold time is positive, the loss counts only if the sensor stays lost for the whole hold:
         the verdict is deferred to ``lost_at + hold``."""
-        if self.running is None or self._losing or self.needs_met(self.running):
+        running = self.running
+        if running is None or self._losing:
             return
-        if lost is not None and self._met_but_for(self.running, lost):
+        need_user, need_music = self._needs[running]
+        if not (need_user or need_music):
+            return
+        truth = self._need_truth  # needs_met(running), inlined
+        if (not need_user or (self.user.perceived and (self.present > 0 or not truth))) and (
+            not need_music or (self.music_sensor.perceived and (self.music.on or not truth))
+        ):
+            return
+        if lost is not None and self._met_but_for(running, lost):
             deadline = self.env.now + self._hold
             check = self.env.timeout(self._hold)
             check.callbacks.append(
@@ -282,8 +377,10 @@ class Robot:
         self._lose()
 
     def _lose(self) -> None:
+        # The behaviour ends now: what waits for its end is handed a wake-up at once (URGENT,
+        # where an interrupt of a process waiting for it would come), and finish() sees why.
         self._losing = True
-        self._process.interrupt(LOST)
+        redirect(self.env, self._waiting, LOST)
 
     def emit_drives(self) -> None:
         """Tell subscribers the drives and stimuli now and their rates from now on."""
@@ -291,20 +388,7 @@ class Robot:
         c.sync()
         self.bus.emit(ev.Drives(self.env.now, self.name, tuple(c.values), tuple(c.rates)))
 
-    def _apply(self, behaviour: int | None) -> None:
-        # The caller synced the clock at this instant.
-        self.running = behaviour
-        self.clock.rates[:4] = (
-            self._idle_rates if behaviour is None else self._behaviour_rates[behaviour]
-        )
-        if self.bus:
-            self.emit_drives()
-
     # ----------------------------------------------------------------- processes
-    def bind(self, process: simpy.Process) -> None:
-        """The process that runs :meth:`execute` (it is interrupted when needs are lost)."""
-        self._process = process
-
     def wait_for_dominance(self) -> Generator[simpy.Event, object, int]:
         """D-3: idle, tick by tick, until some motivation has passed the threshold."""
         while (m := self.decide_dominant()) is None:
@@ -312,46 +396,207 @@ class Robot:
         return m
 
     def execute(self, behaviour: int) -> Generator[simpy.Event, object, Outcome]:
-        """Run one behaviour to its end (``yield from`` it inside the bound process).
+        """Run one behaviour to its end (``yield from`` it inside a process): :meth:`begin`,
+        wait for its end, :meth:`finish`.
 
         Needs missing at the start: a failed attempt of ``failure_ms`` with no effects (D-6).
         Otherwise its effects apply for a duration drawn now (D-5) unless what it needs is lost
-        first (interrupt, outcome ``lost``; effects so far stay). A successful turn_on_music
-        switches the player on at its end.
+        first (outcome ``lost``; effects so far stay). A successful turn_on_music switches the
+        player on at its end.
         """
+        try:
+            yield self.begin(behaviour)
+        except simpy.Interrupt:  # someone else's interrupt also ends it as lost
+            self._losing = True
+        return self.finish()
+
+    def begin(self, behaviour: int, then: Callable[[Wakeup], object] | None = None) -> Wakeup:
+        """Start ``behaviour`` now (the first half of :meth:`execute`): the wake-up that comes
+        up when it ends (at its drawn end, or at once, URGENT, when what it needs is lost:
+        whatever waits for the wake-up then waits for that one). ``then`` is called with it
+        (a process may instead wait for it); :meth:`finish` then ends the behaviour."""
         env, clock = self.env, self.clock
-        clock.sync()
-        start = clock.now_ms  # the time, read by the sync
-        before = self._synced_deficits()
-        feasible = self.needs_met(behaviour)
-        if self.bus:
+        if clock.now_ms != now(env):  # a decision point has just synced it, most of the time
+            clock.sync()
+        self._start_ms = start = clock.now_ms
+        self._before = (
+            self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
+        )
+        self._behaviour = behaviour
+        need_user, need_music = self._needs[behaviour]
+        feasible = self._feasible = not (need_user or need_music) or self.needs_met(behaviour)
+        bus = self.bus
+        if bus:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
-            self.bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
+            bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
-            yield fast_timeout(env, self.model.failure_ms)
+            return call_later(env, self.model.failure_ms, then)
+        duration = self._samplers[behaviour]()
+        if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales
+            duration = max(1, round(duration * self._duration_scale))
+        self._execution += 1
+        self._losing = False
+        self.running = behaviour  # its effects apply (D-4), from the next tick on
+        clock.rates[:4] = self._behaviour_rates[behaviour]
+        if bus:
+            self.emit_drives()
+        self._waiting = w = call_later(env, duration, then)
+        return w
+
+    def finish(self) -> Outcome:
+        """End the behaviour :meth:`begin` started, now that its wake-up has come up: how it
+        went, and the deficits at its start and end."""
+        clock = self.clock
+        clock.sync()
+        behaviour = self._behaviour
+        if not self._feasible:
             outcome = FAILED
-            clock.sync()
         else:
-            duration = self._samplers[behaviour](self._durations)
-            if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales
-                duration = max(1, round(duration * self._duration_scale))
-            self._execution += 1
-            self._losing = False
-            self._apply(behaviour)
-            try:
-                yield fast_timeout(env, duration)
-                outcome = SUCCESS
-            except simpy.Interrupt:
-                outcome = LOST
-            clock.sync()
-            self._apply(None)
+            # LOST when _lose() handed the wake-up's waiters one of its own.
+            outcome = LOST if self._losing else SUCCESS
+            self.running = None
+            clock.rates[:4] = self._idle_rates
+            if self.bus:
+                self.emit_drives()
             self._losing = False
             if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
                 self.music.turn_on()
-        after = self._synced_deficits()
+        if clock.tick == self._deficits_tick:
+            after = self._deficits
+        else:  # _synced_deficits() inlined: a new tick, most of the time
+            v, (i0, i1, i2, i3) = clock.values, self._ideals
+            after = self._deficits = (
+                abs(v[0] / _F - i0),
+                abs(v[1] / _F - i1),
+                abs(v[2] / _F - i2),
+                abs(v[3] / _F - i3),
+            )
+            self._deficits_tick = clock.tick
         # tuple.__new__: NamedTuple's generated __new__ costs ~120 ns more (see learners.base).
+        start = self._start_ms
         end = clock.now_ms  # the time, read by the sync after the wait
-        return _tuple_new(Outcome, (behaviour, outcome, start, end - start, before, after))
+        return _tuple_new(Outcome, (behaviour, outcome, start, end - start, self._before, after))
+
+    def conclude(self) -> tuple[str, int, tuple[float, ...], tuple[float, ...], int]:
+        """:meth:`finish` then :meth:`decide_state`, in one (the learner's decision point after
+        each behaviour): ``(outcome, duration_ms, before, after, next state)``. The same
+        arithmetic as the two, _decide_synced() inlined (tested against them)."""
+        clock = self.clock
+        clock.sync()
+        if not self._feasible:
+            outcome = FAILED
+        else:
+            outcome = LOST if self._losing else SUCCESS
+            self.running = None
+            clock.rates[:4] = self._idle_rates
+            if self.bus:
+                self.emit_drives()
+            self._losing = False
+            if outcome == SUCCESS and self._behaviour == TURN_ON_MUSIC:
+                self.music.turn_on()
+        v = clock.values
+        if clock.tick == self._deficits_tick:
+            d = self._deficits
+        else:
+            i0, i1, i2, i3 = self._ideals
+            d = self._deficits = (
+                abs(v[0] / _F - i0),
+                abs(v[1] / _F - i1),
+                abs(v[2] / _F - i2),
+                abs(v[3] / _F - i3),
+            )
+            self._deficits_tick = clock.tick
+        # decide_state(), the clock at now: _decide_synced() and the state.
+        m = self.last_motivations = list(d)
+        if v[4] or v[5]:
+            stimuli = (v[4] / _F, v[5] / _F)
+            # The sum of one or two stimuli (0.0 + s, then + s': the bits of the loop's sum).
+            for i, k, divisor in self._boosted_by_one:
+                di = d[i]
+                m[i] = di + di * stimuli[k] / divisor
+            for i, k, k2, divisor in self._boosted_by_two:
+                di = d[i]
+                m[i] = di + di * (stimuli[k] + stimuli[k2]) / divisor
+            for i, ks, divisor in self._boosted_by_more:
+                total = 0.0
+                for k in ks:
+                    total += stimuli[k]
+                di = d[i]
+                m[i] = di + di * total / divisor
+        if self._threshold_rule:
+            m0, m1, m2, m3 = m
+            best, value = 0, m0
+            if m1 > value:
+                best, value = 1, m1
+            if m2 > value:
+                best, value = 2, m2
+            if m3 > value:
+                best, value = 3, m3
+            if value > self._threshold:
+                self.dominant_motivation = best
+            dominant = self.dominant_motivation
+        else:
+            dominant = self.dominant_motivation = self._dominant(m)
+        assert dominant is not None
+        s2 = (
+            dominant * 4
+            + (2 if self.user.perceived else 0)
+            + (1 if self.music_sensor.perceived else 0)
+        )
+        return outcome, clock.now_ms - self._start_ms, self._before, d, s2
+
+    def sample_lazily(self, every_ms: int, record: Callable[[int, float], None]) -> None:
+        """What :meth:`sampler` records, without its process: each sample is computed when the
+        clock next syncs at or after its time (or at :meth:`flush_samples`), from the values
+        the closed form gives at that instant (rates are constant between syncs, D-1).
+
+        The records are the sampler's, in the same order; only their moment differs (a sample
+        is not a record on the bus: a run with subscribers keeps the process). The values at
+        an instant do not depend on the events at it (its tick comes first), nor does the
+        sample change anything, so the rest of the run is as with the process. Exact
+        integrator only (the tick integrator syncs by itself at every tick).
+        """
+        if isinstance(self.clock, TickClock):
+            raise ValueError("lazy samples need the exact integrator's closed form")
+        self._sample_every, self._record = every_ms, record
+        self._drive_bounds = (*self.clock.lo[:4], *self.clock.hi[:4])
+        self.clock.due_ms = 0
+        self.clock.on_due = self._samples_due  # at a sync at t: the samples up to t
+
+    def flush_samples(self, end_ms: int) -> None:
+        """Record the lazy samples before ``end_ms`` not recorded yet (those a sampler process
+        would have recorded running to ``end_ms``, the end of a slice)."""
+        if self.clock.due_ms < end_ms:
+            self._samples_due(end_ms - 1)
+
+    def _samples_due(self, last_ms: int) -> None:
+        # The samples at instants up to last_ms not yet recorded; the clock is as the last sync
+        # left it, so the drives at tick m are clip(v + (m - tick) * rate), as sync() would
+        # compute them there, and the deficits and wellbeing are those of deficits() and
+        # drives.wellbeing (sum() of the four, divided by four).
+        clock = self.clock
+        v0, v1, v2, v3, _, _ = clock.values  # the drives (the stimuli do not count)
+        r0, r1, r2, r3, _, _ = clock.rates
+        lo0, lo1, lo2, lo3, hi0, hi1, hi2, hi3 = self._drive_bounds
+        tick, tick_ms = clock.tick, clock.tick_ms
+        i0, i1, i2, i3 = self._ideals
+        every, record = self._sample_every, self._record
+        t = clock.due_ms
+        while t <= last_ms:
+            k = t // tick_ms - tick
+            x0 = v0 + k * r0
+            x1 = v1 + k * r1
+            x2 = v2 + k * r2
+            x3 = v3 + k * r3
+            d = (
+                abs((lo0 if x0 <= lo0 else hi0 if x0 >= hi0 else x0) / _F - i0),
+                abs((lo1 if x1 <= lo1 else hi1 if x1 >= hi1 else x1) / _F - i1),
+                abs((lo2 if x2 <= lo2 else hi2 if x2 >= hi2 else x2) / _F - i2),
+                abs((lo3 if x3 <= lo3 else hi3 if x3 >= hi3 else x3) / _F - i3),
+            )
+            record(t, 100.0 - sum(d) / 4)
+            t += every
+        clock.due_ms = t
 
     def sampler(self, every_ms: int, record: Callable[[int, float], None]):
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0, handing each
@@ -363,4 +608,4 @@ class Robot:
             record(t, w)
             if self.bus:
                 self.bus.emit(ev.Sample(t, self.name, w))
-            yield fast_timeout(env, every_ms)
+            yield sleep(env, every_ms)

@@ -23,7 +23,8 @@ import simpy
 
 from minisim import events as ev
 from minisim import seeding
-from minisim.agent import ExternalAgent, learner_process, robot_life
+from minisim._simpy_fast import run_until
+from minisim.agent import ExternalAgent, RobotLife, learner_life
 from minisim.config import DAY, HOUR, Learner, Model, Scenario
 from minisim.hourly import HourlySeries
 from minisim.household.people import intervals, person_process
@@ -100,6 +101,7 @@ class _World:
     tally: Tally
     learners: list[tuple[str, object]]
     external: ExternalAgent | None = None
+    lazy_samples: bool = False  # Robot.sample_lazily: flush them at the end of each slice
 
     @property
     def trajectory(self) -> Trajectory | None:
@@ -175,16 +177,23 @@ def _build_world(
     tally.hourly = HourlySeries(
         {lid: getattr(lr.exploration, "temperature", None) for lid, lr in learners}
     )
-    env.process(robot.sampler(metrics.sample_ms, tally.sample))
+    # The wellbeing samples: a sampler process where someone may look while the run goes (the
+    # bus hears each sample; an external agent reads the tally at its decision points), else
+    # computed when the clock next moves (the same samples, without their events).
+    lazy = not bus and acting is not None and scenario.model.integrator == "exact"
+    if lazy:
+        robot.sample_lazily(metrics.sample_ms, tally.sample)
+    else:
+        env.process(robot.sampler(metrics.sample_ms, tally.sample))
     rule = scenario.model.reward_deficits
     external = None
     if acting is None:
         external = ExternalAgent(env, scenario.duration_ms)
-        life = robot_life(robot, learners, tally, rule, pause=external.pause)
+        life = RobotLife(robot, learners, tally, rule, pause=external.pause)
     else:
-        life = learner_process(robot, learners, acting, tally, rule)
-    robot.bind(env.process(life))
-    return _World(env, robot, tally, learners, external)
+        life = learner_life(robot, learners, acting, tally, rule)
+    life.start()
+    return _World(env, robot, tally, learners, external, lazy)
 
 
 def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: ev.Bus):
@@ -282,7 +291,9 @@ class Simulation:
                 break
             self.done_ms = min(total, self.done_ms + SLICE_MS)
             for world in self.worlds.values():
-                world.env.run(until=self.done_ms)
+                run_until(world.env, self.done_ms)
+                if world.lazy_samples:
+                    world.robot.flush_samples(self.done_ms)
             if progress is not None:
                 progress(self.done_ms, total)
         self.wall_seconds += time.perf_counter() - wall0

@@ -28,7 +28,7 @@ from typing import Any, overload
 import attrs
 
 from minisim.events import FAILED, LOST, SUCCESS
-from minisim.hourly import HourlySeries
+from minisim.hourly import FAILED_OUTCOMES, HourlySeries
 from minisim.hourly import series as hourly_series
 from minisim.metrics import visit_temperatures
 from minisim.spaces import N_ACTIONS, N_STATES, PAPER_POLICY
@@ -79,9 +79,10 @@ class RunningSum:
         self._c = 0.0
         self.n = 0
 
-    def add(self, x: float) -> None:
-        self.n += 1
-        if _NEUMAIER:
+    if _NEUMAIER:
+
+        def add(self, x: float) -> None:
+            self.n += 1
             total = self._total
             t = total + x
             if abs(total) >= abs(x):
@@ -89,7 +90,11 @@ class RunningSum:
             else:
                 self._c += (x - t) + total
             self._total = t
-        else:
+
+    else:
+
+        def add(self, x: float) -> None:
+            self.n += 1
             self._total += x
 
     def copy(self) -> RunningSum:
@@ -362,13 +367,27 @@ class Tally:
         self.actions += 1
         self.outcomes[outcome] += 1
         if t_ms >= self.warmup_ms:
-            self._rewards.add(reward)
+            if _NEUMAIER:
+                self._rewards.add(reward)
+            else:  # RunningSum.add, inlined
+                rewards = self._rewards
+                rewards.n += 1
+                rewards._total += reward
             if outcome != SUCCESS:
                 self._failed_after_warmup += 1
         if self.figures is not None:
             self.figures.step(t_ms, s, a)
-        if self.hourly is not None:
-            self.hourly.step(t_ms, s, a, outcome, duration_ms)
+        hourly = self.hourly
+        if hourly is not None:
+            # HourlySeries.step's common case inlined (a step inside the newest step's hour, no
+            # temperatures to bin): one call fewer per step.
+            if hourly._lo <= t_ms - duration_ms and t_ms < hourly._hi and not hourly._temperatures:
+                row = hourly._row
+                row[a] += duration_ms
+                if outcome in FAILED_OUTCOMES:
+                    row[N_ACTIONS] += 1
+            else:
+                hourly.step(t_ms, s, a, outcome, duration_ms)
         steps = self.steps
         if steps is not None:
             steps.t_ms.append(t_ms)
@@ -387,7 +406,12 @@ class Tally:
 
             def add(s: int, a: int, q: float) -> None:
                 if a == reference[s]:
-                    series[s].append(q)
+                    # series[s].append(q), inlined (one call fewer per step)
+                    one = series[s]
+                    buf = one._buf
+                    buf.append(q)
+                    if len(buf) >= one._spill_values:
+                        one._spill()
 
             return add
         column = self.steps.q_after.setdefault(lid, [])
@@ -407,9 +431,14 @@ class Tally:
         # Only the newest sample can lie at the run's end (excluded from the value), so it
         # joins the value's sum once a later one exists.
         if newest is not None and newest[0] >= self.warmup_ms:
-            self._kept.add(newest[1])
-        self._newest = (t_ms, w)
-        self._ring.append((t_ms, w))
+            if _NEUMAIER:
+                self._kept.add(newest[1])
+            else:  # RunningSum.add, inlined
+                kept = self._kept
+                kept.n += 1
+                kept._total += newest[1]
+        self._newest = pair = (t_ms, w)
+        self._ring.append(pair)
         if self.figures is not None:
             self.figures.sample(t_ms, w)
         if self.hourly is not None:

@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 import simpy
 
+from minisim import drives as eq
 from minisim import events as ev
 from minisim import seeding
 from minisim.config import Fixed, Model
+from minisim.distributions import Exponential, LogNormal, Uniform
 from minisim.household.music import MusicPlayer
 from minisim.household.perception import NO_BURSTS, ScriptedBursts
-from minisim.robot import FAILED, LOST, SUCCESS, Robot
-from minisim.spaces import BEHAVIOURS
+from minisim.robot import FAILED, LOST, SUCCESS, Robot, _sampler
+from minisim.spaces import BEHAVIOURS, STIMULI, encode_state
 
 DANCE = BEHAVIOURS.index("dance")
 PLAY = BEHAVIOURS.index("play_game")
@@ -36,13 +38,13 @@ def build(model: Model):
 
 
 def run_script(env, robot, script):
-    """Run ``script`` (a generator using robot.execute) as the robot's bound process."""
+    """Run ``script`` (a generator using robot.execute) as a process."""
     outcomes = []
 
     def proc():
         yield from script(outcomes)
 
-    robot.bind(env.process(proc()))
+    env.process(proc())
     env.run()
     return outcomes
 
@@ -82,6 +84,61 @@ def test_without_restart_the_player_keeps_its_end_time():
     at(env, 60_000, player.turn_on)
     env.run(until=1_000_000)
     assert switches == [(0, True), (120_000, False)]
+
+
+class ProcessPlayer:
+    """The player as a SimPy process that sleeps until the end time (what MusicPlayer was): the
+    reference for the order of its events among others at the same instants."""
+
+    def __init__(self, env, on_ms, restart, on_change):
+        self.env, self.on, self.off_at = env, False, 0
+        self._on_ms, self._restart, self._on_change = on_ms, restart, on_change
+        self._timer = None
+
+    def turn_on(self):
+        if self.on:
+            if self._restart:
+                self.off_at = self.env.now + self._on_ms
+            return
+        self.on = True
+        self.off_at = self.env.now + self._on_ms
+        self._on_change(True)
+        if self._timer is None or not self._timer.is_alive:
+            self._timer = self.env.process(self._auto_off())
+
+    def _auto_off(self):
+        while self.env.now < self.off_at:
+            yield self.env.timeout(self.off_at - self.env.now)
+        self.on = False
+        self._on_change(False)
+
+
+@pytest.mark.parametrize("restart", [True, False])
+def test_the_player_switches_off_among_tied_events_as_a_sleeping_process_would(restart):
+    def world(make):
+        env = simpy.Environment()
+        log = []
+        player = make(env, 120_000, restart, lambda on: log.append((env.now, "switch", on)))
+
+        def user(delays):
+            # Turns the music on, then waits: some waits end exactly when the music goes off,
+            # queued before, at and after the player's own wake-ups.
+            for d in delays:
+                player.turn_on()
+                yield env.timeout(d)
+                log.append((env.now, "woke", d))
+                yield env.timeout(0)
+                log.append((env.now, "woke", 0))
+
+        env.process(user([120_000, 60_000, 60_000, 120_000, 1, 119_999, 240_000]))
+        env.process(user([60_000, 180_000, 3, 120_000]))
+        env.process(user([900_000, 120_000, 500_000, 120_000, 120_000]))
+        env.run(until=4_000_000)
+        return log
+
+    reference = world(ProcessPlayer)
+    assert world(MusicPlayer) == reference
+    assert sum(1 for x in reference if x[1] == "switch") >= 4
 
 
 def test_dance_fails_with_the_music_off():
@@ -242,3 +299,78 @@ def test_an_event_on_a_tick_acts_from_the_next_tick():
         out.append(robot.values()[4])
 
     assert run_script(env, robot, script) == [0.0, pytest.approx(2.0)]
+
+
+@pytest.mark.parametrize(
+    "distribution",
+    [
+        LogNormal(median_ms=54_000, sigma=0.3),
+        LogNormal(median_ms=1, sigma=3.0),  # many draws round to the 1 ms floor
+        Uniform(low_ms=5_000, high_ms=20_000),
+        Uniform(low_ms=0, high_ms=1),
+        Fixed(30_000),
+        Exponential(mean_ms=2_000),
+    ],
+)
+def test_the_robots_duration_draws_are_the_distributions_own(distribution):
+    a = seeding.stream(np.random.SeedSequence(7))
+    b = seeding.stream(np.random.SeedSequence(7))
+    draw = _sampler(distribution, b)
+    # Past a block boundary of the stream (1024 variates), interleaved with other draws.
+    for i in range(3_000):
+        assert draw() == distribution.sample(a), i
+        if i % 7 == 0:
+            assert a.uniform() == b.uniform()
+
+
+@pytest.mark.parametrize("rule", ["threshold", "hysteresis"])
+def test_the_robots_decisions_are_drives_dominant_of_eq_7(rule):
+    """decide_dominant / decide_state against drives.motivations and drives.dominant, over many
+    states of drives and stimuli (ties included: the deficits move in steps of 0.1)."""
+    model = Model(dominance=rule)
+    rng = np.random.default_rng(3)
+    env, robot, _ = build(model)
+    boosts = [tuple(STIMULI.index(k) for k in d.stimuli) for d in model.drives]
+    previous = None
+    for _ in range(2_000):
+        values = [round(float(x), 1) for x in rng.choice([0, 10, 20, 35, 50, 80, 100], 6)]
+        robot.clock.values[:] = [round(x * 1_000_000) for x in values]
+        robot._deficits_tick = -1  # the values were set from outside: no cached deficits
+        robot.user.perceived, robot.music_sensor.perceived = (
+            bool(x) for x in rng.integers(2, size=2)
+        )
+        deficits = [abs(x - d.ideal) for x, d in zip(values[:4], model.drives, strict=True)]
+        motivations = eq.motivations(deficits, values[4:], boosts, model.stimulus_scale)
+        expected = eq.dominant(motivations, model.dominance_threshold, previous, rule)
+        if expected is None:
+            assert robot.decide_dominant() is None
+            continue
+        state = robot.decide_state()
+        assert robot.last_motivations == motivations
+        assert robot.dominant_motivation == expected
+        assert state == robot.perceived_state()
+        assert state == encode_state(expected, robot.user.perceived, robot.music_sensor.perceived)
+        previous = expected
+
+
+@pytest.mark.parametrize("need_rule", ["present_and_perceived", "perceived"])
+def test_a_running_behaviour_is_lost_exactly_when_its_needs_are_not_met(need_rule):
+    """_check_needs (which inlines needs_met) against needs_met, over every behaviour and every
+    combination of what is perceived and what is true (D-6)."""
+    import itertools
+
+    env, robot, _ = build(Model(need_rule=need_rule))
+    lost = []
+    robot._lose = lambda: lost.append(1)
+    for b, user, music, present, on in itertools.product(
+        range(len(BEHAVIOURS)), *[(False, True)] * 4
+    ):
+        robot.running, robot._losing = b, False
+        robot.user.perceived, robot.music_sensor.perceived = user, music
+        robot.present, robot.music.on = int(present), on
+        lost.clear()
+        robot._check_needs()
+        assert bool(lost) == (not robot.needs_met(b)), (b, user, music, present, on)
+    robot.running = None
+    robot._check_needs()
+    assert not lost

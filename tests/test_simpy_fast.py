@@ -157,6 +157,177 @@ def test_schedule_succeeded_is_succeed_with_a_priority_and_a_delay():
         fast.schedule_succeeded(first, 4, NORMAL)
 
 
+def _busy_world(run, until_list):
+    """A world with ties at the slice boundaries (NORMAL and URGENT events queued before and
+    during a slice, at its end), run slice by slice with ``run(env, until)``: what was
+    processed when, and the heap left behind."""
+    env = simpy.Environment()
+    log = []
+
+    def note(tag):
+        return lambda e: log.append((env.now, tag, e.value if e.ok else None))
+
+    def proc(name, delays):
+        for d in delays:
+            try:
+                value = yield env.timeout(d, value=(name, d))
+                log.append((env.now, name, value))
+            except simpy.Interrupt as i:
+                log.append((env.now, name, "interrupted", i.cause))
+            # Queued during a slice, at the instant the next slice ends.
+            fast.urgent_timeout(env, 100 - env.now % 100).callbacks.append(note("urgent-late"))
+
+    p = env.process(proc("a", [30, 70, 0, 100, 50, 50]))
+    env.process(proc("b", [100, 100, 1, 99]))
+    for t in (100, 200, 300):
+        fast.urgent_timeout(env, t).callbacks.append(note("urgent-early"))
+        env.timeout(t).callbacks.append(note("normal"))
+
+    def interrupter():
+        yield env.timeout(200)
+        p.interrupt("lost")
+
+    env.process(interrupter())
+    for until in until_list:
+        run(env, until)
+        log.append(("slice", until, env.now, next(env._eid)))
+    return log, entries(env)
+
+
+def test_run_until_processes_what_env_run_until_would():
+    slices = [100, 200, 250, 300, 1_000]
+    public, left = _busy_world(lambda env, t: env.run(until=t), slices)
+    fast_, fast_left = _busy_world(fast.run_until, slices)
+    # The same events at the same times in the same order, the same event ids taken.
+    assert fast_ == public
+    assert [x for x in public if x[0] == "slice"][-1] == ("slice", 1_000, 1_000, 48)
+    # SimPy leaves its spent until-event queued (a no-op the next run pops first); nothing else.
+    assert fast_left == []
+    assert len(left) == 1 and left[0][:2] == (1_000, -1) and left[0][3] is simpy.Event
+
+
+def test_run_until_refuses_a_past_end_and_crashes_on_a_failed_event_like_env_run():
+    env = simpy.Environment()
+    env.run(until=5)
+    with pytest.raises(ValueError, match="must be greater"):
+        fast.run_until(env, 5)
+
+    def boom():
+        yield env.timeout(1)
+        raise KeyError("x")
+
+    for run in (lambda e, t: e.run(until=t), fast.run_until):
+        env = simpy.Environment()
+        env.process(boom())
+        with pytest.raises(KeyError) as info:
+            run(env, 10)
+        assert isinstance(info.value.__cause__, KeyError) and env.now == 1
+    # An empty heap: the clock still moves to the end.
+    env = simpy.Environment()
+    fast.run_until(env, 42)
+    assert env.now == 42 and env._queue == []
+
+
+def test_redirect_hands_a_sleeping_process_a_value_where_an_interrupt_would():
+    """Processes sleeping on wake-ups, woken by redirecting them (and, for the reference,
+    interrupted), amid ties: the same log, the same heap, callbacks moved along."""
+
+    def world(redirected):
+        env = simpy.Environment()
+        log = []
+        waits = {}
+
+        def sleeper(name, delays):
+            for d in delays:
+                waits[name] = w = fast.sleep(env, d)
+                try:
+                    value = yield w
+                except simpy.Interrupt as i:
+                    value = i.cause
+                log.append((env.now, name, value))
+
+        procs = {n: env.process(sleeper(n, ds)) for n, ds in [("a", [100, 0, 50]), ("b", [100, 9])]}
+
+        def interrupter():
+            yield env.timeout(100)
+            for name in ("a", "b"):
+                if redirected:
+                    fast.redirect(env, waits[name], "lost")
+                else:
+                    procs[name].interrupt("lost")
+            fast.call_urgent(env, 0, lambda e: log.append((env.now, "urgent")))
+            yield env.timeout(0)
+            log.append((env.now, "interrupter"))
+
+        env.process(interrupter())
+        env.run(until=1_000)
+        return log, [e[:3] for e in env._queue]
+
+    assert world(True) == world(False)
+    assert (100, "a", "lost") in world(True)[0]
+    env = simpy.Environment()
+    called = []
+    w = fast.call_later(env, 10, lambda e: called.append(("was", e._value)))
+    fast.redirect(env, w, 7)
+    env.run(until=20)
+    assert called == [("was", 7)] and w.callbacks is None
+
+
+def _waking_world(sleep, later, urgent):
+    """Processes sleeping and callbacks called, with ties at every instant, interrupted (SimPy's
+    interrupts) while they sleep: the log of who ran when, with what."""
+    env = simpy.Environment()
+    log = []
+
+    def sleeper(name, delays):
+        for d in delays:
+            try:
+                value = yield sleep(env, d)
+            except simpy.Interrupt as i:
+                value = ("interrupt", i.cause)
+            log.append((env.now, name, value))
+            later(env, d % 3, lambda e, n=name: log.append((env.now, n, "later")))
+            urgent(env, 0, lambda e, n=name: log.append((env.now, n, "urgent")))
+
+    a = env.process(sleeper("a", [100, 0, 50, 200, 3]))
+    b = env.process(sleeper("b", [100, 100, 1, 49]))
+
+    def interrupter():
+        yield env.timeout(100)
+        a.interrupt("now")
+        yield env.timeout(50)
+        b.interrupt("woken")
+
+    env.process(interrupter())
+    env.run(until=1_000)
+    return log, [e[:3] for e in env._queue]
+
+
+def test_wakeups_come_up_where_timeouts_would():
+    def timeout(env, d):
+        return env.timeout(d)
+
+    def later(env, d, fn):
+        env.timeout(d).callbacks.append(fn)
+
+    def urgent(env, d, fn):
+        fast.urgent_timeout(env, d).callbacks.append(fn)
+
+    public = _waking_world(timeout, later, urgent)
+    assert _waking_world(fast.sleep, fast.call_later, fast.call_urgent) == public
+    assert ("interrupt", "now") in [x[2] for x in public[0]]
+    assert ("interrupt", "woken") in [x[2] for x in public[0]]
+    # The same heap entries as the Timeouts they stand for.
+    a, b = prepared(), prepared()
+    a.timeout(7)
+    fast.sleep(b, 7)
+    fast.urgent_timeout(a, 0)
+    fast.call_urgent(b, 0, print)
+    assert [e[:3] for e in a._queue] == [e[:3] for e in b._queue]
+    with pytest.raises(ValueError, match="Negative delay -1"):
+        fast.call_later(b, -1, print)
+
+
 # ----------------------------------------------------------------------------- the import check
 def test_the_installed_simpy_passes_the_check():
     fast.check_simpy()

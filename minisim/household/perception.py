@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable
 
 import simpy
 
-from minisim._simpy_fast import fast_timeout, now
+from minisim._simpy_fast import Wakeup, call_later, now
 from minisim.seeding import Stream
 
 NEVER = float("inf")
@@ -96,7 +96,17 @@ class Sensor:
     ``on_change(perceived)`` is called whenever the perceived value flips.
     """
 
-    __slots__ = ("env", "name", "truth", "perceived", "miss", "false", "on_change", "_timer")
+    __slots__ = (
+        "env",
+        "name",
+        "truth",
+        "perceived",
+        "miss",
+        "false",
+        "on_change",
+        "_timer",
+        "_on_timer",
+    )
 
     def __init__(self, env: simpy.Environment, name: str, on_change: Callable[[bool], None]):
         self.env = env
@@ -106,7 +116,8 @@ class Sensor:
         self.miss: RandomBursts | ScriptedBursts = NO_BURSTS
         self.false: RandomBursts | ScriptedBursts = NO_BURSTS
         self.on_change = on_change
-        self._timer: simpy.Event | None = None
+        self._timer: Wakeup | None = None
+        self._on_timer = self._refresh  # one bound method for every wake-up
 
     def set_noise(
         self, miss: RandomBursts | ScriptedBursts, false: RandomBursts | ScriptedBursts
@@ -118,19 +129,24 @@ class Sensor:
     def set_truth(self, truth: bool) -> None:
         if truth != self.truth:
             self.truth = truth
+            timer = self._timer
+            if timer is not None and timer.callbacks:
+                # The wake-up planned under the earlier truth: let it come up doing nothing.
+                timer.callbacks.clear()
             self._refresh()
 
-    def _refresh(self, _event: simpy.Event | None = None) -> None:
+    def _refresh(self, _event: Wakeup | None = None) -> None:
         if _event is not None and _event is not self._timer:
             return  # a wake-up planned under an earlier truth
         t = now(self.env)
         bursts = self.miss if self.truth else self.false
-        active = bursts.active(t)
+        if bursts.end <= t:
+            bursts.active(t)  # move on to the burst covering or following t
+        active = bursts.start <= t  # bursts.active(t), without the call when it is current
         perceived = self.truth != active
         nxt = bursts.end if active else bursts.start  # bursts.next_change(t), one call less
         if nxt != NEVER:
-            self._timer = timer = fast_timeout(self.env, nxt - t)
-            timer.callbacks.append(self._refresh)
+            self._timer = call_later(self.env, nxt - t, self._on_timer)
         else:
             self._timer = None
         if perceived != self.perceived:
