@@ -17,8 +17,8 @@ One step is one behaviour (docs/model.md §5): :meth:`HouseholdEnv.step` runs it
 household until it succeeds, fails at its start or loses what it needs (D-6), and returns Eq. 9's
 reward and the next perceived state (§IV-B). The household is built by the same code as
 ``minisim run`` (a :class:`minisim.runner.Run` with ``external=True``): same people, same
-perception noise, same behaviour durations for the same seed, and the robot's process is the one
-the built-in learners live in (:func:`minisim.agent.robot_life`), paused at each decision point.
+perception noise, same behaviour durations for the same seed, and the robot's life is the one
+the built-in learners live in (:class:`minisim.agent.RobotLife`), paused at each decision point.
 """
 
 from __future__ import annotations
