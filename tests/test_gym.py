@@ -87,8 +87,8 @@ def _coincidences():
 @pytest.mark.parametrize("which", ["lockdown", "coincidences"])
 def test_the_env_emits_the_records_of_the_simulation(which):
     # The order of same-instant events matters (a decision is taken before anything else at its
-    # instant happens, as in learner_process): every record of the household, the drives and the
-    # behaviours comes out identical and in the same order.
+    # instant happens, as in the built-in learners' life): every record of the household, the
+    # drives and the behaviours comes out identical and in the same order.
     if which == "lockdown":
         scenario = load_scenario(LOCKDOWN, {**ONLY_Q, "duration": "12h"})
     else:
@@ -279,13 +279,20 @@ def test_trace_is_the_trace_of_minisim_run(tmp_path):
     with TraceWriter(reference, scenario, seed=2, mode="shared") as writer:
         simulation.run(scenario, 2, subscribers=[writer])
 
+    def header(text):
+        return "started:" in text
+
     def world(messages):
-        # Not the learners' topics, nor the header line naming the learners.
-        return [
-            (topic, time, m)
-            for topic, time, m, _ in messages
-            if not topic.startswith("/learner") and "started:" not in m.get("message", "")
-        ]
+        # Not the learners' topics, nor the header line naming the learners (in /log, and in
+        # the history of /log/recent).
+        out = []
+        for topic, time, m, _ in messages:
+            if topic.startswith("/learner") or header(m.get("message", "")):
+                continue
+            if topic == "/log/recent":
+                m = {"lines": [line for line in m["lines"] if not header(line["message"])]}
+            out.append((topic, time, m))
+        return out
 
     assert world(messages) == world(read_all(reference)[0])
     assert len(world(messages)) == len(messages) - 1
