@@ -480,7 +480,7 @@ class Robot:
     def conclude(self) -> tuple[str, int, tuple[float, ...], tuple[float, ...], int]:
         """:meth:`finish` then :meth:`decide_state`, in one (the learner's decision point after
         each behaviour): ``(outcome, duration_ms, before, after, next state)``. The same
-        arithmetic as the two, _decide_synced() inlined (tested against them)."""
+        arithmetic as the two (tested against them)."""
         clock = self.clock
         clock.sync()
         if not self._feasible:
@@ -494,49 +494,8 @@ class Robot:
             self._losing = False
             if outcome == SUCCESS and self._behaviour == TURN_ON_MUSIC:
                 self.music.turn_on()
-        v = clock.values
-        if clock.tick == self._deficits_tick:
-            d = self._deficits
-        else:
-            i0, i1, i2, i3 = self._ideals
-            d = self._deficits = (
-                abs(v[0] / _F - i0),
-                abs(v[1] / _F - i1),
-                abs(v[2] / _F - i2),
-                abs(v[3] / _F - i3),
-            )
-            self._deficits_tick = clock.tick
-        # decide_state(), the clock at now: _decide_synced() and the state.
-        m = self.last_motivations = list(d)
-        if v[4] or v[5]:
-            stimuli = (v[4] / _F, v[5] / _F)
-            # The sum of one or two stimuli (0.0 + s, then + s': the bits of the loop's sum).
-            for i, k, divisor in self._boosted_by_one:
-                di = d[i]
-                m[i] = di + di * stimuli[k] / divisor
-            for i, k, k2, divisor in self._boosted_by_two:
-                di = d[i]
-                m[i] = di + di * (stimuli[k] + stimuli[k2]) / divisor
-            for i, ks, divisor in self._boosted_by_more:
-                total = 0.0
-                for k in ks:
-                    total += stimuli[k]
-                di = d[i]
-                m[i] = di + di * total / divisor
-        if self._threshold_rule:
-            m0, m1, m2, m3 = m
-            best, value = 0, m0
-            if m1 > value:
-                best, value = 1, m1
-            if m2 > value:
-                best, value = 2, m2
-            if m3 > value:
-                best, value = 3, m3
-            if value > self._threshold:
-                self.dominant_motivation = best
-            dominant = self.dominant_motivation
-        else:
-            dominant = self.dominant_motivation = self._dominant(m)
+        d = self._synced_deficits()
+        dominant = self._decide_synced()  # Eq. 7 and D-3, on the deficits just cached
         assert dominant is not None
         s2 = (
             dominant * 4

@@ -13,16 +13,8 @@ import json
 import sys
 from pathlib import Path
 
-BEHAVIOURS = (
-    "sleep",
-    "wait",
-    "dance",
-    "play_game",
-    "talk_alone",
-    "talk_with_user",
-    "search_information",
-    "turn_on_music",
-)
+from minisim.spaces import BEHAVIOURS
+
 # Tableau 10
 C = [
     "#4e79a7",
