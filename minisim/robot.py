@@ -443,24 +443,30 @@ class Robot:
         self._waiting = w = call_later(env, duration, then)
         return w
 
+    def _end(self) -> str:
+        """Bring the clock to now and end the running behaviour (the idle rates again; a
+        finished *turn on music* switches the player on): its outcome (D-6)."""
+        clock = self.clock
+        clock.sync()
+        if not self._feasible:
+            return FAILED
+        # LOST when _lose() handed the wake-up's waiters one of its own.
+        outcome = LOST if self._losing else SUCCESS
+        self.running = None
+        clock.rates[:4] = self._idle_rates
+        if self.bus:
+            self.emit_drives()
+        self._losing = False
+        if outcome == SUCCESS and self._behaviour == TURN_ON_MUSIC:
+            self.music.turn_on()
+        return outcome
+
     def finish(self) -> Outcome:
         """End the behaviour :meth:`begin` started, now that its wake-up has come up: how it
         went, and the deficits at its start and end."""
         clock = self.clock
-        clock.sync()
         behaviour = self._behaviour
-        if not self._feasible:
-            outcome = FAILED
-        else:
-            # LOST when _lose() handed the wake-up's waiters one of its own.
-            outcome = LOST if self._losing else SUCCESS
-            self.running = None
-            clock.rates[:4] = self._idle_rates
-            if self.bus:
-                self.emit_drives()
-            self._losing = False
-            if outcome == SUCCESS and behaviour == TURN_ON_MUSIC:
-                self.music.turn_on()
+        outcome = self._end()
         if clock.tick == self._deficits_tick:
             after = self._deficits
         else:  # _synced_deficits() inlined: a new tick, most of the time
@@ -482,18 +488,7 @@ class Robot:
         each behaviour): ``(outcome, duration_ms, before, after, next state)``. The same
         arithmetic as the two (tested against them)."""
         clock = self.clock
-        clock.sync()
-        if not self._feasible:
-            outcome = FAILED
-        else:
-            outcome = LOST if self._losing else SUCCESS
-            self.running = None
-            clock.rates[:4] = self._idle_rates
-            if self.bus:
-                self.emit_drives()
-            self._losing = False
-            if outcome == SUCCESS and self._behaviour == TURN_ON_MUSIC:
-                self.music.turn_on()
+        outcome = self._end()
         d = self._synced_deficits()
         dominant = self._decide_synced()  # Eq. 7 and D-3, on the deficits just cached
         assert dominant is not None
