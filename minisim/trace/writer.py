@@ -340,8 +340,9 @@ class _Core:
         """Keep the closed segment ``seg`` for :meth:`_points_of_deferred`, which finds the
         points of many segments at once (:mod:`.kinks`). Until then its messages are not in
         the buffer; every reader of the buffer (a drain, an hour's overview) first calls it,
-        and the buffer is sorted by time before it is written, so the file is the one the
-        segment-by-segment rule (:meth:`_close_segment`) gives."""
+        and the buffer is sorted by time before it is written, so the file holds the messages
+        of the segment-by-segment rule (:meth:`_close_segment`): in shared mode the same
+        bytes; in twins mode two robots' messages at one instant may come in another order."""
         span = until - seg.tick
         prev = robot.previous
         robot.previous = (seg, span)
@@ -842,11 +843,6 @@ def _writer_main(
     # and a named tuple's _make are Python).
     rebuild = {cls: (core.handlers[cls], _mirror(cls)) for cls in _RECORDS}
     new = tuple.__new__
-    # No garbage collection while records stream in: what this process builds (records,
-    # messages, buffers) holds no reference cycles, and the collector's passes over the
-    # buffered messages cost as much as unpickling (measured: 3x on rebuilding the records).
-    gc.freeze()
-    gc.disable()
     finished = False
     try:
         while data := conn.recv_bytes():
