@@ -108,29 +108,17 @@ class RobotLife:
         r = eq.reward(before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, self._rule)
         now = sim_now(self.env)  # a C-level read of SimPy's clock (minisim._simpy_fast)
         self._record(now, s, a, outcome, r, duration_ms, s2)
+        updates = []
         for name, learner, update, add_q_after in self._series:
             if bus:
                 temperature = learner.temperature(s)
             q_before, q_after, alpha, _, planning_updates = update(s, a, r, s2)
             add_q_after(s, a, q_after)
             if bus:
-                bus.emit(
-                    ev.LearnerStep(
-                        now,
-                        robot.name,
-                        name,
-                        s,
-                        a,
-                        r,
-                        s2,
-                        q_before,
-                        q_after,
-                        alpha,
-                        temperature,
-                        planning_updates,
-                    )
-                )
+                updates.append((name, q_before, q_after, alpha, temperature, planning_updates))
         if bus:
+            if updates:  # an outside agent (minisim.gym) has no built-in learner to report
+                bus.emit(ev.LearnersStep(now, robot.name, s, a, r, s2, tuple(updates)))
             bus.emit(ev.BehaviourEnded(now, robot.name, a, s, s2, outcome, duration_ms, r))
             bus.emit(
                 ev.Decision(

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 
 import attrs
+import numpy as np
 
 from minisim.drives import FIXED
 
@@ -136,29 +137,31 @@ class BehaviourEnded:
 
 
 @attrs.define(slots=True)
-class LearnerStep:
+class LearnersStep:
+    """Every learner's update from one transition ``(state, action, reward, next_state)``: one
+    record per decision (three learners in shared mode, D-13, one in twins mode), in the order
+    of the scenario's learners. Each of ``updates`` is ``(learner, q_before, q_after, alpha,
+    temperature, planning_updates)``; ``temperature`` is None for a learner without one."""
+
     t_ms: int
     robot: str
-    learner: str
     state: int
     action: int
     reward: float
     next_state: int
-    q_before: float
-    q_after: float
-    alpha: float
-    temperature: float | None
-    planning_updates: int
+    updates: tuple[tuple[str, float, float, float, float | None, int], ...]
 
 
 @attrs.define(slots=True)
 class QTable:
-    """A snapshot of one learner's Q table (every ``trace.qtable_every`` and at the end)."""
+    """A snapshot of one learner's Q table (every ``trace.qtable_every`` and at the end): a
+    read-only copy, states by behaviours (an array pickles as one buffer, which a tuple of
+    tuples of floats does not)."""
 
     t_ms: int
     robot: str
     learner: str
-    q: tuple[tuple[float, ...], ...]
+    q: np.ndarray = attrs.field(eq=attrs.cmp_using(eq=np.array_equal))
 
 
 @attrs.define(slots=True)
@@ -180,7 +183,7 @@ Record = (
     | Decision
     | BehaviourStarted
     | BehaviourEnded
-    | LearnerStep
+    | LearnersStep
     | QTable
     | Sample
 )

@@ -72,7 +72,7 @@ def test_q_learning_through_the_env_learns_the_q_table_of_minisim_run(seed):
 
 def _world_records(records):
     """Everything but what only the built-in learners emit (and the run header naming them)."""
-    skip = (ev.LearnerStep, ev.QTable, ev.RunStarted)
+    skip = (ev.LearnersStep, ev.QTable, ev.RunStarted)
     return [r for r in records if not isinstance(r, skip)]
 
 

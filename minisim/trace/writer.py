@@ -76,6 +76,7 @@ _NO_END = {
 _SENSORS = {"user": 0, "music": 1}
 _TIME = operator.itemgetter(0)
 _PAPER_NAMES = [BEHAVIOURS[b] for b in PAPER_POLICY]
+_QROW_KEYS = ("state", "greedy", "paper", *BEHAVIOURS)  # a /learner/<id>/qtable row's columns
 #: Eq. 10's wellbeing, 100 - mean deficit, in fixed point times 4: computed from the exact
 #: integers, each wellbeing is the float nearest its exact value (10.2, not 10.200000000000003,
 #: which is what a viewer's legend would print).
@@ -114,13 +115,14 @@ class _Robot:
         "last_perception",
         "music_on",
         "ended",
-        "steps",
         "overview",
         "drives",
         "stimuli",
         "motivations",
         "behaviour",
         "learners",
+        "log",
+        "log_recent",
         "recent",
     )
 
@@ -133,13 +135,13 @@ class _Robot:
         self.last_perception: dict[str, dict[str, Any]] = {}  # by sensor: its latest message
         self.music_on: bool | None = None
         self.ended: ev.BehaviourEnded | None = None  # waiting for the start at its instant
-        self.steps: list[ev.LearnerStep] = []  # this decision's updates, one per learner
         self.overview = overview
         # Channel ids, registered at the run's start.
         self.drives = self.stimuli = self.motivations = self.behaviour = self.learners = 0
-        self.recent: collections.deque[dict[str, str]] = collections.deque(
+        self.log = self.log_recent = 0
+        self.recent: collections.deque[bytes] = collections.deque(
             maxlen=sc.RECENT_LINES
-        )  # /log/recent's lines, oldest first
+        )  # /log/recent's lines, newest first, as JSON
 
 
 class _Core:
@@ -202,6 +204,8 @@ class _Core:
         self._first_robot = ""
         self._learners: tuple[str, ...] = ()
         self._with_robot: dict[str, bool] = {}  # person: truly with the robot
+        self._qtables: dict[str, int] = {}  # learner: its Q-table channel
+        self._dates: dict[int, str] = {}  # day since the epoch: its date, as the log shows it
         self.messages = 0
         self._closed = False
         self.handlers = {
@@ -214,7 +218,7 @@ class _Core:
             ev.Decision: self._decision,
             ev.BehaviourStarted: self._behaviour_started,
             ev.BehaviourEnded: self._behaviour_ended,
-            ev.LearnerStep: self._learner_step,
+            ev.LearnersStep: self._learners_step,
             ev.QTable: self._qtable,
             ev.Sample: _ignore,  # the lossless drives already give the wellbeing at every tick
         }
@@ -243,26 +247,44 @@ class _Core:
 
     def _log(self, t_ms: int, robot: str, level: int, text: str) -> None:
         ns = self._t0 + t_ms * 1_000_000
+        sec = ns // 1_000_000_000
         message = {
-            "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
+            "timestamp": {"sec": sec, "nsec": ns % 1_000_000_000},
             "level": level,
             "message": text,
             "name": robot,
             "file": "",
             "line": 0,
         }
-        self._put(t_ms, self._channel(self._topic(robot, sc.LOG_TOPIC), sc.LOG_SCHEMA), message)
-        recent = self._robots[robot].recent
-        when = dt.datetime.fromtimestamp(ns // 1_000_000_000, dt.UTC)
-        recent.append(
-            {
-                "time": f"{when:%Y-%m-%d %H:%M:%S}.{t_ms % 1000:03d}",
-                "level": sc.LOG_LEVELS[level],
-                "message": text,
-            }
+        r = self._robots[robot]
+        if not r.log:
+            r.log = self._channel(self._topic(robot, sc.LOG_TOPIC), sc.LOG_SCHEMA)
+            r.log_recent = self._channel(
+                self._topic(robot, sc.LOG_RECENT_TOPIC), sc.LOG_RECENT_SCHEMA
+            )
+        buffer = self._buffer
+        buffer.append((ns, r.log, orjson.dumps(message)))
+        # /log/recent: each line encoded once, the message joined from the lines' bytes (what
+        # orjson.dumps of {"lines": [...]} gives, a line at a time).
+        day, rest = divmod(sec, 86_400)
+        date = self._dates.get(day)
+        if date is None:
+            date = self._dates[day] = f"{dt.datetime.fromtimestamp(day * 86_400, dt.UTC):%Y-%m-%d}"
+        hours, rest = divmod(rest, 3600)
+        clock = f"{hours:02d}:{rest // 60:02d}:{rest % 60:02d}.{t_ms % 1000:03d}"
+        recent = r.recent
+        recent.appendleft(
+            orjson.dumps(
+                {
+                    "time": f"{date} {clock}",
+                    "level": sc.LOG_LEVELS[level],
+                    "message": text,
+                }
+            )
         )
-        cid = self._channel(self._topic(robot, sc.LOG_RECENT_TOPIC), sc.LOG_RECENT_SCHEMA)
-        self._put(t_ms, cid, {"lines": list(reversed(recent))})
+        buffer.append((ns, r.log_recent, b'{"lines":[' + b",".join(recent) + b"]}"))
+        if len(buffer) >= self._drain_at:
+            self._drain()
 
     def _topic(self, robot: str, topic: str) -> str:
         return sc.robot_topic(self.mode, robot, topic)
@@ -587,7 +609,6 @@ class _Core:
     def _run_ended(self, r: ev.RunEnded) -> None:
         end_tick = r.t_ms // self._tick_ms
         for robot in self._robots.values():
-            self._write_steps(robot)
             if robot.ended is not None:
                 self._write_behaviour(robot, robot.ended.t_ms, None, robot.ended)
             if robot.segment is not None:
@@ -731,7 +752,6 @@ class _Core:
 
     def _behaviour_ended(self, r: ev.BehaviourEnded) -> None:
         robot = self._robots[r.robot]
-        self._write_steps(robot)
         if robot.ended is not None:  # two ends without a start between: the first on its own
             self._write_behaviour(robot, robot.ended.t_ms, None, robot.ended)
         robot.ended = r
@@ -742,58 +762,47 @@ class _Core:
             why = "its needs were missing at the start" if r.outcome == FAILED else "lost its needs"
             self._log(r.t_ms, r.robot, sc.INFO, f"{BEHAVIOURS[r.behaviour]} {r.outcome}: {why}")
 
-    def _learner_step(self, r: ev.LearnerStep) -> None:
+    def _learners_step(self, r: ev.LearnersStep) -> None:
+        """The decision's ``/learners/step`` message: every learner's update in one."""
         robot = self._robots[r.robot]
-        steps = robot.steps
-        if steps and (steps[0].t_ms != r.t_ms or any(s.learner == r.learner for s in steps)):
-            self._write_steps(robot)  # another decision's: not expected, kept all the same
-        steps.append(r)
-        overview = robot.overview
-        if r.learner == overview.learner:
-            overview.step(r.t_ms, 0.0 if r.temperature is None else r.temperature, r.reward)
-
-    def _write_steps(self, robot: _Robot) -> None:
-        """The ``/learners/step`` message of the updates collected for this decision."""
-        steps = robot.steps
-        if not steps:
-            return
-        first = steps[0]
         message: dict[str, Any] = {
-            "state": first.state,
-            "state_name": STATE_LABELS[first.state],
-            "action": first.action,
-            "action_name": BEHAVIOURS[first.action],
-            "reward": first.reward,
-            "next_state": first.next_state,
+            "state": r.state,
+            "state_name": STATE_LABELS[r.state],
+            "action": r.action,
+            "action_name": BEHAVIOURS[r.action],
+            "reward": r.reward,
+            "next_state": r.next_state,
         }
-        for s in steps:
-            message[s.learner] = {
-                "q_before": s.q_before,
-                "q_after": s.q_after,
-                "alpha": s.alpha,
-                "temperature": 0.0 if s.temperature is None else s.temperature,
-                "planning_updates": s.planning_updates,
+        acting = robot.overview.learner
+        for name, q_before, q_after, alpha, temperature, planning in r.updates:
+            if temperature is None:
+                temperature = 0.0
+            message[name] = {
+                "q_before": q_before,
+                "q_after": q_after,
+                "alpha": alpha,
+                "temperature": temperature,
+                "planning_updates": planning,
             }
-        self._put(first.t_ms, robot.learners, message)
-        robot.steps = []
+            if name == acting:
+                robot.overview.step(r.t_ms, temperature, r.reward)
+        self._put(r.t_ms, robot.learners, message)
 
     def _qtable(self, r: ev.QTable) -> None:
         # The greedy and the paper's action first, and values to 3 decimals (numpy.round, one
         # call per table): a table read at a glance (the exact values are in /learners/step).
-        q = np.asarray(r.q)
+        q = r.q
         greedy = q.argmax(axis=1).tolist()
         rows = [
-            {
-                "state": label,
-                "greedy": BEHAVIOURS[g],
-                "paper": paper,
-                **dict(zip(BEHAVIOURS, row, strict=True)),
-            }
+            dict(zip(_QROW_KEYS, (label, BEHAVIOURS[g], paper, *row), strict=True))
             for label, g, paper, row in zip(
                 STATE_LABELS, greedy, _PAPER_NAMES, np.round(q, 3).tolist(), strict=True
             )
         ]
-        cid = self._channel(sc.learner_topic(r.learner, "qtable"), sc.QTABLE_SCHEMA)
+        cid = self._qtables.get(r.learner)
+        if cid is None:
+            topic = sc.learner_topic(r.learner, "qtable")
+            cid = self._qtables[r.learner] = self._channel(topic, sc.QTABLE_SCHEMA)
         self._put(r.t_ms, cid, {"rows": rows})
 
     # ------------------------------------------------------------------ the end
@@ -1046,7 +1055,7 @@ _RECORDS = (
     ev.Decision,
     ev.BehaviourStarted,
     ev.BehaviourEnded,
-    ev.LearnerStep,
+    ev.LearnersStep,
     ev.QTable,
     ev.Sample,
 )
