@@ -6,16 +6,18 @@ subscribers pays one truth test per would-be record: emitters check ``if bus:`` 
 anything. Times are integer ms of simulated time since the scenario's start; ``robot`` names the
 robot that lived it (``"robot"`` in shared mode, the learner id in twins mode, D-13).
 
-Records are slotted attrs classes but not frozen: a frozen attrs instance costs 2.5x as much to
-build, and a traced run builds ~10 per behaviour. Treat them as immutable all the same.
+Records are msgspec Structs, frozen, not tracked by the garbage collector (they hold only
+numbers, strings and tuples of them): one is built in C in a third of an attrs instance's time,
+and a list of them is encoded for the trace's writing process (:mod:`minisim.trace.writer`) in
+C, as arrays tagged with their type's number; a traced five-day run builds ~120,000. Decoding
+such a list as ``list[Record]`` gives the same records back.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-import attrs
-import numpy as np
+import msgspec
 
 from minisim.drives import FIXED
 
@@ -23,8 +25,11 @@ from minisim.drives import FIXED
 SUCCESS, FAILED, LOST = "success", "failed", "lost"
 
 
-@attrs.define(slots=True)
-class RunStarted:
+class _Record(msgspec.Struct, frozen=True, gc=False, array_like=True):
+    """What every record is (see the module's docstring)."""
+
+
+class RunStarted(_Record, tag=0):
     t_ms: int
     scenario: str
     seed: int
@@ -33,14 +38,12 @@ class RunStarted:
     learners: tuple[str, ...]
 
 
-@attrs.define(slots=True)
-class RunEnded:
+class RunEnded(_Record, tag=1):
     t_ms: int
     interrupted: bool
 
 
-@attrs.define(slots=True)
-class Presence:
+class Presence(_Record, tag=2):
     """A person arrived (``present``) or left; ``count`` is how many are now with the robot."""
 
     t_ms: int
@@ -50,8 +53,7 @@ class Presence:
     count: int
 
 
-@attrs.define(slots=True)
-class Perception:
+class Perception(_Record, tag=3):
     """What a sensor reports changed. ``truth`` is what is really there at that instant."""
 
     t_ms: int
@@ -68,15 +70,13 @@ class Perception:
         return "false" if self.perceived else "miss"
 
 
-@attrs.define(slots=True)
-class Music:
+class Music(_Record, tag=4):
     t_ms: int
     robot: str
     on: bool
 
 
-@attrs.define(slots=True)
-class Drives:
+class Drives(_Record, tag=5):
     """The four drives and two stimulus intensities at a change of slope, and their per-tick
     rates from here on (D-1: until the next record every variable moves by its rate on each tick,
     clipped at its bounds).
@@ -100,8 +100,7 @@ class Drives:
         return tuple(x / FIXED for x in self.rates_fp)
 
 
-@attrs.define(slots=True)
-class Decision:
+class Decision(_Record, tag=6):
     """A decision point: motivations, the dominant one and the perceived state."""
 
     t_ms: int
@@ -112,8 +111,7 @@ class Decision:
     wellbeing: float
 
 
-@attrs.define(slots=True)
-class BehaviourStarted:
+class BehaviourStarted(_Record, tag=7):
     t_ms: int
     robot: str
     behaviour: int
@@ -121,8 +119,7 @@ class BehaviourStarted:
     feasible: bool
 
 
-@attrs.define(slots=True)
-class BehaviourEnded:
+class BehaviourEnded(_Record, tag=8):
     """How a behaviour ended: ``outcome`` is ``"success"``, ``"failed"`` (its needs were missing
     at the start) or ``"lost"`` (they were lost mid-way), D-6."""
 
@@ -136,8 +133,7 @@ class BehaviourEnded:
     reward: float
 
 
-@attrs.define(slots=True)
-class LearnersStep:
+class LearnersStep(_Record, tag=9):
     """Every learner's update from one transition ``(state, action, reward, next_state)``: one
     record per decision (three learners in shared mode, D-13, one in twins mode), in the order
     of the scenario's learners. Each of ``updates`` is ``(learner, q_before, q_after, alpha,
@@ -152,20 +148,17 @@ class LearnersStep:
     updates: tuple[tuple[str, float, float, float, float | None, int], ...]
 
 
-@attrs.define(slots=True)
-class QTable:
-    """A snapshot of one learner's Q table (every ``trace.qtable_every`` and at the end): a
-    read-only copy, states by behaviours (an array pickles as one buffer, which a tuple of
-    tuples of floats does not)."""
+class QTable(_Record, tag=10):
+    """A snapshot of one learner's Q table (every ``trace.qtable_every`` and at the end), one
+    row per state."""
 
     t_ms: int
     robot: str
     learner: str
-    q: np.ndarray = attrs.field(eq=attrs.cmp_using(eq=np.array_equal))
+    q: tuple[tuple[float, ...], ...]
 
 
-@attrs.define(slots=True)
-class Sample:
+class Sample(_Record, tag=11):
     """A regular sample of the wellbeing (metrics.sample_ms)."""
 
     t_ms: int

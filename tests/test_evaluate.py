@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import attrs
+import msgspec
 import pytest
 from conftest import LOCKDOWN, MINUTE, household_scenario, run_minisim, with_model
 
@@ -99,7 +100,7 @@ def test_common_random_numbers_two_policies_meet_the_same_household(house):
 
     def of(robot, kind, keep=lambda r: True):
         return [
-            attrs.evolve(r, robot="")
+            msgspec.structs.replace(r, robot="")
             for r in records
             if isinstance(r, kind) and r.robot == robot and keep(r)
         ]

@@ -1,23 +1,21 @@
-"""An MCAP file written for speed: message records framed by hand, chunks compressed off the GIL.
+"""An MCAP file written for speed: message records framed by hand, many at a time.
 
 mcap-python's ``Writer.add_message`` builds a record object and writes it field by field (about
 6 µs per message here, most of what the trace used to cost). A trace's messages arrive in
-batches already in log-time order, so this writer frames each message with one ``struct`` call
-into the open chunk and keeps the chunk's message index as flat integer lists. Finished chunks
-are compressed (zstd) and written by a background thread: compression releases the GIL, so it
-overlaps the simulation on a second core, and the thread takes chunks in order, so the bytes do
-not depend on timing. The rarer records (header, schemas, channels, metadata, attachments,
-indexes, summary) use ``mcap.records``, so the layout is the one ``mcap.writer.Writer`` writes:
-schemas and channels inside the chunk of their first message and repeated in the summary, a
-message index per channel after each chunk, statistics, chunk/attachment/metadata indexes and
-summary offsets.
+batches already in log-time order, so this writer frames a run of messages at once (numpy
+headers) into the open chunk and keeps the chunk's message index as arrays. Finished chunks are
+compressed (zstd) and written in the calling thread: a compressing thread would not overlap
+anything (the writing process already has the core the simulation leaves), and it cost the
+caller several ms at each hand-over of the GIL. The rarer records (header, schemas, channels,
+metadata, attachments, indexes, summary) use ``mcap.records``, so the layout is the one
+``mcap.writer.Writer`` writes: schemas and channels inside the chunk of their first message and
+repeated in the summary, a message index per channel after each chunk, statistics,
+chunk/attachment/metadata indexes and summary offsets.
 """
 
 from __future__ import annotations
 
-import queue
 import struct
-import threading
 import zlib
 from typing import BinaryIO
 
@@ -113,11 +111,7 @@ class McapFile:
                 )
             )
             file.write(record)
-        # The thread that compresses and writes finished chunks, in order.
-        self._jobs: queue.Queue = queue.Queue(maxsize=8)
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._work, name="minisim-mcap", daemon=True)
-        self._thread.start()
+        self._compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
 
     # ------------------------------------------------------------------ the chunk in progress
     def _new_chunk(self) -> None:
@@ -213,52 +207,27 @@ class McapFile:
         self._sequence += m
 
     def _end_chunk(self) -> None:
-        """Hand the chunk in progress (if it holds messages) to the writing thread."""
+        """Compress and write the chunk in progress (if it holds messages)."""
         if not self._index:
             return
-        self._put(("chunk", self._parts, self._index, self._chunk_start, self._chunk_end))
+        self._write_chunk(self._parts, self._index, self._chunk_start, self._chunk_end)
         self._new_chunk()
 
     def flush(self) -> None:
-        """End the chunk in progress and have everything so far written to the file."""
+        """End the chunk in progress and push everything so far to the file."""
         self._end_chunk()
-        self._put(("flush",))
-
-    # ------------------------------------------------------------------ the writing thread
-    def _put(self, job: tuple) -> None:
-        if self._error is not None:
-            raise OSError(f"writing the trace failed: {self._error}") from self._error
-        self._jobs.put(job)
-
-    def _work(self) -> None:
-        compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
-        file = self._file
-        while True:
-            job = self._jobs.get()
-            try:
-                if job[0] == "chunk":
-                    self._write_chunk(file, compressor, *job[1:])
-                elif job[0] == "flush":
-                    file.flush()
-                else:  # "stop"
-                    return
-            except BaseException as exc:  # reported to the main thread at its next call
-                self._error = exc
-                return
-            finally:
-                self._jobs.task_done()
+        self._file.flush()
 
     def _write_chunk(
         self,
-        file: BinaryIO,
-        compressor: zstandard.ZstdCompressor,
         parts: list[bytes],
         index: dict[int, list[int]],
         start_ns: int,
         end_ns: int,
     ) -> None:
+        file = self._file
         data = b"".join(parts)
-        compressed = compressor.compress(data)
+        compressed = self._compressor.compress(data)
         out = RecordBuilder()
         Chunk(
             compression="zstd",
@@ -299,16 +268,8 @@ class McapFile:
     # ------------------------------------------------------------------ the end
     def finish(self) -> None:
         """Write the last chunk, the data end, the summary and the footer (not closing the
-        file). After an error in the writing thread the file is left as it is and that error
-        is raised."""
-        try:
-            self._end_chunk()
-        finally:
-            if self._thread.is_alive():
-                self._jobs.put(("stop",))
-                self._thread.join()
-        if self._error is not None:
-            raise OSError(f"writing the trace failed: {self._error}") from self._error
+        file)."""
+        self._end_chunk()
         file = self._file
         out = RecordBuilder()
         DataEnd(data_section_crc=0).write(out)

@@ -35,7 +35,6 @@ import gc
 import multiprocessing as mp
 import operator
 import os
-import pickle
 import queue
 import signal
 import threading
@@ -45,7 +44,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-import attrs
+import msgspec
 import numpy as np
 import orjson
 
@@ -791,7 +790,7 @@ class _Core:
     def _qtable(self, r: ev.QTable) -> None:
         # The greedy and the paper's action first, and values to 3 decimals (numpy.round, one
         # call per table): a table read at a glance (the exact values are in /learners/step).
-        q = r.q
+        q = np.asarray(r.q)
         greedy = q.argmax(axis=1).tolist()
         rows = [
             dict(zip(_QROW_KEYS, (label, BEHAVIOURS[g], paper, *row), strict=True))
@@ -847,17 +846,13 @@ def _writer_main(
     except OSError as exc:
         _report(conn, exc)
         return
-    # Each record rebuilt as a named tuple of its fields: the handlers read the same names, and
-    # the tuple is built in C (tuple.__new__ on the fields' tuple: an attrs record's __init__
-    # and a named tuple's _make are Python).
-    rebuild = {cls: (core.handlers[cls], _mirror(cls)) for cls in _RECORDS}
-    new = tuple.__new__
+    decode = msgspec.msgpack.Decoder(list[ev.Record]).decode
+    handlers = core.handlers
     finished = False
     try:
         while data := conn.recv_bytes():
-            for cls, fields in pickle.loads(data):
-                handle, mirror = rebuild[cls]
-                handle(new(mirror, fields))
+            for record in decode(data):
+                handlers[type(record)](record)
         finished = True
     except EOFError:
         pass
@@ -886,15 +881,6 @@ def _report(conn: Connection, exc: OSError) -> None:
         conn.send(("error", f"{name}: {text}" if name else text))
 
 
-def _mirror(cls: type) -> type:
-    """A named tuple with the fields of record class ``cls`` (and its ``error`` property)."""
-    base = collections.namedtuple(cls.__name__, [a.name for a in attrs.fields(cls)])
-    namespace: dict[str, Any] = {"__slots__": ()}
-    if cls is ev.Perception:
-        namespace["error"] = ev.Perception.error
-    return type(cls.__name__, (base,), namespace)
-
-
 #: Records forwarded per batch to the writing process (at most: also at every flush time).
 _BATCH = 2048
 
@@ -904,9 +890,10 @@ class TraceWriter:
 
     Profiled, writing the trace cost about twice the simulation in Python (the lossless drive
     points, the overview, JSON, MCAP framing): here it runs in a second process, and the
-    subscriber only turns each record into a tuple of its fields and forwards them in pickled
-    batches (the cheapest step found). The process rebuilds the records and runs the same
-    code (:class:`_Core`) on the same sequence, so the bytes do not depend on the batching. A
+    subscriber only keeps each record and forwards them in batches, encoded by msgspec
+    (MessagePack, in C: a sixth of what pickling them cost). The process decodes the same
+    records and runs the same code (:class:`_Core`) on the same sequence, so the bytes do not
+    depend on the batching. A
     daemon process (a worker of a process pool, of Gymnasium's AsyncVectorEnv) may not start
     children: there the records go to :class:`_Core` in this process, to the same bytes.
     """
@@ -929,11 +916,8 @@ class TraceWriter:
         """Start the writing process."""
         self._flush_every = scenario.trace.flush_every_ms
         self._next_send = self._flush_every
-        self._buffer: list[tuple[type, tuple]] = []
-        self._fields = {
-            cls: operator.attrgetter(*(a.name for a in attrs.fields(cls))) for cls in _RECORDS
-        }
-        self._fields[ev.Sample] = None  # the trace does not use them: not sent
+        self._buffer: list[ev.Record] = []
+        self._encode = msgspec.msgpack.Encoder(enc_hook=_plain).encode
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
         self._conn, child = ctx.Pipe()
@@ -968,19 +952,16 @@ class TraceWriter:
                 return
 
     def __call__(self, record: ev.Record) -> None:
-        cls = type(record)
-        fields = self._fields[cls]
-        if fields is not None:
-            buffer = self._buffer
-            buffer.append((cls, fields(record)))
-            if len(buffer) >= _BATCH or record.t_ms >= self._next_send:
-                self._send(record.t_ms)
+        buffer = self._buffer
+        buffer.append(record)
+        if len(buffer) >= _BATCH or record.t_ms >= self._next_send:
+            self._send(record.t_ms)
 
     def _send(self, t_ms: int) -> None:
         """Forward the batch; the next one goes at the latest when the records pass the next
         flush time, so the process can flush what a crash must not lose."""
         if self._buffer:
-            self._outbox.put(pickle.dumps(self._buffer, protocol=pickle.HIGHEST_PROTOCOL))
+            self._outbox.put(self._encode(self._buffer))
             self._buffer = []
         every = self._flush_every
         self._next_send = (t_ms // every + 1) * every
@@ -1027,6 +1008,14 @@ class TraceWriter:
         self.close(success=exc_type is None)
 
 
+def _plain(value: object) -> object:
+    """A numpy scalar that reached a record (an outside agent's action, say) as its Python
+    number: what the trace's encoder can write."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise NotImplementedError(f"a record holds a {type(value).__name__}, which cannot be traced")
+
+
 def _abandon(outbox: queue.SimpleQueue, sender: threading.Thread, conn: Connection) -> None:
     """What a writer never closed does at exit: the batches already sent go through, then the
     pipe closes (the records not yet batched are lost, as in a crash)."""
@@ -1043,19 +1032,3 @@ class _InProcessTraceWriter(TraceWriter):
 
     def __call__(self, record: ev.Record) -> None:
         self._core.handlers[type(record)](record)
-
-
-_RECORDS = (
-    ev.RunStarted,
-    ev.RunEnded,
-    ev.Presence,
-    ev.Perception,
-    ev.Music,
-    ev.Drives,
-    ev.Decision,
-    ev.BehaviourStarted,
-    ev.BehaviourEnded,
-    ev.LearnersStep,
-    ev.QTable,
-    ev.Sample,
-)
