@@ -55,7 +55,7 @@ _HEADER = np.dtype(
 )  # packed: the same 31 bytes as _MESSAGE
 assert _HEADER.itemsize == _MESSAGE.size
 _INDEX_HEAD = struct.Struct("<BQHI")  # a message index's opcode, length, channel, array size
-_ZSTD_LEVEL = 3  # zstandard.compress's default, as mcap-python uses
+_ZSTD_LEVEL = 1  # level 3 (mcap-python's) costs the writer 2% more instructions for 1% fewer bytes
 
 
 def _u64_bytes(pairs: list[np.ndarray]) -> bytes:

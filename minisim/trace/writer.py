@@ -55,6 +55,7 @@ from minisim.drives import FIXED, to_fixed
 from minisim.events import FAILED, LOST
 from minisim.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
 from minisim.trace import kinks
+from minisim.trace import messages as msg
 from minisim.trace import schemas as sc
 from minisim.trace.mcapfile import McapFile
 from minisim.trace.overview import HOUR, Overview
@@ -122,6 +123,8 @@ class _Robot:
         "learners",
         "log",
         "log_recent",
+        "perception",
+        "music",
         "recent",
     )
 
@@ -137,7 +140,7 @@ class _Robot:
         self.overview = overview
         # Channel ids, registered at the run's start.
         self.drives = self.stimuli = self.motivations = self.behaviour = self.learners = 0
-        self.log = self.log_recent = 0
+        self.log = self.log_recent = self.perception = self.music = 0  # registered when used
         self.recent: collections.deque[bytes] = collections.deque(
             maxlen=sc.RECENT_LINES
         )  # /log/recent's lines, newest first, as JSON
@@ -159,7 +162,7 @@ class _Core:
         self._ideal = [to_fixed(d.ideal) for d in model.drives]
         self._lo_a, self._hi_a = np.array(self._lo), np.array(self._hi)
         self._ideal_a = np.array(self._ideal)
-        self._deferred: list[tuple[int, ...]] = []  # closed segments (kinks.ROW each)
+        self._deferred: list[int] = []  # closed segments, kinks.ROW integers each, flat
         self._deferred_robots: list[_Robot] = []
         hz = scenario.trace.drives_hz
         self._sample_ms = round(1000 / hz) if hz > 0 else 0
@@ -241,6 +244,12 @@ class _Core:
         # keep that order.
         buffer = self._buffer
         buffer.append((self._t0 + t_ms * 1_000_000, cid, orjson.dumps(message)))
+        if len(buffer) >= self._drain_at:
+            self._drain()
+
+    def _put_encoded(self, t_ms: int, cid: int, data: bytes) -> None:
+        buffer = self._buffer
+        buffer.append((self._t0 + t_ms * 1_000_000, cid, data))
         if len(buffer) >= self._drain_at:
             self._drain()
 
@@ -372,16 +381,17 @@ class _Core:
         else:
             p, pspan = prev
             row = (seg.tick, span, 1, pspan, *seg.values, *seg.rates, *p.values, *p.rates)
-        self._deferred.append(row)
+        self._deferred += row
         self._deferred_robots.append(robot)
-        if len(self._deferred) >= _DEFER:
+        if len(self._deferred_robots) >= _DEFER:
             self._points_of_deferred()
 
     def _points_of_deferred(self) -> None:
         """Buffer the lossless points of the deferred segments, in their order."""
         if not self._deferred:
             return
-        rows = np.array(self._deferred, dtype=np.int64)
+        flat = self._deferred
+        rows = np.fromiter(flat, dtype=np.int64, count=len(flat)).reshape(-1, kinks.ROW)
         robots = self._deferred_robots
         self._deferred, self._deferred_robots = [], []
         seg, group, tick = kinks.segment_points(rows, self._lo_a, self._hi_a, self._ideal_a)
@@ -401,33 +411,19 @@ class _Core:
         x0, x1, x2, x3 = (xd / FIXED).T.tolist()
         t_d = t_ms[d].tolist()
         seg_d = seg[d].tolist()
-        dumps = orjson.dumps
-        for p, s_, t, a, b, c, e, da, db, dc, de, w in zip(
-            d.tolist(), seg_d, t_d, x0, x1, x2, x3, d0, d1, d2, d3, wellbeing, strict=True
+        # The messages built and encoded a batch at a time (messages.json_lines).
+        data = msg.json_lines(list(map(msg.DrivePoint, x0, x1, x2, x3, d0, d1, d2, d3, wellbeing)))
+        for p, s_, t, a, b, c, e, w, m in zip(
+            d.tolist(), seg_d, t_d, x0, x1, x2, x3, wellbeing, data, strict=True
         ):
             robot = robots[s_]
-            out[p] = (
-                ns[p],
-                robot.drives,
-                dumps(
-                    {
-                        "tiredness": a,
-                        "boredom": b,
-                        "social": c,
-                        "knowledge": e,
-                        "deficit_tiredness": da,
-                        "deficit_boredom": db,
-                        "deficit_social": dc,
-                        "deficit_knowledge": de,
-                        "wellbeing": w,
-                    }
-                ),
-            )
+            out[p] = (ns[p], robot.drives, m)
             robot.overview.add_point(t, a, b, c, e, w)
         st = np.flatnonzero(~is_drive)
         user, music = (x[st, 4:] / FIXED).T.tolist()
-        for p, s_, u, m in zip(st.tolist(), seg[st].tolist(), user, music, strict=True):
-            out[p] = (ns[p], robots[s_].stimuli, dumps({"user": u, "music": m}))
+        data = msg.json_lines(list(map(msg.StimuliPoint, user, music)))
+        for p, s_, m in zip(st.tolist(), seg[st].tolist(), data, strict=True):
+            out[p] = (ns[p], robots[s_].stimuli, m)
         self._buffer += out
 
     def _close_segment(self, robot: _Robot, seg: _Segment, until: int, last: bool = False) -> None:
@@ -524,19 +520,11 @@ class _Core:
         d2, d3 = abs(x2 - ideal[2]), abs(x3 - ideal[3])
         wellbeing = (_WELL_FP - (d0 + d1 + d2 + d3)) / (4 * FIXED)
         d0, d1, d2, d3 = d0 / FIXED, d1 / FIXED, d2 / FIXED, d3 / FIXED
-        message = {
-            "tiredness": x0 / FIXED,
-            "boredom": x1 / FIXED,
-            "social": x2 / FIXED,
-            "knowledge": x3 / FIXED,
-            "deficit_tiredness": d0,
-            "deficit_boredom": d1,
-            "deficit_social": d2,
-            "deficit_knowledge": d3,
-            "wellbeing": wellbeing,
-        }
+        message = msg.DrivePoint(
+            x0 / FIXED, x1 / FIXED, x2 / FIXED, x3 / FIXED, d0, d1, d2, d3, wellbeing
+        )
         buffer = self._buffer
-        buffer.append((self._t0 + t_ms * 1_000_000, robot.drives, orjson.dumps(message)))
+        buffer.append((self._t0 + t_ms * 1_000_000, robot.drives, msg.encode(message)))
         if kink:  # a breakpoint of the path (regular samples lie on it and add nothing)
             robot.overview.point(t_ms, x, wellbeing)
         if len(buffer) >= self._drain_at:
@@ -546,12 +534,12 @@ class _Core:
         v, r, lo, hi = seg.values, seg.rates, self._lo, self._hi
         user = v[4] + k * r[4]
         music = v[5] + k * r[5]
-        message = {
-            "user": (lo[4] if user < lo[4] else hi[4] if user > hi[4] else user) / FIXED,
-            "music": (lo[5] if music < lo[5] else hi[5] if music > hi[5] else music) / FIXED,
-        }
+        message = msg.StimuliPoint(
+            (lo[4] if user < lo[4] else hi[4] if user > hi[4] else user) / FIXED,
+            (lo[5] if music < lo[5] else hi[5] if music > hi[5] else music) / FIXED,
+        )
         buffer = self._buffer
-        buffer.append((self._t0 + t_ms * 1_000_000, robot.stimuli, orjson.dumps(message)))
+        buffer.append((self._t0 + t_ms * 1_000_000, robot.stimuli, msg.encode(message)))
         if len(buffer) >= self._drain_at:
             self._drain()
 
@@ -673,33 +661,38 @@ class _Core:
             "music": now["music"],
         }
         robot.last_perception[r.sensor] = message
-        topic = self._topic(r.robot, sc.PERCEPTION_TOPIC)
-        self._put(r.t_ms, self._channel(topic, sc.PERCEPTION_SCHEMA), message)
+        if not robot.perception:
+            topic = self._topic(r.robot, sc.PERCEPTION_TOPIC)
+            robot.perception = self._channel(topic, sc.PERCEPTION_SCHEMA)
+        self._put(r.t_ms, robot.perception, message)
 
     def _music(self, r: ev.Music) -> None:
         robot = self._robots[r.robot]
         robot.overview.music(r.t_ms, r.on)
         robot.music_on = r.on
-        topic = self._topic(r.robot, sc.MUSIC_TOPIC)
-        self._put(r.t_ms, self._channel(topic, sc.MUSIC_SCHEMA), {"on": r.on})
+        if not robot.music:
+            robot.music = self._channel(self._topic(r.robot, sc.MUSIC_TOPIC), sc.MUSIC_SCHEMA)
+        self._put(r.t_ms, robot.music, {"on": r.on})
         self._log(r.t_ms, r.robot, sc.INFO, f"music player {'on' if r.on else 'off'}")
 
     def _decision(self, r: ev.Decision) -> None:
         # To 9 decimals: what the float arithmetic of Eq. 7 adds beyond that is noise
         # (0.09999999999999432), which a viewer's legend prints in full.
-        m = r.motivations
-        message = {
-            MOTIVATIONS[0]: round(m[0], 9),
-            MOTIVATIONS[1]: round(m[1], 9),
-            MOTIVATIONS[2]: round(m[2], 9),
-            MOTIVATIONS[3]: round(m[3], 9),
-            "dominant": r.dominant,
-            "dominant_name": MOTIVATIONS[r.dominant],
-            "state": r.state,
-            "state_name": STATE_LABELS[r.state],
-            "wellbeing": round(r.wellbeing, 9),
-        }
-        self._put(r.t_ms, self._robots[r.robot].motivations, message)
+        # round(x * 1e9) / 1e9: the double nearest the 9-decimal value, as round(x, 9) gives
+        # for these magnitudes (0-200), in a third of its time.
+        m0, m1, m2, m3 = r.motivations
+        message = msg.Motivations(
+            round(m0 * 1e9) / 1e9,
+            round(m1 * 1e9) / 1e9,
+            round(m2 * 1e9) / 1e9,
+            round(m3 * 1e9) / 1e9,
+            r.dominant,
+            MOTIVATIONS[r.dominant],
+            r.state,
+            STATE_LABELS[r.state],
+            round(r.wellbeing * 1e9) / 1e9,
+        )
+        self._put_encoded(r.t_ms, self._robots[r.robot].motivations, msg.encode(message))
 
     def _behaviour_started(self, r: ev.BehaviourStarted) -> None:
         robot = self._robots[r.robot]
@@ -841,6 +834,10 @@ def _writer_main(
         # The parent's objects, inherited, are never garbage here: out of the collector's way
         # (its passes would walk them all, and touching them copies their pages).
         gc.freeze()
+    # Each message makes short-lived dicts and tuples, freed by reference counting; none of
+    # them form cycles, so the collector's passes (every 700 allocations) find nothing: rare
+    # ones instead (3% of the process's instructions, measured with callgrind).
+    gc.set_threshold(50_000, 50, 100)
     try:
         core = _Core(path, scenario, seed=seed, mode=mode)
     except OSError as exc:

@@ -1,0 +1,39 @@
+"""The trace's most frequent messages as msgspec Structs made from their JSON schemas.
+
+A Struct is built and encoded to JSON in C: a drive point costs a fifth of a dict passed to
+``orjson.dumps`` when a batch of them is built with ``map`` and encoded with
+:func:`json_lines` (one call, one line per message), and a single message half. The fields,
+their names and their order are the schema's properties (:mod:`.schemas`, the one source), so
+the bytes are those of the dict with the same keys (for numbers below 1e16 in magnitude, as
+these are: above, msgspec writes ``1e16`` where orjson writes ``1e+16``, the same number).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import msgspec
+
+from minisim.trace import schemas as sc
+
+
+def struct_of(schema: dict[str, Any]) -> type[msgspec.Struct]:
+    """A Struct whose fields are the top-level properties of ``schema``, in its order (values
+    are not checked: the writer builds them, the schema tests check the file)."""
+    name = schema["title"].rpartition(".")[2]
+    fields = [(key, Any) for key in schema["properties"]]
+    return msgspec.defstruct(name, fields, gc=False)
+
+
+DrivePoint = struct_of(sc.DRIVES_SCHEMA)
+StimuliPoint = struct_of(sc.STIMULI_SCHEMA)
+Motivations = struct_of(sc.MOTIVATIONS_SCHEMA)
+
+_ENCODER = msgspec.json.Encoder()
+#: One message's JSON.
+encode = _ENCODER.encode
+
+
+def json_lines(messages: list[msgspec.Struct]) -> list[bytes]:
+    """Each message's JSON (JSON text never holds a raw newline: one line each)."""
+    return _ENCODER.encode_lines(messages).split(b"\n")[:-1]

@@ -1,0 +1,55 @@
+"""The trace's Struct-built messages (minisim.trace.messages) are the messages of their schemas."""
+
+from __future__ import annotations
+
+import orjson
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from minisim.trace import messages as msg
+from minisim.trace import schemas as sc
+
+CASES = [
+    (msg.DrivePoint, sc.DRIVES_SCHEMA),
+    (msg.StimuliPoint, sc.STIMULI_SCHEMA),
+    (msg.Motivations, sc.MOTIVATIONS_SCHEMA),
+]
+
+
+@pytest.mark.parametrize(("struct", "schema"), CASES)
+def test_fields_are_the_schema_properties_in_order(struct, schema):
+    assert struct.__struct_fields__ == tuple(schema["properties"])
+
+
+def test_large_numbers_are_the_same_json_numbers_spelt_otherwise():
+    big = msg.StimuliPoint(1e16, 2.5e20)
+    assert msg.encode(big) == b'{"user":1e16,"music":2.5e20}'
+    assert orjson.loads(msg.encode(big)) == orjson.loads(
+        orjson.dumps({"user": 1e16, "music": 2.5e20})
+    )
+
+
+# Below 1e16 in magnitude (drives, stimuli and motivations are 0-200): above, msgspec spells
+# the same number 1e16 where orjson spells it 1e+16.
+VALUE = st.one_of(
+    st.floats(min_value=-1e16, max_value=1e16, exclude_min=True, exclude_max=True),
+    st.integers(-(2**53), 2**53),
+    st.booleans(),
+    st.text(max_size=12),
+)
+
+
+@pytest.mark.parametrize(("struct", "schema"), CASES)
+@given(data=st.data())
+def test_a_message_encodes_as_the_dict_with_the_same_keys(struct, schema, data):
+    keys = list(schema["properties"])
+    values = [data.draw(VALUE) for _ in keys]
+    expected = orjson.dumps(dict(zip(keys, values, strict=True)))
+    assert msg.encode(struct(*values)) == expected
+    # A batch: one line per message, newlines inside strings escaped.
+    batch = [struct(*values), struct(*reversed(values))]
+    assert msg.json_lines(batch) == [
+        expected,
+        orjson.dumps(dict(zip(keys, reversed(values), strict=True))),
+    ]
