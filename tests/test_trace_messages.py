@@ -10,10 +10,15 @@ from hypothesis import strategies as st
 from minisim.trace import messages as msg
 from minisim.trace import schemas as sc
 
+STEP = sc.learners_step_schema(["q_learning", "dyna_q_plus"])
 CASES = [
     (msg.DrivePoint, sc.DRIVES_SCHEMA),
     (msg.StimuliPoint, sc.STIMULI_SCHEMA),
     (msg.Motivations, sc.MOTIVATIONS_SCHEMA),
+    (msg.Behaviour, sc.BEHAVIOUR_SCHEMA),
+    (msg.BehaviourEnd, sc.BEHAVIOUR_SCHEMA["properties"]["ended"]),
+    (msg.Update, sc.UPDATE_SCHEMA),
+    (msg.struct_of(STEP), STEP),
 ]
 
 

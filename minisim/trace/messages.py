@@ -17,10 +17,10 @@ import msgspec
 from minisim.trace import schemas as sc
 
 
-def struct_of(schema: dict[str, Any]) -> type[msgspec.Struct]:
+def struct_of(schema: dict[str, Any], name: str = "") -> type[msgspec.Struct]:
     """A Struct whose fields are the top-level properties of ``schema``, in its order (values
     are not checked: the writer builds them, the schema tests check the file)."""
-    name = schema["title"].rpartition(".")[2]
+    name = name or schema["title"].rpartition(".")[2]
     fields = [(key, Any) for key in schema["properties"]]
     return msgspec.defstruct(name, fields, gc=False)
 
@@ -28,6 +28,11 @@ def struct_of(schema: dict[str, Any]) -> type[msgspec.Struct]:
 DrivePoint = struct_of(sc.DRIVES_SCHEMA)
 StimuliPoint = struct_of(sc.STIMULI_SCHEMA)
 Motivations = struct_of(sc.MOTIVATIONS_SCHEMA)
+Behaviour = struct_of(sc.BEHAVIOUR_SCHEMA)
+BehaviourEnd = struct_of(sc.BEHAVIOUR_SCHEMA["properties"]["ended"], "BehaviourEnd")
+#: One learner's update in a ``/learners/step`` message (whose Struct depends on the learners:
+#: ``struct_of(schemas.learners_step_schema(learners))``).
+Update = struct_of(sc.UPDATE_SCHEMA, "Update")
 
 _ENCODER = msgspec.json.Encoder()
 #: One message's JSON.

@@ -120,7 +120,7 @@ BEHAVIOUR_SCHEMA = _object(
         "ended": _ENDED,
     },
 )
-_UPDATE = {
+UPDATE_SCHEMA = {
     "type": "object",
     "properties": {
         "q_before": NUMBER,
@@ -147,7 +147,7 @@ def learners_step_schema(learners: list[str]) -> dict[str, Any]:
             "action_name": STRING,
             "reward": NUMBER,
             "next_state": STATE,
-            **{lid: _UPDATE for lid in learners},
+            **{lid: UPDATE_SCHEMA for lid in learners},
         },
     )
 

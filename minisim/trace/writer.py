@@ -63,19 +63,10 @@ from minisim.trace.overview import HOUR, Overview
 assert DRIVES == ("tiredness", "boredom", "social", "knowledge")  # spelt out in _put_drives
 CHUNK_SIZE = 1 << 20
 _DRAIN_EVERY = 4096
-_NO_END = {
-    "behaviour": -1,
-    "behaviour_name": "",
-    "state": -1,
-    "state_name": "",
-    "next_state": -1,
-    "outcome": "",
-    "duration_s": 0.0,
-    "reward": 0.0,
-}
 _SENSORS = {"user": 0, "music": 1}
 _TIME = operator.itemgetter(0)
 _PAPER_NAMES = [BEHAVIOURS[b] for b in PAPER_POLICY]
+_NO_END = msg.BehaviourEnd(-1, "", -1, "", -1, "", 0.0, 0.0)  # "ended" when none ended
 _QROW_KEYS = ("state", "greedy", "paper", *BEHAVIOURS)  # a /learner/<id>/qtable row's columns
 #: Eq. 10's wellbeing, 100 - mean deficit, in fixed point times 4: computed from the exact
 #: integers, each wellbeing is the float nearest its exact value (10.2, not 10.200000000000003,
@@ -121,6 +112,7 @@ class _Robot:
         "motivations",
         "behaviour",
         "learners",
+        "step_message",
         "log",
         "log_recent",
         "perception",
@@ -140,6 +132,7 @@ class _Robot:
         self.overview = overview
         # Channel ids, registered at the run's start.
         self.drives = self.stimuli = self.motivations = self.behaviour = self.learners = 0
+        self.step_message: Any = None  # the /learners/step Struct of its learners
         self.log = self.log_recent = self.perception = self.music = 0  # registered when used
         self.recent: collections.deque[bytes] = collections.deque(
             maxlen=sc.RECENT_LINES
@@ -582,9 +575,9 @@ class _Core:
             robot.motivations = channel(topic(name, sc.MOTIVATIONS_TOPIC), sc.MOTIVATIONS_SCHEMA)
             robot.behaviour = channel(topic(name, sc.BEHAVIOUR_TOPIC), sc.BEHAVIOUR_SCHEMA)
             if mine:
-                robot.learners = channel(
-                    topic(name, sc.LEARNERS_STEP_TOPIC), sc.learners_step_schema(mine)
-                )
+                schema = sc.learners_step_schema(mine)
+                robot.learners = channel(topic(name, sc.LEARNERS_STEP_TOPIC), schema)
+                robot.step_message = msg.struct_of(schema)
             self._log(
                 0,
                 name,
@@ -717,30 +710,30 @@ class _Core:
         if ended is None:
             end = _NO_END
         else:
-            end = {
-                "behaviour": ended.behaviour,
-                "behaviour_name": BEHAVIOURS[ended.behaviour],
-                "state": ended.state,
-                "state_name": STATE_LABELS[ended.state],
-                "next_state": ended.next_state,
-                "outcome": ended.outcome,
-                "duration_s": ended.duration_ms / 1000,
-                "reward": ended.reward,
-            }
+            end = msg.BehaviourEnd(
+                ended.behaviour,
+                BEHAVIOURS[ended.behaviour],
+                ended.state,
+                STATE_LABELS[ended.state],
+                ended.next_state,
+                ended.outcome,
+                ended.duration_ms / 1000,
+                ended.reward,
+            )
         if started is not None:
             b, state, feasible = started.behaviour, started.state, started.feasible
         else:
             b, state, feasible = ended.behaviour, ended.state, ended.outcome != FAILED
-        message = {
-            "behaviour": b,
-            "behaviour_name": BEHAVIOURS[b],
-            "state": max(state, 0),
-            "state_name": STATE_LABELS[state] if state >= 0 else "",
-            "feasible": feasible,
-            "running": started is not None,
-            "ended": end,
-        }
-        self._put(t_ms, robot.behaviour, message)
+        message = msg.Behaviour(
+            b,
+            BEHAVIOURS[b],
+            max(state, 0),
+            STATE_LABELS[state] if state >= 0 else "",
+            feasible,
+            started is not None,
+            end,
+        )
+        self._put_encoded(t_ms, robot.behaviour, msg.encode(message))
 
     def _behaviour_ended(self, r: ev.BehaviourEnded) -> None:
         robot = self._robots[r.robot]
@@ -757,28 +750,24 @@ class _Core:
     def _learners_step(self, r: ev.LearnersStep) -> None:
         """The decision's ``/learners/step`` message: every learner's update in one."""
         robot = self._robots[r.robot]
-        message: dict[str, Any] = {
-            "state": r.state,
-            "state_name": STATE_LABELS[r.state],
-            "action": r.action,
-            "action_name": BEHAVIOURS[r.action],
-            "reward": r.reward,
-            "next_state": r.next_state,
-        }
         acting = robot.overview.learner
+        updates = {}
         for name, q_before, q_after, alpha, temperature, planning in r.updates:
             if temperature is None:
                 temperature = 0.0
-            message[name] = {
-                "q_before": q_before,
-                "q_after": q_after,
-                "alpha": alpha,
-                "temperature": temperature,
-                "planning_updates": planning,
-            }
+            updates[name] = msg.Update(q_before, q_after, alpha, temperature, planning)
             if name == acting:
                 robot.overview.step(r.t_ms, temperature, r.reward)
-        self._put(r.t_ms, robot.learners, message)
+        message = robot.step_message(
+            state=r.state,
+            state_name=STATE_LABELS[r.state],
+            action=r.action,
+            action_name=BEHAVIOURS[r.action],
+            reward=r.reward,
+            next_state=r.next_state,
+            **updates,
+        )
+        self._put_encoded(r.t_ms, robot.learners, msg.encode(message))
 
     def _qtable(self, r: ev.QTable) -> None:
         # The greedy and the paper's action first, and values to 3 decimals (numpy.round, one
