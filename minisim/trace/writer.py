@@ -17,8 +17,9 @@ last segment): the same messages, and in shared mode the same bytes.
 
 Fewer, richer messages: one ``/behaviour`` message per decision (the behaviour that starts and
 the one that ended at that instant) and one ``/learners/step`` per decision (every learner's
-update), instead of two and three. The file is written by :class:`.mcapfile.McapFile` (messages
-framed by hand, chunks compressed on a thread), in a process of its own (:class:`TraceWriter`).
+update), instead of two and three. The frequent messages are msgspec Structs made from their
+schemas (:mod:`.messages`), encoded in C. The file is written by :class:`.mcapfile.McapFile`
+(messages framed by hand, many at a time), in a process of its own (:class:`TraceWriter`).
 
 Crash safety: the file is written as ``<name>.part``, flushed every ``[trace] flush_every`` of
 simulated time, finished in :meth:`TraceWriter.close` (the CLI calls it in ``finally`` and after
