@@ -234,14 +234,11 @@ class _Core:
         return cid
 
     def _put(self, t_ms: int, cid: int, message: dict[str, Any]) -> None:
-        # Buffered in emission order; the sort by time is stable, so messages of one instant
-        # keep that order.
-        buffer = self._buffer
-        buffer.append((self._t0 + t_ms * 1_000_000, cid, orjson.dumps(message)))
-        if len(buffer) >= self._drain_at:
-            self._drain()
+        self._put_encoded(t_ms, cid, orjson.dumps(message))
 
     def _put_encoded(self, t_ms: int, cid: int, data: bytes) -> None:
+        # Buffered in emission order; the sort by time is stable, so messages of one instant
+        # keep that order.
         buffer = self._buffer
         buffer.append((self._t0 + t_ms * 1_000_000, cid, data))
         if len(buffer) >= self._drain_at:
@@ -264,8 +261,7 @@ class _Core:
             r.log_recent = self._channel(
                 self._topic(robot, sc.LOG_RECENT_TOPIC), sc.LOG_RECENT_SCHEMA
             )
-        buffer = self._buffer
-        buffer.append((ns, r.log, orjson.dumps(message)))
+        self._put(t_ms, r.log, message)
         # /log/recent: each line encoded once, the message joined from the lines' bytes (what
         # orjson.dumps of {"lines": [...]} gives, a line at a time).
         day, rest = divmod(sec, 86_400)
@@ -284,9 +280,7 @@ class _Core:
                 }
             )
         )
-        buffer.append((ns, r.log_recent, b'{"lines":[' + b",".join(recent) + b"]}"))
-        if len(buffer) >= self._drain_at:
-            self._drain()
+        self._put_encoded(t_ms, r.log_recent, b'{"lines":[' + b",".join(recent) + b"]}")
 
     def _topic(self, robot: str, topic: str) -> str:
         return sc.robot_topic(self.mode, robot, topic)
