@@ -3,7 +3,7 @@
 A Struct is built and encoded to JSON in C: in a micro-benchmark a drive point cost a fifth
 of a dict passed to ``orjson.dumps`` when a batch of them is built with ``map`` and encoded
 with :func:`json_lines` (one call, one line per message), and a single message half (in the
-whole writer the gain was smaller: 0.5% of its instructions for the three topics). The fields,
+whole writer the gain was smaller: about 1% of its instructions for five topics). The fields,
 their names and their order are the schema's properties (:mod:`.schemas`, the one source), so
 the bytes are those of the dict with the same keys (for numbers below 1e16 in magnitude, as
 these are: above, msgspec writes ``1e16`` where orjson writes ``1e+16``, the same number).
