@@ -543,3 +543,36 @@ def test_log_recent_holds_the_latest_ten_lines_newest_first(day_trace):
             recents += 1
             assert m["lines"] == logged[::-1][:10]
     assert recents == len(logged) > 10
+
+
+def test_names_that_are_no_python_identifiers_reach_the_trace(tmp_path):
+    # A learner id is a TOML key ([learners.my-q]) and a person's name any string: the
+    # messages keyed by them (/learners/step, the overview's people) must still be written.
+    scenario_file = tmp_path / "odd.toml"
+    scenario_file.write_text(
+        f'extends = "{LOCKDOWN.as_posix()}"\n'
+        'duration = "90m"\n'
+        "[learners.my-q]\n"
+        'kind = "q_learning"\n'
+        "[learning]\n"
+        'learners = ["my-q", "dyna_q_plus"]\n'
+        'acting = "my-q"\n'
+        "[[person]]\n"
+        'name = "Ana María"\n'
+        'visits = ["00:10-00:50"]\n',
+        encoding="utf-8",
+    )
+    scenario = load_scenario(scenario_file)
+    result, _ = write_trace(tmp_path / "odd.mcap", scenario, seed=2)
+    messages, *_ = read_all(tmp_path / "odd.mcap")
+    steps = [m for topic, _, m, _ in messages if topic == "/learners/step"]
+    traj = result.robots["robot"].trajectory
+    assert len(steps) == len(traj.action) > 0
+    for lid in ("my-q", "dyna_q_plus"):
+        assert [m[lid]["q_after"] for m in steps] == traj.q_after[lid]
+    minutes = [m for topic, _, m, _ in messages if topic == "/overview/minute"]
+    assert len(minutes) == 90
+    assert set(minutes[0]["people"]) == {p.name for p in scenario.people}
+    assert "Ana María" in minutes[0]["people"]
+    learner = [m for topic, _, m, _ in messages if topic == "/learners/minute"]
+    assert {m["learner"] for m in learner} == {"my-q"}

@@ -11,6 +11,8 @@ from minisim.trace import messages as msg
 from minisim.trace import schemas as sc
 
 STEP = sc.learners_step_schema(["q_learning", "dyna_q_plus"])
+# Keys from a scenario need not be Python names: a learner [learners.my-q], a person "Ana María".
+ODD = sc.learners_step_schema(["my-q", "class", "_private", "field_7", "Ana María"])
 CASES = [
     (msg.DrivePoint, sc.DRIVES_SCHEMA),
     (msg.StimuliPoint, sc.STIMULI_SCHEMA),
@@ -19,12 +21,13 @@ CASES = [
     (msg.BehaviourEnd, sc.BEHAVIOUR_SCHEMA["properties"]["ended"]),
     (msg.Update, sc.UPDATE_SCHEMA),
     (msg.struct_of(STEP), STEP),
+    (msg.struct_of(ODD), ODD),
 ]
 
 
 @pytest.mark.parametrize(("struct", "schema"), CASES)
 def test_fields_are_the_schema_properties_in_order(struct, schema):
-    assert struct.__struct_fields__ == tuple(schema["properties"])
+    assert struct.__struct_encode_fields__ == tuple(schema["properties"])
 
 
 def test_large_numbers_are_the_same_json_numbers_spelt_otherwise():

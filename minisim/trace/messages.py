@@ -11,6 +11,7 @@ these are: above, msgspec writes ``1e16`` where orjson writes ``1e+16``, the sam
 
 from __future__ import annotations
 
+import keyword
 from typing import Any
 
 import msgspec
@@ -20,10 +21,20 @@ from minisim.trace import schemas as sc
 
 def struct_of(schema: dict[str, Any], name: str = "") -> type[msgspec.Struct]:
     """A Struct whose fields are the top-level properties of ``schema``, in its order (values
-    are not checked: the writer builds them, the schema tests check the file)."""
+    are not checked: the writer builds them, the schema tests check the file). Build it with
+    positional arguments: a key that is no Python identifier (a learner ``my-q``, a person
+    ``Ana María``) gets a field name of its own and is renamed back on encoding."""
     name = name or schema["title"].rpartition(".")[2]
-    fields = [(key, Any) for key in schema["properties"]]
-    return msgspec.defstruct(name, fields, gc=False)
+    keys = list(schema["properties"])
+    fields: list[str] = []
+    for i, key in enumerate(keys):
+        plain = key.isidentifier() and not keyword.iskeyword(key) and not key.startswith("_")
+        field = key if plain else f"field_{i}"
+        while field in fields or (field != key and field in keys):
+            field += "_"
+        fields.append(field)
+    rename = {f: k for f, k in zip(fields, keys, strict=True) if f != k}
+    return msgspec.defstruct(name, [(f, Any) for f in fields], rename=rename or None, gc=False)
 
 
 DrivePoint = struct_of(sc.DRIVES_SCHEMA)
@@ -43,3 +54,22 @@ encode = _ENCODER.encode
 def json_lines(messages: list[msgspec.Struct]) -> list[bytes]:
     """Each message's JSON (JSON text never holds a raw newline: one line each)."""
     return _ENCODER.encode_lines(messages).split(b"\n")[:-1]
+
+
+# The overview's messages (:mod:`.overview`), a period per Struct, built a column at a time.
+_OVERVIEW = sc.overview_schema([])["properties"]
+Stats = struct_of(_OVERVIEW["wellbeing"], "Stats")
+Shares = struct_of(_OVERVIEW["share"], "Shares")
+WithRobot = struct_of(_OVERVIEW["with_robot"], "WithRobot")
+PerceptionErrors = struct_of(_OVERVIEW["perception"], "PerceptionErrors")
+OverviewPeriod = struct_of(sc.overview_schema([]), "OverviewPeriod")
+LearnerPeriod = struct_of(sc.LEARNERS_OVERVIEW_SCHEMA)
+
+
+def people_struct(people: list[str]) -> type[msgspec.Struct]:
+    """The overview's ``people`` object for these people (one share of time each)."""
+    return struct_of(sc.overview_schema(people)["properties"]["people"], "People")
+
+
+QTableRow = struct_of(sc.QTABLE_SCHEMA["properties"]["rows"]["items"], "QTableRow")
+QTable = struct_of(sc.QTABLE_SCHEMA)

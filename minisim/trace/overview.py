@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from minisim.drives import FIXED
-from minisim.spaces import BEHAVIOURS, DRIVES
+from minisim.spaces import BEHAVIOURS
+from minisim.trace import messages as msg
 
 #: The two periods (ms): fixed, documented in traces/README.md.
 MINUTE, HOUR = 60_000, 3_600_000
@@ -61,31 +62,67 @@ class _Steps:
 
 
 def _step_durations(
-    times: list[int], states: list[int], state0: int, edges: np.ndarray, n: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per period (between consecutive ``edges``): ms spent in each of ``n`` states, and the
-    number of changes into each state."""
+    functions: list[tuple[list[int], list[int], int, int]], edges: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per period (between consecutive ``edges``) of each step function ``(change times, new
+    states, state at the first edge, number of states)``: ms spent in each state, and the
+    number of changes into each state. All functions are reduced together (one set of numpy
+    calls an hour, not one per function): function ``k``'s states are numbered after those of
+    the functions before it."""
     bins = len(edges) - 1
-    t = np.concatenate((edges[:1], np.asarray(times, dtype=np.int64), edges[1:]))
-    order = np.argsort(t, kind="stable")
-    t = t[order]
-    # The state from each time on: a change sets it, an edge keeps the one before.
-    s = np.concatenate(([state0], np.asarray(states, dtype=np.int64), np.full(bins, -1)))[order]
-    keep = s >= 0
-    filled = np.maximum.accumulate(np.where(keep, np.arange(len(s)), 0))
-    s = s[filled]
-    dt = np.diff(t)
-    period = np.searchsorted(edges, t[:-1], side="right") - 1
-    durations = np.bincount(period * n + s[:-1], weights=dt, minlength=bins * n)
-    change_t = np.asarray(times, dtype=np.int64)
-    entered = np.zeros(bins * n)
-    if len(change_t):
-        prev = np.concatenate(([state0], np.asarray(states[:-1], dtype=np.int64)))
-        new = np.asarray(states, dtype=np.int64)
-        moved = new != prev
-        p = np.searchsorted(edges, change_t[moved], side="right") - 1
-        entered = np.bincount(p * n + new[moved], minlength=bins * n).astype(float)
-    return durations.reshape(bins, n), entered.reshape(bins, n)
+    h0 = int(edges[0])
+    inner = edges[1:].tolist()
+    t: list[int] = []
+    s: list[int] = []  # a change's state; an edge keeps the one before (-1)
+    sizes, offsets, n_changes = [], [], []
+    change_t: list[int] = []
+    change_new: list[int] = []
+    change_prev: list[int] = []
+    total = 0
+    for times, states, state0, n in functions:
+        t.append(h0)
+        t += times
+        t += inner
+        s.append(state0)
+        s += states
+        s += [-1] * bins
+        sizes.append(1 + len(times) + bins)
+        offsets.append(total)
+        n_changes.append(len(times))
+        change_t += times
+        change_new += states
+        if states:
+            change_prev.append(state0)
+            change_prev += states[:-1]
+        total += n
+    k = len(functions)
+    offset = np.repeat(offsets, sizes)
+    function = np.repeat(np.arange(k), sizes)
+    t_a = np.array(t, dtype=np.int64)
+    s_a = np.array(s, dtype=np.int64)
+    s_a = np.where(s_a >= 0, s_a + offset, -1)
+    # Sorted by function, then time (stable: at one instant, the changes before the edge).
+    order = np.argsort(function * (int(edges[-1]) - h0 + 1) + (t_a - h0), kind="stable")
+    t_a, s_a, function = t_a[order], s_a[order], function[order]
+    filled = np.maximum.accumulate(np.where(s_a >= 0, np.arange(len(s_a)), 0))
+    s_a = s_a[filled]
+    same = function[1:] == function[:-1]  # a piece, not the step from one function to the next
+    period = np.searchsorted(edges, t_a[:-1][same], side="right") - 1
+    durations = np.bincount(
+        period * total + s_a[:-1][same], weights=np.diff(t_a)[same], minlength=bins * total
+    ).reshape(bins, total)
+    entered = np.zeros((bins, total))
+    if change_t:
+        change_offset = np.repeat(offsets, n_changes)
+        new = np.array(change_new, dtype=np.int64) + change_offset
+        moved = new != np.array(change_prev, dtype=np.int64) + change_offset
+        p = np.searchsorted(edges, np.array(change_t, dtype=np.int64)[moved], side="right") - 1
+        entered = np.bincount(p * total + new[moved], minlength=bins * total)
+        entered = entered.reshape(bins, total).astype(float)
+    return [
+        (durations[:, o : o + n], entered[:, o : o + n])
+        for o, (_, _, _, n) in zip(offsets, functions, strict=True)
+    ]
 
 
 def _path_stats(
@@ -112,7 +149,8 @@ def _path_stats(
 class Overview:
     """One robot's overview: feed it the robot's records in time order, and the drive path's
     points as the lossless writer logs them; :meth:`complete` returns the finished periods'
-    messages as ``(t_ms, "minute" | "hour", robot message, learner message or None)``."""
+    messages as ``(t_ms, "minute" | "hour", robot message, learner message or None)``, each
+    message its JSON."""
 
     def __init__(self, people: list[str], ideals: list[int], learner: str | None) -> None:
         self.people = people
@@ -124,6 +162,7 @@ class Overview:
         self.behaviour = _Steps(IDLE)
         self.someone = _Steps(0)  # number of people with the robot
         self.person = {p: _Steps(0) for p in people}
+        self._people_struct = msg.people_struct(people)
         self._truth = [False, False]  # user, music
         self._perceived = [False, False]
         self.errors = [_Steps(CORRECT), _Steps(CORRECT)]
@@ -181,7 +220,7 @@ class Overview:
         self._steps.append((t, temperature, reward))
 
     # ------------------------------------------------------------------ reducing
-    def complete(self, known_ms: int) -> list[tuple[int, str, dict, dict | None]]:
+    def complete(self, known_ms: int) -> list[tuple[int, str, bytes, bytes | None]]:
         """Messages of every hour that ends at or before ``known_ms`` (the drive path is
         known that far and every record before it has been fed)."""
         out = []
@@ -189,7 +228,7 @@ class Overview:
             out += self._reduce(self.hour_start + HOUR, full=True)
         return out
 
-    def finish(self, end_ms: int) -> list[tuple[int, str, dict, dict | None]]:
+    def finish(self, end_ms: int) -> list[tuple[int, str, bytes, bytes | None]]:
         """Messages of the periods left at the run's end (the last ones partial)."""
         out = self.complete(end_ms)
         if end_ms > self.hour_start:
@@ -213,7 +252,7 @@ class Overview:
         del points[:keep]
         return used
 
-    def _reduce(self, h1: int, full: bool) -> list[tuple[int, str, dict, dict | None]]:
+    def _reduce(self, h1: int, full: bool) -> list[tuple[int, str, bytes, bytes | None]]:
         h0 = self.hour_start
         edges = np.arange(h0, h1, MINUTE, dtype=np.int64)
         edges = np.append(edges, h1)
@@ -221,15 +260,15 @@ class Overview:
         path = self._path_points(h1)
         mean, low, high = _path_stats(path[:, 0], path[:, 1:], edges.astype(float))
 
-        b_t, b_s, b_0 = self.behaviour.split(h1)
-        shares, _ = _step_durations(b_t, b_s, b_0, edges, IDLE + 1)
+        behaviour = (*self.behaviour.split(h1), IDLE + 1)
         s_t, s_s, s_0 = self.someone.split(h1)
-        n_people = max([len(self.people), *s_s, s_0]) + 1
-        counts, _ = _step_durations(s_t, s_s, s_0, edges, n_people)
-        people = {}
-        for name, steps in self.person.items():
-            people[name] = _step_durations(*steps.split(h1), edges, 2)[0][:, 1]
-        errors = [_step_durations(*e.split(h1), edges, 3) for e in self.errors]
+        someone = (s_t, s_s, s_0, max([len(self.people), *s_s, s_0]) + 1)
+        people = [(*steps.split(h1), 2) for steps in self.person.values()]
+        errors = [(*e.split(h1), 3) for e in self.errors]
+        reduced = _step_durations([behaviour, someone, *people, *errors], edges)
+        shares, counts = reduced[0][0], reduced[1][0]
+        people = [d[:, 1] for d, _ in reduced[2 : 2 + len(people)]]
+        errors = reduced[2 + len(people) :]
 
         ends = [e for e in self._ends if e[0] < h1]
         del self._ends[: len(ends)]
@@ -250,18 +289,16 @@ class Overview:
         step_reward = np.bincount(sp, weights=st[:, 2], minlength=bins)
 
         lengths = np.diff(edges).astype(float)
-        out: list[tuple[int, str, dict, dict | None]] = []
         minute = _Columns(
             lengths, mean, low, high, shares, counts, people, errors,
             n_end, fails, losses, reward, n_steps, temperature, step_reward,
         )  # fmt: skip
-        hour = minute.total()
-        robot_m, learner_m = minute.messages(self.learner is not None)
-        robot_h, learner_h = hour.messages(self.learner is not None)
-        for i in range(bins):
-            out.append(
-                (int(edges[i + 1]), "minute", robot_m[i], learner_m[i] if learner_m else None)
-            )
+        robot_m, learner_m = minute.messages(self._people_struct, self.learner)
+        robot_h, learner_h = minute.total().messages(self._people_struct, self.learner)
+        ends_at = edges[1:].tolist()
+        out: list[tuple[int, str, bytes, bytes | None]] = list(
+            zip(ends_at, ["minute"] * bins, robot_m, learner_m or [None] * bins, strict=True)
+        )
         out.append((h1, "hour", robot_h[0], learner_h[0] if learner_h else None))
         self.hour_start = h1
         return out
@@ -288,63 +325,80 @@ class _Columns:
         return _Columns(
             s(self.lengths), s(self.mean * w) / self.lengths.sum(),
             self.low.min(axis=0, keepdims=True), self.high.max(axis=0, keepdims=True),
-            s(self.shares), s(self.counts), {k: s(v) for k, v in self.people.items()},
+            s(self.shares), s(self.counts), [s(v) for v in self.people],
             [(s(a), s(b)) for a, b in self.errors], s(self.n_end), s(self.fails),
             s(self.losses), s(self.reward), s(self.n_steps), s(self.temperature),
             s(self.step_reward),
         )  # fmt: skip
 
-    def messages(self, learner: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    def messages(
+        self, people_struct: type, learner: str | None
+    ) -> tuple[list[bytes], list[bytes] | None]:
+        """Each period's robot message and, with a ``learner``, its learner message, as JSON.
+        Built a column at a time (msgspec Structs, :mod:`.messages`): per period, only the
+        Structs' constructors run in Python."""
         lengths = self.lengths
         n = len(lengths)
-        share = self.shares / lengths[:, None]
-        counts = self.counts / lengths[:, None]
-        someone = 1.0 - counts[:, 0]
-        mean_count = counts @ np.arange(counts.shape[1], dtype=float)
-        people = {k: (v / lengths).tolist() for k, v in self.people.items()}
-        err = [(d / lengths[:, None], c) for d, c in self.errors]
-        n_end = self.n_end.tolist()
-        reward = np.divide(self.reward, np.maximum(self.n_end, 1)).tolist()
-        mean, low, high = self.mean.tolist(), self.low.tolist(), self.high.tolist()
-        share_l, someone_l, count_l = share.tolist(), someone.tolist(), mean_count.tolist()
-        fails, losses, seconds = (
-            self.fails.tolist(),
-            self.losses.tolist(),
-            (lengths / 1000).tolist(),
+        seconds = (lengths / 1000).tolist()
+        per_period = lengths[:, None]
+        counts = self.counts / per_period
+        with_robot = map(
+            msg.WithRobot,
+            (1.0 - counts[:, 0]).tolist(),
+            (counts @ np.arange(counts.shape[1], dtype=float)).tolist(),
         )
-        user_d, user_c = err[0][0].tolist(), err[0][1].tolist()
-        music_d, music_c = err[1][0].tolist(), err[1][1].tolist()
-        names = (*DRIVES, "wellbeing")
-        robot = []
-        for i in range(n):
-            m: dict[str, Any] = {"period_s": seconds[i]}
-            for j, name in enumerate(names):
-                m[name] = {"mean": mean[i][j], "min": low[i][j], "max": high[i][j]}
-            m["share"] = dict(zip((*BEHAVIOURS, "idle"), share_l[i], strict=True))
-            m["behaviours"] = n_end[i]
-            m["failures"] = fails[i]
-            m["losses"] = losses[i]
-            m["reward"] = reward[i]
-            m["with_robot"] = {"someone": someone_l[i], "count": count_l[i]}
-            m["people"] = {k: v[i] for k, v in people.items()}
-            m["perception"] = {
-                "user_miss": user_d[i][MISS],
-                "user_false": user_d[i][FALSE],
-                "music_miss": music_d[i][MISS],
-                "music_false": music_d[i][FALSE],
-                "misses": int(user_c[i][MISS] + music_c[i][MISS]),
-                "false_detections": int(user_c[i][FALSE] + music_c[i][FALSE]),
-            }
-            robot.append(m)
-        learners = []
-        if learner:
-            steps = self.n_steps.tolist()
-            div = np.maximum(self.n_steps, 1)
-            temp = (self.temperature / div).tolist()
-            rew = (self.step_reward / div).tolist()
-            for i in range(n):
-                learners.append(
-                    {"period_s": seconds[i], "updates": steps[i], "temperature": temp[i],
-                     "reward": rew[i]}
-                )  # fmt: skip
+        people = (
+            map(people_struct, *((v / lengths).tolist() for v in self.people))
+            if self.people
+            else [people_struct()] * n
+        )
+        (user_d, user_c), (music_d, music_c) = self.errors
+        user_d, music_d = user_d / per_period, music_d / per_period
+        perception = map(
+            msg.PerceptionErrors,
+            user_d[:, MISS].tolist(),
+            user_d[:, FALSE].tolist(),
+            music_d[:, MISS].tolist(),
+            music_d[:, FALSE].tolist(),
+            (user_c[:, MISS] + music_c[:, MISS]).astype(np.int64).tolist(),
+            (user_c[:, FALSE] + music_c[:, FALSE]).astype(np.int64).tolist(),
+        )
+        stats = [
+            map(msg.Stats, m, lo, hi)
+            for m, lo, hi in zip(
+                self.mean.T.tolist(), self.low.T.tolist(), self.high.T.tolist(), strict=True
+            )
+        ]
+        robot = msg.json_lines(
+            list(
+                map(
+                    msg.OverviewPeriod,
+                    seconds,
+                    *stats,
+                    map(msg.Shares, *(self.shares / per_period).T.tolist()),
+                    self.n_end.tolist(),
+                    self.fails.tolist(),
+                    self.losses.tolist(),
+                    np.divide(self.reward, np.maximum(self.n_end, 1)).tolist(),
+                    with_robot,
+                    people,
+                    perception,
+                )
+            )
+        )
+        if learner is None:
+            return robot, None
+        div = np.maximum(self.n_steps, 1)
+        learners = msg.json_lines(
+            list(
+                map(
+                    msg.LearnerPeriod,
+                    [learner] * n,
+                    seconds,
+                    self.n_steps.tolist(),
+                    (self.temperature / div).tolist(),
+                    (self.step_reward / div).tolist(),
+                )
+            )
+        )
         return robot, learners

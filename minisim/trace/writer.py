@@ -68,7 +68,6 @@ _SENSORS = {"user": 0, "music": 1}
 _TIME = operator.itemgetter(0)
 _PAPER_NAMES = [BEHAVIOURS[b] for b in PAPER_POLICY]
 _NO_END = msg.BehaviourEnd(-1, "", -1, "", -1, "", 0.0, 0.0)  # "ended" when none ended
-_QROW_KEYS = ("state", "greedy", "paper", *BEHAVIOURS)  # a /learner/<id>/qtable row's columns
 #: Eq. 10's wellbeing, 100 - mean deficit, in fixed point times 4: computed from the exact
 #: integers, each wellbeing is the float nearest its exact value (10.2, not 10.200000000000003,
 #: which is what a viewer's legend would print).
@@ -114,6 +113,7 @@ class _Robot:
         "behaviour",
         "learners",
         "step_message",
+        "step_learners",
         "log",
         "log_recent",
         "perception",
@@ -134,6 +134,7 @@ class _Robot:
         # Channel ids, registered at the run's start.
         self.drives = self.stimuli = self.motivations = self.behaviour = self.learners = 0
         self.step_message: Any = None  # the /learners/step Struct of its learners
+        self.step_learners: tuple[str, ...] = ()  # their order in it
         self.log = self.log_recent = self.perception = self.music = 0  # registered when used
         self.recent: collections.deque[bytes] = collections.deque(
             maxlen=sc.RECENT_LINES
@@ -537,18 +538,27 @@ class _Core:
         longer holds the watermark back, and its later minutes are still to be buffered."""
         if not periods:
             return
-        topic, channel, buffer, t0 = self._topic, self._channel, self._buffer, self._t0
+        topic, channel, t0 = self._topic, self._channel, self._t0
         schema = sc.overview_schema(robot.overview.people)
-        for t_ms, kind, message, learner in periods:
-            cid = channel(topic(robot.name, sc.OVERVIEW_TOPICS[kind]), schema)
-            buffer.append((t0 + t_ms * 1_000_000, cid, orjson.dumps(message)))
-            if learner is not None:
-                learner["learner"] = robot.overview.learner
-                cid = channel(
+        channels = {
+            kind: (
+                channel(topic(robot.name, sc.OVERVIEW_TOPICS[kind]), schema),
+                channel(
                     topic(robot.name, sc.LEARNERS_OVERVIEW_TOPICS[kind]),
                     sc.LEARNERS_OVERVIEW_SCHEMA,
                 )
-                buffer.append((t0 + t_ms * 1_000_000, cid, orjson.dumps(learner)))
+                if robot.overview.learner is not None
+                else 0,
+            )
+            for kind in ("minute", "hour")
+        }
+        buffer = self._buffer
+        for t_ms, kind, message, learner in periods:
+            cid, learner_cid = channels[kind]
+            ns = t0 + t_ms * 1_000_000
+            buffer.append((ns, cid, message))
+            if learner is not None:
+                buffer.append((ns, learner_cid, learner))
 
     # ------------------------------------------------------------------ other records
     def _run_started(self, r: ev.RunStarted) -> None:
@@ -573,6 +583,7 @@ class _Core:
                 schema = sc.learners_step_schema(mine)
                 robot.learners = channel(topic(name, sc.LEARNERS_STEP_TOPIC), schema)
                 robot.step_message = msg.struct_of(schema)
+                robot.step_learners = tuple(mine)
             self._log(
                 0,
                 name,
@@ -754,32 +765,33 @@ class _Core:
             if name == acting:
                 robot.overview.step(r.t_ms, temperature, r.reward)
         message = robot.step_message(
-            state=r.state,
-            state_name=STATE_LABELS[r.state],
-            action=r.action,
-            action_name=BEHAVIOURS[r.action],
-            reward=r.reward,
-            next_state=r.next_state,
-            **updates,
+            r.state,
+            STATE_LABELS[r.state],
+            r.action,
+            BEHAVIOURS[r.action],
+            r.reward,
+            r.next_state,
+            *[updates[name] for name in robot.step_learners],
         )
         self._put_encoded(r.t_ms, robot.learners, msg.encode(message))
 
     def _qtable(self, r: ev.QTable) -> None:
         # The greedy and the paper's action first, and values to 3 decimals (numpy.round, one
         # call per table): a table read at a glance (the exact values are in /learners/step).
-        q = np.asarray(r.q)
-        greedy = q.argmax(axis=1).tolist()
-        rows = [
-            dict(zip(_QROW_KEYS, (label, BEHAVIOURS[g], paper, *row), strict=True))
-            for label, g, paper, row in zip(
-                STATE_LABELS, greedy, _PAPER_NAMES, np.round(q, 3).tolist(), strict=True
-            )
-        ]
+        # The greedy action is the first of the largest, as numpy.argmax gives it.
+        greedy = [BEHAVIOURS[row.index(max(row))] for row in r.q]
+        rows = map(
+            msg.QTableRow,
+            STATE_LABELS,
+            greedy,
+            _PAPER_NAMES,
+            *np.round(np.array(r.q, dtype=float), 3).T.tolist(),
+        )
         cid = self._qtables.get(r.learner)
         if cid is None:
             topic = sc.learner_topic(r.learner, "qtable")
             cid = self._qtables[r.learner] = self._channel(topic, sc.QTABLE_SCHEMA)
-        self._put(r.t_ms, cid, {"rows": rows})
+        self._put_encoded(r.t_ms, cid, msg.encode(msg.QTable(list(rows))))
 
     # ------------------------------------------------------------------ the end
     def finish(self) -> None:
