@@ -63,7 +63,8 @@ def test_batched_points_are_the_segment_by_segment_rule(tmp_path, seed, interior
         if interior:
             core._ideal = [30_000_000, 50_000_000, 12_345_678, 99_000_000]
             core._ideal_a = np.array(core._ideal)
-        robot = core._robots["robot"] = _Robot("robot", Overview([], core._ideal, None))
+        robot = core._robots["robot"] = _Robot("robot", 0, Overview([], core._ideal, None))
+        core._robot_list.append(robot)
         robot.drives, robot.stimuli = 1, 2
         rng = np.random.default_rng(seed)
         chain = _chain(rng, core._lo, core._hi, core._ideal, 300)
@@ -75,10 +76,12 @@ def test_batched_points_are_the_segment_by_segment_rule(tmp_path, seed, interior
             else:
                 core._close_segment(robot, seg, seg.tick + span)
         core._points_of_deferred()
-        buffers.append((sorted(core._buffer, key=lambda m: m[0]), robot.overview._points))
+        buffers.append((sorted(core._buffer, key=lambda m: m[0]), robot.overview.points()))
         core._buffer = []  # synthetic channel ids: not for a file
         core.finish()
     (scalar, scalar_points), (batched, batched_points) = buffers
     assert len(scalar) > 600  # points at many kinds of kinks, not an empty agreement
     assert batched == scalar
-    assert batched_points == scalar_points
+    # The overview's copy of the path: the same points, to the bit.
+    assert len(scalar_points) > 300
+    assert np.array_equal(batched_points, scalar_points)

@@ -157,7 +157,10 @@ class Overview:
         self._ideals = ideals
         self.learner = learner
         self.hour_start = 0  # the pending hour [hour_start, hour_start + HOUR)
-        self._points: list[tuple[float, ...]] = []  # (t, 4 drives, wellbeing)
+        # The drive path's points (t, 4 drives, wellbeing) in time order: blocks of rows, then
+        # single points.
+        self._blocks: list[np.ndarray] = []
+        self._points: list[tuple[float, ...]] = []
         self._known_fp: tuple[int, tuple[int, ...]] | None = None  # where knowledge ends
         self.behaviour = _Steps(IDLE)
         self.someone = _Steps(0)  # number of people with the robot
@@ -175,11 +178,18 @@ class Overview:
             (t_ms, x[0] / FIXED, x[1] / FIXED, x[2] / FIXED, x[3] / FIXED, wellbeing)
         )
 
-    def add_point(
-        self, t_ms: int, tiredness: float, boredom: float, social: float, knowledge: float, w: float
-    ) -> None:
-        """:meth:`point` with the drives already divided by ``FIXED`` (the batched writer)."""
-        self._points.append((t_ms, tiredness, boredom, social, knowledge, w))
+    def add_points(self, block: np.ndarray) -> None:
+        """Points as rows ``(t, 4 drives, wellbeing)``, later than every point so far (the
+        batched writer: no Python call per point)."""
+        if self._points:
+            self._blocks.append(np.array(self._points, dtype=float))
+            self._points = []
+        self._blocks.append(block)
+
+    def points(self) -> np.ndarray:
+        """The path's points fed and still kept, as rows ``(t, 4 drives, wellbeing)``."""
+        rows = [*self._blocks, np.array(self._points, dtype=float).reshape(-1, 6)]
+        return np.concatenate(rows)
 
     def known_until(self, t_ms: int, x: tuple[int, ...]) -> None:
         """The drive path is known up to ``t_ms``, where the drives are ``x`` (fixed point)."""
@@ -236,21 +246,27 @@ class Overview:
         return out
 
     def _path_points(self, h1: int) -> np.ndarray:
-        points = self._points
-        known = self._known() if not points or points[-1][0] < h1 else None
-        if (not points or points[-1][0] < h1) and (
-            known is not None and (not points or known[0] > points[-1][0])
-        ):
-            points.append(known)
-        if points[-1][0] < h1:  # the path holds its last value (the run ends between ticks)
-            points.append((h1, *points[-1][1:]))
-        k = bisect_left(points, (h1,))
+        """The points that give the path over the pending hour ending at ``h1``; the last one
+        before ``h1`` (or the one at it) is kept for the next hour."""
+        blocks = self._blocks
+        if self._points:
+            blocks.append(np.array(self._points, dtype=float))
+            self._points = []
+        points = blocks[0] if len(blocks) == 1 else np.concatenate(blocks or [np.empty((0, 6))])
+        last = points[-1, 0] if len(points) else None
+        if last is None or last < h1:
+            known = self._known()
+            if known is not None and (last is None or known[0] > last):
+                points = np.vstack((points, known))
+            if points[-1, 0] < h1:  # the path holds its last value (the run ends between ticks)
+                points = np.vstack((points, (h1, *points[-1, 1:])))
+        times = points[:, 0]
+        k = int(np.searchsorted(times, h1, side="left"))
         keep = max(k - 1, 0)  # the last point before h1 stays, to interpolate the next hour
-        if k < len(points) and points[k][0] == h1:
+        if k < len(points) and times[k] == h1:
             keep = k
-        used = np.array(points[: min(k + 1, len(points))], dtype=float)
-        del points[:keep]
-        return used
+        self._blocks = [points[keep:]]
+        return points[: min(k + 1, len(points))]
 
     def _reduce(self, h1: int, full: bool) -> list[tuple[int, str, bytes, bytes | None]]:
         h0 = self.hour_start
@@ -345,7 +361,8 @@ class _Columns:
         with_robot = map(
             msg.WithRobot,
             (1.0 - counts[:, 0]).tolist(),
-            (counts @ np.arange(counts.shape[1], dtype=float)).tolist(),
+            # Not a matrix product: numpy's BLAS threads would wake (and spin) for it.
+            (counts * np.arange(counts.shape[1], dtype=float)).sum(axis=1).tolist(),
         )
         people = (
             map(people_struct, *((v / lengths).tolist() for v in self.people))

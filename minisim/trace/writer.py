@@ -99,6 +99,7 @@ class _Robot:
 
     __slots__ = (
         "name",
+        "index",
         "segment",
         "previous",
         "next_sample",
@@ -121,8 +122,8 @@ class _Robot:
         "recent",
     )
 
-    def __init__(self, name: str, overview: Overview) -> None:
-        self.name = name
+    def __init__(self, name: str, index: int, overview: Overview) -> None:
+        self.name, self.index = name, index  # its place in _Core._robot_list
         self.segment: _Segment | None = None
         self.previous: tuple[_Segment, int] | None = None
         self.next_sample = 0
@@ -198,6 +199,7 @@ class _Core:
         self._buffer: list[tuple[int, int, bytes]] = []  # (log ns, channel, data)
         self._drain_at = _DRAIN_EVERY
         self._robots: dict[str, _Robot] = {}
+        self._robot_list: list[_Robot] = []  # the same, in order
         self._first_robot = ""
         self._learners: tuple[str, ...] = ()
         self._with_robot: dict[str, bool] = {}  # person: truly with the robot
@@ -389,31 +391,33 @@ class _Core:
         r = rows[seg, kinks.RATES]
         x = np.clip(v + k[:, None] * r, self._lo_a, self._hi_a)
         t_ms = tick * self._tick_ms
-        ns = (self._t0 + t_ms * 1_000_000).tolist()
-        out: list[Any] = [None] * len(tick)
-        is_drive = group == 0
-        d = np.flatnonzero(is_drive)
+        ns = self._t0 + t_ms * 1_000_000
+        owner = np.fromiter((rb.index for rb in robots), dtype=np.int64, count=len(robots))[seg]
+        # Drive points, then stimuli points, each in (segment, tick) order: the buffer's stable
+        # sort by time gives a robot's drive point before its stimuli point at an instant.
+        # The messages are built and encoded a batch at a time (messages.json_lines).
+        d = np.flatnonzero(group == 0)
         xd = x[d, :4]
         deficits_fp = np.abs(xd - self._ideal_a)
-        d0, d1, d2, d3 = (deficits_fp / FIXED).T.tolist()
-        wellbeing = ((_WELL_FP - deficits_fp.sum(axis=1)) / (4 * FIXED)).tolist()
-        x0, x1, x2, x3 = (xd / FIXED).T.tolist()
-        t_d = t_ms[d].tolist()
-        seg_d = seg[d].tolist()
-        # The messages built and encoded a batch at a time (messages.json_lines).
-        data = msg.json_lines(list(map(msg.DrivePoint, x0, x1, x2, x3, d0, d1, d2, d3, wellbeing)))
-        for p, s_, t, a, b, c, e, w, m in zip(
-            d.tolist(), seg_d, t_d, x0, x1, x2, x3, wellbeing, data, strict=True
-        ):
-            robot = robots[s_]
-            out[p] = (ns[p], robot.drives, m)
-            robot.overview.add_point(t, a, b, c, e, w)
-        st = np.flatnonzero(~is_drive)
+        drives = xd / FIXED
+        wellbeing = (_WELL_FP - deficits_fp.sum(axis=1)) / (4 * FIXED)
+        columns = (*drives.T.tolist(), *(deficits_fp / FIXED).T.tolist(), wellbeing.tolist())
+        data = msg.json_lines(list(map(msg.DrivePoint, *columns)))
+        cids = np.array([r.drives for r in self._robot_list])[owner[d]]
+        self._buffer += zip(ns[d].tolist(), cids.tolist(), data, strict=True)
+        block = np.column_stack((t_ms[d], drives, wellbeing))
+        if len(self._robot_list) == 1:
+            self._robot_list[0].overview.add_points(block)
+        else:
+            for robot in self._robot_list:
+                mine = owner[d] == robot.index
+                if mine.any():
+                    robot.overview.add_points(block[mine])
+        st = np.flatnonzero(group == 1)
         user, music = (x[st, 4:] / FIXED).T.tolist()
         data = msg.json_lines(list(map(msg.StimuliPoint, user, music)))
-        for p, s_, m in zip(st.tolist(), seg[st].tolist(), data, strict=True):
-            out[p] = (ns[p], robots[s_].stimuli, m)
-        self._buffer += out
+        cids = np.array([r.stimuli for r in self._robot_list])[owner[st]]
+        self._buffer += zip(ns[st].tolist(), cids.tolist(), data, strict=True)
 
     def _close_segment(self, robot: _Robot, seg: _Segment, until: int, last: bool = False) -> None:
         """Log the points of ``seg`` in ticks [seg.tick, until) (and at ``until - 1`` if ``last``:
@@ -574,7 +578,9 @@ class _Core:
             else:
                 mine = list(r.learners)
                 learner = acting if acting in mine else (mine[0] if mine else None)
-            robot = self._robots[name] = _Robot(name, Overview(people, self._ideal, learner))
+            overview = Overview(people, self._ideal, learner)
+            robot = self._robots[name] = _Robot(name, len(self._robot_list), overview)
+            self._robot_list.append(robot)
             robot.drives = channel(topic(name, sc.DRIVES_TOPIC), sc.DRIVES_SCHEMA)
             robot.stimuli = channel(topic(name, sc.STIMULI_TOPIC), sc.STIMULI_SCHEMA)
             robot.motivations = channel(topic(name, sc.MOTIVATIONS_TOPIC), sc.MOTIVATIONS_SCHEMA)
