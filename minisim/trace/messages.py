@@ -41,6 +41,7 @@ DrivePoint = struct_of(sc.DRIVES_SCHEMA)
 StimuliPoint = struct_of(sc.STIMULI_SCHEMA)
 Motivations = struct_of(sc.MOTIVATIONS_SCHEMA)
 Behaviour = struct_of(sc.BEHAVIOUR_SCHEMA)
+Perception = struct_of(sc.PERCEPTION_SCHEMA)
 BehaviourEnd = struct_of(sc.BEHAVIOUR_SCHEMA["properties"]["ended"], "BehaviourEnd")
 #: One learner's update in a ``/learners/step`` message (whose Struct depends on the learners:
 #: ``struct_of(schemas.learners_step_schema(learners))``).

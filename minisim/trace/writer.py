@@ -40,6 +40,7 @@ import signal
 import threading
 import weakref
 from bisect import bisect_right
+from itertools import chain
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -127,7 +128,7 @@ class _Robot:
         self.previous: tuple[_Segment, int] | None = None
         self.next_sample = 0
         self.perceived = {"user": False, "music": False}
-        self.last_perception: dict[str, dict[str, Any]] = {}  # by sensor: its latest message
+        self.last_perception: dict[str, bytes] = {}  # by sensor: its latest message
         self.music_on: bool | None = None
         self.ended: ev.BehaviourEnded | None = None  # waiting for the start at its instant
         self.overview = overview
@@ -623,7 +624,7 @@ class _Core:
         if robot.last_perception:
             cid = self._channel(self._topic(robot.name, sc.PERCEPTION_TOPIC), sc.PERCEPTION_SCHEMA)
             for sensor in sorted(robot.last_perception):
-                self._put(t_ms, cid, robot.last_perception[sensor])
+                self._put_encoded(t_ms, cid, robot.last_perception[sensor])
         if robot.music_on is not None:
             cid = self._channel(self._topic(robot.name, sc.MUSIC_TOPIC), sc.MUSIC_SCHEMA)
             self._put(t_ms, cid, {"on": robot.music_on})
@@ -656,19 +657,14 @@ class _Core:
         now = robot.perceived
         now[r.sensor] = r.perceived
         robot.overview.perceived(r.t_ms, _SENSORS[r.sensor], r.perceived)
-        message = {
-            "sensor": r.sensor,
-            "perceived": r.perceived,
-            "truth": r.truth,
-            "error": r.error,
-            "user": now["user"],
-            "music": now["music"],
-        }
+        message = msg.encode(
+            msg.Perception(r.sensor, r.perceived, r.truth, r.error, now["user"], now["music"])
+        )
         robot.last_perception[r.sensor] = message
         if not robot.perception:
             topic = self._topic(r.robot, sc.PERCEPTION_TOPIC)
             robot.perception = self._channel(topic, sc.PERCEPTION_SCHEMA)
-        self._put(r.t_ms, robot.perception, message)
+        self._put_encoded(r.t_ms, robot.perception, message)
 
     def _music(self, r: ev.Music) -> None:
         robot = self._robots[r.robot]
@@ -781,16 +777,17 @@ class _Core:
         self._put_encoded(r.t_ms, robot.learners, msg.encode(message))
 
     def _qtable(self, r: ev.QTable) -> None:
-        # The greedy and the paper's action first, and values to 3 decimals (numpy.round, one
-        # call per table): a table read at a glance (the exact values are in /learners/step).
-        # The greedy action is the first of the largest, as numpy.argmax gives it.
-        greedy = [BEHAVIOURS[row.index(max(row))] for row in r.q]
+        # The greedy and the paper's action first, and values to 3 decimals (one numpy call per
+        # table): a table read at a glance (the exact values are in /learners/step). The greedy
+        # action is numpy's argmax of the exact values: the first of the largest.
+        q = np.fromiter(chain.from_iterable(r.q), dtype=float, count=len(r.q) * len(r.q[0]))
+        q = q.reshape(len(r.q), -1)
         rows = map(
             msg.QTableRow,
             STATE_LABELS,
-            greedy,
+            [BEHAVIOURS[g] for g in q.argmax(axis=1).tolist()],
             _PAPER_NAMES,
-            *np.round(np.array(r.q, dtype=float), 3).T.tolist(),
+            *q.round(3).T.tolist(),
         )
         cid = self._qtables.get(r.learner)
         if cid is None:
