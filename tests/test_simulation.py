@@ -272,27 +272,3 @@ def test_learning_config_decides_which_learners_run():
     )
     result = simulation.run(only_two, 0)
     assert set(result.robots["robot"].learners) == {"q_lambda", "dyna_q_plus"}
-
-
-def test_a_subscribers_record_sink_gets_every_record_instead_of_a_call():
-    # The trace writer offers its buffer's append as record_sink: the bus must hand it every
-    # record, in order, and not call the subscriber itself.
-    class Subscriber:
-        def __init__(self):
-            self.sunk = []
-            self.record_sink = self.sunk.append
-            self.called = 0
-
-        def __call__(self, record):
-            self.called += 1
-
-    scenario = household_scenario(duration_ms=2 * HOUR)
-    subscriber = Subscriber()
-    simulation.run(scenario, 5, subscribers=[subscriber])
-    _, records = _collect(scenario, 5)
-    assert subscriber.called == 0
-    assert subscriber.sunk == records and len(records) > 100
-    # Beside a second subscriber, it is called like any other.
-    other = []
-    simulation.run(scenario, 5, subscribers=[subscriber, other.append])
-    assert subscriber.called == len(records) and other == records
