@@ -7,19 +7,12 @@ The CPU times (this process; the writing process) say what the wall time will be
 otherwise idle machine with two cores (about the larger of the two): on a shared machine the
 writing process waits for a core (``os.getloadavg()`` is printed).
 
-A third run, interleaved with the others, is the untraced run while a trivial busy loop keeps
-the other core working: on a virtual machine whose two cores share a physical one, the second
-core's work slows the first, whatever that work is, and the traced run pays the same price
-(its writing process works all along). Its ratio to the untraced run is printed: the
-slowdown that no writer in a second process can avoid on this machine.
-
     python benchmarks/bench_trace.py [--repeats 5] [--scenario PATH]
 """
 
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import os
 import resource
 import statistics
@@ -60,25 +53,6 @@ def traced(scenario, path: Path) -> int:
     return writer.messages
 
 
-def _spin(stop) -> None:
-    while not stop.is_set():
-        pass
-
-
-def busy_other_core(run) -> tuple[float, float, float, object]:
-    """``timed(run)`` while a second process spins (no memory traffic to speak of)."""
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    stop = ctx.Event()
-    spinner = ctx.Process(target=_spin, args=(stop,), daemon=True)
-    spinner.start()
-    time.sleep(0.05)  # spinning before the run starts
-    try:
-        return timed(run)
-    finally:
-        stop.set()
-        spinner.join()
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios/lockdown-house.toml")
@@ -88,10 +62,9 @@ def main() -> None:
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
-        bare, with_trace, busy = [], [], []
-        for _ in range(args.repeats):  # interleaved so machine noise hits all alike
+        bare, with_trace = [], []
+        for _ in range(args.repeats):  # interleaved so machine noise hits both alike
             bare.append(timed(lambda: simulation.run(scenario, 0))[:2])
-            busy.append(busy_other_core(lambda: simulation.run(scenario, 0))[0])
             wall, cpu, child, messages = timed(lambda: traced(scenario, path))
             with_trace.append((wall, cpu, child))
         size = path.stat().st_size
@@ -109,11 +82,6 @@ def main() -> None:
     print(f"scenario {scenario.name}, seed 0, {args.repeats} runs each (medians)")
     print(f"load average  : {load_before:.2f} before, {os.getloadavg()[0]:.2f} after")
     print(f"without trace : {t_bare:.3f} s  (CPU {c_bare:.3f} s)")
-    t_busy = statistics.median(busy)
-    print(
-        f"  other core busy: {t_busy:.3f} s  {t_busy / t_bare:.2f}x  (the cost of a second "
-        "process's work on this machine)"
-    )
     extra, extra_cpu = t_trace - t_bare, c_trace - c_bare
     print(f"with trace    : {t_trace:.3f} s  {t_trace / t_bare:.2f}x")
     print(

@@ -188,10 +188,8 @@ class Bus(list):
     It is a list so that ``if bus:`` — asked before building any record — is a C-level truth test:
     emitters check it ~10 times per behaviour, and a run nobody listens to pays only that. With
     a single subscriber (a traced run: the trace writer) :meth:`emit` *is* that subscriber, one
-    Python call less per record (~160,000 in the five-day run), or its ``record_sink`` if it
-    has one: a cheaper callable doing the same (the trace writer's is a list's ``append``, a
-    C call: no Python frame per record at all). Subscribe through the constructor or
-    :meth:`subscribe`, which keep it bound.
+    Python call less per record (~160,000 in the five-day run); subscribe through the
+    constructor or :meth:`subscribe`, which keep it bound.
     """
 
     __slots__ = ("emit",)
@@ -205,10 +203,7 @@ class Bus(list):
         self._bind()
 
     def _bind(self) -> None:
-        if len(self) == 1:
-            self.emit: Callable[[Record], None] = getattr(self[0], "record_sink", self[0])
-        else:
-            self.emit = self._emit_all
+        self.emit: Callable[[Record], None] = self[0] if len(self) == 1 else self._emit_all
 
     def _emit_all(self, record: Record) -> None:
         for subscriber in self:

@@ -36,6 +36,7 @@ import gc
 import multiprocessing as mp
 import operator
 import os
+import queue
 import signal
 import threading
 import weakref
@@ -876,24 +877,21 @@ def _report(conn: Connection, exc: OSError) -> None:
         conn.send(("error", f"{name}: {text}" if name else text))
 
 
-#: Records forwarded per batch to the writing process, at most.
+#: Records forwarded per batch to the writing process (at most: also at every flush time).
 _BATCH = 2048
-#: How often (s, wall time) the records that have come are forwarded.
-_FORWARD_EVERY = 0.02
 
 
 class TraceWriter:
     """Writes every record of a run to ``path`` (via ``path.part``). Use as a subscriber.
 
     Profiled, writing the trace cost about twice the simulation in Python (the lossless drive
-    points, the overview, JSON, MCAP framing): here it runs in a second process. The run
-    only appends each record to a list (``record_sink``, which the bus calls in C), and a
-    thread forwards what has come every 20 ms in batches encoded by msgspec (MessagePack, in
-    C: a sixth of what pickling them cost). The process decodes the same records and runs the
-    same code (:class:`_Core`) on the same sequence, so the bytes do not depend on the
-    batching, which follows the wall clock. A daemon process (a worker of a process pool, of
-    Gymnasium's AsyncVectorEnv) may not start children: there the records go to
-    :class:`_Core` in this process, to the same bytes.
+    points, the overview, JSON, MCAP framing): here it runs in a second process, and the
+    subscriber only keeps each record and forwards them in batches, encoded by msgspec
+    (MessagePack, in C: a sixth of what pickling them cost). The process decodes the same
+    records and runs the same code (:class:`_Core`) on the same sequence, so the bytes do not
+    depend on the batching. A
+    daemon process (a worker of a process pool, of Gymnasium's AsyncVectorEnv) may not start
+    children: there the records go to :class:`_Core` in this process, to the same bytes.
     """
 
     def __new__(cls, *args: Any, **kwargs: Any) -> TraceWriter:
@@ -911,11 +909,10 @@ class TraceWriter:
         self._start(scenario, seed, mode)
 
     def _start(self, scenario: Scenario, seed: int, mode: str) -> None:
-        """Start the writing process, and the thread that forwards the records to it."""
-        # The records, appended by the run (record_sink: the bus calls this list's append, in
-        # C) and taken from the front by the forwarding thread. Never replaced.
+        """Start the writing process."""
+        self._flush_every = scenario.trace.flush_every_ms
+        self._next_send = self._flush_every
         self._buffer: list[ev.Record] = []
-        self.record_sink = self._buffer.append
         self._encode = msgspec.msgpack.Encoder(enc_hook=_plain).encode
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
@@ -929,43 +926,41 @@ class TraceWriter:
         )
         self._process.start()
         child.close()
-        # The thread forwards what has come every _FORWARD_EVERY s (wall time): a full pipe
-        # (the process busy) then never stops the run, which goes on while the thread waits
-        # in write(). The process turns the records into the same trace however they are cut
-        # into batches.
-        self._stop = threading.Event()
+        # Batches go through the pipe from a thread: a full pipe (the process busy) then never
+        # stops the simulation, which goes on while the thread waits in write().
+        self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
         self._send_error: BaseException | None = None
-        self._sender = threading.Thread(target=self._forward, name="minisim-trace-send")
+        self._sender = threading.Thread(target=self._send_all, name="minisim-trace-send")
         self._sender.daemon = True
         self._sender.start()
         # A writer never closed (the program ends without close()): at exit the pipe closes,
         # so the process sees EOF and ends too, its file left as ``.part`` (it ignores SIGTERM,
         # and multiprocessing's exit handler would otherwise wait for it forever).
-        self._abandon = weakref.finalize(self, _abandon, self._stop, self._sender, self._conn)
+        self._abandon = weakref.finalize(self, _abandon, self._outbox, self._sender, self._conn)
 
-    def _forward(self) -> None:
-        stop = self._stop
-        while not stop.wait(_FORWARD_EVERY):
-            if not self._forward_batch():
-                return
-        self._forward_batch()  # what came before close()
-
-    def _forward_batch(self) -> bool:
-        """Send the records that have come (at most _BATCH at a time); False once the process
-        is gone (close() reports its exit code)."""
-        buffer = self._buffer
-        while n := min(len(buffer), _BATCH):
-            batch = buffer[:n]
-            del buffer[:n]  # the run only appends: what came meanwhile stays
+    def _send_all(self) -> None:
+        conn, outbox = self._conn, self._outbox
+        while (data := outbox.get()) is not None:
             try:
-                self._conn.send_bytes(self._encode(batch))
-            except BaseException as exc:
+                conn.send_bytes(data)
+            except BaseException as exc:  # the process is gone: close() reports its exit code
                 self._send_error = exc
-                return False
-        return True
+                return
 
     def __call__(self, record: ev.Record) -> None:
-        self._buffer.append(record)
+        buffer = self._buffer
+        buffer.append(record)
+        if len(buffer) >= _BATCH or record.t_ms >= self._next_send:
+            self._send(record.t_ms)
+
+    def _send(self, t_ms: int) -> None:
+        """Forward the batch; the next one goes at the latest when the records pass the next
+        flush time, so the process can flush what a crash must not lose."""
+        if self._buffer:
+            self._outbox.put(self._encode(self._buffer))
+            self._buffer = []
+        every = self._flush_every
+        self._next_send = (t_ms // every + 1) * every
 
     def close(self, success: bool = True) -> Path:
         """Write what is buffered, finish the file and, on success, rename it from ``.part``.
@@ -979,11 +974,10 @@ class TraceWriter:
             self._core.finish()
             self.messages = self._core.messages
         else:
-            self._stop.set()
-            self._sender.join()  # it forwards what is left first
-            if self._send_error is None:
-                with contextlib.suppress(OSError):  # gone: the exit code says how
-                    self._conn.send_bytes(b"")  # the end of the records
+            self._send(0)
+            self._outbox.put(b"")  # the end of the records
+            self._outbox.put(None)  # the end of the thread
+            self._sender.join()
             reply: object = None
             with contextlib.suppress(OSError, EOFError):  # gone: the exit code says how
                 reply = self._conn.recv()
@@ -1018,10 +1012,10 @@ def _plain(value: object) -> object:
     raise NotImplementedError(f"a record holds a {type(value).__name__}, which cannot be traced")
 
 
-def _abandon(stop: threading.Event, sender: threading.Thread, conn: Connection) -> None:
-    """What a writer never closed does at exit: the records that have come go through, then
-    the pipe closes (the process finishes its file as after a crash)."""
-    stop.set()
+def _abandon(outbox: queue.SimpleQueue, sender: threading.Thread, conn: Connection) -> None:
+    """What a writer never closed does at exit: the batches already sent go through, then the
+    pipe closes (the records not yet batched are lost, as in a crash)."""
+    outbox.put(None)
     sender.join(timeout=60)
     conn.close()
 
