@@ -12,10 +12,11 @@ breakpoints, the path interpolated at the period's edges), and min/max are taken
 breakpoints and edges. Behaviours, presence and perception are step functions of time, credited
 to each period by overlap.
 
-Records are collected in plain lists (cheap on the hot path) and each simulated hour is reduced
-at once with numpy when the drive path is known past its end; a minute is a sum over its
-pieces, an hour the same over its 60 minutes. Messages are stamped at the end of the period
-they cover (the last, partial period at the run's end).
+Records are collected in plain lists (cheap on the hot path), the drive path's points as numpy
+blocks from the batched writer, and each simulated hour is reduced at once with numpy when the
+drive path is known past its end; a minute is a sum over its pieces, an hour the same over its
+60 minutes. The messages are msgspec Structs built a column at a time (:mod:`.messages`),
+stamped at the end of the period they cover (the last, partial period at the run's end).
 """
 
 from __future__ import annotations
