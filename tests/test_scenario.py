@@ -281,6 +281,16 @@ def test_learners_merge_and_new_ids_are_appended() -> None:
     assert loaded.learning.acting == Learning().acting
 
 
+def test_a_learner_id_may_not_be_a_key_of_the_learners_step_message() -> None:
+    # The trace's /learners/step message keys each learner's update by its id, beside its own
+    # keys: a learner called "reward" would take the reward's place.
+    found = issues('[learners.reward]\nkind = "q_learning"')
+    assert "learners.reward" in found
+    assert "next_state" in found["learners.reward"] and '"reward"' in found["learners.reward"]
+    # A near name is fine.
+    assert dict(parse('[learners.rewarded]\nkind = "q_learning"').learning.learners)["rewarded"]
+
+
 def test_planning_choice_is_a_dyna_q_plus_key() -> None:
     # D-17: how a planning step picks its action; uniform (today's behaviour) by default.
     assert Learner(kind="dyna_q_plus").planning_choice == "uniform"

@@ -12,6 +12,7 @@ import attrs
 from minisim.config import Exploration, Learner, Learning
 from minisim.scenario import convert as cv
 from minisim.scenario.checker import BAD, Checker, alternatives, found, join, suggest
+from minisim.trace.schemas import STEP_KEYS
 
 __all__ = ["EXPLORATION_FIELDS", "KIND_ONLY", "LEARNER_FIELDS", "learning"]
 
@@ -92,6 +93,14 @@ def _exploration(ck: Checker, raw: object, key: str, default: Exploration) -> Ex
 
 
 def _learner(ck: Checker, raw: object, key: str, lid: str, default: Learner | None) -> Learner:
+    if lid in STEP_KEYS:
+        # A learner's update is keyed by its id in the trace's /learners/step message.
+        ck.error(
+            key,
+            f"a learner id may not be {alternatives(STEP_KEYS)} (the trace's /learners/step "
+            f'message has those keys); found "{lid}"',
+        )
+        return BAD
     table = ck.table(raw, key)
     kinds = cv.options(Learner, "kind")
     if "kind" in table:

@@ -362,7 +362,8 @@ class _Columns:
         with_robot = map(
             msg.WithRobot,
             (1.0 - counts[:, 0]).tolist(),
-            # Not a matrix product: numpy's BLAS threads would wake (and spin) for it.
+            # Not a matrix product: numpy's BLAS threads would wake (and spin) for it. (With
+            # three or more people the last bit may differ from the product's rounding.)
             (counts * np.arange(counts.shape[1], dtype=float)).sum(axis=1).tolist(),
         )
         people = (

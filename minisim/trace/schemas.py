@@ -132,6 +132,11 @@ UPDATE_SCHEMA = {
 }
 
 
+#: The /learners/step message's own keys, beside one key per learner id (so no learner id may
+#: be one of them: the scenario loader says so).
+STEP_KEYS = ("state", "state_name", "action", "action_name", "reward", "next_state")
+
+
 def learners_step_schema(learners: list[str]) -> dict[str, Any]:
     """One message per decision with every learner's real update of the same transition."""
     return _object(
@@ -141,12 +146,7 @@ def learners_step_schema(learners: list[str]) -> dict[str, Any]:
         "Dyna-Q+), the step size, the temperature it chose with (0: not Boltzmann) and how many "
         "planning backups followed.",
         {
-            "state": STATE,
-            "state_name": STRING,
-            "action": BEHAVIOUR,
-            "action_name": STRING,
-            "reward": NUMBER,
-            "next_state": STATE,
+            **dict(zip(STEP_KEYS, (STATE, STRING, BEHAVIOUR, STRING, NUMBER, STATE), strict=True)),
             **{lid: UPDATE_SCHEMA for lid in learners},
         },
     )
