@@ -84,6 +84,10 @@ def main() -> None:
     print(f"without trace : {t_bare:.3f} s  (CPU {c_bare:.3f} s)")
     extra, extra_cpu = t_trace - t_bare, c_trace - c_bare
     print(f"with trace    : {t_trace:.3f} s  {t_trace / t_bare:.2f}x")
+    # Each traced run over the untraced run just before it: on a machine whose speed drifts,
+    # the spread says how far the ratio above can be trusted.
+    pairs = sorted(w / b for (w, *_), (b, _) in zip(with_trace, bare, strict=True))
+    print(f"  per pair    : {pairs[0]:.2f}x to {pairs[-1]:.2f}x")
     print(
         f"  CPU         : {c_trace:.3f} s in this process ({c_trace / c_bare:.2f}x), "
         f"{c_child:.3f} s in the writing process ({c_child / c_bare:.2f}x)"

@@ -36,9 +36,8 @@ import gc
 import multiprocessing as mp
 import operator
 import os
-import queue
 import signal
-import threading
+import socket
 import weakref
 from bisect import bisect_right
 from itertools import chain
@@ -879,6 +878,8 @@ def _report(conn: Connection, exc: OSError) -> None:
 
 #: Records forwarded per batch to the writing process (at most: also at every flush time).
 _BATCH = 2048
+#: Bytes the connection's socket may hold (a batch is about 150 kB).
+_SEND_BUFFER = 4 << 20
 
 
 class TraceWriter:
@@ -926,26 +927,18 @@ class TraceWriter:
         )
         self._process.start()
         child.close()
-        # Batches go through the pipe from a thread: a full pipe (the process busy) then never
-        # stops the simulation, which goes on while the thread waits in write().
-        self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        # Batches are sent from the run's own thread, through a socket buffer big enough to
+        # hold a few dozen: the run waits only when the process is that far behind (it is then
+        # the slower of the two anyway). A sending thread, as before, had to win the GIL back
+        # from the busy simulation after every write (up to the 5 ms switch interval each), fell
+        # behind, and left the process waiting for data: the 5-day run's median ratio to the
+        # untraced run was 2.0x with it, 1.56x without (5 alternated runs each).
+        _widen_send_buffer(self._conn)
         self._send_error: BaseException | None = None
-        self._sender = threading.Thread(target=self._send_all, name="minisim-trace-send")
-        self._sender.daemon = True
-        self._sender.start()
         # A writer never closed (the program ends without close()): at exit the pipe closes,
         # so the process sees EOF and ends too, its file left as ``.part`` (it ignores SIGTERM,
         # and multiprocessing's exit handler would otherwise wait for it forever).
-        self._abandon = weakref.finalize(self, _abandon, self._outbox, self._sender, self._conn)
-
-    def _send_all(self) -> None:
-        conn, outbox = self._conn, self._outbox
-        while (data := outbox.get()) is not None:
-            try:
-                conn.send_bytes(data)
-            except BaseException as exc:  # the process is gone: close() reports its exit code
-                self._send_error = exc
-                return
+        self._abandon = weakref.finalize(self, self._conn.close)
 
     def __call__(self, record: ev.Record) -> None:
         buffer = self._buffer
@@ -957,8 +950,19 @@ class TraceWriter:
         """Forward the batch; the next one goes at the latest when the records pass the next
         flush time, so the process can flush what a crash must not lose."""
         if self._buffer:
-            self._outbox.put(self._encode(self._buffer))
+            data = self._encode(self._buffer)
             self._buffer = []
+            if self._send_error is None:
+                try:
+                    self._conn.send_bytes(data)
+                except OSError as exc:  # the process is gone: close() says why
+                    self._send_error = exc
+                except BaseException as exc:
+                    # Interrupted mid-batch (a KeyboardInterrupt): what follows could not be
+                    # read; the process finishes its file at the end of the stream.
+                    self._send_error = exc
+                    self._conn.close()
+                    raise
         every = self._flush_every
         self._next_send = (t_ms // every + 1) * every
 
@@ -975,9 +979,9 @@ class TraceWriter:
             self.messages = self._core.messages
         else:
             self._send(0)
-            self._outbox.put(b"")  # the end of the records
-            self._outbox.put(None)  # the end of the thread
-            self._sender.join()
+            if self._send_error is None:
+                with contextlib.suppress(OSError):  # gone: the exit code says how
+                    self._conn.send_bytes(b"")  # the end of the records
             reply: object = None
             with contextlib.suppress(OSError, EOFError):  # gone: the exit code says how
                 reply = self._conn.recv()
@@ -1012,12 +1016,20 @@ def _plain(value: object) -> object:
     raise NotImplementedError(f"a record holds a {type(value).__name__}, which cannot be traced")
 
 
-def _abandon(outbox: queue.SimpleQueue, sender: threading.Thread, conn: Connection) -> None:
-    """What a writer never closed does at exit: the batches already sent go through, then the
-    pipe closes (the records not yet batched are lost, as in a crash)."""
-    outbox.put(None)
-    sender.join(timeout=60)
-    conn.close()
+def _widen_send_buffer(conn: Connection) -> None:
+    """Let the connection's socket hold a few dozen batches (best effort: the kernel caps it,
+    e.g. at net.core.wmem_max on Linux, and a Windows pipe has no such option)."""
+    try:
+        fd = os.dup(conn.fileno())
+    except (OSError, AttributeError, ValueError):
+        return
+    try:
+        sock = socket.socket(fileno=fd)  # the same socket, through a descriptor of its own
+    except OSError:
+        os.close(fd)
+        return
+    with contextlib.suppress(OSError), sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SEND_BUFFER)
 
 
 class _InProcessTraceWriter(TraceWriter):
