@@ -37,7 +37,6 @@ import multiprocessing as mp
 import operator
 import os
 import signal
-import socket
 import weakref
 from bisect import bisect_right
 from itertools import chain
@@ -878,8 +877,6 @@ def _report(conn: Connection, exc: OSError) -> None:
 
 #: Records forwarded per batch to the writing process (at most: also at every flush time).
 _BATCH = 2048
-#: Bytes the connection's socket may hold (a batch is about 150 kB).
-_SEND_BUFFER = 4 << 20
 
 
 class TraceWriter:
@@ -927,13 +924,11 @@ class TraceWriter:
         )
         self._process.start()
         child.close()
-        # Batches are sent from the run's own thread, through a socket buffer big enough to
-        # hold a few dozen: the run waits only when the process is that far behind (it is then
-        # the slower of the two anyway). A sending thread, as before, had to win the GIL back
-        # from the busy simulation after every write (up to the 5 ms switch interval each), fell
-        # behind, and left the process waiting for data: the 5-day run's median ratio to the
-        # untraced run was 2.0x with it, 1.56x without (5 alternated runs each).
-        _widen_send_buffer(self._conn)
+        # Batches are sent from the run's own thread: when the process is behind, the run waits
+        # in write() (the process is then the slower of the two anyway). A sending thread, as
+        # before, had to win the GIL back from the busy simulation after every write (up to the
+        # 5 ms switch interval each); now and then it fell behind and left the process waiting
+        # for data (3 of 7 runs at 2.1-2.5x the untraced run, against at most 2.0x without it).
         self._send_error: BaseException | None = None
         # A writer never closed (the program ends without close()): at exit the pipe closes,
         # so the process sees EOF and ends too, its file left as ``.part`` (it ignores SIGTERM,
@@ -1014,22 +1009,6 @@ def _plain(value: object) -> object:
     if isinstance(value, np.generic):
         return value.item()
     raise NotImplementedError(f"a record holds a {type(value).__name__}, which cannot be traced")
-
-
-def _widen_send_buffer(conn: Connection) -> None:
-    """Let the connection's socket hold a few dozen batches (best effort: the kernel caps it,
-    e.g. at net.core.wmem_max on Linux, and a Windows pipe has no such option)."""
-    try:
-        fd = os.dup(conn.fileno())
-    except (OSError, AttributeError, ValueError):
-        return
-    try:
-        sock = socket.socket(fileno=fd)  # the same socket, through a descriptor of its own
-    except OSError:
-        os.close(fd)
-        return
-    with contextlib.suppress(OSError), sock:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SEND_BUFFER)
 
 
 class _InProcessTraceWriter(TraceWriter):
