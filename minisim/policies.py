@@ -202,6 +202,12 @@ class FixedPolicy:
     def greedy_policy(self) -> list[int]:
         return list(self.policy)
 
+    def q_rows(self) -> tuple[tuple[float, ...], ...]:
+        """:attr:`q` as a tuple of rows (what a snapshot record holds)."""
+        return tuple(
+            tuple(1.0 if a == chosen else 0.0 for a in range(N_ACTIONS)) for chosen in self.policy
+        )
+
     @property
     def q(self) -> np.ndarray:
         q = np.zeros((N_STATES, N_ACTIONS))

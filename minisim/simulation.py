@@ -207,8 +207,7 @@ def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: e
 def _emit_qtables(world: _World, bus: ev.Bus) -> None:
     now = world.env.now
     for lid, learner in world.learners:
-        q = tuple(map(tuple, learner.q.tolist()))
-        bus.emit(ev.QTable(now, world.robot.name, lid, q))
+        bus.emit(ev.QTable(now, world.robot.name, lid, learner.q_rows()))
 
 
 class Simulation:

@@ -611,3 +611,23 @@ def test_the_bonus_table_is_bounded_and_long_taus_get_the_same_bonus(choice):
         learner.update(i % 2, i % 2, 0.5, (i + 1) % 2)
     assert max(seen) > BONUS_TABLE
     assert len(learner._bonuses) == BONUS_TABLE
+
+
+@pytest.mark.parametrize("cls", [QLearning, QLambda, DynaQPlus])
+def test_q_rows_are_the_q_table_as_a_snapshot_record_holds_it(cls):
+    learner = make(cls, n_states=4, n_actions=3)
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        s, a, s2 = int(rng.integers(4)), int(rng.integers(3)), int(rng.integers(4))
+        learner.update(s, a, float(rng.normal()), s2)
+    assert learner.q_rows() == tuple(map(tuple, learner.q.tolist()))
+    assert learner.q_rows() != tuple(map(tuple, np.zeros((4, 3)).tolist()))
+
+
+def test_a_fixed_policys_q_rows_are_its_indicator_table():
+    from minisim.policies import FixedPolicy
+    from minisim.spaces import PAPER_POLICY
+
+    policy = FixedPolicy(PAPER_POLICY)
+    assert policy.q_rows() == tuple(map(tuple, policy.q.tolist()))
+    assert [row.index(1.0) for row in policy.q_rows()] == list(PAPER_POLICY)

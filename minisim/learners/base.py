@@ -141,6 +141,12 @@ class TabularLearner(ABC):
         """The Q table, shape (n_states, n_actions), float64: a fresh copy (changing it is moot)."""
         return np.array(self._q, dtype=np.float64).reshape(self.n_states, self.n_actions)
 
+    def q_rows(self) -> tuple[tuple[float, ...], ...]:
+        """The Q table as a tuple of rows: what a snapshot record holds (sliced from the flat
+        table, a third of the cost of going through :attr:`q`)."""
+        q, n = self._q, self.n_actions
+        return tuple([tuple(q[o : o + n]) for o in range(0, len(q), n)])
+
     @property
     def counts(self) -> np.ndarray:
         """n(s,a) (D-10) as a fresh (n_states, n_actions) int64 array."""
