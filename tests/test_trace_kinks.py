@@ -82,6 +82,6 @@ def test_batched_points_are_the_segment_by_segment_rule(tmp_path, seed, interior
     (scalar, scalar_points), (batched, batched_points) = buffers
     assert len(scalar) > 600  # points at many kinds of kinks, not an empty agreement
     assert batched == scalar
-    # The overview's copy of the path: the same points, to the bit.
+    # The overview's copy of the path: the same points.
     assert len(scalar_points) > 300
     assert np.array_equal(batched_points, scalar_points)

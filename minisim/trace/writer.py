@@ -396,26 +396,27 @@ class _Core:
         # sort by time gives a robot's drive point before its stimuli point at an instant.
         # The messages are built and encoded a batch at a time (messages.json_lines).
         d = np.flatnonzero(group == 0)
+        owner_d = owner[d]
         xd = x[d, :4]
         deficits_fp = np.abs(xd - self._ideal_a)
         drives = xd / FIXED
         wellbeing = (_WELL_FP - deficits_fp.sum(axis=1)) / (4 * FIXED)
         columns = (*drives.T.tolist(), *(deficits_fp / FIXED).T.tolist(), wellbeing.tolist())
         data = msg.json_lines(list(map(msg.DrivePoint, *columns)))
-        cids = np.array([r.drives for r in self._robot_list])[owner[d]]
+        cids = np.array([rb.drives for rb in self._robot_list])[owner_d]
         self._buffer += zip(ns[d].tolist(), cids.tolist(), data, strict=True)
         block = np.column_stack((t_ms[d], drives, wellbeing))
         if len(self._robot_list) == 1:
             self._robot_list[0].overview.add_points(block)
         else:
             for robot in self._robot_list:
-                mine = owner[d] == robot.index
+                mine = owner_d == robot.index
                 if mine.any():
                     robot.overview.add_points(block[mine])
         st = np.flatnonzero(group == 1)
         user, music = (x[st, 4:] / FIXED).T.tolist()
         data = msg.json_lines(list(map(msg.StimuliPoint, user, music)))
-        cids = np.array([r.stimuli for r in self._robot_list])[owner[st]]
+        cids = np.array([rb.stimuli for rb in self._robot_list])[owner[st]]
         self._buffer += zip(ns[st].tolist(), cids.tolist(), data, strict=True)
 
     def _close_segment(self, robot: _Robot, seg: _Segment, until: int, last: bool = False) -> None:
@@ -887,9 +888,9 @@ class TraceWriter:
     subscriber only keeps each record and forwards them in batches, encoded by msgspec
     (MessagePack, in C: a sixth of what pickling them cost). The process decodes the same
     records and runs the same code (:class:`_Core`) on the same sequence, so the bytes do not
-    depend on the batching. A
-    daemon process (a worker of a process pool, of Gymnasium's AsyncVectorEnv) may not start
-    children: there the records go to :class:`_Core` in this process, to the same bytes.
+    depend on the batching. A daemon process (a worker of a process pool, of Gymnasium's
+    AsyncVectorEnv) may not start children: there the records go to :class:`_Core` in this
+    process, to the same bytes.
     """
 
     def __new__(cls, *args: Any, **kwargs: Any) -> TraceWriter:
@@ -945,11 +946,10 @@ class TraceWriter:
         """Forward the batch; the next one goes at the latest when the records pass the next
         flush time, so the process can flush what a crash must not lose."""
         if self._buffer:
-            data = self._encode(self._buffer)
-            self._buffer = []
-            if self._send_error is None:
+            batch, self._buffer = self._buffer, []
+            if self._send_error is None:  # after a failed send the records are dropped
                 try:
-                    self._conn.send_bytes(data)
+                    self._conn.send_bytes(self._encode(batch))
                 except OSError as exc:  # the process is gone: close() says why
                     self._send_error = exc
                 except BaseException as exc:
