@@ -190,6 +190,9 @@ class Bus(list):
     a single subscriber (a traced run: the trace writer) :meth:`emit` *is* that subscriber, one
     Python call less per record (~160,000 in the five-day run); subscribe through the
     constructor or :meth:`subscribe`, which keep it bound.
+
+    A subscriber may name the record types it does not take in an ``ignores`` attribute (a
+    collection of types): a record no subscriber takes need not be made (:meth:`wants`).
     """
 
     __slots__ = ("emit",)
@@ -197,6 +200,10 @@ class Bus(list):
     def __init__(self, subscribers: Iterable[Callable[[Record], None]] = ()) -> None:
         super().__init__(subscribers)
         self._bind()
+
+    def wants(self, kind: type[Record]) -> bool:
+        """Whether some subscriber takes records of ``kind`` (not in its ``ignores``)."""
+        return any(kind not in getattr(s, "ignores", ()) for s in self)
 
     def subscribe(self, subscriber: Callable[[Record], None]) -> None:
         self.append(subscriber)

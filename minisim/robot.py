@@ -19,7 +19,7 @@ import simpy
 from minisim import drives as eq
 from minisim import events as ev
 from minisim._simpy_fast import Wakeup, call_later, now, redirect, sleep
-from minisim.clock import ExactClock, TickClock, make_clock
+from minisim.clock import NEVER, ExactClock, TickClock, make_clock
 from minisim.config import Model
 from minisim.distributions import LogNormal, Uniform
 from minisim.events import FAILED, LOST, SUCCESS
@@ -523,6 +523,11 @@ class Robot:
         if self.clock.due_ms < end_ms:
             self._samples_due(end_ms - 1)
 
+    def stop_samples(self) -> None:
+        """No lazy sample after this (the run is over, its samples flushed): a later sync, such
+        as the last look at the drives for the subscribers, is no sampling instant of the run."""
+        self.clock.due_ms = NEVER
+
     def _samples_due(self, last_ms: int) -> None:
         # The samples at instants up to last_ms not yet recorded; the clock is as the last sync
         # left it, so the drives at tick m are clip(v + (m - tick) * rate), as sync() would
@@ -556,10 +561,12 @@ class Robot:
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0, handing each
         ``(t_ms, wellbeing)`` to ``record`` (which keeps what it needs: memory stays flat)."""
         env, clock = self.env, self.clock
+        bus = self.bus
+        emits = bus.wants(ev.Sample)  # a subscriber takes the samples
         while True:
             w = self.wellbeing()
             t = clock.now_ms  # wellbeing() synced the clock
             record(t, w)
-            if self.bus:
-                self.bus.emit(ev.Sample(t, self.name, w))
+            if emits:
+                bus.emit(ev.Sample(t, self.name, w))
             yield sleep(env, every_ms)

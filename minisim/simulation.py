@@ -177,10 +177,11 @@ def _build_world(
     tally.hourly = HourlySeries(
         {lid: getattr(lr.exploration, "temperature", None) for lid, lr in learners}
     )
-    # The wellbeing samples: a sampler process where someone may look while the run goes (the
-    # bus hears each sample; an external agent reads the tally at its decision points), else
-    # computed when the clock next moves (the same samples, without their events).
-    lazy = not bus and acting is not None and scenario.model.integrator == "exact"
+    # The wellbeing samples: a sampler process where someone may look while the run goes (a
+    # subscriber takes each Sample record; an external agent reads the tally at its decision
+    # points), else computed when the clock next moves (the same samples, without their
+    # events). The trace writer ignores samples: a traced run computes them lazily too.
+    lazy = not bus.wants(ev.Sample) and acting is not None and scenario.model.integrator == "exact"
     if lazy:
         robot.sample_lazily(metrics.sample_ms, tally.sample)
     else:
@@ -321,6 +322,8 @@ class Simulation:
         robot, then :class:`~minisim.events.RunEnded` at ``done_ms``."""
         if self.bus:
             for world in self.worlds.values():
+                if world.lazy_samples:  # flushed up to done_ms: the drives' sync adds none
+                    world.robot.stop_samples()
                 _emit_qtables(world, self.bus)
                 world.robot.emit_drives()
             self.bus.emit(ev.RunEnded(self.done_ms, self.interrupted))

@@ -201,6 +201,34 @@ def test_lazy_samples_are_the_sampler_processs(monkeypatch, mode, sample_ms, sli
     assert t_ms == list(range(0, lazy.sim_ms, sample_ms))
 
 
+class _Recorder(list):
+    """A subscriber that keeps every record it takes; ``ignores`` as :meth:`ev.Bus.wants` reads."""
+
+    def __init__(self, ignores=()):
+        super().__init__()
+        self.ignores = frozenset(ignores)
+
+    def __call__(self, record):
+        self.append(record)
+
+
+def test_a_subscriber_that_ignores_samples_hears_the_rest_of_the_same_run():
+    """A subscriber that ignores Sample records (the trace writer) gets lazy samples: the same
+    samples, tally and steps as with the sampler process or without subscribers (the drives'
+    last record, at the run's end, adds no sample), and every other record as before."""
+    scenario = household_scenario(duration_ms=6 * HOUR)
+    everything, blind = _Recorder(), _Recorder(ignores={ev.Sample})
+    with_process = simulation.run(scenario, 2, keep_steps=True, subscribers=[everything])
+    lazy = simulation.run(scenario, 2, keep_steps=True, subscribers=[blind])
+    unheard = simulation.run(scenario, 2, keep_steps=True)
+    assert _samples_and_tally(lazy) == _samples_and_tally(with_process)
+    assert _samples_and_tally(lazy) == _samples_and_tally(unheard)
+    assert _trajectory_columns(lazy) == _trajectory_columns(with_process)
+    samples = [r for r in everything if type(r) is ev.Sample]
+    assert len(samples) == 6 * HOUR // scenario.metrics.sample_ms
+    assert list(blind) == [r for r in everything if type(r) is not ev.Sample]
+
+
 @pytest.mark.parametrize("rule", ["threshold", "hysteresis"])
 def test_conclude_is_finish_then_decide_state(monkeypatch, rule):
     """The learner's step end (Robot.conclude) is finish() and decide_state() in one: a day run
@@ -227,6 +255,13 @@ def test_a_lazy_run_has_no_sampler_process():
     assert [w.lazy_samples for w in sim.worlds.values()] == [True]
     traced = simulation.Simulation(household_scenario(duration_ms=HOUR), 0, subscribers=[print])
     assert [w.lazy_samples for w in traced.worlds.values()] == [False]
+    ignoring = _Recorder(ignores={ev.Sample})
+    blind = simulation.Simulation(household_scenario(duration_ms=HOUR), 0, subscribers=[ignoring])
+    assert [w.lazy_samples for w in blind.worlds.values()] == [True]
+    both = simulation.Simulation(
+        household_scenario(duration_ms=HOUR), 0, subscribers=[ignoring, print]
+    )
+    assert [w.lazy_samples for w in both.worlds.values()] == [False]
     tick = simulation.Simulation(
         with_model(household_scenario(duration_ms=HOUR), integrator="tick"), 0
     )

@@ -893,6 +893,9 @@ class TraceWriter:
     process, to the same bytes.
     """
 
+    #: The lossless drives already give the wellbeing at every tick (:meth:`ev.Bus.wants`).
+    ignores = frozenset({ev.Sample})
+
     def __new__(cls, *args: Any, **kwargs: Any) -> TraceWriter:
         if cls is TraceWriter and mp.current_process().daemon:
             cls = _InProcessTraceWriter
