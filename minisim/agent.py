@@ -104,7 +104,7 @@ class RobotLife:
         robot, bus = self.robot, self.robot.bus
         s, a = self.state, self.action
         # finish(), then decide_dominant() and perceived_state(), in one
-        outcome, duration_ms, before, after, s2 = robot.conclude()
+        outcome, duration_ms, before, after, s2 = robot.conclude(self._select is not None)
         r = eq.reward(before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, self._rule)
         now = sim_now(self.env)  # a C-level read of SimPy's clock (minisim._simpy_fast)
         self._record(now, s, a, outcome, r, duration_ms, s2)

@@ -145,6 +145,8 @@ class Robot:
         self._start_ms = 0
         self._before: tuple[float, ...] = ()
         self._losing = False
+        # conclude(then_begin=True) left the idle rates for begin() to report (see there).
+        self._unreported = False
         self._deficits: tuple[float, ...] = ()
         self._deficits_tick = -1
         if bus:
@@ -386,6 +388,7 @@ class Robot:
         """Tell subscribers the drives and stimuli now and their rates from now on."""
         c = self.clock
         c.sync()
+        self._unreported = False
         self.bus.emit(ev.Drives(self.env.now, self.name, tuple(c.values), tuple(c.rates)))
 
     # ----------------------------------------------------------------- processes
@@ -430,6 +433,8 @@ class Robot:
             state = -1 if self.dominant_motivation is None else self.perceived_state()
             bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
+            if self._unreported:  # the idle rates hold on: the record conclude() left out
+                self.emit_drives()
             return call_later(env, self.model.failure_ms, then)
         duration = self._samplers[behaviour]()
         if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales
@@ -443,9 +448,10 @@ class Robot:
         self._waiting = w = call_later(env, duration, then)
         return w
 
-    def _end(self) -> str:
+    def _end(self, report: bool = True) -> str:
         """Bring the clock to now and end the running behaviour (the idle rates again; a
-        finished *turn on music* switches the player on): its outcome (D-6)."""
+        finished *turn on music* switches the player on): its outcome (D-6). Without
+        ``report`` the subscribers do not hear the idle rates until begin()."""
         clock = self.clock
         clock.sync()
         if not self._feasible:
@@ -455,7 +461,10 @@ class Robot:
         self.running = None
         clock.rates[:4] = self._idle_rates
         if self.bus:
-            self.emit_drives()
+            if report:
+                self.emit_drives()
+            else:
+                self._unreported = True
         self._losing = False
         if outcome == SUCCESS and self._behaviour == TURN_ON_MUSIC:
             self.music.turn_on()
@@ -483,12 +492,19 @@ class Robot:
         end = clock.now_ms  # the time, read by the sync after the wait
         return _tuple_new(Outcome, (behaviour, outcome, start, end - start, self._before, after))
 
-    def conclude(self) -> tuple[str, int, tuple[float, ...], tuple[float, ...], int]:
+    def conclude(
+        self, then_begin: bool = False
+    ) -> tuple[str, int, tuple[float, ...], tuple[float, ...], int]:
         """:meth:`finish` then :meth:`decide_state`, in one (the learner's decision point after
         each behaviour): ``(outcome, duration_ms, before, after, next state)``. The same
-        arithmetic as the two (tested against them)."""
+        arithmetic as the two (tested against them).
+
+        ``then_begin``: the caller calls :meth:`begin` at this instant. The drives' record of
+        the idle rates is then left to begin(), which reports the drives anyway (a feasible
+        behaviour's rates replace the idle ones at the same tick; a failing one keeps them): a
+        traced run makes one drive record fewer per behaviour, and the trace is the same."""
         clock = self.clock
-        outcome = self._end()
+        outcome = self._end(report=not then_begin)
         d = self._synced_deficits()
         dominant = self._decide_synced()  # Eq. 7 and D-3, on the deficits just cached
         assert dominant is not None

@@ -71,9 +71,13 @@ def test_q_learning_through_the_env_learns_the_q_table_of_minisim_run(seed):
 
 
 def _world_records(records):
-    """Everything but what only the built-in learners emit (and the run header naming them)."""
-    skip = (ev.LearnersStep, ev.QTable, ev.RunStarted)
-    return [r for r in records if not isinstance(r, skip)]
+    """Everything but what only the built-in learners emit (and the run header naming them),
+    in order; the drives as the path they give, each instant's values and the rates from there
+    (the built-in learners' life leaves a behaviour's idle rates to the next begin() at its
+    end's instant, Robot.conclude: one record instead of two there)."""
+    skip = (ev.LearnersStep, ev.QTable, ev.RunStarted, ev.Drives)
+    path = {(r.robot, r.t_ms): (r.values_fp, r.rates_fp) for r in records if type(r) is ev.Drives}
+    return [r for r in records if not isinstance(r, skip)], path
 
 
 def _coincidences():

@@ -3,6 +3,8 @@ twins (D-13), slicing and interruption."""
 
 from __future__ import annotations
 
+import collections
+
 import attrs
 import pytest
 from conftest import household_scenario, with_model
@@ -238,16 +240,47 @@ def test_conclude_is_finish_then_decide_state(monkeypatch, rule):
     scenario = with_model(household_scenario(duration_ms=DAY), dominance=rule)
     fused, fused_records = _collect(scenario, 4)
 
-    def reference(self):
+    def reference(self, then_begin=False):  # reports the idle rates at once, as finish() does
         o = self.finish()
         return o.outcome, o.duration_ms, o.before, o.after, self.decide_state()
 
     monkeypatch.setattr(Robot, "conclude", reference)
     plain, plain_records = _collect(scenario, 4)
     assert _trajectory_columns(fused) == _trajectory_columns(plain)
-    assert fused_records == plain_records
+    assert _drive_path(fused_records) == _drive_path(plain_records)
+    assert _without_drives(fused_records) == _without_drives(plain_records)
+    # conclude(then_begin=True) leaves the idle rates to begin(): at the end of a behaviour that
+    # ran, one record fewer when the next one runs too (a failing one reports them itself).
+    plain_n, fused_n = (
+        _drive_records_per_instant(plain_records),
+        _drive_records_per_instant(fused_records),
+    )
+    assert plain_n.keys() == fused_n.keys()
+    assert all(plain_n[k] - fused_n[k] in (0, 1) for k in plain_n)
+    ran = sum(isinstance(r, ev.BehaviourEnded) and r.outcome != "failed" for r in plain_records)
+    assert ran / 2 < sum(plain_n.values()) - sum(fused_n.values()) <= ran
     assert "lost" in fused.robots["robot"].trajectory.outcome
     assert "failed" in fused.robots["robot"].trajectory.outcome
+
+
+def _drive_records_per_instant(records):
+    return collections.Counter((r.robot, r.t_ms) for r in records if isinstance(r, ev.Drives))
+
+
+def _drive_path(records):
+    """Each instant's drive record as a subscriber keeps it: the values there and the rates
+    from there on (a later record at the same instant replaces the rates; the values agree)."""
+    path = {}
+    for r in records:
+        if isinstance(r, ev.Drives):
+            key = (r.robot, r.t_ms)
+            assert key not in path or path[key][0] == r.values_fp
+            path[key] = (r.values_fp, r.rates_fp)
+    return path
+
+
+def _without_drives(records):
+    return [r for r in records if not isinstance(r, ev.Drives)]
 
 
 def test_a_lazy_run_has_no_sampler_process():
