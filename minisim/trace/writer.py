@@ -80,6 +80,38 @@ def start_ns(scenario: Scenario) -> int:
     return calendar.timegm(scenario.start.utctimetuple()) * 1_000_000_000
 
 
+def qtable_message(q: tuple[tuple[float, ...], ...]) -> bytes:
+    """A Q table's ``/learner/<id>/qtable`` message (JSON): the greedy and the paper's action
+    first, and values to 3 decimals (one numpy call per table), a table read at a glance (the
+    exact values are in /learners/step). The greedy action is numpy's argmax of the exact
+    values: the first of the largest."""
+    a = np.fromiter(chain.from_iterable(q), dtype=float, count=len(q) * len(q[0]))
+    a = a.reshape(len(q), -1)
+    rows = map(
+        msg.QTableRow,
+        STATE_LABELS,
+        [BEHAVIOURS[g] for g in a.argmax(axis=1).tolist()],
+        _PAPER_NAMES,
+        *a.round(3).T.tolist(),
+    )
+    return msg.encode(msg.QTable(list(rows)))
+
+
+class QTableMessage(msgspec.Struct, frozen=True, gc=False, array_like=True, tag=64):
+    """A Q-table snapshot as its message: what :class:`TraceWriter` forwards instead of the
+    :class:`~minisim.events.QTable` record. Building it is a twelfth of the writing process's
+    work, and the simulation's process, the other stage of the pipeline, had time to spare:
+    the two are closer to even (the bytes are the same either way)."""
+
+    t_ms: int
+    learner: str
+    data: bytes
+
+
+#: What the writing process reads: the run's records and the messages built for it.
+_Forwarded = ev.Record | QTableMessage
+
+
 def _ignore(record: ev.Record) -> None:
     pass
 
@@ -218,6 +250,7 @@ class _Core:
             ev.BehaviourEnded: self._behaviour_ended,
             ev.LearnersStep: self._learners_step,
             ev.QTable: self._qtable,
+            QTableMessage: self._qtable_message,
             ev.Sample: _ignore,  # the lossless drives already give the wellbeing at every tick
         }
 
@@ -777,23 +810,14 @@ class _Core:
         self._put_encoded(r.t_ms, robot.learners, msg.encode(message))
 
     def _qtable(self, r: ev.QTable) -> None:
-        # The greedy and the paper's action first, and values to 3 decimals (one numpy call per
-        # table): a table read at a glance (the exact values are in /learners/step). The greedy
-        # action is numpy's argmax of the exact values: the first of the largest.
-        q = np.fromiter(chain.from_iterable(r.q), dtype=float, count=len(r.q) * len(r.q[0]))
-        q = q.reshape(len(r.q), -1)
-        rows = map(
-            msg.QTableRow,
-            STATE_LABELS,
-            [BEHAVIOURS[g] for g in q.argmax(axis=1).tolist()],
-            _PAPER_NAMES,
-            *q.round(3).T.tolist(),
-        )
+        self._qtable_message(QTableMessage(r.t_ms, r.learner, qtable_message(r.q)))
+
+    def _qtable_message(self, r: QTableMessage) -> None:
         cid = self._qtables.get(r.learner)
         if cid is None:
             topic = sc.learner_topic(r.learner, "qtable")
             cid = self._qtables[r.learner] = self._channel(topic, sc.QTABLE_SCHEMA)
-        self._put_encoded(r.t_ms, cid, msg.encode(msg.QTable(list(rows))))
+        self._put_encoded(r.t_ms, cid, r.data)
 
     # ------------------------------------------------------------------ the end
     def finish(self) -> None:
@@ -841,7 +865,7 @@ def _writer_main(
     except OSError as exc:
         _report(conn, exc)
         return
-    decode = msgspec.msgpack.Decoder(list[ev.Record]).decode
+    decode = msgspec.msgpack.Decoder(list[_Forwarded]).decode
     handlers = core.handlers
     finished = False
     try:
@@ -885,7 +909,8 @@ class TraceWriter:
 
     Profiled, writing the trace cost about twice the simulation in Python (the lossless drive
     points, the overview, JSON, MCAP framing): here it runs in a second process, and the
-    subscriber only keeps each record and forwards them in batches, encoded by msgspec
+    subscriber only keeps each record (a Q-table snapshot as its message, built here:
+    :class:`QTableMessage`) and forwards them in batches, encoded by msgspec
     (MessagePack, in C: a sixth of what pickling them cost). The process decodes the same
     records and runs the same code (:class:`_Core`) on the same sequence, so the bytes do not
     depend on the batching. A daemon process (a worker of a process pool, of Gymnasium's
@@ -940,6 +965,8 @@ class TraceWriter:
         self._abandon = weakref.finalize(self, self._conn.close)
 
     def __call__(self, record: ev.Record) -> None:
+        if type(record) is ev.QTable:
+            record = QTableMessage(record.t_ms, record.learner, qtable_message(record.q))
         buffer = self._buffer
         buffer.append(record)
         if len(buffer) >= _BATCH or record.t_ms >= self._next_send:
