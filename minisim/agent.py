@@ -92,7 +92,7 @@ class RobotLife:
         self.state = s
         if self._select is not None:
             a = self.action = self._select(s)
-            self.robot.begin(a, self._on_end)
+            self.robot.begin(a, self._on_end, s)
         else:
             self._pause(s).callbacks.append(self._acted)  # type: ignore[misc]
 
@@ -120,17 +120,17 @@ class RobotLife:
             if updates:  # an outside agent (minisim.gym) has no built-in learner to report
                 bus.emit(ev.LearnersStep(now, robot.name, s, a, r, s2, tuple(updates)))
             bus.emit(ev.BehaviourEnded(now, robot.name, a, s, s2, outcome, duration_ms, r))
+            # The wellbeing now: Eq. 10 of the deficits conclude() just gave (robot.wellbeing()).
+            wellbeing = eq.wellbeing(after)
             bus.emit(
-                ev.Decision(
-                    now, robot.name, tuple(robot.last_motivations), s2 >> 2, s2, robot.wellbeing()
-                )
+                ev.Decision(now, robot.name, tuple(robot.last_motivations), s2 >> 2, s2, wellbeing)
             )
         # The next decision (_decide, inlined for the built-in learners).
         self.state = s2
         select = self._select
         if select is not None:
             a = self.action = select(s2)
-            robot.begin(a, self._on_end)
+            robot.begin(a, self._on_end, s2)
         else:
             self._pause(s2).callbacks.append(self._acted)  # type: ignore[misc]
 

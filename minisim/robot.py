@@ -386,10 +386,15 @@ class Robot:
 
     def emit_drives(self) -> None:
         """Tell subscribers the drives and stimuli now and their rates from now on."""
+        self.clock.sync()
+        self._emit_synced_drives()
+
+    def _emit_synced_drives(self) -> None:
+        # emit_drives() where the caller has just synced the clock at this instant (a second
+        # sync there changes nothing).
         c = self.clock
-        c.sync()
         self._unreported = False
-        self.bus.emit(ev.Drives(self.env.now, self.name, tuple(c.values), tuple(c.rates)))
+        self.bus.emit(ev.Drives(c.now_ms, self.name, tuple(c.values), tuple(c.rates)))
 
     # ----------------------------------------------------------------- processes
     def wait_for_dominance(self) -> Generator[simpy.Event, object, int]:
@@ -413,11 +418,17 @@ class Robot:
             self._losing = True
         return self.finish()
 
-    def begin(self, behaviour: int, then: Callable[[Wakeup], object] | None = None) -> Wakeup:
+    def begin(
+        self,
+        behaviour: int,
+        then: Callable[[Wakeup], object] | None = None,
+        state: int | None = None,
+    ) -> Wakeup:
         """Start ``behaviour`` now (the first half of :meth:`execute`): the wake-up that comes
         up when it ends (at its drawn end, or at once, URGENT, when what it needs is lost:
         whatever waits for the wake-up then waits for that one). ``then`` is called with it
-        (a process may instead wait for it); :meth:`finish` then ends the behaviour."""
+        (a process may instead wait for it); :meth:`finish` then ends the behaviour.
+        ``state``: the perceived state now, if the caller has it (for the record)."""
         env, clock = self.env, self.clock
         if clock.now_ms != now(env):  # a decision point has just synced it, most of the time
             clock.sync()
@@ -430,11 +441,12 @@ class Robot:
         feasible = self._feasible = not (need_user or need_music) or self.needs_met(behaviour)
         bus = self.bus
         if bus:
-            state = -1 if self.dominant_motivation is None else self.perceived_state()
+            if state is None:
+                state = -1 if self.dominant_motivation is None else self.perceived_state()
             bus.emit(ev.BehaviourStarted(start, self.name, behaviour, state, feasible))
         if not feasible:
             if self._unreported:  # the idle rates hold on: the record conclude() left out
-                self.emit_drives()
+                self._emit_synced_drives()
             return call_later(env, self.model.failure_ms, then)
         duration = self._samplers[behaviour]()
         if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales
@@ -444,7 +456,7 @@ class Robot:
         self.running = behaviour  # its effects apply (D-4), from the next tick on
         clock.rates[:4] = self._behaviour_rates[behaviour]
         if bus:
-            self.emit_drives()
+            self._emit_synced_drives()
         self._waiting = w = call_later(env, duration, then)
         return w
 
@@ -462,7 +474,7 @@ class Robot:
         clock.rates[:4] = self._idle_rates
         if self.bus:
             if report:
-                self.emit_drives()
+                self._emit_synced_drives()
             else:
                 self._unreported = True
         self._losing = False
