@@ -56,6 +56,11 @@ _HEADER = np.dtype(
 assert _HEADER.itemsize == _MESSAGE.size
 _INDEX_HEAD = struct.Struct("<BQHI")  # a message index's opcode, length, channel, array size
 _ZSTD_LEVEL = 1  # level 3 (mcap-python's) costs the writer 2% more instructions for 1% fewer bytes
+# A chunk's records are checked by the zstd frame's own checksum (XXH64 of the uncompressed
+# bytes, which every zstd decoder verifies) instead of the chunk's CRC-32 (0: "not computed",
+# as the MCAP spec allows). The same protection: zlib's CRC-32 of the same bytes cost the
+# writing process 3% of its instructions, the checksum a twentieth of that.
+_CHECKSUM = True
 
 
 def _u64_bytes(pairs: list[np.ndarray]) -> bytes:
@@ -111,7 +116,7 @@ class McapFile:
                 )
             )
             file.write(record)
-        self._compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
+        self._compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL, write_checksum=_CHECKSUM)
 
     # ------------------------------------------------------------------ the chunk in progress
     def _new_chunk(self) -> None:
@@ -234,7 +239,7 @@ class McapFile:
             data=compressed,
             message_start_time=start_ns,
             message_end_time=end_ns,
-            uncompressed_crc=zlib.crc32(data),
+            uncompressed_crc=0,  # the frame's checksum (_CHECKSUM)
             uncompressed_size=len(data),
         ).write(out)
         chunk = out.end()

@@ -110,7 +110,8 @@ def _stream(data: bytes) -> ReadDataStream:
 
 
 def _decompress(chunk: Chunk) -> bytes:
-    """The chunk's records, checked against its size and CRC; raises ValueError if damaged."""
+    """The chunk's records, checked against its size and CRC (zstd: its frame checksum); raises
+    ValueError (zstandard.ZstdError) if damaged."""
     if chunk.compression == "zstd":
         import zstandard
 
