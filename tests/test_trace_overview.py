@@ -134,15 +134,19 @@ def test_learner_overview_agrees_with_the_steps(trace):
     steps = [(t, m) for t, m in by_topic["/learners/step"]]
     for topic, period in (("/learners/minute", MINUTE), ("/learners/hour", HOUR)):
         edges = _edges(end_ms, period)
+        bounds = zip(edges, edges[1:], strict=False)
+        periods = [(a, b, [s for t, s in steps if a <= t < b]) for a, b in bounds]
+        # A period without updates has no message (no mean to show, no false 0 in a plot).
+        updated = [(a, b, here) for a, b, here in periods if here]
+        if period == MINUTE:
+            assert len(updated) < len(periods)  # the run had minutes without a decision
         rows = by_topic[topic]
-        assert [t for t, _ in rows] == edges[1:]
-        for (a, b), (_, m) in zip(zip(edges, edges[1:], strict=False), rows, strict=True):
-            here = [s for t, s in steps if a <= t < b]
+        assert [t for t, _ in rows] == [b for _, b, _ in updated]
+        for (_, _, here), (_, m) in zip(updated, rows, strict=True):
             assert m["learner"] == acting and m["updates"] == len(here)
-            if here:
-                temps = [s[acting]["temperature"] for s in here]
-                assert m["temperature"] == pytest.approx(sum(temps) / len(temps))
-                assert m["reward"] == pytest.approx(sum(s["reward"] for s in here) / len(here))
+            temps = [s[acting]["temperature"] for s in here]
+            assert m["temperature"] == pytest.approx(sum(temps) / len(temps))
+            assert m["reward"] == pytest.approx(sum(s["reward"] for s in here) / len(here))
     # The temperature cools over the run (Boltzmann, docs/model.md §7).
     hours = by_topic["/learners/hour"]
     assert hours[-1][1]["temperature"] < hours[0][1]["temperature"]
@@ -171,5 +175,6 @@ def test_twins_overview_per_robot(tmp_path):
     for lid in result.robots:
         minutes = [m for topic, _, m, _ in messages if topic == f"/{lid}/overview/minute"]
         learners = [m for topic, _, m, _ in messages if topic == f"/{lid}/learners/minute"]
-        assert len(minutes) == len(learners) == 90
+        assert len(minutes) == 90
+        assert len(learners) == sum(m["behaviours"] > 0 for m in minutes) > 60
         assert {m["learner"] for m in learners} == {lid}

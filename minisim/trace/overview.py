@@ -312,11 +312,19 @@ class Overview:
         )  # fmt: skip
         robot_m, learner_m = minute.messages(self._people_struct, self.learner)
         robot_h, learner_h = minute.total().messages(self._people_struct, self.learner)
+        # A period without updates has no learner message: it has no mean temperature or
+        # reward, and a 0 there would draw a false drop in a plot.
+        updated = (n_steps > 0).tolist()
+        if learner_m is None:
+            learner_m = [None] * bins
+        else:
+            learner_m = [m if u else None for m, u in zip(learner_m, updated, strict=True)]
+        learner_h = learner_h[0] if learner_h and any(updated) else None
         ends_at = edges[1:].tolist()
         out: list[tuple[int, str, bytes, bytes | None]] = list(
-            zip(ends_at, ["minute"] * bins, robot_m, learner_m or [None] * bins, strict=True)
+            zip(ends_at, ["minute"] * bins, robot_m, learner_m, strict=True)
         )
-        out.append((h1, "hour", robot_h[0], learner_h[0] if learner_h else None))
+        out.append((h1, "hour", robot_h[0], learner_h))
         self.hour_start = h1
         return out
 

@@ -202,7 +202,8 @@ def overview_schema(people: list[str]) -> dict[str, Any]:
 LEARNERS_OVERVIEW_SCHEMA = _object(
     "minisim.LearnerOverview",
     "One period of the acting learner (its id in 'learner'): how many real updates it made, "
-    "their mean Boltzmann temperature (0: not Boltzmann) and mean Eq. 9 reward (0 if none).",
+    "their mean Boltzmann temperature (0: not Boltzmann) and mean Eq. 9 reward. A period "
+    "without updates has no message.",
     {
         "learner": STRING,
         "period_s": NUMBER,
