@@ -514,7 +514,9 @@ class Robot:
         ``then_begin``: the caller calls :meth:`begin` at this instant. The drives' record of
         the idle rates is then left to begin(), which reports the drives anyway (a feasible
         behaviour's rates replace the idle ones at the same tick; a failing one keeps them): a
-        traced run makes one drive record fewer per behaviour, and the trace is the same."""
+        traced run makes one drive record fewer per behaviour, and its trace has the same
+        messages (when the behaviour ends exactly at an hour's end, the hour's overview comes
+        after this instant's decision messages instead of before them)."""
         clock = self.clock
         outcome = self._end(report=not then_begin)
         d = self._synced_deficits()
