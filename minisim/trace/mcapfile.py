@@ -59,7 +59,8 @@ _ZSTD_LEVEL = 1  # level 3 (mcap-python's) costs the writer 2% more instructions
 # A chunk's records are checked by the zstd frame's own checksum (XXH64 of the uncompressed
 # bytes, which every zstd decoder verifies) instead of the chunk's CRC-32 (0: "not computed",
 # as the MCAP spec allows). The same protection: zlib's CRC-32 of the same bytes cost the
-# writing process 3% of its instructions, the checksum a twentieth of that.
+# writing process 3% of its instructions; the checksum, computed inside zstd, too little to
+# tell apart (callgrind).
 _CHECKSUM = True
 
 
