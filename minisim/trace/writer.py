@@ -99,9 +99,9 @@ def qtable_message(q: tuple[tuple[float, ...], ...]) -> bytes:
 
 class QTableMessage(msgspec.Struct, frozen=True, gc=False, array_like=True, tag=64):
     """A Q-table snapshot as its message: what :class:`TraceWriter` forwards instead of the
-    :class:`~minisim.events.QTable` record. Building it is a twelfth of the writing process's
-    work, and the simulation's process, the other stage of the pipeline, had time to spare:
-    the two are closer to even (the bytes are the same either way)."""
+    :class:`~minisim.events.QTable` record. Building it was a twelfth of the writing
+    process's work, which did more than the simulation's process, the other stage of the
+    pipeline: the two are closer to even (the bytes are the same either way)."""
 
     t_ms: int
     learner: str
