@@ -236,14 +236,14 @@ class Overview:
         known that far and every record before it has been fed)."""
         out = []
         while self.hour_start + HOUR <= known_ms:
-            out += self._reduce(self.hour_start + HOUR, full=True)
+            out += self._reduce(self.hour_start + HOUR)
         return out
 
     def finish(self, end_ms: int) -> list[tuple[int, str, bytes, bytes | None]]:
         """Messages of the periods left at the run's end (the last ones partial)."""
         out = self.complete(end_ms)
         if end_ms > self.hour_start:
-            out += self._reduce(end_ms, full=False)
+            out += self._reduce(end_ms)
         return out
 
     def _path_points(self, h1: int) -> np.ndarray:
@@ -269,7 +269,7 @@ class Overview:
         self._blocks = [points[keep:]]
         return points[: min(k + 1, len(points))]
 
-    def _reduce(self, h1: int, full: bool) -> list[tuple[int, str, bytes, bytes | None]]:
+    def _reduce(self, h1: int) -> list[tuple[int, str, bytes, bytes | None]]:
         h0 = self.hour_start
         edges = np.arange(h0, h1, MINUTE, dtype=np.int64)
         edges = np.append(edges, h1)
