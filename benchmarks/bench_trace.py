@@ -7,12 +7,21 @@ The CPU times (this process; the writing process) say what the wall time will be
 otherwise idle machine with two cores (about the larger of the two): on a shared machine the
 writing process waits for a core (``os.getloadavg()`` is printed).
 
+A control, interleaved with the pairs: two untraced runs at once, in two processes. The CPU
+time of the slower one over that of the untraced run alone says how much one core slows while
+the other works, whatever runs on it (a virtual machine's cores may share a physical core, its
+caches, or the host with other machines); a traced run keeps both cores busy, so it slows too.
+Its two processes may slow more than that: they share more than two copies of the simulation
+(the records' bytes, the writer's buffers in the shared cache). traces/README.md compares
+their CPU times with their instruction counts.
+
     python benchmarks/bench_trace.py [--repeats 5] [--scenario PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import os
 import resource
 import statistics
@@ -53,6 +62,26 @@ def traced(scenario, path: Path) -> int:
     return writer.messages
 
 
+def _untraced_cpu(scenario, conn) -> None:
+    cpu = time.process_time()
+    simulation.run(scenario, 0)
+    conn.send(time.process_time() - cpu)
+
+
+def two_at_once(ctx, scenario) -> float:
+    """CPU seconds of the slower of two untraced runs made at the same time, each in a
+    process of its own (started for it: no pool's threads left in this process to disturb
+    the other runs)."""
+    pipes = [ctx.Pipe(duplex=False) for _ in range(2)]
+    workers = [ctx.Process(target=_untraced_cpu, args=(scenario, w)) for _, w in pipes]
+    for worker in workers:
+        worker.start()
+    cpu = [r.recv() for r, _ in pipes]
+    for worker in workers:
+        worker.join()
+    return max(cpu)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios/lockdown-house.toml")
@@ -62,11 +91,13 @@ def main() -> None:
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
-        bare, with_trace = [], []
-        for _ in range(args.repeats):  # interleaved so machine noise hits both alike
+        bare, with_trace, both = [], [], []
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        for _ in range(args.repeats):  # interleaved so machine noise hits all alike
             bare.append(timed(lambda: simulation.run(scenario, 0))[:2])
             wall, cpu, child, messages = timed(lambda: traced(scenario, path))
             with_trace.append((wall, cpu, child))
+            both.append(two_at_once(ctx, scenario))
         size = path.stat().st_size
         with path.open("rb") as f:
             summary = make_reader(f).get_summary()
@@ -96,6 +127,11 @@ def main() -> None:
         f"per message   : {1e6 * extra / messages:.2f} µs of wall time; CPU "
         f"{1e6 * extra_cpu / messages:.2f} µs here, {1e6 * c_child / messages:.2f} µs in the "
         "writing process"
+    )
+    slowdown = statistics.median(both) / c_bare
+    print(
+        f"control       : two untraced runs at once take {slowdown:.2f}x the CPU of one alone "
+        f"(the slower of the two; {min(both) / c_bare:.2f}x to {max(both) / c_bare:.2f}x)"
     )
     print(f"trace file    : {size / 1e6:.2f} MB, {messages} messages")
     for topic, n in sorted(counts.items()):
