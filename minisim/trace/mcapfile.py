@@ -54,6 +54,7 @@ _HEADER = np.dtype(
     ]
 )  # packed: the same 31 bytes as _MESSAGE
 assert _HEADER.itemsize == _MESSAGE.size
+_HEADER_BYTES = np.dtype(("V", _MESSAGE.size))  # one header as raw bytes
 _INDEX_HEAD = struct.Struct("<BQHI")  # a message index's opcode, length, channel, array size
 _ZSTD_LEVEL = 1  # level 3 (mcap-python's) costs the writer 2% more instructions for 1% fewer bytes
 # A chunk's records are checked by the zstd frame's own checksum (XXH64 of the uncompressed
@@ -158,8 +159,8 @@ class McapFile:
             return
         ns, cids, datas = zip(*batch, strict=True)
         lens = np.fromiter(map(len, datas), dtype=np.int64, count=n)
-        ns_a = np.array(ns, dtype=np.int64)
-        cid_a = np.array(cids, dtype=np.int64)
+        ns_a = np.fromiter(ns, dtype=np.int64, count=n)  # fromiter: no type discovery
+        cid_a = np.fromiter(cids, dtype=np.int64, count=n)
         total = _MESSAGE_OVERHEAD + lens
         i = 0
         while i < n:
@@ -193,22 +194,27 @@ class McapFile:
         head["sequence"] = np.arange(self._sequence + 1, self._sequence + m + 1)
         head["log_time"] = ns
         head["publish_time"] = ns
-        raw = head.tobytes()
-        size = _MESSAGE_OVERHEAD
         parts: list[bytes] = [b""] * (2 * m)
-        parts[::2] = [raw[k : k + size] for k in range(0, len(raw), size)]
+        # Each header as its own bytes, split in C: a void dtype keeps trailing NUL bytes (a
+        # bytes dtype would strip them), a seventh of the time of slicing in Python.
+        parts[::2] = head.view(_HEADER_BYTES).tolist()
         parts[1::2] = datas
         self._parts += parts
         offsets = after - (_MESSAGE_OVERHEAD + lens)  # where each message starts
-        channels, first, counts = np.unique(cids, return_index=True, return_counts=True)
-        index = self._index
-        for k in np.argsort(first, kind="stable"):  # channels in order of first appearance
-            cid = int(channels[k])
-            mine = cids == cid
-            pairs = np.empty((int(counts[k]), 2), dtype=np.int64)
-            pairs[:, 0], pairs[:, 1] = ns[mine], offsets[mine]
-            index.setdefault(cid, []).append(pairs)
-            self._counts[cid - 1] += int(counts[k])
+        # The index entries grouped by channel with one stable sort (a channel's entries keep
+        # their order), instead of a mask per channel.
+        order = np.argsort(cids, kind="stable")
+        grouped = cids[order]
+        starts = np.flatnonzero(np.concatenate(([True], grouped[1:] != grouped[:-1])))
+        bounds = np.append(starts, m).tolist()
+        channels = grouped[starts].tolist()
+        pairs = np.empty((m, 2), dtype=np.int64)
+        pairs[:, 0], pairs[:, 1] = ns[order], offsets[order]
+        index, counts = self._index, self._counts
+        for k in np.argsort(order[starts], kind="stable").tolist():  # by first appearance
+            cid, a, b = channels[k], bounds[k], bounds[k + 1]
+            index.setdefault(cid, []).append(pairs[a:b])
+            counts[cid - 1] += b - a
         self._size = int(after[-1])
         self._sequence += m
 

@@ -73,6 +73,9 @@ _NO_END = msg.BehaviourEnd(-1, "", -1, "", -1, "", 0.0, 0.0)  # "ended" when non
 _WELL_FP = 400 * FIXED
 _ZEROS = (0,) * 12  # a first segment's "previous" values and rates
 _DEFER = 2048  # closed segments whose points are found together, at most
+#: Zero-padded numbers for the log's clock, looked up: format specs cost five times as much.
+_TWO = [f"{i:02d}" for i in range(100)]
+_THREE = [f"{i:03d}" for i in range(1000)]
 
 
 def start_ns(scenario: Scenario) -> int:
@@ -190,7 +193,7 @@ class _Core:
         self._lo_a, self._hi_a = np.array(self._lo), np.array(self._hi)
         self._ideal_a = np.array(self._ideal)
         self._deferred: list[int] = []  # closed segments, kinks.ROW integers each, flat
-        self._deferred_robots: list[_Robot] = []
+        self._deferred_owners: list[int] = []  # each deferred segment's robot (its index)
         hz = scenario.trace.drives_hz
         self._sample_ms = round(1000 / hz) if hz > 0 else 0
         self._flush_every = scenario.trace.flush_every_ms
@@ -304,7 +307,7 @@ class _Core:
         if date is None:
             date = self._dates[day] = f"{dt.datetime.fromtimestamp(day * 86_400, dt.UTC):%Y-%m-%d}"
         hours, rest = divmod(rest, 3600)
-        clock = f"{hours:02d}:{rest // 60:02d}:{rest % 60:02d}.{t_ms % 1000:03d}"
+        clock = f"{_TWO[hours]}:{_TWO[rest // 60]}:{_TWO[rest % 60]}.{_THREE[t_ms % 1000]}"
         recent = r.recent
         recent.appendleft(
             orjson.dumps(
@@ -405,8 +408,8 @@ class _Core:
             p, pspan = prev
             row = (seg.tick, span, 1, pspan, *seg.values, *seg.rates, *p.values, *p.rates)
         self._deferred += row
-        self._deferred_robots.append(robot)
-        if len(self._deferred_robots) >= _DEFER:
+        self._deferred_owners.append(robot.index)
+        if len(self._deferred_owners) >= _DEFER:
             self._points_of_deferred()
 
     def _points_of_deferred(self) -> None:
@@ -415,8 +418,8 @@ class _Core:
             return
         flat = self._deferred
         rows = np.fromiter(flat, dtype=np.int64, count=len(flat)).reshape(-1, kinks.ROW)
-        robots = self._deferred_robots
-        self._deferred, self._deferred_robots = [], []
+        owners = self._deferred_owners
+        self._deferred, self._deferred_owners = [], []
         seg, group, tick = kinks.segment_points(rows, self._lo_a, self._hi_a, self._ideal_a)
         k = tick - rows[seg, kinks.START]
         v = rows[seg, kinks.VALUES]
@@ -424,7 +427,7 @@ class _Core:
         x = np.clip(v + k[:, None] * r, self._lo_a, self._hi_a)
         t_ms = tick * self._tick_ms
         ns = self._t0 + t_ms * 1_000_000
-        owner = np.fromiter((rb.index for rb in robots), dtype=np.int64, count=len(robots))[seg]
+        owner = np.fromiter(owners, dtype=np.int64, count=len(owners))[seg]
         # Drive points, then stimuli points, each in (segment, tick) order: the buffer's stable
         # sort by time gives a robot's drive point before its stimuli point at an instant.
         # The messages are built and encoded a batch at a time (messages.json_lines).
