@@ -204,9 +204,7 @@ class FixedPolicy:
 
     def q_rows(self) -> tuple[tuple[float, ...], ...]:
         """:attr:`q` as a tuple of rows (what a snapshot record holds)."""
-        return tuple(
-            tuple(1.0 if a == chosen else 0.0 for a in range(N_ACTIONS)) for chosen in self.policy
-        )
+        return tuple(map(tuple, self.q.tolist()))
 
     @property
     def q(self) -> np.ndarray:
