@@ -15,6 +15,7 @@ such a list as ``list[Record]`` gives the same records back.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable
 
 import msgspec
@@ -188,14 +189,21 @@ class Bus(list):
     It is a list so that ``if bus:`` — asked before building any record — is a C-level truth test:
     emitters check it ~10 times per behaviour, and a run nobody listens to pays only that. With
     a single subscriber (a traced run: the trace writer) :meth:`emit` *is* that subscriber, one
-    Python call less per record (~160,000 in the five-day run); subscribe through the
+    Python call less per record (~140,000 in the five-day run); subscribe through the
     constructor or :meth:`subscribe`, which keep it bound.
 
     A subscriber may name the record types it does not take in an ``ignores`` attribute (a
     collection of types): a record no subscriber takes need not be made (:meth:`wants`).
+
+    A subscriber may also offer a ``sink``: a callable that takes the records in its place,
+    fixed for its life, such as a list's ``append`` (a call into C where calling the subscriber
+    runs a Python frame: measured with callgrind, that frame was a third of what tracing added
+    to the simulation's process). Such a subscriber hears of its records only at its
+    ``slice_ended(t_ms)``, which whoever advances the run calls (:meth:`slice_ended`) once
+    every record up to ``t_ms`` is out.
     """
 
-    __slots__ = ("emit",)
+    __slots__ = ("emit", "_slice_hooks")
 
     def __init__(self, subscribers: Iterable[Callable[[Record], None]] = ()) -> None:
         super().__init__(subscribers)
@@ -209,9 +217,20 @@ class Bus(list):
         self.append(subscriber)
         self._bind()
 
-    def _bind(self) -> None:
-        self.emit: Callable[[Record], None] = self[0] if len(self) == 1 else self._emit_all
+    def slice_ended(self, t_ms: int) -> None:
+        """The run has emitted every record up to ``t_ms``: tell the subscribers that ask."""
+        for hook in self._slice_hooks:
+            hook(t_ms)
 
-    def _emit_all(self, record: Record) -> None:
-        for subscriber in self:
-            subscriber(record)
+    def _bind(self) -> None:
+        sinks = [getattr(s, "sink", s) for s in self]
+        self._slice_hooks = [s.slice_ended for s in self if hasattr(s, "slice_ended")]
+        if len(sinks) == 1:
+            self.emit: Callable[[Record], None] = sinks[0]
+        else:
+            self.emit = functools.partial(_emit_all, tuple(sinks))
+
+
+def _emit_all(sinks: tuple[Callable[[Record], None], ...], record: Record) -> None:
+    for sink in sinks:
+        sink(record)

@@ -237,6 +237,7 @@ class HouseholdEnv(gymnasium.Env):
         else:
             state, reward, truncated = self._robot.peek_state(), 0.0, True
             outcome, duration = UNFINISHED, external.end_ms - start
+        self.simulation.bus.slice_ended(self._robot.env.now)  # the trace takes its records
         info = self._info()
         info.update(behaviour=BEHAVIOURS[a], outcome=outcome, duration_ms=duration)
         observation = self._observe(state)

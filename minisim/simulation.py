@@ -43,7 +43,8 @@ from minisim.robot import Robot
 from minisim.spaces import N_ACTIONS, N_STATES
 from minisim.tally import Tally
 
-#: Simulated time advanced between two progress reports / stop checks.
+#: Simulated time advanced between two progress reports / stop checks (at most: a subscriber
+#: may ask for less, :meth:`Simulation.run`).
 SLICE_MS = HOUR
 
 
@@ -284,16 +285,21 @@ class Simulation:
         if self.external:
             raise RuntimeError("an external agent's run advances through its ExternalAgent")
         total = self.scenario.duration_ms
+        bus = self.bus
+        # A subscriber may ask for shorter slices (the trace writer: its flush period, as it
+        # takes its records at slice ends); the results do not depend on the slices.
+        slice_ms = min([SLICE_MS, *(getattr(s, "slice_ms", SLICE_MS) for s in bus)])
         wall0 = time.perf_counter()
         while self.done_ms < total:
             if should_stop is not None and should_stop():
                 self.interrupted = True
                 break
-            self.done_ms = min(total, self.done_ms + SLICE_MS)
+            self.done_ms = min(total, self.done_ms + slice_ms)
             for world in self.worlds.values():
                 run_until(world.env, self.done_ms)
                 if world.lazy_samples:
                     world.robot.flush_samples(self.done_ms)
+            bus.slice_ended(self.done_ms)
             if progress is not None:
                 progress(self.done_ms, total)
         self.wall_seconds += time.perf_counter() - wall0

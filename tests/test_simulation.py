@@ -150,6 +150,37 @@ def test_slicing_does_not_change_the_results(monkeypatch):
     assert _trajectory_columns(a) == _trajectory_columns(b)
 
 
+class _Sink:
+    """A subscriber that takes its records through a list's ``append`` (the bus's ``sink``)
+    and notes each slice end with how many records it had then."""
+
+    def __init__(self, slice_ms):
+        self.records, self.ends, self.slice_ms = [], [], slice_ms
+        self.sink = self.records.append
+
+    def __call__(self, record):
+        raise AssertionError("the bus calls the sink, not the subscriber")
+
+    def slice_ended(self, t_ms):
+        self.ends.append((t_ms, len(self.records)))
+
+
+@pytest.mark.parametrize("mode", ["shared", "twins"])
+def test_a_sink_takes_every_record_and_hears_every_slice_end(mode):
+    scenario = household_scenario(duration_ms=6 * HOUR)
+    plain = []
+    sink = _Sink(25 * 60_000)  # shorter slices than SLICE_MS: it asks for them
+    a = simulation.run(scenario, 4, mode=mode, subscribers=[plain.append, sink], keep_steps=True)
+    assert len(plain) > 1000 and sink.records == plain
+    assert [t for t, _ in sink.ends] == [*range(25 * 60_000, 6 * HOUR, 25 * 60_000), 6 * HOUR]
+    # Every record up to a slice's end is in when it ends (SimPy runs until, not at, the end).
+    for t, n in sink.ends[:-1]:
+        assert max(r.t_ms for r in plain[:n]) < t <= min(r.t_ms for r in plain[n:])
+    b = simulation.run(scenario, 4, mode=mode, keep_steps=True)
+    name = next(iter(a.robots))
+    assert _trajectory_columns(a, name) == _trajectory_columns(b, name)
+
+
 def _samples_and_tally(result):
     out = {}
     for name, robot in result.robots.items():

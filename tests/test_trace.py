@@ -271,6 +271,30 @@ def test_same_seed_same_bytes_and_tracing_changes_nothing(tmp_path):
     assert strip(summarize(untraced)) == strip(summarize(a))
 
 
+@pytest.mark.parametrize("mode", ["shared", "twins"])
+def test_the_bytes_do_not_depend_on_how_the_run_is_sliced(tmp_path, monkeypatch, mode):
+    # The writer takes its records at slice ends (a list's append in between): however the
+    # run is cut, every record reaches it, in order.
+    scenario = load_scenario(LOCKDOWN, {"duration": "5h"})
+    write_trace(tmp_path / "hourly.mcap", scenario, seed=2, mode=mode)
+    monkeypatch.setattr(simulation, "SLICE_MS", 13 * 60_000 + 7)
+    write_trace(tmp_path / "sliced.mcap", scenario, seed=2, mode=mode)
+    hourly = (tmp_path / "hourly.mcap").read_bytes()
+    assert len(hourly) > 100_000
+    if mode == "shared":
+        assert hourly == (tmp_path / "sliced.mcap").read_bytes()
+    else:
+        # Twins' records interleave slice by slice: messages of the two robots at one instant
+        # may swap places in the file, each topic's are the same.
+        def by_topic(path):
+            topics = {}
+            for topic, t, message, _ in read_all(path)[0]:
+                topics.setdefault(topic, []).append((t, message))
+            return topics
+
+        assert by_topic(tmp_path / "hourly.mcap") == by_topic(tmp_path / "sliced.mcap")
+
+
 def test_twins_trace_prefixes_robot_topics_and_logs_people_once(tmp_path):
     scenario = load_scenario(LOCKDOWN, {"duration": "4h"})
     path = tmp_path / "twins.mcap"

@@ -940,9 +940,13 @@ class TraceWriter:
 
     def _start(self, scenario: Scenario, seed: int, mode: str) -> None:
         """Start the writing process."""
-        self._flush_every = scenario.trace.flush_every_ms
+        self._flush_every = self.slice_ms = scenario.trace.flush_every_ms
         self._next_send = self._flush_every
         self._buffer: list[ev.Record] = []
+        # The bus hands the records straight to the buffer (:class:`ev.Bus`), in C: calling
+        # this object for each was a third of what the trace added to the simulation's
+        # process (callgrind). They go at slice ends, which come at least every flush period.
+        self.sink = self._buffer.append
         self._encode = msgspec.msgpack.Encoder(enc_hook=_plain).encode
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
@@ -968,21 +972,34 @@ class TraceWriter:
         self._abandon = weakref.finalize(self, self._conn.close)
 
     def __call__(self, record: ev.Record) -> None:
-        if type(record) is ev.QTable:
-            record = QTableMessage(record.t_ms, record.learner, qtable_message(record.q))
-        buffer = self._buffer
-        buffer.append(record)
-        if len(buffer) >= _BATCH or record.t_ms >= self._next_send:
-            self._send(record.t_ms)
+        """Take one record (a caller that is no :class:`ev.Bus`: the bus uses :attr:`sink`)."""
+        self._buffer.append(record)
+        self.slice_ended(record.t_ms)
+
+    def slice_ended(self, t_ms: int) -> None:
+        """The records up to ``t_ms`` are in: forward them once they pass the next flush time
+        (or fill a batch)."""
+        if t_ms >= self._next_send or len(self._buffer) >= _BATCH:
+            self._send(t_ms)
 
     def _send(self, t_ms: int) -> None:
         """Forward the batch; the next one goes at the latest when the records pass the next
         flush time, so the process can flush what a crash must not lose."""
-        if self._buffer:
-            batch, self._buffer = self._buffer, []
+        batch = self._buffer
+        if batch:
+            # Each Q-table snapshot as its message (found by a scan in C: a few per slice).
+            types = list(map(type, batch))
+            i = -1
+            with contextlib.suppress(ValueError):
+                while True:
+                    i = types.index(ev.QTable, i + 1)
+                    r = batch[i]
+                    batch[i] = QTableMessage(r.t_ms, r.learner, qtable_message(r.q))
+            data = self._encode(batch)
+            batch.clear()  # the same list: the bus appends to it
             if self._send_error is None:  # after a failed send the records are dropped
                 try:
-                    self._conn.send_bytes(self._encode(batch))
+                    self._conn.send_bytes(data)
                 except OSError as exc:  # the process is gone: close() says why
                     self._send_error = exc
                 except BaseException as exc:
@@ -1052,3 +1069,6 @@ class _InProcessTraceWriter(TraceWriter):
 
     def __call__(self, record: ev.Record) -> None:
         self._core.handlers[type(record)](record)
+
+    def slice_ended(self, t_ms: int) -> None:
+        pass  # every record is written as it comes
