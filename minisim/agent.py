@@ -117,13 +117,21 @@ class RobotLife:
             if bus:
                 updates.append((name, q_before, q_after, alpha, temperature, planning_updates))
         if bus:
-            if updates:  # an outside agent (minisim.gym) has no built-in learner to report
-                bus.emit(ev.LearnersStep(now, robot.name, s, a, r, s2, tuple(updates)))
-            bus.emit(ev.BehaviourEnded(now, robot.name, a, s, s2, outcome, duration_ms, r))
             # The wellbeing now: Eq. 10 of the deficits conclude() just gave (robot.wellbeing()).
-            wellbeing = eq.wellbeing(after)
             bus.emit(
-                ev.Decision(now, robot.name, tuple(robot.last_motivations), s2 >> 2, s2, wellbeing)
+                ev.BehaviourEnded(
+                    now,
+                    robot.name,
+                    a,
+                    s,
+                    s2,
+                    outcome,
+                    duration_ms,
+                    r,
+                    tuple(robot.last_motivations),
+                    eq.wellbeing(after),
+                    tuple(updates),
+                )
             )
         # The next decision (_decide, inlined for the built-in learners).
         self.state = s2

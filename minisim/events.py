@@ -9,7 +9,7 @@ robot that lived it (``"robot"`` in shared mode, the learner id in twins mode, D
 Records are msgspec Structs, frozen, not tracked by the garbage collector (they hold only
 numbers, strings and tuples of them): one is built in C in a third of an attrs instance's time,
 and a list of them is encoded for the trace's writing process (:mod:`minisim.trace.writer`) in
-C, as arrays tagged with their type's number; a traced five-day run builds ~120,000. Decoding
+C, as arrays tagged with their type's number; a traced five-day run builds ~100,000. Decoding
 such a list as ``list[Record]`` gives the same records back.
 """
 
@@ -101,17 +101,6 @@ class Drives(_Record, tag=5):
         return tuple(x / FIXED for x in self.rates_fp)
 
 
-class Decision(_Record, tag=6):
-    """A decision point: motivations, the dominant one and the perceived state."""
-
-    t_ms: int
-    robot: str
-    motivations: tuple[float, ...]
-    dominant: int
-    state: int
-    wellbeing: float
-
-
 class BehaviourStarted(_Record, tag=7):
     t_ms: int
     robot: str
@@ -121,8 +110,20 @@ class BehaviourStarted(_Record, tag=7):
 
 
 class BehaviourEnded(_Record, tag=8):
-    """How a behaviour ended: ``outcome`` is ``"success"``, ``"failed"`` (its needs were missing
-    at the start) or ``"lost"`` (they were lost mid-way), D-6."""
+    """A behaviour ended and the robot decides again: one record per step of its life.
+
+    The transition ``(state, behaviour, reward, next_state)``; how the behaviour ended
+    (``outcome`` is ``"success"``, ``"failed"`` (its needs were missing at the start) or
+    ``"lost"`` (they were lost mid-way), D-6); every learner's update from it, in the order of
+    the scenario's learners (three in shared mode, D-13, one in twins mode, none for an outside
+    agent), each ``(learner, q_before, q_after, alpha, temperature, planning_updates)`` with
+    ``temperature`` None for a learner without one; and what the next decision sees: the
+    motivations and the wellbeing now (the dominant motivation is ``next_state >> 2``).
+
+    One record where there were three (the end, the updates, the decision, all at this
+    instant): each record costs the simulation's process a build and a hand-over to the trace,
+    and the writing process a decode and a dispatch.
+    """
 
     t_ms: int
     robot: str
@@ -132,21 +133,14 @@ class BehaviourEnded(_Record, tag=8):
     outcome: str
     duration_ms: int
     reward: float
-
-
-class LearnersStep(_Record, tag=9):
-    """Every learner's update from one transition ``(state, action, reward, next_state)``: one
-    record per decision (three learners in shared mode, D-13, one in twins mode), in the order
-    of the scenario's learners. Each of ``updates`` is ``(learner, q_before, q_after, alpha,
-    temperature, planning_updates)``; ``temperature`` is None for a learner without one."""
-
-    t_ms: int
-    robot: str
-    state: int
-    action: int
-    reward: float
-    next_state: int
+    motivations: tuple[float, ...]
+    wellbeing: float
     updates: tuple[tuple[str, float, float, float, float | None, int], ...]
+
+    @property
+    def dominant(self) -> int:
+        """The dominant motivation at the next decision (the perceived state's top bits)."""
+        return self.next_state >> 2
 
 
 class QTable(_Record, tag=10):
@@ -174,10 +168,8 @@ Record = (
     | Perception
     | Music
     | Drives
-    | Decision
     | BehaviourStarted
     | BehaviourEnded
-    | LearnersStep
     | QTable
     | Sample
 )

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import attrs
 import gymnasium
+import msgspec
 import numpy as np
 import pytest
 from conftest import LOCKDOWN, fixed_durations, household_scenario
@@ -71,13 +72,19 @@ def test_q_learning_through_the_env_learns_the_q_table_of_minisim_run(seed):
 
 
 def _world_records(records):
-    """Everything but what only the built-in learners emit (and the run header naming them),
-    in order; the drives as the path they give, each instant's values and the rates from there
-    (the built-in learners' life leaves a behaviour's idle rates to the next begin() at its
-    end's instant, Robot.conclude: one record instead of two there)."""
-    skip = (ev.LearnersStep, ev.QTable, ev.RunStarted, ev.Drives)
+    """Everything but what only the built-in learners emit (their updates, their Q tables, and
+    the run header naming them), in order; the drives as the path they give, each instant's
+    values and the rates from there (the built-in learners' life leaves a behaviour's idle
+    rates to the next begin() at its end's instant, Robot.conclude: one record instead of two
+    there)."""
+    skip = (ev.QTable, ev.RunStarted, ev.Drives)
     path = {(r.robot, r.t_ms): (r.values_fp, r.rates_fp) for r in records if type(r) is ev.Drives}
-    return [r for r in records if not isinstance(r, skip)], path
+    kept = [
+        msgspec.structs.replace(r, updates=()) if type(r) is ev.BehaviourEnded else r
+        for r in records
+        if not isinstance(r, skip)
+    ]
+    return kept, path
 
 
 def _coincidences():

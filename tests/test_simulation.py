@@ -32,9 +32,9 @@ def test_exact_and_tick_integrators_agree_at_every_decision_point_over_a_day():
     scenario = household_scenario(duration_ms=DAY)
     exact, exact_records = _collect(with_model(scenario, integrator="exact"), 3)
     tick, tick_records = _collect(with_model(scenario, integrator="tick"), 3)
-    decisions = [r for r in exact_records if isinstance(r, ev.Decision)]
-    assert len(decisions) > 1000
-    assert decisions == [r for r in tick_records if isinstance(r, ev.Decision)]
+    steps = [r for r in exact_records if isinstance(r, ev.BehaviourEnded)]
+    assert len(steps) > 1000
+    assert steps == [r for r in tick_records if isinstance(r, ev.BehaviourEnded)]
     assert _trajectory_columns(exact) == _trajectory_columns(tick)
     drives_exact = [r for r in exact_records if isinstance(r, ev.Drives)]
     assert drives_exact == [r for r in tick_records if isinstance(r, ev.Drives)]

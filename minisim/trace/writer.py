@@ -248,10 +248,8 @@ class _Core:
             ev.Presence: self._presence,
             ev.Perception: self._perception,
             ev.Music: self._music,
-            ev.Decision: self._decision,
             ev.BehaviourStarted: self._behaviour_started,
             ev.BehaviourEnded: self._behaviour_ended,
-            ev.LearnersStep: self._learners_step,
             ev.QTable: self._qtable,
             QTableMessage: self._qtable_message,
             ev.Sample: _ignore,  # the lossless drives already give the wellbeing at every tick
@@ -711,7 +709,8 @@ class _Core:
         self._put(r.t_ms, robot.music, {"on": r.on})
         self._log(r.t_ms, r.robot, sc.INFO, f"music player {'on' if r.on else 'off'}")
 
-    def _decision(self, r: ev.Decision) -> None:
+    def _motivations(self, robot: _Robot, r: ev.BehaviourEnded) -> None:
+        """The ``/motivations`` message of the decision after ``r``."""
         # To 9 decimals: what the float arithmetic of Eq. 7 adds beyond that is noise
         # (0.09999999999999432), which a viewer's legend prints in full.
         # round(x * 1e9) / 1e9: the double nearest the 9-decimal value, as round(x, 9) gives
@@ -722,13 +721,13 @@ class _Core:
             round(m1 * 1e9) / 1e9,
             round(m2 * 1e9) / 1e9,
             round(m3 * 1e9) / 1e9,
-            r.dominant,
-            MOTIVATIONS[r.dominant],
-            r.state,
-            STATE_LABELS[r.state],
+            r.next_state >> 2,
+            MOTIVATIONS[r.next_state >> 2],
+            r.next_state,
+            STATE_LABELS[r.next_state],
             round(r.wellbeing * 1e9) / 1e9,
         )
-        self._put_encoded(r.t_ms, self._robots[r.robot].motivations, msg.encode(message))
+        self._put_encoded(r.t_ms, robot.motivations, msg.encode(message))
 
     def _behaviour_started(self, r: ev.BehaviourStarted) -> None:
         robot = self._robots[r.robot]
@@ -779,7 +778,11 @@ class _Core:
         self._put_encoded(t_ms, robot.behaviour, msg.encode(message))
 
     def _behaviour_ended(self, r: ev.BehaviourEnded) -> None:
+        """A step: the learners' updates, the end (written with the next start, at this
+        instant), the next decision's motivations, in the order of their messages."""
         robot = self._robots[r.robot]
+        if r.updates:  # an outside agent (minisim.gym) has no built-in learner to report
+            self._learners_step(robot, r)
         if robot.ended is not None:  # two ends without a start between: the first on its own
             self._write_behaviour(robot, robot.ended.t_ms, None, robot.ended)
         robot.ended = r
@@ -789,10 +792,10 @@ class _Core:
         if r.outcome in (FAILED, LOST):
             why = "its needs were missing at the start" if r.outcome == FAILED else "lost its needs"
             self._log(r.t_ms, r.robot, sc.INFO, f"{BEHAVIOURS[r.behaviour]} {r.outcome}: {why}")
+        self._motivations(robot, r)
 
-    def _learners_step(self, r: ev.LearnersStep) -> None:
-        """The decision's ``/learners/step`` message: every learner's update in one."""
-        robot = self._robots[r.robot]
+    def _learners_step(self, robot: _Robot, r: ev.BehaviourEnded) -> None:
+        """The step's ``/learners/step`` message: every learner's update in one."""
         acting = robot.overview.learner
         updates = {}
         for name, q_before, q_after, alpha, temperature, planning in r.updates:
@@ -804,8 +807,8 @@ class _Core:
         message = robot.step_message(
             r.state,
             STATE_LABELS[r.state],
-            r.action,
-            BEHAVIOURS[r.action],
+            r.behaviour,
+            BEHAVIOURS[r.behaviour],
             r.reward,
             r.next_state,
             *[updates[name] for name in robot.step_learners],
