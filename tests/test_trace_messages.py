@@ -71,3 +71,23 @@ def test_a_message_encodes_as_the_dict_with_the_same_keys(struct, schema, data):
         expected,
         orjson.dumps(dict(zip(keys, reversed(values), strict=True))),
     ]
+
+
+def _same_double(a: float, b: float) -> bool:
+    return orjson.dumps(a) == orjson.dumps(b)  # -0.0 and 0.0 apart
+
+
+# Halves at the 9th decimal (where half-to-even decides), around the float path's limit
+# (2**51 / 1e9), beyond it, and whatever hypothesis finds.
+HALVES = [(k + 0.5) / 1e9 for k in range(-3, 3)] + [2.5e-9, 0.5e-9, -1.5e-9, 12.0000000005]
+EDGES = [2.25e6, 2.251799813685248e6, 2.2517998136852485e6, -2.2517998136852485e6, 1e12, -0.0]
+
+
+@pytest.mark.parametrize("x", HALVES + EDGES)
+def test_nine_decimals_is_round_to_nine_decimals(x):
+    assert _same_double(msg.nine_decimals(x), round(x * 1e9) / 1e9)
+
+
+@given(st.floats(min_value=-1e13, max_value=1e13, allow_nan=False))
+def test_nine_decimals_is_round_to_nine_decimals_anywhere(x):
+    assert _same_double(msg.nine_decimals(x), round(x * 1e9) / 1e9)

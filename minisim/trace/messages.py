@@ -52,6 +52,22 @@ _ENCODER = msgspec.json.Encoder()
 encode = _ENCODER.encode
 
 
+#: 1.5 * 2**52: for |v| < 2**51, ``v + _MAGIC - _MAGIC`` is ``v`` rounded to an integer, half
+#: to even (the sum's last bit is the units' place), in float arithmetic.
+_MAGIC = 6755399441055744.0
+_LIMIT = 2.0**51
+
+
+def nine_decimals(x: float) -> float:
+    """``round(x * 1e9) / 1e9``: the double nearest ``x`` to 9 decimals, as ``round(x, 9)``
+    gives for these magnitudes, without building the integer ``round`` returns (a fifth of
+    the time of ``round``, which stays for |x| >= 2**51 / 1e9, about 2.25e6)."""
+    v = x * 1e9
+    if -_LIMIT < v < _LIMIT:
+        return (v + _MAGIC - _MAGIC) / 1e9
+    return round(v) / 1e9
+
+
 def json_lines(messages: list[msgspec.Struct]) -> list[bytes]:
     """Each message's JSON (JSON text never holds a raw newline: one line each)."""
     return _ENCODER.encode_lines(messages).split(b"\n")[:-1]

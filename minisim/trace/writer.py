@@ -149,6 +149,7 @@ class _Robot:
         "learners",
         "step_message",
         "step_learners",
+        "acting",
         "log",
         "log_recent",
         "perception",
@@ -170,6 +171,7 @@ class _Robot:
         self.drives = self.stimuli = self.motivations = self.behaviour = self.learners = 0
         self.step_message: Any = None  # the /learners/step Struct of its learners
         self.step_learners: tuple[str, ...] = ()  # their order in it
+        self.acting: int | None = None  # the acting learner's place in a step's updates
         self.log = self.log_recent = self.perception = self.music = 0  # registered when used
         self.recent: collections.deque[bytes] = collections.deque(
             maxlen=sc.RECENT_LINES
@@ -712,20 +714,20 @@ class _Core:
     def _motivations(self, robot: _Robot, r: ev.BehaviourEnded) -> None:
         """The ``/motivations`` message of the decision after ``r``."""
         # To 9 decimals: what the float arithmetic of Eq. 7 adds beyond that is noise
-        # (0.09999999999999432), which a viewer's legend prints in full.
-        # round(x * 1e9) / 1e9: the double nearest the 9-decimal value, as round(x, 9) gives
-        # for these magnitudes (0-200), in a third of its time.
+        # (0.09999999999999432), which a viewer's legend prints in full (msg.nine_decimals).
+        nine = msg.nine_decimals
         m0, m1, m2, m3 = r.motivations
+        dominant = r.next_state >> 2
         message = msg.Motivations(
-            round(m0 * 1e9) / 1e9,
-            round(m1 * 1e9) / 1e9,
-            round(m2 * 1e9) / 1e9,
-            round(m3 * 1e9) / 1e9,
-            r.next_state >> 2,
-            MOTIVATIONS[r.next_state >> 2],
+            nine(m0),
+            nine(m1),
+            nine(m2),
+            nine(m3),
+            dominant,
+            MOTIVATIONS[dominant],
             r.next_state,
             STATE_LABELS[r.next_state],
-            round(r.wellbeing * 1e9) / 1e9,
+            nine(r.wellbeing),
         )
         self._put_encoded(r.t_ms, robot.motivations, msg.encode(message))
 
@@ -796,14 +798,16 @@ class _Core:
 
     def _learners_step(self, robot: _Robot, r: ev.BehaviourEnded) -> None:
         """The step's ``/learners/step`` message: every learner's update in one."""
-        acting = robot.overview.learner
-        updates = {}
-        for name, q_before, q_after, alpha, temperature, planning in r.updates:
-            if temperature is None:
-                temperature = 0.0
-            updates[name] = msg.Update(q_before, q_after, alpha, temperature, planning)
-            if name == acting:
-                robot.overview.step(r.t_ms, temperature, r.reward)
+        Update = msg.Update
+        updates = [
+            Update(q_before, q_after, alpha, 0.0 if temperature is None else temperature, planning)
+            for _, q_before, q_after, alpha, temperature, planning in r.updates
+        ]
+        acting = robot.acting
+        if acting is None:  # the first step
+            acting = self._step_order(robot, r)
+        if acting >= 0:
+            robot.overview.step(r.t_ms, updates[acting].temperature, r.reward)
         message = robot.step_message(
             r.state,
             STATE_LABELS[r.state],
@@ -811,9 +815,21 @@ class _Core:
             BEHAVIOURS[r.behaviour],
             r.reward,
             r.next_state,
-            *[updates[name] for name in robot.step_learners],
+            *updates,
         )
         self._put_encoded(r.t_ms, robot.learners, msg.encode(message))
+
+    @staticmethod
+    def _step_order(robot: _Robot, r: ev.BehaviourEnded) -> int:
+        """The acting learner's place in a robot's updates (-1: none of them), checked to be
+        the message's order at the robot's first step: it is the order of its learners, fixed
+        for the run (:class:`ev.BehaviourEnded`)."""
+        names = tuple(u[0] for u in r.updates)
+        if names != robot.step_learners:
+            raise ValueError(f"updates of {names} where {robot.step_learners} were expected")
+        learner = robot.overview.learner
+        robot.acting = names.index(learner) if learner in names else -1
+        return robot.acting
 
     def _qtable(self, r: ev.QTable) -> None:
         self._qtable_message(QTableMessage(r.t_ms, r.learner, qtable_message(r.q)))
