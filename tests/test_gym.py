@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -297,12 +298,12 @@ def test_trace_is_the_trace_of_minisim_run(tmp_path):
         # Not the learners' topics, nor the header line naming the learners (in /log, and in
         # the history of /log/recent).
         out = []
-        for topic, time, m, _ in messages:
+        for topic, t, m, _ in messages:
             if topic.startswith("/learner") or header(m.get("message", "")):
                 continue
             if topic == "/log/recent":
                 m = {"lines": [line for line in m["lines"] if not header(line["message"])]}
-            out.append((topic, time, m))
+            out.append((topic, t, m))
         return out
 
     assert world(messages) == world(read_all(reference)[0])
@@ -335,3 +336,34 @@ def test_example_hand_rule_vs_learners_runs():
 
 def test_the_module_registers_on_import():
     assert minisim.gym.ENV_ID == "minisim/Household-v0" in gymnasium.registry
+
+
+def _size_beyond(path: Path, size: int, timeout_s: float = 30.0) -> int:
+    """The file's size once it has grown past ``size`` (0 if it did not in time)."""
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        now = path.stat().st_size if path.exists() else 0
+        if now > size:
+            return now
+        time.sleep(0.05)
+    return 0
+
+
+def test_an_episode_s_trace_is_written_while_it_runs(tmp_path):
+    # The trace writer takes its records at the end of each step (the bus's slice hook), so
+    # its process flushes every flush period of the episode, as in a minisim run.
+    overrides = {**ONLY_Q, "trace.flush_every": "10m"}
+    env = make(overrides=overrides, duration="1d", trace=tmp_path / "ep.mcap")
+    part = tmp_path / "ep.mcap.part"
+    env.reset(seed=3)
+    header = _size_beyond(part, 0)  # the file's header, metadata and scenario
+    assert header > 0
+    t_ms = 0
+    while t_ms < HOUR:
+        _, _, _, truncated, info = env.step(0)
+        assert not truncated
+        t_ms = info["t_ms"]
+    assert _size_beyond(part, header) > header + 10_000  # the first hour's chunks
+    env.close()
+    times = [t for _, t, *_ in read_all(tmp_path / "ep.mcap")[0]]
+    assert max(times) - min(times) >= HOUR * 1_000_000  # ns: the whole hour, finished
