@@ -180,16 +180,16 @@ class Bus(list):
 
     It is a list so that ``if bus:`` — asked before building any record — is a C-level truth test:
     emitters check it ~10 times per behaviour, and a run nobody listens to pays only that. With
-    a single subscriber (a traced run: the trace writer) :meth:`emit` *is* that subscriber, one
-    Python call less per record (~140,000 in the five-day run); subscribe through the
-    constructor or :meth:`subscribe`, which keep it bound.
+    a single subscriber (a traced run: the trace writer) :meth:`emit` *is* that subscriber (or
+    its ``sink``), one Python call less per record (~100,000 in the five-day run); subscribe
+    through the constructor or :meth:`subscribe`, which keep it bound.
 
     A subscriber may name the record types it does not take in an ``ignores`` attribute (a
     collection of types): a record no subscriber takes need not be made (:meth:`wants`).
 
     A subscriber may also offer a ``sink``: a callable that takes the records in its place,
     fixed for its life, such as a list's ``append`` (a call into C where calling the subscriber
-    runs a Python frame: measured with callgrind, that frame was a third of what tracing added
+    runs a Python frame: measured with callgrind, that frame was a sixth of what tracing added
     to the simulation's process). Such a subscriber hears of its records only at its
     ``slice_ended(t_ms)``, which whoever advances the run calls (:meth:`slice_ended`) once
     every record up to ``t_ms`` is out.

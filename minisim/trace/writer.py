@@ -930,10 +930,13 @@ class TraceWriter:
     """Writes every record of a run to ``path`` (via ``path.part``). Use as a subscriber.
 
     Profiled, writing the trace cost about twice the simulation in Python (the lossless drive
-    points, the overview, JSON, MCAP framing): here it runs in a second process, and the
-    subscriber only keeps each record (a Q-table snapshot as its message, built here:
-    :class:`QTableMessage`) and forwards them in batches, encoded by msgspec
-    (MessagePack, in C: a sixth of what pickling them cost). The process decodes the same
+    points, the overview, JSON, MCAP framing): here it runs in a second process. The bus
+    appends each record to this subscriber's buffer (its ``sink``); at the end of each slice
+    of the run (``slice_ended``, at least every flush period: ``slice_ms``) the Q-table
+    snapshots become their messages (:class:`QTableMessage`) and the batch is forwarded,
+    encoded by msgspec (MessagePack, in C: a sixth of what pickling it cost). Called
+    directly, it takes one record (and forwards a batch that passes a flush time). The process
+    decodes the same
     records and runs the same code (:class:`_Core`) on the same sequence, so the bytes do not
     depend on the batching. A daemon process (a worker of a process pool, of Gymnasium's
     AsyncVectorEnv) may not start children: there the records go to :class:`_Core` in this
@@ -963,7 +966,7 @@ class TraceWriter:
         self._next_send = self._flush_every
         self._buffer: list[ev.Record] = []
         # The bus hands the records straight to the buffer (:class:`ev.Bus`), in C: calling
-        # this object for each was a third of what the trace added to the simulation's
+        # this object for each was a sixth of what the trace added to the simulation's
         # process (callgrind). They go at slice ends, which come at least every flush period.
         self.sink = self._buffer.append
         self._encode = msgspec.msgpack.Encoder(enc_hook=_plain).encode
