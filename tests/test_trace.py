@@ -600,3 +600,36 @@ def test_names_that_are_no_python_identifiers_reach_the_trace(tmp_path):
     assert "Ana María" in minutes[0]["people"]
     learner = [m for topic, _, m, _ in messages if topic == "/learners/minute"]
     assert {m["learner"] for m in learner} == {"my-q"}
+
+
+def test_the_writing_process_reads_batches_ahead_up_to_a_bound():
+    # The simulation's process must not wait for the writer to finish a batch before it can
+    # send the next (both processes' work per batch varies), nor run ahead without limit.
+    import multiprocessing as mp
+    import threading
+
+    from minisim.trace import writer as w
+
+    sending, receiving = mp.Pipe()
+    batches = w._read_ahead(receiving)
+    batch = bytes(150_000)  # the socket's buffer holds one of these, the reader the rest
+
+    def send(n):
+        return threading.Thread(
+            target=lambda: [sending.send_bytes(batch) for _ in range(n)], daemon=True
+        )
+
+    ahead = send(8)
+    ahead.start()
+    ahead.join(timeout=30)
+    assert not ahead.is_alive()  # sent while nothing was taken
+    too_far = send(80)
+    too_far.start()
+    too_far.join(timeout=2)
+    assert too_far.is_alive()  # held back: the reader's queue is full
+    assert all(batches() == batch for _ in range(88))
+    too_far.join(timeout=30)
+    assert not too_far.is_alive()
+    sending.send_bytes(b"")
+    assert batches() == b""
+    sending.close()

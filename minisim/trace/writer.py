@@ -36,9 +36,12 @@ import gc
 import multiprocessing as mp
 import operator
 import os
+import queue
 import signal
+import threading
 import weakref
 from bisect import bisect_right
+from collections.abc import Callable
 from itertools import chain
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -890,8 +893,9 @@ def _writer_main(
     decode = msgspec.msgpack.Decoder(list[_Forwarded]).decode
     handlers = core.handlers
     finished = False
+    batches = _read_ahead(conn)
     try:
-        while data := conn.recv_bytes():
+        while data := batches():
             for record in decode(data):
                 handlers[type(record)](record)
         finished = True
@@ -909,6 +913,41 @@ def _writer_main(
         return
     if finished:
         conn.send(core.messages)
+
+
+#: Batches the writing process reads ahead of the one it is writing (each about an hour of the
+#: run: ~100 kB).
+_READ_AHEAD = 16
+
+
+def _read_ahead(conn: Connection) -> Callable[[], bytes]:
+    """The batches from ``conn`` (``b""`` ends them; ``EOFError``/``OSError`` as read), read by
+    a thread up to :data:`_READ_AHEAD` ahead. Both processes' work per batch varies: reading
+    one at a time, each waited for the other now and then, and a traced run took 58 ms longer
+    than its busier process's CPU time (median of 20 five-day runs); reading ahead, 32 ms.
+    Reading blocks outside the GIL, so the thread takes little from the writing."""
+    ready: queue.Queue[bytes | BaseException] = queue.Queue(maxsize=_READ_AHEAD)
+
+    def read() -> None:
+        while True:
+            try:
+                data = conn.recv_bytes()
+            except (EOFError, OSError) as exc:
+                ready.put(exc)
+                return
+            ready.put(data)
+            if not data:
+                return
+
+    threading.Thread(target=read, name="minisim-trace-reader", daemon=True).start()
+
+    def get() -> bytes:
+        item = ready.get()
+        if isinstance(item, BaseException):
+            raise item
+        return item
+
+    return get
 
 
 def _report(conn: Connection, exc: OSError) -> None:
