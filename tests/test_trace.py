@@ -613,13 +613,14 @@ def test_the_writing_process_reads_batches_ahead_up_to_a_bound():
     sending, receiving = mp.Pipe()
     batches = w._read_ahead(receiving)
     batch = bytes(150_000)  # the socket's buffer holds one of these, the reader the rest
+    assert w._READ_AHEAD >= 3
 
     def send(n):
         return threading.Thread(
             target=lambda: [sending.send_bytes(batch) for _ in range(n)], daemon=True
         )
 
-    ahead = send(8)
+    ahead = send(w._READ_AHEAD + 1)
     ahead.start()
     ahead.join(timeout=30)
     assert not ahead.is_alive()  # sent while nothing was taken
@@ -627,7 +628,7 @@ def test_the_writing_process_reads_batches_ahead_up_to_a_bound():
     too_far.start()
     too_far.join(timeout=2)
     assert too_far.is_alive()  # held back: the reader's queue is full
-    assert all(batches() == batch for _ in range(88))
+    assert all(batches() == batch for _ in range(w._READ_AHEAD + 81))
     too_far.join(timeout=30)
     assert not too_far.is_alive()
     sending.send_bytes(b"")

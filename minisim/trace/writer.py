@@ -915,17 +915,18 @@ def _writer_main(
         conn.send(core.messages)
 
 
-#: Batches the writing process reads ahead of the one it is writing (each about an hour of the
-#: run: ~100 kB).
-_READ_AHEAD = 16
+#: Batches the writing process reads ahead of the one it is writing (each a slice of the run,
+#: at most an hour: ~100 kB). What it has read but not written is lost if the machine crashes.
+_READ_AHEAD = 4
 
 
 def _read_ahead(conn: Connection) -> Callable[[], bytes]:
     """The batches from ``conn`` (``b""`` ends them; ``EOFError``/``OSError`` as read), read by
     a thread up to :data:`_READ_AHEAD` ahead. Both processes' work per batch varies: reading
     one at a time, each waited for the other now and then, and a traced run took 58 ms longer
-    than its busier process's CPU time (median of 20 five-day runs); reading ahead, 32 ms.
-    Reading blocks outside the GIL, so the thread takes little from the writing."""
+    than its busier process's CPU time (median of 20 five-day runs); reading 16 ahead, 32 ms
+    (4 and 16 did not differ: 47 and 41 ms over 15 runs each, later). Reading blocks outside
+    the GIL, so the thread takes little from the writing."""
     ready: queue.Queue[bytes | BaseException] = queue.Queue(maxsize=_READ_AHEAD)
 
     def read() -> None:
