@@ -720,7 +720,7 @@ class _Core:
         # (0.09999999999999432), which a viewer's legend prints in full (msg.nine_decimals).
         nine = msg.nine_decimals
         m0, m1, m2, m3 = r.motivations
-        dominant = r.next_state >> 2
+        dominant = r.dominant
         message = msg.Motivations(
             nine(m0),
             nine(m1),
