@@ -103,21 +103,6 @@ def qtable_message(q: tuple[tuple[float, ...], ...]) -> bytes:
     return msg.encode(msg.QTable(list(rows)))
 
 
-class QTableMessage(msgspec.Struct, frozen=True, gc=False, array_like=True, tag=64):
-    """A Q-table snapshot as its message: what :class:`TraceWriter` forwards instead of the
-    :class:`~minisim.events.QTable` record. Building it was a twelfth of the writing
-    process's work, which did more than the simulation's process, the other stage of the
-    pipeline: the two are closer to even (the bytes are the same either way)."""
-
-    t_ms: int
-    learner: str
-    data: bytes
-
-
-#: What the writing process reads: the run's records and the messages built for it.
-_Forwarded = ev.Record | QTableMessage
-
-
 def _ignore(record: ev.Record) -> None:
     pass
 
@@ -256,7 +241,6 @@ class _Core:
             ev.BehaviourStarted: self._behaviour_started,
             ev.BehaviourEnded: self._behaviour_ended,
             ev.QTable: self._qtable,
-            QTableMessage: self._qtable_message,
             ev.Sample: _ignore,  # the lossless drives already give the wellbeing at every tick
         }
 
@@ -835,14 +819,11 @@ class _Core:
         return robot.acting
 
     def _qtable(self, r: ev.QTable) -> None:
-        self._qtable_message(QTableMessage(r.t_ms, r.learner, qtable_message(r.q)))
-
-    def _qtable_message(self, r: QTableMessage) -> None:
         cid = self._qtables.get(r.learner)
         if cid is None:
             topic = sc.learner_topic(r.learner, "qtable")
             cid = self._qtables[r.learner] = self._channel(topic, sc.QTABLE_SCHEMA)
-        self._put_encoded(r.t_ms, cid, r.data)
+        self._put_encoded(r.t_ms, cid, qtable_message(r.q))
 
     # ------------------------------------------------------------------ the end
     def finish(self) -> None:
@@ -890,7 +871,7 @@ def _writer_main(
     except OSError as exc:
         _report(conn, exc)
         return
-    decode = msgspec.msgpack.Decoder(list[_Forwarded]).decode
+    decode = msgspec.msgpack.Decoder(list[ev.Record]).decode
     handlers = core.handlers
     finished = False
     batches = _read_ahead(conn)
@@ -972,12 +953,12 @@ class TraceWriter:
     Profiled, writing the trace cost about twice the simulation in Python (the lossless drive
     points, the overview, JSON, MCAP framing): here it runs in a second process. The bus
     appends each record to this subscriber's buffer (its ``sink``); at the end of each slice
-    of the run (``slice_ended``, at least every flush period: ``slice_ms``) the Q-table
-    snapshots become their messages (:class:`QTableMessage`) and the batch is forwarded,
-    encoded by msgspec (MessagePack, in C: a sixth of what pickling it cost). Called
+    of the run (``slice_ended``, at least every flush period: ``slice_ms``) the batch is
+    forwarded, encoded by msgspec (MessagePack, in C: a sixth of what pickling it cost).
+    Everything else, the Q tables' messages included, is built in the writing process: on an
+    idle machine this process, the run's, is the slower of the two (traces/README.md). Called
     directly, it takes one record (and forwards a batch that passes a flush time). The process
-    decodes the same
-    records and runs the same code (:class:`_Core`) on the same sequence, so the bytes do not
+    decodes the same records and runs the same code (:class:`_Core`) on the same sequence, so the bytes do not
     depend on the batching. A daemon process (a worker of a process pool, of Gymnasium's
     AsyncVectorEnv) may not start children: there the records go to :class:`_Core` in this
     process, to the same bytes.
@@ -1049,14 +1030,6 @@ class TraceWriter:
         flush time, so the process can flush what a crash must not lose."""
         batch = self._buffer
         if batch:
-            # Each Q-table snapshot as its message (found by a scan in C: a few per slice).
-            types = list(map(type, batch))
-            i = -1
-            with contextlib.suppress(ValueError):
-                while True:
-                    i = types.index(ev.QTable, i + 1)
-                    r = batch[i]
-                    batch[i] = QTableMessage(r.t_ms, r.learner, qtable_message(r.q))
             data = self._encode(batch)
             batch.clear()  # the same list: the bus appends to it
             if self._send_error is None:  # after a failed send the records are dropped
