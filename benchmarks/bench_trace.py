@@ -15,7 +15,11 @@ Its two processes may slow more than that: they share more than two copies of th
 (the records' bytes, the writer's buffers in the shared cache). traces/README.md compares
 their CPU times with their instruction counts.
 
-    python benchmarks/bench_trace.py [--repeats 5] [--scenario PATH]
+A disk busy writing back other data holds up the traced run (its writing process waits in
+``write()``, then the run waits for it) while the CPU times stay as they were: ``--dir``
+puts the trace elsewhere (``/dev/shm`` keeps the disk out of the measurement).
+
+    python benchmarks/bench_trace.py [--repeats 5] [--scenario PATH] [--dir DIR]
 """
 
 from __future__ import annotations
@@ -86,10 +90,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios/lockdown-house.toml")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--dir",
+        type=Path,
+        default=None,
+        help="where the trace is written (default: a temporary directory)",
+    )
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be at least 1, got {args.repeats}")
+    if args.dir is not None and not args.dir.is_dir():
+        parser.error(f"--dir {args.dir}: not a directory")
     scenario = load_scenario(args.scenario)
     load_before = os.getloadavg()[0]
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         path = Path(tmp) / "bench.mcap"
         bare, with_trace, both = [], [], []
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
