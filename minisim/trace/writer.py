@@ -958,10 +958,10 @@ class TraceWriter:
     Everything else, the Q tables' messages included, is built in the writing process: on an
     idle machine this process, the run's, is the slower of the two (traces/README.md). Called
     directly, it takes one record (and forwards a batch that passes a flush time). The process
-    decodes the same records and runs the same code (:class:`_Core`) on the same sequence, so the bytes do not
-    depend on the batching. A daemon process (a worker of a process pool, of Gymnasium's
-    AsyncVectorEnv) may not start children: there the records go to :class:`_Core` in this
-    process, to the same bytes.
+    decodes the same records and runs the same code (:class:`_Core`) on the same sequence, so
+    the bytes do not depend on the batching. A daemon process (a worker of a process pool, of
+    Gymnasium's AsyncVectorEnv) may not start children: there the records go to
+    :class:`_Core` in this process, to the same bytes.
     """
 
     #: The lossless drives already give the wellbeing at every tick (:meth:`ev.Bus.wants`).
