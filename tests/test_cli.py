@@ -48,6 +48,8 @@ def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
     assert "Greedy policy per state" in p.stdout
     assert out.exists() and not Path(f"{out}.part").exists()  # the trace, finished and renamed
     assert "trace: " in p.stdout
+    # Into a pipe (a log file) no progress bar is drawn, and none leaves an empty line behind.
+    assert p.stderr == ""
 
 
 def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):

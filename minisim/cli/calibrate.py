@@ -53,7 +53,10 @@ def cmd_calibrate(args: argparse.Namespace, console: Console, err: Console) -> i
     )
     with (
         StopFlag() as stop,
-        Progress(*columns, console=err, transient=True, disable=args.quiet) as bar,
+        # Not on a terminal (a log file, a pipe) the bar would leave only an empty line.
+        Progress(
+            *columns, console=err, transient=True, disable=args.quiet or not err.is_terminal
+        ) as bar,
     ):
         task = bar.add_task(f"calibrate {cal.name}", total=total, best="–")
         run, backend, results = evaluation_runner(

@@ -257,7 +257,9 @@ def plan_with_progress(
         TextColumn("ETA"),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, console=err, transient=True, disable=args.quiet) as bar:
+    # Not on a terminal (a log file, a pipe) the bar would leave only an empty line.
+    disable = args.quiet or not err.is_terminal
+    with Progress(*columns, console=err, transient=True, disable=disable) as bar:
         task = bar.add_task(title, total=len(keys), completed=len(keys) - todo, failed=0)
         failed = 0
         warned = False

@@ -252,7 +252,8 @@ def _run_with_progress(spec: Any, should_stop: StopFlag, err: Console) -> Any:
         TimeElapsedColumn(),
     )
     total = spec.scenario.duration_ms
-    with Progress(*columns, console=err, transient=True) as bar:
+    # Not on a terminal (a log file, a pipe) the bar would leave only an empty line.
+    with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
         task = bar.add_task(escape(spec.scenario.name), total=total, sim="")
 
         def progress(done: int, total_ms: int) -> None:
