@@ -12,7 +12,7 @@ time of the slower one over that of the untraced run alone says how much one cor
 the other works, whatever runs on it (a virtual machine's cores may share a physical core, its
 caches, or the host with other machines); a traced run keeps both cores busy, so it slows too.
 Its two processes may slow more than that: they share more than two copies of the simulation
-(the records' bytes, the writer's buffers in the shared cache). traces/README.md compares
+(the records' bytes, the writer's buffers in the shared cache). docs/trace-speed.md compares
 their CPU times with their instruction counts.
 
 A disk busy writing back other data holds up the traced run (its writing process waits in

@@ -956,7 +956,7 @@ class TraceWriter:
     of the run (``slice_ended``, at least every flush period: ``slice_ms``) the batch is
     forwarded, encoded by msgspec (MessagePack, in C: a sixth of what pickling it cost).
     Everything else, the Q tables' messages included, is built in the writing process: on an
-    idle machine this process, the run's, is the slower of the two (traces/README.md). Called
+    idle machine this process, the run's, is the slower of the two (docs/trace-speed.md). Called
     directly, it takes one record (and forwards a batch that passes a flush time). The process
     decodes the same records and runs the same code (:class:`_Core`) on the same sequence, so
     the bytes do not depend on the batching. A daemon process (a worker of a process pool, of
