@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from functools import partial
 from typing import Any
 
 import attrs
@@ -177,6 +178,16 @@ def run_here(plan: Sequence[EvalTask]) -> list[dict[str, Any]]:
     return [task() for task in plan]
 
 
+def _run_until(plan: Sequence[EvalTask], should_stop: Callable[[], bool]) -> list[dict[str, Any]]:
+    """:func:`run_here`, asking ``should_stop()`` before each task (its rows so far)."""
+    rows = []
+    for task in plan:
+        if should_stop():
+            break
+        rows.append(task())
+    return rows
+
+
 def compare(
     table: Table,
     labelled: Sequence[tuple[str, Policy]],
@@ -251,11 +262,14 @@ def judge(
     greedy: Mapping[str, Sequence[int]],
     oracle_policy: Sequence[int] | None = None,
     tied: Mapping[str, Sequence[int]] | None = None,
-) -> dict[str, dict[str, Any]]:
+    should_stop: Callable[[], bool] | None = None,
+) -> dict[str, dict[str, Any]] | None:
     """Per learner: ``greedy_value`` (mean and 95 % CI of its greedy policy's value over the
     held-out households) and, given the oracle's policy, ``regret`` (the paired difference
     oracle − greedy on the same households, with its CI) and ``oracle_agreement`` (of 16).
-    Empty when ``[metrics] judge_households`` is 0."""
+    Empty when ``[metrics] judge_households`` is 0. ``should_stop`` is asked before each
+    household's run: once it is true the judging ends there and gives None (a figure of some
+    households would read as one of all)."""
     metrics = scenario.metrics
     if metrics.judge_households <= 0 or not greedy:
         return {}
@@ -267,7 +281,10 @@ def judge(
     if oracle_policy is not None:
         labelled.insert(0, ("oracle", tuple(oracle_policy)))
     table = Table()
-    evaluate_into(table, world, [p for _, p in labelled], seeds, run_here, warmup)
+    run = run_here if should_stop is None else partial(_run_until, should_stop=should_stop)
+    evaluate_into(table, world, [p for _, p in labelled], seeds, run, warmup)
+    if should_stop is not None and should_stop():
+        return None
     rows = {r["label"]: r for r in compare(table, labelled, seeds)}
     out = {}
     for lid, policy in greedy.items():

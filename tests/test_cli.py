@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -156,3 +158,58 @@ def test_ctrl_c_writes_an_interrupted_summary_and_a_finished_trace_and_exits_130
         logs = [orjson.loads(m.data)["message"] for _, _, m in reader.iter_messages(["/log"])]
     assert logs[-1] == "run interrupted"
     assert stats.message_end_time - stats.message_start_time == summary["sim_seconds"] * 1e9
+
+
+def _signal_when(proc, ready, *, timeout=60.0):
+    """SIGINT ``proc`` as soon as ``ready()`` holds (polled every 5 ms)."""
+    deadline = time.monotonic() + timeout
+    while not ready():
+        assert proc.poll() is None, "the run ended before the moment to interrupt it"
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGINT)
+
+
+def test_ctrl_c_while_judging_ends_the_judging_exit_130_without_its_figures(tmp_path):
+    out = tmp_path / "judged.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "minisim", "run", LOCKDOWN, "--duration", "6h", "--out", out]
+        + ["--set", "metrics.judge_households=1000"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    # The trace is renamed from .part when the simulation has ended; the judging (1000
+    # held-out households, about 10 s) comes next, and then the summary.
+    _signal_when(proc, out.exists)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert stderr == ""  # no traceback
+    assert "interrupted while judging the greedy policies" in stdout
+    summary = json.loads(Path(f"{out}.summary.json").read_text())
+    assert summary["interrupted"] is True and summary["sim_seconds"] == 6 * 3600
+    for entry in summary["learners"].values():
+        assert "greedy_value" not in entry and len(entry["policy"]) == 16
+
+
+def test_ctrl_c_while_drawing_the_plot_finishes_it_and_says_so(tmp_path):
+    out = tmp_path / "drawn.mcap"
+    summary, png = Path(f"{out}.summary.json"), Path(f"{out}.png")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "minisim", "run", LOCKDOWN, "--duration", "3h", "--out", out]
+        + ["--plot", "--set", "metrics.judge_households=0"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _signal_when(proc, summary.exists)  # written before the report and the plot
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert stderr.strip() in (
+        "interrupted while writing the plot: every output is complete",
+        "interrupted while writing the summary: every output is complete",
+    )
+    assert json.loads(summary.read_text())["interrupted"] is False
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"plot: {png}" in stdout

@@ -264,3 +264,26 @@ def test_the_same_inputs_give_the_same_oracle_json(tmp_path):
     assert (tmp_path / "a" / "oracle-wellbeing.json").read_bytes() == outs[0]
     lines = (tmp_path / "a" / "evaluations.jsonl").read_text().splitlines()
     assert len(lines) == len({json.loads(line)["run"] for line in lines})
+
+
+def test_judging_stops_at_a_stop_request_and_gives_no_partial_figures():
+    scenario = load_scenario(LOCKDOWN, {"duration": "2h", "metrics.judge_households": 6})
+    asked = []
+
+    def stop_after(n):
+        def should_stop():
+            asked.append(n)
+            return len(asked) > n
+
+        return should_stop
+
+    greedy = {"paper": PAPER_POLICY}
+    whole = ev.judge(scenario, 0, greedy)
+    assert whole["paper"]["greedy_value"]["mean"] is not None
+    # Asked before every household's run, and at the end: never true, the same figures.
+    assert ev.judge(scenario, 0, greedy, should_stop=stop_after(10**6)) == whole
+    assert len(asked) == 6 + 1
+    # True after three households: no figures at all, not those of three households.
+    asked.clear()
+    assert ev.judge(scenario, 0, greedy, should_stop=stop_after(3)) is None
+    assert len(asked) == 3 + 1 + 1  # three runs, the refusal of the fourth, the final check

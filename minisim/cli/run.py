@@ -106,7 +106,7 @@ def _robot_table(summary: dict[str, Any]) -> Table:
     return table
 
 
-def _report(console: Console, output: Any) -> None:
+def _report(console: Console, output: Any, duration_ms: int) -> None:
     summary = output.summary
     console.print(_policy_table(summary))
     console.print(LEGEND, style="dim")
@@ -130,7 +130,12 @@ def _report(console: Console, output: Any) -> None:
             f"{summary['failures']}"
         )
     console.print(f"{sim} simulated in {summary['wall_seconds']:.2f} s")
-    if summary["interrupted"]:
+    if summary["interrupted"] and summary["sim_seconds"] * 1000 >= duration_ms:
+        console.print(
+            "[yellow]interrupted[/] while judging the greedy policies: the run is complete, "
+            "the summary has no judging figures"
+        )
+    elif summary["interrupted"]:
         console.print("[yellow]interrupted[/]: the summary holds the run up to that point")
     console.print(f"summary: {escape(str(output.summary_path))}")
     if output.trace is not None:
@@ -170,28 +175,45 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
 
         plot = outputs.plot_path(spec.summary_path)
         check_plot(plot, inputs=input_files(scenario), force=args.force)
-    try:
-        with StopFlag() as stop:
+    # One stop flag from the run's start to its last output: Ctrl-C during the judging or the
+    # plot is a request too (a KeyboardInterrupt there would leave a traceback, or a message
+    # saying that nothing was written).
+    with StopFlag() as stop:
+        try:
             if args.quiet:
                 output = runner.execute(spec, should_stop=stop)
             else:
                 output = _run_with_progress(spec, stop, err)
-    except OSError as exc:
-        where = f"; what the trace holds is kept in {trace}.part" if spec.trace else ""
-        err.print(f"[bold red]error:[/] {escape(os_message(exc))}{escape(where)}", highlight=False)
-        return EXIT_FAILED
-    if not args.quiet:
-        _report(console, output)
-    if plot is not None:
-        from minisim import run_plot
-        from minisim.cli.plot import write_plot
-
-        picture = run_plot.from_summary(output.summary, str(output.summary_path))
-        if not write_plot(picture, plot, err):
+        except OSError as exc:
+            part = Path(f"{trace}.part")
+            kept = spec.trace is not None and part.is_file()
+            where = f"; what the trace holds is kept in {part}" if kept else ""
+            err.print(
+                f"[bold red]error:[/] {escape(os_message(exc))}{escape(where)}", highlight=False
+            )
             return EXIT_FAILED
+        stopped_before = stop.requested
         if not args.quiet:
-            console.print(f"plot: {escape(str(plot))}")
-    return EXIT_INTERRUPTED if output.summary["interrupted"] else 0
+            _report(console, output, spec.scenario.duration_ms)
+        if plot is not None:
+            from minisim import run_plot
+            from minisim.cli.plot import write_plot
+
+            picture = run_plot.from_summary(output.summary, str(output.summary_path))
+            if not write_plot(picture, plot, err):
+                return EXIT_FAILED
+            if not args.quiet:
+                console.print(f"plot: {escape(str(plot))}")
+    if output.summary["interrupted"]:
+        return EXIT_INTERRUPTED
+    if stop.requested:
+        what = "the plot" if plot is not None and not stopped_before else "the summary"
+        err.print(
+            f"[yellow]interrupted[/] while writing {what}: every output is complete",
+            highlight=False,
+        )
+        return EXIT_INTERRUPTED
+    return 0
 
 
 def _oracle_fields(path: Path | None, scenario: Any, err: Console) -> dict[str, Any]:

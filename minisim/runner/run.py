@@ -180,9 +180,15 @@ class Run:
         """Run the simulation to its end, or to the slice at which ``should_stop()`` is true."""
         self.simulation.run(progress=progress, should_stop=should_stop)
 
-    def finish(self, interrupted: bool | None = None) -> RunOutput:
+    def finish(
+        self, interrupted: bool | None = None, should_stop: Callable[[], bool] | None = None
+    ) -> RunOutput:
         """Close the run: end an external run (``interrupted``: stopped before its end), finish
-        the trace, summarize, write the summary. Returns the :class:`RunOutput`."""
+        the trace, summarize, write the summary. Returns the :class:`RunOutput`.
+
+        ``should_stop`` is asked while the greedy policies are judged (the held-out households
+        are runs of their own, up to a minute of them): a stop request there leaves the
+        judging's figures out and marks the summary ``"interrupted": true``."""
         from minisim.summary import summarize
 
         sim = self.simulation
@@ -204,8 +210,10 @@ class Run:
         if self.spec.summarize:
             summary = summarize(result)
             _add_values(summary, values, warmup)
-            if self.spec.judge:
-                _add_judgement(summary, result, self.spec.oracle)
+            if self.spec.judge and not _add_judgement(
+                summary, result, self.spec.oracle, should_stop
+            ):
+                summary["interrupted"] = True
             if self.spec.oracle is not None:
                 # Which oracle the regret is against: a reader can trace every number back.
                 summary["oracle"] = dict(self.spec.oracle_source or {})
@@ -249,16 +257,26 @@ def _add_values(summary: dict[str, Any], values: Mapping[str, dict], warmup_ms: 
     summary["warmup_seconds"] = warmup_ms / 1000
 
 
-def _add_judgement(summary: dict[str, Any], result: Any, oracle: Any) -> None:
-    """Each learner's greedy policy judged on held-out households (and its regret)."""
+def _add_judgement(
+    summary: dict[str, Any],
+    result: Any,
+    oracle: Any,
+    should_stop: Callable[[], bool] | None = None,
+) -> bool:
+    """Each learner's greedy policy judged on held-out households (and its regret); False
+    when a stop request ended the judging (nothing added)."""
     from minisim.evaluate import judge
     from minisim.metrics import tied_states
 
     learners = {lid: lr for robot in result.robots.values() for lid, lr in robot.learners.items()}
     greedy = {lid: lr.policy for lid, lr in learners.items()}
     tied = {lid: tied_states(lr.q) for lid, lr in learners.items()}
-    for lid, figures in judge(result.scenario, result.seed, greedy, oracle, tied).items():
+    judged = judge(result.scenario, result.seed, greedy, oracle, tied, should_stop)
+    if judged is None:
+        return False
+    for lid, figures in judged.items():
         summary["learners"][lid].update(figures)
+    return True
 
 
 def _plain(value: object) -> object:
@@ -282,4 +300,4 @@ def execute(
     """Run ``spec`` to its end (or to a stop request, then ``"interrupted": true``)."""
     with Run(spec, subscribers=subscribers) as run:
         run.advance(progress, should_stop)
-        return run.finish()
+        return run.finish(should_stop=should_stop)
