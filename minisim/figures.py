@@ -24,6 +24,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from minisim.figure_series import learner_series  # noqa: E402
 from minisim.metrics import mean_ci  # noqa: E402
+from minisim.runner import outputs  # noqa: E402
 from minisim.spaces import BEHAVIOURS, LEARNER_IDS, PAPER_POLICY, STATE_LABELS  # noqa: E402
 
 #: §VI's figures: steps to converge, and the MSE bounds (below for Dyna-Q+, above for the others).
@@ -62,7 +63,7 @@ def fig5(summaries: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path
         ax.legend(loc="upper right", fontsize=7)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    outputs.write_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -84,7 +85,7 @@ def fig7(q_table: Sequence[Sequence[float]], path: Path, title: str) -> Path:
         fontsize=9,
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    outputs.write_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -129,7 +130,7 @@ def fig6(runs: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path:
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    outputs.write_figure(fig, path, dpi=90)
     plt.close(fig)
     return path
 
@@ -163,7 +164,7 @@ def fig8(runs: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path:
     tail.set_title("last 5 min (band: the paper's 60-85)", fontsize=9)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    outputs.write_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -198,6 +199,6 @@ def learning(runs: Sequence[Mapping[str, Any]], path: Path, title: str) -> Path:
     bottom.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    outputs.write_figure(fig, path, dpi=100)
     plt.close(fig)
     return path

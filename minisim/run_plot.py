@@ -16,7 +16,6 @@ writes the PNG atomically, marked as minisim's so the output policy recognises i
 from __future__ import annotations
 
 import datetime as dt
-import io
 import json
 import math
 from collections import defaultdict
@@ -655,7 +654,5 @@ def figure(picture: Picture) -> Figure:
 def save(fig: Figure, path: Path) -> Path:
     """Write ``fig`` as a PNG at ``path`` atomically, tagged ``Software: minisim`` (how the
     output policy recognises a plot it may replace)."""
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100, metadata={"Software": f"minisim {__version__}"})
-    outputs.write_bytes(path, buffer.getvalue())
+    outputs.write_figure(fig, path, dpi=100, metadata={"Software": f"minisim {__version__}"})
     return path

@@ -21,7 +21,6 @@ oracle per cell (scenarios/sweeps/README.md says why).
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections import defaultdict
@@ -33,6 +32,7 @@ import attrs
 from rich.table import Table
 
 from minisim.metrics import mean_ci
+from minisim.runner import outputs
 from minisim.sweep_file import Axis, Sweep, swept
 from minisim.units import format_duration
 
@@ -255,7 +255,7 @@ def plot(sweep: Sweep, curves: Sequence[AxisCurves], out: Path) -> list[Path]:
             fontsize="medium",
         )
         path = out / f"robustness-{_slug(axis.path)}.png"
-        fig.savefig(path, dpi=110)
+        outputs.write_figure(fig, path, dpi=110)
         made.append(path)
         data.append(
             {
@@ -270,5 +270,5 @@ def plot(sweep: Sweep, curves: Sequence[AxisCurves], out: Path) -> list[Path]:
                 ],
             }
         )
-    (out / "robustness.json").write_text(json.dumps(data, indent=2, default=str) + "\n")
+    outputs.write_json(out / "robustness.json", data)
     return made

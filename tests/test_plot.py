@@ -223,3 +223,28 @@ def test_force_replaces_a_file_minisim_did_not_write_and_its_own_plot_needs_no_f
     p = run_minisim("plot", "run.summary.json", "--out", out, cwd=workspace)
     assert p.returncode == 0, p.stderr
     assert not list(workspace.glob("*.tmp"))
+
+
+def test_a_figure_interrupted_while_drawn_leaves_the_old_file_and_no_temporary(tmp_path):
+    from matplotlib.artist import Artist
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from minisim.runner import outputs
+
+    class Interrupted(Artist):
+        def draw(self, renderer):
+            raise KeyboardInterrupt  # Ctrl-C in the middle of drawing
+
+    path = tmp_path / "robustness.png"
+    fig = Figure()
+    FigureCanvasAgg(fig)
+    fig.subplots().plot([0, 1], [0, 1])
+    outputs.write_figure(fig, path, dpi=50)
+    before = path.read_bytes()
+    assert before[:8] == b"\x89PNG\r\n\x1a\n"
+    fig.add_artist(Interrupted())
+    with pytest.raises(KeyboardInterrupt):
+        outputs.write_figure(fig, path, dpi=50)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["robustness.png"]

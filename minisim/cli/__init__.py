@@ -48,8 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         return EXIT_USAGE
-    except KeyboardInterrupt:  # before a command's own stop handling is in place
-        err.print("[yellow]interrupted[/] before the run started: nothing written")
+    except KeyboardInterrupt:
+        # Outside a command's own stop handling: before its runs, or while it draws its
+        # figures after them. Every output is written whole or not at all (runner.outputs).
+        err.print("[yellow]interrupted[/]: every file written so far is whole, none half-written")
         return EXIT_INTERRUPTED
 
 

@@ -17,6 +17,7 @@ Every command that writes files goes through here, so one set of rules holds eve
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import re
@@ -251,6 +252,16 @@ def write_text(path: Path, text: str) -> None:
 def write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` atomically (as :func:`write_text`)."""
     _write_atomic(path, lambda tmp: tmp.write_bytes(data))
+
+
+def write_figure(
+    fig: Any, path: Path, *, dpi: int, metadata: Mapping[str, str] | None = None
+) -> None:
+    """Write a matplotlib figure as a PNG atomically (as :func:`write_text`; drawn in memory
+    first): a command interrupted while drawing leaves no half-written picture."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi, metadata=metadata)
+    write_bytes(path, buffer.getvalue())
 
 
 def _write_atomic(path: Path, write: Callable[[Path], object]) -> None:
