@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 from conftest import LOCKDOWN, run_minisim
 
+SWEEP = LOCKDOWN.parent / "sweeps" / "perception-robustness.toml"
+
 
 def _tree(root: Path) -> dict[str, str]:
     return {
@@ -51,6 +53,7 @@ CASES = [
     (["oracle", "sc.toml", "--out", "notes.mcap"], "not a folder"),
     (["reproduce", "sc.toml", "--out", "folder", "--readings", "D-99"], "unknown reading"),
     (["sweep", "sc.toml", "--dask", "nowhere"], "--dask"),
+    (["sweep", str(SWEEP), "--out", "notes.mcap"], "--out notes.mcap: not a folder"),
 ]
 
 

@@ -193,6 +193,8 @@ def cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.runner import outputs
 
     out = args.out or Path("sweeps") / outputs.safe_component(sweep.name)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: not a folder (a sweep writes a folder of results)")
     path = out / sw.RESULTS
     trace_dir = path.parent / "traces" if args.trace else None
     tasks = sw.tasks(sweep, sweep.runs(), trace_dir)
