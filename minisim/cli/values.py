@@ -183,9 +183,11 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
         console.print(_oracle_table(found))
         console.print(value_table(found["fresh"], "On fresh households (not used by the search)"))
     value = found["value"]
+    shown = " ".join(filter(None, (num_text(value["mean"]), ci_text(value["ci"]))))
+    households = f"{len(fresh)} fresh household" + ("" if len(fresh) == 1 else "s")
     console.print(
-        f"oracle ({args.objective}): {num_text(value['mean'])} {ci_text(value['ci'])} on "
-        f"{len(fresh)} fresh households (search value {num_text(found['search_value'])}); "
+        f"oracle ({args.objective}): {shown} on "
+        f"{households} (search value {num_text(found['search_value'])}); "
         f"{found['agreement_with_paper']}/16 states as Fig. 7; {found['evaluations']} policies "
         f"evaluated; {escape(str(target))}"
     )
