@@ -38,6 +38,7 @@ CASES = [
     (["run", "sc.toml", "--out", "folder"], "ends in .mcap"),
     (["run", "sc.toml", "--out", "notes.mcap/x.mcap"], "not a folder"),
     (["run", "sc.toml", "--set", "model.effects"], "expected KEY=VALUE"),
+    (["run", "sc.toml", "--duration", "5"], 'needs a unit: "5s", "5h" or "5d"?'),
     (["run", "sc.toml", "--set", "perception.user.miss_rate=2"], "--set perception.user"),
     (["run", "sc.toml", "--set", "duration=1h", "--set", "duration=2h"], "already set"),
     (["run", "sc.toml", "--oracle", "notes.mcap"], "not a usable oracle"),

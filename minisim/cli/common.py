@@ -5,6 +5,7 @@ policy values."""
 from __future__ import annotations
 
 import argparse
+import re
 import signal
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,14 @@ def seed_arg(text: str) -> int:
 
 
 def duration_arg(text: str) -> str:
-    """Checked here for a clear option error; applied as the scenario override ``duration``."""
+    """Checked here for a clear option error; applied as the scenario override ``duration``.
+    An option's value is always text, so a bare number has no unit (in TOML and ``--set`` a
+    number counts seconds)."""
+    if re.fullmatch(r"\s*(\d+(\.\d+)?|\.\d+)\s*", text):
+        n = text.strip()
+        raise argparse.ArgumentTypeError(
+            f'a duration needs a unit: "{n}s", "{n}h" or "{n}d"? (ms, s, min, h, d), found {text!r}'
+        )
     try:
         value = parse_duration(text)
     except ValueError as exc:
