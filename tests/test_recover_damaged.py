@@ -173,3 +173,13 @@ def test_the_cli_says_what_was_lost_and_refuses_what_cannot_be_saved(trace, tmp_
     whole.write_bytes(data)
     result = recover(whole, tmp_path / "copy.mcap")
     assert result.note == "" and result.saved == sum(c for *_, c in records)
+    # A finished trace given to recover: copied, and said to need no recovering; a torn one
+    # is not said to be finished. A name without .mcap is refused before anything is read.
+    p = run_minisim("recover", whole, cwd=tmp_path)
+    assert p.returncode == 0 and "was a finished trace" in p.stdout, p.stderr
+    assert (tmp_path / "whole.mcap.recovered.mcap").is_file()
+    p = run_minisim("recover", part, "--out", tmp_path / "third.mcap", cwd=tmp_path)
+    assert p.returncode == 0 and "finished trace" not in p.stdout, p.stderr
+    p = run_minisim("recover", part, "--out", tmp_path / "salvage.txt", cwd=tmp_path)
+    assert p.returncode == 2 and "ends in .mcap" in p.stderr
+    assert not (tmp_path / "salvage.txt").exists()

@@ -286,8 +286,10 @@ def _run_with_progress(spec: Any, should_stop: StopFlag, err: Console) -> Any:
 
 
 def cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim.trace.recover import RecoverError, recover
+    from minisim.trace.recover import RecoverError, is_finished, recover
 
+    if args.out is not None and args.out.suffix != ".mcap":
+        raise UsageError(f"--out {args.out}: a trace's name ends in .mcap")
     try:
         result = recover(args.part, args.out)
     except RecoverError as exc:
@@ -296,6 +298,11 @@ def cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int
     console.print(f"recovered {saved} messages into {escape(str(out))}")
     if result.note:
         console.print(f"[yellow]{escape(result.note)}[/]")
+    elif is_finished(args.part):
+        console.print(
+            f"{escape(str(args.part))} was a finished trace, not a killed run's .part: nothing "
+            "needed recovering (the copy holds the same messages)"
+        )
     return 0
 
 

@@ -98,6 +98,20 @@ class _Damaged(Exception):
         self.offset, self.why = offset, why
 
 
+def is_finished(path: Path) -> bool:
+    """Whether ``path`` ends as a finished MCAP file does (its closing magic): then nothing
+    needed recovering."""
+    try:
+        with Path(path).open("rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size < 2 * len(MAGIC):
+                return False
+            f.seek(size - len(MAGIC))
+            return f.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
+
+
 def default_output(part: Path) -> Path:
     """``x.mcap.part`` -> ``x.mcap``; anything else -> ``<name>.recovered.mcap``."""
     if part.name.endswith(".part"):
