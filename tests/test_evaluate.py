@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import attrs
@@ -287,3 +290,28 @@ def test_judging_stops_at_a_stop_request_and_gives_no_partial_figures():
     asked.clear()
     assert ev.judge(scenario, 0, greedy, should_stop=stop_after(3)) is None
     assert len(asked) == 3 + 1 + 1  # three runs, the refusal of the fourth, the final check
+
+
+def test_tables_into_a_pipe_are_not_cut_to_80_columns(tmp_path):
+    # A long policy label, the output to a pipe (a log file), no COLUMNS: rich would lay the
+    # table out in 80 columns and cut the CIs short ("19.2 [18.5, 2…").
+    table = policies.to_table(PAPER_POLICY)
+    mine = tmp_path / f"{'a-policy-file-whose-name-says-where-it-came-from-' * 2}v1.toml"
+    mine.write_text("[policy]\n" + "\n".join(f'"{k}" = "{v}"' for k, v in table.items()))
+    args = ["evaluate", LOCKDOWN, "--policy", "hand_rule", "--policy", mine, "--seeds", 2]
+    args += ["--duration", "2h", "--out", tmp_path / "e.json"]
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    p = subprocess.run(
+        [sys.executable, "-m", "minisim", *map(str, args)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    rows = [line for line in p.stdout.splitlines() if mine.stem in line]
+    assert len(rows) == 1 and "…" not in p.stdout
+    report = json.loads((tmp_path / "e.json").read_text())
+    mean, (low, high) = (report["policies"][1]["wellbeing"][k] for k in ("mean", "ci"))
+    assert f"{mean:.1f} [{low:.1f}, {high:.1f}]" in rows[0]

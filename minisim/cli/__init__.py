@@ -8,6 +8,7 @@ second Ctrl-C abandons them), keeps every row written and exits 130, resumable.
 
 from __future__ import annotations
 
+import os
 import sys
 
 from rich.console import Console
@@ -24,6 +25,9 @@ from minisim.cli.values import cmd_evaluate, cmd_oracle
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_USAGE", "UsageError", "build_parser", "main"]
 
 
+#: How wide a table may be when the output is no terminal (a pipe, a log file).
+LOG_WIDTH = 200
+
 COMMANDS = {
     "run": cmd_run,
     "recover": cmd_recover,
@@ -39,9 +43,13 @@ COMMANDS = {
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``minisim`` console script; returns the exit status."""
-    # soft_wrap: a message is one line however narrow the terminal or pipe (grep-able); the
-    # tables are laid out to fit 80 columns.
-    console, err = Console(soft_wrap=True), Console(stderr=True, soft_wrap=True)
+    # soft_wrap: a message is one line however narrow the terminal or pipe (grep-able). The
+    # tables fit the terminal; into a pipe or a log file rich would lay them out in 80
+    # columns and cut long cells short ("23.1 [22.5, 23…"): there they may take up to
+    # LOG_WIDTH (COLUMNS, when set, still rules).
+    wide = not sys.stdout.isatty() and "COLUMNS" not in os.environ
+    console = Console(soft_wrap=True, width=LOG_WIDTH if wide else None)
+    err = Console(stderr=True, soft_wrap=True)
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args, console, err)
