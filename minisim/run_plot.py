@@ -29,7 +29,7 @@ import orjson
 
 from minisim import __version__, hourly
 from minisim.runner import outputs
-from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
+from minisim.spaces import BEHAVIOURS, PAPER_POLICY, SHORT_NAMES, STATE_LABELS
 
 if TYPE_CHECKING:  # matplotlib is imported when drawing: a refused input does not wait for it
     from matplotlib.axes import Axes
@@ -38,13 +38,7 @@ if TYPE_CHECKING:  # matplotlib is imported when drawing: a refused input does n
 #: Colours of the learners, as in the reproduction figures (minisim/figures.py).
 COLOURS = {"q_learning": "#4c72b0", "q_lambda": "#c44e52", "dyna_q_plus": "#55a868"}
 #: Short names for the policy table's cells (spelled out in the figure's legend).
-SHORT = {
-    "play_game": "game",
-    "talk_alone": "talk",
-    "talk_with_user": "chat",
-    "search_information": "search",
-    "turn_on_music": "music",
-}
+SHORT = SHORT_NAMES
 #: The trace's wellbeing is read on this grid (its drives are exact between messages).
 TRACE_SAMPLE_MS = 60_000
 TIE = "tie"

@@ -22,6 +22,15 @@ BEHAVIOURS: tuple[str, ...] = (
 )
 N_STATES = len(MOTIVATIONS) * 2 * 2
 N_ACTIONS = len(BEHAVIOURS)
+#: Short names of the behaviours whose full names are long, for policy tables and figures that
+#: must fit 80 columns (each spells them out in its legend): the same in every command.
+SHORT_NAMES: dict[str, str] = {
+    "play_game": "game",
+    "talk_alone": "talk",
+    "talk_with_user": "chat",
+    "search_information": "search",
+    "turn_on_music": "music",
+}
 
 
 def encode_state(motivation: int, user: bool, music: bool) -> int:

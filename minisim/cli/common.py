@@ -24,6 +24,7 @@ from rich.progress import (
 from rich.table import Table
 
 from minisim.scenario import ScenarioError, load_scenario
+from minisim.spaces import BEHAVIOURS, SHORT_NAMES
 from minisim.units import parse_duration
 
 EXIT_FAILED = 1
@@ -163,17 +164,8 @@ def load_checked(path: Path, overrides: Overrides) -> Any:
         raise UsageError(f"{path}: cannot read the scenario: {exc.strerror}") from None
 
 
-#: Short names of the behaviours for tables that must fit 80 columns (legend printed below).
-SHORT = {
-    "sleep": "sleep",
-    "wait": "wait",
-    "dance": "dance",
-    "play_game": "game",
-    "talk_alone": "talk",
-    "talk_with_user": "chat",
-    "search_information": "search",
-    "turn_on_music": "music",
-}
+#: Every behaviour's name in tables that must fit 80 columns (legend printed below).
+SHORT = {b: SHORT_NAMES.get(b, b) for b in BEHAVIOURS}
 
 
 LEGEND = (

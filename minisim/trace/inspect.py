@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from rich.console import Console
 from rich.table import Table
 
-from minisim.spaces import BEHAVIOURS
+from minisim.spaces import BEHAVIOURS, SHORT_NAMES
 
 
 class InspectError(Exception):
@@ -85,13 +85,9 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
 
 
 #: Short names for the policy table's cells (its legend spells out the ones that appear), so
-#: that a state label, the paper's action and three learners fit in 80 columns.
-SHORT = {
-    "play_game": "game",
-    "talk_with_user": "talk_user",
-    "turn_on_music": "music_on",
-    "search_information": "search",
-}
+#: that a state label, the paper's action and three learners fit in 80 columns: those of
+#: ``minisim run``'s table and of the run's picture.
+SHORT = SHORT_NAMES
 
 
 def _width(table: Table, console: Console) -> int:
