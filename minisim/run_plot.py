@@ -584,12 +584,20 @@ def figure(picture: Picture) -> Figure:
     for robot in robots:
         h = picture.robots[robot]
         x = _edges(h, picture.end_s, unit_s)
+        # Learners with the same schedule see the same visits in shared mode, so their
+        # temperatures are the same: one line, all of their names on it.
+        same: dict[bytes, list[str]] = {}
+        series = {}
         for lid, values in h["temperature"].items():
             y = _floats(values)
-            if not np.any(y > 0):
-                continue
+            if np.any(y > 0):
+                same.setdefault(y.tobytes(), []).append(lid)
+                series[lid] = y
+        for lids in same.values():
+            lids.sort(key=lambda lid: lid != picture.acting)  # the acting learner first
+            lid, y = lids[0], series[lids[0]]
             acting = picture.mode == "shared" and lid == picture.acting
-            label = f"{lid} (acting)" if acting else lid
+            label = " = ".join([f"{lid} (acting)" if acting else lid, *lids[1:]])
             tx.stairs(
                 y,
                 x,

@@ -7,6 +7,7 @@ import hashlib
 import json
 from pathlib import Path
 
+import attrs
 import matplotlib.image
 import numpy as np
 import pytest
@@ -248,3 +249,23 @@ def test_a_figure_interrupted_while_drawn_leaves_the_old_file_and_no_temporary(t
         outputs.write_figure(fig, path, dpi=50)
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["robustness.png"]
+
+
+def test_equal_temperatures_in_shared_mode_are_one_line_naming_every_learner(shared_run):
+    picture = run_plot.load(shared_run / "run.mcap.summary.json")
+    temps = picture.robots["robot"]["temperature"]
+    assert picture.mode == "shared" and len(temps) == 3
+    assert all(v == temps[picture.acting] for v in temps.values())  # same schedule and visits
+
+    def labels(pic):
+        fig = run_plot.figure(pic)
+        ax = next(ax for ax in fig.axes if ax.get_title() == run_plot.TITLE_TEMPERATURE)
+        return sorted(_drawn(ax))
+
+    others = [lid for lid in temps if lid != picture.acting]
+    assert labels(picture) == [" = ".join([f"{picture.acting} (acting)", *others])]
+    # A learner whose temperatures differ (another schedule) keeps a line of its own.
+    changed = {**temps, others[0]: [None if t is None else 2 * t for t in temps[others[0]]]}
+    robot = {**picture.robots["robot"], "temperature": changed}
+    apart = attrs.evolve(picture, robots={"robot": robot})
+    assert labels(apart) == sorted([f"{picture.acting} (acting) = {others[1]}", others[0]])
