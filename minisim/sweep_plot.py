@@ -147,16 +147,28 @@ def _fmt(point: Point) -> str:
     return f"{point.mean:.2f} [{point.low:.2f}, {point.high:.2f}]"
 
 
+#: Below this many seeds per point the table says how wide its CIs are.
+FEW_SEEDS = 5
+
+
 def tables(sweep: Sweep, curves: Sequence[AxisCurves]) -> list[Table]:
     """The curves as rich tables: one per swept parameter, a row per value and learner."""
     out = []
     metrics = shown(curves)
     for ac in curves:
-        table = Table(
-            title=f"{sweep.name}: {ac.axis.path} — mean [95 % CI] over seeds",
-            caption=f"late wellbeing: mean over the last {_window(sweep)}; greedy value: the "
-            "greedy policy's value on held-out households; other swept parameters averaged",
+        caption = (
+            f"late wellbeing: mean over the last {_window(sweep)}; greedy value: the greedy "
+            "policy's value on held-out households; other swept parameters averaged"
         )
+        few = min((p.n for points in ac.curves.values() for p in points if p.n), default=0)
+        if 0 < few < FEW_SEEDS:
+            caption += (
+                f"; from {few} seeds a 95 % CI (Student's t, {few - 1} degree"
+                f"{'' if few == 2 else 's'} of freedom) is wide and may pass the figure's "
+                "possible range"
+            )
+        table = Table(title=f"{sweep.name}: {ac.axis.path} — mean [95 % CI] over seeds")
+        table.caption = caption
         for col in ("value", "runs", "learner", *(METRICS[m] for m in metrics)):
             table.add_column(col, justify="left" if col in ("value", "learner") else "right")
         series = list(dict.fromkeys(s for _, s in ac.curves))

@@ -461,6 +461,9 @@ def test_plots_and_tables_show_the_rows_greedy_values_and_regret_when_given(smal
         console.print(table)
     text = console.export_text()
     assert "greedy value" in text and "regret" not in text
+    # Three seeds a point: the caption says how wide such CIs are.
+    words = " ".join(text.split())
+    assert "from 3 seeds a 95 % CI (Student's t, 2 degrees of freedom) is wide" in words
     for lid in ("q_learning", "q_lambda", "dyna_q_plus"):
         for j, miss in enumerate((0, 0.3)):
             greedy = _greedy_means(rows, lid, miss)
