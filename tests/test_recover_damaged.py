@@ -180,6 +180,13 @@ def test_the_cli_says_what_was_lost_and_refuses_what_cannot_be_saved(trace, tmp_
     assert (tmp_path / "whole.mcap.recovered.mcap").is_file()
     p = run_minisim("recover", part, "--out", tmp_path / "third.mcap", cwd=tmp_path)
     assert p.returncode == 0 and "finished trace" not in p.stdout, p.stderr
+    # A killed run's .part whose writing process finished it (the pipe closed) is whole, and
+    # still a .part that needed recovering: not called a finished trace.
+    closed = tmp_path / "killed.mcap.part"
+    closed.write_bytes(data)
+    p = run_minisim("recover", closed, cwd=tmp_path)
+    assert p.returncode == 0 and "finished trace" not in p.stdout, p.stderr
+    assert (tmp_path / "killed.mcap").is_file()
     p = run_minisim("recover", part, "--out", tmp_path / "salvage.txt", cwd=tmp_path)
     assert p.returncode == 2 and "ends in .mcap" in p.stderr
     assert not (tmp_path / "salvage.txt").exists()

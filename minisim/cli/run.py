@@ -298,7 +298,9 @@ def cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int
     console.print(f"recovered {saved} messages into {escape(str(out))}")
     if result.note:
         console.print(f"[yellow]{escape(result.note)}[/]")
-    elif is_finished(args.part):
+    elif not args.part.name.endswith(".part") and is_finished(args.part):
+        # (A killed run's .part may end as a finished file too: its writing process finishes
+        # what it received when the pipe closes. It still needed recovering.)
         console.print(
             f"{escape(str(args.part))} was a finished trace, not a killed run's .part: nothing "
             "needed recovering (the copy holds the same messages)"
