@@ -99,8 +99,9 @@ class _Damaged(Exception):
 
 
 def is_finished(path: Path) -> bool:
-    """Whether ``path`` ends as a finished MCAP file does (its closing magic): then nothing
-    needed recovering."""
+    """Whether ``path`` ends as a finished MCAP file does (its closing magic). A finished trace
+    does; so may a killed run's ``.part``, which its writing process finishes with what it had
+    received when the pipe closed."""
     try:
         with Path(path).open("rb") as f:
             size = os.fstat(f.fileno()).st_size
