@@ -37,8 +37,6 @@ if TYPE_CHECKING:  # matplotlib is imported when drawing: a refused input does n
 
 #: Colours of the learners, as in the reproduction figures (minisim/figures.py).
 COLOURS = {"q_learning": "#4c72b0", "q_lambda": "#c44e52", "dyna_q_plus": "#55a868"}
-#: Short names for the policy table's cells (spelled out in the figure's legend).
-SHORT = SHORT_NAMES
 #: The trace's wellbeing is read on this grid (its drives are exact between messages).
 TRACE_SAMPLE_MS = 60_000
 TIE = "tie"
@@ -505,11 +503,15 @@ def _draw_policy(ax: Axes, picture: Picture) -> None:
     cells, colours = [], []
     for state in STATE_LABELS:
         paper = picture.paper[state]
-        row, row_colours = [SHORT.get(paper, paper)], ["#ffffff"]
+        row, row_colours = [SHORT_NAMES.get(paper, paper)], ["#ffffff"]
         for lid in learners:
             action = picture.policies[lid][state]
             row.append(
-                "tie" if action == TIE else "✓" if action == paper else SHORT.get(action, action)
+                "tie"
+                if action == TIE
+                else "✓"
+                if action == paper
+                else SHORT_NAMES.get(action, action)
             )
             row_colours.append(
                 "#ffeda0" if action == TIE else "#c7e9c0" if action == paper else "#fcbba1"
@@ -531,7 +533,7 @@ def _draw_policy(ax: Axes, picture: Picture) -> None:
     )
     table.auto_set_font_size(False)
     table.set_fontsize(7.5)
-    legend = ", ".join(f"{s} = {b}" for b, s in SHORT.items())
+    legend = ", ".join(f"{s} = {b}" for b, s in SHORT_NAMES.items())
     ax.text(
         0.0,
         0.06,

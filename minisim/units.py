@@ -58,9 +58,14 @@ def _whole_ms(amount: Fraction, shown: str) -> int:
     return int(amount)
 
 
+def is_bare_number(text: str) -> bool:
+    """Whether ``text`` is a number with no unit ("90", " 0.5 "): a duration's commonest slip."""
+    return re.fullmatch(r"\s*(\d+(\.\d+)?|\.\d+)\s*", text) is not None
+
+
 def _unit_hint(text: str) -> str:
     # "90" in quotes is the commonest slip: say so rather than only repeating the format.
-    if re.fullmatch(r"\s*(\d+(\.\d+)?|\.\d+)\s*", text):
+    if is_bare_number(text):
         return f' (a unit is missing: "{text.strip()}s"? a bare number of seconds has no quotes)'
     return ""
 

@@ -23,9 +23,9 @@ from minisim import simulation
 from minisim.config import DAY, HOUR
 from minisim.drives import FIXED
 from minisim.scenario import load_scenario
-from minisim.spaces import BEHAVIOURS, N_STATES, state_label
+from minisim.spaces import BEHAVIOURS, N_STATES, SHORT_NAMES, state_label
 from minisim.summary import summarize
-from minisim.trace.inspect import SHORT, inspect_trace, render
+from minisim.trace.inspect import inspect_trace, render
 from minisim.trace.writer import TraceWriter, start_ns
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -430,7 +430,7 @@ def test_inspect_fits_80_columns_without_cutting_a_state(tmp_path, monkeypatch, 
         assert sum("final greedy policy" in line.lower() for line in lines) == 1
         for lid, rows in info["policies"].items():
             assert _learner_cells(lines, lid) == [
-                "✓" if g == paper else SHORT.get(g, g) for _, g, paper in rows
+                "✓" if g == paper else SHORT_NAMES.get(g, g) for _, g, paper in rows
             ]
 
 
@@ -443,7 +443,7 @@ def test_inspect_gives_each_learner_a_table_when_they_do_not_fit_side_by_side(da
     for i in range(5):
         assert any(f"learner_number_{i}: final greedy policy" in line for line in lines)
         assert _learner_cells(lines, f"learner_number_{i}") == [
-            "✓" if g == paper else SHORT.get(g, g) for _, g, paper in rows
+            "✓" if g == paper else SHORT_NAMES.get(g, g) for _, g, paper in rows
         ]
 
 

@@ -5,7 +5,6 @@ policy values."""
 from __future__ import annotations
 
 import argparse
-import re
 import signal
 from pathlib import Path
 from typing import Any
@@ -24,8 +23,7 @@ from rich.progress import (
 from rich.table import Table
 
 from minisim.scenario import ScenarioError, load_scenario
-from minisim.spaces import BEHAVIOURS, SHORT_NAMES
-from minisim.units import parse_duration
+from minisim.units import is_bare_number, parse_duration
 
 EXIT_FAILED = 1
 
@@ -52,7 +50,7 @@ def duration_arg(text: str) -> str:
     """Checked here for a clear option error; applied as the scenario override ``duration``.
     An option's value is always text, so a bare number has no unit (in TOML and ``--set`` a
     number counts seconds)."""
-    if re.fullmatch(r"\s*(\d+(\.\d+)?|\.\d+)\s*", text):
+    if is_bare_number(text):
         n = text.strip()
         raise argparse.ArgumentTypeError(
             f'a duration needs a unit: "{n}s", "{n}h" or "{n}d"? (ms, s, min, h, d), found {text!r}'
@@ -162,10 +160,6 @@ def load_checked(path: Path, overrides: Overrides) -> Any:
         raise UsageError(str(exc)) from None
     except OSError as exc:
         raise UsageError(f"{path}: cannot read the scenario: {exc.strerror}") from None
-
-
-#: Every behaviour's name in tables that must fit 80 columns (legend printed below).
-SHORT = {b: SHORT_NAMES.get(b, b) for b in BEHAVIOURS}
 
 
 LEGEND = (

@@ -22,7 +22,6 @@ from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     LEGEND,
-    SHORT,
     StopFlag,
     UsageError,
     load_checked,
@@ -30,6 +29,7 @@ from minisim.cli.common import (
     option_overrides,
     os_message,
 )
+from minisim.spaces import SHORT_NAMES
 from minisim.units import format_duration
 
 
@@ -49,8 +49,8 @@ def _policy_table(summary: dict[str, Any]) -> Table:
             elif action == paper:
                 cells.append("[green]✓[/]")
             else:
-                cells.append(f"[red]{SHORT.get(action, escape(action))}[/]")
-        table.add_row(state, SHORT.get(paper, paper), *cells)
+                cells.append(f"[red]{SHORT_NAMES.get(action, escape(action))}[/]")
+        table.add_row(state, SHORT_NAMES.get(paper, paper), *cells)
     return table
 
 

@@ -14,7 +14,6 @@ from rich.table import Table
 from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
-    SHORT,
     StopFlag,
     Stopped,
     UsageError,
@@ -28,6 +27,7 @@ from minisim.cli.common import (
     value_table,
 )
 from minisim.runner.run import input_files
+from minisim.spaces import SHORT_NAMES
 from minisim.units import format_duration
 
 
@@ -202,6 +202,6 @@ def _oracle_table(found: dict[str, Any]) -> Table:
         table.add_column(col, no_wrap=True)
     for s, label in enumerate(STATE_LABELS):
         mine, paper = found["policy"][label], BEHAVIOURS[PAPER_POLICY[s]]
-        cell = "[green]✓[/]" if mine == paper else f"[bold]{SHORT.get(mine, mine)}[/]"
-        table.add_row(label, cell, SHORT.get(paper, paper))
+        cell = "[green]✓[/]" if mine == paper else f"[bold]{SHORT_NAMES.get(mine, mine)}[/]"
+        table.add_row(label, cell, SHORT_NAMES.get(paper, paper))
     return table

@@ -84,12 +84,6 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
     }
 
 
-#: Short names for the policy table's cells (its legend spells out the ones that appear), so
-#: that a state label, the paper's action and three learners fit in 80 columns: those of
-#: ``minisim run``'s table and of the run's picture.
-SHORT = SHORT_NAMES
-
-
 def _width(table: Table, console: Console) -> int:
     """The width ``table`` takes unconstrained (rich's own measure is capped at the console's)."""
     return console.measure(table, options=console.options.update_width(10_000)).maximum
@@ -114,18 +108,20 @@ def _policy_tables(info: dict[str, Any], console: Console) -> list[Table]:
 
     def cell(lid: str, i: int, paper: str) -> str:
         greedy = policies[lid][i][1]
-        return "[green]✓[/]" if greedy == paper else f"[red]{SHORT.get(greedy, greedy)}[/]"
+        return "[green]✓[/]" if greedy == paper else f"[red]{SHORT_NAMES.get(greedy, greedy)}[/]"
 
     wide = table(learners, title)
     for i, (state, _, paper) in enumerate(first):
-        wide.add_row(state, SHORT.get(paper, paper), *(cell(lid, i, paper) for lid in learners))
+        wide.add_row(
+            state, SHORT_NAMES.get(paper, paper), *(cell(lid, i, paper) for lid in learners)
+        )
     if _width(wide, console) <= console.width:
         return [wide]
     tables = []
     for lid in learners:
         t = table([lid], f"{lid}: final greedy policy (✓: the paper's)")
         for i, (state, _, paper) in enumerate(first):
-            t.add_row(state, SHORT.get(paper, paper), cell(lid, i, paper))
+            t.add_row(state, SHORT_NAMES.get(paper, paper), cell(lid, i, paper))
         tables.append(t)
     return tables
 
@@ -167,7 +163,7 @@ def render(info: dict[str, Any], console: Console) -> None:
         for table in _policy_tables(info, console):
             console.print(table)
         shown = {n for rows in info["policies"].values() for _, g, p in rows for n in (g, p)}
-        legend = [f"{short} = {name}" for name, short in SHORT.items() if name in shown]
+        legend = [f"{short} = {name}" for name, short in SHORT_NAMES.items() if name in shown]
         # Packed into lines by hand: rich would break a line inside a "short = name" pair.
         lines, line = [], "abbreviated:"
         for i, pair in enumerate(legend):

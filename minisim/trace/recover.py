@@ -33,9 +33,8 @@ from mcap.records import (
 )
 from mcap.writer import CompressionType, Writer
 
+from minisim.trace.mcapfile import MAGIC
 from minisim.trace.writer import CHUNK_SIZE
-
-MAGIC = b"\x89MCAP0\r\n"
 
 #: Records that carry nothing to copy (indexes and summary): skipped, their framing checked.
 _SKIPPED = frozenset(
