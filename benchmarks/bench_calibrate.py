@@ -20,9 +20,9 @@ from pathlib import Path
 
 import attrs
 
-from minisim import calibrate as cb
-from minisim.calibration_file import load_calibration
 from minisim.runner import executor as ex
+from minisim.studies.calibration import fit as cb
+from minisim.studies.calibration.file import load_calibration
 
 ROOT = Path(__file__).resolve().parent.parent
 FILE = ROOT / "scenarios/calibrations/lockdown-fig8.toml"

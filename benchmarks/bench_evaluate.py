@@ -21,10 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from minisim import evaluate as ev
-from minisim import simulation
+from minisim.model.spaces import PAPER_POLICY
+from minisim.runner import policy_value as ev
 from minisim.scenario import load_scenario
-from minisim.spaces import PAPER_POLICY
+from minisim.sim import simulation
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "lockdown-house.toml"

@@ -24,10 +24,10 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-import minisim.gym  # noqa: F401  (registers minisim/Household-v0)
-from minisim import simulation
-from minisim.gym import ENV_ID
+import minisim.faces.gym  # noqa: F401  (registers minisim/Household-v0)
+from minisim.faces.gym import ENV_ID
 from minisim.scenario import load_scenario
+from minisim.sim import simulation
 
 ROOT = Path(__file__).resolve().parent.parent
 ONLY_Q = {"learning.learners": ["q_learning"], "learning.acting": "q_learning"}

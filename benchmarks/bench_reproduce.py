@@ -15,8 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from minisim import reproduce, simulation
 from minisim.scenario import load_scenario
+from minisim.sim import simulation
+from minisim.studies.reproduction import reproduce
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "lockdown-house.toml"

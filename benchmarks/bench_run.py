@@ -17,8 +17,8 @@ from pathlib import Path
 import attrs
 import simpy
 
-from minisim import simulation
 from minisim.scenario import load_scenario
+from minisim.sim import simulation
 
 ROOT = Path(__file__).resolve().parent.parent
 

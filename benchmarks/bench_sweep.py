@@ -22,9 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from minisim import sweep as sw
 from minisim.runner import executor as ex
-from minisim.sweep_file import load_sweep
+from minisim.studies.sweep import runs as sw
+from minisim.studies.sweep.file import load_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios" / "lockdown-house.toml"

@@ -35,8 +35,8 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from minisim import simulation
 from minisim.scenario import load_scenario
+from minisim.sim import simulation
 from minisim.trace.writer import TraceWriter
 
 ROOT = Path(__file__).resolve().parent.parent

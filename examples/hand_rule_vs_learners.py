@@ -1,6 +1,6 @@
 """A hand-written policy in Mini's place against the paper's three learners, same households.
 
-The rule (``minisim.policies.hand_rule``): "do what reduces the dominant deficit fastest". For
+The rule (``minisim.model.policies.hand_rule``): "do what reduces the dominant deficit fastest". For
 the dominant motivation of the perceived state, take the behaviour whose net rate (drift plus
 effects, as the scenario's model reads them: D-4, D-16) moves that drive toward its ideal
 fastest, ties broken by how fast it reduces all four deficits. It may only pick behaviours whose
@@ -28,19 +28,19 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-import minisim.gym  # noqa: F401  (registers minisim/Household-v0)
-from minisim import simulation
-from minisim.metrics import policy_agreement, tied_states, window_means
-from minisim.policies import hand_rule
-from minisim.results import Trajectory
-from minisim.scenario import load_scenario
-from minisim.spaces import (
+import minisim.faces.gym  # noqa: F401  (registers minisim/Household-v0)
+from minisim.measure.metrics import policy_agreement, tied_states, window_means
+from minisim.model.policies import hand_rule
+from minisim.model.spaces import (
     BEHAVIOURS,
     LEARNER_IDS,
     N_STATES,
     PAPER_POLICY,
     STATE_LABELS,
 )
+from minisim.scenario import load_scenario
+from minisim.sim import simulation
+from minisim.sim.results import Trajectory
 
 ROOT = Path(__file__).resolve().parent.parent
 TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")

@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable
 
 import msgspec
 
-from minisim.drives import FIXED
+from minisim.model.drives import FIXED
 
 #: How a behaviour ended (D-6): done, needs missing at its start, needs lost mid-way.
 SUCCESS, FAILED, LOST = "success", "failed", "lost"
@@ -82,7 +82,8 @@ class Drives(_Record, tag=5):
     rates from here on (D-1: until the next record every variable moves by its rate on each tick,
     clipped at its bounds).
 
-    ``values_fp``/``rates_fp`` are exact fixed-point integers (:data:`minisim.drives.FIXED` units
+    ``values_fp``/``rates_fp`` are exact fixed-point integers (:data:`minisim.model.drives.FIXED`
+    units
     per drive unit, the clock's own representation); :attr:`values`/:attr:`rates` give floats.
     ``values_fp`` hold at the last tick at or before ``t_ms``.
     """

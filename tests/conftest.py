@@ -10,7 +10,7 @@ from pathlib import Path
 import attrs
 import pytest
 
-from minisim.config import (
+from minisim.model.config import (
     HOUR,
     MINUTE,
     Exponential,

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from minisim import calibrate as cb
-from minisim.calibration_file import CalibrationError, load_calibration, parse_calibration
 from minisim.cli import main
 from minisim.cli.calibrate import PRODUCTS
 from minisim.scenario import load_scenario
+from minisim.studies.calibration import fit as cb
+from minisim.studies.calibration.file import CalibrationError, load_calibration, parse_calibration
 
 ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios/lockdown-house.toml"
@@ -46,7 +46,7 @@ duration = "3h"
 def _known_mean(seeds: range) -> float:
     """Fig. 8a's figure (mean first-window wellbeing) at drift_per = KNOWN_MS on ``seeds``."""
     from minisim import runner
-    from minisim.reproduce import claims
+    from minisim.studies.reproduction.reproduce import claims
 
     scenario = load_scenario(
         LOCKDOWN,
@@ -57,6 +57,7 @@ def _known_mean(seeds: range) -> float:
     return row["ours_mean"]
 
 
+@pytest.mark.slow
 def test_the_search_recovers_a_known_time_base(tmp_path: Path) -> None:
     """Targets generated at drift_per = 500 ms (the same households: CRN); the search over
     0.2-1 s finds it within 25 ms (5 %), the stated tolerance: first-hour wellbeing rises about
@@ -88,6 +89,7 @@ budget = 16
     assert {p["stage"] for p in found["points"]} == {"design", "nelder-mead"}
 
 
+@pytest.mark.slow
 def test_the_calibration_is_deterministic(tmp_path: Path) -> None:
     path = _file(
         tmp_path,
@@ -161,6 +163,7 @@ def test_pareto_front_and_the_choice_by_hand() -> None:
     assert cb.choose(none)[0]["index"] == 1  # lowest objective (priority-weighted)
 
 
+@pytest.mark.slow
 def test_the_cli_writes_every_output_and_resumes_without_rerunning(tmp_path: Path) -> None:
     path = _file(
         tmp_path,

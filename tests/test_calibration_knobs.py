@@ -12,15 +12,16 @@ import numpy as np
 import pytest
 import simpy
 
-from minisim import drives as eq
 from minisim import events as ev
-from minisim import seeding, simulation
-from minisim.config import Fixed, Model, Uniform
-from minisim.household.perception import NO_BURSTS, ScriptedBursts
-from minisim.robot import LOST, SUCCESS, Robot
+from minisim import rng as seeding
+from minisim.model import drives as eq
+from minisim.model.config import Fixed, Model, Uniform
+from minisim.model.spaces import BEHAVIOURS
+from minisim.runner.summary import summarize
 from minisim.scenario import ScenarioError, load_scenario
-from minisim.spaces import BEHAVIOURS
-from minisim.summary import summarize
+from minisim.sim import simulation
+from minisim.sim.perception import NO_BURSTS, ScriptedBursts
+from minisim.sim.robot import LOST, SUCCESS, Robot
 
 PLAY = BEHAVIOURS.index("play_game")
 DANCE = BEHAVIOURS.index("dance")

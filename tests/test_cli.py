@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import orjson
+import pytest
 from conftest import run_minisim, start_long_run
 from mcap.reader import make_reader
 
@@ -17,6 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios" / "lockdown-house.toml"
 
 
+@pytest.mark.slow
 def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
     out = tmp_path / "t" / "run.mcap"
     p = run_minisim("run", LOCKDOWN, "--seed", 3, "--duration", "12h", "--out", out, cwd=tmp_path)
@@ -54,6 +56,7 @@ def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
     assert p.stderr == ""
 
 
+@pytest.mark.slow
 def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):
     p = run_minisim(
         "run", LOCKDOWN, "--seed", 2, "--duration", "6h", "--no-trace", "--quiet", cwd=tmp_path
@@ -65,6 +68,7 @@ def test_default_summary_path_follows_the_scenario_and_seed(tmp_path):
     assert p.stdout == ""
 
 
+@pytest.mark.slow
 def test_a_summary_never_sits_beside_a_trace_it_does_not_describe(tmp_path):
     """A traced run, then an untraced run of another mode at the same default path: the trace
     keeps its own summary; the untraced run's summary has a name of its own."""
@@ -91,6 +95,7 @@ def test_a_summary_never_sits_beside_a_trace_it_does_not_describe(tmp_path):
     assert alone["mode"] == "twins" and alone["trace"] is None
 
 
+@pytest.mark.slow
 def test_twins_mode_gives_each_learner_its_own_robot_figures(tmp_path):
     out = tmp_path / "twins.mcap"
     p = run_minisim(
@@ -114,6 +119,7 @@ def test_twins_mode_gives_each_learner_its_own_robot_figures(tmp_path):
     assert summary["actions"] == sum(e["actions"] for e in summary["learners"].values())
 
 
+@pytest.mark.slow
 def test_a_bad_scenario_is_a_located_error_exit_2_and_nothing_written(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(
@@ -129,6 +135,7 @@ def test_a_bad_scenario_is_a_located_error_exit_2_and_nothing_written(tmp_path):
     assert not (tmp_path / "traces").exists()
 
 
+@pytest.mark.slow
 def test_a_missing_file_and_bad_options_exit_2(tmp_path):
     p = run_minisim("run", tmp_path / "nope.toml", cwd=tmp_path)
     assert p.returncode == 2 and "nope.toml" in p.stderr and "Traceback" not in p.stderr
@@ -139,11 +146,13 @@ def test_a_missing_file_and_bad_options_exit_2(tmp_path):
     assert not (tmp_path / "traces").exists()
 
 
+@pytest.mark.slow
 def test_ctrl_c_writes_an_interrupted_summary_and_a_finished_trace_and_exits_130(tmp_path):
     out = tmp_path / "long.mcap"
     proc = start_long_run(out, tmp_path)
-    time.sleep(3.0)  # imports, then the run is under way
-    proc.send_signal(signal.SIGINT)
+    part = Path(f"{out}.part")
+    # The run is under way once its trace holds more than the header: a slice was simulated.
+    _signal_when(proc, lambda: part.exists() and part.stat().st_size > 4096)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
     summary = json.loads(Path(f"{out}.summary.json").read_text())
@@ -170,6 +179,7 @@ def _signal_when(proc, ready, *, timeout=60.0):
     proc.send_signal(signal.SIGINT)
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_judging_ends_the_judging_exit_130_without_its_figures(tmp_path):
     out = tmp_path / "judged.mcap"
     proc = subprocess.Popen(
@@ -193,6 +203,7 @@ def test_ctrl_c_while_judging_ends_the_judging_exit_130_without_its_figures(tmp_
         assert "greedy_value" not in entry and len(entry["policy"]) == 16
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_drawing_the_plot_finishes_it_and_says_so(tmp_path):
     out = tmp_path / "drawn.mcap"
     summary, png = Path(f"{out}.summary.json"), Path(f"{out}.png")

@@ -8,7 +8,7 @@ import random
 import pytest
 import simpy
 
-from minisim.clock import ExactClock, ExactClock6, TickClock
+from minisim.sim.clock import ExactClock, ExactClock6, TickClock
 
 
 class Reference:

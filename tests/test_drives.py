@@ -6,11 +6,11 @@ import simpy
 from hypothesis import given
 from hypothesis import strategies as st
 
-from minisim import drives as eq
 from minisim import events as ev
-from minisim import seeding
-from minisim.config import Model
-from minisim.robot import Robot
+from minisim import rng as seeding
+from minisim.model import drives as eq
+from minisim.model.config import Model
+from minisim.sim.robot import Robot
 
 
 def test_deficits_are_distances_to_the_ideal():

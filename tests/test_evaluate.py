@@ -13,12 +13,14 @@ import msgspec
 import pytest
 from conftest import LOCKDOWN, MINUTE, household_scenario, run_minisim, with_model
 
-from minisim import evaluate as ev
 from minisim import events as rec
-from minisim import oracle, policies, simulation
-from minisim.config import Drive, Metrics
+from minisim.model import policies
+from minisim.model.config import Drive, Metrics
+from minisim.model.spaces import BEHAVIOURS, N_STATES, PAPER_POLICY, STATE_LABELS
+from minisim.runner import policy_value as ev
 from minisim.scenario import load_scenario
-from minisim.spaces import BEHAVIOURS, N_STATES, PAPER_POLICY, STATE_LABELS
+from minisim.sim import simulation
+from minisim.studies import oracle
 
 SLEEP, WAIT = BEHAVIOURS.index("sleep"), BEHAVIOURS.index("wait")
 REST_ABSENT_OFF = STATE_LABELS.index("rest|absent|off")
@@ -72,6 +74,7 @@ def test_evaluate_gives_the_values_computed_by_hand():
     assert rows[1]["failure_share"]["mean"] == 0.0
 
 
+@pytest.mark.slow
 def test_the_oracle_finds_the_known_optimum_from_any_start():
     scenario = known_optimum()
     found = oracle.search(
@@ -92,6 +95,7 @@ def test_the_oracle_finds_the_known_optimum_from_any_start():
     assert "wait" in labels and "random0" in labels and "random1" in labels
 
 
+@pytest.mark.slow
 def test_common_random_numbers_two_policies_meet_the_same_household(house):
     """On one seed, the policies' robots meet the same people and the same user-sensor noise
     (the music sensor's truth depends on what the robot does), and pairing narrows the CI."""
@@ -187,6 +191,7 @@ def _fixed_paper(*extra):
     )
 
 
+@pytest.mark.slow
 def test_evaluate_gives_the_value_minisim_run_reports_for_the_same_policy(tmp_path):
     p = run_minisim(
         "evaluate",
@@ -225,6 +230,7 @@ def test_evaluate_gives_the_value_minisim_run_reports_for_the_same_policy(tmp_pa
         assert summary["learners"]["fixed_paper"]["policy_agreement"] == 16
 
 
+@pytest.mark.slow
 def test_a_fixed_learner_with_a_bad_policy_is_a_located_error(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(
@@ -238,6 +244,7 @@ def test_a_fixed_learner_with_a_bad_policy_is_a_located_error(tmp_path):
     assert not (tmp_path / "traces").exists()
 
 
+@pytest.mark.slow
 def test_the_same_inputs_give_the_same_oracle_json(tmp_path):
     args = (
         "--seeds",
@@ -292,6 +299,7 @@ def test_judging_stops_at_a_stop_request_and_gives_no_partial_figures():
     assert len(asked) == 3 + 1 + 1  # three runs, the refusal of the fourth, the final check
 
 
+@pytest.mark.slow
 def test_tables_into_a_pipe_are_not_cut_to_80_columns(tmp_path):
     # A long policy label, the output to a pipe (a log file), no COLUMNS: rich would lay the
     # table out in 80 columns and cut the CIs short ("19.2 [18.5, 2…").

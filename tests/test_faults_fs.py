@@ -87,6 +87,7 @@ def test_a_read_only_folder_is_refused_before_the_run(mountable, tmp_path):
     assert names == []
 
 
+@pytest.mark.slow
 def test_a_summary_on_a_full_disk_fails_with_one_message_and_leaves_nothing(mountable, tmp_path):
     done, names = in_tmpfs(
         tmp_path, "64k", f'{FILL} "$D/filler" && {_run("$D/x.mcap", "--no-trace")}'
@@ -97,6 +98,7 @@ def test_a_summary_on_a_full_disk_fails_with_one_message_and_leaves_nothing(moun
     assert names == ["filler"]  # no .summary.json.tmp left behind
 
 
+@pytest.mark.slow
 def test_a_trace_on_a_full_disk_fails_with_one_message_and_keeps_its_part(mountable, tmp_path):
     done, names = in_tmpfs(tmp_path, "256k", _run("$D/x.mcap", "--duration", "1d"))
     assert done.returncode == 1, done.stderr
@@ -117,6 +119,7 @@ def finished_trace(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", ["full", "read-only"])
 def test_recover_onto_a_full_or_read_only_disk_says_so_and_leaves_no_tmp(
     mountable, tmp_path, finished_trace, fault
@@ -136,11 +139,12 @@ def test_recover_onto_a_full_or_read_only_disk_says_so_and_leaves_no_tmp(
 
 
 def test_a_full_tmpdir_stops_the_series_spill_with_a_located_message(mountable, tmp_path):
-    # The long-run series (minisim.tally) go to unnamed files in TMPDIR: when that disk fills,
+    # The long-run series (minisim.measure.tally) go to unnamed files in TMPDIR: when that disk
+    # fills,
     # the error says where and what for, and no file is left there.
     code = (
         "import tempfile, sys\n"
-        "from minisim.tally import SpilledSeries\n"
+        "from minisim.measure.tally import SpilledSeries\n"
         "assert tempfile.gettempdir() == sys.argv[1]\n"
         "with open(sys.argv[1] + '/filler', 'wb', buffering=0) as f:\n"
         "    try:\n"

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import pytest
 from conftest import LOCKDOWN
 
-from minisim import figure_series as fs
-from minisim.metrics import binned_counts, binned_means, executions_series, visit_temperatures
+from minisim.measure.metrics import (
+    binned_counts,
+    binned_means,
+    executions_series,
+    visit_temperatures,
+)
+from minisim.model.spaces import N_ACTIONS, PAPER_POLICY
+from minisim.runner import figure_series as fs
+from minisim.runner.summary import summarize
 from minisim.scenario import load_scenario
-from minisim.simulation import Simulation
-from minisim.spaces import N_ACTIONS, PAPER_POLICY
-from minisim.summary import summarize
+from minisim.sim.simulation import Simulation
 
 
 def _without_wall(summary):
@@ -23,6 +29,7 @@ def _run(mode: str, tail: bool):
     return sim, tails, sim.run()
 
 
+@pytest.mark.slow
 def test_the_fine_tail_sampler_only_reads_the_run():
     for mode in ("shared", "twins"):
         plain = summarize(_run(mode, tail=False)[2])

@@ -18,13 +18,13 @@ from conftest import LOCKDOWN, fixed_durations, household_scenario
 from gymnasium.utils.env_checker import check_env
 from test_trace import HOUSEHOLD_TOPICS, read_all
 
-import minisim.gym
+import minisim.faces.gym
 from minisim import events as ev
-from minisim import simulation
-from minisim.config import DAY, HOUR, Learner, Learning
-from minisim.gym import ENV_ID, UNFINISHED, HouseholdEnv
+from minisim.faces.gym import ENV_ID, UNFINISHED, HouseholdEnv
+from minisim.model.config import DAY, HOUR, Learner, Learning
+from minisim.model.spaces import BEHAVIOURS, N_STATES, decode_state
 from minisim.scenario import ScenarioError, load_scenario
-from minisim.spaces import BEHAVIOURS, N_STATES, decode_state
+from minisim.sim import simulation
 
 ROOT = Path(__file__).resolve().parent.parent
 ONLY_Q = {"learning.learners": ["q_learning"], "learning.acting": "q_learning"}
@@ -320,6 +320,7 @@ def test_trace_is_the_trace_of_minisim_run(tmp_path):
 # ------------------------------------------------------------------ the example
 
 
+@pytest.mark.slow
 def test_example_hand_rule_vs_learners_runs():
     script = ROOT / "examples" / "hand_rule_vs_learners.py"
     out = subprocess.run(
@@ -335,7 +336,7 @@ def test_example_hand_rule_vs_learners_runs():
 
 
 def test_the_module_registers_on_import():
-    assert minisim.gym.ENV_ID == "minisim/Household-v0" in gymnasium.registry
+    assert minisim.faces.gym.ENV_ID == "minisim/Household-v0" in gymnasium.registry
 
 
 def _size_beyond(path: Path, size: int, timeout_s: float = 30.0) -> int:

@@ -58,6 +58,7 @@ CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, words", CASES, ids=[" ".join(a) for a, _ in CASES])
 def test_bad_input_is_one_message_exit_2_and_nothing_changes(workspace, args, words):
     before = _tree(workspace)
@@ -68,6 +69,7 @@ def test_bad_input_is_one_message_exit_2_and_nothing_changes(workspace, args, wo
     assert _tree(workspace) == before
 
 
+@pytest.mark.slow
 def test_rich_markup_in_user_text_is_printed_not_interpreted(workspace):
     text = LOCKDOWN.read_text()
     (workspace / "markup.toml").write_text('name = "[bold]x[/]y[/]"\n' + text)
@@ -78,6 +80,7 @@ def test_rich_markup_in_user_text_is_printed_not_interpreted(workspace):
     assert len(written) == 1 and json.loads(written[0].read_text())["scenario"] == "[bold]x[/]y[/]"
 
 
+@pytest.mark.slow
 def test_a_results_file_with_a_run_twice_is_refused(workspace, tmp_path):
     out = workspace / "rep"
     args = ("reproduce", "sc.toml", "--seeds", 1, "--duration", "30m", "--readings", "default")
@@ -106,6 +109,7 @@ BOUNDS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("text, key, words", BOUNDS, ids=[k for _, k, _ in BOUNDS])
 def test_values_that_would_crash_a_run_are_refused_before_it(workspace, text, key, words):
     bad = workspace / "bad.toml"

@@ -7,8 +7,9 @@ import pytest
 import simpy
 from scipy import stats
 
-from minisim import seeding
-from minisim.config import (
+from minisim import rng as seeding
+from minisim.household.people import intervals
+from minisim.model.config import (
     DAY,
     HOUR,
     MINUTE,
@@ -20,8 +21,8 @@ from minisim.config import (
     Scripted,
     Visit,
 )
-from minisim.household.people import intervals, person_process
-from minisim.household.perception import NEVER, RandomBursts, ScriptedBursts, Sensor
+from minisim.sim.people import person_process
+from minisim.sim.perception import NEVER, RandomBursts, ScriptedBursts, Sensor
 
 
 def stream(seed=0):

@@ -171,6 +171,7 @@ transitions = st.lists(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(transitions)
 def test_q_lambda_with_lambda_zero_is_q_learning(seq):
@@ -184,6 +185,7 @@ def test_q_lambda_with_lambda_zero_is_q_learning(seq):
     assert np.array_equal(ql.q, lam0.q) and np.array_equal(ql.q, dyna0.q)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(transitions, st.integers(0, 2**32 - 1))
 def test_row_max_cache_is_exact(seq, seed):
@@ -277,6 +279,7 @@ def test_boltzmann_is_stable_with_huge_q_values():
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     st.lists(finite, min_size=1, max_size=10),
@@ -591,6 +594,7 @@ def test_update_fields():
     assert Update._fields == ("q_before", "q_after", "alpha", "td_error", "planning_updates")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("choice", ["uniform", "boltzmann"])
 def test_the_bonus_table_is_bounded_and_long_taus_get_the_same_bonus(choice):
     # A pair taken a few times early and never again: its τ passes the table's end, where the
@@ -625,8 +629,8 @@ def test_q_rows_are_the_q_table_as_a_snapshot_record_holds_it(cls):
 
 
 def test_a_fixed_policys_q_rows_are_its_indicator_table():
-    from minisim.policies import FixedPolicy
-    from minisim.spaces import PAPER_POLICY
+    from minisim.model.policies import FixedPolicy
+    from minisim.model.spaces import PAPER_POLICY
 
     policy = FixedPolicy(PAPER_POLICY)
     assert policy.q_rows() == tuple(map(tuple, policy.q.tolist()))

@@ -167,6 +167,7 @@ def planning_0():
     return dyna_maze_runs(0, 40)
 
 
+@pytest.mark.slow
 def test_dyna_q_with_planning_is_near_shortest_from_episode_3(planning_50):
     steps, greedy = planning_50
     # Measured: 17.9 averaged over episodes 3-10 and 10 seeds; floor 15.9 (14-step path under
@@ -179,6 +180,7 @@ def test_dyna_q_with_planning_is_near_shortest_from_episode_3(planning_50):
     assert np.mean(after_3) <= 16.5
 
 
+@pytest.mark.slow
 def test_planning_choice_boltzmann_also_plans_the_maze_in_three_episodes():
     # D-17's other option: a random observed state, then its action by the agent's own
     # exploration (here ε-greedy, ties at random) among the actions tried there. Measured:
@@ -191,6 +193,7 @@ def test_planning_choice_boltzmann_also_plans_the_maze_in_three_episodes():
     assert np.mean(after_3) <= 16.5
 
 
+@pytest.mark.slow
 def test_dyna_q_without_planning_needs_about_25_episodes(planning_0, planning_50):
     steps, greedy = planning_0
     # Episode 5: measured 359 steps on average against 17.7 with n = 50.
@@ -253,6 +256,7 @@ def shortcut_results():
     return dyna_q, dyna_q_plus
 
 
+@pytest.mark.slow
 def test_dyna_q_plus_finds_the_shortcut(shortcut_results):
     _, (gained, late) = shortcut_results
     # Without the shortcut no episode is shorter than 16 steps (17.9 on average under ε-greedy);
@@ -261,11 +265,13 @@ def test_dyna_q_plus_finds_the_shortcut(shortcut_results):
     assert late.mean() < 14.0
 
 
+@pytest.mark.slow
 def test_dyna_q_does_not_find_the_shortcut(shortcut_results):
     (gained, late), _ = shortcut_results
     assert late.mean() > 16.5  # measured: 17.7-18.4 per seed, the old path's 17.9
 
 
+@pytest.mark.slow
 def test_dyna_q_plus_earns_more_after_the_change(shortcut_results):
     (q_gained, _), (plus_gained, _) = shortcut_results
     # Reward in steps 3000-6000, i.e. the slope of Figure 8.5's curves after the change.

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from minisim.metrics import (
+from minisim.measure.metrics import (
     agreeing_states,
     average_convergence,
     binned_counts,

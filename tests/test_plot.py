@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from conftest import LOCKDOWN, run_minisim
 
-from minisim import run_plot
-from minisim.spaces import BEHAVIOURS
+from minisim.model.spaces import BEHAVIOURS
+from minisim.report import run_plot
 
 FAST = ("--duration", "1d", "--set", "metrics.judge_households=0", "--quiet")
 
@@ -53,12 +53,14 @@ def _titles(fig) -> list[str]:
     return [ax.get_title() for ax in fig.axes]
 
 
+@pytest.mark.slow
 def test_run_plot_writes_the_png_beside_the_summary(shared_run):
     png = shared_run / "run.mcap.png"
     _assert_not_blank(png)
     assert png.read_bytes().startswith(b"\x89PNG")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", ["run.mcap.summary.json", "run.mcap"])
 def test_plot_of_a_summary_and_of_a_trace_has_the_named_panels(shared_run, source, tmp_path):
     out = tmp_path / "picture.png"
@@ -81,6 +83,7 @@ def test_plot_of_a_summary_and_of_a_trace_has_the_named_panels(shared_run, sourc
     assert len(values) == 24 and np.all(np.isfinite(values)) and edges[-1] == 24  # hours
 
 
+@pytest.mark.slow
 def test_the_summary_and_the_trace_give_the_same_hourly_numbers(shared_run):
     """The summary's series come from the run's trajectory, the trace's from its messages: two
     independent roads to the same figure."""
@@ -113,6 +116,7 @@ def test_the_summary_and_the_trace_give_the_same_hourly_numbers(shared_run):
     assert a.policies == b.policies and set(a.policies) == set(ha["temperature"])
 
 
+@pytest.mark.slow
 def test_twins_has_one_wellbeing_panel_per_learner_on_one_y_axis(twins_summary, tmp_path):
     picture = run_plot.load(twins_summary)
     assert list(picture.robots) == ["q_learning", "q_lambda", "dyna_q_plus"]
@@ -137,6 +141,7 @@ def test_twins_has_one_wellbeing_panel_per_learner_on_one_y_axis(twins_summary, 
     assert digests[0] == digests[1]
 
 
+@pytest.mark.slow
 def test_a_twins_trace_gives_its_summary_s_robots_in_order_and_numbers(twins_summary):
     a = run_plot.load(twins_summary)
     b = run_plot.load(twins_summary.with_name("tw.mcap"))
@@ -148,6 +153,7 @@ def test_a_twins_trace_gives_its_summary_s_robots_in_order_and_numbers(twins_sum
         assert np.allclose(ha["temperature"][robot], hb["temperature"][robot], rtol=1e-3)
 
 
+@pytest.mark.slow
 def test_an_untraced_run_s_plot_is_named_after_its_summary(tmp_path):
     p = run_minisim(
         "run", LOCKDOWN, *FAST[2:], "--duration", "2h", "--no-trace", "--plot", cwd=tmp_path
@@ -204,6 +210,7 @@ BAD = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, words", BAD, ids=[" ".join(a) for a, _ in BAD])
 def test_bad_input_is_one_located_message_exit_2_and_nothing_written(workspace, args, words):
     if args[0] == "run":  # the plot's place is taken: refused before the run, nothing written
@@ -216,6 +223,7 @@ def test_bad_input_is_one_located_message_exit_2_and_nothing_written(workspace, 
     assert _tree(workspace) == before
 
 
+@pytest.mark.slow
 def test_force_replaces_a_file_minisim_did_not_write_and_its_own_plot_needs_no_force(workspace):
     out = workspace / "notes.png"
     p = run_minisim("plot", "run.summary.json", "--out", out, "--force", "--quiet", cwd=workspace)
@@ -251,6 +259,7 @@ def test_a_figure_interrupted_while_drawn_leaves_the_old_file_and_no_temporary(t
     assert sorted(p.name for p in tmp_path.iterdir()) == ["robustness.png"]
 
 
+@pytest.mark.slow
 def test_equal_temperatures_in_shared_mode_are_one_line_naming_every_learner(shared_run):
     picture = run_plot.load(shared_run / "run.mcap.summary.json")
     temps = picture.robots["robot"]["temperature"]

@@ -5,11 +5,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from minisim import events as ev
-from minisim import simulation
-from minisim.calibration_file import load_calibration
-from minisim.readings import CALIBRATED, CALIBRATION, DEFAULT_READINGS, READINGS
 from minisim.scenario import load_scenario
+from minisim.sim import simulation
+from minisim.studies.calibration.file import load_calibration
+from minisim.studies.reproduction.readings import (
+    CALIBRATED,
+    CALIBRATION,
+    DEFAULT_READINGS,
+    READINGS,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios/lockdown-house.toml"
@@ -40,6 +47,7 @@ def test_the_calibration_file_says_what_the_reading_was_fitted_on() -> None:
     assert f"minisim calibrate {CALIBRATION['file']}" in header
 
 
+@pytest.mark.slow
 def test_perfect_sensors_perceive_the_truth_at_every_change() -> None:
     assert "perfect sensors" in DEFAULT_READINGS and "calibrated" in DEFAULT_READINGS
     noisy = load_scenario(LOCKDOWN, {"duration": "1d"})

@@ -15,8 +15,8 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import ReadDataStream, breakup_chunk
 
-from minisim import simulation
 from minisim.scenario import load_scenario
+from minisim.sim import simulation
 from minisim.trace.recover import RecoverError, recover
 from minisim.trace.writer import TraceWriter
 
@@ -98,6 +98,7 @@ def _saved_before(records, offset: int) -> int:
     return sum(count for _, end, _, count in records if end <= offset)
 
 
+@pytest.mark.slow
 def test_a_part_cut_anywhere_recovers_the_chunks_before_the_cut(trace, tmp_path):
     data, records = trace
     original = _original(trace, tmp_path)
@@ -118,6 +119,7 @@ def test_a_part_cut_anywhere_recovers_the_chunks_before_the_cut(trace, tmp_path)
         part.unlink()
 
 
+@pytest.mark.slow
 def test_corrupted_bytes_inside_a_chunk_keep_the_chunks_before_it(trace, tmp_path):
     data, records = trace
     original = _original(trace, tmp_path)
@@ -134,6 +136,7 @@ def test_corrupted_bytes_inside_a_chunk_keep_the_chunks_before_it(trace, tmp_pat
             part.unlink()
 
 
+@pytest.mark.slow
 def test_corrupted_framing_is_either_recovered_or_refused(trace, tmp_path):
     data, records = trace
     original = _original(trace, tmp_path)
@@ -150,6 +153,7 @@ def test_corrupted_framing_is_either_recovered_or_refused(trace, tmp_path):
         part.unlink()
 
 
+@pytest.mark.slow
 def test_the_cli_says_what_was_lost_and_refuses_what_cannot_be_saved(trace, tmp_path):
     data, records = trace
     chunks = [(at, end) for at, end, op, _ in records if op == Opcode.CHUNK]

@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt
 import pytest
 from conftest import LOCKDOWN, run_minisim
 
-from minisim.metrics import mean_ci
-from minisim.reproduce import READINGS, claims, closeness, verdicts
+from minisim.measure.metrics import mean_ci
+from minisim.studies.reproduction.reproduce import READINGS, claims, closeness, verdicts
 
 
 def test_mean_ci_matches_a_hand_calculation():
@@ -66,6 +66,7 @@ def test_claims_hold_when_the_paper_figures_are_given():
     assert not any(r["holds"] for r in claims([opposite], "default"))
 
 
+@pytest.mark.slow
 def test_a_short_reproduce_writes_every_file_and_its_numbers_are_the_runs(tmp_path):
     out = tmp_path / "rep"
     p = run_minisim(
@@ -121,6 +122,7 @@ def test_a_short_reproduce_writes_every_file_and_its_numbers_are_the_runs(tmp_pa
             assert f"]({name})" in report
 
 
+@pytest.mark.slow
 def test_unknown_reading_is_a_usage_error(tmp_path):
     p = run_minisim("reproduce", LOCKDOWN, "--readings", "D-99", cwd=tmp_path)
     assert p.returncode == 2 and "D-99" in p.stderr and "Traceback" not in p.stderr
@@ -179,6 +181,7 @@ def _run_keys(out):
     return [json.loads(line)["run"] for line in (out / "runs.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_reproduce_prints_its_claims_table(clean_reproduce, tmp_path):
     p = run_minisim(
         "reproduce", LOCKDOWN, *_PLAN, "--out", clean_reproduce, "--resume", cwd=tmp_path
@@ -197,10 +200,11 @@ def _cell_of(entry):
     return f"{entry['mean']:.1f} [{low:.1f}, {high:.1f}]"
 
 
+@pytest.mark.slow
 def test_the_reports_policy_values_are_the_summaries_and_an_evaluations(clean_reproduce):
-    from minisim import evaluate
+    from minisim.model.spaces import LEARNER_IDS, PAPER_POLICY
+    from minisim.runner import policy_value as evaluate
     from minisim.scenario import load_scenario
-    from minisim.spaces import LEARNER_IDS, PAPER_POLICY
 
     values = json.loads((clean_reproduce / "values.json").read_text())
     report = (clean_reproduce / "report.md").read_text()
@@ -229,7 +233,8 @@ def test_the_reports_policy_values_are_the_summaries_and_an_evaluations(clean_re
             assert ours["ci"] == pytest.approx(list(mean_ci(greedy)[1]))
             assert cells[4 + k] == _cell_of(ours)
         assert cells[1] == _cell_of(entry["paper"]) and cells[2] == _cell_of(entry["hand_rule"])
-    # Fig. 7's value, recomputed here with minisim.evaluate on the runs' households and duration.
+    # Fig. 7's value, recomputed here with minisim.runner.policy_value on the runs' households and
+    # duration.
     scenario = load_scenario(LOCKDOWN, {"duration": "8h"})
     table = evaluate.Table()
     evaluate.evaluate_into(table, scenario, [PAPER_POLICY], [0, 1, 2], evaluate.run_here)
@@ -245,6 +250,7 @@ def test_the_reports_policy_values_are_the_summaries_and_an_evaluations(clean_re
     )
 
 
+@pytest.mark.slow
 def test_reproduce_stopped_then_resumed_has_every_run_exactly_once(clean_reproduce, tmp_path):
     out = tmp_path / "rep"
     proc = subprocess.Popen(
@@ -286,6 +292,7 @@ def test_reproduce_stopped_then_resumed_has_every_run_exactly_once(clean_reprodu
     assert _claims(out) == _claims(clean_reproduce)
 
 
+@pytest.mark.slow
 def test_reproduce_on_dask_gives_the_same_claims_as_the_process_pool(clean_reproduce, tmp_path):
     out = tmp_path / "rep"
     p = run_minisim(
@@ -304,6 +311,7 @@ def test_reproduce_on_dask_gives_the_same_claims_as_the_process_pool(clean_repro
     assert _claims(out) == _claims(clean_reproduce)
 
 
+@pytest.mark.slow
 def test_a_changed_scenario_is_not_resumed_into_old_runs(clean_reproduce, tmp_path):
     p = run_minisim(
         "reproduce",
@@ -319,6 +327,7 @@ def test_a_changed_scenario_is_not_resumed_into_old_runs(clean_reproduce, tmp_pa
     assert p.returncode == 2 and "does not plan" in p.stderr, p.stderr
 
 
+@pytest.mark.slow
 def test_reproduce_with_oracle_values_it_and_each_learners_regret(tmp_path):
     out = tmp_path / "rep"
     p = run_minisim(
@@ -355,6 +364,7 @@ def test_reproduce_with_oracle_values_it_and_each_learners_regret(tmp_path):
     assert "| oracle | oracle, judged |" in report and "Regret of each learner" in report
 
 
+@pytest.mark.slow
 def test_the_calibrated_reading_has_its_own_report_section(tmp_path):
     out = tmp_path / "rep"
     p = run_minisim(

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import simpy
 
-from minisim import drives as eq
 from minisim import events as ev
-from minisim import seeding
-from minisim.config import Fixed, Model
-from minisim.distributions import Exponential, LogNormal, Uniform
-from minisim.household.music import MusicPlayer
-from minisim.household.perception import NO_BURSTS, ScriptedBursts
-from minisim.robot import FAILED, LOST, SUCCESS, Robot, _sampler
-from minisim.spaces import BEHAVIOURS, STIMULI, encode_state
+from minisim import rng as seeding
+from minisim.model import drives as eq
+from minisim.model.config import Fixed, Model
+from minisim.model.distributions import Exponential, LogNormal, Uniform
+from minisim.model.spaces import BEHAVIOURS, STIMULI, encode_state
+from minisim.sim.music import MusicPlayer
+from minisim.sim.perception import NO_BURSTS, ScriptedBursts
+from minisim.sim.robot import FAILED, LOST, SUCCESS, Robot, _sampler
 
 DANCE = BEHAVIOURS.index("dance")
 PLAY = BEHAVIOURS.index("play_game")
@@ -287,7 +287,7 @@ def test_stimulus_rises_2_per_tick_while_perceived_and_falls_1_while_not():
 
 
 def test_an_event_on_a_tick_acts_from_the_next_tick():
-    # The tick at t is applied before events at t (minisim.clock): a user arriving at 1000 ms
+    # The tick at t is applied before events at t (minisim.sim.clock): a user arriving at 1000 ms
     # (tick 5) first raises the intensity at tick 6.
     env, robot, _ = build(fixed_model())
     at(env, 1_000, robot.on_presence, "ana", True)

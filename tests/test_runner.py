@@ -75,8 +75,8 @@ def test_a_run_that_raises_keeps_a_readable_part_and_writes_no_summary(tmp_path)
 
 def test_results_and_trace_are_those_of_the_simulation_alone(tmp_path):
     """The runner adds nothing to a run: the summary's figures equal a bare simulation's."""
-    from minisim import simulation
-    from minisim.summary import summarize
+    from minisim.runner.summary import summarize
+    from minisim.sim import simulation
 
     spec = _spec(tmp_path, trace=None)
     out = runner.execute(spec)
@@ -160,6 +160,7 @@ def test_a_killed_runs_part_is_never_replaced_without_force(tmp_path):
     assert part.read_bytes() == b"partial"
 
 
+@pytest.mark.slow
 def test_cli_refuses_bad_outputs_before_the_run_and_writes_nothing(tmp_path):
     scenario = tmp_path / "sc.mcap"  # a scenario file that happens to be named like a trace
     scenario.write_text(LOCKDOWN.read_text())
@@ -182,6 +183,7 @@ def test_cli_refuses_bad_outputs_before_the_run_and_writes_nothing(tmp_path):
     assert after == before
 
 
+@pytest.mark.slow
 def test_a_scenario_name_never_leads_outside_the_traces_folder(tmp_path):
     text = LOCKDOWN.read_text()
     (tmp_path / "evil.toml").write_text('name = "../../escaped"\n' + text)

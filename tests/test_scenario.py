@@ -1,4 +1,5 @@
-"""Scenario files: defaults come from minisim.config, merges are partial, every error is located."""
+"""Scenario files: defaults come from minisim.model.config, merges are partial, every error is
+located."""
 
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import minisim.scenario as scenario_package
-from minisim import config
-from minisim.config import (
+from minisim.model import config
+from minisim.model.config import (
     Exponential,
     Fixed,
     Learner,
@@ -27,6 +28,7 @@ from minisim.config import (
     Scripted,
     Uniform,
 )
+from minisim.model.spaces import BEHAVIOURS, DRIVES, LEARNER_IDS
 from minisim.scenario import (
     ScenarioError,
     learning,
@@ -37,7 +39,6 @@ from minisim.scenario import (
     records,
     top,
 )
-from minisim.spaces import BEHAVIOURS, DRIVES, LEARNER_IDS
 from minisim.units import DAY, HOUR, MINUTE, SECOND, format_duration, parse_duration
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"

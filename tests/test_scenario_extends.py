@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from minisim.config import Fixed, Uniform
+from minisim.model.config import Fixed, Uniform
 from minisim.scenario import ScenarioError, load_scenario, parse_scenario
 from minisim.scenario.extends import MAX_CHAIN
 from minisim.units import HOUR, SECOND

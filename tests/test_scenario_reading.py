@@ -10,7 +10,7 @@ import pytest
 
 from minisim.scenario import ScenarioError, load_scenario, parse_scenario
 from minisim.scenario.toml_text import MAX_DEPTH, read_toml
-from minisim.sweep_file import SweepError, load_sweep, parse_sweep
+from minisim.studies.sweep.file import SweepError, load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 HOUSE = ROOT / "scenarios" / "lockdown-house.toml"

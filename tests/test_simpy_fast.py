@@ -1,4 +1,4 @@
-"""minisim._simpy_fast against a real SimPy: its shortcuts queue and resolve what SimPy's public
+"""minisim.sim.simpy_fast against a real SimPy: its shortcuts queue and resolve what SimPy's public
 calls would, and its import check names what a changed SimPy lacks."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 import simpy
 from simpy.events import NORMAL, URGENT, Timeout
 
-from minisim import _simpy_fast as fast
+from minisim.sim import simpy_fast as fast
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -412,7 +412,7 @@ def test_no_other_module_touches_simpy_internals():
     offenders = {}
     for path in sorted((ROOT / "minisim").rglob("*.py")):
         rel = path.relative_to(ROOT / "minisim").as_posix()
-        if rel == "_simpy_fast.py":
+        if rel == "sim/simpy_fast.py":
             continue
         hits = [
             f"{n}: {line.strip()}"

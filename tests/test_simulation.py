@@ -10,9 +10,9 @@ import pytest
 from conftest import household_scenario, with_model
 
 from minisim import events as ev
-from minisim import simulation
-from minisim.config import DAY, HOUR, Learning
-from minisim.summary import summarize
+from minisim.model.config import DAY, HOUR, Learning
+from minisim.runner.summary import summarize
+from minisim.sim import simulation
 
 
 def _trajectory_columns(result, robot="robot"):
@@ -26,6 +26,7 @@ def _collect(scenario, seed, **kw):
     return result, records
 
 
+@pytest.mark.slow
 def test_exact_and_tick_integrators_agree_at_every_decision_point_over_a_day():
     # D-1: all processes active (scripted and Poisson people, noise on both sensors, music,
     # variable durations). Fixed point makes the agreement exact, not approximate.
@@ -79,6 +80,7 @@ def _user_noise(records):
     ]
 
 
+@pytest.mark.slow
 def test_changing_the_learner_leaves_the_household_unchanged():
     scenario = household_scenario(duration_ms=DAY)
     acting_q = attrs.evolve(scenario, learning=attrs.evolve(scenario.learning, acting="q_learning"))
@@ -91,6 +93,7 @@ def test_changing_the_learner_leaves_the_household_unchanged():
     assert ra != rb
 
 
+@pytest.mark.slow
 def test_changing_false_detections_leaves_people_and_misses_unchanged():
     scenario = household_scenario(duration_ms=DAY)
     noisier = attrs.evolve(
@@ -114,6 +117,7 @@ def test_changing_false_detections_leaves_people_and_misses_unchanged():
     assert misses(ra) == misses(rb)
 
 
+@pytest.mark.slow
 def test_twins_meet_the_same_people_and_perception_noise():
     scenario = household_scenario(duration_ms=DAY)
     result, records = _collect(scenario, 9, mode="twins")
@@ -262,11 +266,12 @@ def test_a_subscriber_that_ignores_samples_hears_the_rest_of_the_same_run():
     assert list(blind) == [r for r in everything if type(r) is not ev.Sample]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rule", ["threshold", "hysteresis"])
 def test_conclude_is_finish_then_decide_state(monkeypatch, rule):
     """The learner's step end (Robot.conclude) is finish() and decide_state() in one: a day run
     with it and with the two gives the same steps, samples and records."""
-    from minisim.robot import Robot
+    from minisim.sim.robot import Robot
 
     scenario = with_model(household_scenario(duration_ms=DAY), dominance=rule)
     fused, fused_records = _collect(scenario, 4)

@@ -7,8 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from minisim import simulation
-from minisim.metrics import (
+from minisim.measure.metrics import (
     agreeing_states,
     average_convergence,
     common_states,
@@ -16,9 +15,10 @@ from minisim.metrics import (
     state_convergence,
     tied_states,
 )
+from minisim.model.spaces import PAPER_POLICY, STATE_LABELS
+from minisim.runner.summary import summarize
 from minisim.scenario import load_scenario
-from minisim.spaces import PAPER_POLICY, STATE_LABELS
-from minisim.summary import summarize
+from minisim.sim import simulation
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "lockdown-house.toml"
 

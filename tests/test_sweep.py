@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 from conftest import LOCKDOWN, run_minisim
 
-from minisim import cli, sweep_plot
-from minisim import sweep as sw
+from minisim import cli
+from minisim.model.spaces import BEHAVIOURS
 from minisim.runner import executor as ex
-from minisim.spaces import BEHAVIOURS
-from minisim.sweep_file import SweepError, load_sweep, parse_sweep, run_seeds
+from minisim.studies.sweep import plot as sweep_plot
+from minisim.studies.sweep import runs as sw
+from minisim.studies.sweep.file import SweepError, load_sweep, parse_sweep, run_seeds
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ROOT / "scenarios" / "sweeps"
@@ -222,6 +223,7 @@ def test_a_bad_sweep_file_is_a_located_error_exit_2_and_nothing_written(
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_bad_sweep_files_from_the_command_line(tmp_path):
     """As a user sees it: the file, the key, no traceback, exit 2, nothing written."""
     bad = _write(tmp_path, 'scenario = "missing.toml"\nseeds = 2\n[grid\n', "broken.toml")
@@ -240,6 +242,7 @@ def test_bad_sweep_files_from_the_command_line(tmp_path):
 # Running
 
 
+@pytest.mark.slow
 def test_pool_and_dask_give_the_same_rows(small, tmp_path):
     path, pool = small
     p = run_minisim(
@@ -252,6 +255,7 @@ def test_pool_and_dask_give_the_same_rows(small, tmp_path):
     assert _comparable(dask_rows) == _comparable(pool_rows)
 
 
+@pytest.mark.slow
 def test_the_same_sweep_file_gives_the_same_results(small, tmp_path):
     path, pool = small
     _run_api(path, tmp_path / "again", workers=1)  # another worker count, another order
@@ -269,6 +273,7 @@ def test_the_same_sweep_file_gives_the_same_results(small, tmp_path):
     assert "q_table" not in figures
 
 
+@pytest.mark.slow
 def test_more_seeds_keep_the_earlier_runs_and_resume_runs_only_the_new(small, tmp_path):
     path, pool = small
     fewer = _write(tmp_path, SMALL.replace("seeds = 3", "seeds = 1"))
@@ -286,6 +291,7 @@ def test_more_seeds_keep_the_earlier_runs_and_resume_runs_only_the_new(small, tm
     assert _comparable(rows) == _comparable(_rows(pool / sw.RESULTS))
 
 
+@pytest.mark.slow
 def test_a_failing_cell_is_recorded_and_the_sweep_goes_on(tmp_path):
     """A run that raises becomes an error row and the sweep goes on. The checker refuses what
     would crash a run (sigma above 5), so the failing cell's scenario is built through the
@@ -322,6 +328,7 @@ def test_a_sweep_asking_for_a_crashing_value_is_refused_before_any_run(tmp_path)
         load_sweep(path)
 
 
+@pytest.mark.slow
 def test_stopped_by_ctrl_c_then_resumed_has_every_run_exactly_once(medium, tmp_path):
     path, clean = medium
     out = tmp_path / "out"
@@ -355,6 +362,7 @@ def test_stopped_by_ctrl_c_then_resumed_has_every_run_exactly_once(medium, tmp_p
     assert _comparable(rows) == _comparable(clean)
 
 
+@pytest.mark.slow
 def test_a_run_whose_worker_dies_is_retried_once(medium, tmp_path):
     psutil = pytest.importorskip("psutil")
     path, clean = medium
@@ -393,6 +401,7 @@ def test_a_run_whose_worker_dies_is_retried_once(medium, tmp_path):
     assert _comparable(rows) == _comparable(clean)
 
 
+@pytest.mark.slow
 def test_existing_results_are_not_overwritten_and_resume_runs_nothing_new(small, tmp_path):
     path, pool = small
     before = (pool / sw.RESULTS).read_bytes()
@@ -407,6 +416,7 @@ def test_existing_results_are_not_overwritten_and_resume_runs_nothing_new(small,
     assert (pool / sw.RESULTS).read_bytes() == before
 
 
+@pytest.mark.slow
 def test_plot_draws_robustness_curves_and_prints_the_table(small, tmp_path):
     path, pool = small
     out = tmp_path / "plot"
@@ -445,10 +455,11 @@ def _greedy_means(rows, lid, miss_rate, key="greedy_value"):
     ]
 
 
+@pytest.mark.slow
 def test_plots_and_tables_show_the_rows_greedy_values_and_regret_when_given(small, tmp_path):
     from rich.console import Console
 
-    from minisim.metrics import mean_ci
+    from minisim.measure.metrics import mean_ci
 
     path, pool = small
     sweep = load_sweep(path)
@@ -504,6 +515,7 @@ def test_plots_and_tables_show_the_rows_greedy_values_and_regret_when_given(smal
     assert {c["metric"] for c in data[0]["curves"]} == set(sweep_plot.METRICS)
 
 
+@pytest.mark.slow
 def test_trace_keeps_each_runs_trace_and_summary(tmp_path):
     path = _write(tmp_path, SMALL.replace("seeds = 3", "seeds = 1"))
     p = run_minisim("sweep", path, "--out", tmp_path / "out", "--trace", "--quiet", cwd=tmp_path)
@@ -525,6 +537,7 @@ def test_parse_sweep_reads_toml_dotted_keys_as_paths(tmp_path):
     assert sweep.name == "dotted"
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_leaves_no_process_behind(medium, tmp_path):
     """SIGKILL of the command: its workers, their fork server and the resource tracker end
     within seconds (each worker watches the command that owns its pool)."""

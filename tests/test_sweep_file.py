@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from minisim.scenario import load_scenario
 from minisim.scenario.checker import PathIndex, _covers
-from minisim.sweep_file import MAX_CELLS, SweepError, _same, _value_key, parse_sweep
+from minisim.studies.sweep.file import MAX_CELLS, SweepError, _same, _value_key, parse_sweep
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 NOISY = SCENARIOS / "noisy-perception.toml"
@@ -101,6 +101,7 @@ def test_a_repeated_value_in_a_long_axis_is_found_in_one_pass() -> None:
     ]
 
 
+@pytest.mark.slow
 def test_thousands_of_set_keys_are_checked_in_linear_time() -> None:
     keys = "".join(f'"x{i}.y" = 1\n' for i in range(5000))
     t0 = time.perf_counter()
@@ -136,6 +137,7 @@ _TOML_VALUES = st.recursive(
 )
 
 
+@pytest.mark.slow
 @given(_TOML_VALUES, _TOML_VALUES)
 def test_value_keys_agree_with_the_same_setting_rule(a, b) -> None:
     assert (_value_key(a) == _value_key(b)) == _same(a, b)
@@ -149,6 +151,7 @@ _PATHS = st.lists(
 )
 
 
+@pytest.mark.slow
 @given(_PATHS, st.sampled_from(["", "a", "a.b", "a.b.c.d", "a[0]", "a[0].b.x", "ab", "b", "c"]))
 def test_the_path_index_finds_what_the_pairwise_check_found(paths, key) -> None:
     expected = next((p for p in dict.fromkeys(paths) if _covers(p, key)), None)

@@ -10,19 +10,21 @@ import tracemalloc
 import pytest
 from conftest import LOCKDOWN
 
-from minisim import runner, simulation, value
-from minisim.config import HOUR
+from minisim import runner
 from minisim.learners.dyna_q_plus import BONUS_TABLE
-from minisim.metrics import (
+from minisim.measure import value
+from minisim.measure.metrics import (
     converged_value,
     convergence_step,
     reference_series,
     stability_mse,
     window_means,
 )
+from minisim.measure.tally import RunningSum, SpilledSeries, trajectory_series
+from minisim.model.config import HOUR
+from minisim.model.spaces import PAPER_POLICY
 from minisim.scenario import load_scenario
-from minisim.spaces import PAPER_POLICY
-from minisim.tally import RunningSum, SpilledSeries, trajectory_series
+from minisim.sim import simulation
 
 
 def _awkward_floats(rng: random.Random, n: int) -> list[float]:
@@ -135,14 +137,15 @@ def test_the_tally_gives_the_columns_numbers(mode, stop_after):
         assert tally.hourly.series(end) == trajectory_series(steps, schedules, end)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(6))
 def test_the_streamed_hourly_series_is_that_of_the_columns(seed):
     """Synthetic steps and samples at awkward places (steps over several hours, ending on an
     hour, hours without any, a sample or a step at the end), read at ends all along: what
     HourlySeries streams is what hourly.series gives of the columns fed so far."""
     from minisim.events import FAILED, LOST, SUCCESS
-    from minisim.hourly import BIN_MS, HourlySeries
-    from minisim.hourly import series as hourly_series
+    from minisim.measure.hourly import BIN_MS, HourlySeries
+    from minisim.measure.hourly import series as hourly_series
 
     rng = random.Random(seed)
     schedules = {"a": lambda n: 100.0 / (n + 1), "none": None, "b": lambda n: None if n % 3 else n}
@@ -234,6 +237,7 @@ def _peak_bytes(duration: str) -> int:
         tracemalloc.stop()
 
 
+@pytest.mark.slow
 def test_peak_memory_does_not_grow_with_the_runs_length():
     # The per-step lists this replaced grew ~0.9 MB per simulated day (1 -> 5 days: 1.7 -> 5.9
     # MB of peak). What is left to grow is bounded: the Dyna-Q+ bonus table (BONUS_TABLE

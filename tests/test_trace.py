@@ -19,12 +19,12 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from rich.console import Console
 
-from minisim import simulation
-from minisim.config import DAY, HOUR
-from minisim.drives import FIXED
+from minisim.model.config import DAY, HOUR
+from minisim.model.drives import FIXED
+from minisim.model.spaces import BEHAVIOURS, N_STATES, SHORT_NAMES, state_label
+from minisim.runner.summary import summarize
 from minisim.scenario import load_scenario
-from minisim.spaces import BEHAVIOURS, N_STATES, SHORT_NAMES, state_label
-from minisim.summary import summarize
+from minisim.sim import simulation
 from minisim.trace.inspect import inspect_trace, render
 from minisim.trace.writer import TraceWriter, start_ns
 
@@ -107,6 +107,7 @@ def _lichtblick_problems(schema, where="$"):
     return problems
 
 
+@pytest.mark.slow
 def test_every_message_validates_against_its_lichtblick_safe_schema(day_trace):
     path, _, _, writer = day_trace
     messages, summary, schemas = read_all(path)
@@ -207,6 +208,7 @@ def _max_error(points, truth):
     return worst
 
 
+@pytest.mark.slow
 def test_drives_are_lossless_against_the_tick_integrator_over_a_day(tmp_path):
     # Interior ideals (social ideal 60) make deficits turn between bounds: those kinks too.
     scenario = with_model(household_scenario(duration_ms=DAY), integrator="tick")
@@ -253,6 +255,7 @@ def test_drives_are_lossless_against_the_tick_integrator_over_a_day(tmp_path):
     assert max(errors.values()) < 1e-9, errors
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_and_tracing_changes_nothing(tmp_path):
     scenario = load_scenario(LOCKDOWN, {"duration": "6h"})
     a, _ = write_trace(tmp_path / "a.mcap", scenario, seed=7)
@@ -271,6 +274,7 @@ def test_same_seed_same_bytes_and_tracing_changes_nothing(tmp_path):
     assert strip(summarize(untraced)) == strip(summarize(a))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["shared", "twins"])
 def test_the_bytes_do_not_depend_on_how_the_run_is_sliced(tmp_path, monkeypatch, mode):
     # The writer takes its records at slice ends (a list's append in between): however the
@@ -295,6 +299,7 @@ def test_the_bytes_do_not_depend_on_how_the_run_is_sliced(tmp_path, monkeypatch,
         assert by_topic(tmp_path / "hourly.mcap") == by_topic(tmp_path / "sliced.mcap")
 
 
+@pytest.mark.slow
 def test_twins_trace_prefixes_robot_topics_and_logs_people_once(tmp_path):
     scenario = load_scenario(LOCKDOWN, {"duration": "4h"})
     path = tmp_path / "twins.mcap"
@@ -331,6 +336,7 @@ def _processes_mentioning(text: str) -> list[int]:
     return found
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(tmp_path):
     out = tmp_path / "killed.mcap"
     part = Path(f"{out}.part")
@@ -359,6 +365,7 @@ def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(t
     assert again.returncode == 2 and "already exists" in again.stderr
 
 
+@pytest.mark.slow
 def test_inspect_summarizes_a_trace(day_trace, tmp_path):
     path, *_ = day_trace
     p = run_minisim("inspect", path, cwd=tmp_path)
@@ -405,6 +412,7 @@ def _learner_cells(lines: list[str], learner: str) -> list[str]:
     return [[c.strip() for c in row.split("│")][col] for row in rows]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["shared", "twins"])
 def test_inspect_fits_80_columns_without_cutting_a_state(tmp_path, monkeypatch, mode):
     scenario = load_scenario(LOCKDOWN, {"duration": "2h"})
@@ -496,13 +504,14 @@ def test_a_trace_carries_every_file_its_scenario_extends(tmp_path):
     }
 
 
+@pytest.mark.slow
 def test_a_writer_never_closed_does_not_keep_the_program_from_ending(tmp_path):
     """The writing process ignores SIGTERM: without close() the program must still exit (the
     pipe closes at exit, the process ends), leaving a .part that recover reads."""
     out = tmp_path / "forgot.mcap"
     script = (
         "from pathlib import Path\n"
-        "from minisim import simulation\n"
+        "from minisim.sim import simulation\n"
         "from minisim.scenario import load_scenario\n"
         "from minisim.trace.writer import TraceWriter\n"
         f"sc = load_scenario({str(LOCKDOWN)!r}, {{'duration': '2h'}})\n"
@@ -520,6 +529,7 @@ def test_a_writer_never_closed_does_not_keep_the_program_from_ending(tmp_path):
     assert p.returncode == 0, p.stderr
 
 
+@pytest.mark.slow
 def test_presence_perception_and_music_are_closed_at_the_end_of_the_run(day_trace):
     """A viewer draws a state until its next message: the run's end repeats the state of each
     person, sensor and the music player, so the last band reaches the end."""
@@ -602,6 +612,7 @@ def test_names_that_are_no_python_identifiers_reach_the_trace(tmp_path):
     assert {m["learner"] for m in learner} == {"my-q"}
 
 
+@pytest.mark.slow
 def test_the_writing_process_reads_batches_ahead_up_to_a_bound():
     # The simulation's process must not wait for the writer to finish a batch before it can
     # send the next (both processes' work per batch varies), nor run ahead without limit.

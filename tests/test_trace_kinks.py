@@ -50,6 +50,7 @@ def _chain(rng: np.random.Generator, lo, hi, ideals, n: int) -> list[tuple[_Segm
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("interior", [False, True], ids=["paper ideals", "interior ideals"])
 def test_batched_points_are_the_segment_by_segment_rule(tmp_path, seed, interior):

@@ -58,6 +58,7 @@ VALUE = st.one_of(
 )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("struct", "schema"), CASES)
 @given(data=st.data())
 def test_a_message_encodes_as_the_dict_with_the_same_keys(struct, schema, data):

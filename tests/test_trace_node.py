@@ -23,13 +23,15 @@ from pathlib import Path
 import pytest
 from mcap.writer import CompressionType, Writer
 
-from minisim.spaces import BEHAVIOURS, MOTIVATIONS, STATE_LABELS
+from minisim.model.spaces import BEHAVIOURS, MOTIVATIONS, STATE_LABELS
+
+# Every test here runs Node.js (a process of its own) on a trace.
+pytestmark = [pytest.mark.node, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[1]
 NODE_DIR = REPO / "tests" / "node"
 VALIDATOR = NODE_DIR / "validate.mjs"
 LAYOUT = REPO / "traces" / "foxglove-layout.json"
-WRITER = REPO / "minisim" / "trace" / "writer.py"
 
 NODE = shutil.which("node")
 _node_missing = NODE is None or not (NODE_DIR / "node_modules").is_dir()
@@ -37,9 +39,6 @@ if _node_missing and os.environ.get("MINISIM_REQUIRE_NODE") == "1":
     raise RuntimeError("MINISIM_REQUIRE_NODE=1 but node or tests/node/node_modules is missing")
 needs_node = pytest.mark.skipif(
     _node_missing, reason="node or tests/node/node_modules missing (npm ci --prefix tests/node)"
-)
-needs_writer = pytest.mark.skipif(
-    not WRITER.exists(), reason="the MCAP trace writer (minisim/trace/writer.py) has not landed"
 )
 
 LEARNERS = ("q_learning", "q_lambda", "dyna_q_plus")
@@ -548,7 +547,6 @@ def _check_contract(path: Path, report: dict, expected: dict[str, tuple[str, dic
 
 
 @needs_node
-@needs_writer
 def test_simulator_trace_is_valid_and_complete(tmp_path):
     path = _run_minisim(tmp_path)
     rc, report = validate(path)
@@ -563,7 +561,6 @@ def test_simulator_trace_is_valid_and_complete(tmp_path):
 
 
 @needs_node
-@needs_writer
 def test_simulator_twins_trace_is_valid_and_complete(tmp_path):
     path = _run_minisim(tmp_path, "--mode", "twins")
     rc, report = validate(path)
@@ -745,7 +742,6 @@ def test_layout_is_importable_and_matches_the_contract():
 QTABLE_ROW_ORDER = ("state", "greedy", "paper", *BEHAVIOURS)
 
 
-@needs_writer
 def test_layout_paths_resolve_in_a_real_trace(tmp_path):
     """Every panel of the layout finds data of the right kind in a real trace, the Tables fit one
     page, and the state bands reach the end of the run."""

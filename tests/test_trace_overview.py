@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from test_trace import LOCKDOWN, read_all, write_trace
 
+from minisim.model.spaces import BEHAVIOURS
 from minisim.scenario import load_scenario
-from minisim.spaces import BEHAVIOURS
 from minisim.trace.writer import start_ns
 
 MINUTE, HOUR = 60_000, 3_600_000
@@ -72,6 +72,7 @@ def _periods(by_topic, topic: str) -> list[tuple[int, dict]]:
     return by_topic[topic]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("period, topic", [(MINUTE, "/overview/minute"), (HOUR, "/overview/hour")])
 def test_overview_agrees_with_the_lossless_topics(trace, period, topic):
     by_topic, end_ms, scenario = trace

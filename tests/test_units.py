@@ -157,6 +157,7 @@ def test_format_duration_round_trips(ms: int) -> None:
     assert parse_duration(format_duration(ms)) == ms
 
 
+@pytest.mark.slow
 @given(
     st.lists(st.integers(min_value=0, max_value=999), min_size=5, max_size=5),
     st.lists(st.booleans(), min_size=5, max_size=5),

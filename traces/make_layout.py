@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from minisim.spaces import BEHAVIOURS
+from minisim.model.spaces import BEHAVIOURS
 
 # Tableau 10
 C = [

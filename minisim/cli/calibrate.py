@@ -28,9 +28,9 @@ PRODUCTS = ("calibration.json", "report.md", "loss.png", "pareto.png", "calibrat
 
 
 def cmd_calibrate(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import calibrate as cb
-    from minisim.calibration_file import CalibrationError, load_calibration
     from minisim.runner import outputs
+    from minisim.studies.calibration import fit as cb
+    from minisim.studies.calibration.file import CalibrationError, load_calibration
 
     check_executor(args)
     try:
@@ -102,7 +102,7 @@ def cmd_calibrate(args: argparse.Namespace, console: Console, err: Console) -> i
     found["source"] = str(args.calibration)
     found["scenario"] = str(cal.scenario_path)
     found["fixed"] = {k: str(v) for k, v in cal.fixed.items()}
-    from minisim import calibration_report as report
+    from minisim.studies.calibration import report
 
     outputs.write_json(out / "calibration.json", found)
     outputs.write_text(scenario_out, report.scenario_text(cal, found, scenario_out))

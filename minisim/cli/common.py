@@ -297,7 +297,7 @@ def policy_specs(
     specs: list[str], model: Any, option: str = "--policy"
 ) -> list[tuple[str, tuple[int, ...]]]:
     """``--policy`` values as (label, policy): a name, a policy file or SUMMARY.json#learner."""
-    from minisim import policies
+    from minisim.model import policies
 
     out = []
     for spec in specs:

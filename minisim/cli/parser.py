@@ -12,7 +12,7 @@ from minisim.cli.common import (
     positive_arg,
     seed_arg,
 )
-from minisim.readings import DEFAULT_READINGS, READINGS
+from minisim.studies.reproduction.readings import DEFAULT_READINGS, READINGS
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -23,13 +23,13 @@ from minisim.cli.common import (
     option_overrides,
     run_plan,
 )
-from minisim.readings import DEFAULT_READINGS, READINGS
 from minisim.scenario import ScenarioError
+from minisim.studies.reproduction.readings import DEFAULT_READINGS, READINGS
 
 
 def _report_folder(out: Path, force: bool) -> None:
     """``out`` may hold a reproduction: a new or empty folder, or one minisim wrote."""
-    from minisim import reproduce
+    from minisim.studies.reproduction import reproduce
 
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
@@ -43,8 +43,8 @@ def _report_folder(out: Path, force: bool) -> None:
 
 
 def cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import reproduce
     from minisim.runner import outputs
+    from minisim.studies.reproduction import reproduce
 
     check_executor(args)
     bundled = Path(__file__).resolve().parents[2] / "scenarios" / "lockdown-house.toml"
@@ -85,7 +85,7 @@ def cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> i
             highlight=False,
         )
         return EXIT_FAILED
-    from minisim.evaluate import EvaluationFailed
+    from minisim.runner.policy_value import EvaluationFailed
 
     try:
         oracles = None
@@ -132,11 +132,11 @@ def _reading_oracles(
     """Each reading's oracle policy (one search per distinct world), or None when stopped."""
     import attrs
 
-    from minisim import oracle
-    from minisim.config import DAY
-    from minisim.readings import slug
+    from minisim.model.config import DAY
     from minisim.runner import outputs
     from minisim.runner.keys import world_digest
+    from minisim.studies import oracle
+    from minisim.studies.reproduction.readings import slug
 
     found: dict[str, tuple[int, ...]] = {}
     by_world: dict[str, tuple[int, ...]] = {}
@@ -163,7 +163,7 @@ def _reading_oracles(
 
 
 def _claims_table(table: list[dict[str, Any]], reading: str) -> Table:
-    from minisim.reproduce import _ci, _fmt, _holds
+    from minisim.studies.reproduction.reproduce import ci_text, format_number, holds_text
 
     out = Table(title=f"Claims under the {escape(reading)!s} reading", box=box.SIMPLE_HEAD)
     for col in ("claim", "paper", "ours", "95 % CI", "holds"):
@@ -173,17 +173,17 @@ def _claims_table(table: list[dict[str, Any]], reading: str) -> Table:
             continue
         out.add_row(
             escape(row["claim"]),
-            _fmt(row["paper"]),
-            _fmt(row["ours_mean"]),
-            _ci(row),
-            _holds(row),
+            format_number(row["paper"]),
+            format_number(row["ours_mean"]),
+            ci_text(row),
+            holds_text(row),
         )
     return out
 
 
 def cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import sweep as sw
-    from minisim.sweep_file import load_sweep
+    from minisim.studies.sweep import runs as sw
+    from minisim.studies.sweep.file import load_sweep
 
     check_executor(args)
     try:
@@ -215,7 +215,9 @@ def cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
         f"{outcome.already} already there; {outcome.retried} retried after their worker died)"
         + (f'; [red]{errors} failed[/] (see their "error")' if errors else "")
     )
-    from minisim import sweep_plot  # scipy and matplotlib: only once the runs are done
+    from minisim.studies.sweep import (
+        plot as sweep_plot,  # scipy and matplotlib: only once the runs are done
+    )
 
     curves = sweep_plot.robustness(sweep, rows)
     if not args.quiet:

@@ -1,4 +1,4 @@
-"""``minisim plot SUMMARY_OR_TRACE``: the whole-run PNG (:mod:`minisim.run_plot`), and the
+"""``minisim plot SUMMARY_OR_TRACE``: the whole-run PNG (:mod:`minisim.report.run_plot`), and the
 same for ``minisim run --plot``, both through the output policy."""
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def check_plot(path: Path, *, inputs: Iterable[Path], force: bool, option: str =
 def write_plot(picture: Any, path: Path, err: Console) -> bool:
     """Draw and save ``picture``; False (with the message printed) if the file cannot be
     written."""
-    from minisim import run_plot
+    from minisim.report import run_plot
 
     try:
         run_plot.save(run_plot.figure(picture), path)
@@ -40,7 +40,7 @@ def write_plot(picture: Any, path: Path, err: Console) -> bool:
 
 
 def cmd_plot(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import run_plot
+    from minisim.report import run_plot
     from minisim.runner import outputs
 
     out = args.out or outputs.plot_path(args.source)

@@ -29,7 +29,7 @@ from minisim.cli.common import (
     option_overrides,
     os_message,
 )
-from minisim.spaces import SHORT_NAMES
+from minisim.model.spaces import SHORT_NAMES
 from minisim.units import format_duration
 
 
@@ -196,8 +196,8 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
         if not args.quiet:
             _report(console, output, spec.scenario.duration_ms)
         if plot is not None:
-            from minisim import run_plot
             from minisim.cli.plot import write_plot
+            from minisim.report import run_plot
 
             picture = run_plot.from_summary(output.summary, str(output.summary_path))
             if not write_plot(picture, plot, err):
@@ -219,7 +219,7 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
 def _oracle_fields(path: Path | None, scenario: Any, err: Console) -> dict[str, Any]:
     """``RunSpec``'s ``oracle`` and ``oracle_source`` from ``--oracle``, or from the cached
     oracle of this world (none: no fields)."""
-    from minisim import policies
+    from minisim.model import policies
     from minisim.runner import outputs
     from minisim.runner.keys import world_digest
 

@@ -26,8 +26,8 @@ from minisim.cli.common import (
     policy_specs,
     value_table,
 )
+from minisim.model.spaces import SHORT_NAMES
 from minisim.runner.run import input_files
-from minisim.spaces import SHORT_NAMES
 from minisim.units import format_duration
 
 
@@ -44,14 +44,14 @@ def _check_longer_than_warmup(scenario: Any) -> None:
 
 def _policy_files(specs: list[str]) -> list[Path]:
     """The files behind ``--policy``/``--start`` values (inputs: never outputs)."""
-    from minisim import policies
+    from minisim.model import policies
 
     return [Path(spec.partition("#")[0]) for spec in specs if spec not in policies.NAMED]
 
 
 def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import evaluate as ev
     from minisim.runner import outputs
+    from minisim.runner import policy_value as ev
 
     check_executor(args)
     overrides = option_overrides(args)
@@ -106,9 +106,9 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
 
 
 def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim import oracle
-    from minisim.evaluate import EvaluationFailed
     from minisim.runner import outputs
+    from minisim.runner.policy_value import EvaluationFailed
+    from minisim.studies import oracle
 
     check_executor(args)
     overrides = option_overrides(args)
@@ -195,7 +195,7 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
 
 
 def _oracle_table(found: dict[str, Any]) -> Table:
-    from minisim.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
+    from minisim.model.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
 
     table = Table(title="The oracle's policy beside Fig. 7", box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("state", "oracle", "paper"):

@@ -7,12 +7,10 @@ and every learner meets exactly the same people (D-13).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
-import simpy
-
-from minisim.config import DAY, HOUR, Person, Poisson, Scripted
-from minisim.seeding import Stream
+from minisim.model.config import DAY, HOUR, Person, Poisson, Scripted
+from minisim.rng import Stream
 
 
 def scripted_intervals(
@@ -83,17 +81,3 @@ def intervals(
     if isinstance(person.schedule, Scripted):
         return scripted_intervals(person.schedule, stream, start_tod_ms, duration_ms)
     return poisson_intervals(person.schedule, stream, start_tod_ms, duration_ms)
-
-
-def person_process(
-    env: simpy.Environment,
-    spans: Iterator[tuple[int, int]],
-    on_change: Callable[[bool], None],
-):
-    """SimPy process: arrive and leave along ``spans`` (``on_change(True)`` on arrival)."""
-    for arrive, leave in spans:
-        if arrive > env.now:
-            yield env.timeout(arrive - env.now)
-        on_change(True)
-        yield env.timeout(leave - env.now)
-        on_change(False)

@@ -3,7 +3,7 @@
 They know nothing of robots or SimPy; the textbook maze tests drive them directly.
 """
 
-from ..random_blocks import RandomBlocks
+from ..rng import RandomBlocks
 from .base import TabularLearner, Update
 from .dyna_q_plus import PLANNING_CHOICES, DynaQPlus, PlanningHook
 from .exploration import Boltzmann, EpsilonGreedy, Exploration

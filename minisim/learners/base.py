@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..random_blocks import RandomBlocks
+from ..rng import RandomBlocks
 from .exploration import Exploration
 from .step_size import InverseCount, StepSize
 

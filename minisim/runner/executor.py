@@ -261,7 +261,12 @@ class ProcessBackend:
         if "forkserver" in mp.get_all_start_methods():
             self._ctx = mp.get_context("forkserver")
             self._ctx.set_forkserver_preload(
-                ["minisim.runner", "minisim.simulation", "minisim.summary", "minisim.sweep"]
+                [
+                    "minisim.runner",
+                    "minisim.sim.simulation",
+                    "minisim.runner.summary",
+                    "minisim.studies.sweep.runs",
+                ]
             )
         else:  # pragma: no cover - not POSIX
             self._ctx = mp.get_context("spawn")

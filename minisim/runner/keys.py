@@ -12,7 +12,7 @@ import hashlib
 
 import attrs
 
-from minisim.config import Scenario
+from minisim.model.config import Scenario
 
 
 def scenario_digest(scenario: Scenario) -> str:
@@ -35,7 +35,7 @@ def world_digest(scenario: Scenario) -> str:
     """What a policy's value depends on, but for how long it is measured: the household, the
     model and the sensors (not the learners, the duration, the metrics or the trace). An oracle
     found for one duration is the oracle of the same world for any other."""
-    from minisim.config import Learning, Metrics, Trace
+    from minisim.model.config import Learning, Metrics, Trace
 
     bare = attrs.evolve(
         scenario,

@@ -75,7 +75,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 def _is_minisim_png(path: Path) -> bool:
     """Whether ``path`` is a PNG whose ``Software`` text chunk (before the image data, where
-    :func:`minisim.run_plot.save` puts it) names minisim."""
+    :func:`minisim.report.run_plot.save` puts it) names minisim."""
     try:
         with path.open("rb") as f:
             head = f.read(4096)

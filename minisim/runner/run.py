@@ -1,5 +1,5 @@
 """One run, from a :class:`RunSpec` to a :class:`RunOutput`: the only place that wires a
-scenario, a trace writer and a :class:`~minisim.simulation.Simulation` together.
+scenario, a trace writer and a :class:`~minisim.sim.simulation.Simulation` together.
 
 ``minisim run``, the sweep and reproduce workers, the Gymnasium environment and every later
 many-run command go through :func:`execute` (or :class:`Run`, when the caller advances the
@@ -23,9 +23,9 @@ from typing import Any
 import attrs
 
 from minisim import events as ev
-from minisim.config import Scenario
+from minisim.measure.value import value_figures
+from minisim.model.config import Scenario
 from minisim.runner import outputs
-from minisim.value import value_figures
 
 
 @attrs.frozen
@@ -36,11 +36,11 @@ class RunSpec:
     ``mode`` None means the scenario's own. ``trace``: write the MCAP trace there (its summary
     goes beside it); ``summary``: write the summary there (for a run without a trace; with a
     trace it defaults to ``TRACE.summary.json``); ``series``: collect the figure series of
-    :mod:`minisim.figure_series`. ``force``: replace outputs minisim did not write.
+    :mod:`minisim.runner.figure_series`. ``force``: replace outputs minisim did not write.
     ``summarize``: False for a run whose summary means nothing (an outside agent's episode):
-    no summary is built or written. ``warmup_ms``: where the value (:mod:`minisim.value`)
+    no summary is built or written. ``warmup_ms``: where the value (:mod:`minisim.measure.value`)
     starts; None means the scenario's ``[metrics] warmup``. ``oracle``: the oracle's policy
-    for the scenario, to report each learner's regret (:func:`minisim.evaluate.judge`).
+    for the scenario, to report each learner's regret (:func:`minisim.runner.policy_value.judge`).
     ``judge``: False to skip judging the greedy policies on held-out households (a calibration's
     many runs need only the claims, and judging costs more than the run).
     ``keep_steps``: keep every step of the run in memory (the Gymnasium env's ``trajectory``);
@@ -128,7 +128,7 @@ def check(spec: RunSpec) -> None:
 class Run:
     """A run in progress: its simulation and its outputs, owned together.
 
-    ``external=True``: the decisions come from outside SimPy (:mod:`minisim.gym`), which
+    ``external=True``: the decisions come from outside SimPy (:mod:`minisim.faces.gym`), which
     advances ``simulation.worlds["robot"].external`` and then calls :meth:`finish`.
     Use as a context manager: leaving it on an exception closes the trace as ``.part``.
     """
@@ -140,7 +140,7 @@ class Run:
         subscribers: Iterable[Callable[[ev.Record], None]] = (),
         external: bool = False,
     ) -> None:
-        from minisim.simulation import Simulation
+        from minisim.sim.simulation import Simulation
 
         check(spec)
         self.spec = spec
@@ -164,7 +164,7 @@ class Run:
             )
             self._tails = None
             if spec.series:
-                from minisim import figure_series
+                from minisim.runner import figure_series
 
                 self._tails = figure_series.collect(self.simulation)
         except BaseException:
@@ -189,7 +189,7 @@ class Run:
         ``should_stop`` is asked while the greedy policies are judged (the held-out households
         are runs of their own, up to a minute of them): a stop request there leaves the
         judging's figures out and marks the summary ``"interrupted": true``."""
-        from minisim.summary import summarize
+        from minisim.runner.summary import summarize
 
         sim = self.simulation
         if sim.external:
@@ -221,7 +221,7 @@ class Run:
             summary["trace"] = None if trace is None else trace.name
         series = None
         if self._tails is not None:
-            from minisim import figure_series
+            from minisim.runner import figure_series
 
             series = figure_series.extract(result, self._tails)
         for robot in result.robots.values():
@@ -247,7 +247,7 @@ class Run:
 
 
 def _add_values(summary: dict[str, Any], values: Mapping[str, dict], warmup_ms: int) -> None:
-    """The value after the warm-up (:mod:`minisim.value`): the run's in shared mode, each
+    """The value after the warm-up (:mod:`minisim.measure.value`): the run's in shared mode, each
     learner's own robot's in twins mode."""
     if summary["mode"] == "twins":
         for lid, entry in summary["learners"].items():
@@ -265,8 +265,8 @@ def _add_judgement(
 ) -> bool:
     """Each learner's greedy policy judged on held-out households (and its regret); False
     when a stop request ended the judging (nothing added)."""
-    from minisim.evaluate import judge
-    from minisim.metrics import tied_states
+    from minisim.measure.metrics import tied_states
+    from minisim.runner.policy_value import judge
 
     learners = {lid: lr for robot in result.robots.values() for lid, lr in robot.learners.items()}
     greedy = {lid: lr.policy for lid, lr in learners.items()}

@@ -1,7 +1,8 @@
-"""Scenario files: TOML in, one frozen :class:`minisim.config.Scenario` out.
+"""Scenario files: TOML in, one frozen :class:`minisim.model.config.Scenario` out.
 
 A scenario states only what differs from docs/model.md; every omitted key keeps the default of the
-matching record in :mod:`minisim.config` (the single home of Tables 1-2 and the D-n defaults), so
+matching record in :mod:`minisim.model.config` (the single home of Tables 1-2 and the D-n
+defaults), so
 partial tables such as ``[model.drives.boredom] drift = 0.5`` merge onto the defaults via
 ``attrs.evolve``; a scenario may also ``extends`` another file and state only what it changes.
 The format is documented key by key in ``scenarios/README.md``.

@@ -10,8 +10,8 @@ import typing
 from collections.abc import Mapping, Sequence
 
 from minisim import units
-from minisim.config import Exponential, Fixed, LogNormal, Uniform
-from minisim.distributions import Distribution
+from minisim.model.config import Exponential, Fixed, LogNormal, Uniform
+from minisim.model.distributions import Distribution
 from minisim.scenario.checker import BAD, Checker, Convert, Invalid, alternatives, found, suggest
 
 __all__ = [

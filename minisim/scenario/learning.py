@@ -9,7 +9,7 @@ from pathlib import Path
 
 import attrs
 
-from minisim.config import Exploration, Learner, Learning
+from minisim.model.config import Exploration, Learner, Learning
 from minisim.scenario import convert as cv
 from minisim.scenario.checker import BAD, Checker, alternatives, found, join, suggest
 from minisim.trace.schemas import STEP_KEYS
@@ -136,7 +136,7 @@ def _learner(ck: Checker, raw: object, key: str, lid: str, default: Learner | No
 def _fixed(ck: Checker, table: Mapping[str, object], key: str, base: Learner) -> Learner:
     """``kind = "fixed"``: an agent acting by ``policy`` (a name, a table of the 16 states, or a
     policy file relative to the scenario file); it takes no learning parameter."""
-    from minisim import policies
+    from minisim.model import policies
 
     for name in table:
         if name not in ("kind", *_FIXED_ALLOWED):

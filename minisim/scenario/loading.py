@@ -12,7 +12,7 @@ from pathlib import Path
 
 import attrs
 
-from minisim.config import Scenario
+from minisim.model.config import Scenario
 from minisim.scenario.checker import Checker
 from minisim.scenario.errors import ScenarioError, error_from_issues
 from minisim.scenario.extends import resolve_extends

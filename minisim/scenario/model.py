@@ -11,10 +11,10 @@ from collections.abc import Callable, Mapping, Sequence
 
 import attrs
 
-from minisim.config import Drive, Model, Stimulus
+from minisim.model.config import Drive, Model, Stimulus
+from minisim.model.spaces import BEHAVIOURS, DRIVES, STIMULI
 from minisim.scenario import convert as cv
 from minisim.scenario.checker import BAD, Checker
-from minisim.spaces import BEHAVIOURS, DRIVES, STIMULI
 
 __all__ = ["DRIVE_FIELDS", "MODEL_SCALARS", "STIMULUS_FIELDS", "model"]
 

@@ -11,7 +11,7 @@ import typing
 from collections.abc import Callable, Mapping
 
 from minisim import units
-from minisim.config import Person, Poisson, RateWindow, Scripted, Visit
+from minisim.model.config import Person, Poisson, RateWindow, Scripted, Visit
 from minisim.scenario import convert as cv
 from minisim.scenario.checker import BAD, Checker, found
 

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 import attrs
 
 from minisim import units
-from minisim.config import Metrics, Model, Perception, Scenario, Trace
+from minisim.model.config import Metrics, Model, Perception, Scenario, Trace
 from minisim.scenario import convert as cv
 from minisim.scenario.checker import Checker
 

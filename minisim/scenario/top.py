@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from minisim.config import Scenario
+from minisim.model.config import Scenario
 from minisim.scenario import convert as cv
 from minisim.scenario import records
 from minisim.scenario.checker import Checker

@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from rich.console import Console
 from rich.table import Table
 
-from minisim.spaces import BEHAVIOURS, SHORT_NAMES
+from minisim.model.spaces import BEHAVIOURS, SHORT_NAMES
 
 
 class InspectError(Exception):

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from minisim.drives import FIXED
-from minisim.spaces import BEHAVIOURS
+from minisim.model.drives import FIXED
+from minisim.model.spaces import BEHAVIOURS
 from minisim.trace import messages as msg
 
 #: The two periods (ms): fixed, documented in traces/README.md.

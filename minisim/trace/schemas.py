@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from minisim.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, STATE_LABELS
+from minisim.model.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, STATE_LABELS
 
 NUMBER = {"type": "number"}
 INTEGER = {"type": "integer"}

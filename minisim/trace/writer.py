@@ -53,10 +53,10 @@ import orjson
 
 from minisim import __version__
 from minisim import events as ev
-from minisim.config import Scenario
-from minisim.drives import FIXED, to_fixed
 from minisim.events import FAILED, LOST
-from minisim.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
+from minisim.model.config import Scenario
+from minisim.model.drives import FIXED, to_fixed
+from minisim.model.spaces import BEHAVIOURS, DRIVES, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
 from minisim.trace import kinks
 from minisim.trace import messages as msg
 from minisim.trace import schemas as sc
@@ -770,7 +770,7 @@ class _Core:
         """A step: the learners' updates, the end (written with the next start, at this
         instant), the next decision's motivations, in the order of their messages."""
         robot = self._robots[r.robot]
-        if r.updates:  # an outside agent (minisim.gym) has no built-in learner to report
+        if r.updates:  # an outside agent (minisim.faces.gym) has no built-in learner to report
             self._learners_step(robot, r)
         if robot.ended is not None:  # two ends without a start between: the first on its own
             self._write_behaviour(robot, robot.ended.t_ms, None, robot.ended)

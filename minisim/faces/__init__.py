@@ -1,0 +1,1 @@
+"""Ways in besides the command line: the Gymnasium environment (:mod:`.gym`)."""

@@ -1,0 +1,326 @@
+"""Policy evaluation with common random numbers: what a deterministic policy is worth in a
+scenario, and by how much one policy beats another.
+
+The *value* of a policy is the time-weighted mean wellbeing (Eq. 10) after the warm-up
+(``[metrics] warmup``, default 1 h), averaged over K households: the seeds ``0..K-1`` of
+``minisim run --seed``, so the value of a policy on seed N is what the summary of
+``minisim run`` with that policy as a fixed learner reports as ``value.wellbeing``
+(:mod:`minisim.measure.value` defines it exactly).
+
+Common random numbers (D-13's twins machinery): all the policies evaluated together on one seed
+live in one twins run, one robot each, every robot in its own copy of the household built from
+that seed; so they meet the same people and the same perception noise, and draw their behaviour
+durations from the same stream (in an order that depends on what they do). Differences between
+policies are therefore paired per seed, and their confidence intervals are those of the paired
+differences (Student t over the K seeds), much narrower than the unpaired ones.
+
+Work is split into tasks of (seed, a chunk of policies) for the shared executor
+(:mod:`minisim.runner.executor`): one process pool or Dask cluster evaluates everything, and a
+results file makes long evaluations (the oracle's search) resumable.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from functools import partial
+from typing import Any
+
+import attrs
+
+from minisim.measure.metrics import mean_ci
+from minisim.model.config import Learner, Scenario
+from minisim.runner.keys import scenario_digest
+
+#: Figures a policy evaluation reports per (policy, seed) (:func:`minisim.measure.value.figures`).
+FIGURES = ("wellbeing", "reward_per_step", "reward_per_hour", "failure_share")
+
+#: Policies per task: one twins run of this many robots (~0.04 s per robot-day).
+CHUNK = 8
+
+Policy = tuple[int, ...]
+
+
+def policy_digest(policy: Sequence[int]) -> str:
+    return "".join("0123456789abcdefghijklmnopqrstuvwxyz"[a] for a in policy)
+
+
+def fixed_learners(policies: Sequence[Policy]) -> tuple[tuple[str, Learner], ...]:
+    """The learner table of a twins run evaluating ``policies``: one fixed agent each."""
+    return tuple(
+        (f"policy{i}", Learner(kind="fixed", policy=tuple(p))) for i, p in enumerate(policies)
+    )
+
+
+def evaluation_scenario(scenario: Scenario, policies: Sequence[Policy]) -> Scenario:
+    """``scenario`` with the policies as fixed agents, one robot each (twins mode)."""
+    learners = fixed_learners(policies)
+    learning = attrs.evolve(
+        scenario.learning, mode="twins", acting=learners[0][0], learners=learners
+    )
+    return attrs.evolve(scenario, learning=learning)
+
+
+@attrs.frozen
+class EvalTask:
+    """One seed of a chunk of policies, as a task of the shared executor."""
+
+    key: str
+    seed: int
+    scenario: Scenario
+    policies: tuple[Policy, ...]
+    warmup_ms: int | None = None
+
+    def identity(self) -> dict[str, Any]:
+        return {
+            "run": self.key,
+            "seed": self.seed,
+            "policies": [policy_digest(p) for p in self.policies],
+        }
+
+    def __call__(self) -> dict[str, Any]:
+        row = self.identity()
+        try:
+            values = robot_values(
+                evaluation_scenario(self.scenario, self.policies), self.seed, self.warmup_ms
+            )
+        except Exception as exc:
+            from minisim.runner.executor import error_fields
+
+            row.update(error_fields(exc))
+            return row
+        row.update(
+            status="ok",
+            error=None,
+            values=[values[f"policy{i}"] for i in range(len(self.policies))],
+        )
+        return row
+
+
+def robot_values(
+    scenario: Scenario, seed: int, warmup_ms: int | None = None
+) -> dict[str, dict[str, Any]]:
+    """Each robot's value figures (:mod:`minisim.measure.value`) after a run of ``scenario``
+    with no outputs: what :func:`minisim.runner.execute` reports as ``values``, without the
+    summary, the trace and the judging, so valuing policies never imports the run it judges."""
+    from minisim.measure.value import value_figures
+    from minisim.sim.simulation import Simulation
+
+    sim = Simulation(scenario, seed, warmup_ms=warmup_ms)
+    result = sim.run()
+    warmup = scenario.metrics.warmup_ms if warmup_ms is None else warmup_ms
+    values = {}
+    for name, robot in result.robots.items():
+        values[name] = value_figures(robot.tally, warmup, result.sim_ms)
+        robot.tally.close()  # its series' temporary files
+    return values
+
+
+def tasks(
+    scenario: Scenario,
+    policies: Sequence[Policy],
+    seeds: Sequence[int],
+    warmup_ms: int | None = None,
+    chunk: int = CHUNK,
+) -> list[EvalTask]:
+    """The tasks evaluating ``policies`` on ``seeds`` (seed-major, so a partial result covers
+    every policy on the first seeds). A task's key is a digest of the scenario, the seed, the
+    warm-up and its chunk of policies."""
+    base = scenario_digest(scenario)
+    chunks = [tuple(policies[i : i + chunk]) for i in range(0, len(policies), chunk)]
+    out = []
+    for seed in seeds:
+        for part in chunks:
+            text = f"{base}:{seed}:{warmup_ms}:" + ",".join(policy_digest(p) for p in part)
+            key = "eval-" + hashlib.sha256(text.encode()).hexdigest()[:16]
+            out.append(EvalTask(key, seed, scenario, part, warmup_ms))
+    return out
+
+
+class EvaluationFailed(RuntimeError):
+    """A task of an evaluation raised in its worker (the row's error says what): the command
+    reports it and exits 1, keeping the evaluations written so far."""
+
+
+class Table:
+    """Per (policy, seed) figures gathered from task rows: the raw material of every comparison."""
+
+    def __init__(self) -> None:
+        self._by: dict[tuple[Policy, int], dict[str, Any]] = {}
+
+    def add_row(self, row: Mapping[str, Any], task: EvalTask) -> None:
+        if row.get("status") != "ok":
+            raise EvaluationFailed(f"a policy evaluation failed: {row.get('error')}")
+        for policy, figures in zip(task.policies, row["values"], strict=True):
+            self._by[policy, task.seed] = figures
+
+    def has(self, policy: Policy, seed: int) -> bool:
+        return (policy, seed) in self._by
+
+    def series(self, policy: Policy, seeds: Sequence[int], figure: str = "wellbeing") -> list:
+        return [self._by[policy, s][figure] for s in seeds]
+
+    def mean(self, policy: Policy, seeds: Sequence[int], figure: str = "wellbeing") -> float:
+        xs = [x for x in self.series(policy, seeds, figure) if x is not None]
+        return sum(xs) / len(xs) if xs else -math.inf
+
+
+def evaluate_into(
+    table: Table,
+    scenario: Scenario,
+    policies: Iterable[Policy],
+    seeds: Sequence[int],
+    run: Callable[[list[EvalTask]], list[Mapping[str, Any]]],
+    warmup_ms: int | None = None,
+) -> None:
+    """Evaluate the policies the table does not yet hold on ``seeds``; ``run(tasks)`` returns
+    their rows (the executor, with a results file, or :func:`run_here`)."""
+    todo = list(dict.fromkeys(p for p in policies if not all(table.has(p, s) for s in seeds)))
+    if not todo:
+        return
+    plan = tasks(scenario, todo, seeds, warmup_ms)
+    by_key = {t.key: t for t in plan}
+    for row in run(plan):
+        if row["run"] in by_key:
+            table.add_row(row, by_key[row["run"]])
+
+
+def run_here(plan: Sequence[EvalTask]) -> list[dict[str, Any]]:
+    """Run the tasks in this process, in order (tests, small evaluations)."""
+    return [task() for task in plan]
+
+
+def _run_until(plan: Sequence[EvalTask], should_stop: Callable[[], bool]) -> list[dict[str, Any]]:
+    """:func:`run_here`, asking ``should_stop()`` before each task (its rows so far)."""
+    rows = []
+    for task in plan:
+        if should_stop():
+            break
+        rows.append(task())
+    return rows
+
+
+def compare(
+    table: Table,
+    labelled: Sequence[tuple[str, Policy]],
+    seeds: Sequence[int],
+    reference: int = 0,
+) -> list[dict[str, Any]]:
+    """One row per policy: each figure's mean and 95 % CI over the seeds, and the paired
+    difference of the value against the ``reference`` policy with its CI (beside the unpaired
+    CI of the same difference, to show what pairing gains)."""
+    ref_policy = labelled[reference][1]
+    ref = table.series(ref_policy, seeds)
+    rows = []
+    for label, policy in labelled:
+        entry: dict[str, Any] = {"label": label, "policy": list(policy)}
+        for figure in FIGURES:
+            mean, ci = mean_ci(table.series(policy, seeds, figure))
+            entry[figure] = {"mean": _float(mean), "ci": [_float(x) for x in ci]}
+        own = table.series(policy, seeds)
+        diffs = [a - b for a, b in zip(own, ref, strict=True) if a is not None and b is not None]
+        mean, ci = mean_ci(diffs)
+        entry["vs_reference"] = {
+            "reference": labelled[reference][0],
+            "mean": _float(mean),
+            "paired_ci": [_float(x) for x in ci],
+            "unpaired_ci": [_float(x) for x in unpaired_ci(own, ref)],
+        }
+        entry["per_seed"] = own
+        rows.append(entry)
+    return rows
+
+
+def _float(x: object) -> float | None:
+    return None if x is None else float(x)
+
+
+def unpaired_ci(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, float | None]:
+    """Welch's 95 % CI of mean(a) - mean(b), ignoring that the samples are paired."""
+    xs = [x for x in a if x is not None]
+    ys = [y for y in b if y is not None]
+    if len(xs) < 2 or len(ys) < 2:
+        return None, None
+    from scipy import stats
+
+    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+    vx = sum((x - mx) ** 2 for x in xs) / (len(xs) - 1) / len(xs)
+    vy = sum((y - my) ** 2 for y in ys) / (len(ys) - 1) / len(ys)
+    se = math.sqrt(vx + vy)
+    if se == 0:
+        return mx - my, mx - my
+    dof = (vx + vy) ** 2 / (vx**2 / (len(xs) - 1) + vy**2 / (len(ys) - 1))
+    half = stats.t.ppf(0.975, dof) * se
+    return mx - my - half, mx - my + half
+
+
+# --------------------------------------------------------------------------------------------
+# Judging a run's learners: the value of their greedy policies, and regret against an oracle
+
+
+def heldout_seeds(seed: int, n: int) -> list[int]:
+    """The households a run with ``seed`` judges its learners on: ``n`` 63-bit seeds spawned
+    from ``SeedSequence([seed, 0x4E1D])``, so they are never the run's own household and never
+    the small seeds ``0..K-1`` that ``evaluate`` and the oracle's search use."""
+    import numpy as np
+
+    children = np.random.SeedSequence([seed, 0x4E1D]).spawn(n)
+    return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+
+
+def judge(
+    scenario: Scenario,
+    seed: int,
+    greedy: Mapping[str, Sequence[int]],
+    oracle_policy: Sequence[int] | None = None,
+    tied: Mapping[str, Sequence[int]] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> dict[str, dict[str, Any]] | None:
+    """Per learner: ``greedy_value`` (mean and 95 % CI of its greedy policy's value over the
+    held-out households) and, given the oracle's policy, ``regret`` (the paired difference
+    oracle − greedy on the same households, with its CI) and ``oracle_agreement`` (of 16).
+    Empty when ``[metrics] judge_households`` is 0. ``should_stop`` is asked before each
+    household's run: once it is true the judging ends there and gives None (a figure of some
+    households would read as one of all)."""
+    metrics = scenario.metrics
+    if metrics.judge_households <= 0 or not greedy:
+        return {}
+    duration = min(scenario.duration_ms, metrics.judge_ms)
+    warmup = min(metrics.warmup_ms, duration // 2)
+    world = attrs.evolve(scenario, duration_ms=duration)
+    seeds = heldout_seeds(seed, metrics.judge_households)
+    labelled = [(lid, tuple(p)) for lid, p in greedy.items()]
+    if oracle_policy is not None:
+        labelled.insert(0, ("oracle", tuple(oracle_policy)))
+    table = Table()
+    run = run_here if should_stop is None else partial(_run_until, should_stop=should_stop)
+    evaluate_into(table, world, [p for _, p in labelled], seeds, run, warmup)
+    if should_stop is not None and should_stop():
+        return None
+    rows = {r["label"]: r for r in compare(table, labelled, seeds)}
+    out = {}
+    for lid, policy in greedy.items():
+        row = rows[lid]
+        entry: dict[str, Any] = {
+            "greedy_value": row["wellbeing"],
+            "judged_on": {
+                "households": len(seeds),
+                "seconds": duration / 1000,
+                "warmup_seconds": warmup / 1000,
+            },
+        }
+        if oracle_policy is not None:
+            d = row["vs_reference"]
+            entry["regret"] = {
+                "mean": None if d["mean"] is None else -d["mean"],
+                "ci": [None if x is None else -x for x in reversed(d["paired_ci"])],
+            }
+            # A tied state agrees with nothing, as in policy_agreement (docs/model.md §9).
+            ties = set((tied or {}).get(lid, ()))
+            entry["oracle_agreement"] = sum(
+                a == b and s not in ties
+                for s, (a, b) in enumerate(zip(policy, oracle_policy, strict=True))
+            )
+        out[lid] = entry
+    return out

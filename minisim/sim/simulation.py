@@ -1,0 +1,399 @@
+"""One run of a scenario: elaborate the worlds, run them, return a :class:`RunResult`.
+
+``shared`` (D-13's default): one robot in one household; the acting learner picks the behaviours
+and every learner learns from the same transitions. ``twins``: one robot per learner, each in its
+own copy of the household built from the same seed, so all twins meet the same people and the
+same perception noise (common random numbers); only what the robots do differs.
+
+The run advances in slices of simulated time so a progress callback can report and a stop request
+(Ctrl-C) ends it cleanly at a slice boundary; slicing never changes the results. Nothing here
+knows about traces or terminals: subscribers receive the event records (:mod:`minisim.events`).
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from collections.abc import Callable, Iterable
+from functools import partial
+
+import attrs
+import numpy as np
+import simpy
+
+from minisim import events as ev
+from minisim import rng as seeding
+from minisim.household.people import intervals
+from minisim.learners import (
+    Boltzmann,
+    Constant,
+    DynaQPlus,
+    EpsilonGreedy,
+    InverseCount,
+    QLambda,
+    QLearning,
+)
+from minisim.measure.hourly import HourlySeries
+from minisim.measure.tally import Tally
+from minisim.model.config import DAY, HOUR, Learner, Model, Scenario
+from minisim.model.spaces import N_ACTIONS, N_STATES
+from minisim.sim.agent import ExternalAgent, RobotLife, learner_life
+from minisim.sim.people import person_process
+from minisim.sim.perception import RandomBursts
+from minisim.sim.results import LearnerResult, RobotResult, RunResult, Trajectory
+from minisim.sim.robot import Robot
+from minisim.sim.simpy_fast import run_until
+
+#: Simulated time advanced between two progress reports / stop checks (at most: a subscriber
+#: may ask for less, :meth:`Simulation.run`).
+SLICE_MS = HOUR
+
+
+def _key(name: str) -> int:
+    """A stable spawn key for a named component (a person, a learner)."""
+    return zlib.crc32(name.encode())
+
+
+def learner_rng(seed: int, lid: str) -> np.random.Generator:
+    """The random stream learner ``lid`` gets in a run with ``seed`` (its own spawn key)."""
+    return seeding.generator(seeding.child(seeding.root(seed), seeding.LEARNERS, _key(lid)))
+
+
+def make_learner(cfg: Learner, rng: np.random.Generator, model: Model | None = None):
+    """A learner from its configuration (docs/model.md §7); ``kind = "fixed"``: an agent acting by
+    its policy (a named one is resolved against ``model``, the default model if None)."""
+    if cfg.kind == "fixed":
+        from minisim.model import policies
+
+        return policies.FixedPolicy(policies.resolve(cfg.policy, model or Model()))
+    x = cfg.exploration
+    exploration = (
+        Boltzmann(t0=x.t0, dr=x.dr, t_min=x.t_min)
+        if x.kind == "boltzmann"
+        else EpsilonGreedy(x.epsilon)
+    )
+    common = dict(
+        gamma=cfg.gamma,
+        step_size=InverseCount() if cfg.alpha is None else Constant(cfg.alpha),
+        exploration=exploration,
+        rng=rng,
+        q_init=cfg.q_init,
+    )
+    if cfg.kind == "q_learning":
+        return QLearning(N_STATES, N_ACTIONS, **common)
+    if cfg.kind == "q_lambda":
+        return QLambda(N_STATES, N_ACTIONS, lam=cfg.lam, **common)
+    return DynaQPlus(
+        N_STATES,
+        N_ACTIONS,
+        lam=cfg.lam,
+        planning_steps=cfg.planning_steps,
+        min_samples=cfg.min_samples,
+        kappa=cfg.kappa,
+        count_planning=cfg.count_planning,
+        planning_choice=cfg.planning_choice,  # D-17
+        **common,
+    )
+
+
+@attrs.define
+class _World:
+    env: simpy.Environment
+    robot: Robot
+    tally: Tally
+    learners: list[tuple[str, object]]
+    external: ExternalAgent | None = None
+    lazy_samples: bool = False  # Robot.sample_lazily: flush them at the end of each slice
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """Every step, if the simulation keeps them (``keep_steps``)."""
+        return self.tally.steps
+
+
+def start_time_of_day_ms(scenario: Scenario) -> int:
+    """The time of day at t = 0, in ms after midnight."""
+    start = scenario.start
+    return (start.hour * 3600 + start.minute * 60 + start.second) * 1000 % DAY
+
+
+def _build_world(
+    scenario: Scenario,
+    seed: int,
+    robot_name: str,
+    learner_ids: list[str],
+    acting: str | None,
+    bus: ev.Bus,
+    warmup_ms: int,
+    keep_steps: bool,
+) -> _World:
+    """Elaborate one household and robot; all randomness from the run's seed (one stream each).
+
+    ``acting`` None: the decisions are made outside SimPy, through the world's ``external``.
+    """
+    root = seeding.root(seed)
+    stream = seeding.stream
+    env = simpy.Environment()
+    robot = Robot(
+        env, scenario.model, stream(seeding.child(root, seeding.DURATIONS)), bus, robot_name
+    )
+    start_tod_ms = start_time_of_day_ms(scenario)
+    for person in scenario.people:
+        spans = intervals(
+            person,
+            stream(seeding.child(root, seeding.PEOPLE, _key(person.name))),
+            start_tod_ms,
+            scenario.duration_ms,
+        )
+        env.process(person_process(env, spans, partial(robot.on_presence, person.name)))
+    for k, (sensor, noise) in enumerate(
+        ((robot.user, scenario.perception.user), (robot.music_sensor, scenario.perception.music))
+    ):
+        sensor.set_noise(
+            RandomBursts(
+                noise.miss_rate,
+                noise.miss_ms,
+                stream(seeding.child(root, seeding.PERCEPTION, k, 0)),
+            ),
+            RandomBursts(
+                noise.false_rate,
+                noise.false_ms,
+                stream(seeding.child(root, seeding.PERCEPTION, k, 1)),
+            ),
+        )
+    configs = dict(scenario.learning.learners)
+    learners = [
+        (lid, make_learner(configs[lid], learner_rng(seed, lid), scenario.model))
+        for lid in learner_ids
+    ]
+    # Every learner has its series from the start: a run stopped before its first step still
+    # summarizes (an empty series, not a missing one).
+    metrics = scenario.metrics
+    tally = Tally(
+        [lid for lid, _ in learners],
+        window_ms=metrics.window_ms,
+        warmup_ms=warmup_ms,
+        sample_ms=metrics.sample_ms,
+        steps=Trajectory(q_after={lid: [] for lid, _ in learners}) if keep_steps else None,
+    )
+    tally.hourly = HourlySeries(
+        {lid: getattr(lr.exploration, "temperature", None) for lid, lr in learners}
+    )
+    # The wellbeing samples: a sampler process where someone may look while the run goes (a
+    # subscriber takes each Sample record; an external agent reads the tally at its decision
+    # points), else computed when the clock next moves (the same samples, without their
+    # events). The trace writer ignores samples: a traced run computes them lazily too.
+    lazy = not bus.wants(ev.Sample) and acting is not None and scenario.model.integrator == "exact"
+    if lazy:
+        robot.sample_lazily(metrics.sample_ms, tally.sample)
+    else:
+        env.process(robot.sampler(metrics.sample_ms, tally.sample))
+    rule = scenario.model.reward_deficits
+    external = None
+    if acting is None:
+        external = ExternalAgent(env, scenario.duration_ms)
+        life = RobotLife(robot, learners, tally, rule, pause=external.pause)
+    else:
+        life = learner_life(robot, learners, acting, tally, rule)
+    life.start()
+    return _World(env, robot, tally, learners, external, lazy)
+
+
+def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: ev.Bus):
+    """SimPy process: snapshot every learner's Q table every ``every_ms`` (only when someone
+    listens; it reads the learners and changes nothing, so results do not depend on it)."""
+    while True:
+        yield env.timeout(every_ms)
+        _emit_qtables(world, bus)
+
+
+def _emit_qtables(world: _World, bus: ev.Bus) -> None:
+    now = world.env.now
+    for lid, learner in world.learners:
+        bus.emit(ev.QTable(now, world.robot.name, lid, learner.q_rows()))
+
+
+class Simulation:
+    """One run, elaborated: the worlds (one in shared mode, one per learner in twins mode) with
+    their SimPy environments, robots and learners, ready to advance.
+
+    ``elaborate -> run -> result``: the constructor builds everything (the bus first hears
+    :class:`~minisim.events.RunStarted`), :meth:`run` advances it in slices, :meth:`result`
+    collects a :class:`RunResult`. Observers add processes with :meth:`add_process` before
+    running.
+
+    ``external=True`` (:mod:`minisim.faces.gym`): one robot, no built-in learner; its decisions are
+    made outside SimPy through ``worlds["robot"].external``, which also advances the run in
+    place of :meth:`run` (then :meth:`end` closes it).
+
+    Each robot's figures stream into its :class:`~minisim.measure.tally.Tally`, so memory does not
+    grow
+    with the run; ``warmup_ms`` (default: the scenario's) is where the tally's value starts.
+    ``keep_steps=True`` also keeps every step (:class:`~minisim.sim.results.Trajectory`).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int,
+        *,
+        mode: str | None = None,
+        duration_ms: int | None = None,
+        subscribers: Iterable[Callable[[ev.Record], None]] = (),
+        external: bool = False,
+        warmup_ms: int | None = None,
+        keep_steps: bool = False,
+    ) -> None:
+        if seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed}")
+        mode = "shared" if external else mode or scenario.learning.mode
+        if mode not in ("shared", "twins"):
+            raise ValueError(f"mode must be 'shared' or 'twins', got {mode!r}")
+        if duration_ms is not None:
+            scenario = attrs.evolve(scenario, duration_ms=duration_ms)
+        self.scenario, self.seed, self.mode = scenario, seed, mode
+        self.external = external
+        self.bus = bus = ev.Bus(subscribers)
+        ids = [] if external else [lid for lid, _ in scenario.learning.learners]
+        plan: dict[str, tuple[list[str], str | None]]
+        if external:
+            plan = {"robot": ([], None)}
+        elif mode == "shared":
+            plan = {"robot": (ids, scenario.learning.acting)}
+        else:
+            plan = {lid: ([lid], lid) for lid in ids}
+        if bus:
+            bus.emit(ev.RunStarted(0, scenario.name, seed, mode, tuple(plan), tuple(ids)))
+        warmup = scenario.metrics.warmup_ms if warmup_ms is None else warmup_ms
+        self.worlds = {
+            name: _build_world(scenario, seed, name, learners, acting, bus, warmup, keep_steps)
+            for name, (learners, acting) in plan.items()
+        }
+        if bus:
+            for world in self.worlds.values():
+                world.env.process(
+                    _qtable_process(world.env, world, scenario.trace.qtable_every_ms, bus)
+                )
+        self.done_ms = 0
+        self.wall_seconds = 0.0
+        self.interrupted = False
+
+    def run(
+        self,
+        progress: Callable[[int, int], None] | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> RunResult:
+        """Advance to the scenario's end, slice by slice; see :func:`run`."""
+        if self.external:
+            raise RuntimeError("an external agent's run advances through its ExternalAgent")
+        total = self.scenario.duration_ms
+        bus = self.bus
+        # A subscriber may ask for shorter slices (the trace writer: its flush period, as it
+        # takes its records at slice ends); the results do not depend on the slices.
+        slice_ms = min([SLICE_MS, *(getattr(s, "slice_ms", SLICE_MS) for s in bus)])
+        wall0 = time.perf_counter()
+        while self.done_ms < total:
+            if should_stop is not None and should_stop():
+                self.interrupted = True
+                break
+            self.done_ms = min(total, self.done_ms + slice_ms)
+            for world in self.worlds.values():
+                run_until(world.env, self.done_ms)
+                if world.lazy_samples:
+                    world.robot.flush_samples(self.done_ms)
+            bus.slice_ended(self.done_ms)
+            if progress is not None:
+                progress(self.done_ms, total)
+        self.wall_seconds += time.perf_counter() - wall0
+        self.finish()
+        return self.result()
+
+    def add_process(self, make: Callable[[str, simpy.Environment, Robot], object]) -> None:
+        """Start an extra SimPy process in every world, before the run: ``make(name, env,
+        robot)`` returns its generator. For observers that only read (a finer wellbeing
+        sampler): a process that changes nothing leaves the results as they were."""
+        for name, world in self.worlds.items():
+            world.env.process(make(name, world.env, world.robot))
+
+    def end(self, interrupted: bool) -> None:
+        """End an external agent's run where its clock stands (``interrupted``: before the
+        scenario's end) and tell the subscribers (:meth:`finish`)."""
+        if not self.external:
+            raise RuntimeError("a built-in run ends by itself at the end of run()")
+        world = self.worlds["robot"]
+        self.done_ms = world.env.now
+        self.interrupted = interrupted and self.done_ms < self.scenario.duration_ms
+        self.finish()
+
+    def finish(self) -> None:
+        """Tell the subscribers the run ended: a last Q-table snapshot and drive state per
+        robot, then :class:`~minisim.events.RunEnded` at ``done_ms``."""
+        if self.bus:
+            for world in self.worlds.values():
+                if world.lazy_samples:  # flushed up to done_ms: the drives' sync adds none
+                    world.robot.stop_samples()
+                _emit_qtables(world, self.bus)
+                world.robot.emit_drives()
+            self.bus.emit(ev.RunEnded(self.done_ms, self.interrupted))
+
+    def result(self) -> RunResult:
+        """What the run has produced so far."""
+        learners = dict(self.scenario.learning.learners)
+        robots = {
+            name: RobotResult(
+                name,
+                world.tally,
+                {
+                    lid: LearnerResult(
+                        kind=learners[lid].kind,
+                        q=np.array(learner.q, dtype=float),
+                        policy=learner.greedy_policy(),
+                        real_updates=learner.real_updates,
+                        planning_updates=learner.planning_updates,
+                        exploration=learner.exploration,
+                    )
+                    for lid, learner in world.learners
+                },
+                world.trajectory,
+            )
+            for name, world in self.worlds.items()
+        }
+        return RunResult(
+            self.scenario,
+            self.seed,
+            self.mode,
+            self.done_ms,
+            self.wall_seconds,
+            self.interrupted,
+            robots,
+        )
+
+
+def run(
+    scenario: Scenario,
+    seed: int,
+    *,
+    mode: str | None = None,
+    duration_ms: int | None = None,
+    subscribers: Iterable[Callable[[ev.Record], None]] = (),
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    keep_steps: bool = False,
+) -> RunResult:
+    """Run ``scenario`` with ``seed``; ``mode``/``duration_ms`` override the scenario's
+    (``keep_steps``: see :class:`Simulation`).
+
+    ``progress(done_ms, total_ms)`` is called after each slice; when ``should_stop()`` turns true
+    the run ends at the next slice boundary with ``interrupted=True`` (results so far are kept).
+    At the end subscribers hear a last Q-table snapshot and drive state per robot, then
+    :class:`~minisim.events.RunEnded`.
+    """
+    sim = Simulation(
+        scenario,
+        seed,
+        mode=mode,
+        duration_ms=duration_ms,
+        subscribers=subscribers,
+        keep_steps=keep_steps,
+    )
+    return sim.run(progress=progress, should_stop=should_stop)
