@@ -20,7 +20,9 @@ from pathlib import Path
 
 import attrs
 
+from minisim.runner import backends as bk
 from minisim.runner import executor as ex
+from minisim.runner import results as rf
 from minisim.studies.calibration import fit as cb
 from minisim.studies.calibration.file import load_calibration
 
@@ -30,8 +32,8 @@ FILE = ROOT / "scenarios/calibrations/lockdown-fig8.toml"
 
 def runner(workers: int, folder: Path):
     """``run(tasks) -> rows`` on a fresh process pool and results file (no cache between runs)."""
-    backend = ex.ProcessBackend(workers)
-    results = ex.ResultsFile.open(folder / "evaluations.jsonl", None, resume=True)
+    backend = bk.ProcessBackend(workers)
+    results = rf.ResultsFile.open(folder / "evaluations.jsonl", None, resume=True)
 
     def run(tasks):
         ex.run_all(tasks, results, backend, keep_open=True)
@@ -71,7 +73,7 @@ def full(workers: int) -> tuple[float, dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--workers", type=int, default=ex.default_workers())
+    parser.add_argument("--workers", type=int, default=bk.default_workers())
     parser.add_argument("--points", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--full", action="store_true")

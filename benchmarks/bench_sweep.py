@@ -22,7 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from minisim.runner import executor as ex
+from minisim.runner import backends as bk
+from minisim.runner import results as rf
 from minisim.studies.sweep import runs as sw
 from minisim.studies.sweep.file import load_sweep
 
@@ -65,15 +66,15 @@ def sweep_file(folder: Path, seeds: int, duration: str) -> Path:
 def timed_sweep(path: Path, out: Path, workers: int) -> tuple[float, list[dict]]:
     """Wall time of a whole sweep (from the pool's creation to the last row) and its rows."""
     sweep = load_sweep(path)
-    results = ex.ResultsFile.open(out / sw.RESULTS, [r.key for r in sweep.runs()], resume=False)
+    results = rf.ResultsFile.open(out / sw.RESULTS, [r.key for r in sweep.runs()], resume=False)
     t0 = time.perf_counter()
     try:
-        outcome = sw.run_sweep(sweep, results, ex.ProcessBackend(workers))
+        outcome = sw.run_sweep(sweep, results, bk.ProcessBackend(workers))
     finally:
         results.close()
     elapsed = time.perf_counter() - t0
     assert outcome.ran == len(sweep.runs()) and outcome.errors == 0, outcome
-    rows, _ = ex.read_rows(out / sw.RESULTS)
+    rows, _ = rf.read_rows(out / sw.RESULTS)
     return elapsed, rows
 
 
@@ -83,7 +84,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--duration", default="5d")
-    parser.add_argument("--workers", type=int, default=ex.default_workers())
+    parser.add_argument("--workers", type=int, default=bk.default_workers())
     parser.add_argument("--skip-throughput", action="store_true")
     args = parser.parse_args()
     # Other work on the machine shows here: the load before each measurement.

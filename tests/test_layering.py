@@ -221,7 +221,6 @@ def test_no_private_name_is_imported_from_another_package():
 PENDING_SPLIT = {
     "minisim/measure/tally.py",
     "minisim/report/run_plot.py",
-    "minisim/runner/executor.py",
     "minisim/sim/robot.py",
     "minisim/studies/reproduction/reproduce.py",
     "minisim/trace/writer.py",

@@ -20,7 +20,9 @@ from conftest import LOCKDOWN, run_minisim
 
 from minisim import cli
 from minisim.model.spaces import BEHAVIOURS
+from minisim.runner import backends as bk
 from minisim.runner import executor as ex
+from minisim.runner import results as rf
 from minisim.studies.sweep import plot as sweep_plot
 from minisim.studies.sweep import runs as sw
 from minisim.studies.sweep.file import SweepError, load_sweep, parse_sweep, run_seeds
@@ -101,9 +103,9 @@ def _comparable(rows: list[dict]) -> list[dict]:
 
 def _run_api(sweep_path: Path | sw.Sweep, out: Path, workers: int) -> ex.Outcome:
     sweep = sweep_path if isinstance(sweep_path, sw.Sweep) else load_sweep(sweep_path)
-    results = ex.ResultsFile.open(out / sw.RESULTS, [r.key for r in sweep.runs()], resume=False)
+    results = rf.ResultsFile.open(out / sw.RESULTS, [r.key for r in sweep.runs()], resume=False)
     try:
-        return sw.run_sweep(sweep, results, ex.ProcessBackend(workers))
+        return sw.run_sweep(sweep, results, bk.ProcessBackend(workers))
     finally:
         results.close()
 
@@ -279,11 +281,11 @@ def test_more_seeds_keep_the_earlier_runs_and_resume_runs_only_the_new(small, tm
     fewer = _write(tmp_path, SMALL.replace("seeds = 3", "seeds = 1"))
     _run_api(fewer, tmp_path / "out", workers=2)
     sweep = load_sweep(path)
-    results = ex.ResultsFile.open(
+    results = rf.ResultsFile.open(
         tmp_path / "out" / sw.RESULTS, [r.key for r in sweep.runs()], resume=True
     )
     try:
-        outcome = sw.run_sweep(sweep, results, ex.ProcessBackend(2))
+        outcome = sw.run_sweep(sweep, results, bk.ProcessBackend(2))
     finally:
         results.close()
     assert (outcome.already, outcome.ran) == (2, 4)

@@ -17,11 +17,11 @@ from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     StopFlag,
-    Stopped,
     UsageError,
     check_executor,
     evaluation_runner,
 )
+from minisim.runner.executor import Stopped
 
 #: The files a calibration folder receives besides the evaluations (all written by minisim).
 PRODUCTS = ("calibration.json", "report.md", "loss.png", "pareto.png", "calibrated.toml")

@@ -194,35 +194,36 @@ def run_plan(
     """Run ``tasks`` on the executor the options choose, appending rows to ``path`` (resumable),
     with a progress bar. Returns (outcome, every row in the file), or (None, []) when the
     executor was lost (the rows written are kept)."""
-    from minisim.runner import executor as ex
+    from minisim.runner import backends as bk
+    from minisim.runner import results as rf
 
     keys = [t.key for t in tasks]
     try:
-        kept, _ = ex.ResultsFile.check(path, keys, resume=args.resume)
-    except ex.ResultsError as exc:
+        kept, _ = rf.ResultsFile.check(path, keys, resume=args.resume)
+    except rf.ResultsError as exc:
         raise UsageError(str(exc)) from None
     todo = len(keys) - len({r["run"] for r in kept})
     try:
         with StopFlag() as stop:
             outcome = plan_with_progress(args, title, tasks, path, todo, stop, err)
-    except ex.BackendLost as exc:
+    except bk.BackendLost as exc:
         err.print(
             f"[bold red]error:[/] {escape(str(exc))}; the rows written are kept: rerun with "
             "--resume",
             highlight=False,
         )
         return None, []
-    rows, _ = ex.read_rows(path)
+    rows, _ = rf.read_rows(path)
     return outcome, rows
 
 
 def make_backend(args: argparse.Namespace, todo: int) -> Any:
-    from minisim.runner import executor as ex
+    from minisim.runner import backends as bk
 
     if args.dask is None or todo == 0:  # a pool starts no process until it has work
-        return ex.ProcessBackend(max(1, min(args.workers or ex.default_workers(), todo)))
+        return bk.ProcessBackend(max(1, min(args.workers or bk.default_workers(), todo)))
     try:
-        backend = ex.DaskBackend(None if args.dask == "local" else args.dask, args.workers)
+        backend = bk.DaskBackend(None if args.dask == "local" else args.dask, args.workers)
     except ImportError:
         raise UsageError("--dask needs Dask: pip install 'minisim[dask]'") from None
     except (OSError, TimeoutError) as exc:
@@ -240,6 +241,7 @@ def plan_with_progress(
     err: Console,
 ) -> Any:
     from minisim.runner import executor as ex
+    from minisim.runner import results as rf
 
     keys = [t.key for t in tasks]
     columns = (
@@ -272,8 +274,8 @@ def plan_with_progress(
 
         backend = make_backend(args, todo)  # before the file: a cluster error writes nothing
         try:
-            results = ex.ResultsFile.open(path, keys, resume=args.resume)
-        except (ex.ResultsError, OSError) as exc:
+            results = rf.ResultsFile.open(path, keys, resume=args.resume)
+        except (rf.ResultsError, OSError) as exc:
             backend.close()
             if isinstance(exc, OSError):
                 raise UsageError(f"{path}: cannot write the results: {exc.strerror}") from None
@@ -316,10 +318,6 @@ def policy_specs(
     return out
 
 
-class Stopped(Exception):
-    """A stop request ended an executor plan: the rows written are kept (resumable)."""
-
-
 def evaluation_runner(
     args: argparse.Namespace, path: Path, err: Console, stop: StopFlag, on_row: Any = None
 ):
@@ -327,30 +325,23 @@ def evaluation_runner(
     caller closes the returned backend and results file); ``on_row`` is told each row written
     (a progress bar)."""
     from minisim.runner import executor as ex
+    from minisim.runner import results as rf
 
     backend = make_backend(args, 2)
     try:
-        results = ex.ResultsFile.open(path, None, resume=True)
-    except (ex.ResultsError, OSError) as exc:
+        results = rf.ResultsFile.open(path, None, resume=True)
+    except (rf.ResultsError, OSError) as exc:
         backend.close()
         message = exc.strerror if isinstance(exc, OSError) else str(exc)
         raise UsageError(f"{path}: cannot write the evaluations: {message}") from None
 
-    def run(plan: list[Any]) -> list[dict[str, Any]]:
-        outcome = ex.run_all(
-            plan,
-            results,
-            backend,
-            should_stop=stop,
-            should_abandon=lambda: stop.count >= 2,
-            keep_open=True,
-            on_row=on_row,
-        )
-        if outcome.interrupted:
-            raise Stopped()
-        keys = {t.key for t in plan}
-        return [r for r in results.rows if r["run"] in keys]
-
+    run = ex.rows_runner(
+        results,
+        backend,
+        should_stop=stop,
+        should_abandon=lambda: stop.count >= 2,
+        on_row=on_row,
+    )
     return run, backend, results
 
 

@@ -15,7 +15,6 @@ from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     StopFlag,
-    Stopped,
     UsageError,
     check_executor,
     evaluation_runner,
@@ -23,6 +22,7 @@ from minisim.cli.common import (
     option_overrides,
     run_plan,
 )
+from minisim.runner.executor import Stopped
 from minisim.scenario import ScenarioError
 from minisim.studies.reproduction.readings import DEFAULT_READINGS, READINGS
 

@@ -15,7 +15,6 @@ from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     StopFlag,
-    Stopped,
     UsageError,
     check_executor,
     ci_text,
@@ -27,6 +26,7 @@ from minisim.cli.common import (
     value_table,
 )
 from minisim.model.spaces import SHORT_NAMES
+from minisim.runner.executor import Stopped
 from minisim.runner.run import input_files
 from minisim.units import format_duration
 

@@ -115,15 +115,15 @@ def run_readings(
     scripts and benchmarks; ``minisim reproduce`` uses a resumable results file)."""
     import tempfile
 
+    from minisim.runner import backends as bk
     from minisim.runner import executor
+    from minisim.runner import results as rf
 
     tasks = plan(scenario_path, readings, seeds)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / RUNS
-        results = executor.ResultsFile.open(path, [t.key for t in tasks], resume=False)
-        backend = executor.ProcessBackend(
-            max(1, min(workers or executor.default_workers(), len(tasks)))
-        )
+        results = rf.ResultsFile.open(path, [t.key for t in tasks], resume=False)
+        backend = bk.ProcessBackend(max(1, min(workers or bk.default_workers(), len(tasks))))
         by_key = {t.key: t for t in tasks}
 
         def on_row(row: Mapping[str, Any]) -> None:
@@ -135,7 +135,7 @@ def run_readings(
             executor.run_all(tasks, results, backend, on_row=on_row)
         finally:
             results.close()
-        rows, _ = executor.read_rows(path)
+        rows, _ = rf.read_rows(path)
     by_reading, failed = gather(rows, tasks, list(readings))
     if failed:
         raise RuntimeError(f"{len(failed)} runs failed; first: {failed[0]['error']}")
@@ -954,12 +954,12 @@ def draw_figures(
     """Every reading's figures, one reading per local worker of the shared executor (matplotlib
     is single-threaded and a reading's five figures take about two seconds). Drawn on this
     machine even when the runs ran on Dask: the files belong in ``out``."""
-    from minisim.runner import executor
+    from minisim.runner import backends as bk
 
-    workers = min(workers or executor.default_workers(), len(by_reading))
+    workers = min(workers or bk.default_workers(), len(by_reading))
     if workers <= 1:
         return {r: _figures(out, scenario_name, r, o) for r, o in by_reading.items()}
-    backend = executor.ProcessBackend(workers)
+    backend = bk.ProcessBackend(workers)
     try:
         futures = {
             r: backend.submit("main", _FigureTask(out, scenario_name, r, list(o)))

@@ -16,7 +16,9 @@ from typing import Any
 import attrs
 
 from minisim.model.config import Scenario
-from minisim.runner.executor import Backend, Outcome, ResultsFile, error_fields, run_all
+from minisim.runner.backends import Backend
+from minisim.runner.executor import Outcome, error_fields, run_all
+from minisim.runner.results import ResultsFile
 from minisim.studies.sweep.file import RunSpec, Sweep
 
 RESULTS = "results.jsonl"
@@ -33,14 +35,6 @@ _LEARNER_KEYS = (
     "real_updates",
     "planning_updates",
 )
-
-
-class ResultsError(Exception):
-    """A results file that cannot be written or continued (a usage error: exit status 2)."""
-
-
-class BackendLost(Exception):
-    """The executor is gone (e.g. the Dask scheduler): the sweep stops, resumable."""
 
 
 # --------------------------------------------------------------------------------------------
