@@ -145,6 +145,19 @@ def test_evaluations_do_not_depend_on_how_policies_are_grouped():
         assert alone.series(p, [4]) == grouped.series(p, [4])
 
 
+def test_the_random_baseline_is_valued_like_a_policy_and_lies_between_the_known_bounds():
+    """In the known-optimum house always sleeping is worth 100 and never sleeping 75; a robot
+    choosing at random sleeps an eighth of the time, so it lives between the two."""
+    scenario = known_optimum()
+    table = ev.Table()
+    ev.evaluate_into(table, scenario, [ev.RANDOM, _everywhere(SLEEP)], [4, 5], ev.run_here, chunk=1)
+    again = ev.Table()
+    ev.evaluate_into(again, scenario, [ev.RANDOM], [4, 5], ev.run_here, chunk=1)
+    assert table.series(ev.RANDOM, [4, 5]) == again.series(ev.RANDOM, [4, 5])
+    assert 75.0 < table.mean(ev.RANDOM, [4, 5]) < table.mean(_everywhere(SLEEP), [4, 5]) == 100.0
+    assert ev.policy_digest(ev.RANDOM) == "random"
+
+
 def test_a_fixed_policy_never_learns_and_its_greedy_policy_is_itself(house):
     scenario = attrs.evolve(house, duration_ms=2 * 60 * MINUTE)
     result = simulation.run(ev.evaluation_scenario(scenario, [PAPER_POLICY]), 0)

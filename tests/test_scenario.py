@@ -309,6 +309,14 @@ def test_planning_choice_is_a_dyna_q_plus_key() -> None:
     assert choice["learners.q_lambda.planning_choice"] == kappa.replace("kappa", "planning_choice")
 
 
+def test_a_random_learner_takes_only_its_kind() -> None:
+    loaded = parse(
+        '[learners.coin]\nkind = "random"\n[learning]\nmode = "twins"\n'
+        'learners = ["q_learning", "coin"]\n'
+    )
+    assert dict(loaded.learning.learners)["coin"] == Learner(kind="random")
+
+
 def test_learning_selects_and_orders_learners() -> None:
     loaded = parse(
         '[learning]\nmode = "twins"\nacting = "q_lambda"\nlearners = ["q_lambda", "mine"]\n'
@@ -459,6 +467,7 @@ ERRORS = [
     ('[learners.q_learning]\nkind = "q_lambda"', "learners.q_learning.kind", "always of kind"),
     ("[learners.mine]\nkappa = 0", "learners.mine.kind", "needs kind"),
     ('[learners.mine]\nkind = "sarsa"', "learners.mine.kind", '"q_learning"'),
+    ('[learners.mine]\nkind = "random"\ngamma = 0.5', "learners.mine.gamma", "only kind"),
     ("[learners.q_learning]\ngamma = 1", "learners.q_learning.gamma", "[0, 1)"),
     ("[learners.q_learning]\nalpha = 0", "learners.q_learning.alpha", '"1/n"'),
     ('[learners.q_learning]\nalpha = "1/N"', "learners.q_learning.alpha", '"1/n"'),

@@ -376,3 +376,55 @@ def test_learning_config_decides_which_learners_run():
     )
     result = simulation.run(only_two, 0)
     assert set(result.robots["robot"].learners) == {"q_lambda", "dyna_q_plus"}
+
+
+def test_advancing_in_pieces_is_the_same_run_as_running_to_the_end():
+    """The robustness study stops a run at its checkpoints to read the learners: the stops
+    must not change the run."""
+    scenario = household_scenario(duration_ms=6 * HOUR)
+    whole = simulation.run(scenario, 8, keep_steps=True)
+    sim = simulation.Simulation(scenario, 8, keep_steps=True)
+    for until in (HOUR + 17, 2 * HOUR, 5 * HOUR, 9 * HOUR):
+        sim.advance(until)
+        assert sim.done_ms == min(until, 6 * HOUR)
+    sim.finish()
+    assert _trajectory_columns(sim.result()) == _trajectory_columns(whole)
+
+
+def test_the_time_per_perceived_state_adds_up_to_the_time_in_behaviours():
+    result = simulation.run(household_scenario(duration_ms=6 * HOUR), 8, keep_steps=True)
+    robot = result.robots["robot"]
+    t = robot.trajectory
+    by_state = collections.Counter()
+    for s, d in zip(t.state, t.duration_ms, strict=True):
+        by_state[s] += d
+    assert robot.tally.state_ms == [by_state[s] for s in range(16)]
+    assert sum(1 for ms in robot.tally.state_ms if ms > 0) >= 2
+
+
+def test_a_random_agent_acts_uniformly_in_the_same_household():
+    from minisim.model.config import Learner
+
+    base = household_scenario(duration_ms=DAY)
+    learners = (("q_learning", Learner(kind="q_learning")), ("coin", Learner(kind="random")))
+    twins = attrs.evolve(base, learning=Learning(mode="twins", learners=learners))
+    a, ra = _collect(twins, 5)
+    b, _ = _collect(twins, 5)
+    coin = a.robots["coin"]
+    actions = collections.Counter(coin.trajectory.action)
+    n = coin.tally.actions
+    assert n > 400 and set(actions) == set(range(8))
+    # every behaviour near n/8 (a 5-sigma band of a binomial)
+    sd = (n * (1 / 8) * (7 / 8)) ** 0.5
+    assert all(abs(c - n / 8) < 5 * sd for c in actions.values())
+    assert coin.trajectory.action == b.robots["coin"].trajectory.action
+    assert coin.learners["coin"].policy == [0] * 16 and coin.learners["coin"].kind == "random"
+    # the twins meet the same people as a run with two real learners
+    two = attrs.evolve(
+        base,
+        learning=Learning(
+            mode="twins", learners=(learners[0], ("q_lambda", Learner(kind="q_lambda")))
+        ),
+    )
+    _, rb = _collect(two, 5)
+    assert _presence(ra) == _presence(rb)

@@ -347,6 +347,8 @@ class Tally:
         self.reference = tuple(reference)
         self.actions = 0
         self.outcomes = {SUCCESS: 0, FAILED: 0, LOST: 0}
+        #: Per perceived state, the time spent in the behaviours chosen there.
+        self.state_ms = [0] * N_STATES
         self._rewards = RunningSum()  # the steps ending at or after the warm-up
         self._failed_after_warmup = 0
         self._first = RunningSum()  # the samples of [0, window)
@@ -368,6 +370,7 @@ class Tally:
         """One executed behaviour, ending at ``t_ms``."""
         self.actions += 1
         self.outcomes[outcome] += 1
+        self.state_ms[s] += duration_ms
         if t_ms >= self.warmup_ms:
             if _NEUMAIER:
                 self._rewards.add(reward)

@@ -139,9 +139,11 @@ class Learner:
     ``kind = "fixed"`` is no learner: an agent acting by ``policy``
     (:mod:`minisim.model.policies`), a
     name (``"paper"``, ``"hand_rule"``, resolved against the model when the run is built) or 16
-    behaviour indices; it ignores every learning parameter."""
+    behaviour indices; it ignores every learning parameter. ``kind = "random"`` is no learner
+    either: an agent choosing a behaviour uniformly at random at every decision, from its own
+    stream (D-22: the baseline of what there is to learn)."""
 
-    kind: Literal["q_learning", "q_lambda", "dyna_q_plus", "fixed"]
+    kind: Literal["q_learning", "q_lambda", "dyna_q_plus", "fixed", "random"]
     gamma: float = 0.8
     alpha: float | None = None
     q_init: float = 0.0  # D-15

@@ -219,3 +219,39 @@ class FixedPolicy:
         q = np.zeros((N_STATES, N_ACTIONS))
         q[np.arange(N_STATES), self.policy] = 1.0
         return q
+
+
+class RandomAgent:
+    """An agent that picks a behaviour uniformly at random at every decision and never learns
+    (D-22): the floor a learner is measured from. It draws from its own stream only, so the
+    household it lives in is the one any learner meets for the same seed. Its "Q table" is
+    all zeros: every state a tie, its greedy policy sleep everywhere."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        from minisim.rng import RandomBlocks
+
+        self._blocks = RandomBlocks(rng)
+        self.exploration = None
+        self.real_updates = 0
+        self.planning_updates = 0
+
+    def select(self, state: int) -> int:
+        return min(int(self._blocks.uniform() * N_ACTIONS), N_ACTIONS - 1)
+
+    def update(self, s: int, a: int, r: float, s2: int, terminal: bool = False):
+        """Count the step; learn nothing (the record every learner returns)."""
+        self.real_updates += 1
+        return _NOT_CHOSEN
+
+    def temperature(self, state: int) -> float | None:
+        return None
+
+    def greedy_policy(self) -> list[int]:
+        return [0] * N_STATES
+
+    def q_rows(self) -> tuple[tuple[float, ...], ...]:
+        return tuple((0.0,) * N_ACTIONS for _ in range(N_STATES))
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.zeros((N_STATES, N_ACTIONS))

@@ -39,17 +39,29 @@ FIGURES = ("wellbeing", "reward_per_step", "reward_per_hour", "failure_share")
 #: Policies per task: one twins run of this many robots (~0.04 s per robot-day).
 CHUNK = 8
 
-Policy = tuple[int, ...]
+#: 16 behaviour indices, or :data:`RANDOM`.
+Policy = tuple[int, ...] | str
+#: The agent that acts at random at every decision (``kind = "random"``, D-22), valued as a
+#: policy is. Its draws come from its learner stream, which depends on its place in the run:
+#: value it alone in its tasks (``chunk=1``) for a value that does not depend on its company.
+RANDOM = "random"
 
 
-def policy_digest(policy: Sequence[int]) -> str:
+def policy_digest(policy: Sequence[int] | str) -> str:
+    if policy == RANDOM:
+        return RANDOM
     return "".join("0123456789abcdefghijklmnopqrstuvwxyz"[a] for a in policy)
 
 
 def fixed_learners(policies: Sequence[Policy]) -> tuple[tuple[str, Learner], ...]:
-    """The learner table of a twins run evaluating ``policies``: one fixed agent each."""
+    """The learner table of a twins run evaluating ``policies``: one fixed agent each (a
+    random one for :data:`RANDOM`)."""
     return tuple(
-        (f"policy{i}", Learner(kind="fixed", policy=tuple(p))) for i, p in enumerate(policies)
+        (
+            f"policy{i}",
+            Learner(kind="random") if p == RANDOM else Learner(kind="fixed", policy=tuple(p)),
+        )
+        for i, p in enumerate(policies)
     )
 
 
@@ -155,6 +167,9 @@ class Table:
         for policy, figures in zip(task.policies, row["values"], strict=True):
             self._by[policy, task.seed] = figures
 
+    def set(self, policy: Policy, seed: int, figures: Mapping[str, Any]) -> None:
+        self._by[policy, seed] = dict(figures)
+
     def has(self, policy: Policy, seed: int) -> bool:
         return (policy, seed) in self._by
 
@@ -173,13 +188,15 @@ def evaluate_into(
     seeds: Sequence[int],
     run: Callable[[list[EvalTask]], list[Mapping[str, Any]]],
     warmup_ms: int | None = None,
+    chunk: int = CHUNK,
 ) -> None:
     """Evaluate the policies the table does not yet hold on ``seeds``; ``run(tasks)`` returns
-    their rows (the executor, with a results file, or :func:`run_here`)."""
+    their rows (the executor, with a results file, or :func:`run_here`). ``chunk=1`` for
+    :data:`RANDOM`, whose draws depend on its place in a task."""
     todo = list(dict.fromkeys(p for p in policies if not all(table.has(p, s) for s in seeds)))
     if not todo:
         return
-    plan = tasks(scenario, todo, seeds, warmup_ms)
+    plan = tasks(scenario, todo, seeds, warmup_ms, chunk)
     by_key = {t.key: t for t in plan}
     for row in run(plan):
         if row["run"] in by_key:

@@ -45,6 +45,7 @@ KIND_ONLY: dict[str, tuple[str, ...]] = {
         "planning_choice",
     ),
     "fixed": ("policy",),
+    "random": (),
 }
 _COMMON = ("gamma", "alpha", "q_init")
 #: A fixed policy learns nothing: it takes its policy and no learning parameter.
@@ -122,6 +123,11 @@ def _learner(ck: Checker, raw: object, key: str, lid: str, default: Learner | No
     base = default if default is not None else Learner(kind=kind)
     if kind == "fixed":
         return _fixed(ck, table, key, base)
+    if kind == "random":
+        for name in table:
+            if name != "kind":
+                ck.error(join(key, name), "a random agent learns nothing: it takes only kind")
+        return base
     _misplaced(ck, table, key, KIND_ONLY, kind, "learners of kind")
     allowed = {n: LEARNER_FIELDS[n] for n in (*_COMMON, *KIND_ONLY[kind])}
     others = [n for n in LEARNER_FIELDS if n not in allowed]

@@ -61,11 +61,16 @@ def learner_rng(seed: int, lid: str) -> np.random.Generator:
 
 def make_learner(cfg: Learner, rng: np.random.Generator, model: Model | None = None):
     """A learner from its configuration (docs/model.md §7); ``kind = "fixed"``: an agent acting by
-    its policy (a named one is resolved against ``model``, the default model if None)."""
+    its policy (a named one is resolved against ``model``, the default model if None);
+    ``kind = "random"``: an agent acting at random from ``rng`` (D-22)."""
     if cfg.kind == "fixed":
         from minisim.model import policies
 
         return policies.FixedPolicy(policies.resolve(cfg.policy, model or Model()))
+    if cfg.kind == "random":
+        from minisim.model import policies
+
+        return policies.RandomAgent(rng)
     x = cfg.exploration
     exploration = (
         Boltzmann(t0=x.t0, dr=x.dr, t_min=x.t_min)
@@ -286,17 +291,33 @@ class Simulation:
         """Advance to the scenario's end, slice by slice; see :func:`run`."""
         if self.external:
             raise RuntimeError("an external agent's run advances through its ExternalAgent")
+        self.advance(self.scenario.duration_ms, progress, should_stop)
+        self.finish()
+        return self.result()
+
+    def advance(
+        self,
+        until_ms: int,
+        progress: Callable[[int, int], None] | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> None:
+        """Advance every world to ``until_ms`` (at most the scenario's end), slice by slice,
+        without ending the run: a reader may look at the learners between two calls (the
+        robustness study's checkpoints). ``run`` is ``advance`` to the end, then ``finish``."""
+        if self.external:
+            raise RuntimeError("an external agent's run advances through its ExternalAgent")
         total = self.scenario.duration_ms
+        until = min(until_ms, total)
         bus = self.bus
         # A subscriber may ask for shorter slices (the trace writer: its flush period, as it
         # takes its records at slice ends); the results do not depend on the slices.
         slice_ms = min([SLICE_MS, *(getattr(s, "slice_ms", SLICE_MS) for s in bus)])
         wall0 = time.perf_counter()
-        while self.done_ms < total:
+        while self.done_ms < until:
             if should_stop is not None and should_stop():
                 self.interrupted = True
                 break
-            self.done_ms = min(total, self.done_ms + slice_ms)
+            self.done_ms = min(until, self.done_ms + slice_ms)
             for world in self.worlds.values():
                 run_until(world.env, self.done_ms)
                 if world.lazy_samples:
@@ -305,8 +326,6 @@ class Simulation:
             if progress is not None:
                 progress(self.done_ms, total)
         self.wall_seconds += time.perf_counter() - wall0
-        self.finish()
-        return self.result()
 
     def add_process(self, make: Callable[[str, simpy.Environment, Robot], object]) -> None:
         """Start an extra SimPy process in every world, before the run: ``make(name, env,
