@@ -95,6 +95,28 @@ def test_the_oracle_finds_the_known_optimum_from_any_start():
     assert "wait" in labels and "random0" in labels and "random1" in labels
 
 
+def test_skipping_states_a_policy_never_meets_changes_no_climb(house, monkeypatch):
+    """The search skips states the current policy was never asked to act in: the climb must be
+    the one the full search makes, with fewer evaluations."""
+    scenario = attrs.evolve(house, duration_ms=40 * MINUTE)
+    scenario = attrs.evolve(scenario, metrics=Metrics(sample_ms=10_000, warmup_ms=5 * MINUTE))
+    start = policies.hand_rule(scenario.model)
+    pruned = oracle.Search(scenario, [0, 1], ev.run_here)
+    a = pruned.climb(start, "hand")
+    monkeypatch.setattr(ev.Table, "asked", lambda self, policy, seeds: None)
+    full = oracle.Search(scenario, [0, 1], ev.run_here)
+    b = full.climb(start, "hand")
+    monkeypatch.undo()
+    assert a == b
+    assert pruned.evaluations < full.evaluations
+    # the masks are what the runs did: a state outside it never appears in a run
+    result = simulation.run(ev.evaluation_scenario(scenario, [start]), 0, keep_steps=True)
+    states = set(result.robots["policy0"].trajectory.state)
+    mask = pruned.table.asked(start, [0])
+    assert {s for s in range(N_STATES) if mask >> s & 1} >= states
+    assert mask.bit_count() < N_STATES
+
+
 @pytest.mark.slow
 def test_common_random_numbers_two_policies_meet_the_same_household(house):
     """On one seed, the policies' robots meet the same people and the same user-sensor noise

@@ -20,6 +20,7 @@ from minisim.cli.parser import build_parser
 from minisim.cli.plans import cmd_reproduce, cmd_sweep
 from minisim.cli.plot import cmd_plot
 from minisim.cli.run import cmd_inspect, cmd_recover, cmd_run
+from minisim.cli.study import cmd_study
 from minisim.cli.values import cmd_evaluate, cmd_oracle
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_USAGE", "UsageError", "build_parser", "main"]
@@ -35,6 +36,7 @@ COMMANDS = {
     "plot": cmd_plot,
     "reproduce": cmd_reproduce,
     "sweep": cmd_sweep,
+    "study": cmd_study,
     "evaluate": cmd_evaluate,
     "oracle": cmd_oracle,
     "calibrate": cmd_calibrate,

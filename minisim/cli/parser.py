@@ -68,7 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
         "hour in each behaviour, the temperature, failures per hour and the greedy policies "
         "beside the paper's Fig. 7.",
     )
-    plot.add_argument("source", type=Path, help="a run's summary (.summary.json) or trace (.mcap)")
+    plot.add_argument(
+        "source",
+        type=Path,
+        help="a run's summary (.summary.json) or trace (.mcap), or a study's folder (its "
+        "figures are drawn again into FOLDER/figures/)",
+    )
     plot.add_argument(
         "--out",
         type=Path,
@@ -147,6 +152,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cal.add_argument("--verbose", action="store_true", help="print every point as it is scored")
     cal.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    std = sub.add_parser(
+        "study",
+        help="how robust is each learner to perception errors, and how far from the best? "
+        "(regret curves, baselines, paired differences)",
+        description="Run a study file (docs/studies.md): for every world x perception setting, "
+        "the oracle and baselines on evaluation households, each learner's regret at every "
+        "checkpoint, paired differences against the reference learner. Killed and rerun, it "
+        "continues where it stopped.",
+    )
+    std.add_argument("file", type=Path, help="study file (TOML, see docs/studies.md)")
+    std.add_argument(
+        "--out", type=Path, help="output folder (default results/<study name>/); rerun to resume"
+    )
+    add_executor(std)
+    std.add_argument("--plot", action="store_true", help="also draw the figures into DIR/figures/")
+    std.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
     swp = sub.add_parser(
         "sweep",
         help="run a sweep file: a grid of overrides x seeds, on local processes or Dask",

@@ -43,6 +43,12 @@ def cmd_plot(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.report import run_plot
     from minisim.runner import outputs
 
+    if args.source.is_dir():
+        from minisim.cli.study import cmd_replot
+
+        if args.out is not None:
+            raise UsageError("--out: a study's figures go into its folder's figures/")
+        return cmd_replot(args.source, console, err, args.quiet)
     out = args.out or outputs.plot_path(args.source)
     check_plot(out, inputs=[args.source], force=args.force)
     try:

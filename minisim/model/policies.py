@@ -191,9 +191,16 @@ class FixedPolicy:
     def __init__(self, policy: Sequence[int]) -> None:
         if len(policy) != N_STATES:
             raise ValueError(f"a policy has {N_STATES} actions, got {len(policy)}")
-        self.policy = tuple(int(a) for a in policy)
-        #: ``select(state)``: the policy's action, as the tuple's own (C) lookup.
-        self.select = self.policy.__getitem__
+        self.policy = policy = tuple(int(a) for a in policy)
+        #: 1 for each state the agent was asked to act in: the only states whose action can
+        #: change its run (the oracle's search skips the others, an exact saving).
+        self.asked = asked = bytearray(N_STATES)
+
+        def select(state: int) -> int:
+            asked[state] = 1
+            return policy[state]
+
+        self.select = select
         self.exploration = None
         self.real_updates = 0
         self.planning_updates = 0

@@ -31,15 +31,13 @@ import orjson
 from minisim import __version__
 from minisim.measure import hourly
 from minisim.model.spaces import BEHAVIOURS, PAPER_POLICY, SHORT_NAMES, STATE_LABELS
+from minisim.report.style import COLOURS
 from minisim.runner import outputs
 
 if TYPE_CHECKING:  # matplotlib is imported when drawing: a refused input does not wait for it
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-#: Colours of the learners, as in the reproduction figures
-#: (minisim/studies/reproduction/figures.py).
-COLOURS = {"q_learning": "#4c72b0", "q_lambda": "#c44e52", "dyna_q_plus": "#55a868"}
 #: The trace's wellbeing is read on this grid (its drives are exact between messages).
 TRACE_SAMPLE_MS = 60_000
 TIE = "tie"

@@ -94,7 +94,7 @@ class EvalTask:
     def __call__(self) -> dict[str, Any]:
         row = self.identity()
         try:
-            values = robot_values(
+            values, asked = robot_runs(
                 evaluation_scenario(self.scenario, self.policies), self.seed, self.warmup_ms
             )
         except Exception as exc:
@@ -106,6 +106,7 @@ class EvalTask:
             status="ok",
             error=None,
             values=[values[f"policy{i}"] for i in range(len(self.policies))],
+            asked=[asked[f"policy{i}"] for i in range(len(self.policies))],
         )
         return row
 
@@ -116,17 +117,29 @@ def robot_values(
     """Each robot's value figures (:mod:`minisim.measure.value`) after a run of ``scenario``
     with no outputs: what :func:`minisim.runner.execute` reports as ``values``, without the
     summary, the trace and the judging, so valuing policies never imports the run it judges."""
+    return robot_runs(scenario, seed, warmup_ms)[0]
+
+
+def robot_runs(
+    scenario: Scenario, seed: int, warmup_ms: int | None = None
+) -> tuple[dict[str, dict[str, Any]], dict[str, int | None]]:
+    """:func:`robot_values`, and per robot the states its fixed agent was asked to act in, as
+    a bit mask (bit ``s`` for state ``s``; None for a learner): a policy differing only in other
+    states lives exactly the same run on this seed."""
     from minisim.measure.value import value_figures
     from minisim.sim.simulation import Simulation
 
     sim = Simulation(scenario, seed, warmup_ms=warmup_ms)
     result = sim.run()
     warmup = scenario.metrics.warmup_ms if warmup_ms is None else warmup_ms
-    values = {}
+    values, asked = {}, {}
     for name, robot in result.robots.items():
         values[name] = value_figures(robot.tally, warmup, result.sim_ms)
         robot.tally.close()  # its series' temporary files
-    return values
+        agent = sim.worlds[name].learners[0][1]
+        flags = getattr(agent, "asked", None)
+        asked[name] = None if flags is None else sum(1 << s for s, f in enumerate(flags) if f)
+    return values, asked
 
 
 def tasks(
@@ -160,12 +173,27 @@ class Table:
 
     def __init__(self) -> None:
         self._by: dict[tuple[Policy, int], dict[str, Any]] = {}
+        self._asked: dict[tuple[Policy, int], int] = {}
 
     def add_row(self, row: Mapping[str, Any], task: EvalTask) -> None:
         if row.get("status") != "ok":
             raise EvaluationFailed(f"a policy evaluation failed: {row.get('error')}")
         for policy, figures in zip(task.policies, row["values"], strict=True):
             self._by[policy, task.seed] = figures
+        for policy, mask in zip(task.policies, row.get("asked") or (), strict=False):
+            if mask is not None:
+                self._asked[policy, task.seed] = mask
+
+    def asked(self, policy: Policy, seeds: Sequence[int]) -> int | None:
+        """The states ``policy`` was asked to act in on any of ``seeds`` (a bit mask), or None
+        if a row did not say (rows written before it was recorded)."""
+        mask = 0
+        for s in seeds:
+            m = self._asked.get((policy, s))
+            if m is None:
+                return None
+            mask |= m
+        return mask
 
     def set(self, policy: Policy, seed: int, figures: Mapping[str, Any]) -> None:
         self._by[policy, seed] = dict(figures)

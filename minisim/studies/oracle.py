@@ -15,6 +15,15 @@ Method: policy-improvement local search on common random numbers, with restarts.
   optimum (no single-state change improves it on the search seeds). Coordinate sweeps accept
   up to 16 improvements per 112 evaluations, where steepest ascent over all 112 single-state
   changes accepts one (measured on the lockdown house: about a third of the evaluations).
+- States the current policy is never asked to act in, on any search seed, are skipped: every
+  behaviour there lives exactly the same runs (common random numbers), so all would tie and the
+  current one stay. The skip changes no result, only the cost (about half the evaluations in
+  the lockdown houses, where a policy meets 6 to 10 of the 16 states).
+- Racing (optional, ``race``; the robustness study uses it, ``minisim oracle`` does not): an
+  option is first evaluated on the first search household only, and goes on to the others
+  only if it scores within ``race`` points of the current policy there. This is not exact (an
+  option bad on one household could be best on average), so it is off by default; it saves
+  most of the evaluations of behaviours that fail where the policy lives.
 - Restarts from the paper's Fig. 7 policy, the hand rule, any policies given (e.g. the
   learners' greedy policies) and ``random`` uniformly random policies (drawn from the oracle's
   own seed), because the landscape has several local optima; the best end point wins.
@@ -67,6 +76,7 @@ class Search:
         warmup_ms: int | None = None,
         on_pass: Callable[[dict[str, Any]], None] | None = None,
         max_passes: int = 20,
+        race: float | None = None,
     ) -> None:
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
@@ -77,12 +87,29 @@ class Search:
         self.table = ev.Table()
         self.on_pass = on_pass
         self.max_passes = max_passes
+        #: Racing (None: off): an option scoring more than this below the current policy on
+        #: the first search household is not evaluated on the others.
+        self.race = race
         self.evaluations = 0
 
-    def _evaluate(self, policies: Sequence[Policy]) -> None:
-        new = [p for p in dict.fromkeys(policies) if not self.table.has(p, self.seeds[0])]
-        self.evaluations += len(new)
-        ev.evaluate_into(self.table, self.scenario, new, self.seeds, self.run, self.warmup_ms)
+    def _evaluate(self, policies: Sequence[Policy], seeds: Sequence[int] | None = None) -> None:
+        seeds = self.seeds if seeds is None else seeds
+        unique = list(dict.fromkeys(policies))
+        self.evaluations += sum(not self.table.has(p, self.seeds[0]) for p in unique)
+        ev.evaluate_into(self.table, self.scenario, unique, seeds, self.run, self.warmup_ms)
+
+    def _raced(self, options: list[Policy], current: Policy) -> list[Policy]:
+        """The options worth evaluating on every search household: those within ``race`` of
+        the current policy on the first (an option that fails where the current one lives
+        loses by tens of points on any household)."""
+        if self.race is None or len(self.seeds) < 2:
+            return options
+        first = self.seeds[:1]
+        self._evaluate(options, first)
+        floor = self.table.mean(current, first, self.figure) - self.race
+        return [
+            p for p in options if p == current or self.table.mean(p, first, self.figure) >= floor
+        ]
 
     def score(self, policy: Policy) -> float:
         return self.table.mean(policy, self.seeds, self.figure)
@@ -95,11 +122,17 @@ class Search:
         for number in range(1, self.max_passes + 1):
             changed = []
             for s in range(N_STATES):
+                asked = self.table.asked(current, self.seeds)
+                if asked is not None and not asked >> s & 1:
+                    # never asked to act in s on these households: every action there lives
+                    # exactly the same runs, so all tie and the current one stays
+                    continue
                 options = []
                 for a in range(N_ACTIONS):
                     policy = list(current)
                     policy[s] = a
                     options.append(tuple(policy))
+                options = self._raced(options, current)
                 self._evaluate(options)
                 base = self.score(current)
                 # the best action in s, others fixed; a tie keeps the current action

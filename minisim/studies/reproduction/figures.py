@@ -24,6 +24,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from minisim.measure.metrics import mean_ci  # noqa: E402
 from minisim.model.spaces import BEHAVIOURS, LEARNER_IDS, PAPER_POLICY, STATE_LABELS  # noqa: E402
+from minisim.report.style import COLOURS  # noqa: E402
 from minisim.runner import outputs  # noqa: E402
 from minisim.runner.figure_series import learner_series  # noqa: E402
 
@@ -90,7 +91,6 @@ def fig7(q_table: Sequence[Sequence[float]], path: Path, title: str) -> Path:
     return path
 
 
-COLOURS = {"q_learning": "#4c72b0", "q_lambda": "#c44e52", "dyna_q_plus": "#55a868"}
 BAND = (10, 90)  # the percentiles of the spread over seeds
 
 

@@ -1,0 +1,219 @@
+"""``minisim study FILE``: the robustness question in one command
+(:mod:`minisim.studies.robustness`), with a progress bar, the headline table and the report."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import time
+from pathlib import Path
+from typing import Any
+
+from rich import box
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+from minisim.cli.common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    StopFlag,
+    UsageError,
+    check_executor,
+    make_backend,
+    os_message,
+)
+from minisim.scenario import ScenarioError
+
+#: Where a study writes when no --out is given: results/<study name>/.
+DEFAULT_ROOT = Path("results")
+
+
+def _command(args: argparse.Namespace, out: Path) -> str:
+    words = ["minisim", "study", str(args.file), "--out", str(out)]
+    if args.workers:
+        words += ["--workers", str(args.workers)]
+    if args.dask:
+        words += ["--dask", args.dask]
+    if args.plot:
+        words.append("--plot")
+    return shlex.join(words)
+
+
+def _bar(err: Console, quiet: bool) -> Progress:
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[units]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    # Not on a terminal (a log file, a pipe) a bar would leave only empty lines.
+    return Progress(*columns, console=err, transient=True, disable=quiet or not err.is_terminal)
+
+
+def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim.runner import outputs
+    from minisim.runner.backends import BackendLost
+    from minisim.runner.policy_value import EvaluationFailed
+    from minisim.studies.robustness import report
+    from minisim.studies.robustness.file import load_study
+    from minisim.studies.robustness.study import (
+        Progress as StudyProgress,
+    )
+    from minisim.studies.robustness.study import (
+        StudyFolderError,
+        prepare,
+        run_study,
+        study_digest,
+    )
+
+    check_executor(args)
+    try:
+        study = load_study(args.file)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    out = args.out or DEFAULT_ROOT / outputs.safe_component(study.name)
+    try:
+        prepare(study, out)
+    except StudyFolderError as exc:
+        raise UsageError(f"--out {exc}") from None
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there: {os_message(exc)}") from None
+    started = time.perf_counter()
+    counts = {"run": 0, "failed": 0, "reused": 0}
+    with _bar(err, args.quiet) as bar, StopFlag() as stop:
+        stage: dict[str, Any] = {"id": None, "name": ""}
+
+        def units_text() -> str:
+            failed = f", {counts['failed']} failed" if counts["failed"] else ""
+            reused = f", {counts['reused']:,} reused" if counts["reused"] else ""
+            return f"· {counts['run']:,} units run{reused}{failed}"
+
+        def on_stage(name: str, total: int, done: int) -> None:
+            if stage["id"] is not None:
+                bar.remove_task(stage["id"])
+            stage["name"] = name
+            stage["id"] = bar.add_task(name, total=total, completed=done, units=units_text())
+
+        def on_unit(row: dict[str, Any]) -> None:
+            counts["run"] += 1
+            counts["failed"] += row.get("status") != "ok"
+            advance = 1 if stage["name"] == "learning runs" else 0
+            bar.update(stage["id"], advance=advance, units=units_text())
+
+        def on_reused(n: int) -> None:
+            counts["reused"] += n
+            bar.update(stage["id"], units=units_text())
+
+        def on_cell(cell: Any, summary: dict[str, Any]) -> None:
+            bar.update(stage["id"], advance=1, units=units_text())
+
+        def should_stop() -> bool:
+            if stop.requested and stage["id"] is not None:
+                bar.update(stage["id"], description="stopping (Ctrl-C again: abandon)")
+            return stop.requested
+
+        try:
+            backend = make_backend(args, 2)
+            result = run_study(
+                study,
+                out,
+                backend,
+                should_stop=should_stop,
+                should_abandon=lambda: stop.count >= 2,
+                progress=StudyProgress(
+                    on_stage=on_stage, on_unit=on_unit, on_cell=on_cell, on_reused=on_reused
+                ),
+            )
+        except (BackendLost, EvaluationFailed, RuntimeError) as exc:
+            err.print(
+                f"[bold red]error:[/] {escape(str(exc))}; what finished is kept in "
+                f"{escape(str(out))}: rerun the same command to continue",
+                highlight=False,
+            )
+            return EXIT_FAILED
+    if result is None:
+        console.print(
+            f"[yellow]stopped[/]: every finished unit is kept in {escape(str(out))}; rerun the "
+            "same command to continue where it stopped"
+        )
+        return EXIT_INTERRUPTED
+    digest = study_digest(study)
+    command = _command(args, out)
+    wall = time.perf_counter() - started
+    try:
+        report.write(out, study, result, command=command, digest=digest, wall_seconds=wall)
+        figures: list[str] = []
+        if args.plot:
+            from minisim.studies.robustness import plot
+
+            with err.status("figures"):
+                figures = plot.draw(out)
+            report.write(
+                out,
+                study,
+                result,
+                command=command,
+                digest=digest,
+                figures=figures,
+                wall_seconds=wall,
+            )
+    except OSError as exc:
+        err.print(f"[bold red]error:[/] {escape(os_message(exc))}", highlight=False)
+        return EXIT_FAILED
+    if not args.quiet:
+        for world in study.worlds:
+            console.print(headline_table(result["cells"], world.name, study))
+    console.print(
+        f"{len(study.cells)} cells, {study.seeds} learning households, "
+        f"{counts['run']:,} units run now in {wall:.0f} s; report: "
+        f"{escape(str(out / report.REPORT))}"
+        + (f", {len(figures)} figures in {escape(str(out / 'figures'))}" if figures else "")
+    )
+    return 0
+
+
+def headline_table(cells: list[dict[str, Any]], world: str, study: Any) -> Table:
+    """The report's headline table of one world, for the terminal."""
+    from minisim.studies.robustness.report import headline
+
+    header, rows = headline(cells, world, study.learners, study.reference)
+    table = Table(
+        title=f"world {escape(world)}: final regret [95 % CI], time to ε, Δ vs "
+        f"{escape(study.reference)}",
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+    )
+    for i, col in enumerate(header):
+        table.add_column(escape(col), justify="left" if i == 0 else "right")
+    for row in rows:
+        table.add_row(*map(escape, row))
+    return table
+
+
+def cmd_replot(folder: Path, console: Console, err: Console, quiet: bool) -> int:
+    """``minisim plot STUDY_FOLDER``: draw a finished study's figures again."""
+    from minisim.studies.robustness import plot
+
+    try:
+        with err.status("figures"):
+            figures = plot.draw(folder)
+    except plot.PlotError as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:
+        err.print(f"[bold red]error:[/] {escape(os_message(exc))}", highlight=False)
+        return EXIT_FAILED
+    if not quiet:
+        console.print(f"{len(figures)} figures in {escape(str(folder / plot.FIGURES))}")
+    return 0

@@ -1,0 +1,425 @@
+"""Study files: TOML in, one checked :class:`Study` out (its worlds, cells and seeds).
+
+A study is one or more worlds (a scenario file with optional overrides), a grid of settings
+(every combination is a cell of every world), the learners, seeds, checkpoint times and a
+reference learner. The format is documented key by key in ``docs/studies.md``.
+
+Everything a run will do is checked here, before any run starts, with the scenario checker's
+contract (``file: key: message``, every problem at once): the file's own keys, then each world's
+overrides, each grid value alone and every cell against the scenario loader, so a bad key is
+reported up front, located in the study file.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import attrs
+
+from minisim.model.config import HOUR, Scenario
+from minisim.model.spaces import LEARNER_IDS
+from minisim.runner.keys import scenario_digest, world_digest
+from minisim.scenario import Issue, ScenarioError, load_scenario
+from minisim.scenario.checker import Checker, found, suggest
+from minisim.scenario.errors import error_from_issues
+from minisim.scenario.overrides import path_tokens
+from minisim.scenario.toml_text import read_toml
+from minisim.studies.sweep.file import Axis, flatten_keys, label
+from minisim.units import format_duration, parse_duration
+
+_TOP_KEYS = (
+    "name",
+    "description",
+    "learners",
+    "reference",
+    "seeds",
+    "households",
+    "search_households",
+    "duration",
+    "checkpoints",
+    "epsilon",
+    "seed",
+    "world",
+    "grid",
+)
+_WORLD_KEYS = ("name", "scenario", "set")
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
+#: Upper bounds that keep a study something a machine can hold (each is far above any use).
+MAX_SEEDS = 1000
+MAX_HOUSEHOLDS = 1000
+MAX_CELLS = 1000
+MAX_CHECKPOINTS = 2000
+
+
+class StudyError(ScenarioError):
+    """A study file that cannot be used, with every problem found (as :class:`ScenarioError`)."""
+
+
+@attrs.frozen
+class Cell:
+    """One world at one point of the grid: its settings, its resolved scenario (the learners in
+    twins mode) and the digests that key its caches."""
+
+    world: str
+    index: int
+    settings: Mapping[str, Any]
+    scenario: Scenario = attrs.field(repr=False, eq=False)
+    #: the scenario a learning run runs (learners included)
+    run_digest: str
+    #: what a fixed policy's value depends on (household, model, sensors: no learners)
+    world_digest: str
+
+    @property
+    def label(self) -> str:
+        """The cell's settings as a reader sees them (``miss_rate=0.1, false_rate=0``)."""
+        return ", ".join(f"{k.rpartition('.')[2]}={label(v)}" for k, v in self.settings.items())
+
+
+@attrs.frozen
+class World:
+    """A scenario file and the overrides a study lays on it."""
+
+    name: str
+    scenario_path: Path
+    overrides: Mapping[str, Any]
+
+
+@attrs.frozen
+class Study:
+    """A checked study file."""
+
+    name: str
+    description: str
+    source: str
+    text: str = attrs.field(repr=False)
+    learners: tuple[str, ...]
+    reference: str
+    seeds: int
+    households: int
+    search_households: int
+    duration_ms: int | None
+    checkpoint_ms: int
+    epsilon: float
+    seed: int
+    worlds: tuple[World, ...]
+    axes: tuple[Axis, ...]
+    cells: tuple[Cell, ...] = attrs.field(repr=False)
+
+    def checkpoints_h(self, cell: Cell) -> list[float]:
+        """The checkpoint times of a cell's runs, in hours: 0 (before learning), then every
+        ``checkpoints`` to the end."""
+        end = cell.scenario.duration_ms
+        return [t / HOUR for t in range(0, end + 1, self.checkpoint_ms)]
+
+
+def _count(ck: Checker, raw: Mapping[str, Any], key: str, default: int, low: int, high: int):
+    value = raw.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        ck.error(key, f"expected an integer from {low} to {high:,}, found {found(value)}")
+        return None
+    return value
+
+
+def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
+    """The file's own keys, checked (problems reported on ``ck``)."""
+    ck.unknown(raw, "", _TOP_KEYS)
+    out: dict[str, Any] = {}
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        ck.error("name", f"expected a name usable as a folder name, found {found(name)}")
+    out["name"] = name
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        ck.error("description", f"expected a string, found {found(description)}")
+    out["description"] = description if isinstance(description, str) else ""
+
+    learners = raw.get("learners", list(LEARNER_IDS))
+    if (
+        not isinstance(learners, list)
+        or not learners
+        or not all(isinstance(x, str) and x for x in learners)
+    ):
+        ck.error("learners", f"expected a non-empty array of learner ids, found {found(learners)}")
+        learners = []
+    elif len(set(learners)) < len(learners):
+        ck.error("learners", "expected each learner once")
+    out["learners"] = tuple(learners)
+    reference = raw.get("reference", learners[0] if learners else "")
+    if learners and reference not in learners:
+        ck.error(
+            "reference",
+            f"expected one of the study's learners ({', '.join(learners)}), found "
+            f"{found(reference)}{suggest(reference, learners)}",
+        )
+    out["reference"] = reference
+
+    out["seeds"] = _count(ck, raw, "seeds", 10, 1, MAX_SEEDS)
+    out["households"] = _count(ck, raw, "households", 8, 2, MAX_HOUSEHOLDS)
+    default_search = out["households"] or 8
+    out["search_households"] = _count(
+        ck, raw, "search_households", default_search, 2, MAX_HOUSEHOLDS
+    )
+    out["seed"] = _count(ck, raw, "seed", 0, 0, 2**63 - 1)
+
+    out["duration_ms"] = None
+    if "duration" in raw:
+        out["duration_ms"] = _duration(ck, raw["duration"], "duration")
+    out["checkpoint_ms"] = _duration(ck, raw.get("checkpoints", "2h"), "checkpoints")
+    if out["checkpoint_ms"] is not None and out["checkpoint_ms"] % HOUR:
+        ck.error(
+            "checkpoints",
+            f"expected whole hours (the lived wellbeing is binned by the hour), found "
+            f"{format_duration(out['checkpoint_ms'])}",
+        )
+        out["checkpoint_ms"] = None
+
+    epsilon = raw.get("epsilon", 0.02)
+    if (
+        isinstance(epsilon, bool)
+        or not isinstance(epsilon, int | float)
+        or not 0 < epsilon < 1
+        or not math.isfinite(epsilon)
+    ):
+        hint = " (a fraction: 2 % is 0.02)" if isinstance(epsilon, int | float) else ""
+        ck.error("epsilon", f"expected a number in (0, 1){hint}, found {found(epsilon)}")
+    out["epsilon"] = epsilon
+
+    out["worlds"] = _worlds(ck, raw.get("world"), path)
+    out["grid"] = _grid(ck, raw.get("grid"))
+    return out
+
+
+def _duration(ck: Checker, value: object, key: str) -> int | None:
+    try:
+        ms = parse_duration(value)
+    except ValueError as err:
+        ck.error(key, str(err))
+        return None
+    if ms <= 0:
+        ck.error(key, f"expected a positive duration, found {found(value)}")
+        return None
+    return ms
+
+
+def _worlds(ck: Checker, raw: object, path: Path) -> list[World]:
+    if raw is None:
+        ck.error("world", 'missing: at least one [[world]] with scenario = "FILE.toml"')
+        return []
+    if not isinstance(raw, list) or not raw or not all(isinstance(w, dict) for w in raw):
+        ck.error("world", f"expected one or more [[world]] tables, found {found(raw)}")
+        return []
+    out, names = [], set()
+    for i, table in enumerate(raw):
+        key = f"world[{i}]"
+        ck.unknown(table, key, _WORLD_KEYS)
+        name = table.get("name", f"world{i}")
+        if not isinstance(name, str) or not _NAME.fullmatch(name):
+            ck.error(f"{key}.name", f"expected a name usable as a folder, found {found(name)}")
+            continue
+        if name in names:
+            ck.error(f"{key}.name", f'"{name}" names another world too: give each its own')
+        names.add(name)
+        scenario = table.get("scenario")
+        if not isinstance(scenario, str) or not scenario:
+            ck.error(
+                f"{key}.scenario",
+                f"expected a scenario file (relative to this study file), found {found(scenario)}",
+            )
+            continue
+        overrides = table.get("set", {})
+        if not isinstance(overrides, dict):
+            ck.error(
+                f"{key}.set", f"expected a table of dotted key paths, found {found(overrides)}"
+            )
+            continue
+        out.append(World(name, path.parent / scenario, dict(flatten_keys(overrides))))
+    return out
+
+
+def _grid(ck: Checker, raw: object) -> list[Axis]:
+    if raw is None or raw == {}:
+        ck.error(
+            "grid",
+            "missing or empty: the perception settings to study, e.g. [grid] "
+            '"perception.user.miss_rate" = [0, 0.1, 0.3]',
+        )
+        return []
+    if not isinstance(raw, dict):
+        ck.error("grid", f"expected a table of dotted key paths, found {found(raw)}")
+        return []
+    axes = []
+    for path, values in flatten_keys(raw):
+        key = f'grid."{path}"'
+        try:
+            path_tokens(path)
+        except ValueError as err:
+            ck.error(key, str(err))
+            continue
+        if not isinstance(values, list) or not values:
+            ck.error(key, f"expected a non-empty array of values, found {found(values)}")
+            continue
+        labels = [label(v) for v in values]
+        if len(set(labels)) < len(labels):
+            ck.error(key, "expected each value once")
+            continue
+        axes.append(Axis(path, tuple(values), tuple(labels)))
+    return axes
+
+
+def _load(path: Path, overrides: Mapping[str, Any]) -> tuple[Scenario | None, tuple[Issue, ...]]:
+    try:
+        return load_scenario(path, overrides), ()
+    except ScenarioError as err:
+        return None, err.issues
+
+
+def _blame(ck: Checker, issues: tuple[Issue, ...], owner: Mapping[str, str], default: str) -> None:
+    """Report the loader's issues on the study key whose override caused each."""
+    for issue in issues:
+        key = owner.get(issue.override, default) if issue.override else default
+        text = str(issue.without_note()) if issue.override else str(issue)
+        ck.error(key, f"the scenario rejects this: {text}")
+
+
+def _cells(ck: Checker, parsed: dict[str, Any]) -> list[Cell]:
+    """Every world's overrides, then each grid value alone, then every cell, against the
+    scenario loader; the cells in world-major, grid order."""
+    axes: list[Axis] = parsed["grid"]
+    cells: list[Cell] = []
+    for i, world in enumerate(parsed["worlds"]):
+        fixed: dict[str, Any] = {
+            **world.overrides,
+            "learning.learners": list(parsed["learners"]),
+            "learning.mode": "twins",
+        }
+        owner = {p: f'world[{i}].set."{p}"' for p in world.overrides}
+        owner["learning.learners"] = "learners"
+        owner["learning.mode"] = f"world[{i}].set"
+        if parsed["duration_ms"] is not None:
+            fixed["duration"] = format_duration(parsed["duration_ms"])
+            owner["duration"] = "duration"
+        clash = [a.path for a in axes if a.path in fixed]
+        for path in clash:
+            ck.error(f'grid."{path}"', f"is also set by {owner[path]}: give each setting once")
+        if clash:
+            continue
+        scenario, issues = _load(world.scenario_path, fixed)
+        if issues:
+            if any(x.message.startswith("cannot read") for x in issues):
+                ck.error(f"world[{i}].scenario", f"cannot use {world.scenario_path}")
+            _blame(ck, issues, owner, f"world[{i}].scenario")
+            continue
+        for axis in axes:
+            for j, value in enumerate(axis.values):
+                _, issues = _load(world.scenario_path, {**fixed, axis.path: value})
+                _blame(ck, issues, {axis.path: f'grid."{axis.path}"[{j}]'}, f"world[{i}]")
+        if ck.issues:
+            continue
+        for index, values in enumerate(itertools.product(*(a.values for a in axes))):
+            settings = {a.path: v for a, v in zip(axes, values, strict=True)}
+            scenario, issues = _load(world.scenario_path, {**fixed, **settings})
+            if issues:
+                _blame(ck, issues, {}, f"grid (world {world.name}, {settings})")
+                continue
+            assert scenario is not None
+            cells.append(
+                Cell(
+                    world.name,
+                    index,
+                    settings,
+                    scenario,
+                    scenario_digest(scenario),
+                    world_digest(scenario),
+                )
+            )
+    return cells
+
+
+def parse_study(text: str, source: str | Path) -> Study:
+    """The study in TOML ``text`` read from ``source`` (which locates its scenarios and names it
+    in errors). Raises :class:`StudyError` listing every problem found."""
+    source_path = Path(source)
+    try:
+        raw = read_toml(text, str(source))
+    except ScenarioError as err:
+        raise error_from_issues(err.issues, StudyError) from None
+    ck = Checker(str(source))
+    parsed = _parse(ck, raw, source_path)
+    n_cells = len(parsed["worlds"]) * math.prod(len(a.values) for a in parsed["grid"])
+    if n_cells > MAX_CELLS:
+        ck.error("grid", f"{n_cells:,} cells: a study has at most {MAX_CELLS:,}; thin an axis")
+    if ck.issues:
+        raise error_from_issues(ck.issues, StudyError)
+    cells = _cells(ck, parsed)
+    if not ck.issues:
+        _check_checkpoints(ck, parsed, cells)
+    if ck.issues:
+        raise error_from_issues(ck.issues, StudyError)
+    return Study(
+        name=parsed["name"],
+        description=parsed["description"],
+        source=str(source),
+        text=text,
+        learners=parsed["learners"],
+        reference=parsed["reference"],
+        seeds=parsed["seeds"],
+        households=parsed["households"],
+        search_households=parsed["search_households"],
+        duration_ms=parsed["duration_ms"],
+        checkpoint_ms=parsed["checkpoint_ms"],
+        epsilon=float(parsed["epsilon"]),
+        seed=parsed["seed"],
+        worlds=tuple(parsed["worlds"]),
+        axes=tuple(parsed["grid"]),
+        cells=tuple(cells),
+    )
+
+
+def _check_checkpoints(ck: Checker, parsed: dict[str, Any], cells: list[Cell]) -> None:
+    every = parsed["checkpoint_ms"]
+    for cell in cells:
+        end = cell.scenario.duration_ms
+        metrics = cell.scenario.metrics
+        if min(end, metrics.judge_ms) <= metrics.warmup_ms:
+            ck.error(
+                "duration",
+                f"world {cell.world}'s runs last {format_duration(end)}: a policy's value is "
+                f"measured after the {format_duration(metrics.warmup_ms)} warm-up ([metrics] "
+                "warmup), so the runs must last longer",
+            )
+            return
+        if every > end:
+            ck.error(
+                "checkpoints",
+                f"{format_duration(every)} is past the end of world {cell.world}'s runs "
+                f"({format_duration(end)}): checkpoints fall within a run",
+            )
+            return
+        if end // every > MAX_CHECKPOINTS:
+            ck.error(
+                "checkpoints",
+                f"{end // every:,} checkpoints per run: at most {MAX_CHECKPOINTS:,}; "
+                "take them further apart",
+            )
+            return
+
+
+def load_study(path: str | Path) -> Study:
+    """The study file at ``path`` (see :func:`parse_study`)."""
+    try:
+        with open(path, "rb") as f:  # a FIFO or /dev/zero: read at most a megabyte
+            data = f.read((1 << 20) + 1)
+    except OSError as err:
+        raise StudyError(str(path), "", f"cannot read the study file: {err.strerror}") from None
+    if len(data) > 1 << 20:
+        raise StudyError(str(path), "", "is over a megabyte: not a study file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise StudyError(str(path), "", "is not UTF-8 text: not a study file") from None
+    return parse_study(text, path)
