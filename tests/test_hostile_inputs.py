@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from conftest import LOCKDOWN, run_minisim
 
-SWEEP = LOCKDOWN.parent / "sweeps" / "perception-robustness.toml"
+SWEEP = LOCKDOWN.parent / "sweeps" / "household-routines.toml"
 
 
 def _tree(root: Path) -> dict[str, str]:

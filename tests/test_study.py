@@ -428,3 +428,15 @@ def test_ctrl_c_stops_with_130_and_a_rerun_continues(tmp_path):
     p = run_minisim("study", path, "--out", out, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "final regret" in p.stdout and (out / "report.md").exists()
+
+
+def test_the_guide_documents_every_study_key_and_output_column():
+    from minisim.studies.robustness.file import _TOP_KEYS
+
+    guide = (Path(__file__).resolve().parent.parent / "docs" / "studies.md").read_text()
+    for key in _TOP_KEYS:
+        assert f"`{key}`" in guide or f"`[{key}]`" in guide or f"`[[{key}]]`" in guide, key
+    for column in report.CURVE_COLUMNS:
+        assert column in guide, column
+    for name in (report.CELLS, report.CURVES, report.REPORT, "minisim plot DIR"):
+        assert name in guide

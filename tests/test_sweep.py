@@ -134,15 +134,10 @@ def medium(tmp_path_factory) -> tuple[Path, list[dict]]:
 
 
 def test_shipped_sweeps_are_valid_and_as_documented():
-    perception = load_sweep(SHIPPED / "perception-robustness.toml")
-    assert perception.seeds >= 20
-    assert perception.fixed["learning.learners"] == ["q_learning", "q_lambda", "dyna_q_plus"]
-    assert {a.path for a in perception.axes} == {
-        "perception.user.miss_rate",
-        "perception.user.false_rate",
-    }
-    assert perception.scenario_path.resolve() == LOCKDOWN
+    # the perception grid is a study now (studies/perception-robustness.toml)
+    assert not (SHIPPED / "perception-robustness.toml").exists()
     routines = load_sweep(SHIPPED / "household-routines.toml")
+    assert routines.scenario_path.resolve() == LOCKDOWN
     assert routines.seeds >= 20
     assert any(a.path.startswith("person[") for a in routines.axes)
     assert "office hours" in routines.axes[1].labels

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -104,8 +105,9 @@ def run_study(
     should_abandon: Callable[[], bool] = lambda: False,
     progress: Progress | None = None,
 ) -> dict[str, Any] | None:
-    """Run ``study`` into ``out`` (after :func:`prepare`); the analysed cells and curves, or
-    None when a stop request ended it (everything finished is kept: rerun to resume)."""
+    """Run ``study`` into ``out`` (after :func:`prepare`); the analysed cells and curves (and
+    the wall time of each stage, ``timings``), or None when a stop request ended it
+    (everything finished is kept: rerun to resume)."""
     progress = progress or Progress()
     households = Households.of(study.seed, study.seeds, study.search_households, study.households)
     tasks = learning_tasks(study, households)
@@ -115,6 +117,7 @@ def run_study(
         already = sum(t.key in done for t in tasks)
         progress.on_stage("learning runs", len(tasks), already)
         progress.on_reused(already)
+        wall0 = time.perf_counter()
         outcome = run_all(
             tasks,
             runs,
@@ -125,6 +128,7 @@ def run_study(
             keep_open=True,
         )
         rows = {r["run"]: r for r in runs.rows}
+        timings: dict[str, Any] = {"learning_s": time.perf_counter() - wall0, "cells": []}
     finally:
         runs.close()
     if outcome.interrupted:
@@ -164,9 +168,19 @@ def run_study(
             cell_rows = [
                 rows[t.key] for t in tasks if (t.world, t.cell) == (cell.world, cell.index)
             ]
+            spent: dict[str, Any] = {"world": cell.world, "cell": cell.index}
             summary, cell_curves = _cell(
-                study, cell, cell_rows, households, values, run, out, previous.get(cell.world)
+                study,
+                cell,
+                cell_rows,
+                households,
+                values,
+                run,
+                out,
+                previous.get(cell.world),
+                spent,
             )
+            timings["cells"].append(spent)
             previous[cell.world] = tuple(summary["oracle"]["policy_indices"])
             cells.append(summary)
             curves += [
@@ -179,7 +193,7 @@ def run_study(
     finally:
         values_file.close()
     backend.close()
-    return {"households": households, "cells": cells, "curves": curves}
+    return {"households": households, "cells": cells, "curves": curves, "timings": timings}
 
 
 def _constants() -> list[Policy]:
@@ -195,7 +209,11 @@ def _cell(
     run: Callable[[list[Any]], list[Mapping[str, Any]]],
     out: Path,
     neighbour: Policy | None,
+    spent: dict[str, Any],
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """One cell: its oracle and baselines, its checkpoints valued, its analysis; ``spent``
+    gets the wall time of the oracle (with the best constant policy) and of the values."""
+    wall0 = time.perf_counter()
     scenario = valuing_scenario(cell.scenario)
     world = scenario_digest(scenario)
     search, evaluation = households.search, households.evaluation
@@ -236,7 +254,9 @@ def _cell(
     met = {
         policy_of(d) for r in rows for lid in study.learners for d in r["learners"][lid]["policies"]
     }
+    wall1 = time.perf_counter()
     value_all(values, scenario, [*baselines.values(), *ends, *sorted(met)], evaluation, run)
+    spent.update(oracle_s=wall1 - wall0, values_s=time.perf_counter() - wall1)
     summary, curves = analyse_cell(
         learners=study.learners,
         reference=study.reference,
