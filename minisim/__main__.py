@@ -1,5 +1,5 @@
 import sys
 
-from minisim.cli import main
+from minisim.console import main
 
 sys.exit(main())

@@ -224,3 +224,45 @@ def test_ctrl_c_while_drawing_the_plot_finishes_it_and_says_so(tmp_path):
     )
     assert json.loads(summary.read_text())["interrupted"] is False
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"plot: {png}" in stdout
+
+
+def test_help_and_option_errors_import_none_of_the_simulator(tmp_path):
+    """Start-up: the command line imports a command's modules only when it runs, so
+    ``minisim --help`` and a refused option never wait for the scenario loader or SimPy."""
+    code = (
+        "import sys\n"
+        "from minisim.cli import main\n"
+        "try:\n"
+        "    main(['--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[:2] in (\n"
+        "    ['minisim', 'scenario'], ['minisim', 'sim'], ['minisim', 'runner'],\n"
+        "    ['minisim', 'measure'], ['minisim', 'trace'], ['minisim', 'learners'])\n"
+        "    or m in ('simpy', 'numpy', 'scipy', 'matplotlib'))\n"
+        "print(heavy)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_ctrl_c_while_the_command_line_starts_is_exit_130_without_a_traceback(monkeypatch, capsys):
+    import builtins
+    import importlib
+
+    from minisim import console
+
+    real_import = builtins.__import__
+
+    def interrupted(name, *args, **kwargs):
+        if name == "minisim.cli":
+            raise KeyboardInterrupt  # what SIGINT raises in the middle of an import
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.delitem(sys.modules, "minisim.cli", raising=False)
+    monkeypatch.setattr(builtins, "__import__", interrupted)
+    assert console.main() == 130
+    assert capsys.readouterr().err == "interrupted\n"
+    monkeypatch.undo()
+    importlib.import_module("minisim.cli")

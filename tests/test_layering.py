@@ -151,8 +151,9 @@ def direction_violations(edges: dict[str, set[str]]) -> list[str]:
 SIDEWAYS = {
     # the learner ids a scenario may not use are the trace's reserved keys
     ("minisim.scenario", "minisim.trace"),
-    # `python -m minisim` is the command line
-    ("minisim.__main__", "minisim.cli"),
+    # `python -m minisim` is the console script, which is the command line
+    ("minisim.__main__", "minisim.console"),
+    ("minisim.console", "minisim.cli"),
 }
 
 

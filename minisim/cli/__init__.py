@@ -14,14 +14,8 @@ import sys
 from rich.console import Console
 from rich.markup import escape
 
-from minisim.cli.calibrate import cmd_calibrate
 from minisim.cli.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE, UsageError
 from minisim.cli.parser import build_parser
-from minisim.cli.plans import cmd_reproduce, cmd_sweep
-from minisim.cli.plot import cmd_plot
-from minisim.cli.run import cmd_inspect, cmd_recover, cmd_run
-from minisim.cli.study import cmd_study
-from minisim.cli.values import cmd_evaluate, cmd_oracle
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_USAGE", "UsageError", "build_parser", "main"]
 
@@ -29,18 +23,28 @@ __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_USAGE", "UsageError", "build
 #: How wide a table may be when the output is no terminal (a pipe, a log file).
 LOG_WIDTH = 200
 
+#: Each command's module and function, imported when the command runs: ``minisim --help``
+#: and a refused option import none of the simulator.
 COMMANDS = {
-    "run": cmd_run,
-    "recover": cmd_recover,
-    "inspect": cmd_inspect,
-    "plot": cmd_plot,
-    "reproduce": cmd_reproduce,
-    "sweep": cmd_sweep,
-    "study": cmd_study,
-    "evaluate": cmd_evaluate,
-    "oracle": cmd_oracle,
-    "calibrate": cmd_calibrate,
+    "run": ("run", "cmd_run"),
+    "recover": ("run", "cmd_recover"),
+    "inspect": ("run", "cmd_inspect"),
+    "plot": ("plot", "cmd_plot"),
+    "reproduce": ("plans", "cmd_reproduce"),
+    "sweep": ("plans", "cmd_sweep"),
+    "study": ("study", "cmd_study"),
+    "evaluate": ("values", "cmd_evaluate"),
+    "oracle": ("values", "cmd_oracle"),
+    "calibrate": ("calibrate", "cmd_calibrate"),
 }
+
+
+def command(name: str):
+    """The function of command ``name`` (its module imported now)."""
+    import importlib
+
+    module, function = COMMANDS[name]
+    return getattr(importlib.import_module(f"minisim.cli.{module}"), function)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     err = Console(stderr=True, soft_wrap=True)
     try:
         args = build_parser().parse_args(argv)
-        return COMMANDS[args.command](args, console, err)
+        return command(args.command)(args, console, err)
     except UsageError as exc:
         err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         return EXIT_USAGE

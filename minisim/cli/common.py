@@ -7,23 +7,16 @@ from __future__ import annotations
 import argparse
 import signal
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rich import box
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
-from rich.table import Table
 
-from minisim.scenario import ScenarioError, load_scenario
 from minisim.units import is_bare_number, parse_duration
+
+if TYPE_CHECKING:  # the scenario loader, rich's tables and bars: imported when used, so
+    # ``minisim --help`` and a refused option never wait for them
+    from rich.table import Table
 
 EXIT_FAILED = 1
 
@@ -139,7 +132,7 @@ class Overrides(dict):
 
 def option_overrides(args: argparse.Namespace) -> Overrides:
     """The scenario overrides of the options: ``--duration`` then every ``--set``."""
-    from minisim.scenario import parse_set
+    from minisim.scenario import ScenarioError, parse_set
 
     overrides = Overrides()
     if getattr(args, "duration", None):
@@ -154,6 +147,8 @@ def option_overrides(args: argparse.Namespace) -> Overrides:
 
 
 def load_checked(path: Path, overrides: Overrides) -> Any:
+    from minisim.scenario import ScenarioError, load_scenario
+
     try:
         return load_scenario(path, overrides, origin=dict(overrides.origin))
     except ScenarioError as exc:
@@ -240,6 +235,15 @@ def plan_with_progress(
     stop: StopFlag,
     err: Console,
 ) -> Any:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
     from minisim.runner import executor as ex
     from minisim.runner import results as rf
 
@@ -346,6 +350,9 @@ def evaluation_runner(
 
 
 def value_table(rows: list[dict[str, Any]], title: str) -> Table:
+    from rich import box
+    from rich.table import Table
+
     reference = rows[0]["label"] if rows else ""
     table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("policy", "value [95 % CI]", f"Δ vs {reference} [paired CI]", "reward/h", "fail"):

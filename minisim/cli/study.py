@@ -116,8 +116,19 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
             counts["reused"] += n
             bar.update(stage["id"], units=units_text())
 
+        logged = not args.quiet and not err.is_terminal
+        cells_done = [0]
+
         def on_cell(cell: Any, summary: dict[str, Any]) -> None:
             bar.update(stage["id"], advance=1, units=units_text())
+            cells_done[0] += 1
+            if logged:  # no bar in a log file: one line per cell instead
+                err.print(
+                    f"cell {cells_done[0]}/{len(study.cells)}: world {escape(cell.world)}, "
+                    f"{escape(cell.label)}: oracle {summary['oracle']['value']:.1f} "
+                    f"({time.perf_counter() - started:.0f} s, {units_text()[2:]})",
+                    highlight=False,
+                )
 
         def should_stop() -> bool:
             if stop.requested and stage["id"] is not None:
