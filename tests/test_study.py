@@ -88,6 +88,13 @@ def test_a_bad_study_file_names_the_key_and_what_was_expected(changes, extra, ke
     assert "bad.toml" in message and key in message and says in message, message
 
 
+def test_a_scenario_given_as_a_study_gets_a_hint():
+    with pytest.raises(
+        StudyError, match="is a scenario file, not a study: run it with minisim run"
+    ):
+        load_study(LOCKDOWN)
+
+
 def test_an_empty_grid_is_refused_with_an_example():
     text = tiny_text()
     with pytest.raises(StudyError, match="missing or empty.*miss_rate"):

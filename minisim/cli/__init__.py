@@ -11,9 +11,6 @@ from __future__ import annotations
 import os
 import sys
 
-from rich.console import Console
-from rich.markup import escape
-
 from minisim.cli.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE, UsageError
 from minisim.cli.parser import build_parser
 
@@ -49,6 +46,13 @@ def command(name: str):
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``minisim`` console script; returns the exit status."""
+    try:
+        # argparse first: --help and a bad option need neither rich nor any command module
+        args = build_parser().parse_args(argv)
+        from rich.console import Console
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted\n")
+        return EXIT_INTERRUPTED
     # soft_wrap: a message is one line however narrow the terminal or pipe (grep-able). The
     # tables fit the terminal; into a pipe or a log file rich would lay them out in 80
     # columns and cut long cells short ("23.1 [22.5, 23…"): there they may take up to
@@ -57,9 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     console = Console(soft_wrap=True, width=LOG_WIDTH if wide else None)
     err = Console(stderr=True, soft_wrap=True)
     try:
-        args = build_parser().parse_args(argv)
         return command(args.command)(args, console, err)
     except UsageError as exc:
+        from rich.markup import escape
+
         err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         return EXIT_USAGE
     except KeyboardInterrupt:

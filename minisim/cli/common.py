@@ -9,13 +9,11 @@ import signal
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
-from rich.markup import escape
-
 from minisim.units import is_bare_number, parse_duration
 
-if TYPE_CHECKING:  # the scenario loader, rich's tables and bars: imported when used, so
-    # ``minisim --help`` and a refused option never wait for them
+if TYPE_CHECKING:  # the scenario loader and rich: imported when used, so ``minisim --help``
+    # and a refused option never wait for them
+    from rich.console import Console
     from rich.table import Table
 
 EXIT_FAILED = 1
@@ -202,6 +200,8 @@ def run_plan(
         with StopFlag() as stop:
             outcome = plan_with_progress(args, title, tasks, path, todo, stop, err)
     except bk.BackendLost as exc:
+        from rich.markup import escape
+
         err.print(
             f"[bold red]error:[/] {escape(str(exc))}; the rows written are kept: rerun with "
             "--resume",
@@ -351,6 +351,7 @@ def evaluation_runner(
 
 def value_table(rows: list[dict[str, Any]], title: str) -> Table:
     from rich import box
+    from rich.markup import escape
     from rich.table import Table
 
     reference = rows[0]["label"] if rows else ""

@@ -349,6 +349,14 @@ def parse_study(text: str, source: str | Path) -> Study:
     except ScenarioError as err:
         raise error_from_issues(err.issues, StudyError) from None
     ck = Checker(str(source))
+    scenario_keys = {"person", "perception", "model", "learning", "metrics", "trace", "extends"}
+    if "world" not in raw and scenario_keys & raw.keys():
+        raise StudyError(
+            str(source),
+            "",
+            "is a scenario file, not a study: run it with minisim run, or name it in a "
+            'study\'s [[world]] as scenario = "..." (docs/studies.md)',
+        )
     parsed = _parse(ck, raw, source_path)
     n_cells = len(parsed["worlds"]) * math.prod(len(a.values) for a in parsed["grid"])
     if n_cells > MAX_CELLS:
