@@ -224,7 +224,6 @@ PENDING_SPLIT = {
     "minisim/report/run_plot.py",
     "minisim/sim/robot.py",
     "minisim/studies/reproduction/reproduce.py",
-    "minisim/trace/writer.py",
 }
 
 

@@ -25,8 +25,9 @@ from minisim.model.spaces import BEHAVIOURS, N_STATES, SHORT_NAMES, state_label
 from minisim.runner.summary import summarize
 from minisim.scenario import load_scenario
 from minisim.sim import simulation
+from minisim.trace.core import start_ns
 from minisim.trace.inspect import inspect_trace, render
-from minisim.trace.writer import TraceWriter, start_ns
+from minisim.trace.writer import TraceWriter
 
 ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios" / "lockdown-house.toml"
@@ -619,7 +620,7 @@ def test_the_writing_process_reads_batches_ahead_up_to_a_bound():
     import multiprocessing as mp
     import threading
 
-    from minisim.trace import writer as w
+    from minisim.trace import writing_process as w
 
     sending, receiving = mp.Pipe()
     batches = w._read_ahead(receiving)

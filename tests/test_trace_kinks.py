@@ -9,8 +9,9 @@ import pytest
 from conftest import LOCKDOWN
 
 from minisim.scenario import load_scenario
+from minisim.trace.core import _Core
 from minisim.trace.overview import Overview
-from minisim.trace.writer import _Core, _Robot, _Segment
+from minisim.trace.robot_state import _Robot, _Segment
 
 
 def _chain(rng: np.random.Generator, lo, hi, ideals, n: int) -> list[tuple[_Segment, int]]:

@@ -10,7 +10,7 @@ from test_trace import LOCKDOWN, read_all, write_trace
 
 from minisim.model.spaces import BEHAVIOURS
 from minisim.scenario import load_scenario
-from minisim.trace.writer import start_ns
+from minisim.trace.core import start_ns
 
 MINUTE, HOUR = 60_000, 3_600_000
 DRIVE_FIELDS = ("tiredness", "boredom", "social", "knowledge", "wellbeing")

@@ -33,8 +33,8 @@ from mcap.records import (
 )
 from mcap.writer import CompressionType, Writer
 
+from minisim.trace.core import CHUNK_SIZE
 from minisim.trace.mcapfile import MAGIC
-from minisim.trace.writer import CHUNK_SIZE
 
 #: Records that carry nothing to copy (indexes and summary): skipped, their framing checked.
 _SKIPPED = frozenset(
