@@ -223,7 +223,6 @@ PENDING_SPLIT = {
     "minisim/measure/tally.py",
     "minisim/report/run_plot.py",
     "minisim/sim/robot.py",
-    "minisim/studies/reproduction/reproduce.py",
 }
 
 

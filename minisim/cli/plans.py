@@ -163,7 +163,7 @@ def _reading_oracles(
 
 
 def _claims_table(table: list[dict[str, Any]], reading: str) -> Table:
-    from minisim.studies.reproduction.reproduce import ci_text, format_number, holds_text
+    from minisim.studies.reproduction.report import ci_text, format_number, holds_text
 
     out = Table(title=f"Claims under the {escape(reading)!s} reading", box=box.SIMPLE_HEAD)
     for col in ("claim", "paper", "ours", "95 % CI", "holds"):

@@ -26,7 +26,7 @@ from minisim.scenario import ScenarioError, load_scenario
 from minisim.scenario.checker import Checker, found
 from minisim.scenario.errors import error_from_issues
 from minisim.scenario.toml_text import read_toml
-from minisim.studies.reproduction.reproduce import CLAIM_IDS, paper_interval
+from minisim.studies.reproduction.claims import CLAIM_IDS, paper_interval
 from minisim.studies.sweep.file import flatten_keys, named
 
 __all__ = ["CLAIMS", "Calibration", "CalibrationError", "Parameter", "load_calibration"]
@@ -254,7 +254,7 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
                 )
                 continue
         else:
-            from minisim.studies.reproduction.reproduce import PAPER_FIGURES
+            from minisim.studies.reproduction.claims import PAPER_FIGURES
 
             b = band(PAPER_FIGURES[claim])
         bands[claim] = b

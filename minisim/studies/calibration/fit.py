@@ -6,7 +6,7 @@ Method (documented in docs/model.md §13):
 - A *point* is one value per free parameter. It is evaluated by running the scenario with those
   values for the search seeds (the same households at every point: common random numbers, so
   two points differ by the parameters, not by who came home) and computing the claims table of
-  :func:`minisim.studies.reproduction.reproduce.claims` over the runs' summaries.
+  :func:`minisim.studies.reproduction.claims.claims` over the runs' summaries.
 - Each target claim has a band (the paper's figure, e.g. "< 30" or "60-85"). Its *gap* is how far
   the mean over the seeds lies outside the band, relative to the band's largest finite end (0
   inside): the same measure as the reproduction's ``closeness``. A target is *met* when the
@@ -43,7 +43,7 @@ import numpy as np
 
 from minisim.model.config import Scenario
 from minisim.studies.calibration.file import Calibration
-from minisim.studies.reproduction.reproduce import claims
+from minisim.studies.reproduction.claims import claims
 
 #: How much more a priority target's squared gap weighs in the search objective.
 PRIORITY_WEIGHT = 100.0
