@@ -375,24 +375,32 @@ def test_plot_draws_a_finished_study_again_and_refuses_other_folders(finished, t
     assert p.returncode == 2 and "not a finished study" in p.stderr and "Traceback" not in p.stderr
 
 
+def _study_under_way(path: Path, out: Path, rows: int, *options: str) -> subprocess.Popen:
+    """``minisim study`` started in the background, once ``values.jsonl`` holds ``rows``."""
+    import os
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "minisim", "study", str(path), "--out", str(out), *options],
+        cwd=path.parent,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "MINISIM_CACHE": "off"},
+    )
+    values = out / "values.jsonl"
+    deadline = time.monotonic() + 90
+    while not (values.exists() and values.read_text().count("\n") >= rows):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.02)
+    return proc
+
+
 @pytest.mark.slow
 def test_killed_then_rerun_finishes_every_unit_exactly_once(tmp_path):
     path = write_study(tmp_path)
     out = tmp_path / "out"
-    env_cmd = [sys.executable, "-m", "minisim", "study", str(path), "--out", str(out)]
-    proc = subprocess.Popen(
-        [*env_cmd, "--workers", "2", "--quiet"],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**__import__("os").environ, "MINISIM_CACHE": "off"},
-    )
+    proc = _study_under_way(path, out, 20, "--workers", "2", "--quiet")
     values = out / "values.jsonl"
-    deadline = time.monotonic() + 90
-    while not (values.exists() and values.read_text().count("\n") >= 20):
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     kept = values.read_text().count("\n")
@@ -415,19 +423,7 @@ def test_killed_then_rerun_finishes_every_unit_exactly_once(tmp_path):
 def test_ctrl_c_stops_with_130_and_a_rerun_continues(tmp_path):
     path = write_study(tmp_path)
     out = tmp_path / "out"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "minisim", "study", str(path), "--out", str(out), "--quiet"],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**__import__("os").environ, "MINISIM_CACHE": "off"},
-    )
-    values = out / "values.jsonl"
-    deadline = time.monotonic() + 90
-    while not (values.exists() and values.read_text().count("\n") >= 10):
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.02)
+    proc = _study_under_way(path, out, 10, "--quiet")
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
@@ -447,3 +443,31 @@ def test_the_guide_documents_every_study_key_and_output_column():
         assert column in guide, column
     for name in (report.CELLS, report.CURVES, report.REPORT, "minisim plot DIR"):
         assert name in guide
+
+
+@pytest.mark.parametrize("kind", ["study", "sweep", "calibration"])
+def test_a_fifo_a_device_or_a_huge_file_is_refused_without_reading_it(kind, tmp_path):
+    """A study, sweep or calibration file is read only if it is a regular file of at most a
+    megabyte: a FIFO would block and /dev/zero never end."""
+    import os
+
+    from minisim.studies.calibration.file import CalibrationError, load_calibration
+    from minisim.studies.sweep.file import SweepError, load_sweep
+
+    load, error = {
+        "study": (load_study, StudyError),
+        "sweep": (load_sweep, SweepError),
+        "calibration": (load_calibration, CalibrationError),
+    }[kind]
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(error, match="not a regular file"):
+        load(fifo)
+    with pytest.raises(error, match="not a regular file"):
+        load("/dev/zero")
+    huge = tmp_path / "huge.toml"
+    huge.write_text("# " + "x" * (1 << 20))
+    with pytest.raises(error, match="over 1 MB"):
+        load(huge)
+    with pytest.raises(error, match=f"cannot read the {kind} file: No such file"):
+        load(tmp_path / "missing.toml")

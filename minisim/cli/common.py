@@ -226,15 +226,10 @@ def make_backend(args: argparse.Namespace, todo: int) -> Any:
     return backend
 
 
-def plan_with_progress(
-    args: argparse.Namespace,
-    title: str,
-    tasks: list[Any],
-    path: Path,
-    todo: int,
-    stop: StopFlag,
-    err: Console,
-) -> Any:
+def progress_bar(err: Console, quiet: bool, counts: str) -> Any:
+    """The progress bar of every long command: description, bar, done/total, ``counts`` (a
+    rich format of the task's fields), elapsed, ETA. Disabled with --quiet and when stderr is
+    no terminal (a log file, a pipe), where it would leave only empty lines."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -244,22 +239,32 @@ def plan_with_progress(
         TimeRemainingColumn,
     )
 
-    from minisim.runner import executor as ex
-    from minisim.runner import results as rf
-
-    keys = [t.key for t in tasks]
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("runs, {task.fields[failed]} failed"),
+        TextColumn(counts),
         TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),
     )
-    # Not on a terminal (a log file, a pipe) the bar would leave only an empty line.
-    disable = args.quiet or not err.is_terminal
-    with Progress(*columns, console=err, transient=True, disable=disable) as bar:
+    return Progress(*columns, console=err, transient=True, disable=quiet or not err.is_terminal)
+
+
+def plan_with_progress(
+    args: argparse.Namespace,
+    title: str,
+    tasks: list[Any],
+    path: Path,
+    todo: int,
+    stop: StopFlag,
+    err: Console,
+) -> Any:
+    from minisim.runner import executor as ex
+    from minisim.runner import results as rf
+
+    keys = [t.key for t in tasks]
+    with progress_bar(err, args.quiet, "runs, {task.fields[failed]} failed") as bar:
         task = bar.add_task(title, total=len(keys), completed=len(keys) - todo, failed=0)
         failed = 0
         warned = False

@@ -12,14 +12,6 @@ from typing import Any
 from rich import box
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 from rich.table import Table
 
 from minisim.cli.common import (
@@ -30,6 +22,7 @@ from minisim.cli.common import (
     check_executor,
     make_backend,
     os_message,
+    progress_bar,
 )
 from minisim.scenario import ScenarioError
 
@@ -46,20 +39,6 @@ def _command(args: argparse.Namespace, out: Path) -> str:
     if args.plot:
         words.append("--plot")
     return shlex.join(words)
-
-
-def _bar(err: Console, quiet: bool) -> Progress:
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[units]}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-    )
-    # Not on a terminal (a log file, a pipe) a bar would leave only empty lines.
-    return Progress(*columns, console=err, transient=True, disable=quiet or not err.is_terminal)
 
 
 def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
@@ -92,7 +71,7 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
         raise UsageError(f"--out {out}: cannot write there: {os_message(exc)}") from None
     started = time.perf_counter()
     counts = {"run": 0, "failed": 0, "reused": 0}
-    with _bar(err, args.quiet) as bar, StopFlag() as stop:
+    with progress_bar(err, args.quiet, "{task.fields[units]}") as bar, StopFlag() as stop:
         stage: dict[str, Any] = {"id": None, "name": ""}
 
         def units_text() -> str:

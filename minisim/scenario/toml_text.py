@@ -9,13 +9,19 @@ starts, rather than a ``RecursionError`` from the parser or later from a walker 
 
 from __future__ import annotations
 
+import os
 import re
+import stat
 import tomllib
+from pathlib import Path
 from typing import Any
 
-from minisim.scenario.errors import ScenarioError
+from minisim.scenario.errors import ScenarioError, error_from_issues
 
-__all__ = ["MAX_DEPTH", "read_toml", "syntax_error"]
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "read_file", "read_table", "read_toml", "syntax_error"]
+
+#: The largest file a study, sweep or calibration file may be (none needs a hundredth of it).
+MAX_BYTES = 1 << 20
 
 #: Arrays and tables inside one another, at most (no key of a scenario or a sweep needs 8).
 MAX_DEPTH = 32
@@ -114,3 +120,31 @@ def _string_end(text: str, i: int) -> int:
         else:
             j += 1
     return j
+
+
+def read_file(path: str | Path, error: type[ScenarioError], what: str) -> str:
+    """The text of the ``what`` file at ``path``, or one ``error`` saying why not: missing or
+    unreadable, not a regular file (a FIFO would block, ``/dev/zero`` never end), over
+    :data:`MAX_BYTES`, or not UTF-8."""
+    where = str(path)
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise error(where, "", f"is not a regular file: not a {what}")
+        with open(path, "rb") as f:
+            data = f.read(MAX_BYTES + 1)
+    except OSError as err:
+        raise error(where, "", f"cannot read the {what}: {err.strerror or err}") from None
+    if len(data) > MAX_BYTES:
+        raise error(where, "", f"is over {MAX_BYTES >> 20} MB: not a {what}")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise error(where, "", f"is not UTF-8 text: not a {what}") from None
+
+
+def read_table(text: str, source: str | Path, error: type[ScenarioError]) -> dict[str, Any]:
+    """:func:`read_toml`, its problems raised as ``error`` (a sweep's, a study's ...)."""
+    try:
+        return read_toml(text, str(source))
+    except ScenarioError as err:
+        raise error_from_issues(err.issues, error) from None

@@ -6,11 +6,11 @@ a bound, and a drive's deficit |x - ideal| turns where the drive crosses its ide
 logs a variable's value only at those ticks (and at a segment's first tick when its step into
 it differs from its step out), so linear interpolation between points gives every tick.
 
-:func:`segment_points` is :meth:`minisim.trace.drive_points._DrivePoints._close_segment`'s rule for many
-segments at once, in integer arithmetic (fixed point) and with the same float divisions, so it
-gives the same ticks as that scalar rule (tests compare them on random segments). Profiled, the
-scalar rule was the largest single cost of writing a trace.
-"""
+:func:`segment_points` is the rule of
+:meth:`minisim.trace.drive_points._DrivePoints._close_segment` for many segments at once, in
+integer arithmetic (fixed point) and with the same float divisions, so it gives the same ticks
+as that scalar rule (tests compare them on random segments). Profiled, the scalar rule was the
+largest single cost of writing a trace."""
 
 from __future__ import annotations
 

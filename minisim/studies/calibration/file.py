@@ -25,7 +25,7 @@ from minisim.model.config import Scenario
 from minisim.scenario import ScenarioError, load_scenario
 from minisim.scenario.checker import Checker, found
 from minisim.scenario.errors import error_from_issues
-from minisim.scenario.toml_text import read_toml
+from minisim.scenario.toml_text import read_file, read_table
 from minisim.studies.reproduction.claims import CLAIM_IDS, paper_interval
 from minisim.studies.sweep.file import flatten_keys, named
 
@@ -330,10 +330,7 @@ def parse_calibration(text: str, source: str | Path) -> Calibration:
     """The calibration in TOML ``text`` read from ``source``; raises :class:`CalibrationError`
     listing every problem, as ``<file>: <key>: <message>``."""
     source_path = Path(source)
-    try:
-        raw = read_toml(text, str(source))
-    except ScenarioError as err:
-        raise error_from_issues(err.issues, CalibrationError) from None
+    raw = read_table(text, source, CalibrationError)
     ck = Checker(str(source))
     parsed = _parse(ck, raw, source_path)
     if ck.issues:
@@ -386,8 +383,4 @@ def _check_scenario(ck: Checker, parsed: dict[str, Any]) -> Scenario | None:
 
 def load_calibration(path: str | Path) -> Calibration:
     """The calibration file at ``path`` (see :func:`parse_calibration`)."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise CalibrationError(str(path), "", f"cannot read the calibration file: {err}") from None
-    return parse_calibration(text, path)
+    return parse_calibration(read_file(path, CalibrationError, "calibration file"), path)

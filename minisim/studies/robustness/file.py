@@ -28,7 +28,7 @@ from minisim.scenario import Issue, ScenarioError, load_scenario
 from minisim.scenario.checker import Checker, found, suggest
 from minisim.scenario.errors import error_from_issues
 from minisim.scenario.overrides import path_tokens
-from minisim.scenario.toml_text import read_toml
+from minisim.scenario.toml_text import read_file, read_table
 from minisim.studies.sweep.file import Axis, flatten_keys, label
 from minisim.units import format_duration, parse_duration
 
@@ -344,10 +344,7 @@ def parse_study(text: str, source: str | Path) -> Study:
     """The study in TOML ``text`` read from ``source`` (which locates its scenarios and names it
     in errors). Raises :class:`StudyError` listing every problem found."""
     source_path = Path(source)
-    try:
-        raw = read_toml(text, str(source))
-    except ScenarioError as err:
-        raise error_from_issues(err.issues, StudyError) from None
+    raw = read_table(text, source, StudyError)
     ck = Checker(str(source))
     scenario_keys = {"person", "perception", "model", "learning", "metrics", "trace", "extends"}
     if "world" not in raw and scenario_keys & raw.keys():
@@ -419,15 +416,4 @@ def _check_checkpoints(ck: Checker, parsed: dict[str, Any], cells: list[Cell]) -
 
 def load_study(path: str | Path) -> Study:
     """The study file at ``path`` (see :func:`parse_study`)."""
-    try:
-        with open(path, "rb") as f:  # a FIFO or /dev/zero: read at most a megabyte
-            data = f.read((1 << 20) + 1)
-    except OSError as err:
-        raise StudyError(str(path), "", f"cannot read the study file: {err.strerror}") from None
-    if len(data) > 1 << 20:
-        raise StudyError(str(path), "", "is over a megabyte: not a study file")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise StudyError(str(path), "", "is not UTF-8 text: not a study file") from None
-    return parse_study(text, path)
+    return parse_study(read_file(path, StudyError, "study file"), path)

@@ -136,14 +136,29 @@ def _regret_of(cell: Mapping[str, Any], baseline: str) -> float:
     return math.nan if o is None or b is None else o - b
 
 
-def regret_figure(cells, curves, axis: str, worlds: Mapping[str, str]):
-    """Final policy regret against ``axis``, one panel per world and other axes' values."""
+def _axis_figure(cells, axis: str, worlds: Mapping[str, str], ylabel: str, title: str, draw):
+    """A figure against ``axis`` with one panel per world and other axes' values;
+    ``draw(ax, world, cells_along_axis, xs)`` fills a panel."""
     groups = _groups(cells, axis)
     fig = _figure(len(groups))
     fixed = [k for k in _axes_of(cells) if k != axis]
     for i, ((world, _), here) in enumerate(groups.items()):
         ax = fig.add_subplot(math.ceil(len(groups) / 3), min(len(groups), 3), i + 1)
-        xs = [float(c["settings"][axis]) for c in here]
+        draw(ax, world, here, [float(c["settings"][axis]) for c in here])
+        ax.set_xlabel(axis)
+        ax.set_ylabel(ylabel)
+        ax.set_title(_title(here[0], fixed, worlds), fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def regret_figure(cells, curves, axis: str, worlds: Mapping[str, str]):
+    """Final policy regret against ``axis``, one panel per world and other axes' values."""
+
+    def draw(ax, world, here, xs) -> None:
         for lid in _learners(cells):
             samples = [_finals(curves, world, int(c["cell"]), lid) for c in here]
             _band(ax, xs, samples, color=colour(lid), label=lid)
@@ -151,62 +166,40 @@ def regret_figure(cells, curves, axis: str, worlds: Mapping[str, str]):
             ys = [_regret_of(c, name) for c in here]
             ax.plot(xs, ys, color=colour(name), lw=1, ls="--", label=f"{name} (baseline)")
         ax.axhline(0, color=colour("oracle"), lw=0.8, ls=":")
-        ax.set_xlabel(axis)
-        ax.set_ylabel("final policy regret (wellbeing points)")
-        ax.set_title(_title(here[0], fixed, worlds), fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle(
-        f"Final regret against {axis}\n(95 % CI over the learning households)", fontsize=10
+
+    return _axis_figure(
+        cells,
+        axis,
+        worlds,
+        "final policy regret (wellbeing points)",
+        f"Final regret against {axis}\n(95 % CI over the learning households)",
+        draw,
     )
-    fig.tight_layout()
-    return fig
 
 
 def tte_figure(cells, axis: str, worlds: Mapping[str, str], end_h: float):
     """Median time to ε against ``axis``; "never" (censored) as an open marker at the end."""
-    groups = _groups(cells, axis)
-    fig = _figure(len(groups))
-    fixed = [k for k in _axes_of(cells) if k != axis]
-    for i, (_, here) in enumerate(groups.items()):
-        ax = fig.add_subplot(math.ceil(len(groups) / 3), min(len(groups), 3), i + 1)
-        xs = [float(c["settings"][axis]) for c in here]
+
+    def draw(ax, world, here, xs) -> None:
         for lid in _learners(cells):
             ys = [c["learners"][lid]["time_to_eps_h"] for c in here]
-            reached = [y for y in ys if y is not None]
-            ax.plot(
-                xs,
-                [end_h if y is None else y for y in ys],
-                color=colour(lid),
-                label=lid,
-                lw=1.2,
-            )
-            ax.scatter(
-                [x for x, y in zip(xs, ys, strict=True) if y is not None],
-                reached,
-                color=colour(lid),
-                s=22,
-            )
-            ax.scatter(
-                [x for x, y in zip(xs, ys, strict=True) if y is None],
-                [end_h] * (len(ys) - len(reached)),
-                facecolors="none",
-                edgecolors=colour(lid),
-                s=40,
-            )
+            ax.plot(xs, [end_h if y is None else y for y in ys], color=colour(lid), label=lid)
+            got = [(x, y) for x, y in zip(xs, ys, strict=True) if y is not None]
+            never = [x for x, y in zip(xs, ys, strict=True) if y is None]
+            ax.scatter([x for x, _ in got], [y for _, y in got], color=colour(lid), s=22)
+            ax.scatter(never, [end_h] * len(never), facecolors="none", edgecolors=colour(lid), s=40)
         ax.axhline(end_h, color="#999999", lw=0.8, ls="--")
         ax.text(xs[0], end_h, " never (censored)", fontsize=7, va="bottom", color="#666666")
         ax.set_ylim(0, end_h * 1.12)
-        ax.set_xlabel(axis)
-        ax.set_ylabel("median time to ε (simulated h)")
-        ax.set_title(_title(here[0], fixed, worlds), fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle(
-        f"Median time to ε against {axis}\n(open marker: fewer than half reach ε)", fontsize=10
+
+    return _axis_figure(
+        cells,
+        axis,
+        worlds,
+        "median time to ε (simulated h)",
+        f"Median time to ε against {axis}\n(open marker: fewer than half reach ε)",
+        draw,
     )
-    fig.tight_layout()
-    return fig
 
 
 def curves_figure(cells, curves, world: str, worlds: Mapping[str, str]):

@@ -36,7 +36,7 @@ from minisim.scenario import Issue, ScenarioError, load_scenario
 from minisim.scenario.checker import Checker, PathIndex, found
 from minisim.scenario.errors import error_from_issues
 from minisim.scenario.overrides import path_tokens
-from minisim.scenario.toml_text import read_toml
+from minisim.scenario.toml_text import read_file, read_table
 
 __all__ = ["Axis", "Cell", "RunSpec", "Sweep", "SweepError", "load_sweep", "run_seeds"]
 
@@ -398,10 +398,7 @@ def parse_sweep(text: str, source: str | Path) -> Sweep:
     """
     source_path = Path(source)
     source = str(source)
-    try:
-        raw = read_toml(text, source)
-    except ScenarioError as err:
-        raise error_from_issues(err.issues, SweepError) from None
+    raw = read_table(text, source, SweepError)
     ck = Checker(source)
     parsed = _parse(ck, raw, source_path)
     if parsed is None:
@@ -425,12 +422,7 @@ def parse_sweep(text: str, source: str | Path) -> Sweep:
 
 def load_sweep(path: str | Path) -> Sweep:
     """The sweep file at ``path`` (see :func:`parse_sweep`)."""
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise SweepError(source, "", f"cannot read the sweep file: {err}") from None
-    return parse_sweep(text, path)
+    return parse_sweep(read_file(path, SweepError, "sweep file"), path)
 
 
 def _error(ck: Checker) -> SweepError:
