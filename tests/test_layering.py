@@ -217,25 +217,13 @@ def test_no_private_name_is_imported_from_another_package():
     assert not bad, "\n".join(bad)
 
 
-#: Modules still to be split along their concerns (issue 27, part 2): none may be added, and
-#: one that is split must leave this list (the test says so).
-PENDING_SPLIT = {
-    "minisim/measure/tally.py",
-    "minisim/report/run_plot.py",
-    "minisim/sim/robot.py",
-}
-
-
 def test_no_module_is_over_500_lines():
     long = {
         str(p.relative_to(REPO))
         for p in PACKAGE.rglob("*.py")
         if len(p.read_text().splitlines()) > MAX_LINES
     }
-    assert long - PENDING_SPLIT == set(), f"over {MAX_LINES} lines: {sorted(long - PENDING_SPLIT)}"
-    assert PENDING_SPLIT - long == set(), (
-        f"split now, drop from PENDING_SPLIT: {PENDING_SPLIT - long}"
-    )
+    assert long == set(), f"over {MAX_LINES} lines: {sorted(long)}"
 
 
 @pytest.mark.parametrize(

@@ -372,7 +372,11 @@ def test_plot_draws_a_finished_study_again_and_refuses_other_folders(finished, t
     empty = tmp_path / "empty"
     empty.mkdir()
     p = run_minisim("plot", empty, cwd=tmp_path)
-    assert p.returncode == 2 and "not a finished study" in p.stderr and "Traceback" not in p.stderr
+    assert p.returncode == 2 and "a folder, not a study's" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
+    (empty / "study.json").write_text("{}")  # a study that has not finished
+    p = run_minisim("plot", empty, cwd=tmp_path)
+    assert p.returncode == 2 and "not a finished study's folder yet" in p.stderr, p.stderr
 
 
 def _study_under_way(path: Path, out: Path, rows: int, *options: str) -> subprocess.Popen:

@@ -13,6 +13,7 @@ from conftest import LOCKDOWN
 from minisim import runner
 from minisim.learners.dyna_q_plus import BONUS_TABLE
 from minisim.measure import value
+from minisim.measure.accumulators import RunningSum, SpilledSeries
 from minisim.measure.metrics import (
     converged_value,
     convergence_step,
@@ -20,7 +21,7 @@ from minisim.measure.metrics import (
     stability_mse,
     window_means,
 )
-from minisim.measure.tally import RunningSum, SpilledSeries, trajectory_series
+from minisim.measure.tally import trajectory_series
 from minisim.model.config import HOUR
 from minisim.model.spaces import PAPER_POLICY
 from minisim.scenario import load_scenario

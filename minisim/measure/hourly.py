@@ -1,8 +1,8 @@
 """A run's per-hour series, the whole-run picture of ``minisim plot`` (pure functions).
 
 The same functions bin a run's :class:`~minisim.sim.results.Trajectory` (for the summary's
-``hourly`` key) and the messages of its trace (:mod:`minisim.report.run_plot`), so the figure drawn
-from either source shows the same numbers. Per hour ``[k h, (k+1) h)`` of the run:
+``hourly`` key) and the messages of its trace (:mod:`minisim.report.run_picture`), so the
+figure drawn from either source shows the same numbers. Per hour ``[k h, (k+1) h)`` of the run:
 
 - ``wellbeing``: mean, min and max of the wellbeing sampled at regular times in the hour
   (the summary's ``[metrics] sample`` samples; every minute of the trace's exact drives);

@@ -66,6 +66,16 @@ def deficits(values: Sequence[float], ideals: Sequence[float]) -> list[float]:
     return [abs(x - i) for x, i in zip(values, ideals, strict=True)]
 
 
+def motivation(deficit: float, stimulus_sum: float, divisor: float) -> float:
+    """Eq. 7 for one motivation some stimuli boost: ``d + d * Σ_k s_k / (N * scale)``.
+
+    ``stimulus_sum``: Σ_k s_k over its N boosting stimuli, added in their order from 0.0;
+    ``divisor``: ``N * scale`` (D-2's stimulus_scale). One expression, so that every caller
+    (:func:`motivations`, the robot's decisions) gets the same bits.
+    """
+    return deficit + deficit * stimulus_sum / divisor
+
+
 def motivations(
     deficit: Sequence[float],
     stimuli: Sequence[float],
@@ -83,7 +93,7 @@ def motivations(
             total = 0.0
             for k in ks:  # a plain loop: this runs at every decision
                 total += stimuli[k]
-            out.append(d + d * total / (len(ks) * scale))
+            out.append(motivation(d, total, len(ks) * scale))
         else:
             out.append(d)
     return out

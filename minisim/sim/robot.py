@@ -4,7 +4,9 @@ The robot knows nothing of learning: :meth:`Robot.execute` runs one behaviour to
 returns how it went; the learner process (:mod:`minisim.sim.agent`) decides what to run next. The
 household (people, sensors, the music player) calls the robot's ``on_*`` hooks; each hook brings
 the clock up to now before changing a rate (the order at an instant is documented in
-:mod:`minisim.sim.clock`).
+:mod:`minisim.sim.clock`). What the drives mean to the robot (deficits, motivations, the dominant
+one, the perceived state) is its base class's, :class:`minisim.sim.motivation.Motivation`; its
+wellbeing samples are :mod:`minisim.sim.samples`'.
 """
 
 from __future__ import annotations
@@ -21,12 +23,14 @@ from minisim.events import FAILED, LOST, SUCCESS
 from minisim.model import drives as eq
 from minisim.model.config import Model
 from minisim.model.distributions import LogNormal, Uniform
-from minisim.model.spaces import BEHAVIOURS, STIMULI, encode_state
+from minisim.model.spaces import BEHAVIOURS, STIMULI
 from minisim.rng import Stream
+from minisim.sim import samples
 from minisim.sim.clock import NEVER, ExactClock, TickClock, make_clock
+from minisim.sim.motivation import Motivation
 from minisim.sim.music import MusicPlayer
 from minisim.sim.perception import Sensor
-from minisim.sim.simpy_fast import Wakeup, call_later, now, redirect, sleep
+from minisim.sim.simpy_fast import Wakeup, call_later, now, redirect
 
 TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
 USER, MUSIC = STIMULI.index("user"), STIMULI.index("music")
@@ -64,7 +68,7 @@ class Outcome(NamedTuple):
     after: tuple[float, ...]
 
 
-class Robot:
+class Robot(Motivation):
     """One robot living in one household.
 
     Variables 0-3 of the clock are the drives, 4-5 the user and music stimulus intensities.
@@ -93,19 +97,8 @@ class Robot:
         ]
         self._gain = [eq.to_fixed(s.gain) for s in model.stimuli]
         self._decay = [-eq.to_fixed(s.decay) for s in model.stimuli]
-        self._ideals = [d.ideal for d in model.drives]
-        self._boosts = [tuple(STIMULI.index(k) for k in d.stimuli) for d in model.drives]
-        # Per motivation some stimulus boosts, (its index, the stimuli, N_i * scale): Eq. 7 as
-        # drives.motivations computes it, with the divisor's product precomputed (the same
-        # product, the same bits); the others are their deficits.
-        scale = model.stimulus_scale
-        self._boosted = [(i, ks, len(ks) * scale) for i, ks in enumerate(self._boosts) if ks]
-        # The same, by how many stimuli boost it (a decision adds one or two without a loop).
-        self._boosted_by_one = [(i, ks[0], n) for i, ks, n in self._boosted if len(ks) == 1]
-        self._boosted_by_two = [(i, *ks, n) for i, ks, n in self._boosted if len(ks) == 2]
-        self._boosted_by_more = [(i, ks, n) for i, ks, n in self._boosted if len(ks) > 2]
-        self._threshold_rule = model.dominance == "threshold"  # D-3
-        self._threshold = model.dominance_threshold
+        # Ideals, Eq. 7's boosts, D-3's rule; the dominant motivation and the deficits' cache.
+        Motivation.__init__(self, model)
         self._samplers = [_sampler(b.duration, durations) for b in model.behaviours]
         self._needs = [(("user" in b.needs), ("music" in b.needs)) for b in model.behaviours]
         self._needy = [u or m for u, m in self._needs]  # needs something: can be lost (D-6)
@@ -135,8 +128,6 @@ class Robot:
         self.user = Sensor(env, "user", partial(self._set_stimulus, USER))
         self.music_sensor = Sensor(env, "music", partial(self._set_stimulus, MUSIC))
         self.music = MusicPlayer(env, model.music_on_ms, model.music_restart, self._on_music)
-        self.dominant_motivation: int | None = None
-        self.last_motivations: list[float] = []  # as of the last decide_dominant()
         self.running: int | None = None  # behaviour whose effects are applied
         # The behaviour begin() started: its wake-up, what it is, when, the deficits then.
         self._waiting: Wakeup | None = None
@@ -147,8 +138,7 @@ class Robot:
         self._losing = False
         # conclude(then_begin=True) left the idle rates for begin() to report (see there).
         self._unreported = False
-        self._deficits: tuple[float, ...] = ()
-        self._deficits_tick = -1
+        self._lazy_samples: samples.LazySamples | None = None  # sample_lazily()
         if bus:
             self.emit_drives()  # the starting point of every drive's piecewise-linear path
 
@@ -157,129 +147,6 @@ class Robot:
         """Drives and stimuli now (drive units)."""
         self.clock.sync()
         return [x / _F for x in self.clock.values]
-
-    def deficits(self) -> tuple[float, ...]:
-        """The four deficits now (cached per tick: several readers ask at each decision)."""
-        self.clock.sync()
-        return self._synced_deficits()
-
-    def _synced_deficits(self) -> tuple[float, ...]:
-        # The clock is already at now (the caller synced it at this instant). A tuple, so that
-        # Outcome can hold it as it is.
-        clock = self.clock
-        if clock.tick != self._deficits_tick:
-            v, ideals = clock.values, self._ideals
-            self._deficits = (
-                abs(v[0] / _F - ideals[0]),
-                abs(v[1] / _F - ideals[1]),
-                abs(v[2] / _F - ideals[2]),
-                abs(v[3] / _F - ideals[3]),
-            )
-            self._deficits_tick = clock.tick
-        return self._deficits
-
-    def wellbeing(self) -> float:
-        return eq.wellbeing(self.deficits())
-
-    def motivations(self) -> list[float]:
-        """Eq. 7 (:func:`minisim.model.drives.motivations` inlined: this runs at every decision)."""
-        self.clock.sync()
-        return self._synced_motivations()
-
-    def _synced_motivations(self) -> list[float]:
-        # The clock is already at now. A motivation no stimulus boosts is its deficit.
-        clock = self.clock
-        d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
-        v = clock.values
-        stimuli = (v[4] / _F, v[5] / _F)
-        out = list(d)
-        for i, ks, divisor in self._boosted:
-            total = 0.0
-            for k in ks:
-                total += stimuli[k]
-            di = d[i]
-            out[i] = di + di * total / divisor
-        return out
-
-    def decide_dominant(self) -> int | None:
-        """Re-evaluate the dominant motivation now (D-3) and remember it.
-
-        It is evaluated where the robot perceives its state: at every decision point, and on
-        every tick while it idles before any motivation has passed the threshold. "The last one"
-        of D-3 is therefore the dominant motivation of the previous decision.
-        """
-        self.clock.sync()
-        return self._decide_synced()
-
-    def _decide_synced(self) -> int | None:
-        # decide_dominant() with the clock already at now: _synced_motivations() inlined, and
-        # D-3's threshold rule (drives.dominant) for the four motivations, the other rules
-        # asked of it.
-        clock = self.clock
-        d = self._deficits if clock.tick == self._deficits_tick else self._synced_deficits()
-        v = clock.values
-        m = self.last_motivations = list(d)
-        if v[4] or v[5]:  # no stimulus: every motivation is its deficit (d + d * 0.0 / N is d)
-            stimuli = (v[4] / _F, v[5] / _F)
-            # The sum of one or two stimuli (0.0 + s, then + s': the bits of the loop's sum).
-            for i, k, divisor in self._boosted_by_one:
-                di = d[i]
-                m[i] = di + di * stimuli[k] / divisor
-            for i, k, k2, divisor in self._boosted_by_two:
-                di = d[i]
-                m[i] = di + di * (stimuli[k] + stimuli[k2]) / divisor
-            for i, ks, divisor in self._boosted_by_more:
-                total = 0.0
-                for k in ks:
-                    total += stimuli[k]
-                di = d[i]
-                m[i] = di + di * total / divisor
-        if self._threshold_rule:
-            m0, m1, m2, m3 = m
-            best, value = 0, m0
-            if m1 > value:
-                best, value = 1, m1
-            if m2 > value:
-                best, value = 2, m2
-            if m3 > value:
-                best, value = 3, m3
-            if value > self._threshold:
-                self.dominant_motivation = best
-            return self.dominant_motivation
-        self.dominant_motivation = self._dominant(m)
-        return self.dominant_motivation
-
-    def decide_state(self) -> int:
-        """:meth:`decide_dominant` then :meth:`perceived_state`, at a decision point after the
-        first (a dominant motivation exists)."""
-        if self.clock.now_ms != now(self.env):
-            self.clock.sync()
-        dominant = self._decide_synced()
-        assert dominant is not None
-        return (
-            dominant * 4
-            + (2 if self.user.perceived else 0)
-            + (1 if self.music_sensor.perceived else 0)
-        )
-
-    def _dominant(self, motivations: list[float]) -> int | None:
-        m = self.model
-        return eq.dominant(
-            motivations, m.dominance_threshold, self.dominant_motivation, m.dominance
-        )
-
-    def perceived_state(self) -> int:
-        """The learner's state (§IV-B): the dominant motivation and what is perceived."""
-        assert self.dominant_motivation is not None
-        return encode_state(
-            self.dominant_motivation, self.user.perceived, self.music_sensor.perceived
-        )
-
-    def peek_state(self) -> int:
-        """The state the robot would perceive now if it decided, without deciding (nothing is
-        remembered: the next decision sees the same D-3 history)."""
-        dominant = self._dominant(self.motivations())
-        return encode_state(dominant, self.user.perceived, self.music_sensor.perceived)
 
     def needs_met(self, behaviour: int) -> bool:
         """D-6: the user (the music) must be perceived, and truly there unless ``need_rule`` says
@@ -530,73 +397,31 @@ class Robot:
         return outcome, clock.now_ms - self._start_ms, self._before, d, s2
 
     def sample_lazily(self, every_ms: int, record: Callable[[int, float], None]) -> None:
-        """What :meth:`sampler` records, without its process: each sample is computed when the
-        clock next syncs at or after its time (or at :meth:`flush_samples`), from the values
-        the closed form gives at that instant (rates are constant between syncs, D-1).
-
-        The records are the sampler's, in the same order; only their moment differs (a sample
-        is not a record on the bus: a run with subscribers keeps the process). The values at
-        an instant do not depend on the events at it (its tick comes first), nor does the
-        sample change anything, so the rest of the run is as with the process. Exact
-        integrator only (the tick integrator syncs by itself at every tick).
-        """
+        """What :meth:`sampler` records, without its process: each sample is recorded when the
+        clock next syncs at or after its time (:class:`minisim.sim.samples.LazySamples`). A
+        sample is not a record on the bus: a run with subscribers keeps the process. Exact
+        integrator only."""
         if isinstance(self.clock, TickClock):
             raise ValueError("lazy samples need the exact integrator's closed form")
-        self._sample_every, self._record = every_ms, record
-        self._drive_bounds = (*self.clock.lo[:4], *self.clock.hi[:4])
-        self.clock.due_ms = 0
-        self.clock.on_due = self._samples_due  # at a sync at t: the samples up to t
+        self._lazy_samples = samples.LazySamples(self.clock, self._ideals, every_ms, record)
 
     def flush_samples(self, end_ms: int) -> None:
         """Record the lazy samples before ``end_ms`` not recorded yet (those a sampler process
         would have recorded running to ``end_ms``, the end of a slice)."""
-        if self.clock.due_ms < end_ms:
-            self._samples_due(end_ms - 1)
+        if self.clock.due_ms < end_ms:  # never without sample_lazily()
+            assert self._lazy_samples is not None
+            self._lazy_samples.due(end_ms - 1)
 
     def stop_samples(self) -> None:
         """No lazy sample after this (the run is over, its samples flushed): a later sync, such
         as the last look at the drives for the subscribers, is no sampling instant of the run."""
         self.clock.due_ms = NEVER
 
-    def _samples_due(self, last_ms: int) -> None:
-        # The samples at instants up to last_ms not yet recorded; the clock is as the last sync
-        # left it, so the drives at tick m are clip(v + (m - tick) * rate), as sync() would
-        # compute them there, and the deficits and wellbeing are those of deficits() and
-        # drives.wellbeing (sum() of the four, divided by four).
-        clock = self.clock
-        v0, v1, v2, v3, _, _ = clock.values  # the drives (the stimuli do not count)
-        r0, r1, r2, r3, _, _ = clock.rates
-        lo0, lo1, lo2, lo3, hi0, hi1, hi2, hi3 = self._drive_bounds
-        tick, tick_ms = clock.tick, clock.tick_ms
-        i0, i1, i2, i3 = self._ideals
-        every, record = self._sample_every, self._record
-        t = clock.due_ms
-        while t <= last_ms:
-            k = t // tick_ms - tick
-            x0 = v0 + k * r0
-            x1 = v1 + k * r1
-            x2 = v2 + k * r2
-            x3 = v3 + k * r3
-            d = (
-                abs((lo0 if x0 <= lo0 else hi0 if x0 >= hi0 else x0) / _F - i0),
-                abs((lo1 if x1 <= lo1 else hi1 if x1 >= hi1 else x1) / _F - i1),
-                abs((lo2 if x2 <= lo2 else hi2 if x2 >= hi2 else x2) / _F - i2),
-                abs((lo3 if x3 <= lo3 else hi3 if x3 >= hi3 else x3) / _F - i3),
-            )
-            record(t, 100.0 - sum(d) / 4)
-            t += every
-        clock.due_ms = t
-
-    def sampler(self, every_ms: int, record: Callable[[int, float], None]):
+    def sampler(
+        self, every_ms: int, record: Callable[[int, float], None]
+    ) -> Generator[simpy.Event, object, None]:
         """SimPy process: sample the wellbeing every ``every_ms`` from t = 0, handing each
-        ``(t_ms, wellbeing)`` to ``record`` (which keeps what it needs: memory stays flat)."""
-        env, clock = self.env, self.clock
-        bus = self.bus
-        emits = bus.wants(ev.Sample)  # a subscriber takes the samples
-        while True:
-            w = self.wellbeing()
-            t = clock.now_ms  # wellbeing() synced the clock
-            record(t, w)
-            if emits:
-                bus.emit(ev.Sample(t, self.name, w))
-            yield sleep(env, every_ms)
+        ``(t_ms, wellbeing)`` to ``record`` (:func:`minisim.sim.samples.sampler`)."""
+        return samples.sampler(
+            self.env, self.clock, self.wellbeing, self.bus, self.name, every_ms, record
+        )

@@ -41,9 +41,14 @@ def load(folder: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
         with open(folder / CURVES, newline="") as f:
             curves = list(csv.DictReader(f))
     except FileNotFoundError as err:
+        if not (folder / "study.json").exists():
+            raise PlotError(
+                f"{folder}: a folder, not a study's: minisim plot draws a run's summary "
+                "(.summary.json) or trace (.mcap), or the folder of a finished study"
+            ) from None
         raise PlotError(
-            f"{folder}: no {Path(err.filename).name}: not a finished study's folder "
-            "(run minisim study FILE --out FOLDER first)"
+            f"{folder}: no {Path(err.filename).name}: not a finished study's folder yet "
+            "(rerun its minisim study command to finish it)"
         ) from None
     except (OSError, ValueError, csv.Error) as err:
         raise PlotError(f"{folder}: cannot read the study's outputs: {err}") from None
