@@ -195,8 +195,18 @@ class Table:
             mask |= m
         return mask
 
-    def set(self, policy: Policy, seed: int, figures: Mapping[str, Any]) -> None:
+    def set(
+        self, policy: Policy, seed: int, figures: Mapping[str, Any], asked: int | None = None
+    ) -> None:
         self._by[policy, seed] = dict(figures)
+        if asked is not None:
+            self._asked[policy, seed] = asked
+
+    def same_run(self, policy: Policy, like: Policy, seed: int) -> None:
+        """Record that ``policy`` lives exactly ``like``'s run on ``seed`` (they agree on every
+        state ``like`` was asked to act in there): its figures and states are ``like``'s."""
+        self._by[policy, seed] = self._by[like, seed]
+        self._asked[policy, seed] = self._asked[like, seed]
 
     def has(self, policy: Policy, seed: int) -> bool:
         return (policy, seed) in self._by
@@ -221,10 +231,13 @@ def evaluate_into(
     """Evaluate the policies the table does not yet hold on ``seeds``; ``run(tasks)`` returns
     their rows (the executor, with a results file, or :func:`run_here`). ``chunk=1`` for
     :data:`RANDOM`, whose draws depend on its place in a task."""
-    todo = list(dict.fromkeys(p for p in policies if not all(table.has(p, s) for s in seeds)))
-    if not todo:
+    policies = list(dict.fromkeys(policies))
+    plan: list[EvalTask] = []
+    for seed in seeds:  # seed-major; per seed only the policies it lacks
+        todo = [p for p in policies if not table.has(p, seed)]
+        plan += tasks(scenario, todo, [seed], warmup_ms, chunk)
+    if not plan:
         return
-    plan = tasks(scenario, todo, seeds, warmup_ms, chunk)
     by_key = {t.key: t for t in plan}
     for row in run(plan):
         if row["run"] in by_key:
