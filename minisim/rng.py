@@ -14,6 +14,7 @@ without depending on each other.
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Iterator
 from operator import length_hint
 
@@ -116,3 +117,41 @@ def generator(seq: np.random.SeedSequence) -> np.random.Generator:
 def stream(seq: np.random.SeedSequence) -> Stream:
     """A buffered stream of standard variates for ``seq``."""
     return Stream(generator(seq))
+
+
+def name_key(name: str) -> int:
+    """A stable spawn key for a named component (a person, a learner)."""
+    return zlib.crc32(name.encode())
+
+
+#: The sensors and their two noise processes, in spawn-key order.
+SENSORS = ("user", "music")
+NOISES = ("miss", "false")
+
+
+class Streams:
+    """Every random stream of a run with one seed, by what it is for: the one place a
+    component gets its randomness from, so each source has its own stream and no caller
+    spells a spawn key."""
+
+    __slots__ = ("_root", "seed")
+
+    def __init__(self, seed: int) -> None:
+        self.seed = seed
+        self._root = root(seed)
+
+    def durations(self) -> Stream:
+        """The behaviours' durations (D-5, D-20)."""
+        return stream(child(self._root, DURATIONS))
+
+    def person(self, name: str) -> Stream:
+        """One person's comings and goings."""
+        return stream(child(self._root, PEOPLE, name_key(name)))
+
+    def perception(self, sensor: str, noise: str) -> Stream:
+        """One sensor's missed (``"miss"``) or false (``"false"``) detections."""
+        return stream(child(self._root, PERCEPTION, SENSORS.index(sensor), NOISES.index(noise)))
+
+    def learner(self, lid: str) -> np.random.Generator:
+        """A learner's own choices (exploration, planning)."""
+        return generator(child(self._root, LEARNERS, name_key(lid)))

@@ -428,3 +428,24 @@ def test_a_random_agent_acts_uniformly_in_the_same_household():
     )
     _, rb = _collect(two, 5)
     assert _presence(ra) == _presence(rb)
+
+
+def test_each_source_has_its_own_stream_and_no_two_sources_share_one():
+    """rng.Streams hands every component its stream by what it is for: distinct sources give
+    distinct numbers, the same source the same numbers, whatever else was asked for first."""
+    from minisim.rng import Streams
+
+    a, b = Streams(7), Streams(7)
+    draws = {
+        "durations": a.durations().uniform(),
+        "ana": a.person("ana").uniform(),
+        "ben": a.person("ben").uniform(),
+        "user miss": a.perception("user", "miss").uniform(),
+        "user false": a.perception("user", "false").uniform(),
+        "music miss": a.perception("music", "miss").uniform(),
+        "q_learning": float(a.learner("q_learning").random()),
+    }
+    assert len(set(draws.values())) == len(draws)
+    assert b.person("ben").uniform() == draws["ben"]  # asked first this time
+    assert float(b.learner("q_learning").random()) == draws["q_learning"]
+    assert Streams(8).person("ben").uniform() != draws["ben"]

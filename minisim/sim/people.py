@@ -1,11 +1,41 @@
-"""The people's comings and goings as a SimPy process, along the presence intervals that
-:mod:`minisim.household.people` draws."""
+"""The household around a robot: the people's comings and goings as SimPy processes, along
+the presence intervals that :mod:`minisim.household.people` draws, and the sensors' noise.
+:func:`build_household` is the one place a household is built, for every run (a learner's, a
+fixed policy's, the Gymnasium environment's)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from functools import partial
+from typing import TYPE_CHECKING
 
 import simpy
+
+from minisim.household.people import intervals
+from minisim.model.config import Scenario
+from minisim.rng import Streams
+from minisim.sim.perception import RandomBursts
+
+if TYPE_CHECKING:
+    from minisim.sim.robot import Robot
+
+
+def build_household(
+    env: simpy.Environment, scenario: Scenario, streams: Streams, robot: Robot, start_tod_ms: int
+) -> None:
+    """Start ``scenario``'s people in ``env`` (each from its own stream) and give ``robot``'s
+    user and music sensors their missed and false detections (each from its own stream)."""
+    for person in scenario.people:
+        spans = intervals(person, streams.person(person.name), start_tod_ms, scenario.duration_ms)
+        env.process(person_process(env, spans, partial(robot.on_presence, person.name)))
+    for sensor, noise, name in (
+        (robot.user, scenario.perception.user, "user"),
+        (robot.music_sensor, scenario.perception.music, "music"),
+    ):
+        sensor.set_noise(
+            RandomBursts(noise.miss_rate, noise.miss_ms, streams.perception(name, "miss")),
+            RandomBursts(noise.false_rate, noise.false_ms, streams.perception(name, "false")),
+        )
 
 
 def person_process(

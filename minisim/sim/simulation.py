@@ -13,17 +13,13 @@ knows about traces or terminals: subscribers receive the event records (:mod:`mi
 from __future__ import annotations
 
 import time
-import zlib
 from collections.abc import Callable, Iterable
-from functools import partial
 
 import attrs
 import numpy as np
 import simpy
 
 from minisim import events as ev
-from minisim import rng as seeding
-from minisim.household.people import intervals
 from minisim.learners import (
     Boltzmann,
     Constant,
@@ -37,9 +33,9 @@ from minisim.measure.hourly import HourlySeries
 from minisim.measure.tally import Tally
 from minisim.model.config import DAY, HOUR, Learner, Model, Scenario
 from minisim.model.spaces import N_ACTIONS, N_STATES
+from minisim.rng import Streams
 from minisim.sim.agent import ExternalAgent, RobotLife, learner_life
-from minisim.sim.people import person_process
-from minisim.sim.perception import RandomBursts
+from minisim.sim.people import build_household
 from minisim.sim.results import LearnerResult, RobotResult, RunResult, Trajectory
 from minisim.sim.robot import Robot
 from minisim.sim.simpy_fast import run_until
@@ -49,14 +45,9 @@ from minisim.sim.simpy_fast import run_until
 SLICE_MS = HOUR
 
 
-def _key(name: str) -> int:
-    """A stable spawn key for a named component (a person, a learner)."""
-    return zlib.crc32(name.encode())
-
-
 def learner_rng(seed: int, lid: str) -> np.random.Generator:
     """The random stream learner ``lid`` gets in a run with ``seed`` (its own spawn key)."""
-    return seeding.generator(seeding.child(seeding.root(seed), seeding.LEARNERS, _key(lid)))
+    return Streams(seed).learner(lid)
 
 
 def make_learner(cfg: Learner, rng: np.random.Generator, model: Model | None = None):
@@ -136,39 +127,13 @@ def _build_world(
 
     ``acting`` None: the decisions are made outside SimPy, through the world's ``external``.
     """
-    root = seeding.root(seed)
-    stream = seeding.stream
+    streams = Streams(seed)
     env = simpy.Environment()
-    robot = Robot(
-        env, scenario.model, stream(seeding.child(root, seeding.DURATIONS)), bus, robot_name
-    )
-    start_tod_ms = start_time_of_day_ms(scenario)
-    for person in scenario.people:
-        spans = intervals(
-            person,
-            stream(seeding.child(root, seeding.PEOPLE, _key(person.name))),
-            start_tod_ms,
-            scenario.duration_ms,
-        )
-        env.process(person_process(env, spans, partial(robot.on_presence, person.name)))
-    for k, (sensor, noise) in enumerate(
-        ((robot.user, scenario.perception.user), (robot.music_sensor, scenario.perception.music))
-    ):
-        sensor.set_noise(
-            RandomBursts(
-                noise.miss_rate,
-                noise.miss_ms,
-                stream(seeding.child(root, seeding.PERCEPTION, k, 0)),
-            ),
-            RandomBursts(
-                noise.false_rate,
-                noise.false_ms,
-                stream(seeding.child(root, seeding.PERCEPTION, k, 1)),
-            ),
-        )
+    robot = Robot(env, scenario.model, streams.durations(), bus, robot_name)
+    build_household(env, scenario, streams, robot, start_time_of_day_ms(scenario))
     configs = dict(scenario.learning.learners)
     learners = [
-        (lid, make_learner(configs[lid], learner_rng(seed, lid), scenario.model))
+        (lid, make_learner(configs[lid], streams.learner(lid), scenario.model))
         for lid in learner_ids
     ]
     # Every learner has its series from the start: a run stopped before its first step still
