@@ -56,3 +56,24 @@ def test_every_command_a_guide_shows_runs(where, commands, tmp_path):
             words, cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env
         )
         assert p.returncode == 0, f"{where}: {command}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
+
+
+def test_the_command_reference_has_every_command_and_option_with_its_help():
+    """docs/cli.md is docs/make_cli.py's output: regenerate it when the parser changes."""
+    import argparse
+
+    from minisim.cli.parser import build_parser
+
+    reference = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+    parser = build_parser()
+    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, sub in subs.choices.items():
+        assert f"## minisim {name}\n" in reference, f"{name}: run python docs/make_cli.py"
+        section = reference.split(f"## minisim {name}\n", 1)[1].split("\n## ", 1)[0]
+        for action in sub._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            for option in action.option_strings:
+                assert f"`{option}`" in section, f"{name} {option}: run python docs/make_cli.py"
+            help_text = " ".join((action.help or "").split()).replace("|", "\\|")
+            assert help_text in section, f"{name} {action.dest}: run python docs/make_cli.py"
