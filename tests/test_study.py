@@ -475,3 +475,16 @@ def test_a_fifo_a_device_or_a_huge_file_is_refused_without_reading_it(kind, tmp_
         load(huge)
     with pytest.raises(error, match=f"cannot read the {kind} file: No such file"):
         load(tmp_path / "missing.toml")
+
+
+@pytest.mark.slow
+def test_dask_gives_the_same_study_as_the_process_pool(tmp_path):
+    pytest.importorskip("dask.distributed")
+    path = write_study(tmp_path)
+    outs = {}
+    for name, options in (("pool", ["--workers", "2"]), ("dask", ["--dask", "local"])):
+        outs[name] = tmp_path / name
+        p = run_minisim("study", path, "--out", outs[name], "--quiet", *options, cwd=tmp_path)
+        assert p.returncode == 0, p.stderr
+    for name in (report.CELLS, report.CURVES):
+        assert (outs["pool"] / name).read_bytes() == (outs["dask"] / name).read_bytes(), name
