@@ -96,19 +96,31 @@ def test_the_oracle_finds_the_known_optimum_from_any_start():
 
 
 def test_skipping_states_a_policy_never_meets_changes_no_climb(house, monkeypatch):
-    """The search skips states the current policy was never asked to act in: the climb must be
-    the one the full search makes, with fewer evaluations."""
+    """The search skips states the current policy was never asked to act in, and takes the
+    figures of a policy that provably lives a known run: the climb must be the one the full
+    search makes, with fewer evaluations."""
     scenario = attrs.evolve(house, duration_ms=40 * MINUTE)
     scenario = attrs.evolve(scenario, metrics=Metrics(sample_ms=10_000, warmup_ms=5 * MINUTE))
     start = policies.hand_rule(scenario.model)
-    pruned = oracle.Search(scenario, [0, 1], ev.run_here)
+    simulated = {"pruned": 0, "full": 0}
+
+    def counting(which):
+        def run(plan):
+            simulated[which] += sum(len(t.policies) for t in plan)
+            return ev.run_here(plan)
+
+        return run
+
+    pruned = oracle.Search(scenario, [0, 1], counting("pruned"))
     a = pruned.climb(start, "hand")
     monkeypatch.setattr(ev.Table, "asked", lambda self, policy, seeds: None)
-    full = oracle.Search(scenario, [0, 1], ev.run_here)
+    monkeypatch.setattr(ev.KnownRuns, "find", lambda self, policy, seed: None)
+    full = oracle.Search(scenario, [0, 1], counting("full"))
     b = full.climb(start, "hand")
     monkeypatch.undo()
     assert a == b
     assert pruned.evaluations < full.evaluations
+    assert simulated["pruned"] < simulated["full"]
     # the masks are what the runs did: a state outside it never appears in a run
     result = simulation.run(ev.evaluation_scenario(scenario, [start]), 0, keep_steps=True)
     states = set(result.robots["policy0"].trajectory.state)

@@ -31,6 +31,7 @@ import attrs
 
 from minisim.measure.metrics import mean_ci
 from minisim.model.config import Learner, Scenario
+from minisim.model.spaces import N_STATES
 from minisim.runner.keys import scenario_digest
 
 #: Figures a policy evaluation reports per (policy, seed) (:func:`minisim.measure.value.figures`).
@@ -47,10 +48,53 @@ Policy = tuple[int, ...] | str
 RANDOM = "random"
 
 
+_LETTERS = "0123456789abcdefghijklmnopqrstuvwxyz"
+
+
 def policy_digest(policy: Sequence[int] | str) -> str:
+    """A policy as 16 letters (one per state: its behaviour's index), or ``"random"``."""
     if policy == RANDOM:
         return RANDOM
-    return "".join("0123456789abcdefghijklmnopqrstuvwxyz"[a] for a in policy)
+    return "".join(_LETTERS[a] for a in policy)
+
+
+def policy_of(digest: str) -> Policy:
+    """The policy a digest names (the inverse of :func:`policy_digest`)."""
+    return RANDOM if digest == RANDOM else tuple(_LETTERS.index(c) for c in digest)
+
+
+class KnownRuns:
+    """The runs already made on each seed, indexed by the states each was asked to act in:
+    a policy that agrees with one of them on every such state lives exactly that run on that
+    seed (common random numbers: the same decisions in the same order), so its figures are
+    known without simulating it. The random agent has no such states and is never matched."""
+
+    def __init__(self) -> None:
+        #: seed -> states mask -> the policy's actions in those states -> (figures, mask)
+        self._by: dict[int, dict[int, dict[tuple[int, ...], tuple[Any, int]]]] = {}
+        self._bits: dict[int, tuple[int, ...]] = {}
+
+    def _restrict(self, policy: tuple[int, ...], mask: int) -> tuple[int, ...]:
+        bits = self._bits.get(mask)
+        if bits is None:
+            bits = self._bits[mask] = tuple(s for s in range(N_STATES) if mask >> s & 1)
+        return tuple(policy[s] for s in bits)
+
+    def add(self, policy: Policy, seed: int, figures: Any, mask: int | None) -> None:
+        if mask is None or not isinstance(policy, tuple):
+            return
+        runs = self._by.setdefault(seed, {}).setdefault(mask, {})
+        runs.setdefault(self._restrict(policy, mask), (figures, mask))
+
+    def find(self, policy: Policy, seed: int) -> tuple[Any, int] | None:
+        """(figures, mask) of a known run ``policy`` lives on ``seed``, or None."""
+        if not isinstance(policy, tuple):
+            return None
+        for mask, runs in self._by.get(seed, {}).items():
+            hit = runs.get(self._restrict(policy, mask))
+            if hit is not None:
+                return hit
+        return None
 
 
 def fixed_learners(policies: Sequence[Policy]) -> tuple[tuple[str, Learner], ...]:
@@ -174,15 +218,23 @@ class Table:
     def __init__(self) -> None:
         self._by: dict[tuple[Policy, int], dict[str, Any]] = {}
         self._asked: dict[tuple[Policy, int], int] = {}
+        self.known = KnownRuns()
 
     def add_row(self, row: Mapping[str, Any], task: EvalTask) -> None:
         if row.get("status") != "ok":
             raise EvaluationFailed(f"a policy evaluation failed: {row.get('error')}")
-        for policy, figures in zip(task.policies, row["values"], strict=True):
-            self._by[policy, task.seed] = figures
-        for policy, mask in zip(task.policies, row.get("asked") or (), strict=False):
-            if mask is not None:
-                self._asked[policy, task.seed] = mask
+        masks = row.get("asked") or [None] * len(task.policies)
+        for policy, figures, mask in zip(task.policies, row["values"], masks, strict=True):
+            self.set(policy, task.seed, figures, mask)
+
+    def fill_known(self, policy: Policy, seed: int) -> bool:
+        """Take ``policy``'s figures on ``seed`` from a known run it provably lives
+        (:class:`KnownRuns`); False if there is none."""
+        hit = self.known.find(policy, seed)
+        if hit is None:
+            return False
+        self._by[policy, seed], self._asked[policy, seed] = hit
+        return True
 
     def asked(self, policy: Policy, seeds: Sequence[int]) -> int | None:
         """The states ``policy`` was asked to act in on any of ``seeds`` (a bit mask), or None
@@ -201,12 +253,7 @@ class Table:
         self._by[policy, seed] = dict(figures)
         if asked is not None:
             self._asked[policy, seed] = asked
-
-    def same_run(self, policy: Policy, like: Policy, seed: int) -> None:
-        """Record that ``policy`` lives exactly ``like``'s run on ``seed`` (they agree on every
-        state ``like`` was asked to act in there): its figures and states are ``like``'s."""
-        self._by[policy, seed] = self._by[like, seed]
-        self._asked[policy, seed] = self._asked[like, seed]
+            self.known.add(policy, seed, self._by[policy, seed], asked)
 
     def has(self, policy: Policy, seed: int) -> bool:
         return (policy, seed) in self._by
@@ -233,8 +280,8 @@ def evaluate_into(
     :data:`RANDOM`, whose draws depend on its place in a task."""
     policies = list(dict.fromkeys(policies))
     plan: list[EvalTask] = []
-    for seed in seeds:  # seed-major; per seed only the policies it lacks
-        todo = [p for p in policies if not table.has(p, seed)]
+    for seed in seeds:  # seed-major; per seed only the policies it lacks and cannot infer
+        todo = [p for p in policies if not table.has(p, seed) and not table.fill_known(p, seed)]
         plan += tasks(scenario, todo, [seed], warmup_ms, chunk)
     if not plan:
         return

@@ -15,11 +15,12 @@ Method: policy-improvement local search on common random numbers, with restarts.
   optimum (no single-state change improves it on the search seeds). Coordinate sweeps accept
   up to 16 improvements per 112 evaluations, where steepest ascent over all 112 single-state
   changes accepts one (measured on the lockdown house: about a third of the evaluations).
-- A state the current policy is never asked to act in, on a search seed, is not simulated
-  again on that seed: every behaviour there lives exactly the current policy's run (common
-  random numbers), so its figures are the current policy's. A state unasked on every seed is
-  skipped (all its behaviours tie, the current one stays). This changes no result, only the
-  cost (a policy meets 6 to 10 of the 16 states in the lockdown houses).
+- A policy that agrees with an already simulated one on every state that run was asked to act
+  in lives exactly that run on that seed (common random numbers): its figures are taken, not
+  simulated again (:class:`~minisim.runner.policy_value.KnownRuns`). So an option changing a
+  state the current policy never meets on a seed costs nothing there, and a state unasked on
+  every seed is skipped (all its behaviours tie, the current one stays). This changes no
+  result, only the cost (a policy meets 6 to 10 of the 16 states in the lockdown houses).
 - Racing (optional, ``race``; the robustness study uses it, ``minisim oracle`` does not): an
   option is first evaluated on the first search household only, and goes on to the others
   only if it scores within ``race`` points of the current policy there. This is not exact (an
@@ -99,17 +100,6 @@ class Search:
         self.evaluations += sum(not self.table.has(p, self.seeds[0]) for p in unique)
         ev.evaluate_into(self.table, self.scenario, unique, seeds, self.run, self.warmup_ms)
 
-    def _same_runs(self, current: Policy, options: list[Policy], state: int) -> None:
-        """On a search seed where ``current`` is never asked to act in ``state``, every option
-        (``current`` changed in ``state`` only) lives exactly its run: take its figures instead
-        of simulating the run again."""
-        for seed in self.seeds:
-            asked = self.table.asked(current, [seed])
-            if asked is not None and not asked >> state & 1:
-                for p in options:
-                    if not self.table.has(p, seed):
-                        self.table.same_run(p, current, seed)
-
     def _raced(self, options: list[Policy], current: Policy) -> list[Policy]:
         """The options worth evaluating on every search household: those within ``race`` of
         the current policy on the first (an option that fails where the current one lives
@@ -144,7 +134,6 @@ class Search:
                     policy = list(current)
                     policy[s] = a
                     options.append(tuple(policy))
-                self._same_runs(current, options, s)
                 options = self._raced(options, current)
                 self._evaluate(options)
                 base = self.score(current)

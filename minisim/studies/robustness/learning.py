@@ -19,15 +19,9 @@ import attrs
 
 from minisim.measure.metrics import tied_states
 from minisim.model.config import HOUR, Scenario
-from minisim.runner.policy_value import policy_digest
+from minisim.runner.policy_value import policy_digest, policy_of
 
-#: One letter per behaviour index in a policy digest (:func:`policy_digest`).
-_LETTERS = "0123456789abcdefghijklmnopqrstuvwxyz"
-
-
-def policy_of(digest: str) -> tuple[int, ...]:
-    """The policy a digest names (the inverse of :func:`policy_digest`)."""
-    return tuple(_LETTERS.index(c) for c in digest)
+__all__ = ["LearningTask", "policy_of", "run_learning", "window_means"]
 
 
 def window_means(hourly: Sequence[float | None], every_h: int, n: int) -> list[float | None]:

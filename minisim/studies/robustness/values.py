@@ -4,7 +4,10 @@ The value of a policy in a cell is a pure function of the policy, the cell's wor
 model, sensors), how long and after which warm-up it is measured, and the household's seed
 (:mod:`minisim.runner.policy_value`, common random numbers): each (world, seed, policy) is
 valued once and kept in the study's ``values.jsonl``, so a greedy policy that stops changing
-between checkpoints, or reappears in another seed or learner, costs nothing more.
+between checkpoints, or reappears in another seed or learner, costs nothing more. And a policy
+that agrees with one already valued on every state that run met lives exactly that run: its
+figures are taken without a run (:class:`~minisim.runner.policy_value.KnownRuns`), which is
+most of a learner's checkpoints (its greedy policy changes in states it rarely meets).
 
 A policy is 16 behaviour indices, or :data:`RANDOM`: an agent choosing uniformly at random at
 every decision from its own stream (D-22), valued alone in its task so its draws never depend
@@ -25,8 +28,10 @@ from minisim.runner.policy_value import (
     RANDOM,
     EvalTask,
     EvaluationFailed,
+    KnownRuns,
     Policy,
     Table,
+    policy_of,
     tasks,
 )
 
@@ -59,14 +64,31 @@ class Values:
 
     def __init__(self, rows: Iterable[Mapping[str, Any]] = ()) -> None:
         self._by: dict[tuple[str, int, str], dict[str, Any]] = {}
+        self._known: dict[str, KnownRuns] = {}
         for row in rows:
             self.add_row(row)
 
     def add_row(self, row: Mapping[str, Any]) -> None:
         if row.get("status") != "ok" or "world" not in row:
             return
-        for digest, figures in zip(row["policies"], row["values"], strict=True):
-            self._by[row["world"], row["seed"], digest] = figures
+        world, seed = row["world"], row["seed"]
+        known = self._known.setdefault(world, KnownRuns())
+        masks = row.get("asked") or [None] * len(row["policies"])
+        for digest, figures, mask in zip(row["policies"], row["values"], masks, strict=True):
+            self._by[world, seed, digest] = figures
+            known.add(policy_of(digest), seed, figures, mask)
+
+    def fill_known(self, world: str, seed: int, policy: Policy) -> bool:
+        """Take ``policy``'s figures on ``seed`` from a known run it provably lives (it agrees
+        with that run's policy on every state the run met: :class:`KnownRuns`)."""
+        known = self._known.get(world)
+        hit = None if known is None else known.find(policy, seed)
+        if hit is None:
+            return False
+        figures, mask = hit
+        self._by[world, seed, _digest(policy)] = figures
+        known.add(policy, seed, figures, mask)
+        return True
 
     def has(self, world: str, seed: int, policy: Policy) -> bool:
         return (world, seed, _digest(policy)) in self._by
@@ -108,12 +130,17 @@ def plan(
     """The tasks valuing what ``values`` lacks of ``policies`` on ``seeds`` (seed-major; the
     random agent alone in its tasks)."""
     world = scenario_digest(scenario)
-    todo = [p for p in dict.fromkeys(policies) if not all(values.has(world, s, p) for s in seeds)]
+    unique = list(dict.fromkeys(policies))
     out: list[ValueTask] = []
-    fixed = [p for p in todo if p != RANDOM]
-    for group, chunk in ((fixed, CHUNK), ([RANDOM] if RANDOM in todo else [], 1)):
-        for t in tasks(scenario, group, seeds, chunk=chunk):
-            if not all(values.has(world, t.seed, p) for p in t.policies):
+    for seed in seeds:  # seed-major; per seed what it lacks and cannot take from a known run
+        missing = [
+            p
+            for p in unique
+            if not values.has(world, seed, p) and not values.fill_known(world, seed, p)
+        ]
+        fixed = [p for p in missing if p != RANDOM]
+        for group, chunk in ((fixed, CHUNK), ([RANDOM] if RANDOM in missing else [], 1)):
+            for t in tasks(scenario, group, [seed], chunk=chunk):
                 out.append(ValueTask(t.key, t.seed, t.scenario, t.policies, t.warmup_ms, world))
     return out
 
