@@ -63,12 +63,14 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     out = args.out or DEFAULT_ROOT / outputs.safe_component(study.name)
+    backend = make_backend(args, 2)  # before the folder: an unreachable cluster writes nothing
     try:
         prepare(study, out)
-    except StudyFolderError as exc:
+    except (StudyFolderError, OSError) as exc:
+        backend.close()
+        if isinstance(exc, OSError):
+            raise UsageError(f"--out {out}: cannot write there: {os_message(exc)}") from None
         raise UsageError(f"--out {exc}") from None
-    except OSError as exc:
-        raise UsageError(f"--out {out}: cannot write there: {os_message(exc)}") from None
     started = time.perf_counter()
     counts = {"run": 0, "failed": 0, "reused": 0}
     with progress_bar(err, args.quiet, "{task.fields[units]}") as bar, StopFlag() as stop:
@@ -115,7 +117,6 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
             return stop.requested
 
         try:
-            backend = make_backend(args, 2)
             result = run_study(
                 study,
                 out,
