@@ -77,3 +77,28 @@ def test_the_deepest_real_keys_are_well_within_the_limit() -> None:
     # A sweep grid of arrays of visits: grid -> path -> values -> visits -> a visit.
     raw = read_toml('[grid]\n"person[1].visits" = [["08:00-09:00"], ["19:00-23:00"]]\n', "s")
     assert raw["grid"]["person[1].visits"][1] == ["19:00-23:00"]
+
+
+def test_a_scenario_a_parent_or_a_policy_that_is_no_regular_file_is_refused_at_once(tmp_path):
+    """A FIFO would block and /dev/zero never end: only a regular file of at most 1 MB is read
+    (scenario files, their ``extends`` parents and policy files alike)."""
+    import os
+
+    from minisim.model import policies
+    from minisim.scenario import load_scenario
+
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    for path in (fifo, Path("/dev/zero")):
+        with pytest.raises(ScenarioError, match="is not a regular file: not a scenario file"):
+            load_scenario(path)
+        with pytest.raises(policies.PolicyError, match="not a regular file"):
+            policies.from_file(str(path))
+    child = tmp_path / "child.toml"
+    child.write_text(f'extends = "{fifo}"\n')
+    with pytest.raises(ScenarioError, match="cannot read .*fifo.toml: not a regular file"):
+        load_scenario(child)
+    huge = tmp_path / "huge.toml"
+    huge.write_text("# " + "x" * (1 << 20))
+    with pytest.raises(ScenarioError, match="over 1 MB"):
+        load_scenario(huge)

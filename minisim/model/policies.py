@@ -37,6 +37,7 @@ from minisim.model.spaces import (
     STATE_LABELS,
     decode_state,
 )
+from minisim.textfile import TextFileError, read_text
 
 NAMED = ("paper", "hand_rule")
 _TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
@@ -123,13 +124,13 @@ def from_file(spec: str) -> tuple[tuple[int, ...], str]:
     text, _, fragment = spec.partition("#")
     path = Path(text)
     try:
-        raw = path.read_bytes()
-    except OSError as exc:
+        raw = read_text(path).encode("utf-8")
+    except TextFileError as exc:
         hint = ""
         if not path.suffix and len(path.parts) == 1:  # a word, not a path: a misspelt name?
             hint = f"; named policies are {', '.join(NAMED)}"
         where = path if path.is_absolute() else f"{path} (from {Path.cwd()})"
-        raise PolicyError(f"{where}: cannot read the policy: {exc.strerror}{hint}") from None
+        raise PolicyError(f"{where}: cannot read the policy: {exc}{hint}") from None
     if path.suffix == ".toml":
         try:
             data = tomllib.loads(raw.decode("utf-8-sig"))

@@ -19,6 +19,7 @@ import attrs
 from minisim.scenario.checker import found, holder, join
 from minisim.scenario.errors import ScenarioError
 from minisim.scenario.toml_text import read_toml
+from minisim.textfile import TextFileError, read_text
 
 __all__ = ["MAX_CHAIN", "Resolved", "resolve_extends"]
 
@@ -72,11 +73,10 @@ def resolve_extends(
             + " -> ".join([*loop, parent]),
         )
     try:
-        text = Path(parent).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        text = read_text(parent)
+    except TextFileError as err:
         raise ScenarioError(
-            source, "extends", f"{_EXPECTED}; cannot read {parent}: {reason}"
+            source, "extends", f"{_EXPECTED}; cannot read {parent}: {err}"
         ) from None
     above = resolve_extends(read_toml(text, parent), parent, _chain=chain)
     inherited = above.raw

@@ -17,7 +17,7 @@ from minisim.scenario.checker import Checker
 from minisim.scenario.errors import ScenarioError, error_from_issues
 from minisim.scenario.extends import resolve_extends
 from minisim.scenario.overrides import Origin, apply_overrides, note_maker
-from minisim.scenario.toml_text import read_toml
+from minisim.scenario.toml_text import read_file, read_toml
 from minisim.scenario.top import scenario
 
 __all__ = ["load_scenario", "parse_scenario"]
@@ -54,8 +54,5 @@ def load_scenario(
 ) -> Scenario:
     """The scenario in the TOML file at ``path`` (see :func:`parse_scenario`)."""
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(source, "", f"cannot read the scenario file: {err}") from None
+    text = read_file(path, ScenarioError, "scenario file")
     return parse_scenario(text, source, overrides, origin=origin)

@@ -9,22 +9,20 @@ starts, rather than a ``RecursionError`` from the parser or later from a walker 
 
 from __future__ import annotations
 
-import os
 import re
-import stat
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from minisim.scenario.errors import ScenarioError, error_from_issues
+from minisim.textfile import TextFileError, read_text
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "read_file", "read_table", "read_toml", "syntax_error"]
-
-#: The largest file a study, sweep or calibration file may be (none needs a hundredth of it).
-MAX_BYTES = 1 << 20
+__all__ = ["MAX_DEPTH", "read_file", "read_table", "read_toml", "syntax_error"]
 
 #: Arrays and tables inside one another, at most (no key of a scenario or a sweep needs 8).
 MAX_DEPTH = 32
+#: Deeper than this, a document is refused before the parser sees it (it would recurse).
+_PARSER_DEPTH = 100
 _BOM = "\ufeff"
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)$")
 _TOO_DEEP = (
@@ -53,6 +51,14 @@ def read_toml(text: str, source: str) -> dict[str, Any]:
     :data:`MAX_DEPTH`.
     """
     text = text.removeprefix(_BOM)
+    # Nesting the parser would recurse through is refused before it starts: a RecursionError
+    # caught afterwards can leave a thread too near its limit for the next deep call (seen as
+    # a pickling error in a pytest-xdist worker).
+    if text.count("[") + text.count("{") > _PARSER_DEPTH and _deep_position(
+        text, _PARSER_DEPTH
+    ) != (None, None):
+        line, column = _deep_position(text)
+        raise ScenarioError(source, "", f"invalid TOML: {_TOO_DEEP}", line=line, column=column)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -83,9 +89,9 @@ def _too_deep(raw: dict[str, Any]) -> str | None:
     return None
 
 
-def _deep_position(text: str) -> tuple[int | None, int | None]:
-    """Line and column where ``[`` and ``{`` first nest deeper than :data:`MAX_DEPTH`, skipping
-    strings and comments (a scan for the error message only: the parser has already failed)."""
+def _deep_position(text: str, limit: int = MAX_DEPTH) -> tuple[int | None, int | None]:
+    """Line and column where ``[`` and ``{`` first nest deeper than ``limit``, skipping strings
+    and comments (None, None: they never do)."""
     depth, i, n = 0, 0, len(text)
     while i < n:
         c = text[i]
@@ -97,7 +103,7 @@ def _deep_position(text: str) -> tuple[int | None, int | None]:
             continue
         elif c in "[{":
             depth += 1
-            if depth > MAX_DEPTH:
+            if depth > limit:
                 return text.count("\n", 0, i) + 1, i - text.rfind("\n", 0, i)
         elif c in "]}":
             depth = max(depth - 1, 0)
@@ -123,23 +129,15 @@ def _string_end(text: str, i: int) -> int:
 
 
 def read_file(path: str | Path, error: type[ScenarioError], what: str) -> str:
-    """The text of the ``what`` file at ``path``, or one ``error`` saying why not: missing or
-    unreadable, not a regular file (a FIFO would block, ``/dev/zero`` never end), over
-    :data:`MAX_BYTES`, or not UTF-8."""
-    where = str(path)
+    """The text of the ``what`` file at ``path`` (:func:`minisim.textfile.read_text`: a regular
+    file of at most a megabyte, UTF-8), or one ``error`` saying why not."""
     try:
-        if not stat.S_ISREG(os.stat(path).st_mode):
-            raise error(where, "", f"is not a regular file: not a {what}")
-        with open(path, "rb") as f:
-            data = f.read(MAX_BYTES + 1)
-    except OSError as err:
-        raise error(where, "", f"cannot read the {what}: {err.strerror or err}") from None
-    if len(data) > MAX_BYTES:
-        raise error(where, "", f"is over {MAX_BYTES >> 20} MB: not a {what}")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise error(where, "", f"is not UTF-8 text: not a {what}") from None
+        return read_text(path)
+    except TextFileError as err:
+        reason = str(err)
+        if reason.startswith(("not ", "over ")):
+            raise error(str(path), "", f"is {reason}: not a {what}") from None
+        raise error(str(path), "", f"cannot read the {what}: {reason}") from None
 
 
 def read_table(text: str, source: str | Path, error: type[ScenarioError]) -> dict[str, Any]:
