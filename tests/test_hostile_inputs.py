@@ -43,6 +43,8 @@ CASES = [
     (["run", "sc.toml", "--set", "duration=1h", "--set", "duration=2h"], "already set"),
     (["run", "sc.toml", "--oracle", "notes.mcap"], "not a usable oracle"),
     (["run", "sc.toml", "--oracle", "none.json"], "no such file"),
+    (["run", "sc.toml", "--oracle", "."], "--oracle .: not a regular file (a folder or a device)"),
+    (["run", "sc.toml", "--oracle", "/dev/zero"], "not a regular file"),
     (["evaluate", "sc.toml", "--policy", "papr"], "named policies are paper, hand_rule"),
     (["oracle", "sc.toml", "--start", "papr"], "--start papr"),
     (["evaluate", "sc.toml", "--duration", "30m"], "must be longer"),

@@ -229,16 +229,19 @@ def _oracle_fields(path: Path | None, scenario: Any, err: Console) -> dict[str, 
         if not path.is_file():
             return {}
     if explicit and not path.is_file():
-        raise UsageError(f"--oracle {path}: no such file (minisim oracle writes one)")
+        what = "not a regular file (a folder or a device)" if path.exists() else "no such file"
+        raise UsageError(f"--oracle {path}: {what}: expected the oracle JSON minisim oracle writes")
+    from minisim.textfile import TextFileError, read_text
+
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(read_text(path))
         table = data["policy"] if isinstance(data, dict) else None
         if not isinstance(table, dict) or "restarts" not in data:
             raise ValueError("no oracle 'policy' table and search record")
         policy = policies.from_table(table, f"{path}: policy")
         if (data.get("value") or {}).get("mean") is None:
             raise ValueError("the search found no value (its runs were within the warm-up)")
-    except (OSError, ValueError, TypeError) as exc:
+    except (OSError, ValueError, TypeError, TextFileError) as exc:
         if explicit:
             raise UsageError(
                 f"--oracle {path}: not a usable oracle of minisim oracle: {exc}"
