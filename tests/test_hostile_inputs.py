@@ -47,6 +47,7 @@ CASES = [
     (["run", "sc.toml", "--oracle", "/dev/zero"], "not a regular file"),
     (["evaluate", "sc.toml", "--policy", "papr"], "named policies are paper, hand_rule"),
     (["oracle", "sc.toml", "--start", "papr"], "--start papr"),
+    (["oracle", "sc.toml", "--random-starts", "-1"], "expected an integer from 0 to 100"),
     (["evaluate", "sc.toml", "--duration", "30m"], "must be longer"),
     (["run", "missing.toml"], "cannot read the scenario"),
     (["inspect", "folder"], "a folder"),

@@ -81,6 +81,20 @@ def add_set(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def count_arg(low: int, high: int):
+    """An option's type: an integer from ``low`` to ``high`` (ASCII digits only)."""
+
+    def parse(text: str) -> int:
+        value = int(text) if text.isascii() and text.isdigit() else None
+        if value is None or not low <= value <= high:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer from {low} to {high:,}, got {text!r}"
+            )
+        return value
+
+    return parse
+
+
 def positive_arg(text: str) -> int:
     value = int(text) if text.isascii() and text.isdigit() else 0
     if value < 1:

@@ -8,6 +8,7 @@ from pathlib import Path
 from minisim.cli.common import (
     add_executor,
     add_set,
+    count_arg,
     duration_arg,
     positive_arg,
     seed_arg,
@@ -238,7 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="another start policy (e.g. a learner's greedy policy; repeatable)",
     )
     orc.add_argument(
-        "--random-starts", type=int, default=1, help="random start policies (default 1)"
+        "--random-starts",
+        type=count_arg(0, 100),
+        default=1,
+        help="random start policies, 0 to 100 (default 1)",
     )
     orc.add_argument("--seed", type=seed_arg, default=0, help="seed of the random starts")
     orc.add_argument("--out", type=Path, help="output folder (default oracles/<scenario>/)")
