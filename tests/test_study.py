@@ -222,6 +222,8 @@ def test_regret_time_to_epsilon_and_paired_differences_on_a_constructed_cell():
     assert d["probability_of_improvement"]["mean"] == pytest.approx(0.0)  # b never better
     # the final policies differ only in states nobody visits: indistinguishable
     assert a["indistinguishable_from"] == ["b"] and b["indistinguishable_from"] == ["a"]
+    # ... yet their values differ (79.9 against 80): not the same runs on the evaluation
+    assert a["same_runs_as"] == [] and b["same_runs_as"] == []
     lived = [c for c in curves if c["learner"] == "b" and c["checkpoint_h"] == 2.0]
     assert [c["lived_regret"] for c in lived] == pytest.approx([10.0] * 3)
     assert summary["above_oracle"] == []

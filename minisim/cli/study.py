@@ -176,20 +176,37 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
 
 
 def headline_table(cells: list[dict[str, Any]], world: str, study: Any) -> Table:
-    """The report's headline table of one world, for the terminal."""
-    from minisim.studies.robustness.report import headline
+    """The report's headline of one world for the terminal: per setting the oracle, and per
+    learner its final regret [CI], time to ε and Δ against the reference [CI], stacked in one
+    column each so the table fits a terminal."""
+    from minisim.studies.robustness.report import ci, num, tte_text
 
-    header, rows = headline(cells, world, study.learners, study.reference)
     table = Table(
-        title=f"world {escape(world)}: final regret [95 % CI], time to ε, Δ vs "
-        f"{escape(study.reference)}",
+        title=f"world {escape(world)}: final regret [95 % CI] · time to ε (h) · Δ vs "
+        f"{escape(study.reference)} [95 % CI]",
         box=box.SIMPLE_HEAD,
         pad_edge=False,
     )
-    for i, col in enumerate(header):
-        table.add_column(escape(col), justify="left" if i == 0 else "right")
-    for row in rows:
-        table.add_row(*map(escape, row))
+    table.add_column("perception")
+    table.add_column("oracle", justify="right")
+    for lid in study.learners:
+        table.add_column(escape(lid), justify="right")
+    for c in cells:
+        if c["world"] != world:
+            continue
+        row = [", ".join(f"{k.rpartition('.')[2]}={v:g}" for k, v in c["settings"].items())]
+        row.append(num(c["oracle"]["value"]))
+        for lid in study.learners:
+            e = c["learners"][lid]
+            lines = [
+                f"{num(e['final_regret'])} {ci(e['final_regret_ci'])}".strip(),
+                f"t_ε {tte_text(e)}",
+            ]
+            if lid != study.reference:
+                d = e["paired_vs_reference"]["final_regret"]
+                lines.append(f"Δ {num(d['mean'])} {ci(d['ci'])}".strip())
+            row.append("\n".join(lines))
+        table.add_row(*map(escape, row), end_section=True)
     return table
 
 

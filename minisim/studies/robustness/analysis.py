@@ -133,6 +133,11 @@ def analyse_cell(
         out_learners[lid]["indistinguishable_from"] = [
             other for other in learners if other != lid and _agree(lid, other, rows)
         ]
+        out_learners[lid]["same_runs_as"] = [
+            other
+            for other in learners
+            if other != lid and _same_runs(lid, other, rows, values, world, evaluation)
+        ]
     met += [(f"baseline {name}", base[name]["value"]) for name in baselines if name != "oracle"]
     summary = {
         "baselines": base,
@@ -160,6 +165,26 @@ def _visited(learners: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> dict
         shares = [row["learners"][lid]["visited"] for row in rows]
         out[lid] = [sum(col) / len(shares) for col in zip(*shares, strict=True)]
     return out
+
+
+def _same_runs(
+    a: str,
+    b: str,
+    rows: Sequence[Mapping[str, Any]],
+    values: Values,
+    world: str,
+    evaluation: Sequence[int],
+) -> bool:
+    """Whether two learners' final greedy policies, in every learning household, have the same
+    figures on every evaluation household: they live the same runs there (common random
+    numbers), so whatever states they differ in, the evaluation never meets them."""
+    for row in rows:
+        pa = policy_of(row["learners"][a]["policies"][-1])
+        pb = policy_of(row["learners"][b]["policies"][-1])
+        for seed in evaluation:
+            if values.figures(world, seed, pa) != values.figures(world, seed, pb):
+                return False
+    return True
 
 
 def _agree(a: str, b: str, rows: Sequence[Mapping[str, Any]]) -> bool:

@@ -125,7 +125,7 @@ def headline(
         for lid in learners:
             e = c["learners"][lid]
             row.append(f"{num(e['final_regret'])} {ci(e['final_regret_ci'])}".strip())
-            row.append(_tte(e, len_seeds(c, lid)))
+            row.append(tte_text(e))
             if lid != reference:
                 d = e["paired_vs_reference"]["final_regret"]
                 row.append(f"{num(d['mean'])} {ci(d['ci'])}".strip())
@@ -137,10 +137,11 @@ def len_seeds(cell: Mapping[str, Any], lid: str) -> int:
     return int(cell["learners"][lid].get("seeds", 0))
 
 
-def _tte(entry: Mapping[str, Any], n: int) -> str:
-    reached = entry.get("reached_eps", 0)
+def tte_text(entry: Mapping[str, Any]) -> str:
+    """A learner's median time to ε and how many households reach ε: ``20 (9/10)``."""
+    n = int(entry.get("seeds", 0))
     t = entry["time_to_eps_h"]
-    of = f" ({reached}/{n})" if n else ""
+    of = f" ({entry.get('reached_eps', 0)}/{n})" if n else ""
     return ("never" if t is None else num(t, 0)) + of
 
 
@@ -153,27 +154,42 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 def separation_notes(
     cells: Sequence[Mapping[str, Any]], learners: Sequence[str], world: str
 ) -> list[str]:
-    """In words: where two learners' final greedy policies agree on every visited state."""
+    """In words: where two learners' final greedy policies agree on every visited state, or
+    live the same runs on every evaluation household."""
     notes = []
     for c in cells:
         if c["world"] != world:
             continue
-        groups: list[list[str]] = []
-        for lid in learners:
-            same = c["learners"][lid]["indistinguishable_from"]
-            group = next((g for g in groups if g[0] in same), None)
-            if group is None:
-                groups.append([lid])
-            else:
-                group.append(lid)
-        for g in groups:
-            if len(g) > 1:
-                notes.append(
-                    f"{cell_label(c)}: {' and '.join(g)} end with greedy policies that agree on "
-                    "every state visited more than 1 % of the time, in every learning household: "
-                    "their final values cannot differ here, whatever the table says of them."
-                )
+        for key, words in (
+            (
+                "indistinguishable_from",
+                "end with greedy policies that agree on every state visited more than 1 % of "
+                "the time, in every learning household: their final values cannot differ here, "
+                "whatever the table says of them.",
+            ),
+            (
+                "same_runs_as",
+                "end with greedy policies that live the same runs on every evaluation household, "
+                "in every learning household (they differ only in states those runs never "
+                "meet): their final regrets are equal by construction, not by a close race.",
+            ),
+        ):
+            for g in _groups(learners, {lid: c["learners"][lid].get(key, []) for lid in learners}):
+                if len(g) > 1:
+                    names = ", ".join(g[:-1]) + f" and {g[-1]}"
+                    notes.append(f"{cell_label(c)}: {names} {words}")
     return notes
+
+
+def _groups(learners: Sequence[str], same: Mapping[str, Sequence[str]]) -> list[list[str]]:
+    groups: list[list[str]] = []
+    for lid in learners:
+        group = next((g for g in groups if g[0] in same[lid]), None)
+        if group is None:
+            groups.append([lid])
+        else:
+            group.append(lid)
+    return groups
 
 
 def oracle_notes(cells: Sequence[Mapping[str, Any]], world: str) -> list[str]:
@@ -294,7 +310,7 @@ def markdown(
         out += [f"![{Path(f).stem}]({f})" for f in figures]
         out.append("")
     if wall_seconds is not None:
-        out += [f"Computed in {wall_seconds:.0f} s.", ""]
+        out += [f"This invocation of the command took {wall_seconds:.0f} s.", ""]
     return "\n".join(out)
 
 
