@@ -68,11 +68,21 @@ def _float(text: str | None) -> float | None:
 
 
 def _title(cell: Mapping[str, Any], fixed: Sequence[str], worlds: Mapping[str, str]) -> str:
-    parts = [f"world {cell['world']}"]
-    if worlds.get(cell["world"]):
-        parts.append(worlds[cell["world"]])
-    parts += [f"{k.rpartition('.')[2]}={_v(cell['settings'][k])}" for k in fixed]
-    return ", ".join(parts)
+    """``world W · the settings held fixed``, and the world's overrides on a second line."""
+    head = ", ".join(
+        [f"world {cell['world']}"]
+        + [f"{k.rpartition('.')[2]}={_v(cell['settings'][k])}" for k in fixed]
+    )
+    return head + (f"\nset: {worlds[cell['world']]}" if worlds.get(cell["world"]) else "")
+
+
+def _short(key: str) -> str:
+    """A key by its last two parts (``music.miss_rate``): enough to tell overrides apart."""
+    return ".".join(key.split(".")[-2:])
+
+
+def _columns(panels: int) -> int:
+    return 2 if panels in (2, 4) else min(panels, 3)
 
 
 def _v(x: object) -> str:
@@ -132,8 +142,8 @@ def _finals(curves: Sequence[Mapping[str, str]], world: str, cell: int, learner:
 def _figure(panels: int):
     from matplotlib.figure import Figure
 
-    cols = min(panels, 3)
-    return Figure(figsize=(max(6.4, 5.2 * cols), 4.1 * math.ceil(panels / 3)))
+    cols = _columns(panels)
+    return Figure(figsize=(max(6.4, 5.6 * cols), 4.4 * math.ceil(panels / cols)))
 
 
 def _regret_of(cell: Mapping[str, Any], baseline: str) -> float:
@@ -148,11 +158,12 @@ def _axis_figure(cells, axis: str, worlds: Mapping[str, str], ylabel: str, title
     fig = _figure(len(groups))
     fixed = [k for k in _axes_of(cells) if k != axis]
     for i, ((world, _), here) in enumerate(groups.items()):
-        ax = fig.add_subplot(math.ceil(len(groups) / 3), min(len(groups), 3), i + 1)
+        cols = _columns(len(groups))
+        ax = fig.add_subplot(math.ceil(len(groups) / cols), cols, i + 1)
         draw(ax, world, here, [float(c["settings"][axis]) for c in here])
         ax.set_xlabel(axis)
         ax.set_ylabel(ylabel)
-        ax.set_title(_title(here[0], fixed, worlds), fontsize=9)
+        ax.set_title(_title(here[0], fixed, worlds), fontsize=8.5)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
@@ -259,7 +270,7 @@ def draw(folder: Path) -> list[str]:
     matplotlib.use("Agg")
     cells, curves = load(folder)
     worlds = {
-        c["world"]: ", ".join(f"{k}={_v(v)}" for k, v in (c.get("world_set") or {}).items())
+        c["world"]: ", ".join(f"{_short(k)}={_v(v)}" for k, v in (c.get("world_set") or {}).items())
         for c in cells
     }
     meta = {"Software": f"minisim {__version__}"}
