@@ -19,9 +19,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from minisim.events import SUCCESS
 from minisim.measure.tally import Tally
-
-SUCCESS = "success"
 
 
 def value_figures(tally: Tally, warmup_ms: int, end_ms: int) -> dict[str, Any]:

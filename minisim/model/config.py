@@ -14,11 +14,7 @@ import attrs
 
 from minisim.model.distributions import Distribution, Exponential, Fixed, LogNormal, Uniform
 from minisim.model.spaces import BEHAVIOURS, DRIVES, LEARNER_IDS
-
-SECOND = 1000
-MINUTE = 60 * SECOND
-HOUR = 60 * MINUTE
-DAY = 24 * HOUR
+from minisim.units import DAY, HOUR, MINUTE, SECOND  # re-exported: configs spell times in ms
 
 
 @attrs.frozen
@@ -280,6 +276,10 @@ class Scenario:
 
 
 __all__ = [
+    "DAY",
+    "HOUR",
+    "MINUTE",
+    "SECOND",
     "Behaviour",
     "Drive",
     "Exploration",
