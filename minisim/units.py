@@ -10,6 +10,7 @@ message says what was expected, for :mod:`minisim.scenario` to pass on with the 
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 import re
 from decimal import Decimal
@@ -184,3 +185,74 @@ def format_duration(ms: int) -> str:
         seconds, millis = divmod(rest, SECOND)
         parts.append(f"{seconds}.{millis:03d}".rstrip("0").rstrip(".") + "s")
     return " ".join(parts) or "0s"
+
+
+#: The days of the week, Monday first (``datetime.date.weekday()``'s numbering).
+WEEKDAYS = ("mon", "tue", "wed", "thu", "fri", "sat", "sun")
+#: Every day: what a visit or an arrival window without ``days`` applies to.
+ALL_DAYS = frozenset(range(7))
+_DAY_SETS = {
+    "daily": ALL_DAYS,
+    "weekdays": frozenset(range(5)),
+    "weekends": frozenset({5, 6}),
+}
+DAYS_HELP = (
+    '"daily", "weekdays", "weekends", a day ("mon" ... "sun"), a range ("mon-fri", "fri-mon" '
+    'wraps) or a comma list ("mon,wed,fri")'
+)
+
+
+_DAY_NAMES = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday", "sunday")
+
+
+def _weekday(word: str, text: str) -> int:
+    name = word.strip().lower()
+    if name in WEEKDAYS:
+        return WEEKDAYS.index(name)
+    if name in _DAY_NAMES:
+        return _DAY_NAMES.index(name)
+    raise ValueError(f'expected {DAYS_HELP}, found "{text}" ("{word.strip()}" is no day)')
+
+
+def parse_days(text: object) -> frozenset[int]:
+    """The weekdays (0 = Monday) a ``days`` value names (:data:`DAYS_HELP`)."""
+    if not isinstance(text, str) or not text.strip():
+        raise ValueError(f"expected {DAYS_HELP}, found {text!r}")
+    out: set[int] = set()
+    for part in text.split(","):
+        word = part.strip().lower()
+        if word in _DAY_SETS:
+            out |= _DAY_SETS[word]
+        elif "-" in word:
+            first, _, last = word.partition("-")
+            a, b = _weekday(first, text), _weekday(last, text)
+            out |= {(a + k) % 7 for k in range((b - a) % 7 + 1)}
+        else:
+            out.add(_weekday(word, text))
+    return frozenset(out)
+
+
+def format_days(days: frozenset[int]) -> str:
+    """``days`` as a comma list of day names (``"daily"`` for every day)."""
+    return "daily" if days == ALL_DAYS else ",".join(WEEKDAYS[d] for d in sorted(days))
+
+
+def parse_date_span(text: object) -> tuple[dt.date, dt.date]:
+    """``(first, last)`` of ``"YYYY-MM-DD"`` or an inclusive range ``"YYYY-MM-DD..YYYY-MM-DD"``."""
+    if not isinstance(text, str):
+        raise ValueError(
+            f'expected a date "2020-09-16" or a range "2020-09-20..2020-09-22", found {text!r}'
+        )
+    first, sep, last = text.partition("..")
+    try:
+        a = dt.date.fromisoformat(first.strip())
+        b = dt.date.fromisoformat(last.strip()) if sep else a
+    except ValueError:
+        raise ValueError(
+            f'expected a date "2020-09-16" or a range "2020-09-20..2020-09-22", found "{text}"'
+        ) from None
+    if b < a:
+        raise ValueError(
+            f'expected a range whose last date is not before its first, found "{text}"'
+        )
+    return a, b

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import datetime as dt
+
 import numpy as np
 import pytest
 import simpy
@@ -29,10 +31,18 @@ def stream(seed=0):
     return seeding.stream(np.random.SeedSequence(seed))
 
 
+MONDAY = dt.datetime(2020, 9, 14)
+
+
+def at(tod_ms: int, day: dt.datetime = MONDAY) -> dt.datetime:
+    """A run start at ``tod_ms`` after midnight of ``day`` (a Monday by default)."""
+    return day + dt.timedelta(milliseconds=tod_ms)
+
+
 def test_scripted_visits_repeat_daily_within_the_jitter():
     script = Scripted((Visit(9 * HOUR, 10 * HOUR), Visit(20 * HOUR, 21 * HOUR)), 10 * MINUTE)
     start_tod = 8 * HOUR
-    spans = list(intervals(Person("a", script), stream(), start_tod, 3 * DAY))
+    spans = list(intervals(Person("a", script), stream(), at(start_tod), 3 * DAY))
     assert len(spans) == 6
     for i, (a, b) in enumerate(spans):
         day, visit = divmod(i, 2)
@@ -46,7 +56,7 @@ def test_scripted_visits_repeat_daily_within_the_jitter():
 def test_a_visit_crossing_midnight_is_one_stay_and_is_honoured_at_the_start():
     night = Scripted((Visit(22 * HOUR + 30 * MINUTE, 30 * HOUR + 45 * MINUTE),))
     # The run starts at 02:00, in the middle of the previous night's stay.
-    spans = list(intervals(Person("n", night), stream(), 2 * HOUR, 2 * DAY))
+    spans = list(intervals(Person("n", night), stream(), at(2 * HOUR), 2 * DAY))
     assert spans[0] == (0, 4 * HOUR + 45 * MINUTE)
     assert spans[1] == (20 * HOUR + 30 * MINUTE, DAY + 4 * HOUR + 45 * MINUTE)
     assert spans[1][1] - spans[1][0] == 8 * HOUR + 15 * MINUTE
@@ -58,7 +68,7 @@ def test_jitter_that_would_overlap_visits_is_clamped():
         (Visit(9 * HOUR, 9 * HOUR + 30 * MINUTE), Visit(9 * HOUR + 31 * MINUTE, 10 * HOUR)),
         20 * MINUTE,
     )
-    spans = list(intervals(Person("a", script), stream(3), 0, 30 * DAY))
+    spans = list(intervals(Person("a", script), stream(3), at(0), 30 * DAY))
     assert all(b > a for a, b in spans)
     assert all(b1 <= a2 for (_, b1), (a2, _) in zip(spans, spans[1:], strict=False))
 
@@ -68,7 +78,7 @@ def test_poisson_arrivals_follow_the_time_of_day_profile():
     # almost always away and arrivals are close to the profile's Poisson process.
     schedule = Poisson((RateWindow(10 * HOUR, 12 * HOUR, 2.0),), Fixed(MINUTE))
     days = 400
-    spans = list(intervals(Person("p", schedule), stream(), 0, days * DAY))
+    spans = list(intervals(Person("p", schedule), stream(), at(0), days * DAY))
     tods = [a % DAY for a, _ in spans]
     assert all(10 * HOUR <= t < 12 * HOUR for t in tods)
     # Expected count: 4 per day less the time spent present (≈ 1/30 of the window).
@@ -81,7 +91,7 @@ def test_poisson_arrivals_follow_the_time_of_day_profile():
 
 def test_poisson_windows_may_cross_midnight_and_stays_follow_their_distribution():
     schedule = Poisson((RateWindow(23 * HOUR, 25 * HOUR, 1.0),), Exponential(mean_ms=10 * MINUTE))
-    spans = list(intervals(Person("p", schedule), stream(1), 0, 300 * DAY))
+    spans = list(intervals(Person("p", schedule), stream(1), at(0), 300 * DAY))
     tods = [a % DAY for a, _ in spans]
     assert all(t >= 23 * HOUR or t < HOUR for t in tods)
     assert any(t < HOUR for t in tods) and any(t >= 23 * HOUR for t in tods)
@@ -156,3 +166,84 @@ def test_a_miss_only_matters_while_present_and_a_false_detection_while_absent():
 def test_arriving_during_a_miss_is_noticed_when_it_ends():
     log = _sensor_log(miss=[(0, 3000)], false=[], truth_changes=[(1000, True)])
     assert log == [(3000, True)]
+
+
+# --------------------------------------------------------------------------------------------
+# Days and dates (D-26)
+
+WEEK = frozenset(range(5))
+
+
+def _days_of(spans, start=MONDAY):
+    """The (weekday, date) of each interval's start."""
+    out = []
+    for a, _ in spans:
+        t = start + dt.timedelta(milliseconds=a)
+        out.append((t.weekday(), t.date()))
+    return out
+
+
+def test_a_visit_on_weekdays_happens_on_weekdays_only():
+    script = Scripted((Visit(18 * HOUR, 19 * HOUR, WEEK),))
+    spans = list(intervals(Person("a", script), stream(), at(0), 14 * DAY))
+    assert len(spans) == 10
+    assert {wd for wd, _ in _days_of(spans)} == set(range(5))
+
+
+def test_a_visit_crossing_midnight_belongs_to_the_day_it_starts():
+    script = Scripted((Visit(23 * HOUR, 25 * HOUR, frozenset({4})),))  # Friday 23:00-01:00
+    spans = list(intervals(Person("a", script), stream(), at(0), 14 * DAY))
+    assert [wd for wd, _ in _days_of(spans)] == [4, 4]
+    assert all(b - a == 2 * HOUR for a, b in spans)
+
+
+def test_changing_a_visits_days_leaves_the_other_visits_draws_alone():
+    def spans(days):
+        visits = (Visit(8 * HOUR, 9 * HOUR), Visit(12 * HOUR, 13 * HOUR, days))
+        script = Scripted(visits, jitter_ms=20 * MINUTE)
+        return list(intervals(Person("a", script), stream(4), at(0), 14 * DAY))
+
+    def mornings(s):
+        return [(a, b) for a, b in s if (a % DAY) < 10 * HOUR]
+
+    every, weekends = spans(frozenset(range(7))), spans(frozenset({5, 6}))
+    assert mornings(every) == mornings(weekends) and len(mornings(every)) == 14
+    assert len(every) - len(weekends) == 10
+
+
+def test_poisson_arrivals_on_weekends_only():
+    schedule = Poisson((RateWindow(10 * HOUR, 20 * HOUR, 2.0, frozenset({5, 6})),), Fixed(MINUTE))
+    spans = list(intervals(Person("p", schedule), stream(2), at(0), 28 * DAY))
+    assert len(spans) > 50
+    assert {wd for wd, _ in _days_of(spans)} <= {5, 6}
+
+
+def test_away_dates_and_from_until_cut_the_presence_at_midnight():
+    script = Scripted((Visit(22 * HOUR, 26 * HOUR),))  # every night 22:00-02:00
+    person = Person(
+        "a",
+        script,
+        away=((dt.date(2020, 9, 17), dt.date(2020, 9, 17)),),
+        from_date=dt.date(2020, 9, 15),
+        until_date=dt.date(2020, 9, 19),
+    )
+    spans = list(intervals(person, stream(), at(8 * HOUR), 10 * DAY))
+    start = at(8 * HOUR)
+    wall = [
+        (start + dt.timedelta(milliseconds=a), start + dt.timedelta(milliseconds=b))
+        for a, b in spans
+    ]
+    # from the 15th's midnight (the 14th's night is cut there); none at all on the 17th: the
+    # 16th's night ends at its midnight and the 17th's does not start; the 19th's night is cut
+    # at the end of the 19th
+    assert wall[0] == (dt.datetime(2020, 9, 15), dt.datetime(2020, 9, 15, 2))
+    assert all(
+        not (
+            dt.date(2020, 9, 17) == a.date()
+            or dt.date(2020, 9, 17) == (b - dt.timedelta(milliseconds=1)).date()
+        )
+        for a, b in wall
+    )
+    assert (dt.datetime(2020, 9, 16, 22), dt.datetime(2020, 9, 17)) in wall
+    assert wall[-1] == (dt.datetime(2020, 9, 19, 22), dt.datetime(2020, 9, 20))
+    assert all(dt.date(2020, 9, 15) <= a.date() <= dt.date(2020, 9, 19) for a, _ in wall)

@@ -332,6 +332,70 @@ def test_twins_mode_does_not_need_the_acting_learner_to_run() -> None:
     assert [lid for lid, _ in loaded.learning.learners] == ["q_learning"]
 
 
+def test_people_by_weekday_and_date() -> None:
+    import datetime as dt
+
+    loaded = parse(
+        '[[person]]\nname = "Ana"\n'
+        'visits = ["08:00-09:00", { at = "18:00-19:00", days = "mon-fri" }, '
+        '{ at = "18:00-23:00", days = "sat,sun" }]\n'
+        'away = ["2020-09-16", "2020-09-20..2020-09-22"]\nfrom = "2020-09-15"\n'
+        'until = "2020-10-01"\n'
+        '[[person]]\nname = "Luis"\n'
+        'arrivals = [{ between = "10:00-12:00", per_hour = 1, days = "fri-mon" }]\n'
+    )
+    ana, luis = loaded.people
+    assert [v.days for v in ana.schedule.visits] == [
+        frozenset(range(7)),
+        frozenset(range(5)),
+        frozenset({5, 6}),
+    ]
+    assert ana.away == (
+        (dt.date(2020, 9, 16), dt.date(2020, 9, 16)),
+        (dt.date(2020, 9, 20), dt.date(2020, 9, 22)),
+    )
+    assert (ana.from_date, ana.until_date) == (dt.date(2020, 9, 15), dt.date(2020, 10, 1))
+    assert luis.schedule.arrivals[0].days == frozenset({4, 5, 6, 0})
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "says"),
+    [
+        (
+            'visits = [{ at = "18:00-19:00", days = "funday" }]',
+            "person[0].visits[0].days",
+            "no day",
+        ),
+        ('visits = [{ days = "mon" }]', "person[0].visits[0]", "missing at"),
+        ('visits = [{ at = "18:00-19:00", when = "mon" }]', "person[0].visits[0].when", "unknown"),
+        ('visits = ["08:00-09:00"]\naway = ["2020-13-01"]', "person[0].away[0]", "a date"),
+        ('visits = ["08:00-09:00"]\naway = "2020-09-16"', "person[0].away", "an array"),
+        (
+            'visits = ["08:00-09:00"]\nfrom = "2020-09-20"\nuntil = "2020-09-19"',
+            "person[0].until",
+            "on or after from",
+        ),
+        ('visits = ["08:00-09:00"]\nfrom = "2020-09-20..2020-09-21"', "person[0].from", "one date"),
+    ],
+)
+def test_bad_days_and_dates_are_located(text: str, key: str, says: str) -> None:
+    found = issues('[[person]]\nname = "Ana"\n' + text + "\n")
+    assert key in found and says in found[key], found
+
+
+def test_visits_on_different_days_may_share_hours_but_not_on_a_shared_day() -> None:
+    ok = parse(
+        '[[person]]\nname = "A"\nvisits = [{ at = "18:00-19:00", days = "mon" }, '
+        '{ at = "18:00-19:00", days = "tue" }]\n'
+    )
+    assert len(ok.people[0].schedule.visits) == 2
+    found = issues(
+        '[[person]]\nname = "A"\nvisits = [{ at = "18:00-19:00", days = "mon-wed" }, '
+        '{ at = "18:30-20:00", days = "wed,thu" }]\n'
+    )
+    assert "overlaps person[0].visits[0]" in found["person[0].visits[1]"]
+
+
 def test_people_scripted_and_poisson() -> None:
     loaded = parse(
         '[[person]]\nname = "Ana"\nvisits = ["22:30-06:45", "08:15-09:00"]\njitter = "10m"\n'

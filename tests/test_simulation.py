@@ -449,3 +449,25 @@ def test_each_source_has_its_own_stream_and_no_two_sources_share_one():
     assert b.person("ben").uniform() == draws["ben"]  # asked first this time
     assert float(b.learner("q_learning").random()) == draws["q_learning"]
     assert Streams(8).person("ben").uniform() != draws["ben"]
+
+
+def test_a_weekend_visitor_comes_on_the_weekend_of_the_scenarios_calendar():
+    """D-26 end to end: the run's start date decides the weekdays (2020-09-14 is a Monday)."""
+    import datetime as dt
+
+    from minisim.scenario import parse_scenario
+
+    scenario = parse_scenario(
+        'start = "2020-09-14T08:00"\nduration = "7d"\n'
+        '[[person]]\nname = "Eva"\nvisits = [{ at = "10:00-12:00", days = "weekends" }]\n',
+        "weekend.toml",
+    )
+    records = []
+    simulation.run(scenario, 1, subscribers=[records.append], mode="shared")
+    start = dt.datetime(2020, 9, 14, 8)
+    arrivals = [
+        start + dt.timedelta(milliseconds=r.t_ms)
+        for r in records
+        if isinstance(r, ev.Presence) and r.present
+    ]
+    assert [(a.strftime("%a"), a.hour) for a in arrivals] == [("Sat", 10), ("Sun", 10)]

@@ -1,20 +1,24 @@
 """People coming to and leaving the robot (docs/model.md §10): daily scripts with jitter, or Poisson
-arrivals with a time-of-day rate profile.
+arrivals with a time-of-day rate profile, either on chosen weekdays, minus the dates a person is
+away or not yet (or no longer) part of the household (D-26).
 
 A person's whole life is drawn from its own stream and never depends on the robot, so every twin
-and every learner meets exactly the same people (D-13).
+and every learner meets exactly the same people (D-13). Which days a visit happens on and which
+dates a person is away never change what is drawn, only what is kept: changing them leaves
+every other visit's jitter and every arrival where it was.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import datetime as dt
+from collections.abc import Iterable, Iterator
 
 from minisim.model.config import DAY, HOUR, Person, Poisson, Scripted
 from minisim.rng import Stream
 
 
 def scripted_intervals(
-    schedule: Scripted, stream: Stream, start_tod_ms: int, duration_ms: int
+    schedule: Scripted, stream: Stream, start_tod_ms: int, duration_ms: int, start_weekday: int = 0
 ) -> Iterator[tuple[int, int]]:
     """Presence intervals ``[arrive, leave)`` in run time for a scripted person.
 
@@ -31,9 +35,12 @@ def scripted_intervals(
         base = day * DAY - start_tod_ms
         if base > duration_ms:
             return
+        weekday = (start_weekday + day) % 7
         for visit in schedule.visits:
             a = base + visit.start_ms + round((2 * stream.uniform() - 1) * j)
             b = base + visit.end_ms + round((2 * stream.uniform() - 1) * j)
+            if weekday not in visit.days:  # drawn all the same: the stream's use is fixed
+                continue
             a = max(a, prev_end, 0)
             if b > a:
                 if a >= duration_ms:
@@ -43,16 +50,19 @@ def scripted_intervals(
         day += 1
 
 
-def _rate_at(schedule: Poisson, tod_ms: int) -> float:
-    """Arrivals per hour at a time of day (windows may pass midnight)."""
+def _rate_at(schedule: Poisson, tod_ms: int, weekday: int = 0) -> float:
+    """Arrivals per hour at a time of day on a weekday (a window passing midnight belongs to
+    the day it starts)."""
     for w in schedule.arrivals:
-        if w.start_ms <= tod_ms < w.end_ms or w.start_ms <= tod_ms + DAY < w.end_ms:
+        if w.start_ms <= tod_ms < w.end_ms and weekday in w.days:
+            return w.per_hour
+        if w.start_ms <= tod_ms + DAY < w.end_ms and (weekday - 1) % 7 in w.days:
             return w.per_hour
     return 0.0
 
 
 def poisson_intervals(
-    schedule: Poisson, stream: Stream, start_tod_ms: int, duration_ms: int
+    schedule: Poisson, stream: Stream, start_tod_ms: int, duration_ms: int, start_weekday: int = 0
 ) -> Iterator[tuple[int, int]]:
     """Intervals with the robot of a Poisson person: a non-homogeneous Poisson arrival process
     while away from it (thinning against the profile's peak rate), each stay drawn from
@@ -67,17 +77,64 @@ def poisson_intervals(
         if t >= duration_ms:
             return
         u = stream.uniform()
-        if u * peak < _rate_at(schedule, (start_tod_ms + int(t)) % DAY):
+        days, tod = divmod(start_tod_ms + int(t), DAY)
+        if u * peak < _rate_at(schedule, tod, (start_weekday + days) % 7):
             arrive = round(t)
             leave = arrive + schedule.stay.sample(stream)
             yield arrive, leave
             t = float(leave)
 
 
-def intervals(
-    person: Person, stream: Stream, start_tod_ms: int, duration_ms: int
+def blocked(person: Person, start: dt.datetime) -> list[tuple[float, float]]:
+    """The run-time spans ``[a, b)`` when ``person`` is not home at all: their ``away`` dates
+    (midnight to midnight) and the time before ``from_date`` and after ``until_date``."""
+    start_date = start.date()
+    tod = (start - dt.datetime.combine(start_date, dt.time())) // dt.timedelta(milliseconds=1)
+
+    def at(day: dt.date) -> int:  # run time of that date's midnight
+        return (day - start_date).days * DAY - tod
+
+    spans = [(at(a), at(b) + DAY) for a, b in person.away]
+    if person.from_date is not None:
+        spans.append((float("-inf"), at(person.from_date)))
+    if person.until_date is not None:
+        spans.append((at(person.until_date) + DAY, float("inf")))
+    merged: list[tuple[float, float]] = []
+    for a, b in sorted(spans):
+        if merged and a <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], b))
+        else:
+            merged.append((a, b))
+    return merged
+
+
+def _outside(
+    spans: Iterable[tuple[int, int]], blocked: list[tuple[float, float]]
 ) -> Iterator[tuple[int, int]]:
-    """Presence intervals of any person, in run time, increasing and disjoint."""
+    """``spans`` (increasing, disjoint) with the ``blocked`` time cut out of them."""
+    for a, b in spans:
+        for x, y in blocked:
+            if y <= a or x >= b:
+                continue
+            if x > a:
+                yield a, int(x)
+            a = max(a, int(min(y, b)))
+            if a >= b:
+                break
+        if a < b:
+            yield a, b
+
+
+def intervals(
+    person: Person, stream: Stream, start: dt.datetime, duration_ms: int
+) -> Iterator[tuple[int, int]]:
+    """Presence intervals of any person, in run time, increasing and disjoint, for a run that
+    starts at ``start`` (wall time: its weekday and time of day decide what each day holds)."""
+    tod = (start - dt.datetime.combine(start.date(), dt.time())) // dt.timedelta(milliseconds=1)
+    weekday = start.weekday()
     if isinstance(person.schedule, Scripted):
-        return scripted_intervals(person.schedule, stream, start_tod_ms, duration_ms)
-    return poisson_intervals(person.schedule, stream, start_tod_ms, duration_ms)
+        spans = scripted_intervals(person.schedule, stream, tod, duration_ms, weekday)
+    else:
+        spans = poisson_intervals(person.schedule, stream, tod, duration_ms, weekday)
+    cut = blocked(person, start)
+    return _outside(spans, cut) if cut else spans

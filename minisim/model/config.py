@@ -14,7 +14,7 @@ import attrs
 
 from minisim.model.distributions import Distribution, Exponential, Fixed, LogNormal, Uniform
 from minisim.model.spaces import BEHAVIOURS, DRIVES, LEARNER_IDS
-from minisim.units import DAY, HOUR, MINUTE, SECOND  # re-exported: configs spell times in ms
+from minisim.units import ALL_DAYS, DAY, HOUR, MINUTE, SECOND  # times re-exported: in ms
 
 
 @attrs.frozen
@@ -170,10 +170,13 @@ class Learning:
 
 @attrs.frozen
 class Visit:
-    """A daily interval [start, end) in ms after midnight; ``end`` past 24 h crosses midnight."""
+    """A daily interval [start, end) in ms after midnight; ``end`` past 24 h crosses midnight.
+    ``days``: the weekdays (0 = Monday) it happens on; a visit crossing midnight belongs to the
+    day it starts (D-26)."""
 
     start_ms: int
     end_ms: int
+    days: frozenset[int] = ALL_DAYS
 
 
 @attrs.frozen
@@ -191,6 +194,7 @@ class RateWindow:
     start_ms: int
     end_ms: int
     per_hour: float
+    days: frozenset[int] = ALL_DAYS
 
 
 @attrs.frozen
@@ -203,8 +207,15 @@ class Poisson:
 
 @attrs.frozen
 class Person:
+    """One person of the household: when they come (``schedule``), and the dates they are not
+    home at all (``away``: inclusive (first, last) spans; ``from_date``/``until_date``: when they
+    are part of the household at all), D-26."""
+
     name: str
     schedule: Scripted | Poisson
+    away: tuple[tuple[dt.date, dt.date], ...] = ()
+    from_date: dt.date | None = None
+    until_date: dt.date | None = None
 
 
 @attrs.frozen

@@ -17,7 +17,7 @@ from minisim.scenario.checker import BAD, Checker, found
 
 __all__ = ["PERSON_KEYS", "people"]
 
-PERSON_KEYS = ("name", "visits", "jitter", "arrivals", "stay")
+PERSON_KEYS = ("name", "visits", "jitter", "arrivals", "stay", "away", "from", "until")
 
 
 def _overlaps(a: tuple[int, int], b: tuple[int, int]) -> bool:
@@ -33,34 +33,37 @@ def _intervals(
     item_key: Callable[[int], str],
     item: Callable[[Checker, object, str], typing.Any],
 ) -> list[tuple[int, typing.Any]]:
-    """Parse a non-empty array of daily intervals; report those overlapping an earlier one.
+    """Parse a non-empty array of daily intervals; report those overlapping an earlier one on a
+    day they share.
 
-    ``item(ck, raw, key)`` returns ``(interval_text, (start, end), payload)`` or ``BAD``. Returns
-    ``(index, parsed)`` for the valid entries that overlap no earlier one.
+    ``item(ck, raw, key)`` returns ``(interval_text, (start, end), payload, days)`` or ``BAD``.
+    Returns ``(index, parsed)`` for the valid entries that overlap no earlier one.
     """
     if not isinstance(raw, list | tuple) or not raw:
         ck.error(key, f"expected a non-empty array of {what}, found {found(raw)}")
         return []
     kept: dict[int, typing.Any] = {}
-    # The kept intervals never overlap one another, so sorted by start they are sorted by end
-    # too: those a new interval meets (for one of the three day shifts) are one contiguous run,
-    # found by bisection; the earliest entry among them is the one reported, as before.
-    starts: list[int] = []
-    ends: list[int] = []
-    index: list[int] = []
+    # Per weekday, the kept intervals of that day never overlap one another, so sorted by start
+    # they are sorted by end too: those a new interval meets (for one of the three day shifts)
+    # are one contiguous run, found by bisection; the earliest entry among them is reported.
+    starts: list[list[int]] = [[] for _ in range(7)]
+    ends: list[list[int]] = [[] for _ in range(7)]
+    index: list[list[int]] = [[] for _ in range(7)]
     for j, entry in enumerate(raw):
         parsed = item(ck, entry, f"{key}[{j}]")
         if parsed is BAD:
             continue
         lo, hi = parsed[1]
+        days = sorted(parsed[3])
         clash = None
-        for shift in (-units.DAY, 0, units.DAY):
-            # other overlaps [lo, hi) shifted: other.start + shift < hi and lo < other.end + shift
-            first_end = bisect.bisect_right(ends, lo - shift)
-            run = index[first_end : bisect.bisect_left(starts, hi - shift)]
-            if run:
-                first = min(run)
-                clash = first if clash is None else min(clash, first)
+        for d in days:
+            for shift in (-units.DAY, 0, units.DAY):
+                # other overlaps [lo, hi) shifted: other.start + shift < hi, lo < other.end + shift
+                first_end = bisect.bisect_right(ends[d], lo - shift)
+                run = index[d][first_end : bisect.bisect_left(starts[d], hi - shift)]
+                if run:
+                    first = min(run)
+                    clash = first if clash is None else min(clash, first)
         if clash is not None:
             ck.error(
                 item_key(j),
@@ -68,17 +71,33 @@ def _intervals(
                 f'which overlaps {key}[{clash}] ("{kept[clash][0]}")',
             )
             continue
-        at = bisect.bisect_left(starts, lo)
-        starts.insert(at, lo)
-        ends.insert(at, hi)
-        index.insert(at, j)
+        for d in days:
+            at = bisect.bisect_left(starts[d], lo)
+            starts[d].insert(at, lo)
+            ends[d].insert(at, hi)
+            index[d].insert(at, j)
         kept[j] = parsed
     return list(kept.items())
 
 
+def _days(ck: Checker, table: Mapping[str, object], key: str) -> typing.Any:
+    if "days" not in table:
+        return units.ALL_DAYS
+    return ck.value(table["days"], f"{key}.days", units.parse_days)
+
+
 def _visit(ck: Checker, raw: object, key: str) -> typing.Any:
+    """A visit: ``"HH:MM-HH:MM"`` (every day) or ``{ at = "HH:MM-HH:MM", days = "mon-fri" }``."""
+    if isinstance(raw, dict):
+        ck.unknown(raw, key, ("at", "days"))
+        if "at" not in raw:
+            ck.error(key, 'expected { at = "HH:MM-HH:MM", days = "mon-fri" }, missing at')
+            return BAD
+        span = ck.value(raw["at"], f"{key}.at", units.parse_interval)
+        days = _days(ck, raw, key)
+        return BAD if BAD in (span, days) else (raw["at"], span, None, days)
     span = ck.value(raw, key, units.parse_interval)
-    return BAD if span is BAD else (raw, span, None)
+    return BAD if span is BAD else (raw, span, None, units.ALL_DAYS)
 
 
 def _scripted(ck: Checker, table: Mapping[str, object], key: str) -> Scripted:
@@ -95,13 +114,13 @@ def _scripted(ck: Checker, table: Mapping[str, object], key: str) -> Scripted:
         lambda j: f"{key}.visits[{j}]",
         _visit,
     )
-    spans = sorted(span for _, (_, span, _) in visits)
-    return Scripted(visits=tuple(Visit(s, e) for s, e in spans), **changes)
+    spans = sorted((span, sorted(days)) for _, (_, span, _, days) in visits)
+    return Scripted(visits=tuple(Visit(s, e, frozenset(d)) for (s, e), d in spans), **changes)
 
 
 def _window(ck: Checker, raw: object, key: str) -> typing.Any:
     table = ck.table(raw, key)
-    ck.unknown(table, key, ("between", "per_hour"))
+    ck.unknown(table, key, ("between", "per_hour", "days"))
     missing = [name for name in ("between", "per_hour") if name not in table]
     if missing:
         ck.error(
@@ -113,7 +132,8 @@ def _window(ck: Checker, raw: object, key: str) -> typing.Any:
     span = ck.value(table["between"], f"{key}.between", units.parse_interval)
     # At most one arrival a second: more is no household, and the arrivals would never end.
     rate = ck.value(table["per_hour"], f"{key}.per_hour", cv.number(0, 3600))
-    return BAD if BAD in (span, rate) else (table["between"], span, rate)
+    days = _days(ck, table, key)
+    return BAD if BAD in (span, rate, days) else (table["between"], span, rate, days)
 
 
 def _poisson(ck: Checker, table: Mapping[str, object], key: str) -> Poisson:
@@ -130,8 +150,10 @@ def _poisson(ck: Checker, table: Mapping[str, object], key: str) -> Poisson:
         lambda j: f"{key}.arrivals[{j}].between",
         _window,
     )
-    rates = sorted((span, rate) for _, (_, span, rate) in windows)
-    return Poisson(arrivals=tuple(RateWindow(s, e, r) for (s, e), r in rates), **changes)
+    rates = sorted((span, rate, sorted(days)) for _, (_, span, rate, days) in windows)
+    return Poisson(
+        arrivals=tuple(RateWindow(s, e, r, frozenset(d)) for (s, e), r, d in rates), **changes
+    )
 
 
 def _person(ck: Checker, raw: object, key: str) -> Person:
@@ -154,7 +176,47 @@ def _person(ck: Checker, raw: object, key: str) -> Person:
     for extra in (k for k in wrong if k in table):
         ck.error(f"{key}.{extra}", f"{extra} applies to {other} only")
     schedule = _scripted(ck, table, key) if scripted else _poisson(ck, table, key)
-    return BAD if name is BAD else Person(name=name, schedule=schedule)
+    dates = _dates(ck, table, key)
+    return BAD if name is BAD or dates is BAD else Person(name=name, schedule=schedule, **dates)
+
+
+def _dates(ck: Checker, table: Mapping[str, object], key: str) -> typing.Any:
+    """``away`` (dates or inclusive ranges), ``from`` and ``until`` (dates), D-26."""
+    out: dict[str, typing.Any] = {}
+    bad = False
+    if "away" in table:
+        raw = table["away"]
+        if not isinstance(raw, list | tuple):
+            ck.error(
+                f"{key}.away",
+                'expected an array of dates or ranges, e.g. ["2020-09-16", '
+                f'"2020-09-20..2020-09-22"], found {found(raw)}',
+            )
+            bad = True
+        else:
+            spans = [
+                ck.value(v, f"{key}.away[{i}]", units.parse_date_span) for i, v in enumerate(raw)
+            ]
+            bad = BAD in spans
+            out["away"] = tuple(sorted(s for s in spans if s is not BAD))
+    for name, field in (("from", "from_date"), ("until", "until_date")):
+        if name in table:
+            span = ck.value(table[name], f"{key}.{name}", _one_date)
+            if span is BAD:
+                bad = True
+            else:
+                out[field] = span
+    if "from_date" in out and "until_date" in out and out["until_date"] < out["from_date"]:
+        ck.error(f"{key}.until", f"expected a date on or after from ({out['from_date']})")
+        bad = True
+    return BAD if bad else out
+
+
+def _one_date(text: object) -> typing.Any:
+    first, last = units.parse_date_span(text)
+    if first != last:
+        raise ValueError(f'expected one date "YYYY-MM-DD", found "{text}"')
+    return first
 
 
 def people(ck: Checker, raw: object) -> tuple[Person, ...]:

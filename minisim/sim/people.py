@@ -21,12 +21,12 @@ if TYPE_CHECKING:
 
 
 def build_household(
-    env: simpy.Environment, scenario: Scenario, streams: Streams, robot: Robot, start_tod_ms: int
+    env: simpy.Environment, scenario: Scenario, streams: Streams, robot: Robot
 ) -> None:
     """Start ``scenario``'s people in ``env`` (each from its own stream) and give ``robot``'s
     user and music sensors their missed and false detections (each from its own stream)."""
     for person in scenario.people:
-        spans = intervals(person, streams.person(person.name), start_tod_ms, scenario.duration_ms)
+        spans = intervals(person, streams.person(person.name), scenario.start, scenario.duration_ms)
         env.process(person_process(env, spans, partial(robot.on_presence, person.name)))
     for sensor, noise, name in (
         (robot.user, scenario.perception.user, "user"),

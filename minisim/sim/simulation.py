@@ -130,7 +130,7 @@ def _build_world(
     streams = Streams(seed)
     env = simpy.Environment()
     robot = Robot(env, scenario.model, streams.durations(), bus, robot_name)
-    build_household(env, scenario, streams, robot, start_time_of_day_ms(scenario))
+    build_household(env, scenario, streams, robot)
     configs = dict(scenario.learning.learners)
     learners = [
         (lid, make_learner(configs[lid], streams.learner(lid), scenario.model))
