@@ -23,6 +23,7 @@ GUIDES = {
     "reproduce": "reproduction.md",
     "calibrate": "reproduction.md",
     "study": "studies.md",
+    "schedule": "../scenarios/README.md",
     "sweep": "sweeps.md",
     "evaluate": "ground-truth.md",
     "oracle": "ground-truth.md",

@@ -30,6 +30,7 @@ COMMANDS = {
     "reproduce": ("plans", "cmd_reproduce"),
     "sweep": ("plans", "cmd_sweep"),
     "study": ("study", "cmd_study"),
+    "schedule": ("schedule", "cmd_schedule"),
     "evaluate": ("values", "cmd_evaluate"),
     "oracle": ("values", "cmd_oracle"),
     "calibrate": ("calibrate", "cmd_calibrate"),

@@ -153,6 +153,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cal.add_argument("--verbose", action="store_true", help="print every point as it is scored")
     cal.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    sch = sub.add_parser(
+        "schedule",
+        help="who is home when, day by day: the household a scenario describes, before a run",
+        description="Draw a scenario's household as a run with the same seed meets it (jitter, "
+        "Poisson arrivals, weekdays, away dates) and show it as a table, and with --plot as a "
+        "picture: one row per date, a bar per person at home.",
+    )
+    sch.add_argument("scenario", type=Path, help="scenario file (TOML, see scenarios/README.md)")
+    sch.add_argument(
+        "--days", type=count_arg(1, 366), default=7, help="how many days, 1 to 366 (default 7)"
+    )
+    sch.add_argument(
+        "--seed", type=seed_arg, default=0, help="the household of minisim run --seed (default 0)"
+    )
+    sch.add_argument("--plot", type=Path, metavar="PNG", help="also draw the schedule as a PNG")
+    sch.add_argument(
+        "--force", action="store_true", help="replace --plot even if minisim did not write it"
+    )
+    add_set(sch)
+    sch.add_argument("--quiet", action="store_true", help="no table")
     std = sub.add_parser(
         "study",
         help="how robust is each learner to perception errors, and how far from the best? "

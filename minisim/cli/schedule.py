@@ -1,0 +1,58 @@
+"""``minisim schedule SCENARIO``: who is home when, day by day, before any run
+(:mod:`minisim.report.schedule`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from rich import box
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from minisim.cli.common import EXIT_FAILED, load_checked, option_overrides, os_message
+
+
+def cmd_schedule(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim.cli.plot import check_plot
+    from minisim.report import schedule
+
+    scenario = load_checked(args.scenario, option_overrides(args))
+    if args.plot is not None:
+        check_plot(args.plot, inputs=[args.scenario], force=args.force, option="--plot")
+    found = schedule.presence(scenario, args.seed, args.days)
+    if not args.quiet:
+        table = Table(
+            title=f"{escape(scenario.name or str(args.scenario))}: who is home (seed {args.seed}, "
+            f"from {scenario.start:%a %Y-%m-%d %H:%M}, {args.days} days)",
+            box=box.SIMPLE_HEAD,
+            pad_edge=False,
+        )
+        table.add_column("date")
+        for name in found:
+            table.add_column(escape(name))
+        for row in schedule.rows(scenario, found, args.days):
+            table.add_row(*map(escape, row))
+        console.print(table)
+        if not found:
+            console.print("nobody lives here: the robot is alone")
+        hours = schedule.hours_home(found)
+        if hours:
+            console.print(
+                "hours home: "
+                + ", ".join(
+                    f"{escape(n)} {h:.1f} h ({h / args.days:.1f} h a day)" for n, h in hours.items()
+                )
+            )
+    if args.plot is not None:
+        from minisim.runner import outputs
+
+        try:
+            fig = schedule.figure(scenario, found, args.days, args.seed)
+            outputs.write_figure(fig, args.plot, dpi=100, metadata={"Software": "minisim"})
+        except OSError as exc:
+            err.print(f"[bold red]error:[/] {escape(os_message(exc))}", highlight=False)
+            return EXIT_FAILED
+        if not args.quiet:
+            console.print(f"plot: {escape(str(args.plot))}")
+    return 0

@@ -1,0 +1,115 @@
+"""``minisim schedule``: a household's presence before any run, so a user sees the routine they
+wrote — who is home when, day by day, as a table and as a picture.
+
+The presence is drawn exactly as a run draws it (each person's own stream of the run's seed,
+:class:`minisim.rng.Streams`): the schedule of ``--seed N`` is the household ``minisim run
+--seed N`` meets. The robot plays no part in it (a person's life never depends on the robot).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
+from minisim.household.people import intervals
+from minisim.model.config import DAY, Scenario
+from minisim.rng import Streams
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+Spans = list[tuple[dt.datetime, dt.datetime]]
+
+
+def presence(scenario: Scenario, seed: int, days: int) -> dict[str, Spans]:
+    """Per person, the wall-clock spans they are home during the first ``days`` days."""
+    streams = Streams(seed)
+    start = scenario.start
+    out: dict[str, Spans] = {}
+    for person in scenario.people:
+        spans = intervals(person, streams.person(person.name), start, days * DAY)
+        out[person.name] = [
+            (start + dt.timedelta(milliseconds=a), start + dt.timedelta(milliseconds=b))
+            for a, b in spans
+        ]
+    return out
+
+
+def dates(scenario: Scenario, days: int) -> list[dt.date]:
+    """The calendar dates the first ``days`` days of the run touch."""
+    first = scenario.start.date()
+    end = scenario.start + dt.timedelta(days=days)
+    last = (end - dt.timedelta(microseconds=1)).date()
+    return [first + dt.timedelta(days=k) for k in range((last - first).days + 1)]
+
+
+def on_date(spans: Spans, day: dt.date) -> list[tuple[dt.datetime, dt.datetime]]:
+    """The parts of ``spans`` that fall on ``day`` (midnight to midnight)."""
+    lo = dt.datetime.combine(day, dt.time())
+    hi = lo + dt.timedelta(days=1)
+    return [(max(a, lo), min(b, hi)) for a, b in spans if a < hi and b > lo]
+
+
+def _hhmm(t: dt.datetime, day: dt.date) -> str:
+    return "24:00" if t.date() > day else t.strftime("%H:%M")
+
+
+def rows(scenario: Scenario, found: Mapping[str, Spans], days: int) -> list[list[str]]:
+    """The table: one row per date, a column per person with the times they are home."""
+    out = []
+    for day in dates(scenario, days):
+        row = [day.strftime("%a %Y-%m-%d")]
+        for name in found:
+            parts = on_date(found[name], day)
+            row.append(", ".join(f"{_hhmm(a, day)}–{_hhmm(b, day)}" for a, b in parts) or "–")
+        out.append(row)
+    return out
+
+
+def hours_home(found: Mapping[str, Spans]) -> dict[str, float]:
+    """Per person, the hours home over the whole schedule."""
+    return {n: sum((b - a).total_seconds() for a, b in s) / 3600 for n, s in found.items()}
+
+
+def figure(scenario: Scenario, found: Mapping[str, Spans], days: int, seed: int) -> Figure:
+    """One row per person per date: a bar wherever the person is home."""
+    from matplotlib.figure import Figure
+
+    from minisim.report.style import OTHER
+
+    names: Sequence[str] = list(found)
+    all_dates = dates(scenario, days)
+    height = 0.8 / max(len(names), 1)
+    fig = Figure(figsize=(10, 0.9 + 0.45 * len(all_dates) * max(len(names), 1) ** 0.5))
+    ax = fig.add_subplot()
+    palette = ["#4c72b0", "#c44e52", "#55a868", "#8172b2", "#ccb974", "#64b5cd", OTHER]
+    for k, name in enumerate(names):
+        colour = palette[k % len(palette)]
+        for i, day in enumerate(all_dates):
+            bars = [
+                (
+                    (a - dt.datetime.combine(day, dt.time())).total_seconds() / 3600,
+                    (b - a).total_seconds() / 3600,
+                )
+                for a, b in on_date(found[name], day)
+            ]
+            y = i + k * height - 0.4
+            ax.broken_barh(bars, (y, height * 0.9), color=colour, label=name if i == 0 else None)
+    run_start = scenario.start
+    run_end = run_start + dt.timedelta(days=days)
+    for t, label in ((run_start, "run starts"), (run_end, "ends")):
+        i = (t.date() - all_dates[0]).days
+        x = t.hour + t.minute / 60
+        ax.plot([x, x], [i - 0.45, i + 0.45], color="black", lw=1.5)
+        ax.annotate(label, (x, i - 0.45), fontsize=7, ha="left", va="bottom")
+    ax.set_yticks(range(len(all_dates)), [d.strftime("%a %d %b") for d in all_dates])
+    ax.invert_yaxis()
+    ax.set_xlim(0, 24)
+    ax.set_xticks(range(0, 25, 3), [f"{h:02d}:00" for h in range(0, 25, 3)])
+    ax.grid(axis="x", alpha=0.3)
+    ax.set_xlabel("time of day")
+    ax.legend(fontsize=8, loc="upper right", bbox_to_anchor=(1.0, 1.12), ncols=len(names) or 1)
+    fig.suptitle(f"{scenario.name or 'scenario'}: who is home, seed {seed}", fontsize=11, x=0.3)
+    fig.tight_layout()
+    return fig

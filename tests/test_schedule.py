@@ -1,0 +1,70 @@
+"""``minisim schedule``: the household a scenario describes, before a run — the same presence
+a run with the same seed meets, as a table and a picture."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from conftest import LOCKDOWN, run_minisim
+
+from minisim import events as ev
+from minisim.report import schedule
+from minisim.scenario import load_scenario, parse_scenario
+from minisim.sim import simulation
+
+
+def test_the_schedule_is_the_presence_a_run_with_the_same_seed_meets():
+    scenario = load_scenario(LOCKDOWN, {"duration": "2d"})
+    found = schedule.presence(scenario, 3, 2)
+    records = []
+    simulation.run(scenario, 3, subscribers=[records.append])
+    start = scenario.start
+    lived = {}
+    for r in records:
+        if isinstance(r, ev.Presence):
+            lived.setdefault(r.person, []).append(
+                (start + dt.timedelta(milliseconds=r.t_ms), r.present)
+            )
+    for name, spans in found.items():
+        drawn = [(t, True) for t, _ in spans] + [(t, False) for _, t in spans]
+        # a stay still going at the run's end has no departure record
+        end = start + dt.timedelta(days=2)
+        assert sorted(x for x in drawn if x[0] < end) == sorted(lived[name]), name
+
+
+def test_rows_show_each_date_and_who_is_home():
+    scenario = parse_scenario(
+        'start = "2020-09-14T00:00"\n'
+        '[[person]]\nname = "Eva"\nvisits = [{ at = "10:00-12:00", days = "weekends" }]\n'
+        '[[person]]\nname = "Tom"\nvisits = ["23:00-01:00"]\naway = ["2020-09-16"]\n',
+        "s.toml",
+    )
+    found = schedule.presence(scenario, 0, 7)
+    rows = schedule.rows(scenario, found, 7)
+    assert [r[0] for r in rows] == [
+        "Mon 2020-09-14",
+        "Tue 2020-09-15",
+        "Wed 2020-09-16",
+        "Thu 2020-09-17",
+        "Fri 2020-09-18",
+        "Sat 2020-09-19",
+        "Sun 2020-09-20",
+    ]
+    assert [r[1] for r in rows] == ["–"] * 5 + ["10:00–12:00"] * 2
+    # Sunday night's visit runs into the start; Tuesday's into Wednesday, cut by the away date
+    assert rows[0][2] == rows[1][2] == "00:00–01:00, 23:00–24:00"
+    assert rows[2][2] == "–"  # away on the 16th: the 15th's night ends at midnight
+    assert schedule.hours_home(found)["Eva"] == 4.0
+
+
+def test_the_command_prints_the_table_and_draws_the_picture(tmp_path):
+    p = run_minisim("schedule", LOCKDOWN, "--days", "2", "--plot", "s.png", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "Mon 2020-09-14" in p.stdout and "Wed 2020-09-16" in p.stdout and "Ana" in p.stdout
+    assert (tmp_path / "s.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (tmp_path / "notes.png").write_text("mine")
+    p = run_minisim("schedule", LOCKDOWN, "--plot", "notes.png", cwd=tmp_path)
+    assert p.returncode == 2 and "not a plot written by minisim" in p.stderr
+    assert (tmp_path / "notes.png").read_text() == "mine"
+    p = run_minisim("schedule", LOCKDOWN, "--days", "0", cwd=tmp_path)
+    assert p.returncode == 2 and "from 1 to 366" in p.stderr
