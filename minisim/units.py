@@ -74,7 +74,7 @@ def _unit_hint(text: str) -> str:
 def _parse_duration_text(text: str) -> int:
     shown = f'"{text}"'
     pos, total, last_rank = 0, Fraction(0), -1
-    stripped = text.rstrip()
+    stripped = text.rstrip().lower()  # "2 Days", "10 MIN": units in any case
     while pos < len(stripped):
         match = _COMPONENT.match(stripped, pos)
         if match is None:

@@ -130,7 +130,8 @@ def test_a_bad_scenario_is_a_located_error_exit_2_and_nothing_written(tmp_path):
     p = run_minisim("run", bad, cwd=tmp_path)
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
-    assert "bad.toml" in p.stderr and "person[1].visits[1]" in p.stderr
+    # a person is named by name, not by the index of their table
+    assert "bad.toml" in p.stderr and 'person "b": visits[1]' in p.stderr
     assert "perception.user.miss_rate" in p.stderr
     assert not (tmp_path / "traces").exists()
 

@@ -393,7 +393,7 @@ def test_visits_on_different_days_may_share_hours_but_not_on_a_shared_day() -> N
         '[[person]]\nname = "A"\nvisits = [{ at = "18:00-19:00", days = "mon-wed" }, '
         '{ at = "18:30-20:00", days = "wed,thu" }]\n'
     )
-    assert "overlaps person[0].visits[0]" in found["person[0].visits[1]"]
+    assert "overlaps visits[0]" in found["person[0].visits[1]"]
 
 
 def test_people_scripted_and_poisson() -> None:
@@ -594,7 +594,7 @@ ERRORS = [
     (
         PERSON + '[[person]]\nname = "B"\nvisits = ["07:00-08:00", "07:30-09:00"]',
         "person[1].visits[1]",
-        'overlaps person[1].visits[0] ("07:00-08:00")',
+        'overlaps visits[0] ("07:00-08:00")',
     ),
     (
         '[[person]]\nname = "A"\nvisits = ["07:00-08:00", "23:00-07:30"]',
@@ -627,7 +627,7 @@ ERRORS = [
         '[[person]]\nname = "A"\narrivals = [{ between = "09:00-12:00", per_hour = 1 }, '
         '{ between = "11:00-13:00", per_hour = 1 }]',
         "person[0].arrivals[1].between",
-        'overlaps person[0].arrivals[0] ("09:00-12:00")',
+        'overlaps arrivals[0] ("09:00-12:00")',
     ),
     (
         '[[person]]\nname = "A"\narrivals = [{ per_hour = 1 }]',
@@ -800,7 +800,7 @@ def test_eight_thousand_visits_are_checked_quickly_and_an_overlap_is_still_found
     assert found == {
         "person[0].visits[8000]": (
             f'expected visits that do not overlap (modulo 24 h), found "{clash}", '
-            f'which overlaps person[0].visits[4321] ("{visits[4321]}")'
+            f'which overlaps visits[4321] ("{visits[4321]}")'
         )
     }
 
@@ -821,7 +821,7 @@ def test_the_overlap_check_reports_what_the_pairwise_check_did(slots) -> None:
         else:
             expected[f"person[0].visits[{j}]"] = (
                 f'expected visits that do not overlap (modulo 24 h), found "{texts[j]}", '
-                f'which overlaps person[0].visits[{clash}] ("{texts[clash]}")'
+                f'which overlaps visits[{clash}] ("{texts[clash]}")'
             )
     text = '[[person]]\nname = "A"\nvisits = [' + ", ".join(f'"{v}"' for v in texts) + "]\n"
     if expected:
@@ -843,3 +843,18 @@ def test_a_file_with_hundreds_of_problems_prints_the_first_twenty_and_a_count() 
     with pytest.raises(ScenarioError) as caught:
         parse("\n".join(f"bad{i} = 1" for i in range(20)))
     assert len(str(caught.value).splitlines()) == 20 and "more problem" not in str(caught.value)
+
+
+def test_messages_name_a_person_by_name_and_hint_at_the_fix() -> None:
+    with pytest.raises(ScenarioError) as caught:
+        parse(
+            '[[person]]\nname = "Ana"\nvisits = ["08:00-09:00"]\njitter = "15"\n'
+            '[[person]]\nname = "Luis"\nvisits = ["08:00-09:00", "08:30-10:00"]\n'
+            "[perception.user]\nmiss_rate = 8\n"
+        )
+    text = str(caught.value)
+    assert 'person "Ana": jitter:' in text and '"15s"?' in text
+    assert 'person "Luis": visits[1]: ' in text and 'overlaps visits[0] ("08:00-09:00")' in text
+    assert "found 8 (a fraction: did you mean 0.08?)" in text
+    # the keys stay the paths, for callers that match on them
+    assert {i.key for i in caught.value.issues} >= {"person[0].jitter", "person[1].visits[1]"}

@@ -102,7 +102,9 @@ def test_default_note_is_unchanged() -> None:
     (issue,) = caught.value.issues
     assert issue.message.endswith(" (from override perception.user.miss_rate = 2)")
     assert issue.override == "perception.user.miss_rate"
-    assert issue.without_note().message == "expected a number in [0, 1), found 2"
+    assert issue.without_note().message == (
+        "expected a number in [0, 1), found 2 (a fraction: did you mean 0.02?)"
+    )
 
 
 def test_origin_names_the_command_line_option() -> None:
@@ -112,7 +114,7 @@ def test_origin_names_the_command_line_option() -> None:
     (issue,) = caught.value.issues
     assert str(issue) == (
         f"{HOUSE}: perception.user.miss_rate: expected a number in [0, 1), found 2 "
-        "(from --set perception.user.miss_rate=2)"
+        "(a fraction: did you mean 0.02?) (from --set perception.user.miss_rate=2)"
     )
 
 

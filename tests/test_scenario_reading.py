@@ -102,3 +102,14 @@ def test_a_scenario_a_parent_or_a_policy_that_is_no_regular_file_is_refused_at_o
     huge.write_text("# " + "x" * (1 << 20))
     with pytest.raises(ScenarioError, match="over 1 MB"):
         load_scenario(huge)
+
+
+def test_an_unquoted_duration_gets_the_quotes_it_needs() -> None:
+    with pytest.raises(ScenarioError) as caught:
+        read_toml('name = "x"\nduration = 2d\n', "x.toml")
+    assert 'durations are strings: "2d"' in str(caught.value) and caught.value.line == 2
+    with pytest.raises(ScenarioError, match='durations are strings: "15 min"'):
+        read_toml("jitter = 15 min  # a comment\n", "x.toml")
+    with pytest.raises(ScenarioError) as other:
+        read_toml("x = [1, 2\n", "x.toml")
+    assert "durations are strings" not in str(other.value)

@@ -36,6 +36,9 @@ from minisim.units import (
         ("5d", 5 * DAY),
         ("1h30m", 90 * MINUTE),
         ("1h 30m", 90 * MINUTE),
+        ("2 Days", 2 * DAY),  # units in any case
+        ("5 Minutes", 5 * MINUTE),
+        ("10 MIN", 10 * MINUTE),
         ("1d 2h 3m 4s 5ms", DAY + 2 * HOUR + 3 * MINUTE + 4 * SECOND + 5),
         (" 2 s ", 2 * SECOND),
         ("1.5h", 90 * MINUTE),
@@ -61,7 +64,6 @@ def test_parse_duration(text: object, ms: int) -> None:
         ("", "expected a duration"),
         ("abc", "expected a duration"),
         ("5 fortnights", "expected a duration"),
-        ("5 Minutes", "expected a duration"),  # lower case only
         ("10 minn", "expected a duration"),
         ("1 h, 30 min", "expected a duration"),  # no commas
         ("1 hour and 30 minutes", "expected a duration"),

@@ -79,7 +79,10 @@ def number(
         below = low is not None and (raw < low or (low_open and raw == low))
         above = high is not None and (raw > high or (high_open and raw == high))
         if below or above:
-            raise ValueError(f"expected a number{shown}, found {raw!r}")
+            hint = ""
+            if low == 0 and high == 1 and 1 <= raw <= 100:  # a percentage for a fraction
+                hint = f" (a fraction: did you mean {raw / 100:g}?)"
+            raise ValueError(f"expected a number{shown}, found {raw!r}{hint}")
         return float(raw)
 
     return convert

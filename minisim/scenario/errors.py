@@ -34,10 +34,14 @@ class Issue:
     column: int | None = None
     override: str = ""
     note: str = ""
+    #: How the key is shown, when it reads better than the path: ``person "Ana": visits[1]``
+    #: for ``person[0].visits[1]`` (the key stays the path, for callers that match on it).
+    label: str = ""
 
     def __str__(self) -> str:
         where = self.source if self.line is None else f"{self.source}:{self.line}:{self.column}"
-        return f"{where}: {self.key}: {self.message}" if self.key else f"{where}: {self.message}"
+        key = self.label or self.key
+        return f"{where}: {key}: {self.message}" if key else f"{where}: {self.message}"
 
     def without_note(self) -> Issue:
         """The same problem without the note naming its override."""

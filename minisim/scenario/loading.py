@@ -7,14 +7,15 @@ env) can re-parse it with other overrides; ``source_path`` lets its ``extends`` 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import re
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import attrs
 
 from minisim.model.config import Scenario
 from minisim.scenario.checker import Checker
-from minisim.scenario.errors import ScenarioError, error_from_issues
+from minisim.scenario.errors import Issue, ScenarioError, error_from_issues
 from minisim.scenario.extends import resolve_extends
 from minisim.scenario.overrides import Origin, apply_overrides, note_maker
 from minisim.scenario.toml_text import read_file, read_toml
@@ -42,8 +43,29 @@ def parse_scenario(
     apply_overrides(ck, resolved.raw)
     built = scenario(ck, resolved.raw, Path(source).stem)
     if ck.issues:
-        raise error_from_issues(ck.issues)
+        raise error_from_issues(name_people(ck.issues, resolved.raw))
     return attrs.evolve(built, source_path=source, source_text=text, extends_sources=resolved.files)
+
+
+_PERSON = re.compile(r"person\[(\d+)\](?:\.(.*))?$")
+
+
+def name_people(issues: Sequence[Issue], raw: Mapping[str, object]) -> list[Issue]:
+    """The issues, a person's shown by their name: ``person "Ana": visits[1]`` rather than
+    ``person[0].visits[1]`` (a user thinks of Ana, not of the first table)."""
+    people = raw.get("person")
+    out = []
+    for issue in issues:
+        m = _PERSON.match(issue.key)
+        entry = None
+        if m and isinstance(people, list) and int(m[1]) < len(people):
+            entry = people[int(m[1])]
+        name = entry.get("name") if isinstance(entry, dict) else None
+        if isinstance(name, str) and name.strip() and m:
+            shown = f'person "{name}"' + (f": {m[2]}" if m[2] else "")
+            issue = attrs.evolve(issue, label=shown)
+        out.append(issue)
+    return out
 
 
 def load_scenario(

@@ -68,7 +68,7 @@ def _intervals(
             ck.error(
                 item_key(j),
                 f'expected {what} that do not overlap (modulo 24 h), found "{parsed[0]}", '
-                f'which overlaps {key}[{clash}] ("{kept[clash][0]}")',
+                f'which overlaps {key.rpartition(".")[2]}[{clash}] ("{kept[clash][0]}")',
             )
             continue
         for d in days:

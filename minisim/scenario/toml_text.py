@@ -41,7 +41,16 @@ def syntax_error(source: str, text: str, err: tomllib.TOMLDecodeError) -> Scenar
     else:  # "(at end of document)"
         message = message.replace(" (at end of document)", " at the end of the file")
         line, column = text.count("\n") + 1, len(text) - text.rfind("\n")
+    lines = text.splitlines()
+    if 1 <= line <= len(lines):
+        bare = _BARE_DURATION.search(lines[line - 1])
+        if bare:  # duration = 2d: TOML has no such value
+            message += f' (durations are strings: "{bare[1]}")'
     return ScenarioError(source, "", f"invalid TOML: {message}", line=line, column=column)
+
+
+#: ``key = 2d`` or ``jitter = 15 min``: a duration written without its quotes.
+_BARE_DURATION = re.compile(r"=\s*(\d+(?:\.\d+)?\s*[A-Za-z]+(?:\s*\d+\s*[A-Za-z]+)*)\s*(?:#.*)?$")
 
 
 def read_toml(text: str, source: str) -> dict[str, Any]:
