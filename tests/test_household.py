@@ -247,3 +247,46 @@ def test_away_dates_and_from_until_cut_the_presence_at_midnight():
     assert (dt.datetime(2020, 9, 16, 22), dt.datetime(2020, 9, 17)) in wall
     assert wall[-1] == (dt.datetime(2020, 9, 19, 22), dt.datetime(2020, 9, 20))
     assert all(dt.date(2020, 9, 15) <= a.date() <= dt.date(2020, 9, 19) for a, _ in wall)
+
+
+def _covered(bursts, t0, t1, step=1000):
+    """The fraction of [t0, t1) a burst sequence covers, walking its bursts."""
+    covered, t = 0, t0
+    while t < t1:
+        bursts.active(t)
+        if bursts.start == NEVER:
+            break
+        a, b = max(bursts.start, t), min(bursts.end, t1)
+        if a < t1:
+            covered += max(0, b - a)
+        t = max(bursts.end, t + 1)
+    return covered / (t1 - t0)
+
+
+def test_bursts_by_the_time_of_day_cover_each_windows_fraction():
+    """D-27: inside 20:00-07:00 the miss bursts cover 40 % of the time, outside 3 %: measured
+    over 60 days, each within 3 standard errors (the spread of the daily fractions)."""
+    from minisim.sim.perception import WindowedBursts
+
+    windows = [(20 * HOUR, 31 * HOUR, 0.4, 3000)]
+    bursts = WindowedBursts(0.03, 3000, windows, 0, stream(9))
+    inside, outside = [], []
+    for day in range(60):
+        base = day * DAY
+        outside.append(_covered(bursts, base + 7 * HOUR, base + 20 * HOUR))
+        inside.append(_covered(bursts, base + 20 * HOUR, base + 31 * HOUR))
+    for xs, target in ((inside, 0.4), (outside, 0.03)):
+        mean = float(np.mean(xs))
+        se = float(np.std(xs, ddof=1) / np.sqrt(len(xs)))
+        assert abs(mean - target) < 3 * se + 1e-3, (mean, target, se)
+
+
+def test_a_window_with_no_bursts_has_none_and_the_sequence_goes_on_after_it():
+    from minisim.sim.perception import WindowedBursts
+
+    bursts = WindowedBursts(0.2, 2000, [(0, 12 * HOUR, 0.0, 2000)], 0, stream(3))
+    starts = []
+    while bursts.start < 10 * DAY:
+        starts.append(bursts.start)
+        bursts.active(bursts.end)
+    assert starts and all(s % DAY >= 12 * HOUR for s in starts)

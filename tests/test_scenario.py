@@ -858,3 +858,44 @@ def test_messages_name_a_person_by_name_and_hint_at_the_fix() -> None:
     assert "found 8 (a fraction: did you mean 0.08?)" in text
     # the keys stay the paths, for callers that match on them
     assert {i.key for i in caught.value.issues} >= {"person[0].jitter", "person[1].visits[1]"}
+
+
+def test_perception_by_the_time_of_day() -> None:
+    loaded = parse(
+        "[perception.user]\nmiss_rate = 0.03\nby_time = [\n"
+        '  { between = "20:00-07:00", miss_rate = 0.2 },\n'
+        '  { between = "12:00-13:00", false_rate = 0.1, false_length = "5s" },\n]\n'
+    )
+    night, noon = loaded.perception.user.by_time
+    assert (night.start_ms, night.end_ms, night.miss_rate) == (20 * HOUR, 31 * HOUR, 0.2)
+    assert (night.miss_ms, night.false_rate) == (3 * SECOND, 0.0)  # the sensor's own values
+    assert (noon.miss_rate, noon.false_rate, noon.false_ms) == (0.03, 0.1, 5 * SECOND)
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "says"),
+    [
+        ("by_time = [{ miss_rate = 0.2 }]", "perception.user.by_time[0]", "missing between"),
+        ('by_time = [{ between = "20:00-07:00" }]', "perception.user.by_time[0]", "at least one"),
+        (
+            'by_time = [{ between = "20:00-07:00", miss_rate = 0.2 }, '
+            '{ between = "06:00-08:00", miss_rate = 0.1 }]',
+            "perception.user.by_time[1].between",
+            "overlaps by_time[0]",
+        ),
+        (
+            'by_time = [{ between = "20:00-07:00", miss_rate = 2 }]',
+            "perception.user.by_time[0].miss_rate",
+            "[0, 1)",
+        ),
+        (
+            'by_time = [{ between = "20:00-07:00", colour = 1 }]',
+            "perception.user.by_time[0].colour",
+            "unknown",
+        ),
+        ("by_time = []", "perception.user.by_time", "non-empty"),
+    ],
+)
+def test_bad_perception_windows_are_located(text: str, key: str, says: str) -> None:
+    found = issues("[perception.user]\n" + text + "\n")
+    assert key in found and says in found[key], found

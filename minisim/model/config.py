@@ -231,6 +231,21 @@ class SensorNoise:
     miss_ms: int = 3 * SECOND
     false_rate: float = 0.0
     false_ms: int = 2 * SECOND
+    #: Time-of-day windows with their own values (D-27), the sensor's holding outside them.
+    by_time: tuple[NoiseWindow, ...] = ()
+
+
+@attrs.frozen
+class NoiseWindow:
+    """A sensor's values between two times of day (``end_ms`` past 24 h crosses midnight),
+    every value resolved (those a window does not give are the sensor's)."""
+
+    start_ms: int
+    end_ms: int
+    miss_rate: float
+    miss_ms: int
+    false_rate: float
+    false_ms: int
 
 
 @attrs.frozen
@@ -301,6 +316,7 @@ __all__ = [
     "LogNormal",
     "Metrics",
     "Model",
+    "NoiseWindow",
     "Perception",
     "Person",
     "Poisson",

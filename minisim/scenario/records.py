@@ -8,9 +8,18 @@ from collections.abc import Mapping
 import attrs
 
 from minisim import units
-from minisim.model.config import Metrics, Model, Perception, Scenario, Trace
+from minisim.model.config import (
+    Metrics,
+    Model,
+    NoiseWindow,
+    Perception,
+    Scenario,
+    SensorNoise,
+    Trace,
+)
 from minisim.scenario import convert as cv
-from minisim.scenario.checker import Checker
+from minisim.scenario.checker import BAD, Checker, found
+from minisim.scenario.people import _overlaps
 
 __all__ = [
     "METRICS_FIELDS",
@@ -53,9 +62,64 @@ def perception(ck: Checker, table: Mapping[str, object]) -> Perception:
     for sensor in sensors:
         if sensor in table:
             key = f"perception.{sensor}"
-            fields = ck.fields(ck.table(table[sensor], key), key, SENSOR_FIELDS)
-            changes[sensor] = attrs.evolve(getattr(base, sensor), **fields)
+            raw = ck.table(table[sensor], key)
+            fields = ck.fields({k: v for k, v in raw.items() if k != "by_time"}, key, SENSOR_FIELDS)
+            noise = attrs.evolve(getattr(base, sensor), **fields)
+            if "by_time" in raw:
+                windows = _by_time(ck, raw["by_time"], f"{key}.by_time", noise)
+                noise = attrs.evolve(noise, by_time=windows)
+            changes[sensor] = noise
     return attrs.evolve(base, **changes)
+
+
+def _by_time(ck: Checker, raw: object, key: str, noise: SensorNoise) -> tuple[NoiseWindow, ...]:
+    """``by_time = [{ between = "20:00-07:00", miss_rate = 0.2 }, ...]``: windows of the day
+    with their own values (any of the sensor's four), the sensor's values elsewhere (D-27)."""
+    if not isinstance(raw, list | tuple) or not raw:
+        ck.error(
+            key,
+            'expected a non-empty array of { between = "HH:MM-HH:MM", miss_rate = ... }, '
+            f"found {found(raw)}",
+        )
+        return ()
+    out: list[NoiseWindow] = []
+    texts: list[str] = []
+    for i, entry in enumerate(raw):
+        where = f"{key}[{i}]"
+        table = ck.table(entry, where)
+        if "between" not in table:
+            ck.error(where, 'expected { between = "HH:MM-HH:MM", ... }, missing between')
+            continue
+        span = ck.value(table["between"], f"{where}.between", units.parse_interval)
+        rest = {k: v for k, v in table.items() if k != "between"}
+        if not rest:
+            ck.error(where, f"expected at least one of {', '.join(SENSOR_FIELDS)} to change")
+        fields = ck.fields(rest, where, SENSOR_FIELDS)
+        if span is BAD:
+            continue
+        clash = next(
+            (j for j, w in enumerate(out) if _overlaps((w.start_ms, w.end_ms), span)), None
+        )
+        if clash is not None:
+            ck.error(
+                f"{where}.between",
+                f'expected windows that do not overlap, found "{table["between"]}", which '
+                f'overlaps by_time[{clash}] ("{texts[clash]}")',
+            )
+            continue
+        values = attrs.evolve(noise, **fields)
+        out.append(
+            NoiseWindow(
+                span[0],
+                span[1],
+                values.miss_rate,
+                values.miss_ms,
+                values.false_rate,
+                values.false_ms,
+            )
+        )
+        texts.append(str(table["between"]))
+    return tuple(out)
 
 
 def metrics(ck: Checker, table: Mapping[str, object]) -> tuple[Metrics, bool]:

@@ -14,7 +14,7 @@ import simpy
 from minisim.household.people import intervals
 from minisim.model.config import Scenario
 from minisim.rng import Streams
-from minisim.sim.perception import RandomBursts
+from minisim.sim.perception import RandomBursts, WindowedBursts
 
 if TYPE_CHECKING:
     from minisim.sim.robot import Robot
@@ -28,14 +28,36 @@ def build_household(
     for person in scenario.people:
         spans = intervals(person, streams.person(person.name), scenario.start, scenario.duration_ms)
         env.process(person_process(env, spans, partial(robot.on_presence, person.name)))
+    start = scenario.start
+    tod = (start.hour * 3600 + start.minute * 60 + start.second) * 1000
     for sensor, noise, name in (
         (robot.user, scenario.perception.user, "user"),
         (robot.music_sensor, scenario.perception.music, "music"),
     ):
-        sensor.set_noise(
-            RandomBursts(noise.miss_rate, noise.miss_ms, streams.perception(name, "miss")),
-            RandomBursts(noise.false_rate, noise.false_ms, streams.perception(name, "false")),
-        )
+        miss, false = streams.perception(name, "miss"), streams.perception(name, "false")
+        if noise.by_time:  # D-27: values by the time of day
+            w = noise.by_time
+            sensor.set_noise(
+                WindowedBursts(
+                    noise.miss_rate,
+                    noise.miss_ms,
+                    [(x.start_ms, x.end_ms, x.miss_rate, x.miss_ms) for x in w],
+                    tod,
+                    miss,
+                ),
+                WindowedBursts(
+                    noise.false_rate,
+                    noise.false_ms,
+                    [(x.start_ms, x.end_ms, x.false_rate, x.false_ms) for x in w],
+                    tod,
+                    false,
+                ),
+            )
+        else:
+            sensor.set_noise(
+                RandomBursts(noise.miss_rate, noise.miss_ms, miss),
+                RandomBursts(noise.false_rate, noise.false_ms, false),
+            )
 
 
 def person_process(

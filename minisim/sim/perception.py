@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable
 
 import simpy
 
+from minisim.model.config import DAY
 from minisim.rng import Stream
 from minisim.sim.simpy_fast import Wakeup, call_later, now
 
@@ -58,6 +59,76 @@ class RandomBursts:
 
     def next_change(self, t: int) -> float:
         """The first instant after ``t`` at which :meth:`active` changes (NEVER if none)."""
+        return self.end if self.active(t) else self.start
+
+
+class WindowedBursts:
+    """:class:`RandomBursts` whose fraction and mean burst length change with the time of day:
+    ``windows`` are ``(start_ms, end_ms, fraction, mean_burst_ms)`` after midnight (``end`` past
+    24 h crosses midnight; they do not overlap), the base values hold outside them; the run
+    starts ``start_tod_ms`` after midnight.
+
+    D-27: gaps are exponential, hence memoryless, so at a window boundary the running gap is
+    drawn again with the new window's values: burst starts are a Poisson process whose rate is
+    the window's, exactly. A burst running across a boundary keeps the length drawn when it
+    started (a person missed at 19:59 is not suddenly seen at 20:00).
+    """
+
+    __slots__ = ("_stream", "_base", "_windows", "_bounds", "_tod", "start", "end")
+
+    def __init__(
+        self,
+        fraction: float,
+        mean_burst_ms: int,
+        windows: Iterable[tuple[int, int, float, int]],
+        start_tod_ms: int,
+        stream: Stream,
+    ) -> None:
+        self._stream = stream
+        self._base = (fraction, mean_burst_ms)
+        self._windows = tuple(windows)
+        self._bounds = sorted({b % DAY for w in self._windows for b in (w[0], w[1])})
+        self._tod = start_tod_ms
+        self.end = 0
+        self._next()
+
+    def _params(self, t: float) -> tuple[float, int]:
+        tod = (self._tod + t) % DAY
+        for start, end, fraction, mean in self._windows:
+            if start <= tod < end or start <= tod + DAY < end:
+                return fraction, mean
+        return self._base
+
+    def _boundary_after(self, t: float) -> float:
+        tod = (self._tod + t) % DAY
+        ahead = [(b - tod) % DAY or DAY for b in self._bounds]
+        return t + min(ahead) if ahead else NEVER
+
+    def _next(self) -> None:
+        p = self.end
+        while True:
+            fraction, mean = self._params(p)
+            boundary = self._boundary_after(p)
+            if fraction <= 0:
+                if boundary == NEVER:
+                    self.start = self.end = NEVER
+                    return
+                p = boundary
+                continue
+            gap = self._stream.exponential(mean * (1 - fraction) / fraction)
+            if p + gap >= boundary:
+                p = boundary  # memoryless: the gap starts again under the next window's values
+                continue
+            self.start = round(p + gap)
+            self.end = self.start + max(1, round(self._stream.exponential(mean)))
+            return
+
+    def active(self, t: int) -> bool:
+        while self.end <= t:
+            self._next()
+        return self.start <= t
+
+    def next_change(self, t: int) -> float:
         return self.end if self.active(t) else self.start
 
 
