@@ -109,6 +109,8 @@ def parse_duration(value: object) -> int:
         return _parse_duration_text(value)
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"expected {DURATION_HELP}, found {value!r}")
+    if isinstance(value, int) and value > 10**12:  # 30,000 years of seconds: no run is longer
+        raise ValueError(f"expected {DURATION_HELP}, found an integer of {len(str(value))} digits")
     if not math.isfinite(value) or value < 0:
         raise ValueError(f"expected {DURATION_HELP} (finite, not negative), found {value!r}")
     # repr() of a float is the shortest decimal that reads back as it: 0.2 -> "0.2" -> 200 ms.

@@ -33,6 +33,8 @@ CASES = [
     # (arguments, words the one message must hold)
     (["run", "sc.toml", "--seed", "٣"], "non-negative integer"),
     (["run", "sc.toml", "--seed", "-1"], "non-negative integer"),
+    (["run", "sc.toml", "--seed", str(2**64)], "below 2**64"),
+    (["run", "sc.toml", "--seed", "9" * 5000], "below 2**64"),
     (["run", "sc.toml", "--out", "sc.toml"], "ends in .mcap"),
     (["run", "sc.toml", "--out", "notes.mcap"], "not a trace written by minisim"),
     (["run", "sc.toml", "--out", "folder"], "ends in .mcap"),
@@ -122,3 +124,49 @@ def test_values_that_would_crash_a_run_are_refused_before_it(workspace, text, ke
     assert p.returncode == 2, p.stderr
     assert key in p.stderr and words in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert _tree(workspace) == before
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("x = " + "9" * 5000, "a number too long to read"),
+        ("duration = " + "9" * 320, "an integer of 320 digits"),
+        ("[perception.user]\nmiss_rate = " + "9" * 400, "an integer of 400 digits"),
+    ],
+    ids=["5000 digits", "duration", "rate"],
+)
+def test_huge_integers_are_one_message_not_a_traceback(workspace, text, words):
+    (workspace / "huge.toml").write_text(text + "\n")
+    p = run_minisim("run", "huge.toml", "--no-trace", cwd=workspace)
+    assert p.returncode == 2 and words in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
+
+
+@pytest.mark.slow
+def test_standard_output_closed_full_or_cut_short(workspace):
+    """| head is no error (exit 0, nothing on stderr); a closed stdout is written nowhere; a
+    full one is one line and exit 1 — never a traceback."""
+    import subprocess
+    import sys
+
+    run = [sys.executable, "-m", "minisim", "run", "sc.toml", "--duration", "1h", "--no-trace"]
+    head = subprocess.run(
+        ["bash", "-c", "set -o pipefail; " + " ".join(run) + " | head -1"],
+        cwd=workspace,
+        capture_output=True,
+        text=True,
+    )
+    assert head.returncode == 0 and head.stderr == "", head.stderr
+    closed = subprocess.run(
+        ["bash", "-c", " ".join(run) + " >&-"], cwd=workspace, capture_output=True, text=True
+    )
+    assert closed.returncode == 0 and "Traceback" not in closed.stderr, closed.stderr
+    full = subprocess.run(
+        ["bash", "-c", " ".join(run) + " > /dev/full"],
+        cwd=workspace,
+        capture_output=True,
+        text=True,
+    )
+    assert full.returncode == 1 and "Traceback" not in full.stderr
+    assert "cannot write to standard output" in full.stderr

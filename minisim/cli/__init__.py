@@ -45,8 +45,22 @@ def command(name: str):
     return getattr(importlib.import_module(f"minisim.cli.{module}"), function)
 
 
+def _quiet_stdout() -> None:
+    """From here on, standard output goes nowhere (it was closed, or its reader left)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (AttributeError, OSError, ValueError):
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the rest of the process
+    finally:
+        os.close(devnull)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``minisim`` console script; returns the exit status."""
+    for name in ("stdout", "stderr"):  # started with a stream closed (>&-): write nowhere
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w"))  # noqa: SIM115
     try:
         # argparse first: --help and a bad option need neither rich nor any command module
         args = build_parser().parse_args(argv)
@@ -59,10 +73,26 @@ def main(argv: list[str] | None = None) -> int:
     # columns and cut long cells short ("23.1 [22.5, 23…"): there they may take up to
     # LOG_WIDTH (COLUMNS, when set, still rules).
     wide = not sys.stdout.isatty() and "COLUMNS" not in os.environ
-    console = Console(soft_wrap=True, width=LOG_WIDTH if wide else None)
+
+    class _Console(Console):
+        def on_broken_pipe(self) -> None:  # rich would exit 1: let main stop quietly instead
+            raise BrokenPipeError
+
+    console = _Console(soft_wrap=True, width=LOG_WIDTH if wide else None)
     err = Console(stderr=True, soft_wrap=True)
     try:
         return command(args.command)(args, console, err)
+    except BrokenPipeError:
+        # `minisim ... | head`: the reader has what it wanted; like any Unix tool, stop quietly
+        _quiet_stdout()
+        return 0
+    except OSError as exc:
+        if exc.filename is not None:
+            raise  # a file's error belongs to the command, which names the file
+        # standard output itself failed (a full disk, /dev/full): every file is written whole
+        _quiet_stdout()
+        sys.stderr.write(f"error: cannot write to standard output: {exc.strerror or exc}\n")
+        return EXIT_FAILED
     except UsageError as exc:
         from rich.markup import escape
 

@@ -31,9 +31,11 @@ class UsageError(Exception):
 
 def seed_arg(text: str) -> int:
     # ASCII digits only: int() also reads other scripts' digits ("٣" is 3), a seed nobody typed.
-    value = int(text) if text.isascii() and text.isdigit() else -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    value = int(text) if text.isascii() and text.isdigit() and len(text) <= 20 else -1
+    if value < 0 or value >= 2**64:
+        raise argparse.ArgumentTypeError(
+            f"expected a non-negative integer below 2**64, got {text[:40]!r}"
+        )
     return value
 
 

@@ -69,6 +69,12 @@ def number(
         shown = ""
 
     def convert(raw: object) -> float:
+        if isinstance(raw, int) and not isinstance(raw, bool) and abs(raw) > MAX_MAGNITUDE:
+            digits = len(str(abs(raw)))
+            raise ValueError(
+                f"expected a number{shown} of magnitude at most {MAX_MAGNITUDE:g}, found an "
+                f"integer of {digits} digits"
+            )
         if isinstance(raw, bool) or not isinstance(raw, int | float) or not math.isfinite(raw):
             raise ValueError(f"expected a finite number{shown}, found {found(raw)}")
         if abs(raw) > MAX_MAGNITUDE:

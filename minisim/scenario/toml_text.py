@@ -72,6 +72,10 @@ def read_toml(text: str, source: str) -> dict[str, Any]:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise syntax_error(source, text, err) from None
+    except ValueError as err:  # an integer of thousands of digits (Python's conversion limit)
+        raise ScenarioError(
+            source, "", f"invalid TOML: a number too long to read ({err}); no value needs it"
+        ) from None
     except RecursionError:
         line, column = _deep_position(text)
         raise ScenarioError(
