@@ -68,3 +68,12 @@ def test_the_command_prints_the_table_and_draws_the_picture(tmp_path):
     assert (tmp_path / "notes.png").read_text() == "mine"
     p = run_minisim("schedule", LOCKDOWN, "--days", "0", cwd=tmp_path)
     assert p.returncode == 2 and "from 1 to 366" in p.stderr
+
+
+def test_the_picture_shades_the_hours_the_detector_sees_worse():
+    scenario = load_scenario(LOCKDOWN.parent / "older-adult-with-carer.toml")
+    found = schedule.presence(scenario, 0, 7)
+    fig = schedule.figure(scenario, found, 7, 0)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "detector misses 15% of presence" in labels
+    assert {"Carmen", "carer", "family"} <= set(labels)

@@ -96,6 +96,7 @@ def figure(scenario: Scenario, found: Mapping[str, Spans], days: int, seed: int)
             ]
             y = i + k * height - 0.4
             ax.broken_barh(bars, (y, height * 0.9), color=colour, label=name if i == 0 else None)
+    _shade_perception(ax, scenario, len(all_dates))
     run_start = scenario.start
     run_end = run_start + dt.timedelta(days=days)
     for t, label in ((run_start, "run starts"), (run_end, "ends")):
@@ -113,3 +114,32 @@ def figure(scenario: Scenario, found: Mapping[str, Spans], days: int, seed: int)
     fig.suptitle(f"{scenario.name or 'scenario'}: who is home, seed {seed}", fontsize=11, x=0.3)
     fig.tight_layout()
     return fig
+
+
+def _shade_perception(ax, scenario: Scenario, n_dates: int) -> None:
+    """Shade the hours the person detector misses people more than usual (``by_time``)."""
+    user = scenario.perception.user
+    labelled = False
+    for w in user.by_time:
+        if w.miss_rate <= user.miss_rate:
+            continue
+        start_h, end_h = w.start_ms / 3_600_000, w.end_ms / 3_600_000
+        spans = [(start_h, min(end_h, 24.0))] + ([(0.0, end_h - 24.0)] if end_h > 24 else [])
+        for a, b in spans:
+            ax.axvspan(
+                a,
+                b,
+                color="#999999",
+                alpha=0.18,
+                lw=0,
+                label=None if labelled else f"detector misses {w.miss_rate:.0%} of presence",
+            )
+            labelled = True
+    if user.miss_rate > 0:
+        ax.text(
+            0.0,
+            n_dates - 0.35,
+            f"elsewhere the detector misses {user.miss_rate:.0%}",
+            fontsize=7,
+            color="#555555",
+        )
