@@ -27,7 +27,27 @@ from minisim.sim.simpy_fast import Wakeup, call_later, now
 NEVER = float("inf")
 
 
-class RandomBursts:
+class _DrawnBursts:
+    """What every drawn burst sequence shares: ``[start, end)`` is the current or next burst,
+    ``_next()`` draws the one after it."""
+
+    __slots__ = ()
+
+    def _next(self) -> None:  # pragma: no cover - each sequence draws its own
+        raise NotImplementedError
+
+    def active(self, t: int) -> bool:
+        """Whether a burst covers instant ``t``."""
+        while self.end <= t:
+            self._next()
+        return self.start <= t
+
+    def next_change(self, t: int) -> float:
+        """The first instant after ``t`` at which :meth:`active` changes (NEVER if none)."""
+        return self.end if self.active(t) else self.start
+
+
+class RandomBursts(_DrawnBursts):
     """Bursts of mean ``mean_burst_ms`` covering ``fraction`` of the time, from ``stream``.
 
     Gaps have mean ``burst * (1 - f) / f``, so the long-run burst fraction is f; times are whole
@@ -51,18 +71,8 @@ class RandomBursts:
         self.start = self.end + round(self._stream.exponential(self._gap))
         self.end = self.start + max(1, round(self._stream.exponential(self._burst)))
 
-    def active(self, t: int) -> bool:
-        """Whether a burst covers instant ``t``."""
-        while self.end <= t:
-            self._next()
-        return self.start <= t
 
-    def next_change(self, t: int) -> float:
-        """The first instant after ``t`` at which :meth:`active` changes (NEVER if none)."""
-        return self.end if self.active(t) else self.start
-
-
-class WindowedBursts:
+class WindowedBursts(_DrawnBursts):
     """:class:`RandomBursts` whose fraction and mean burst length change with the time of day:
     ``windows`` are ``(start_ms, end_ms, fraction, mean_burst_ms)`` after midnight (``end`` past
     24 h crosses midnight; they do not overlap), the base values hold outside them; the run
@@ -122,14 +132,6 @@ class WindowedBursts:
             self.start = round(p + gap)
             self.end = self.start + max(1, round(self._stream.exponential(mean)))
             return
-
-    def active(self, t: int) -> bool:
-        while self.end <= t:
-            self._next()
-        return self.start <= t
-
-    def next_change(self, t: int) -> float:
-        return self.end if self.active(t) else self.start
 
 
 class ScriptedBursts:
