@@ -152,6 +152,11 @@ class Streams:
         """One sensor's missed (``"miss"``) or false (``"false"``) detections."""
         return stream(child(self._root, PERCEPTION, SENSORS.index(sensor), NOISES.index(noise)))
 
+    def person_misses(self, name: str) -> Stream:
+        """The detector's misses of one person (D-28): a stream of its own, so giving a
+        person their perception moves no other draw."""
+        return stream(child(self._root, PERCEPTION, len(SENSORS), name_key(name)))
+
     def learner(self, lid: str) -> np.random.Generator:
         """A learner's own choices (exploration, planning)."""
         return generator(child(self._root, LEARNERS, name_key(lid)))

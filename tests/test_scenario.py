@@ -332,6 +332,18 @@ def test_twins_mode_does_not_need_the_acting_learner_to_run() -> None:
     assert [lid for lid, _ in loaded.learning.learners] == ["q_learning"]
 
 
+def test_a_person_may_carry_how_well_the_detector_sees_them() -> None:
+    loaded = parse(
+        '[[person]]\nname = "Ana"\nvisits = ["08:00-09:00"]\n'
+        'perception = { miss_rate = 0.1, miss_length = "5s" }\n'
+        '[[person]]\nname = "Ben"\nvisits = ["08:00-09:00"]\nperception = { miss_rate = 0.2 }\n'
+        '[[person]]\nname = "Eva"\nvisits = ["08:00-09:00"]\n'
+    )
+    ana, ben, eva = loaded.people
+    assert ana.perception == (0.1, 5 * SECOND) and ben.perception == (0.2, 3 * SECOND)
+    assert eva.perception is None
+
+
 def test_people_by_weekday_and_date() -> None:
     import datetime as dt
 
@@ -376,6 +388,21 @@ def test_people_by_weekday_and_date() -> None:
             "on or after from",
         ),
         ('visits = ["08:00-09:00"]\nfrom = "2020-09-20..2020-09-21"', "person[0].from", "one date"),
+        (
+            'visits = ["08:00-09:00"]\nperception = { miss_length = "5s" }',
+            "person[0].perception",
+            "missing miss_rate",
+        ),
+        (
+            'visits = ["08:00-09:00"]\nperception = { miss_rate = 8 }',
+            "person[0].perception.miss_rate",
+            "0.08",
+        ),
+        (
+            'visits = ["08:00-09:00"]\nperception = { false_rate = 0.1, miss_rate = 0.1 }',
+            "person[0].perception.false_rate",
+            "unknown",
+        ),
     ],
 )
 def test_bad_days_and_dates_are_located(text: str, key: str, says: str) -> None:

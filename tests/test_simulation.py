@@ -471,3 +471,53 @@ def test_a_weekend_visitor_comes_on_the_weekend_of_the_scenarios_calendar():
         if isinstance(r, ev.Presence) and r.present
     ]
     assert [(a.strftime("%a"), a.hour) for a in arrivals] == [("Sat", 10), ("Sun", 10)]
+
+
+def test_a_person_the_detector_sees_less_well_is_perceived_for_the_rest_of_their_time():
+    """D-28: with a perfect sensor, a person with miss_rate 0.2 of their own is perceived for
+    80 % of their presence (per-day fractions over 20 days, within 3 standard errors), and the
+    other person's presence does not move."""
+    import numpy as np
+
+    from minisim.scenario import parse_scenario
+
+    def house(perception: str):
+        return parse_scenario(
+            'start = "2020-09-14T00:00"\nduration = "20d"\n'
+            '[[person]]\nname = "Ana"\nvisits = ["08:00-20:00"]\n' + perception + "\n"
+            '[[person]]\nname = "Ben"\nvisits = ["21:00-23:00"]\njitter = "10m"\n',
+            "h.toml",
+        )
+
+    records = []
+    simulation.run(
+        house('perception = { miss_rate = 0.2, miss_length = "5s" }'),
+        2,
+        subscribers=[records.append],
+    )
+    plain = []
+    simulation.run(house(""), 2, subscribers=[plain.append])
+    assert [r for r in records if isinstance(r, ev.Presence) and r.person == "Ben"] == [
+        r for r in plain if isinstance(r, ev.Presence) and r.person == "Ben"
+    ]
+    changes = [
+        (r.t_ms, r.perceived)
+        for r in records
+        if isinstance(r, ev.Perception) and r.sensor == "user"
+    ]
+    fractions = []
+    for day in range(20):
+        lo, hi = day * DAY + 8 * HOUR, day * DAY + 20 * HOUR
+        seen, state, t = 0, False, lo
+        for when, perceived in changes:
+            if when >= hi:
+                break
+            if when > lo:
+                seen += (when - max(t, lo)) * state
+                t = when
+            state = perceived
+        seen += (hi - max(t, lo)) * state
+        fractions.append(seen / (hi - lo))
+    mean = float(np.mean(fractions))
+    se = float(np.std(fractions, ddof=1) / np.sqrt(len(fractions)))
+    assert abs(mean - 0.8) < 3 * se + 1e-3, (mean, se)

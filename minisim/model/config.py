@@ -213,6 +213,9 @@ class Person:
 
     name: str
     schedule: Scripted | Poisson
+    #: How well the person detector sees this person (D-28): their own missed-detection
+    #: bursts, (fraction of their presence, mean burst ms); None: only the sensor's.
+    perception: tuple[float, int] | None = None
     away: tuple[tuple[dt.date, dt.date], ...] = ()
     from_date: dt.date | None = None
     until_date: dt.date | None = None

@@ -17,7 +17,17 @@ from minisim.scenario.checker import BAD, Checker, found
 
 __all__ = ["PERSON_KEYS", "people"]
 
-PERSON_KEYS = ("name", "visits", "jitter", "arrivals", "stay", "away", "from", "until")
+PERSON_KEYS = (
+    "name",
+    "visits",
+    "jitter",
+    "arrivals",
+    "stay",
+    "away",
+    "from",
+    "until",
+    "perception",
+)
 
 
 def _overlaps(a: tuple[int, int], b: tuple[int, int]) -> bool:
@@ -177,7 +187,32 @@ def _person(ck: Checker, raw: object, key: str) -> Person:
         ck.error(f"{key}.{extra}", f"{extra} applies to {other} only")
     schedule = _scripted(ck, table, key) if scripted else _poisson(ck, table, key)
     dates = _dates(ck, table, key)
-    return BAD if name is BAD or dates is BAD else Person(name=name, schedule=schedule, **dates)
+    seen = _perception(ck, table, key)
+    if BAD in (name, dates, seen):
+        return BAD
+    return Person(name=name, schedule=schedule, perception=seen, **dates)
+
+
+def _perception(ck: Checker, table: Mapping[str, object], key: str) -> typing.Any:
+    """``perception = { miss_rate = 0.1, miss_length = "5s" }``: how well the detector sees this
+    person (D-28); None when not given."""
+    if "perception" not in table:
+        return None
+    where = f"{key}.perception"
+    raw = ck.table(table["perception"], where)
+    ck.unknown(raw, where, ("miss_rate", "miss_length"))
+    if "miss_rate" not in raw:
+        ck.error(
+            where, 'expected { miss_rate = <fraction>, miss_length = "3s" }, missing miss_rate'
+        )
+        return BAD
+    rate = ck.value(raw["miss_rate"], f"{where}.miss_rate", cv.number(0, 1, high_open=True))
+    length = (
+        ck.value(raw["miss_length"], f"{where}.miss_length", cv.duration())
+        if "miss_length" in raw
+        else 3 * units.SECOND
+    )
+    return BAD if BAD in (rate, length) else (rate, length)
 
 
 def _dates(ck: Checker, table: Mapping[str, object], key: str) -> typing.Any:

@@ -14,7 +14,8 @@ import simpy
 from minisim.household.people import intervals
 from minisim.model.config import Scenario
 from minisim.rng import Streams
-from minisim.sim.perception import RandomBursts, WindowedBursts
+from minisim.sim.perception import NEVER, RandomBursts, WindowedBursts
+from minisim.sim.simpy_fast import Wakeup, call_later, now
 
 if TYPE_CHECKING:
     from minisim.sim.robot import Robot
@@ -27,7 +28,12 @@ def build_household(
     user and music sensors their missed and false detections (each from its own stream)."""
     for person in scenario.people:
         spans = intervals(person, streams.person(person.name), scenario.start, scenario.duration_ms)
-        env.process(person_process(env, spans, partial(robot.on_presence, person.name)))
+        on_change = partial(robot.on_presence, person.name)
+        if person.perception is not None:  # D-28: the detector misses this person on its own
+            rate, mean_ms = person.perception
+            misses = RandomBursts(rate, mean_ms, streams.person_misses(person.name))
+            on_change = PersonalMisses(env, robot, person.name, misses).on_presence
+        env.process(person_process(env, spans, on_change))
     start = scenario.start
     tod = (start.hour * 3600 + start.minute * 60 + start.second) * 1000
     for sensor, noise, name in (
@@ -58,6 +64,43 @@ def build_household(
                 RandomBursts(noise.miss_rate, noise.miss_ms, miss),
                 RandomBursts(noise.false_rate, noise.false_ms, false),
             )
+
+
+class PersonalMisses:
+    """One person's own missed detections (D-28): while they are present the detector sees them
+    outside their miss bursts only, and the robot hears when that changes (``on_seen``).
+    The truth (``on_presence``) is the person's, whatever the detector sees."""
+
+    __slots__ = ("env", "robot", "name", "misses", "present", "seen", "_timer")
+
+    def __init__(self, env: simpy.Environment, robot: Robot, name: str, misses: RandomBursts):
+        self.env, self.robot, self.name, self.misses = env, robot, name, misses
+        self.present = self.seen = False
+        self._timer: Wakeup | None = None
+        robot.tracked.add(name)
+
+    def on_presence(self, present: bool) -> None:
+        self.present = present
+        if not present and self.seen:
+            self.seen = False
+            self.robot.on_seen(False)
+        self.robot.on_presence(self.name, present)
+        if self._timer is not None:
+            self._timer.callbacks.clear()  # a wake-up planned while present: let it pass
+            self._timer = None
+        if present:
+            self._refresh()
+
+    def _refresh(self, _event: Wakeup | None = None) -> None:
+        if _event is not None and _event is not self._timer:
+            return
+        t = now(self.env)
+        seen = not self.misses.active(t)
+        nxt = self.misses.next_change(t)
+        self._timer = None if nxt == NEVER else call_later(self.env, nxt - t, self._refresh)
+        if seen != self.seen:
+            self.seen = seen
+            self.robot.on_seen(seen)
 
 
 def person_process(

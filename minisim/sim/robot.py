@@ -125,6 +125,10 @@ class Robot(Motivation):
         self.clock.rates[4:] = [self._decay[USER], self._decay[MUSIC]]
 
         self.present = 0  # people truly with the robot
+        #: those of them the person detector could see now (D-28: a person the detector is
+        #: missing counts as absent for it); ``present`` unless some person has own misses
+        self.seen = 0
+        self.tracked: set[str] = set()  # people whose own misses keep ``seen`` (D-28)
         self.user = Sensor(env, "user", partial(self._set_stimulus, USER))
         self.music_sensor = Sensor(env, "music", partial(self._set_stimulus, MUSIC))
         self.music = MusicPlayer(env, model.music_on_ms, model.music_restart, self._on_music)
@@ -162,9 +166,19 @@ class Robot(Motivation):
     # ----------------------------------------------------------------- hooks of the household
     def on_presence(self, person: str, present: bool) -> None:
         self.present += 1 if present else -1
+        if person not in self.tracked:
+            self.seen += 1 if present else -1
         if self.bus:
             self.bus.emit(ev.Presence(now(self.env), self.name, person, present, self.present))
-        self.user.set_truth(self.present > 0)
+        self.user.set_truth(self.seen > 0)
+        if self.running is not None:
+            self._check_needs()
+
+    def on_seen(self, seen: bool) -> None:
+        """A present person with misses of their own (D-28) comes into, or out of, the
+        detector's sight."""
+        self.seen += 1 if seen else -1
+        self.user.set_truth(self.seen > 0)
         if self.running is not None:
             self._check_needs()
 
