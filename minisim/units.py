@@ -258,3 +258,8 @@ def parse_date_span(text: object) -> tuple[dt.date, dt.date]:
             f'expected a range whose last date is not before its first, found "{text}"'
         )
     return a, b
+
+
+def time_of_day_ms(t: dt.datetime) -> int:
+    """Milliseconds after midnight of a wall-clock time (a run's start, say)."""
+    return (t - dt.datetime.combine(t.date(), dt.time(), t.tzinfo)) // dt.timedelta(milliseconds=1)

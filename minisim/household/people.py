@@ -15,6 +15,7 @@ from collections.abc import Iterable, Iterator
 
 from minisim.model.config import DAY, HOUR, Person, Poisson, Scripted
 from minisim.rng import Stream
+from minisim.units import time_of_day_ms
 
 
 def scripted_intervals(
@@ -89,7 +90,7 @@ def blocked(person: Person, start: dt.datetime) -> list[tuple[float, float]]:
     """The run-time spans ``[a, b)`` when ``person`` is not home at all: their ``away`` dates
     (midnight to midnight) and the time before ``from_date`` and after ``until_date``."""
     start_date = start.date()
-    tod = (start - dt.datetime.combine(start_date, dt.time())) // dt.timedelta(milliseconds=1)
+    tod = time_of_day_ms(start)
 
     def at(day: dt.date) -> int:  # run time of that date's midnight
         return (day - start_date).days * DAY - tod
@@ -130,7 +131,7 @@ def intervals(
 ) -> Iterator[tuple[int, int]]:
     """Presence intervals of any person, in run time, increasing and disjoint, for a run that
     starts at ``start`` (wall time: its weekday and time of day decide what each day holds)."""
-    tod = (start - dt.datetime.combine(start.date(), dt.time())) // dt.timedelta(milliseconds=1)
+    tod = time_of_day_ms(start)
     weekday = start.weekday()
     if isinstance(person.schedule, Scripted):
         spans = scripted_intervals(person.schedule, stream, tod, duration_ms, weekday)

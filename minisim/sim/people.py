@@ -16,6 +16,7 @@ from minisim.model.config import Scenario
 from minisim.rng import Streams
 from minisim.sim.perception import NEVER, RandomBursts, WindowedBursts
 from minisim.sim.simpy_fast import Wakeup, call_later, now
+from minisim.units import time_of_day_ms
 
 if TYPE_CHECKING:
     from minisim.sim.robot import Robot
@@ -34,8 +35,7 @@ def build_household(
             misses = RandomBursts(rate, mean_ms, streams.person_misses(person.name))
             on_change = PersonalMisses(env, robot, person.name, misses).on_presence
         env.process(person_process(env, spans, on_change))
-    start = scenario.start
-    tod = (start.hour * 3600 + start.minute * 60 + start.second) * 1000
+    tod = time_of_day_ms(scenario.start)
     for sensor, noise, name in (
         (robot.user, scenario.perception.user, "user"),
         (robot.music_sensor, scenario.perception.music, "music"),

@@ -31,7 +31,7 @@ from minisim.learners import (
 )
 from minisim.measure.hourly import HourlySeries
 from minisim.measure.tally import Tally
-from minisim.model.config import DAY, HOUR, Learner, Model, Scenario
+from minisim.model.config import HOUR, Learner, Model, Scenario
 from minisim.model.spaces import N_ACTIONS, N_STATES
 from minisim.rng import Streams
 from minisim.sim.agent import ExternalAgent, RobotLife, learner_life
@@ -39,6 +39,7 @@ from minisim.sim.people import build_household
 from minisim.sim.results import LearnerResult, RobotResult, RunResult, Trajectory
 from minisim.sim.robot import Robot
 from minisim.sim.simpy_fast import run_until
+from minisim.units import time_of_day_ms
 
 #: Simulated time advanced between two progress reports / stop checks (at most: a subscriber
 #: may ask for less, :meth:`Simulation.run`).
@@ -109,8 +110,7 @@ class _World:
 
 def start_time_of_day_ms(scenario: Scenario) -> int:
     """The time of day at t = 0, in ms after midnight."""
-    start = scenario.start
-    return (start.hour * 3600 + start.minute * 60 + start.second) * 1000 % DAY
+    return time_of_day_ms(scenario.start)
 
 
 def _build_world(
