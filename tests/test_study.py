@@ -132,6 +132,11 @@ def test_a_folder_holding_another_study_is_refused(tmp_path, capsys):
     (stranger / "notes.txt").write_text("mine")
     assert main(["study", str(path), "--out", str(stranger)]) == 2
     assert (stranger / "notes.txt").read_text() == "mine"
+    # the same name from a changed file is refused too: its report would not be a resume
+    prepare(parse_study(tiny_text(), tmp_path / "t.toml"), tmp_path / "mine")
+    changed = write_study(tmp_path, seeds="3")
+    assert main(["study", str(changed), "--out", str(tmp_path / "mine")]) == 2
+    assert "from another version of its file" in capsys.readouterr().err
     assert sorted(p.name for p in stranger.iterdir()) == ["notes.txt"]
 
 

@@ -48,8 +48,9 @@ def study_digest(study: Study) -> str:
 
 
 def prepare(study: Study, out: Path) -> None:
-    """Claim ``out`` for ``study``: a new or empty folder, or one holding this study (resume).
-    Another study's folder, or a folder of other files, is refused."""
+    """Claim ``out`` for ``study``: a new or empty folder, or one holding this study, the same
+    file text (resume). Another study's folder, one of this study's name from a changed file
+    (its report would be replaced, not resumed), or a folder of other files is refused."""
     manifest = out / MANIFEST
     if manifest.exists():
         try:
@@ -60,6 +61,13 @@ def prepare(study: Study, out: Path) -> None:
             other = held.get("name") if isinstance(held, dict) else "unreadable"
             raise StudyFolderError(
                 f"{out} holds another study ({other}): choose another --out, or remove it"
+            )
+        if held.get("digest") != study_digest(study):
+            # the same name, another text: its report would be replaced by a different study's
+            raise StudyFolderError(
+                f"{out} holds study {study.name} from another version of its file (digest "
+                f"{held.get('digest')}, this one {study_digest(study)}): choose another --out "
+                "(the oracles it searched are reused from the user cache)"
             )
     elif out.exists() and (not out.is_dir() or any(out.iterdir())):
         what = "is not a folder" if not out.is_dir() else "holds files that are not a study's"
