@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import attrs
 import numpy as np
 import pytest
@@ -21,6 +23,8 @@ DANCE = BEHAVIOURS.index("dance")
 PLAY = BEHAVIOURS.index("play_game")
 MUSIC_ON = BEHAVIOURS.index("turn_on_music")
 SLEEP = BEHAVIOURS.index("sleep")
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def fixed_model(ms: int = 30_000, **changes) -> Model:
@@ -374,3 +378,42 @@ def test_a_running_behaviour_is_lost_exactly_when_its_needs_are_not_met(need_rul
     robot.running = None
     robot._check_needs()
     assert not lost
+
+
+def test_failed_attempts_ended_inline_change_no_result_and_no_trace_byte(tmp_path, monkeypatch):
+    """A fixed policy choosing a behaviour whose needs are missing fails again and again;
+    those attempts are ended without their wake-ups (Robot.begin, inline_failure) whenever
+    nothing else comes first. With that switched off (every attempt queued, the reference
+    path) the run's figures and its trace are the same, bit for bit."""
+    import hashlib
+
+    import minisim.sim.robot as robot_module
+    from minisim import runner
+    from minisim.runner.policy_value import evaluation_scenario
+    from minisim.scenario import load_scenario
+    from minisim.sim import simpy_fast
+
+    scenario = load_scenario(ROOT / "scenarios" / "lockdown-house-calibrated.toml")
+    scenario = attrs.evolve(scenario, duration_ms=6 * 3_600_000)
+    # play and talk in every state: they need the user, who is often away
+    scenario = evaluation_scenario(scenario, [(3, 7, 1, 7, 5, 5, 6, 7, 1, 5, 1, 3, 3, 3, 6, 5)])
+    taken = []
+
+    def counting(env, delay):
+        ok = simpy_fast.comes_next(env, delay)
+        taken.append(ok)
+        return ok
+
+    def run(name):
+        (tmp_path / name).mkdir()
+        trace = tmp_path / name / "run.mcap"
+        out = runner.execute(runner.RunSpec(scenario, 4, trace=trace))
+        summary = {k: v for k, v in out.summary.items() if k != "wall_seconds"}
+        return summary, hashlib.sha256(trace.read_bytes()).hexdigest()
+
+    monkeypatch.setattr(robot_module, "comes_next", counting)
+    inline = run("inline")
+    monkeypatch.setattr(robot_module, "comes_next", lambda env, delay: False)
+    reference = run("reference")
+    assert sum(taken) > 1_000  # the shortcut was taken, often
+    assert inline == reference

@@ -424,3 +424,47 @@ def test_no_other_module_touches_simpy_internals():
         if not hits:
             assert rel not in _NOT_YET, f"{rel} is clean now: drop it from _NOT_YET"
     assert offenders == {}
+
+
+def test_comes_next_takes_a_wakeup_only_when_it_would_be_the_next_event():
+    env = simpy.Environment()
+    seen = []
+
+    def probe(_event):
+        # inside run_until(env, 100), at t = 10, with a timeout queued for t = 30
+        seen.append(("far", fast.comes_next(env, 15), env.now))  # 25 < 30: taken
+        seen.append(("tie", fast.comes_next(env, 5), env.now))  # 30, the head's time: not
+        seen.append(("end", fast.comes_next(env, 500), env.now))  # past the run's end: not
+
+    fast.call_later(env, 10, probe)
+    env.timeout(30)
+    fast.run_until(env, 100)
+    assert seen == [("far", True, 25), ("tie", False, 25), ("end", False, 25)]
+    # Outside a run_until: between slices, and inside SimPy's own env.run.
+    assert not fast.comes_next(env, 1) and env.now == 100
+    inside = []
+    fast.call_later(env, 5, lambda _e: inside.append(fast.comes_next(env, 1)))
+    env.run(until=200)
+    assert inside == [False]
+
+
+def test_comes_next_uses_the_event_id_call_later_would():
+    a, b = simpy.Environment(), simpy.Environment()
+    for env in (a, b):
+        env.timeout(50)
+    ids = {}
+
+    def later(env, name):
+        def go(_e):
+            if name == "a":
+                fast.call_later(env, 5, lambda _e: None)
+            else:
+                assert fast.comes_next(env, 5)
+            ids[name] = next(env._eid)
+
+        return go
+
+    for env, name in ((a, "a"), (b, "b")):
+        fast.call_later(env, 1, later(env, name))
+        fast.run_until(env, 10)
+    assert ids["a"] == ids["b"]

@@ -102,45 +102,50 @@ class RobotLife:
 
     def _ended(self, _event: object) -> None:
         robot, bus = self.robot, self.robot.bus
-        s, a = self.state, self.action
-        # finish(), then decide_dominant() and perceived_state(), in one
-        outcome, duration_ms, before, after, s2 = robot.conclude(self._select is not None)
-        r = eq.reward(before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, self._rule)
-        now = sim_now(self.env)  # a C-level read of SimPy's clock (minisim.sim.simpy_fast)
-        self._record(now, s, a, outcome, r, duration_ms, s2)
-        updates = []
-        for name, learner, update, add_q_after in self._series:
+        # One behaviour's end per pass; a failed attempt whose end is the run's very next
+        # event is ended in the next pass, without its wake-up (Robot.begin, inline_failure).
+        while True:
+            s, a = self.state, self.action
+            # finish(), then decide_dominant() and perceived_state(), in one
+            outcome, duration_ms, before, after, s2 = robot.conclude(self._select is not None)
+            r = eq.reward(before, after, s >> 2, duration_ms / 1000, outcome == SUCCESS, self._rule)
+            now = sim_now(self.env)  # a C-level read of SimPy's clock (minisim.sim.simpy_fast)
+            self._record(now, s, a, outcome, r, duration_ms, s2)
+            updates = []
+            for name, learner, update, add_q_after in self._series:
+                if bus:
+                    temperature = learner.temperature(s)
+                q_before, q_after, alpha, _, planning_updates = update(s, a, r, s2)
+                add_q_after(s, a, q_after)
+                if bus:
+                    updates.append((name, q_before, q_after, alpha, temperature, planning_updates))
             if bus:
-                temperature = learner.temperature(s)
-            q_before, q_after, alpha, _, planning_updates = update(s, a, r, s2)
-            add_q_after(s, a, q_after)
-            if bus:
-                updates.append((name, q_before, q_after, alpha, temperature, planning_updates))
-        if bus:
-            # The wellbeing now: Eq. 10 of the deficits conclude() just gave (robot.wellbeing()).
-            bus.emit(
-                ev.BehaviourEnded(
-                    now,
-                    robot.name,
-                    a,
-                    s,
-                    s2,
-                    outcome,
-                    duration_ms,
-                    r,
-                    tuple(robot.last_motivations),
-                    eq.wellbeing(after),
-                    tuple(updates),
+                # The wellbeing now: Eq. 10 of the deficits conclude() just gave
+                # (robot.wellbeing()).
+                bus.emit(
+                    ev.BehaviourEnded(
+                        now,
+                        robot.name,
+                        a,
+                        s,
+                        s2,
+                        outcome,
+                        duration_ms,
+                        r,
+                        tuple(robot.last_motivations),
+                        eq.wellbeing(after),
+                        tuple(updates),
+                    )
                 )
-            )
-        # The next decision (_decide, inlined for the built-in learners).
-        self.state = s2
-        select = self._select
-        if select is not None:
+            # The next decision (_decide, inlined for the built-in learners).
+            self.state = s2
+            select = self._select
+            if select is None:
+                self._pause(s2).callbacks.append(self._acted)  # type: ignore[misc]
+                return
             a = self.action = select(s2)
-            robot.begin(a, self._on_end, s2)
-        else:
-            self._pause(s2).callbacks.append(self._acted)  # type: ignore[misc]
+            if robot.begin(a, self._on_end, s2, True) is not None:
+                return
 
 
 def learner_life(

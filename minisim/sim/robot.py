@@ -30,7 +30,7 @@ from minisim.sim.clock import NEVER, ExactClock, TickClock, make_clock
 from minisim.sim.motivation import Motivation
 from minisim.sim.music import MusicPlayer
 from minisim.sim.perception import Sensor
-from minisim.sim.simpy_fast import Wakeup, call_later, now, redirect
+from minisim.sim.simpy_fast import Wakeup, call_later, comes_next, now, redirect
 
 TURN_ON_MUSIC = BEHAVIOURS.index("turn_on_music")
 USER, MUSIC = STIMULI.index("user"), STIMULI.index("music")
@@ -304,12 +304,18 @@ class Robot(Motivation):
         behaviour: int,
         then: Callable[[Wakeup], object] | None = None,
         state: int | None = None,
-    ) -> Wakeup:
+        inline_failure: bool = False,
+    ) -> Wakeup | None:
         """Start ``behaviour`` now (the first half of :meth:`execute`): the wake-up that comes
         up when it ends (at its drawn end, or at once, URGENT, when what it needs is lost:
         whatever waits for the wake-up then waits for that one). ``then`` is called with it
         (a process may instead wait for it); :meth:`finish` then ends the behaviour.
-        ``state``: the perceived state now, if the caller has it (for the record)."""
+        ``state``: the perceived state now, if the caller has it (for the record).
+
+        ``inline_failure``: when the attempt fails and its end would be the run's very next
+        event (:func:`~minisim.sim.simpy_fast.comes_next`), the clock moves there and None is
+        returned instead of a wake-up: the caller ends the attempt at once, as ``then`` would
+        have (a fixed policy failing again and again while nothing else happens)."""
         env, clock = self.env, self.clock
         if clock.now_ms != now(env):  # a decision point has just synced it, most of the time
             clock.sync()
@@ -328,6 +334,8 @@ class Robot(Motivation):
         if not feasible:
             if self._unreported:  # the idle rates hold on: the record conclude() left out
                 self._emit_synced_drives()
+            if inline_failure and comes_next(env, self.model.failure_ms):
+                return None
             return call_later(env, self.model.failure_ms, then)
         duration = self._samplers[behaviour]()
         if self._duration_scale != 1.0:  # D-20; the same draws, so CRN holds across scales

@@ -240,6 +240,32 @@ def schedule_succeeded(event: Event, value: object, priority: int, delay: int = 
     return event
 
 
+#: The attribute :func:`run_until` sets on the environment it runs: the until-event's key
+#: (minisim's own, not SimPy's; absent outside a run_until, which :func:`comes_next` reads).
+UNTIL = "_minisim_until"
+
+
+def comes_next(env: simpy.Environment, delay: int) -> bool:
+    """Whether a wake-up ``call_later(env, delay)`` queued now would be the very next event
+    :func:`run_until` processes: strictly before the heap's head (a later event id loses a
+    tie) and before the run's until-event. If so the wake-up is taken as come up: its event
+    id is used, the clock moves to its time and True is returned, and the caller does what
+    its callback would (the same events in the same order with the same ids, one heap entry
+    fewer: a fixed policy's failed attempts, one after another while nothing else happens).
+    False outside a :func:`run_until` (``env.run``), and whenever anything else may come
+    first."""
+    stop = getattr(env, UNTIL, None)
+    t = env._now + delay
+    if stop is None or t >= stop[0]:
+        return False
+    queue = env._queue
+    if queue and queue[0][0] <= t:
+        return False
+    next(env._eid)
+    env._now = t
+    return True
+
+
 def run_until(env: simpy.Environment, until: int) -> None:
     """``env.run(until=until)`` for a number: the same events processed in the same order, the
     same event ids used, the clock left at ``until``.
@@ -258,6 +284,15 @@ def run_until(env: simpy.Environment, until: int) -> None:
     # the same ids, so that every later event gets the id it gets under env.run.
     next(env._eid)
     queue = env._queue
+    setattr(env, UNTIL, stop)
+    try:
+        _process(env, queue, stop)
+    finally:
+        setattr(env, UNTIL, None)
+    env._now = until
+
+
+def _process(env: simpy.Environment, queue: list, stop: tuple) -> None:
     while queue and queue[0] < stop:
         env._now, _, _, event = heappop(queue)
         callbacks, event.callbacks = event.callbacks, None
@@ -269,7 +304,6 @@ def run_until(env: simpy.Environment, until: int) -> None:
             exc = type(event._value)(*event._value.args)
             exc.__cause__ = event._value
             raise exc
-    env._now = until
 
 
 # Checked at import, against the installed SimPy (the module docstring).
