@@ -129,6 +129,53 @@ def test_skipping_states_a_policy_never_meets_changes_no_climb(house, monkeypatc
     assert mask.bit_count() < N_STATES
 
 
+def test_successive_racing_drops_an_option_only_below_its_margin(house):
+    """Racing (D-23): an option goes from household k to k+1 only while its mean over the
+    first k is within margin_k of the current policy's (race, then halved, down to race/4);
+    the current policy always goes through, and a margin nobody falls below keeps them all."""
+    scenario = attrs.evolve(house, duration_ms=40 * MINUTE)
+    scenario = attrs.evolve(scenario, metrics=Metrics(sample_ms=10_000, warmup_ms=5 * MINUTE))
+    current = policies.hand_rule(scenario.model)
+    seeds = [0, 1, 2, 3]
+    state = next(s for s in range(N_STATES) if s >> 2 == 0)  # a Rest state, met early
+    options = [tuple(a if i == state else x for i, x in enumerate(current)) for a in range(8)]
+    search = oracle.Search(scenario, seeds, ev.run_here, race=2.0)
+    search._evaluate([current])
+    alive = search._raced(options, current)
+    assert current in alive and set(alive) <= set(options)
+    table = search.table
+    margins = [2.0, 1.0, 0.5]
+    for option in options:
+        if option == current:
+            continue
+        met = sum(table.has(option, s) for s in seeds)
+        assert [table.has(option, s) for s in seeds] == [True] * met + [False] * (4 - met)
+        for k in range(1, min(met, 3) + 1):
+            behind = table.mean(option, seeds[:k]) - table.mean(current, seeds[:k])
+            if option in alive or k < met:  # it went on after household k
+                assert behind >= -margins[k - 1]
+            else:  # it stopped at household k: below the margin there
+                assert behind < -margins[k - 1]
+    assert len(alive) < len(options)  # some behaviour loses where the hand rule lives
+    everyone = oracle.Search(scenario, seeds, ev.run_here, race=1e9)
+    everyone._evaluate([current])
+    assert everyone._raced(options, current) == options
+
+
+def test_a_fixed_policy_is_worth_the_same_alone_or_in_company(house):
+    """Each robot of a valuing task lives its own copy of the household: a policy's figures do
+    not depend on the task's other policies (so tasks may hold any number of them)."""
+    scenario = attrs.evolve(house, duration_ms=30 * MINUTE)
+    hand, wait = policies.hand_rule(scenario.model), _everywhere(WAIT)
+    together, alone = ev.Table(), ev.Table()
+    ev.evaluate_into(together, scenario, [wait, hand], [3], ev.run_here, chunk=2)
+    ev.evaluate_into(alone, scenario, [hand], [3], ev.run_here, chunk=1)
+    assert together.series(hand, [3], "reward_per_step") == alone.series(
+        hand, [3], "reward_per_step"
+    )
+    assert together.series(hand, [3]) == alone.series(hand, [3])
+
+
 @pytest.mark.slow
 def test_common_random_numbers_two_policies_meet_the_same_household(house):
     """On one seed, the policies' robots meet the same people and the same user-sensor noise

@@ -22,10 +22,11 @@ Method: policy-improvement local search on common random numbers, with restarts.
   every seed is skipped (all its behaviours tie, the current one stays). This changes no
   result, only the cost (a policy meets 6 to 10 of the 16 states in the lockdown houses).
 - Racing (optional, ``race``; the robustness study uses it, ``minisim oracle`` does not): an
-  option is first evaluated on the first search household only, and goes on to the others
-  only if it scores within ``race`` points of the current policy there. This is not exact (an
-  option bad on one household could be best on average), so it is off by default; it saves
-  most of the evaluations of behaviours that fail where the policy lives.
+  option is evaluated household by household and goes on to the next only while its mean
+  paired difference from the current policy so far is within a margin (``race`` points after
+  the first household, halved after each further one, down to a quarter of ``race``). This is
+  not exact (an option behind on the first households could be best on average), so it is off
+  by default; it saves most of the evaluations of options that lose where the policy lives.
 - Restarts from the paper's Fig. 7 policy, the hand rule, any policies given (e.g. the
   learners' greedy policies) and ``random`` uniformly random policies (drawn from the oracle's
   own seed), because the landscape has several local optima; the best end point wins.
@@ -101,17 +102,25 @@ class Search:
         ev.evaluate_into(self.table, self.scenario, unique, seeds, self.run, self.warmup_ms)
 
     def _raced(self, options: list[Policy], current: Policy) -> list[Policy]:
-        """The options worth evaluating on every search household: those within ``race`` of
-        the current policy on the first (an option that fails where the current one lives
-        loses by tens of points on any household)."""
+        """The options worth evaluating on every search household (successive racing): after
+        the k-th household, an option goes on only while its mean paired difference from the
+        current policy over households 1..k is at least ``-margin_k``, where ``margin_1 =
+        race`` and each later margin is half the one before, down to ``race / 4`` (common
+        random numbers make the differences of one household a close guide to the mean's)."""
         if self.race is None or len(self.seeds) < 2:
             return options
-        first = self.seeds[:1]
-        self._evaluate(options, first)
-        floor = self.table.mean(current, first, self.figure) - self.race
-        return [
-            p for p in options if p == current or self.table.mean(p, first, self.figure) >= floor
-        ]
+        alive, margin = list(options), self.race
+        for k in range(1, len(self.seeds)):
+            self._evaluate(alive, self.seeds[k - 1 : k])
+            seen = self.seeds[:k]
+            floor = self.table.mean(current, seen, self.figure) - margin
+            alive = [
+                p for p in alive if p == current or self.table.mean(p, seen, self.figure) >= floor
+            ]
+            if len(alive) <= 1:
+                break
+            margin = max(margin / 2, self.race / 4)
+        return alive
 
     def score(self, policy: Policy) -> float:
         return self.table.mean(policy, self.seeds, self.figure)

@@ -25,9 +25,9 @@ from minisim.runner.policy_value import Policy, policy_digest
 from minisim.studies.oracle import Search, random_policies
 
 #: Bump when a climb's meaning changes: older cache entries are then ignored.
-VERSION = 1
+VERSION = 2
 #: The search's racing margin (:class:`minisim.studies.oracle.Search`), in wellbeing points.
-RACE = 10.0
+RACE = 2.0
 
 
 def user_cache() -> Path | None:
