@@ -151,6 +151,8 @@ def direction_violations(edges: dict[str, set[str]]) -> list[str]:
 SIDEWAYS = {
     # the learner ids a scenario may not use are the trace's reserved keys
     ("minisim.scenario", "minisim.trace"),
+    # a scenario's calendars are checked by expanding them over its run
+    ("minisim.scenario", "minisim.household"),
     # `python -m minisim` is the console script, which is the command line
     ("minisim.__main__", "minisim.console"),
     ("minisim.console", "minisim.cli"),

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -164,11 +165,14 @@ def load_checked(path: Path, overrides: Overrides) -> Any:
     from minisim.scenario import ScenarioError, load_scenario
 
     try:
-        return load_scenario(path, overrides, origin=dict(overrides.origin))
+        scenario = load_scenario(path, overrides, origin=dict(overrides.origin))
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:
         raise UsageError(f"{path}: cannot read the scenario: {exc.strerror}") from None
+    for warning in scenario.warnings:  # runnable, but probably not what was meant
+        print(f"{path}: warning: {warning}", file=sys.stderr)
+    return scenario
 
 
 LEGEND = (

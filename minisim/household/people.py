@@ -11,8 +11,10 @@ every other visit's jitter and every arrival where it was.
 from __future__ import annotations
 
 import datetime as dt
+import heapq
 from collections.abc import Iterable, Iterator
 
+from minisim.household import calendar
 from minisim.model.config import DAY, HOUR, Person, Poisson, Scripted
 from minisim.rng import Stream
 from minisim.units import time_of_day_ms
@@ -86,16 +88,19 @@ def poisson_intervals(
             t = float(leave)
 
 
-def blocked(person: Person, start: dt.datetime) -> list[tuple[float, float]]:
+def blocked(
+    person: Person, start: dt.datetime, away: Iterable[tuple[dt.date, dt.date]] = ()
+) -> list[tuple[float, float]]:
     """The run-time spans ``[a, b)`` when ``person`` is not home at all: their ``away`` dates
-    (midnight to midnight) and the time before ``from_date`` and after ``until_date``."""
+    (midnight to midnight; and those of ``away``: their calendar's all-day events) and the time
+    before ``from_date`` and after ``until_date``."""
     start_date = start.date()
     tod = time_of_day_ms(start)
 
     def at(day: dt.date) -> int:  # run time of that date's midnight
         return (day - start_date).days * DAY - tod
 
-    spans = [(at(a), at(b) + DAY) for a, b in person.away]
+    spans = [(at(a), at(b) + DAY) for a, b in (*person.away, *away)]
     if person.from_date is not None:
         spans.append((float("-inf"), at(person.from_date)))
     if person.until_date is not None:
@@ -137,5 +142,27 @@ def intervals(
         spans = scripted_intervals(person.schedule, stream, tod, duration_ms, weekday)
     else:
         spans = poisson_intervals(person.schedule, stream, tod, duration_ms, weekday)
-    cut = blocked(person, start)
+    away: tuple[tuple[dt.date, dt.date], ...] = ()
+    if person.calendar is not None:  # D-29: dated visits besides the daily ones
+        expanded = calendar.expand(
+            person.calendar, start, start + dt.timedelta(milliseconds=duration_ms)
+        )
+        spans = _joined(spans, calendar.run_spans(expanded, start), duration_ms)
+        away = expanded.away
+    cut = blocked(person, start, away)
     return _outside(spans, cut) if cut else spans
+
+
+def _joined(
+    daily: Iterable[tuple[int, int]], dated: list[tuple[int, int]], duration_ms: int
+) -> Iterator[tuple[int, int]]:
+    """Daily and dated visits in one increasing, disjoint sequence within the run: a visit that
+    would start before the previous one ended starts when it ended (as a jittered one does)."""
+    prev_end = 0
+    for a, b in heapq.merge(daily, dated):
+        a = max(a, prev_end, 0)
+        if b > a:
+            if a >= duration_ms:
+                return
+            yield a, b
+            prev_end = b

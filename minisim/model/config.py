@@ -206,6 +206,17 @@ class Poisson:
 
 
 @attrs.frozen
+class Calendar:
+    """A person's iCalendar file (D-29), its text kept with the scenario: a run, a worker and a
+    digest need no file. ``path`` is where it was read (for messages), not part of a run's
+    identity; ``timezone`` is the scenario's (the wall time its zoned events are read in)."""
+
+    text: str
+    timezone: str | None = None
+    path: str = attrs.field(default="", repr=False, eq=False)
+
+
+@attrs.frozen
 class Person:
     """One person of the household: when they come (``schedule``), and the dates they are not
     home at all (``away``: inclusive (first, last) spans; ``from_date``/``until_date``: when they
@@ -219,6 +230,10 @@ class Person:
     away: tuple[tuple[dt.date, dt.date], ...] = ()
     from_date: dt.date | None = None
     until_date: dt.date | None = None
+    #: Dated visits and all-day absences from an iCalendar file, besides ``schedule`` (D-29).
+    #: Not in repr: a scenario without calendars keeps the identity it had before they existed
+    #: (:func:`minisim.runner.keys.scenario_digest` adds the calendars to it).
+    calendar: Calendar | None = attrs.field(default=None, repr=False)
 
 
 @attrs.frozen
@@ -302,6 +317,12 @@ class Scenario:
     #: files are complete (a trace can keep them all). Not in repr: the fields above hold what
     #: they mean, so a run's identity (a sweep's digest) does not depend on where it was written.
     extends_sources: tuple[tuple[str, str], ...] = attrs.field(default=(), repr=False)
+    #: The IANA time zone whose wall time the simulated clock shows (D-29): only calendars
+    #: read it (each :class:`Calendar` holds it, so it is in their identity).
+    timezone: str | None = attrs.field(default=None, repr=False)
+    #: What the checker found odd but runnable (an away date outside the run, a calendar with
+    #: no event in it): the faces print them. Not part of the run.
+    warnings: tuple[str, ...] = attrs.field(default=(), repr=False, eq=False)
 
 
 __all__ = [
@@ -310,6 +331,7 @@ __all__ = [
     "MINUTE",
     "SECOND",
     "Behaviour",
+    "Calendar",
     "Drive",
     "Exploration",
     "Exponential",

@@ -15,10 +15,18 @@ import attrs
 from minisim.model.config import Scenario
 
 
+def _calendars(scenario: Scenario) -> str:
+    """The people's calendars (D-29), which the scenario's repr leaves out so that a scenario
+    without any keeps the identity it had before calendars existed."""
+    return "".join(
+        f"|calendar {p.name}: {p.calendar!r}" for p in scenario.people if p.calendar is not None
+    )
+
+
 def scenario_digest(scenario: Scenario) -> str:
     """What a run depends on: the resolved scenario (not its file's name, path or comments)."""
     bare = attrs.evolve(scenario, name="", description="", source_path="", source_text="")
-    return hashlib.sha256(repr(bare).encode()).hexdigest()[:16]
+    return hashlib.sha256((repr(bare) + _calendars(scenario)).encode()).hexdigest()[:16]
 
 
 def key_of(digest: str, seed: int) -> str:
@@ -48,4 +56,4 @@ def world_digest(scenario: Scenario) -> str:
         metrics=Metrics(),
         trace=Trace(),
     )
-    return hashlib.sha256(repr(bare).encode()).hexdigest()[:16]
+    return hashlib.sha256((repr(bare) + _calendars(scenario)).encode()).hexdigest()[:16]

@@ -225,6 +225,18 @@ def alpha(raw: object) -> float | None:
     return float(raw)
 
 
+def timezone(raw: object) -> str:
+    """An IANA time zone name (D-29), e.g. "Europe/Madrid"."""
+    from minisim.household.calendar import zone
+
+    if not isinstance(raw, str) or not raw.strip():
+        raise ValueError(
+            f'expected an IANA time zone name such as "Europe/Madrid", found {found(raw)}'
+        )
+    zone(raw)
+    return raw
+
+
 def start(raw: object) -> dt.datetime:
     """A local date-time (a TOML one, or an ISO string); a date alone means midnight."""
     if isinstance(raw, str):

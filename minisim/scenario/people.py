@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 
 from minisim import units
 from minisim.model.config import Person, Poisson, RateWindow, Scripted, Visit
+from minisim.scenario import calendars
 from minisim.scenario import convert as cv
 from minisim.scenario.checker import BAD, Checker, found
 
@@ -27,6 +28,7 @@ PERSON_KEYS = (
     "from",
     "until",
     "perception",
+    "calendar",
 )
 
 
@@ -175,22 +177,36 @@ def _person(ck: Checker, raw: object, key: str) -> Person:
     else:
         ck.error(f"{key}.name", "missing: every person needs a non-empty name")
     scripted, poisson = "visits" in table, "arrivals" in table
+    dated = "calendar" in table
     if scripted and poisson:
         ck.error(key, "expected visits (scripted) or arrivals (Poisson), never both")
         return BAD
-    if not (scripted or poisson):
-        ck.error(key, "expected visits (a daily script) or arrivals (Poisson arrivals)")
+    if poisson and dated:
+        ck.error(
+            f"{key}.calendar", "a calendar combines with visits (a daily script), not arrivals"
+        )
         return BAD
-    wrong = ("stay",) if scripted else ("jitter",)
-    other = "Poisson people (arrivals)" if scripted else "scripted people (visits)"
+    if not (scripted or poisson or dated):
+        ck.error(key, "expected visits (a daily script), arrivals (Poisson arrivals) or a calendar")
+        return BAD
+    wrong = ("jitter",) if poisson else ("stay",)
+    other = "scripted people (visits)" if poisson else "Poisson people (arrivals)"
     for extra in (k for k in wrong if k in table):
         ck.error(f"{key}.{extra}", f"{extra} applies to {other} only")
-    schedule = _scripted(ck, table, key) if scripted else _poisson(ck, table, key)
+    if dated and not scripted and "jitter" in table:
+        ck.error(f"{key}.jitter", "jitter moves daily visits; a calendar's events are not moved")
+    if scripted:
+        schedule = _scripted(ck, table, key)
+    elif poisson:
+        schedule = _poisson(ck, table, key)
+    else:  # a calendar alone: no daily visits
+        schedule = Scripted(visits=())
+    found_calendar = calendars.read(ck, table["calendar"], f"{key}.calendar") if dated else None
     dates = _dates(ck, table, key)
     seen = _perception(ck, table, key)
-    if BAD in (name, dates, seen):
+    if BAD in (name, dates, seen, found_calendar):
         return BAD
-    return Person(name=name, schedule=schedule, perception=seen, **dates)
+    return Person(name=name, schedule=schedule, perception=seen, calendar=found_calendar, **dates)
 
 
 def _perception(ck: Checker, table: Mapping[str, object], key: str) -> typing.Any:

@@ -6,8 +6,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from minisim.model.config import Scenario
+from minisim.scenario import calendars, records
 from minisim.scenario import convert as cv
-from minisim.scenario import records
 from minisim.scenario.checker import Checker
 from minisim.scenario.learning import learning
 from minisim.scenario.model import model
@@ -20,6 +20,7 @@ TOP_FIELDS: dict[str, tuple[str, cv.Convert]] = {
     "description": ("description", cv.text),
     "start": ("start", cv.start),
     "duration": ("duration_ms", cv.duration()),
+    "timezone": ("timezone", cv.timezone),
 }
 SECTIONS = ("model", "learning", "learners", "person", "perception", "metrics", "trace")
 
@@ -43,4 +44,8 @@ def scenario(ck: Checker, raw: Mapping[str, object], default_name: str) -> Scena
     built = Scenario(**changes)
     if not bad_duration and window_ok:
         records.check_window(ck, "window" in metrics_table, built)
+    bad_start = "start" in raw and "start" not in changes
+    bad_zone = "timezone" in raw and "timezone" not in changes
+    if not (bad_duration or bad_start or bad_zone):  # the run's span is known: expand the calendars
+        built = calendars.check(ck, built)
     return built

@@ -76,6 +76,11 @@ class _Core(_DrivePoints, _RecordMessages):
             attachments.append((self._t0, name, "application/toml", scenario.source_text.encode()))
         for path, text in scenario.extends_sources:
             attachments.append((self._t0, Path(path).name, "application/toml", text.encode()))
+        for person in scenario.people:  # the people's calendars too (D-29)
+            if person.calendar is not None:
+                name = Path(person.calendar.path).name or f"{person.name}.ics"
+                text = person.calendar.text.encode()
+                attachments.append((self._t0, name, "text/calendar", text))
         self._file = open(self.part, "wb")  # noqa: SIM115 - closed by close()
         try:
             self._mcap = McapFile(
