@@ -44,6 +44,10 @@ def options(cls: type, field: str) -> tuple[str, ...]:
 #: Numbers: the drive clock keeps its variables in 64-bit fixed point (10⁻⁶ units), and a Q
 #: value or rate beyond a billion is no model of a robot: |x| <= MAX_MAGNITUDE.
 MAX_MAGNITUDE = 1e9
+#: And no nonzero number below 10⁻⁹ in magnitude: nothing the model means is that small (the
+#: clock resolves 10⁻⁶), and a reciprocal of one is a mean time beyond any float (a miss rate
+#: of 1e-320 made the sensor's mean gap between bursts infinite). 0 is always 0.
+MIN_MAGNITUDE = 1e-9
 #: Durations: at most 10 years of simulated time (and a trace's nanosecond timestamps must hold
 #: the start plus the duration).
 MAX_DURATION_MS = 3650 * 24 * 3600 * 1000
@@ -81,6 +85,11 @@ def number(
             raise ValueError(
                 f"expected a number{shown} of magnitude at most {MAX_MAGNITUDE:g} (the drive "
                 f"clock's fixed point and the learners' tables hold no more), found {raw!r}"
+            )
+        if raw != 0 and abs(raw) < MIN_MAGNITUDE:
+            raise ValueError(
+                f"expected a number{shown}: 0, or of magnitude at least {MIN_MAGNITUDE:g} (the "
+                f"model resolves no less, and its reciprocal would overflow), found {raw!r}"
             )
         below = low is not None and (raw < low or (low_open and raw == low))
         above = high is not None and (raw > high or (high_open and raw == high))
