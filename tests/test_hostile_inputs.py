@@ -26,6 +26,15 @@ def workspace(tmp_path):
     (tmp_path / "sc.toml").write_text(LOCKDOWN.read_text())
     (tmp_path / "notes.mcap").write_text("my notes, not a trace")
     (tmp_path / "folder").mkdir()
+    (tmp_path / "empty.json").write_text("{}")
+    (tmp_path / "summary.json").write_text('{"scenario": "x", "learners": {}}')
+    from minisim.model import policies
+    from minisim.model.spaces import PAPER_POLICY
+
+    paper = policies.to_table(PAPER_POLICY)
+    (tmp_path / "novalue.json").write_text(
+        json.dumps({"policy": paper, "restarts": [], "value": []})
+    )
     return tmp_path
 
 
@@ -59,6 +68,14 @@ CASES = [
     (["oracle", "sc.toml", "--out", "notes.mcap"], "not a folder"),
     (["reproduce", "sc.toml", "--out", "folder", "--readings", "D-99"], "unknown reading"),
     (["sweep", "sc.toml", "--dask", "nowhere"], "--dask"),
+    # class 8: an --oracle file of the wrong shape (an empty object, a run's summary)
+    (["run", "sc.toml", "--oracle", "empty.json"], "not a usable oracle of minisim oracle"),
+    (["run", "sc.toml", "--oracle", "summary.json"], "no oracle 'policy' table"),
+    (["run", "sc.toml", "--oracle", "novalue.json"], "the search found no value"),
+    # class 15: the right status in the right words
+    (["recover", "/dev/zero"], "/dev/zero: not a regular file (a folder or a device)"),
+    (["recover", "folder"], "folder: not a regular file (a folder or a device)"),
+    (["recover", "none.part"], "none.part: no such file"),
     (["sweep", str(SWEEP), "--out", "notes.mcap"], "--out notes.mcap: not a folder"),
 ]
 
@@ -99,6 +116,8 @@ def test_a_results_file_with_a_run_twice_is_refused(workspace, tmp_path):
 
 BOUNDS = [
     # (what the file says, the key, words of the message): values that used to crash a run
+    ("[perception.user]\nmiss_rate = 1e-320", "perception.user.miss_rate", "at least 1e-09"),
+    ("[perception.music]\nfalse_rate = 5e-324", "perception.music.false_rate", "at least 1e-09"),
     ("[model.drives.boredom]\ndrift = 1e308", "model.drives.boredom.drift", "at most 1e+09"),
     ("[learners.q_learning]\nq_init = 1e308", "learners.q_learning.q_init", "at most 1e+09"),
     ("[learners.dyna_q_plus]\nplanning_steps = 9223372036854775807", "planning_steps", "<= 10000"),
@@ -170,3 +189,44 @@ def test_standard_output_closed_full_or_cut_short(workspace):
     )
     assert full.returncode == 1 and "Traceback" not in full.stderr
     assert "cannot write to standard output" in full.stderr
+
+
+@pytest.mark.slow
+def test_plots_write_nothing_under_home_and_a_chosen_mplconfigdir_is_kept(workspace, tmp_path):
+    """Class 14: matplotlib's config and font cache stay out of $HOME (a folder of minisim's
+    in the temporary directory), unless the user set MPLCONFIGDIR, which is then used."""
+    import os
+    import subprocess
+    import sys
+
+    p = run_minisim("run", "sc.toml", "--duration", "2h", "--no-trace", cwd=workspace)
+    assert p.returncode == 0, p.stderr
+    (summary,) = (workspace / "traces").glob("*.summary.json")
+    home, chosen = tmp_path / "home", tmp_path / "mine"
+    home.mkdir()
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("MPLCONFIGDIR", "XDG_CONFIG_HOME", "XDG_CACHE_HOME")
+    }
+    for extra, picture in (({}, "a.png"), ({"MPLCONFIGDIR": str(chosen)}, "b.png")):
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "minisim",
+                "plot",
+                str(summary),
+                "--out",
+                str(workspace / picture),
+            ],
+            cwd=workspace,
+            env={**env, "HOME": str(home), **extra},
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert done.returncode == 0, done.stderr
+        assert (workspace / picture).stat().st_size > 0
+    assert list(home.rglob("*")) == []
+    assert any(chosen.glob("fontlist-*.json"))

@@ -56,6 +56,28 @@ def _quiet_stdout() -> None:
         os.close(devnull)
 
 
+def _matplotlib_config() -> None:
+    """Keep matplotlib's config and font cache out of the user's home (issue 28: a command
+    writes only into its output folder): a folder of minisim's in the system's temporary
+    directory, one per user and kept between commands (the font cache takes a second to
+    build), unless the user chose one (``MPLCONFIGDIR``). Worker processes inherit it."""
+    if os.environ.get("MPLCONFIGDIR"):
+        return
+    import stat
+    import tempfile
+
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    folder = os.path.join(tempfile.gettempdir(), f"minisim-matplotlib-{uid}")
+    try:
+        os.makedirs(folder, mode=0o700, exist_ok=True)
+        found = os.lstat(folder)
+        if not stat.S_ISDIR(found.st_mode) or (hasattr(os, "getuid") and found.st_uid != uid):
+            raise PermissionError(folder)  # someone else's: not ours to write in
+    except OSError:
+        folder = tempfile.mkdtemp(prefix="minisim-matplotlib-")
+    os.environ["MPLCONFIGDIR"] = folder
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``minisim`` console script; returns the exit status."""
     for name in ("stdout", "stderr"):  # started with a stream closed (>&-): write nowhere
@@ -78,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         def on_broken_pipe(self) -> None:  # rich would exit 1: let main stop quietly instead
             raise BrokenPipeError
 
+    _matplotlib_config()
     console = _Console(soft_wrap=True, width=LOG_WIDTH if wide else None)
     err = Console(stderr=True, soft_wrap=True)
     try:

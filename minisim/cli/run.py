@@ -235,11 +235,12 @@ def _oracle_fields(path: Path | None, scenario: Any, err: Console) -> dict[str, 
 
     try:
         data = json.loads(read_text(path))
-        table = data["policy"] if isinstance(data, dict) else None
+        table = data.get("policy") if isinstance(data, dict) else None
         if not isinstance(table, dict) or "restarts" not in data:
             raise ValueError("no oracle 'policy' table and search record")
         policy = policies.from_table(table, f"{path}: policy")
-        if (data.get("value") or {}).get("mean") is None:
+        value = data.get("value")
+        if not isinstance(value, dict) or not isinstance(value.get("mean"), int | float):
             raise ValueError("the search found no value (its runs were within the warm-up)")
     except (OSError, ValueError, TypeError, TextFileError) as exc:
         if explicit:

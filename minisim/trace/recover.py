@@ -317,7 +317,8 @@ def recover(part: Path | str, out: Path | str | None = None) -> Recovered:
     part = Path(part)
     target = Path(out) if out is not None else default_output(part)
     if not part.is_file():
-        raise RecoverError(f"{part}: no such file")
+        what = "not a regular file (a folder or a device)" if part.exists() else "no such file"
+        raise RecoverError(f"{part}: {what}: expected the .part trace a killed run left")
     if target.exists():
         raise RecoverError(f"{target}: already exists; choose another path with --out")
     tmp = target.with_name(target.name + ".tmp")
