@@ -15,9 +15,11 @@ from minisim.cli.common import EXIT_FAILED, load_checked, option_overrides, os_m
 
 def cmd_schedule(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.cli.plot import check_plot
+    from minisim.model.config import for_seed
     from minisim.report import schedule
 
-    scenario = load_checked(args.scenario, option_overrides(args))
+    # the household this seed gives, from the day it starts (D-30)
+    scenario = for_seed(load_checked(args.scenario, option_overrides(args)), args.seed)
     if args.plot is not None:
         check_plot(args.plot, inputs=[args.scenario], force=args.force, option="--plot")
     found = schedule.presence(scenario, args.seed, args.days)

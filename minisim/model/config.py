@@ -320,9 +320,22 @@ class Scenario:
     #: The IANA time zone whose wall time the simulated clock shows (D-29): only calendars
     #: read it (each :class:`Calendar` holds it, so it is in their identity).
     timezone: str | None = attrs.field(default=None, repr=False)
+    #: Which day a household starts on (D-30): ``"fixed"``, the ``start`` date for every seed;
+    #: ``"by_seed"``, ``start`` plus (seed mod 7) days, so the households of different seeds
+    #: meet different weekdays of a weekly routine (:func:`run_start`).
+    start_day: str = attrs.field(default="fixed", repr=False)
     #: What the checker found odd but runnable (an away date outside the run, a calendar with
     #: no event in it): the faces print them. Not part of the run.
     warnings: tuple[str, ...] = attrs.field(default=(), repr=False, eq=False)
+
+
+def for_seed(scenario: Scenario, seed: int) -> Scenario:
+    """The scenario a run with ``seed`` lives (D-30): with ``start_day = "by_seed"`` its start
+    moved by (seed mod 7) days, then fixed (applying it again changes nothing)."""
+    if scenario.start_day != "by_seed":
+        return scenario
+    start = scenario.start + dt.timedelta(days=seed % 7)
+    return attrs.evolve(scenario, start=start, start_day="fixed")
 
 
 __all__ = [
@@ -352,6 +365,7 @@ __all__ = [
     "Stimulus",
     "Trace",
     "Uniform",
+    "for_seed",
     "Visit",
     "DRIVES",
 ]

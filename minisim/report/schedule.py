@@ -23,7 +23,11 @@ Spans = list[tuple[dt.datetime, dt.datetime]]
 
 
 def presence(scenario: Scenario, seed: int, days: int) -> dict[str, Spans]:
-    """Per person, the wall-clock spans they are home during the first ``days`` days."""
+    """Per person, the wall-clock spans they are home during the first ``days`` days (of the
+    household ``seed`` gives: its start day too, D-30)."""
+    from minisim.model.config import for_seed
+
+    scenario = for_seed(scenario, seed)
     streams = Streams(seed)
     start = scenario.start
     out: dict[str, Spans] = {}

@@ -16,11 +16,14 @@ from minisim.model.config import Scenario
 
 
 def _calendars(scenario: Scenario) -> str:
-    """The people's calendars (D-29), which the scenario's repr leaves out so that a scenario
-    without any keeps the identity it had before calendars existed."""
-    return "".join(
+    """The people's calendars (D-29) and a start day by seed (D-30), which the scenario's repr
+    leaves out so that a scenario without them keeps the identity it had before they existed."""
+    extra = "".join(
         f"|calendar {p.name}: {p.calendar!r}" for p in scenario.people if p.calendar is not None
     )
+    if scenario.start_day != "fixed":  # D-30, left out of repr for the same reason
+        extra += f"|start_day={scenario.start_day}"
+    return extra
 
 
 def scenario_digest(scenario: Scenario) -> str:

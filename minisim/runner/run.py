@@ -148,9 +148,12 @@ class Run:
         subs = list(subscribers)
         mode = "shared" if external else spec.effective_mode
         if spec.trace is not None:
+            from minisim.model.config import for_seed
             from minisim.trace.writer import TraceWriter
 
-            self.writer = TraceWriter(spec.trace, spec.scenario, seed=spec.seed, mode=mode)
+            # the trace's clock is the start this seed's household lives (D-30)
+            lived = for_seed(spec.scenario, spec.seed)
+            self.writer = TraceWriter(spec.trace, lived, seed=spec.seed, mode=mode)
             subs.append(self.writer)
         try:
             self.simulation = Simulation(

@@ -21,6 +21,7 @@ TOP_FIELDS: dict[str, tuple[str, cv.Convert]] = {
     "start": ("start", cv.start),
     "duration": ("duration_ms", cv.duration()),
     "timezone": ("timezone", cv.timezone),
+    "start_day": ("start_day", cv.choice(("fixed", "by_seed"))),
 }
 SECTIONS = ("model", "learning", "learners", "person", "perception", "metrics", "trace")
 

@@ -31,7 +31,7 @@ from minisim.learners import (
 )
 from minisim.measure.hourly import HourlySeries
 from minisim.measure.tally import Tally
-from minisim.model.config import HOUR, Learner, Model, Scenario
+from minisim.model.config import HOUR, Learner, Model, Scenario, for_seed
 from minisim.model.spaces import N_ACTIONS, N_STATES
 from minisim.rng import Streams
 from minisim.sim.agent import ExternalAgent, RobotLife, learner_life
@@ -221,6 +221,7 @@ class Simulation:
             raise ValueError(f"mode must be 'shared' or 'twins', got {mode!r}")
         if duration_ms is not None:
             scenario = attrs.evolve(scenario, duration_ms=duration_ms)
+        scenario = for_seed(scenario, seed)  # D-30: the day this seed's household starts
         self.scenario, self.seed, self.mode = scenario, seed, mode
         self.external = external
         self.bus = bus = ev.Bus(subscribers)
