@@ -182,6 +182,19 @@ class Checker:
             self.error(key + getattr(err, "at", ""), str(err))
             return BAD
 
+    def count(self, raw: object, key: str, low: int, high: int) -> int | None:
+        """``raw`` if it is an integer from ``low`` to ``high`` (never a boolean), else ``None``
+        after reporting it. Every count a plan file gives has a maximum far above any use (each
+        file says why its own): a typo such as ``seeds = 1000000000000`` is refused at once
+        instead of filling the memory while the plan is built."""
+        if isinstance(raw, bool) or not isinstance(raw, int) or not low <= raw <= high:
+            shown = found(raw)
+            if isinstance(raw, int) and not isinstance(raw, bool) and len(shown) > 40:
+                shown = f"an integer of {len(shown.lstrip('-'))} digits"
+            self.error(key, f"expected an integer from {low} to {high:,}, found {shown}")
+            return None
+        return raw
+
     def table(self, raw: object, key: str) -> dict[str, object]:
         """``raw`` as a table; a non-table is reported and read as an empty one."""
         if isinstance(raw, dict):

@@ -118,11 +118,7 @@ class Study:
 
 
 def _count(ck: Checker, raw: Mapping[str, Any], key: str, default: int, low: int, high: int):
-    value = raw.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        ck.error(key, f"expected an integer from {low} to {high:,}, found {found(value)}")
-        return None
-    return value
+    return ck.count(raw.get(key, default), key, low, high)
 
 
 def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
