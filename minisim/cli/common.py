@@ -58,11 +58,29 @@ def duration_arg(text: str) -> str:
     return text
 
 
+#: The most of each count an option gives: far above any use, low enough to run, so a typo
+#: (``--seeds 100000000000``) is refused at once, not a MemoryError after minutes of planning.
+#: A worker is a process of about 200 MB on this machine (``--dask local`` too): the largest
+#: two-socket servers have 512 hardware threads, and 512 workers already want 100 GB.
+MAX_WORKERS = 512
+#: ``reproduce``: a learning run per seed and reading (7 by default), and the report holds every
+#: run's row with its figure series (about 0.3 MB each): 1,000 seeds are 2.3 GB of rows and
+#: hours of runs, 50 times the paper's 20.
+MAX_REPRODUCE_SEEDS = 1_000
+#: ``evaluate`` and ``oracle --fresh-seeds``: a fixed policy's household is cheap (about 0.2 s
+#: for the five-day house, a few numbers kept): 100,000 households of 2 policies take half a day
+#: on 2 cores.
+MAX_VALUE_SEEDS = 100_000
+#: ``oracle --seeds``: every step of the search evaluates its options on every search household
+#: (hundreds of policies per restart), so 1,000 (as a study's ``search_households``) is days.
+MAX_SEARCH_SEEDS = 1_000
+
+
 def add_executor(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--workers",
-        type=positive_arg,
-        help="worker processes, local or of --dask local (default: all cores)",
+        type=count_arg(1, MAX_WORKERS),
+        help=f"worker processes, local or of --dask local, 1 to {MAX_WORKERS} (default: all cores)",
     )
     parser.add_argument(
         "--dask",
@@ -85,24 +103,20 @@ def add_set(parser: argparse.ArgumentParser) -> None:
 
 
 def count_arg(low: int, high: int):
-    """An option's type: an integer from ``low`` to ``high`` (ASCII digits only)."""
+    """An option's type: an integer from ``low`` to ``high`` (ASCII digits only; a number of
+    thousands of digits is refused like any other, not left to int()'s conversion limit)."""
 
     def parse(text: str) -> int:
-        value = int(text) if text.isascii() and text.isdigit() else None
+        digits = text.isascii() and text.isdigit() and len(text) <= 40
+        value = int(text) if digits else None
         if value is None or not low <= value <= high:
+            shown = repr(text) if len(text) <= 40 else f"{text[:40]!r}... ({len(text)} characters)"
             raise argparse.ArgumentTypeError(
-                f"expected an integer from {low} to {high:,}, got {text!r}"
+                f"expected an integer from {low} to {high:,}, got {shown}"
             )
         return value
 
     return parse
-
-
-def positive_arg(text: str) -> int:
-    value = int(text) if text.isascii() and text.isdigit() else 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
 
 
 class StopFlag:

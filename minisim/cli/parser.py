@@ -6,11 +6,13 @@ import argparse
 from pathlib import Path
 
 from minisim.cli.common import (
+    MAX_REPRODUCE_SEEDS,
+    MAX_SEARCH_SEEDS,
+    MAX_VALUE_SEEDS,
     add_executor,
     add_set,
     count_arg,
     duration_arg,
-    positive_arg,
     seed_arg,
 )
 from minisim.studies.reproduction.readings import DEFAULT_READINGS, READINGS
@@ -103,7 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=Path("scenarios/lockdown-house.toml"),
         help="scenario file (default scenarios/lockdown-house.toml)",
     )
-    rep.add_argument("--seeds", type=positive_arg, default=20, help="seeds 0..N-1 (default 20)")
+    rep.add_argument(
+        "--seeds",
+        type=count_arg(1, MAX_REPRODUCE_SEEDS),
+        default=20,
+        help=f"seeds 0..N-1, N from 1 to {MAX_REPRODUCE_SEEDS:,} (default 20)",
+    )
     rep.add_argument("--out", type=Path, help="output folder (default reports/<scenario>/)")
     add_executor(rep)
     rep.add_argument(
@@ -224,7 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="a policy to evaluate (repeatable; default: paper and hand_rule); the first is the "
         "reference of the differences",
     )
-    evl.add_argument("--seeds", type=positive_arg, default=8, help="households 0..K-1 (default 8)")
+    evl.add_argument(
+        "--seeds",
+        type=count_arg(1, MAX_VALUE_SEEDS),
+        default=8,
+        help=f"households 0..K-1, K from 1 to {MAX_VALUE_SEEDS:,} (default 8)",
+    )
     evl.add_argument("--duration", type=duration_arg, help="simulated time per household")
     evl.add_argument("--out", type=Path, help="JSON output (default evaluations/<scenario>.json)")
     evl.add_argument("--force", action="store_true", help="replace --out even if not minisim's")
@@ -239,11 +251,17 @@ def build_parser() -> argparse.ArgumentParser:
         "random ones; the winner is evaluated again on fresh households.",
     )
     orc.add_argument("scenario", type=Path, help="scenario file (TOML)")
-    orc.add_argument("--seeds", type=positive_arg, default=4, help="search households (default 4)")
+    orc.add_argument(
+        "--seeds",
+        type=count_arg(1, MAX_SEARCH_SEEDS),
+        default=4,
+        help=f"search households, 1 to {MAX_SEARCH_SEEDS:,} (default 4)",
+    )
     orc.add_argument(
         "--fresh-seeds",
-        type=positive_arg,
-        help="fresh households for the final value (default: as many as --seeds, seeds K..)",
+        type=count_arg(1, MAX_VALUE_SEEDS),
+        help=f"fresh households for the final value, 1 to {MAX_VALUE_SEEDS:,} (default: as many "
+        "as --seeds, seeds K..)",
     )
     orc.add_argument("--duration", type=duration_arg, help="simulated time per household")
     orc.add_argument(
