@@ -167,7 +167,7 @@ def test_every_seed_index_has_one_spawned_seed_shared_by_every_cell(tmp_path):
 
 
 BAD_FILES = [
-    ("seeds = 0\n", "seeds", "expected a positive integer"),
+    ("seeds = 0\n", "seeds", "expected an integer from 1 to 100,000"),
     ("seeds = 2\nsedes = 3\n", "sedes", 'did you mean "seeds"'),
     ('seeds = 2\nmode = "twin"\n', "mode", '"shared", "twins"'),
     (

@@ -48,6 +48,14 @@ _MAX_COMBINATIONS = 10
 #: At most this many cells per sweep: each is checked against the loader (~1 ms) and kept with
 #: its resolved scenario (~12 KB) before the first run, so a larger grid is refused at once.
 MAX_CELLS = 10_000
+#: At most this many seeds per cell: a run is a whole simulation (about a second for the
+#: five-day lockdown house), so 100,000 seeds of one cell take half a day on 2 cores, 5,000 times
+#: the shipped sweep's 20; a larger number is a typo (every seed is spawned before the first run).
+MAX_SEEDS = 100_000
+#: At most this many runs (cells x seeds): the plan holds every run before the first starts and
+#: the tables are drawn from every row at the end (about 7 KB each in memory), so 200,000 runs
+#: are 1.5 GB of rows (and more than a day on 2 cores).
+MAX_RUNS = 200_000
 
 
 class SweepError(ScenarioError):
@@ -192,14 +200,15 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | Non
         ck.error("scenario", f"expected a path (a string), found {found(raw['scenario'])}")
     else:
         out["scenario"] = path.parent / raw["scenario"]
-    for key, minimum, default in (("seeds", 1, None), ("seed", 0, 0)):
-        value = raw.get(key, default)
-        if value is None:
-            ck.error(key, "missing: how many seeds each cell runs, e.g. seeds = 20")
-        elif isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            what = "a positive integer" if minimum else "a non-negative integer"
-            ck.error(key, f"expected {what}, found {found(value)}")
-        out[key] = value
+    if "seeds" not in raw:
+        ck.error("seeds", "missing: how many seeds each cell runs, e.g. seeds = 20")
+        out["seeds"] = None
+    else:
+        out["seeds"] = ck.count(raw["seeds"], "seeds", 1, MAX_SEEDS)
+    seed = raw.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        ck.error("seed", f"expected a non-negative integer, found {found(seed)}")
+    out["seed"] = seed
 
     fixed: dict[str, Any] = {}
     owner: dict[str, str] = {}  # override path -> the sweep key that sets it
@@ -295,6 +304,13 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | Non
             "grid",
             f"{cells:,} cells ({shape}): a sweep has at most {MAX_CELLS:,} (each is checked and "
             "kept before the first run); split it or thin an axis",
+        )
+    elif out["seeds"] is not None and cells * out["seeds"] > MAX_RUNS:
+        ck.error(
+            "seeds",
+            f"expected at most {MAX_RUNS:,} runs in all (cells x seeds), found {cells:,} cells x "
+            f"{out['seeds']:,} seeds = {cells * out['seeds']:,} runs (every run is planned "
+            "before the first and every row kept for the tables): fewer seeds or a thinner grid",
         )
     out["fixed"] = fixed
     out["owner"] = owner
