@@ -35,8 +35,16 @@ __all__ = ["CLAIMS", "Calibration", "CalibrationError", "Parameter", "load_calib
 CLAIMS = tuple(CLAIM_IDS.values())
 _TOP = ("name", "description", "scenario")
 _TABLES = ("set", "parameters", "targets", "validation", "search")
-#: A calibration runs ``budget * seeds`` simulations; more than this is a typo, not a plan.
-MAX_RUNS = 1_000_000
+#: Households per point and for validation: every point runs on all the search seeds (the
+#: shipped file: 10, validation 20), so 1,000 is far above any use.
+MAX_SEEDS = 1_000
+#: Points of the search (the shipped file: 48; Nelder–Mead over a few parameters settles in
+#: hundreds): 10,000 is the most that the run limit below allows at the least seeds (2).
+MAX_POINTS = 10_000
+#: A calibration runs ``budget * seeds`` simulations, and keeps every run's row (its summary,
+#: about 90 KB in memory for the five-day house) for the whole search: 20,000 runs are about
+#: 2 GB and three hours on 2 cores, 40 times the shipped file's 480. More is a typo, not a plan.
+MAX_RUNS = 20_000
 
 
 class CalibrationError(ScenarioError):
@@ -149,6 +157,14 @@ def _int(ck: Checker, table: Mapping[str, Any], key: str, default: int, minimum:
         ck.error(key, f"expected an integer >= {minimum}, found {found(value)}")
         return default
     return value
+
+
+def _count(
+    ck: Checker, table: Mapping[str, Any], key: str, default: int, low: int, high: int
+) -> int:
+    """A count from ``low`` to ``high`` (the default, after reporting, when it is not one)."""
+    value = ck.count(table.get(key.rsplit(".", 1)[-1], default), key, low, high)
+    return default if value is None else value
 
 
 def _parameter(ck: Checker, key: str, raw: object, where: str) -> Parameter | None:
@@ -298,20 +314,22 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
     else:
         held = [c for c in CLAIMS if c not in targets]
     out["held_out"] = held
-    n_valid = _int(ck, validation, "validation.seeds", 20, 2)
+    n_valid = _count(ck, validation, "validation.seeds", 20, 2, MAX_SEEDS)
     first_valid = _int(ck, validation, "validation.first_seed", 1000, 0)
 
     search = tables["search"]
     ck.unknown(search, "search", ("seeds", "first_seed", "initial", "budget", "design_seed"))
-    n_seeds = _int(ck, search, "search.seeds", 8, 2)
+    n_seeds = _count(ck, search, "search.seeds", 8, 2, MAX_SEEDS)
     first_seed = _int(ck, search, "search.first_seed", 0, 0)
-    initial = _int(ck, search, "search.initial", 16, 1)
-    budget = _int(ck, search, "search.budget", 48, 1)
+    initial = _count(ck, search, "search.initial", 16, 1, MAX_POINTS)
+    budget = _count(ck, search, "search.budget", 48, 1, MAX_POINTS)
     if budget < initial:
         ck.error("search.budget", f"expected at least search.initial ({initial}), found {budget}")
     if budget * n_seeds > MAX_RUNS:
         ck.error(
-            "search.budget", f"{budget} points × {n_seeds} seeds is more than {MAX_RUNS:,} runs"
+            "search.budget",
+            f"expected at most {MAX_RUNS:,} runs (budget x search.seeds), found {budget:,} "
+            f"points x {n_seeds:,} seeds = {budget * n_seeds:,} runs",
         )
     out["design_seed"] = _int(ck, search, "search.design_seed", 0, 0)
     seeds = tuple(range(first_seed, first_seed + n_seeds))
