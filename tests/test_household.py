@@ -290,3 +290,14 @@ def test_a_window_with_no_bursts_has_none_and_the_sequence_goes_on_after_it():
         starts.append(bursts.start)
         bursts.active(bursts.end)
     assert starts and all(s % DAY >= 12 * HOUR for s in starts)
+
+
+def test_windows_where_no_fraction_is_positive_mean_no_bursts_ever():
+    """A sensor with no burst outside its windows and none inside them (the false detections
+    of a by_time window that only changes miss_rate, under false_rate = 0): no burst, found
+    at once. It used to search window boundary after boundary forever (a study cell hung)."""
+    from minisim.sim.perception import WindowedBursts
+
+    bursts = WindowedBursts(0.0, 2000, [(19 * HOUR, 23 * HOUR, 0.0, 5000)], 7 * HOUR, stream(1))
+    assert bursts.start == bursts.end == NEVER
+    assert not bursts.active(30 * DAY) and bursts.next_change(30 * DAY) == NEVER

@@ -84,7 +84,7 @@ class WindowedBursts(_DrawnBursts):
     started (a person missed at 19:59 is not suddenly seen at 20:00).
     """
 
-    __slots__ = ("_stream", "_base", "_windows", "_bounds", "_tod", "start", "end")
+    __slots__ = ("_stream", "_base", "_windows", "_bounds", "_tod", "_none", "start", "end")
 
     def __init__(
         self,
@@ -99,6 +99,9 @@ class WindowedBursts(_DrawnBursts):
         self._windows = tuple(windows)
         self._bounds = sorted({b % DAY for w in self._windows for b in (w[0], w[1])})
         self._tod = start_tod_ms
+        #: No burst anywhere in the day (every fraction 0): none ever, not a search for one
+        #: across every window boundary to the end of time.
+        self._none = fraction <= 0 and all(w[2] <= 0 for w in self._windows)
         self.end = 0
         self._next()
 
@@ -115,6 +118,9 @@ class WindowedBursts(_DrawnBursts):
         return t + min(ahead) if ahead else NEVER
 
     def _next(self) -> None:
+        if self._none:
+            self.start = self.end = NEVER
+            return
         p = self.end
         while True:
             fraction, mean = self._params(p)
