@@ -19,6 +19,7 @@ from minisim.cli.common import (
     StopFlag,
     UsageError,
     check_executor,
+    claim_outputs,
     evaluation_runner,
 )
 from minisim.runner.executor import Stopped
@@ -29,7 +30,6 @@ PRODUCTS = ("calibration.json", "report.md", "loss.png", "pareto.png", "calibrat
 
 def cmd_calibrate(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.runner import outputs
-    from minisim.studies.calibration import fit as cb
     from minisim.studies.calibration.file import CalibrationError, load_calibration
 
     check_executor(args)
@@ -43,6 +43,22 @@ def cmd_calibrate(args: argparse.Namespace, console: Console, err: Console) -> i
     inputs = [Path(args.calibration), *_scenario_files(cal)]
     scenario_out = args.scenario_out or out / "calibrated.toml"
     _check_outputs(out, scenario_out, inputs, args.force)
+    # One writer per output: a second calibration into the same folder is refused at its start.
+    with claim_outputs([out / PRODUCTS[0], scenario_out]):
+        return _calibrate(args, console, err, cal, out, scenario_out)
+
+
+def _calibrate(
+    args: argparse.Namespace,
+    console: Console,
+    err: Console,
+    cal: Any,
+    out: Path,
+    scenario_out: Path,
+) -> int:
+    from minisim.runner import outputs
+    from minisim.studies.calibration import fit as cb
+
     total = cal.budget * len(cal.seeds) + 2 * len(cal.validation_seeds)
     columns = (
         TextColumn("[bold]{task.description}"),

@@ -191,6 +191,17 @@ def os_message(exc: OSError) -> str:
     return f"{where}{exc.strerror or exc}"
 
 
+def claim_outputs(paths: list[Path | None], option: str = "--out") -> Any:
+    """The claim of every output of ``paths`` (:func:`minisim.runner.outputs.claim`, held in a
+    ``with`` block), or a usage error when another minisim run is writing one of them."""
+    from minisim.runner import outputs
+
+    try:
+        return outputs.claim(paths, option=option)
+    except outputs.OutputError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def check_executor(args: argparse.Namespace) -> None:
     if args.dask not in (None, "local") and args.workers is not None:
         raise UsageError("--workers sets local workers; a running Dask cluster has its own")

@@ -11,7 +11,7 @@ from typing import Any
 from rich.console import Console
 from rich.markup import escape
 
-from minisim.cli.common import EXIT_FAILED, UsageError, os_message
+from minisim.cli.common import EXIT_FAILED, UsageError, claim_outputs, os_message
 
 
 def check_plot(path: Path, *, inputs: Iterable[Path], force: bool, option: str = "--out") -> None:
@@ -51,12 +51,13 @@ def cmd_plot(args: argparse.Namespace, console: Console, err: Console) -> int:
         return cmd_replot(args.source, console, err, args.quiet)
     out = args.out or outputs.plot_path(args.source)
     check_plot(out, inputs=[args.source], force=args.force)
-    try:
-        picture = run_plot.load(args.source)
-    except run_plot.PlotError as exc:
-        raise UsageError(str(exc)) from None
-    if not write_plot(picture, out, err):
-        return EXIT_FAILED
+    with claim_outputs([out]):  # one writer per output
+        try:
+            picture = run_plot.load(args.source)
+        except run_plot.PlotError as exc:
+            raise UsageError(str(exc)) from None
+        if not write_plot(picture, out, err):
+            return EXIT_FAILED
     if not args.quiet:
         console.print(f"plot: {escape(str(out))}")
     return 0

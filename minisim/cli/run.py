@@ -24,6 +24,7 @@ from minisim.cli.common import (
     LEGEND,
     StopFlag,
     UsageError,
+    claim_outputs,
     load_checked,
     num_text,
     option_overrides,
@@ -175,15 +176,19 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
 
         plot = outputs.plot_path(spec.summary_path)
         check_plot(plot, inputs=input_files(scenario), force=args.force)
+    # One writer per output, from here to the last of them (nothing is written yet).
+    claim = claim_outputs([spec.trace, spec.summary_path, plot])
     # One stop flag from the run's start to its last output: Ctrl-C during the judging or the
     # plot is a request too (a KeyboardInterrupt there would leave a traceback, or a message
     # saying that nothing was written).
-    with StopFlag() as stop:
+    with claim, StopFlag() as stop:
         try:
             if args.quiet:
                 output = runner.execute(spec, should_stop=stop)
             else:
                 output = _run_with_progress(spec, stop, err)
+        except runner.OutputError as exc:  # a run killed since the check left its .part
+            raise UsageError(str(exc)) from None
         except OSError as exc:
             part = Path(f"{trace}.part")
             kept = spec.trace is not None and part.is_file()
@@ -289,14 +294,24 @@ def _run_with_progress(spec: Any, should_stop: StopFlag, err: Console) -> Any:
 
 
 def cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int:
-    from minisim.trace.recover import RecoverError, is_finished, recover
+    from minisim.runner import outputs
+    from minisim.trace.recover import RecoverError, default_output, is_finished, recover
 
     if args.out is not None and args.out.suffix != ".mcap":
         raise UsageError(f"--out {args.out}: a trace's name ends in .mcap")
-    try:
-        result = recover(args.part, args.out)
-    except RecoverError as exc:
-        raise UsageError(str(exc)) from None
+    name = args.part.name
+    if name.endswith(".part") and outputs.busy(args.part.with_name(name[: -len(".part")])):
+        raise UsageError(
+            f"{args.part}: another minisim run is writing it; recover it once that run has "
+            "ended or been killed"
+        )
+    target = args.out or default_output(args.part)
+    # (no folder: recover says it cannot write there, and none is made)
+    with claim_outputs([target] if target.parent.is_dir() else []):
+        try:
+            result = recover(args.part, args.out)
+        except RecoverError as exc:
+            raise UsageError(str(exc)) from None
     out, saved = result
     console.print(f"recovered {saved} messages into {escape(str(out))}")
     if result.note:

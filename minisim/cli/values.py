@@ -18,6 +18,7 @@ from minisim.cli.common import (
     UsageError,
     check_executor,
     ci_text,
+    claim_outputs,
     evaluation_runner,
     load_checked,
     num_text,
@@ -51,7 +52,6 @@ def _policy_files(specs: list[str]) -> list[Path]:
 
 def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.runner import outputs
-    from minisim.runner import policy_value as ev
 
     check_executor(args)
     overrides = option_overrides(args)
@@ -64,6 +64,22 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
         outputs.check_output(out, outputs.EVALUATION, inputs=inputs, force=args.force)
     except outputs.OutputError as exc:
         raise UsageError(str(exc)) from None
+    with claim_outputs([out]):  # one writer per output, until it is written
+        return _evaluate(args, console, err, scenario, labelled, overrides, out)
+
+
+def _evaluate(
+    args: argparse.Namespace,
+    console: Console,
+    err: Console,
+    scenario: Any,
+    labelled: list[tuple[str, tuple[int, ...]]],
+    overrides: dict[str, Any],
+    out: Path,
+) -> int:
+    from minisim.runner import outputs
+    from minisim.runner import policy_value as ev
+
     seeds = list(range(args.seeds))
     import tempfile
 
@@ -107,8 +123,6 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
 
 def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.runner import outputs
-    from minisim.runner.policy_value import EvaluationFailed
-    from minisim.studies import oracle
 
     check_executor(args)
     overrides = option_overrides(args)
@@ -118,15 +132,33 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
     out = args.out or Path("oracles") / outputs.safe_component(scenario.name)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
-    evaluations = out / "evaluations.jsonl"
     target = out / f"oracle-{args.objective}.json"
     try:
         inputs = [*input_files(scenario), *_policy_files(args.start or [])]
         outputs.check_output(target, outputs.ORACLE, inputs=inputs, force=args.force)
     except outputs.OutputError as exc:
         raise UsageError(str(exc)) from None
+    with claim_outputs([target]):  # one writer per output, until it is written
+        return _oracle(args, console, err, scenario, starts, overrides, out, target)
+
+
+def _oracle(
+    args: argparse.Namespace,
+    console: Console,
+    err: Console,
+    scenario: Any,
+    starts: list[tuple[str, tuple[int, ...]]],
+    overrides: dict[str, Any],
+    out: Path,
+    target: Path,
+) -> int:
+    from minisim.runner import outputs
+    from minisim.runner.policy_value import EvaluationFailed
+    from minisim.studies import oracle
+
     if target.exists() and not args.quiet:
         err.print(f"replacing the oracle found earlier in {escape(str(target))}", highlight=False)
+    evaluations = out / "evaluations.jsonl"
     seeds = list(range(args.seeds))
     fresh = list(range(args.seeds, args.seeds + (args.fresh_seeds or args.seeds)))
 

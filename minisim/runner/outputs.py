@@ -9,6 +9,9 @@ Every command that writes files goes through here, so one set of rules holds eve
   the user passes ``force``; a non-regular file (a folder, a device, a pipe) never;
 - a plot is a PNG whose ``Software`` text chunk names minisim;
 - a ``.part`` trace left by a killed run is kept: it is recoverable data (``minisim recover``);
+- one writer per output: a command claims each file it will write (:func:`claim`, an exclusive
+  ``flock`` on a hidden lock file beside it, ``.NAME.lock``) for as long as it writes, so a second
+  command on the same output is refused at its start; a killed command's claim dies with it;
 - JSON is written atomically (a temporary file beside it, then a rename): a reader never sees
   half a file, and a failure leaves no ``.tmp`` behind;
 - a name derived from user text (a scenario's ``name``) becomes one file-name component.
@@ -22,9 +25,15 @@ import json
 import os
 import re
 import struct
+import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
+
+try:  # POSIX: one writer per output
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no claims
+    fcntl = None  # type: ignore[assignment]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _HEADER_OPCODE = 0x01
@@ -35,6 +44,10 @@ TRACE, SUMMARY = "trace", "summary"
 
 class OutputError(Exception):
     """An output that must not be written (a usage error: exit status 2, nothing written)."""
+
+
+class OutputBusy(OutputError):
+    """Another minisim process holds the output's claim: it is writing it (exit status 2)."""
 
 
 def safe_component(name: str, fallback: str = "run") -> str:
@@ -173,6 +186,8 @@ def check_output(
 ) -> None:
     """Raise :class:`OutputError` unless ``path`` may receive a new ``kind`` output."""
     what = kind
+    if busy(path):
+        raise _busy(path, option)
     for source in inputs:
         if _same_file(path, Path(source)) or Path(path).absolute() == Path(source).absolute():
             raise OutputError(
@@ -201,6 +216,7 @@ def check_trace(path: Path, *, inputs: Iterable[Path] = (), force: bool = False)
         raise OutputError(f"{path}: a trace's name ends in .mcap")
     check_output(path, TRACE, inputs=inputs, force=force)
     part = path.with_name(path.name + ".part")
+    # (A .part whose trace is claimed is a live run's: check_output said so.)
     if part.exists() and not force:
         done = (
             f" ({path} is there too: if it was recovered from it, remove the .part)"
@@ -266,7 +282,9 @@ def write_figure(
 
 def _write_atomic(path: Path, write: Callable[[Path], object]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    # The process in the name: two commands writing one file (which claims prevent) would
+    # still each rename a whole file of their own, never write into each other's.
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -277,3 +295,148 @@ def _write_atomic(path: Path, write: Callable[[Path], object]) -> None:
             # A failed write() names no file: say which output could not be written.
             raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
+
+
+# --------------------------------------------------------------------------------------------
+# Claims: one writer per output
+
+
+def lock_path(path: Path) -> Path:
+    """The lock file of ``path``'s claim: hidden, beside it (``x.mcap`` -> ``.x.mcap.lock``)."""
+    return path.with_name(f".{path.name}.lock")
+
+
+#: The claims this process holds: lock file -> [descriptor, holders]. A claim taken again in
+#: the same process (the command, then its run) is the same claim: flock would refuse it.
+_HELD: dict[str, list[int]] = {}
+
+#: How often a busy lock is tried again before the output is said to be busy: a probe
+#: (:func:`busy`) holds a shared lock for a moment.
+_TRIES, _PAUSE = 5, 0.02
+
+
+def _key(path: Path) -> str:
+    path = Path(path)
+    return str(lock_path(Path(os.path.realpath(path.parent)) / path.name))
+
+
+def _busy(path: Path, option: str) -> OutputBusy:
+    return OutputBusy(
+        f"{path}: another minisim run is writing it; wait for it to end, or choose another {option}"
+    )
+
+
+def busy(path: Path) -> bool:
+    """Whether another process holds ``path``'s claim (a probe: nothing is written)."""
+    key = _key(path)
+    if fcntl is None or key in _HELD:
+        return False
+    try:
+        fd = os.open(key, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return False  # no lock file: nobody claims it
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)  # and with it the shared lock
+    return False
+
+
+class Claim:
+    """Outputs claimed by :func:`claim`, held until :meth:`release` (or the end of a ``with``
+    block, or of the process: a killed command's claims end with it)."""
+
+    def __init__(self, keys: list[str]) -> None:
+        self._keys = keys
+
+    def release(self) -> None:
+        keys, self._keys = self._keys, []
+        for key in reversed(keys):
+            _release(key)
+
+    def __enter__(self) -> Claim:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def claim(paths: Iterable[Path | None], *, option: str = "--out") -> Claim:
+    """Claim every path of ``paths`` (None ones skipped) for this process, or raise
+    :class:`OutputBusy` (naming the output, ``option`` in the advice) holding none of them.
+
+    A claim is an exclusive ``flock`` on the output's lock file (:func:`lock_path`), made with
+    its folder if need be. Child processes forked while it is held hold it too (a trace's
+    writing process: its ``.part`` stays claimed until it has finished it). Released, the lock
+    file is removed first, so a command that opened it just before finds it gone and takes a
+    fresh one.
+    """
+    taken: list[str] = []
+    try:
+        for path in paths:
+            if path is not None:
+                taken.append(_acquire(Path(path), option))
+    except BaseException:
+        Claim(taken).release()
+        raise
+    return Claim(taken)
+
+
+def _acquire(path: Path, option: str) -> str:
+    key = _key(path)
+    held = _HELD.get(key)
+    if held is not None:
+        held[1] += 1
+        return key
+    if fcntl is None:  # pragma: no cover - Windows
+        _HELD[key] = [-1, 1]
+        return key
+    while True:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(key, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot write it: {exc.strerror or exc}") from None
+        try:
+            _lock(fd)
+        except BlockingIOError:
+            os.close(fd)
+            raise _busy(path, option) from None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            current = os.path.samestat(os.fstat(fd), os.stat(key))
+        except FileNotFoundError:
+            current = False
+        if current:
+            _HELD[key] = [fd, 1]
+            return key
+        os.close(fd)  # its holder released it (and removed the file) meanwhile: again
+
+
+def _lock(fd: int) -> None:
+    for attempt in range(_TRIES):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return
+        except BlockingIOError:
+            if attempt == _TRIES - 1:
+                raise
+            time.sleep(_PAUSE)
+
+
+def _release(key: str) -> None:
+    held = _HELD[key]
+    held[1] -= 1
+    if held[1] > 0:
+        return
+    del _HELD[key]
+    if held[0] >= 0:
+        with contextlib.suppress(OSError):
+            os.unlink(key)
+        os.close(held[0])

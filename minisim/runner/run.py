@@ -5,7 +5,8 @@ scenario, a trace writer and a :class:`~minisim.sim.simulation.Simulation` toget
 many-run command go through :func:`execute` (or :class:`Run`, when the caller advances the
 simulation itself), so they share one set of rules:
 
-- outputs are checked before anything is built (:mod:`minisim.runner.outputs`);
+- outputs are checked before anything is built (:mod:`minisim.runner.outputs`), and claimed
+  for the run's whole life: a second run on the same trace or summary is refused at its start;
 - the trace writer's life is the run's: finished and renamed when the run ends, also after a
   stop request; kept as a readable ``.part`` when the run raises;
 - the summary is written atomically, beside its trace only (``X.mcap.summary.json``), and
@@ -147,11 +148,20 @@ class Run:
         self.writer = None
         subs = list(subscribers)
         mode = "shared" if external else spec.effective_mode
-        if spec.trace is not None:
-            from minisim.trace.writer import TraceWriter
+        # One writer per output: held until the summary is written (the trace's writing
+        # process, forked, holds it too until its .part is finished).
+        self._claim = outputs.claim([spec.trace, spec.summary_path])
+        self._done = False
+        try:
+            check(spec)  # again, claimed: a run killed meanwhile may have left its .part
+            if spec.trace is not None:
+                from minisim.trace.writer import TraceWriter
 
-            self.writer = TraceWriter(spec.trace, spec.scenario, seed=spec.seed, mode=mode)
-            subs.append(self.writer)
+                self.writer = TraceWriter(spec.trace, spec.scenario, seed=spec.seed, mode=mode)
+                subs.append(self.writer)
+        except BaseException:
+            self._claim.release()
+            raise
         try:
             self.simulation = Simulation(
                 spec.scenario,
@@ -170,7 +180,6 @@ class Run:
         except BaseException:
             self.abort()
             raise
-        self._done = False
 
     def advance(
         self,
@@ -189,6 +198,14 @@ class Run:
         ``should_stop`` is asked while the greedy policies are judged (the held-out households
         are runs of their own, up to a minute of them): a stop request there leaves the
         judging's figures out and marks the summary ``"interrupted": true``."""
+        try:
+            return self._finish(interrupted, should_stop)
+        finally:
+            self._claim.release()
+
+    def _finish(
+        self, interrupted: bool | None, should_stop: Callable[[], bool] | None
+    ) -> RunOutput:
         from minisim.runner.summary import summarize
 
         sim = self.simulation
@@ -234,9 +251,12 @@ class Run:
     def abort(self) -> None:
         """The run failed: keep what the trace holds as a readable ``.part``."""
         self._done = True
-        if self.writer is not None:
-            with contextlib.suppress(Exception):
-                self.writer.close(success=False)
+        try:
+            if self.writer is not None:
+                with contextlib.suppress(Exception):
+                    self.writer.close(success=False)
+        finally:
+            self._claim.release()
 
     def __enter__(self) -> Run:
         return self
@@ -244,6 +264,7 @@ class Run:
     def __exit__(self, exc_type: object, *exc: object) -> None:
         if exc_type is not None and not self._done:
             self.abort()
+        self._claim.release()
 
 
 def _add_values(summary: dict[str, Any], values: Mapping[str, dict], warmup_ms: int) -> None:
