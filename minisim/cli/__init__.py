@@ -1,7 +1,8 @@
 """The command line: ``minisim run SCENARIO``, ``sweep FILE`` and the rest (argparse + rich).
 
 Bad input (a scenario error, a bad option) is one clear message on stderr and exit status 2, with
-nothing written. Ctrl-C (or SIGTERM) stops the run at the next slice of simulated time, writes the
+nothing written; a file that cannot be written (a full disk) is one message naming it and exit
+status 1. Ctrl-C (or SIGTERM) stops the run at the next slice of simulated time, writes the
 summary with ``"interrupted": true`` and exits 130; a sweep stops after the runs in progress (a
 second Ctrl-C abandons them), keeps every row written and exits 130, resumable.
 """
@@ -88,7 +89,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except OSError as exc:
         if exc.filename is not None:
-            raise  # a file's error belongs to the command, which names the file
+            # A file's error its command did not word (a full disk while it writes its report,
+            # say): still one line naming the file; every file is written whole or not at all.
+            from rich.markup import escape
+
+            from minisim.cli.common import os_message
+
+            err.print(f"[bold red]error:[/] {escape(os_message(exc))}", highlight=False)
+            return EXIT_FAILED
         # standard output itself failed (a full disk, /dev/full): every file is written whole
         _quiet_stdout()
         sys.stderr.write(f"error: cannot write to standard output: {exc.strerror or exc}\n")

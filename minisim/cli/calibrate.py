@@ -21,8 +21,10 @@ from minisim.cli.common import (
     check_executor,
     claim_outputs,
     evaluation_runner,
+    write_failed,
 )
 from minisim.runner.executor import Stopped
+from minisim.runner.results import ResultsWriteError
 
 #: The files a calibration folder receives besides the evaluations (all written by minisim).
 PRODUCTS = ("calibration.json", "report.md", "loss.png", "pareto.png", "calibrated.toml")
@@ -110,6 +112,9 @@ def _calibrate(
                 f"{escape(str(out / 'evaluations.jsonl'))}",
                 highlight=False,
             )
+            return EXIT_FAILED
+        except ResultsWriteError as exc:  # a full disk: the complete rows are kept
+            write_failed(exc, err, "run the same command again to continue from them")
             return EXIT_FAILED
         finally:
             results.close()

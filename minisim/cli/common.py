@@ -239,6 +239,9 @@ def run_plan(
             highlight=False,
         )
         return None, []
+    except rf.ResultsWriteError as exc:  # a full disk: the complete rows are kept
+        write_failed(exc, err)
+        return None, []
     rows, _ = rf.read_rows(path)
     return outcome, rows
 
@@ -320,8 +323,7 @@ def plan_with_progress(
             if isinstance(exc, OSError):
                 raise UsageError(f"{path}: cannot write the results: {exc.strerror}") from None
             raise UsageError(str(exc)) from None
-        if results.dropped:
-            err.print(f"[yellow]dropped a half-written last line[/] ({results.dropped} bytes)")
+        said_dropped(results, err)
         try:
             return ex.run_all(
                 tasks,
@@ -333,6 +335,27 @@ def plan_with_progress(
             )
         finally:
             results.close()
+
+
+def said_dropped(results: Any, err: Console) -> None:
+    """One line when opening ``results`` cut off a half-written last line (a crash's)."""
+    if results.dropped:
+        from rich.markup import escape
+
+        err.print(
+            f"[yellow]{escape(str(results.path))}: dropped a half-written last line[/] "
+            f"({results.dropped} bytes)",
+            highlight=False,
+        )
+
+
+def write_failed(
+    exc: Any, err: Console, advice: str = "rerun with --resume to continue from them"
+) -> None:
+    """The one line of a row that could not be appended (:class:`ResultsWriteError`)."""
+    from rich.markup import escape
+
+    err.print(f"[bold red]error:[/] {escape(exc.message(advice))}", highlight=False)
 
 
 def policy_specs(
@@ -372,8 +395,10 @@ def evaluation_runner(
         results = rf.ResultsFile.open(path, None, resume=True)
     except (rf.ResultsError, OSError) as exc:
         backend.close()
-        message = exc.strerror if isinstance(exc, OSError) else str(exc)
-        raise UsageError(f"{path}: cannot write the evaluations: {message}") from None
+        if isinstance(exc, OSError):
+            raise UsageError(f"{path}: cannot write the evaluations: {exc.strerror}") from None
+        raise UsageError(str(exc)) from None  # (it names the file)
+    said_dropped(results, err)
 
     run = ex.rows_runner(
         results,

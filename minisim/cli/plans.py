@@ -215,6 +215,14 @@ def cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
         f"{outcome.already} already there; {outcome.retried} retried after their worker died)"
         + (f'; [red]{errors} failed[/] (see their "error")' if errors else "")
     )
+    if rows and errors == len(rows):  # nothing to tabulate or draw: the sweep failed
+        first = next(r for r in rows if r["status"] != "ok")
+        err.print(
+            f"[bold red]error:[/] every run failed (first: {escape(str(first.get('error')))}); "
+            f"see {escape(str(path))}",
+            highlight=False,
+        )
+        return EXIT_FAILED
     from minisim.studies.sweep import (
         plot as sweep_plot,  # scipy and matplotlib: only once the runs are done
     )

@@ -23,6 +23,7 @@ from minisim.cli.common import (
     make_backend,
     os_message,
     progress_bar,
+    write_failed,
 )
 from minisim.scenario import ScenarioError
 
@@ -45,6 +46,7 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.runner import outputs
     from minisim.runner.backends import BackendLost
     from minisim.runner.policy_value import EvaluationFailed
+    from minisim.runner.results import ResultsError, ResultsWriteError
     from minisim.studies.robustness import report
     from minisim.studies.robustness.file import load_study
     from minisim.studies.robustness.study import (
@@ -97,6 +99,12 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
             counts["reused"] += n
             bar.update(stage["id"], units=units_text())
 
+        def on_dropped(path: Path, n: int) -> None:
+            err.print(
+                f"[yellow]{escape(str(path))}: dropped a half-written last line[/] ({n} bytes)",
+                highlight=False,
+            )
+
         logged = not args.quiet and not err.is_terminal
         cells_done = [0]
 
@@ -124,12 +132,22 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
                 should_stop=should_stop,
                 should_abandon=lambda: stop.count >= 2,
                 progress=StudyProgress(
-                    on_stage=on_stage, on_unit=on_unit, on_cell=on_cell, on_reused=on_reused
+                    on_stage=on_stage,
+                    on_unit=on_unit,
+                    on_cell=on_cell,
+                    on_reused=on_reused,
+                    on_dropped=on_dropped,
                 ),
             )
-        except (BackendLost, EvaluationFailed, RuntimeError) as exc:
+        except ResultsError as exc:  # another study is writing the folder, say
+            raise UsageError(str(exc)) from None
+        except ResultsWriteError as exc:  # a full disk: the complete rows are kept
+            write_failed(exc, err, "rerun the same command to continue from them")
+            return EXIT_FAILED
+        except (BackendLost, EvaluationFailed, RuntimeError, OSError) as exc:
+            text = os_message(exc) if isinstance(exc, OSError) else str(exc)
             err.print(
-                f"[bold red]error:[/] {escape(str(exc))}; what finished is kept in "
+                f"[bold red]error:[/] {escape(text)}; what finished is kept in "
                 f"{escape(str(out))}: rerun the same command to continue",
                 highlight=False,
             )

@@ -23,11 +23,14 @@ from minisim.cli.common import (
     load_checked,
     num_text,
     option_overrides,
+    os_message,
     policy_specs,
     value_table,
+    write_failed,
 )
 from minisim.model.spaces import SHORT_NAMES
 from minisim.runner.executor import Stopped
+from minisim.runner.results import ResultsWriteError
 from minisim.runner.run import input_files
 from minisim.units import format_duration
 
@@ -94,6 +97,11 @@ def _evaluate(
             return EXIT_INTERRUPTED
         except ev.EvaluationFailed as exc:
             err.print(f"[bold red]error:[/] {escape(str(exc))}; nothing written", highlight=False)
+            return EXIT_FAILED
+        except ResultsWriteError as exc:  # its evaluations go to a temporary folder
+            err.print(
+                f"[bold red]error:[/] {escape(os_message(exc))}; nothing written", highlight=False
+            )
             return EXIT_FAILED
         finally:
             results.close()
@@ -196,6 +204,9 @@ def _oracle(
                 f"{escape(str(evaluations))}",
                 highlight=False,
             )
+            return EXIT_FAILED
+        except ResultsWriteError as exc:  # a full disk: the complete rows are kept
+            write_failed(exc, err, "run the same command again to continue from them")
             return EXIT_FAILED
         finally:
             results.close()

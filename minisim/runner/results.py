@@ -1,9 +1,16 @@
-"""Results files: one JSON object per line per finished task, flushed and fsynced as it is
-written, so resuming skips the tasks already there and every task is recorded exactly once
-(:mod:`minisim.runner.executor` runs the plans)."""
+"""Results files: one JSON object per line per finished task, written whole (one ``write`` of
+the full line) and fsynced as it is written, so resuming skips the tasks already there and every
+task is recorded exactly once (:mod:`minisim.runner.executor` runs the plans).
+
+A row that cannot be written (a full disk, an I/O error) is cut off again and raised as
+:class:`ResultsWriteError`: the file keeps every complete row and nothing else. A half-written
+last line left by a crash is not a row: reading ignores it, and :meth:`ResultsFile.open` cuts it
+off before appending (and says how many bytes it dropped).
+"""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Iterable, Mapping
@@ -22,6 +29,23 @@ _NAMING = ("cell", "overrides", "seed_index", "seed", "reading")
 
 class ResultsError(Exception):
     """A results file that cannot be written or continued (a usage error: exit status 2)."""
+
+
+class ResultsWriteError(OSError):
+    """A row that could not be appended (a full disk, an I/O error): an ``OSError`` naming the
+    results file, which holds its ``kept`` complete rows and nothing of the failed one."""
+
+    def __init__(self, cause: OSError, path: Path, kept: int) -> None:
+        super().__init__(cause.errno, cause.strerror or str(cause), str(path))
+        self.kept = kept
+
+    def message(self, advice: str = "rerun with --resume to continue from them") -> str:
+        """One line: the file, the error, what is kept, and ``advice``."""
+        rows = "row is" if self.kept == 1 else "rows are"
+        return (
+            f"{self.filename}: cannot append a row: {self.strerror}; its {self.kept} complete "
+            f"{rows} kept: {advice}"
+        )
 
 
 def read_rows(path: Path) -> tuple[list[dict[str, Any]], int]:
@@ -49,10 +73,13 @@ def read_rows(path: Path) -> tuple[list[dict[str, Any]], int]:
 class ResultsFile:
     """``results.jsonl``, open for appending: one JSON object per line, on disk once written."""
 
-    def __init__(self, path: Path, handle: Any, rows: list[dict[str, Any]], dropped: int) -> None:
+    def __init__(
+        self, path: Path, handle: Any, rows: list[dict[str, Any]], dropped: int, end: int
+    ) -> None:
         self.path, self._handle = path, handle
         #: Rows already there (resume), in file order, and how many bytes of a torn line were cut.
         self.rows, self.dropped = rows, dropped
+        self._end = end  # the byte length of the complete rows
 
     @staticmethod
     def check(path: Path, planned: Iterable[str] | None, *, resume: bool) -> tuple[list[dict], int]:
@@ -93,23 +120,43 @@ class ResultsFile:
         line is cut off. Only one sweep at a time may hold a results file."""
         rows, end = cls.check(path, planned, resume=resume)
         path.parent.mkdir(parents=True, exist_ok=True)
-        handle = open(path, "ab")  # noqa: SIM115 - held open for the whole sweep
+        # Unbuffered: each row is one write() of its whole line (:func:`_write_line`).
+        handle = open(path, "ab", buffering=0)  # noqa: SIM115 - held open for the whole plan
         if fcntl is not None:
             try:
                 fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 handle.close()
-                raise ResultsError(f"{path} is being written by another sweep") from None
+                raise ResultsError(
+                    f"{path}: another minisim run is writing it; wait for it to end, or choose "
+                    "another --out"
+                ) from None
         size = handle.seek(0, os.SEEK_END)
         if size > end:
             handle.truncate(end)
-        return cls(path, handle, rows, size - end)
+        return cls(path, handle, rows, size - end, end)
 
     def append(self, row: Mapping[str, Any]) -> None:
-        self._handle.write(json.dumps(row, ensure_ascii=False, default=str).encode() + b"\n")
-        self._handle.flush()
-        os.fsync(self._handle.fileno())
+        """Write ``row`` as one line, on disk when this returns; or raise
+        :class:`ResultsWriteError` with the file as it was (the failed line cut off again)."""
+        line = json.dumps(row, ensure_ascii=False, default=str).encode() + b"\n"
+        try:
+            _write_line(self._handle, line)
+            os.fsync(self._handle.fileno())
+        except OSError as exc:
+            with contextlib.suppress(OSError):  # freeing space: it works on a full disk too
+                os.ftruncate(self._handle.fileno(), self._end)
+            raise ResultsWriteError(exc, self.path, len(self.rows)) from exc
+        self._end += len(line)
         self.rows.append(dict(row))  # a later plan on the same file skips it
 
     def close(self) -> None:
         self._handle.close()
+
+
+def _write_line(handle: Any, line: bytes) -> None:
+    """Append ``line`` to the unbuffered ``handle``: one ``write`` of the whole line (a short
+    write, which only a disk filling up mid-line gives a regular file, is finished or fails)."""
+    view = memoryview(line)
+    while view:
+        view = view[handle.write(view) :]

@@ -102,6 +102,8 @@ class Progress:
     on_cell: Callable[[Cell, Mapping[str, Any]], None] = lambda cell, summary: None
     #: units a stage needed that an earlier (killed or finished) run of the study had made
     on_reused: Callable[[int], None] = lambda n: None
+    #: a results file opened to continue it had a half-written last line: (file, bytes cut)
+    on_dropped: Callable[[Path, int], None] = lambda path, n: None
 
 
 def run_study(
@@ -119,7 +121,13 @@ def run_study(
     progress = progress or Progress()
     households = Households.of(study.seed, study.seeds, study.search_households, study.households)
     tasks = learning_tasks(study, households)
-    runs = ResultsFile.open(out / RUNS, None, resume=True)
+    try:
+        runs = ResultsFile.open(out / RUNS, None, resume=True)
+    except BaseException:
+        backend.close()
+        raise
+    if runs.dropped:
+        progress.on_dropped(runs.path, runs.dropped)
     try:
         done = {r["run"] for r in runs.rows}
         already = sum(t.key in done for t in tasks)
@@ -146,7 +154,13 @@ def run_study(
     if failed:
         backend.close()
         raise RuntimeError(f"{len(failed)} learning runs failed; first: {failed[0].get('error')}")
-    values_file = ResultsFile.open(out / VALUES, None, resume=True)
+    try:
+        values_file = ResultsFile.open(out / VALUES, None, resume=True)
+    except BaseException:
+        backend.close()
+        raise
+    if values_file.dropped:
+        progress.on_dropped(values_file.path, values_file.dropped)
     try:
         made = [0]
 
