@@ -35,9 +35,14 @@ class ResultsWriteError(OSError):
     """A row that could not be appended (a full disk, an I/O error): an ``OSError`` naming the
     results file, which holds its ``kept`` complete rows and nothing of the failed one."""
 
-    def __init__(self, cause: OSError, path: Path, kept: int) -> None:
-        super().__init__(cause.errno, cause.strerror or str(cause), str(path))
-        self.kept = kept
+    #: how many complete rows the file holds
+    kept = 0
+
+    @classmethod
+    def of(cls, cause: OSError, path: Path, kept: int) -> ResultsWriteError:
+        exc = cls(cause.errno, cause.strerror or str(cause), str(path))
+        exc.kept = kept
+        return exc
 
     def message(self, advice: str = "rerun with --resume to continue from them") -> str:
         """One line: the file, the error, what is kept, and ``advice``."""
@@ -146,7 +151,7 @@ class ResultsFile:
         except OSError as exc:
             with contextlib.suppress(OSError):  # freeing space: it works on a full disk too
                 os.ftruncate(self._handle.fileno(), self._end)
-            raise ResultsWriteError(exc, self.path, len(self.rows)) from exc
+            raise ResultsWriteError.of(exc, self.path, len(self.rows)) from exc
         self._end += len(line)
         self.rows.append(dict(row))  # a later plan on the same file skips it
 
