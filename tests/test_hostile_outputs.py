@@ -136,6 +136,15 @@ def test_a_busy_output_is_refused_naming_it_and_nothing_is_claimed(tmp_path):
     assert not outputs.busy(taken)
 
 
+def test_where_no_lock_file_can_be_made_the_claim_holds_nothing_and_is_no_error(tmp_path):
+    """A name at the file system's length limit (or a read-only disk) leaves no room for the
+    lock file: the command goes on, and writing the output itself says what is wrong."""
+    long = tmp_path / ("a" * (os.pathconf(tmp_path, "PC_NAME_MAX") - 3))
+    with outputs.claim([long]):
+        long.write_bytes(b"written")
+    assert _names(tmp_path) == {long.name}
+
+
 def _calibration(tmp_path: Path) -> Path:
     path = tmp_path / "cal.toml"
     path.write_text(

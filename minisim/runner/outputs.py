@@ -399,8 +399,11 @@ def _acquire(path: Path, option: str) -> str:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             fd = os.open(key, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        except OSError as exc:
-            raise OutputError(f"{path}: cannot write it: {exc.strerror or exc}") from None
+        except OSError:
+            # No lock file can be made there (a read-only disk, a name at the length limit):
+            # nothing to hold; writing the output says what is wrong, if anything is.
+            _HELD[key] = [-1, 1]
+            return key
         try:
             _lock(fd)
         except BlockingIOError:
