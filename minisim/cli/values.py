@@ -18,15 +18,19 @@ from minisim.cli.common import (
     UsageError,
     check_executor,
     ci_text,
+    claim_outputs,
     evaluation_runner,
     load_checked,
     num_text,
     option_overrides,
+    os_message,
     policy_specs,
     value_table,
+    write_failed,
 )
 from minisim.model.spaces import SHORT_NAMES
 from minisim.runner.executor import Stopped
+from minisim.runner.results import ResultsWriteError
 from minisim.runner.run import input_files
 from minisim.units import format_duration
 
@@ -51,7 +55,6 @@ def _policy_files(specs: list[str]) -> list[Path]:
 
 def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.runner import outputs
-    from minisim.runner import policy_value as ev
 
     check_executor(args)
     overrides = option_overrides(args)
@@ -64,6 +67,22 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
         outputs.check_output(out, outputs.EVALUATION, inputs=inputs, force=args.force)
     except outputs.OutputError as exc:
         raise UsageError(str(exc)) from None
+    with claim_outputs([out]):  # one writer per output, until it is written
+        return _evaluate(args, console, err, scenario, labelled, overrides, out)
+
+
+def _evaluate(
+    args: argparse.Namespace,
+    console: Console,
+    err: Console,
+    scenario: Any,
+    labelled: list[tuple[str, tuple[int, ...]]],
+    overrides: dict[str, Any],
+    out: Path,
+) -> int:
+    from minisim.runner import outputs
+    from minisim.runner import policy_value as ev
+
     seeds = list(range(args.seeds))
     import tempfile
 
@@ -78,6 +97,11 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
             return EXIT_INTERRUPTED
         except ev.EvaluationFailed as exc:
             err.print(f"[bold red]error:[/] {escape(str(exc))}; nothing written", highlight=False)
+            return EXIT_FAILED
+        except ResultsWriteError as exc:  # its evaluations go to a temporary folder
+            err.print(
+                f"[bold red]error:[/] {escape(os_message(exc))}; nothing written", highlight=False
+            )
             return EXIT_FAILED
         finally:
             results.close()
@@ -107,8 +131,6 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
 
 def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim.runner import outputs
-    from minisim.runner.policy_value import EvaluationFailed
-    from minisim.studies import oracle
 
     check_executor(args)
     overrides = option_overrides(args)
@@ -118,15 +140,33 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
     out = args.out or Path("oracles") / outputs.safe_component(scenario.name)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
-    evaluations = out / "evaluations.jsonl"
     target = out / f"oracle-{args.objective}.json"
     try:
         inputs = [*input_files(scenario), *_policy_files(args.start or [])]
         outputs.check_output(target, outputs.ORACLE, inputs=inputs, force=args.force)
     except outputs.OutputError as exc:
         raise UsageError(str(exc)) from None
+    with claim_outputs([target]):  # one writer per output, until it is written
+        return _oracle(args, console, err, scenario, starts, overrides, out, target)
+
+
+def _oracle(
+    args: argparse.Namespace,
+    console: Console,
+    err: Console,
+    scenario: Any,
+    starts: list[tuple[str, tuple[int, ...]]],
+    overrides: dict[str, Any],
+    out: Path,
+    target: Path,
+) -> int:
+    from minisim.runner import outputs
+    from minisim.runner.policy_value import EvaluationFailed
+    from minisim.studies import oracle
+
     if target.exists() and not args.quiet:
         err.print(f"replacing the oracle found earlier in {escape(str(target))}", highlight=False)
+    evaluations = out / "evaluations.jsonl"
     seeds = list(range(args.seeds))
     fresh = list(range(args.seeds, args.seeds + (args.fresh_seeds or args.seeds)))
 
@@ -164,6 +204,9 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
                 f"{escape(str(evaluations))}",
                 highlight=False,
             )
+            return EXIT_FAILED
+        except ResultsWriteError as exc:  # a full disk: the complete rows are kept
+            write_failed(exc, err, "run the same command again to continue from them")
             return EXIT_FAILED
         finally:
             results.close()
