@@ -319,4 +319,6 @@ def cmd_inspect(args: argparse.Namespace, console: Console, err: Console) -> int
     except InspectError as exc:
         raise UsageError(str(exc)) from None
     render(info, console)
+    if info["warning"]:  # what was readable is shown: a damaged chunk is a warning, exit 0
+        err.print(f"[yellow]warning:[/] {escape(info['warning'])}", highlight=False)
     return 0

@@ -8,12 +8,11 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
 from rich.console import Console
 from rich.table import Table
 
 from minisim.model.spaces import BEHAVIOURS, SHORT_NAMES
+from minisim.trace.reading import Trace, TraceError
 
 
 class InspectError(Exception):
@@ -31,7 +30,11 @@ def _greedy_or_tie(row: dict[str, Any]) -> str:
 
 def inspect_trace(path: Path | str) -> dict[str, Any]:
     """A summary of a trace: time range, topics with counts, metadata, behaviours run and how
-    they ended, and each learner's final greedy policy (its last Q-table snapshot)."""
+    they ended, and each learner's final greedy policy (its last Q-table snapshot).
+
+    A damaged chunk is skipped (:mod:`minisim.trace.reading`): the counts are of the messages
+    read, ``unread`` holds what each topic lost and ``warning`` says which records were damaged
+    ("" when none was)."""
     path = Path(path)
     if path.is_dir():
         raise InspectError(f"{path}: a folder; inspect takes one .mcap trace")
@@ -40,45 +43,48 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
     if not path.is_file():
         raise InspectError(f"{path}: not a regular file; inspect takes one .mcap trace")
     try:
-        with path.open("rb") as f:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-            if summary is None or summary.statistics is None:
-                raise InspectError(
-                    f"{path}: no summary section (a killed run? try `minisim recover`)"
-                )
-            stats = summary.statistics
-            topics = {
-                ch.topic: stats.channel_message_counts.get(cid, 0)
-                for cid, ch in summary.channels.items()
-            }
-            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            attachments = [a.name for a in reader.iter_attachments()]
-            behaviour_topics = [t for t in topics if t.endswith("/behaviour")]
-            qtable_topics = [t for t in topics if t.endswith("/qtable")]
+        with Trace(path) as trace:
+            stats = trace.statistics
+            wanted = [
+                ch.topic
+                for ch in trace.channels.values()
+                if ch.topic.endswith("/behaviour") or ch.topic.endswith("/qtable")
+            ]
             outcomes: dict[str, Counter] = defaultdict(Counter)
-            for _, channel, message in reader.iter_messages(topics=behaviour_topics):
-                # Each message carries the behaviour that ended at its instant, if any.
-                m = orjson.loads(message.data)["ended"]
-                if m["outcome"]:
-                    robot = channel.topic[: -len("/behaviour")] or "robot"
-                    outcomes[f"{robot}:{m['behaviour_name']}"][m["outcome"]] += 1
             policies: dict[str, list[tuple[str, str, str]]] = {}
-            for _, channel, message in reader.iter_messages(topics=qtable_topics):
-                learner = channel.topic.split("/")[2]
-                rows = orjson.loads(message.data)["rows"]
-                # A state whose maximum is shared is a tie (docs/model.md §9), as in the summary.
-                policies[learner] = [(r["state"], _greedy_or_tie(r), r["paper"]) for r in rows]
-    except (McapError, OSError, ValueError, KeyError) as exc:
+            for channel, message in trace.messages(topics=wanted):
+                if channel.topic.endswith("/behaviour"):
+                    # Each message carries the behaviour that ended at its instant, if any.
+                    m = orjson.loads(message.data)["ended"]
+                    if m["outcome"]:
+                        robot = channel.topic[: -len("/behaviour")] or "robot"
+                        outcomes[f"{robot}:{m['behaviour_name']}"][m["outcome"]] += 1
+                else:
+                    learner = channel.topic.split("/")[2]
+                    rows = orjson.loads(message.data)["rows"]
+                    # A state whose maximum is shared is a tie (docs/model.md §9), as in the
+                    # summary. The last snapshot read is the final one.
+                    policies[learner] = [(r["state"], _greedy_or_tie(r), r["paper"]) for r in rows]
+            topics: Counter[str] = Counter()
+            unread: Counter[str] = Counter()
+            for cid, ch in trace.channels.items():
+                count = stats.channel_message_counts.get(cid, 0)
+                topics[ch.topic] += trace.read_counts[cid]
+                unread[ch.topic] += max(0, count - trace.read_counts[cid])
+    except TraceError as exc:
+        raise InspectError(str(exc)) from None
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
         raise InspectError(f"{path}: cannot read the trace ({exc})") from None
     return {
         "path": str(path),
         "start": _utc(stats.message_start_time),
         "end": _utc(stats.message_end_time),
-        "messages": stats.message_count,
+        "messages": sum(topics.values()),
         "topics": dict(sorted(topics.items())),
-        "metadata": metadata,
-        "attachments": attachments,
+        "unread": {t: n for t, n in sorted(unread.items()) if n},
+        "warning": trace.warning(),
+        "metadata": trace.metadata,
+        "attachments": trace.attachments,
         "outcomes": {k: dict(v) for k, v in sorted(outcomes.items())},
         "policies": policies,
     }
@@ -137,13 +143,17 @@ def render(info: dict[str, Any], console: Console) -> None:
     console.print(
         f"{info['start']:%Y-%m-%d %H:%M:%S} → {info['end']:%Y-%m-%d %H:%M:%S} "
         f"({info['end'] - info['start']}), {info['messages']} messages"
+        + (f" read, {sum(info['unread'].values())} unread (damaged)" if info["unread"] else "")
     )
     console.print(f"attachments: {', '.join(info['attachments']) or 'none'}")
     topics = Table(title="Topics")
     topics.add_column("topic", no_wrap=True)
     topics.add_column("messages", justify="right")
+    if info["unread"]:
+        topics.add_column("unread", justify="right")
     for topic, n in info["topics"].items():
-        topics.add_row(topic, str(n))
+        lost = [str(info["unread"].get(topic, 0))] if info["unread"] else []
+        topics.add_row(topic, str(n), *lost)
     console.print(topics)
 
     runs = Table(title="Behaviours run")
