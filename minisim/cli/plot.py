@@ -59,4 +59,6 @@ def cmd_plot(args: argparse.Namespace, console: Console, err: Console) -> int:
         return EXIT_FAILED
     if not args.quiet:
         console.print(f"plot: {escape(str(out))}")
+        if picture.warning:  # drawn from what was readable (and said so in its title): exit 0
+            err.print(f"[yellow]warning:[/] {escape(picture.warning)}", highlight=False)
     return 0

@@ -13,7 +13,6 @@ merged topics still plots.
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 import math
 from collections import defaultdict
@@ -45,7 +44,9 @@ class Picture:
 
     ``robots``: per robot (``robot`` in shared mode, each learner's in twins mode), its
     per-hour series in the summary's ``hourly`` layout; ``policies``: per learner, state label
-    -> greedy behaviour or ``"tie"``; ``acting``: the shared robot's acting learner, if known.
+    -> greedy behaviour or ``"tie"``; ``acting``: the shared robot's acting learner, if known;
+    ``gaps``: the spans (s since the start) of a trace's damaged chunks, not read, and
+    ``warning``: one line on them ("" when nothing was damaged).
     """
 
     source: str
@@ -58,6 +59,8 @@ class Picture:
     policies: Mapping[str, Mapping[str, str]]
     paper: Mapping[str, str]
     acting: str | None = None
+    gaps: tuple[tuple[float, float], ...] = ()
+    warning: str = ""
 
 
 def load(path: Path) -> Picture:
@@ -243,14 +246,19 @@ def _greedy_or_tie(row: Mapping[str, Any]) -> str | None:
     return greedy if greedy in BEHAVIOURS else None
 
 
-def _start_ns(meta: Mapping[str, str], fallback: int) -> int:
-    try:
-        start = dt.datetime.fromisoformat(meta["start"])
-    except (KeyError, TypeError, ValueError):
-        return fallback
-    if start.tzinfo is None:
-        start = start.replace(tzinfo=dt.UTC)
-    return round(start.timestamp()) * 1_000_000_000
+def _outside_gaps(grid: np.ndarray, t: list[int], gaps: tuple[tuple[float, float], ...]):
+    """The sample times of ``grid`` whose wellbeing the drive points read hold exactly: those
+    between two points with no damaged chunk's span (``gaps``, in s) between them."""
+    if not gaps:
+        return grid
+    points = np.asarray(t, dtype=float)
+    i = np.searchsorted(points, grid)
+    lo = np.where(i > 0, points[np.maximum(i - 1, 0)], -np.inf)
+    hi = np.where(i < len(points), points[np.minimum(i, len(points) - 1)], np.inf)
+    keep = np.ones(len(grid), dtype=bool)
+    for start_s, end_s in gaps:
+        keep &= (start_s * 1000 >= hi) | (end_s * 1000 <= lo)
+    return grid[keep | (hi == grid)]  # a sample on a point is exact
 
 
 class _Steps:
@@ -291,28 +299,18 @@ class _Steps:
 
 
 def from_trace(path: Path) -> Picture:
-    """The picture of an MCAP trace of ``minisim run``, binned from its topics."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    """The picture of an MCAP trace of ``minisim run``, binned from its topics. A damaged
+    chunk is skipped (:mod:`minisim.trace.reading`): its span is one of :attr:`Picture.gaps`
+    and :attr:`Picture.warning` says what was lost."""
+    from minisim.trace.reading import Trace, TraceError
 
     try:
-        with path.open("rb") as f:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-            if summary is None or summary.statistics is None:
-                raise PlotError(
-                    f"{path}: no summary section (a killed run's trace? `minisim recover` "
-                    "makes a complete one)"
-                )
-            stats = summary.statistics
+        with Trace(path) as trace:
+            stats = trace.statistics
             # In the order the run registered them (robots and learners as the run lists them),
             # so the panels come in the same order every time.
-            topics = list(
-                dict.fromkeys(summary.channels[c].topic for c in sorted(summary.channels))
-            )
-            meta = next(
-                (dict(m.metadata) for m in reader.iter_metadata() if m.name == "minisim"), {}
-            )
+            topics = list(dict.fromkeys(trace.channels[c].topic for c in sorted(trace.channels)))
+            meta = trace.metadata.get("minisim", {})
             mode = meta.get("mode", "shared" if "/drives" in topics else "twins")
             learners = sorted(
                 {x for t in topics for x in (_learner_of(t, "step"), _learner_of(t, "qtable")) if x}
@@ -329,7 +327,7 @@ def from_trace(path: Path) -> Picture:
                 }
             if not prefixes:
                 raise PlotError(f"{path}: no drives topic: not a trace of minisim run")
-            t0 = _start_ns(meta, stats.message_start_time)
+            t0 = trace.t0_ns
             end_ms = max(1, (stats.message_end_time - t0) // 1_000_000)
             of_topic = {f"{p}/drives": (r, "drives") for r, p in prefixes.items()}
             of_topic.update({f"{p}/behaviour": (r, "behaviour") for r, p in prefixes.items()})
@@ -340,7 +338,7 @@ def from_trace(path: Path) -> Picture:
             temps: dict[str, tuple[list[int], list[float | None]]] = defaultdict(lambda: ([], []))
             tables: dict[str, list] = {_learner_of(t, "qtable") or "": [] for t in qtable_topics}
             wanted = [*of_topic, *steps_topics, *qtable_topics]
-            for _, channel, message in reader.iter_messages(topics=wanted):
+            for channel, message in trace.messages(topics=wanted):
                 try:
                     m = orjson.loads(message.data)
                 except orjson.JSONDecodeError:
@@ -361,7 +359,15 @@ def from_trace(path: Path) -> Picture:
                     for lid, temp in _step_temperatures(topic, m):
                         temps[lid][0].append(t_ms)
                         temps[lid][1].append(temp if _is_number(temp) and temp > 0 else None)
-    except (McapError, OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            warning = trace.warning()
+            gaps = tuple(
+                ((d.start_ns - t0) / 1e9, (d.end_ns - t0) / 1e9)
+                for d in trace.damage
+                if d.start_ns is not None and d.end_ns is not None
+            )
+    except TraceError as exc:
+        raise PlotError(str(exc)) from None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise PlotError(
             f"{path}: cannot read the trace ({exc}); if its run was killed, `minisim recover` "
             "salvages the .part it left"
@@ -370,8 +376,9 @@ def from_trace(path: Path) -> Picture:
     for robot in prefixes:
         t, w = wellbeing.get(robot, ([], []))
         if not t:
-            raise PlotError(f"{path}: no wellbeing on {prefixes[robot]}/drives")
-        grid = np.arange(0, end_ms, TRACE_SAMPLE_MS)
+            lost = f" ({warning})" if warning else ""
+            raise PlotError(f"{path}: no wellbeing on {prefixes[robot]}/drives{lost}")
+        grid = _outside_gaps(np.arange(0, end_ms, TRACE_SAMPLE_MS), t, gaps)
         st = steps[robot]
         own = {lid: v for lid, v in temps.items() if mode == "shared" or lid == robot}
         robots[robot] = hourly.series(
@@ -405,4 +412,6 @@ def from_trace(path: Path) -> Picture:
         robots=robots,
         policies=policies,
         paper=paper,
+        gaps=gaps,
+        warning=warning,
     )

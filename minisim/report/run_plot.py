@@ -100,6 +100,30 @@ def _draw_wellbeing(ax: Axes, h: Mapping[str, Any], edges: np.ndarray, colour: s
     ax.grid(alpha=0.3)
 
 
+#: How a damaged chunk's span, not read, is shown on every time axis.
+GAP_LABEL = "damaged chunk (not read)"
+
+
+def _chunks(n: int) -> str:
+    return f"{n} chunk" if n == 1 else f"{n} chunks"
+
+
+def _shade_gaps(ax: Axes, picture: Picture, unit_s: float) -> None:
+    """Hatch the spans of the trace's damaged chunks: what is drawn there is not the run's."""
+    for k, (start_s, end_s) in enumerate(picture.gaps):
+        ax.axvspan(
+            start_s / unit_s,
+            max(end_s, start_s + 1) / unit_s,
+            facecolor="#ffffff",
+            edgecolor="#888888",
+            hatch="///",
+            alpha=0.9,
+            lw=0,
+            zorder=3,
+            label=GAP_LABEL if k == 0 else None,
+        )
+
+
 BEHAVIOUR_COLOURS = [
     "#4c72b0",
     "#8c8c8c",
@@ -197,6 +221,7 @@ def figure(picture: Picture) -> Figure:
         first_w = first_w or ax
         first_x = first_x or ax
         _draw_wellbeing(ax, h, x, colour)
+        _shade_gaps(ax, picture, unit_s)
         ax.set_title(f"{TITLE_WELLBEING}: {_robot_label(picture, robot)}", fontsize=10)
         if i == 0:
             ax.set_ylabel("wellbeing (Eq. 10)")
@@ -206,6 +231,7 @@ def figure(picture: Picture) -> Figure:
         wellbeing_axes.append(ax)
         bx = fig.add_subplot(grid[1, i], sharex=first_x)
         _draw_shares(bx, h, x)
+        _shade_gaps(bx, picture, unit_s)
         bx.set_title(f"{TITLE_BEHAVIOURS}: {_robot_label(picture, robot)}", fontsize=10)
         if i == 0:
             bx.set_ylabel("share of the hour")
@@ -242,6 +268,7 @@ def figure(picture: Picture) -> Figure:
                 ls="-" if acting or picture.mode == "twins" or not picture.acting else "--",
             )
             drawn += 1
+    _shade_gaps(tx, picture, unit_s)
     tx.set_title(TITLE_TEMPERATURE, fontsize=10)
     tx.set_ylabel("Boltzmann T")
     if drawn:
@@ -268,6 +295,7 @@ def figure(picture: Picture) -> Figure:
             color=colour,
             label=_robot_label(picture, robot),
         )
+    _shade_gaps(fx, picture, unit_s)
     fx.set_title(TITLE_FAILURES, fontsize=10)
     fx.set_ylabel("failed or lost (D-6)")
     fx.set_xlabel(f"{unit} since the start")
@@ -281,6 +309,7 @@ def figure(picture: Picture) -> Figure:
     fig.suptitle(
         f"{picture.scenario}, seed {picture.seed}, {picture.mode} mode, {end}"
         + (" (interrupted)" if picture.interrupted else "")
+        + (f" ({_chunks(len(picture.gaps))} damaged, not read)" if picture.gaps else "")
         + f"  —  from {picture.source}",
         fontsize=11,
     )
