@@ -197,6 +197,20 @@ def test_other_damage_is_one_message_never_a_traceback(trace, tmp_path):
 
 
 @pytest.mark.slow
+def test_recover_rebuilds_a_damaged_summary_and_says_so(trace, tmp_path):
+    data, chunks, _ = trace
+    bad = tmp_path / "summary.mcap"
+    bad.write_bytes(_damaged_kinds(data, chunks)["a damaged summary"])
+    p = run_minisim("recover", bad, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "its summary section is damaged (CRC mismatch)" in p.stdout
+    assert "nothing needed recovering" not in p.stdout
+    p = run_minisim("inspect", tmp_path / "summary.mcap.recovered.mcap", cwd=tmp_path)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    assert f"{sum(c[1] for c in chunks)} messages" in p.stdout
+
+
+@pytest.mark.slow
 def test_random_damage_anywhere_is_read_or_refused_in_process(trace, tmp_path):
     data, _, _ = trace
     rng = random.Random(13)

@@ -304,6 +304,15 @@ def cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int
     elif not args.part.name.endswith(".part") and is_finished(args.part):
         # (A killed run's .part may end as a finished file too: its writing process finishes
         # what it received when the pipe closes. It still needed recovering.)
+        from minisim.trace.reading import summary_damage
+
+        damage = summary_damage(args.part)
+        if damage:
+            console.print(
+                f"[yellow]{escape(str(args.part))}: {escape(damage)}[/]: the copy's summary and "
+                "index are rebuilt from its records"
+            )
+            return 0
         console.print(
             f"{escape(str(args.part))} was a finished trace, not a killed run's .part: nothing "
             "needed recovering (the copy holds the same messages)"
