@@ -1,27 +1,33 @@
-"""Hostile traces (issue 28, class 10).
+"""Hostile traces and names (issue 28, classes 10 and 13).
 
 A byte flipped inside a real trace's compressed chunk made ``minisim inspect`` and ``minisim
 plot`` die with a ZstdError traceback: now both read every intact chunk, show it, and warn in one
 line on stderr which chunk is damaged (its byte offset and the span of the run it covers),
 exit 0. A trace they cannot read at all (cut short, its summary or footer damaged) is one
-message pointing at ``minisim recover``, exit 2.
+message pointing at ``minisim recover``, exit 2. A scenario whose non-ASCII ``name`` makes a
+default file name the file system's encoding cannot hold (``LC_ALL=C``) is refused before the
+run, exit 2 and nothing written, where the trace's writing process used to die.
 """
 
 from __future__ import annotations
 
 import io
+import os
 import random
 import struct
 import subprocess
+import sys
 from pathlib import Path
 
 import matplotlib.image
+import numpy as np
 import pytest
 from conftest import LOCKDOWN, run_minisim
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import ReadDataStream, breakup_chunk
 
+from minisim.cli.run import named_in_utf8
 from minisim.report.run_picture import PlotError, from_trace
 from minisim.trace.inspect import InspectError, inspect_trace
 
@@ -233,3 +239,96 @@ def test_random_damage_anywhere_is_read_or_refused_in_process(trace, tmp_path):
         except PlotError as exc:
             assert str(exc).startswith(str(bad))
     assert outcomes == {"read", "warned", "refused"}
+
+
+# ---------------------------------------------------------------- class 13: an ASCII file system
+NAME = "casa-de-María-家"
+
+
+def _ascii_env() -> dict[str, str]:
+    """This environment with an ASCII file-system encoding: the C locale, neither coerced to
+    UTF-8 (PEP 538) nor in UTF-8 mode (PEP 540)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("LC_", "LANG"))}
+    env.update(LC_ALL="C", PYTHONCOERCECLOCALE="0", PYTHONUTF8="0")
+    env.pop("PYTHONIOENCODING", None)
+    return env
+
+
+@pytest.mark.slow
+def test_a_non_ascii_name_under_an_ascii_file_system_is_refused_before_the_run(tmp_path):
+    env = _ascii_env()
+    probe = subprocess.run(
+        [sys.executable, "-c", "import sys; print(sys.getfilesystemencoding())"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert probe.stdout.strip() == "ascii", probe
+    scenario = tmp_path / "casa.toml"
+    scenario.write_text(f'name = "{NAME}"\n' + LOCKDOWN.read_text(), encoding="utf-8")
+    for extra in ((), ("--no-trace",)):
+        p = subprocess.run(
+            [sys.executable, "-m", "minisim", "run", scenario.name, "--duration", "1h", *extra],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            encoding="utf-8",
+            errors="replace",
+            timeout=120,
+        )
+        assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+        assert p.stderr.count("\n") == 1 and p.stdout == ""
+        suffix = ".summary.json" if extra else ".mcap"
+        # The key and the file name, quoted in ASCII (the terminal is an ASCII one).
+        assert p.stderr.startswith("error: casa.toml: name: the default file name ")
+        assert ascii(f"traces/{NAME}-seed0{suffix}") in p.stderr
+        assert "in UTF-8 under this system's file-name encoding (ascii)" in p.stderr
+        assert "run it under a UTF-8 locale" in p.stderr
+        assert sorted(os.listdir(tmp_path)) == ["casa.toml"]  # no traces/ folder, empty or not
+    # A scenario without a name is named after its file: "maría.toml", whose name the ASCII
+    # locale cannot decode either.
+    unnamed = tmp_path / "maría.toml"
+    unnamed.write_bytes(LOCKDOWN.read_bytes())
+    p = subprocess.run(
+        [sys.executable, "-m", "minisim", "run", unnamed.name, "--duration", "1h"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        timeout=120,
+    )
+    assert p.returncode == 2 and b"Traceback" not in p.stderr, p.stderr
+    assert b"name: the default file name 'traces/mar\\udcc3\\udcada-seed0.mcap'" in p.stderr
+    assert not (tmp_path / "traces").exists()
+    unnamed.unlink()
+
+    # Under a UTF-8 locale the same scenario runs: its files are named in UTF-8, and the trace
+    # holds the name in UTF-8 too.
+    env.update(LC_ALL="C.UTF-8")
+    p = subprocess.run(
+        [sys.executable, "-m", "minisim", "run", scenario.name, "--duration", "1h", "--quiet"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    names = sorted(os.listdir(os.fsencode(tmp_path / "traces")))
+    assert names == [f"{NAME}-seed0.mcap{s}".encode() for s in ("", ".summary.json")]
+    with (tmp_path / "traces" / f"{NAME}-seed0.mcap").open("rb") as f:
+        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    assert meta["minisim"]["scenario"] == NAME
+    assert np.isfinite(from_trace(tmp_path / "traces" / f"{NAME}-seed0.mcap").end_s)
+
+
+def test_a_name_is_written_only_as_its_utf8_bytes():
+    # What the refusal above asks of every default file name, whatever the locale's encoding.
+    for encoding in ("utf-8", "ascii", "iso8859-1", "cp1252"):
+        assert named_in_utf8(Path("traces/lockdown-house-seed0.mcap"), encoding)
+    assert named_in_utf8(Path(f"traces/{NAME}-seed0.mcap"), "utf-8")
+    assert not named_in_utf8(Path(f"traces/{NAME}-seed0.mcap"), "ascii")  # cannot hold it
+    # Latin-1 holds "María", as other bytes than UTF-8's: refused too.
+    assert not named_in_utf8(Path("traces/casa-de-María-seed0.mcap"), "iso8859-1")
+    # A name made of bytes an ASCII locale could not decode (a scenario without a name key in
+    # "maría.toml" is named after the file: "mar\udcc3\udcada") is refused, not written.
+    assert not named_in_utf8(Path("traces/mar\udcc3\udcada-seed0.mcap"), "ascii")

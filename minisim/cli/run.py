@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -142,6 +143,36 @@ def _report(console: Console, output: Any, duration_ms: int) -> None:
         console.print(f"trace: {escape(str(output.trace))} ({output.messages} messages)")
 
 
+def named_in_utf8(path: Path, encoding: str) -> bool:
+    """Whether ``path`` is its UTF-8 bytes on disk under the file-name ``encoding``: False where
+    the encoding cannot hold it, holds it as other bytes, or the text carries bytes a locale
+    could not decode (surrogates: a scenario named after a file name so decoded)."""
+    text = str(path)
+    try:
+        return text.encode(encoding, "surrogateescape") == text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+
+
+def _check_encodable(trace: Path, args: argparse.Namespace, name: str) -> None:
+    """Refuse (a usage error, before the run) default output names made of a scenario ``name``
+    that would not be its UTF-8 bytes on disk: a non-ASCII name where the file-name encoding is
+    ASCII (``LANG=C``), which the trace's writing process died on, or another one (Latin-1).
+    No other name is made up, so a run's default files are named the same under every locale.
+    Quoted with ``ascii()``: the terminal is no UTF-8 one."""
+    from minisim.runner import outputs
+
+    encoding = sys.getfilesystemencoding()
+    summary = outputs.summary_path(trace, traced=not args.no_trace)
+    for path in (summary,) if args.no_trace else (trace, summary):
+        if not named_in_utf8(path, encoding):
+            raise UsageError(
+                f"{args.scenario}: name: the default file name {ascii(str(path))} of the name "
+                f"{ascii(name)} cannot be written in UTF-8 under this system's file-name "
+                f"encoding ({encoding}): run it under a UTF-8 locale (LANG=C.UTF-8)"
+            )
+
+
 def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
     from minisim import runner
     from minisim.runner import outputs
@@ -152,6 +183,8 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
     scenario = load_checked(args.scenario, overrides)
     name = outputs.safe_component(scenario.name)
     trace = args.out or Path("traces") / f"{name}-seed{args.seed}.mcap"
+    if args.out is None:
+        _check_encodable(trace, args, scenario.name)
     spec = runner.RunSpec(
         scenario,
         args.seed,
