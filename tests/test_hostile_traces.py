@@ -12,6 +12,7 @@ run, exit 2 and nothing written, where the trace's writing process used to die.
 from __future__ import annotations
 
 import io
+import json
 import os
 import random
 import struct
@@ -27,7 +28,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import ReadDataStream, breakup_chunk
 
-from minisim.cli.run import named_in_utf8
+from minisim.cli.common import named_in_utf8
 from minisim.report.run_picture import PlotError, from_trace
 from minisim.trace.inspect import InspectError, inspect_trace
 
@@ -298,8 +299,47 @@ def test_a_non_ascii_name_under_an_ascii_file_system_is_refused_before_the_run(t
         timeout=120,
     )
     assert p.returncode == 2 and b"Traceback" not in p.stderr, p.stderr
-    assert b"name: the default file name 'traces/mar\\udcc3\\udcada-seed0.mcap'" in p.stderr
+    # its name is the file's, read as UTF-8 (not the locale's undecodable bytes)
+    assert b"name: the default file name 'traces/mar\\xeda-seed0.mcap'" in p.stderr
     assert not (tmp_path / "traces").exists()
+    # An --out the locale can write: the run goes, its summary in UTF-8 (JSON's escapes for
+    # the typed path's bytes), the scenario file attached by its UTF-8 name.
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "minisim",
+            "run",
+            unnamed.name,
+            "--duration",
+            "1h",
+            "--out",
+            "plain.mcap",
+            "--quiet",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        timeout=120,
+    )
+    assert p.returncode == 0 and b"Traceback" not in p.stderr, p.stderr
+    summary = json.loads((tmp_path / "plain.mcap.summary.json").read_text(encoding="utf-8"))
+    assert summary["scenario"] == "maría"
+    with (tmp_path / "plain.mcap").open("rb") as f:
+        assert [a.name for a in make_reader(f).iter_attachments()] == ["maría.toml"]
+    # Every other command's default output is refused the same way, before it runs.
+    p = subprocess.run(
+        [sys.executable, "-m", "minisim", "evaluate", scenario.name, "--seeds", "1"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        timeout=120,
+    )
+    assert p.returncode == 2 and b"Traceback" not in p.stderr, p.stderr
+    assert b"the default output 'evaluations/casa-de-Mar\\xeda" in p.stderr
+    assert not (tmp_path / "evaluations").exists()
+    for name in ("plain.mcap", "plain.mcap.summary.json"):
+        (tmp_path / name).unlink()
     unnamed.unlink()
 
     # Under a UTF-8 locale the same scenario runs: its files are named in UTF-8, and the trace

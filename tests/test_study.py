@@ -106,7 +106,11 @@ def test_the_shipped_studies_load_and_have_the_documented_shape():
     assert [w.name for w in quick.worlds] == ["literal", "calibrated"]
     assert len(quick.cells) == 4 and quick.seeds == 3 and quick.duration_ms == 24 * 3600_000
     full = load_study(STUDIES / "perception-robustness.toml")
-    assert len(full.cells) == 16 and full.seeds >= 10 and full.reference == "q_learning"
+    worlds = ["literal", "calibrated", "older-adult", "family-of-four"]
+    assert [w.name for w in full.worlds] == worlds
+    assert len(full.cells) == 32 and full.seeds >= 10 and full.reference == "q_learning"
+    # the households with weekly routines start each household on its own weekday (D-30)
+    assert {c.world for c in full.cells if c.scenario.start_day == "by_seed"} == set(worlds[2:])
     assert set(full.learners) == {"q_learning", "q_lambda", "dyna_q_plus"}
     settings = {tuple(c.settings.values()) for c in full.cells}
     assert settings == {(m, f) for m in (0, 0.03, 0.1, 0.3) for f in (0, 0.05)}

@@ -20,6 +20,7 @@ from minisim.cli.common import (
     UsageError,
     check_executor,
     claim_outputs,
+    default_out,
     evaluation_runner,
     write_failed,
 )
@@ -39,7 +40,9 @@ def cmd_calibrate(args: argparse.Namespace, console: Console, err: Console) -> i
         cal = load_calibration(args.calibration)
     except CalibrationError as exc:
         raise UsageError(str(exc)) from None
-    out = args.out or Path("calibrations") / outputs.safe_component(cal.name)
+    out = args.out or default_out(
+        Path("calibrations") / outputs.safe_component(cal.name), args.calibration, cal.name
+    )
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
     inputs = [Path(args.calibration), *_scenario_files(cal)]

@@ -449,3 +449,28 @@ def value_table(rows: list[dict[str, Any]], title: str) -> Table:
 def ci_text(ci: list[float | None]) -> str:
     low, high = ci
     return "" if low is None else f"[{low:.1f}, {high:.1f}]"
+
+
+def named_in_utf8(path: Path, encoding: str) -> bool:
+    """Whether ``path`` is its UTF-8 bytes on disk under the file-name ``encoding``: False where
+    the encoding cannot hold it, holds it as other bytes, or the text carries bytes a locale
+    could not decode (surrogates: a scenario named after a file name so decoded)."""
+    text = str(path)
+    try:
+        return text.encode(encoding, "surrogateescape") == text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+
+
+def default_out(path: Path, source: object, name: str) -> Path:
+    """``path``, a default output named after ``name`` (a scenario's, a study's...), refused
+    before anything runs (a usage error) where the file-name encoding would not write it as
+    its UTF-8 bytes (``LANG=C``: issue 28); ``--out`` names it otherwise."""
+    encoding = sys.getfilesystemencoding()
+    if not named_in_utf8(path, encoding):
+        raise UsageError(
+            f"{source}: name: the default output {ascii(str(path))} of the name {ascii(name)} "
+            f"cannot be written in UTF-8 under this system's file-name encoding ({encoding}): "
+            "choose one with --out, or run it under a UTF-8 locale (LANG=C.UTF-8)"
+        )
+    return path

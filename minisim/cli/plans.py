@@ -17,6 +17,7 @@ from minisim.cli.common import (
     StopFlag,
     UsageError,
     check_executor,
+    default_out,
     evaluation_runner,
     load_checked,
     option_overrides,
@@ -61,7 +62,9 @@ def cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> i
         tasks = reproduce.plan(args.scenario, overrides, list(range(args.seeds)))
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
-    out = args.out or Path("reports") / outputs.safe_component(scenario.name)
+    out = args.out or default_out(
+        Path("reports") / outputs.safe_component(scenario.name), args.scenario, scenario.name
+    )
     _report_folder(out, force=False)
     path = out / reproduce.RUNS
     keys = [t.key for t in tasks]
@@ -192,7 +195,9 @@ def cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
         raise UsageError(str(exc)) from None
     from minisim.runner import outputs
 
-    out = args.out or Path("sweeps") / outputs.safe_component(sweep.name)
+    out = args.out or default_out(
+        Path("sweeps") / outputs.safe_component(sweep.name), args.file, sweep.name
+    )
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder (a sweep writes a folder of results)")
     path = out / sw.RESULTS

@@ -27,6 +27,7 @@ from minisim.cli.common import (
     UsageError,
     claim_outputs,
     load_checked,
+    named_in_utf8,
     num_text,
     option_overrides,
     os_message,
@@ -144,17 +145,6 @@ def _report(console: Console, output: Any, duration_ms: int) -> None:
         console.print(f"trace: {escape(str(output.trace))} ({output.messages} messages)")
 
 
-def named_in_utf8(path: Path, encoding: str) -> bool:
-    """Whether ``path`` is its UTF-8 bytes on disk under the file-name ``encoding``: False where
-    the encoding cannot hold it, holds it as other bytes, or the text carries bytes a locale
-    could not decode (surrogates: a scenario named after a file name so decoded)."""
-    text = str(path)
-    try:
-        return text.encode(encoding, "surrogateescape") == text.encode("utf-8")
-    except UnicodeEncodeError:
-        return False
-
-
 def _check_encodable(trace: Path, args: argparse.Namespace, name: str) -> None:
     """Refuse (a usage error, before the run) default output names made of a scenario ``name``
     that would not be its UTF-8 bytes on disk: a non-ASCII name where the file-name encoding is
@@ -170,7 +160,8 @@ def _check_encodable(trace: Path, args: argparse.Namespace, name: str) -> None:
             raise UsageError(
                 f"{args.scenario}: name: the default file name {ascii(str(path))} of the name "
                 f"{ascii(name)} cannot be written in UTF-8 under this system's file-name "
-                f"encoding ({encoding}): run it under a UTF-8 locale (LANG=C.UTF-8)"
+                f"encoding ({encoding}): choose one with --out, or run it under a UTF-8 locale "
+                "(LANG=C.UTF-8)"
             )
 
 

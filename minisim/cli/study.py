@@ -20,6 +20,7 @@ from minisim.cli.common import (
     StopFlag,
     UsageError,
     check_executor,
+    default_out,
     make_backend,
     os_message,
     progress_bar,
@@ -64,7 +65,9 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
         study = load_study(args.file)
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
-    out = args.out or DEFAULT_ROOT / outputs.safe_component(study.name)
+    out = args.out or default_out(
+        DEFAULT_ROOT / outputs.safe_component(study.name), args.file, study.name
+    )
     backend = make_backend(args, 2)  # before the folder: an unreachable cluster writes nothing
     try:
         prepare(study, out)

@@ -19,6 +19,7 @@ from minisim.cli.common import (
     check_executor,
     ci_text,
     claim_outputs,
+    default_out,
     evaluation_runner,
     load_checked,
     num_text,
@@ -61,7 +62,11 @@ def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> in
     scenario = load_checked(args.scenario, overrides)
     _check_longer_than_warmup(scenario)
     labelled = policy_specs(args.policy or ["paper", "hand_rule"], scenario.model)
-    out = args.out or Path("evaluations") / f"{outputs.safe_component(scenario.name)}.json"
+    out = args.out or default_out(
+        Path("evaluations") / f"{outputs.safe_component(scenario.name)}.json",
+        args.scenario,
+        scenario.name,
+    )
     try:
         inputs = [*input_files(scenario), *_policy_files(args.policy or [])]
         outputs.check_output(out, outputs.EVALUATION, inputs=inputs, force=args.force)
@@ -137,7 +142,9 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
     scenario = load_checked(args.scenario, overrides)
     _check_longer_than_warmup(scenario)
     starts = policy_specs(args.start or [], scenario.model, option="--start")
-    out = args.out or Path("oracles") / outputs.safe_component(scenario.name)
+    out = args.out or default_out(
+        Path("oracles") / outputs.safe_component(scenario.name), args.scenario, scenario.name
+    )
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
     target = out / f"oracle-{args.objective}.json"

@@ -102,7 +102,7 @@ def _json_with(keys: set[str]):
 
     def test(path: Path) -> bool:
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError, UnicodeDecodeError):
             return False
         return isinstance(data, dict) and keys <= data.keys()
@@ -164,7 +164,7 @@ def _legal_name(path: Path, what: str) -> None:
     except (OSError, ValueError, AttributeError):
         limit = 255
     for part in path.parts:
-        if len(part.encode()) > limit:
+        if len(os.fsencode(part)) > limit:  # the bytes the file system stores
             raise OutputError(
                 f"{path}: cannot write the {what}: the name {part[:40]!r}... is longer than this "
                 f"file system allows ({limit} bytes)"
@@ -255,14 +255,23 @@ def plot_path(source: Path) -> Path:
 
 
 def write_json(path: Path, data: Mapping[str, Any] | list, *, indent: int | None = 2) -> None:
-    """Write ``data`` as JSON atomically (as :func:`write_text`)."""
-    write_text(path, json.dumps(data, indent=indent, ensure_ascii=False, default=str) + "\n")
+    """Write ``data`` as JSON atomically (as :func:`write_text`), in UTF-8. A path typed under
+    an ASCII locale keeps its undecodable bytes as surrogates, which UTF-8 cannot hold: such a
+    document is written with JSON's escapes (``\\udcc3``), which read back as the same text."""
+    text = json.dumps(data, indent=indent, ensure_ascii=False, default=str)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        text = json.dumps(data, indent=indent, ensure_ascii=True, default=str)
+    write_text(path, text + "\n")
 
 
 def write_text(path: Path, text: str) -> None:
     """Write ``text`` atomically: a temporary file beside it, then a rename, so a reader never
-    sees half a file; on failure nothing is left, not even the temporary file."""
-    _write_atomic(path, lambda tmp: tmp.write_text(text))
+    sees half a file; on failure nothing is left, not even the temporary file. UTF-8 whatever
+    the locale (a report naming a non-ASCII scenario under LANG=C); an undecodable byte of a
+    typed path is written as U+FFFD."""
+    _write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8", errors="replace"))
 
 
 def write_bytes(path: Path, data: bytes) -> None:

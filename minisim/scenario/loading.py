@@ -7,6 +7,7 @@ env) can re-parse it with other overrides; ``source_path`` lets its ``extends`` 
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -41,7 +42,9 @@ def parse_scenario(
     resolved = resolve_extends(read_toml(text, source), source)
     ck = Checker(source, overrides, note=note_maker(origin), sources=resolved.sources)
     apply_overrides(ck, resolved.raw)
-    built = scenario(ck, resolved.raw, Path(source).stem)
+    # the default name is the file's, read as UTF-8 whatever the locale (not its surrogates)
+    stem = os.fsencode(Path(source).stem).decode("utf-8", "replace")
+    built = scenario(ck, resolved.raw, stem)
     if ck.issues:
         raise error_from_issues(name_people(ck.issues, resolved.raw))
     return attrs.evolve(built, source_path=source, source_text=text, extends_sources=resolved.files)

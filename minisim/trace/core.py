@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import calendar
 import operator
+import os
 from bisect import bisect_right
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,12 @@ def start_ns(scenario: Scenario) -> int:
 
 def _ignore(record: ev.Record) -> None:
     pass
+
+
+def _utf8_name(path: str) -> str:
+    """A file's name as the trace holds it, UTF-8 whatever the locale: a name typed under an
+    ASCII one keeps its undecodable bytes as surrogates, which no MCAP string can hold."""
+    return os.fsencode(Path(path).name).decode("utf-8", "replace")
 
 
 class _Core(_DrivePoints, _RecordMessages):
@@ -72,13 +79,13 @@ class _Core(_DrivePoints, _RecordMessages):
         # the trace alone holds what is needed to run it again.
         attachments = []
         if scenario.source_text:
-            name = Path(scenario.source_path).name or f"{scenario.name}.toml"
+            name = _utf8_name(scenario.source_path) or f"{scenario.name}.toml"
             attachments.append((self._t0, name, "application/toml", scenario.source_text.encode()))
         for path, text in scenario.extends_sources:
-            attachments.append((self._t0, Path(path).name, "application/toml", text.encode()))
+            attachments.append((self._t0, _utf8_name(path), "application/toml", text.encode()))
         for person in scenario.people:  # the people's calendars too (D-29)
             if person.calendar is not None:
-                name = Path(person.calendar.path).name or f"{person.name}.ics"
+                name = _utf8_name(person.calendar.path) or f"{person.name}.ics"
                 text = person.calendar.text.encode()
                 attachments.append((self._t0, name, "text/calendar", text))
         self._file = open(self.part, "wb")  # noqa: SIM115 - closed by close()

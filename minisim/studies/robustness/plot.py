@@ -37,8 +37,8 @@ class PlotError(Exception):
 def load(folder: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The cells and curve rows of a study folder, checked enough to draw."""
     try:
-        cells = json.loads((folder / CELLS).read_text())
-        with open(folder / CURVES, newline="") as f:
+        cells = json.loads((folder / CELLS).read_text(encoding="utf-8"))
+        with open(folder / CURVES, newline="", encoding="utf-8") as f:
             curves = list(csv.DictReader(f))
     except FileNotFoundError as err:
         if not (folder / "study.json").exists():

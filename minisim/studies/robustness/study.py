@@ -54,7 +54,7 @@ def prepare(study: Study, out: Path) -> None:
     manifest = out / MANIFEST
     if manifest.exists():
         try:
-            held = json.loads(manifest.read_text())
+            held = json.loads(manifest.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             held = None
         if not isinstance(held, dict) or held.get("name") != study.name:
