@@ -56,7 +56,9 @@ def markdown() -> str:
         "",
         "Generated from the parser by `python docs/make_cli.py`; every command also says this "
         "with `--help`. Bad input is one located message and exit status 2, nothing written; "
-        "Ctrl-C (or SIGTERM) stops with every finished piece kept and exits 130.",
+        "a file that cannot be written (a full disk) is one message naming it and exit status "
+        "1, every complete piece kept; Ctrl-C (or SIGTERM) stops with every finished piece kept "
+        "and exits 130.",
         "",
         "| command | what |",
         "|---|---|",
