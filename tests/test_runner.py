@@ -144,8 +144,13 @@ def test_check_refuses_what_minisim_did_not_write_and_accepts_its_own(tmp_path):
         outputs.check_output(Path(os.devnull), outputs.SUMMARY)
     with pytest.raises(outputs.OutputError, match="an input of the run"):
         outputs.check_output(LOCKDOWN, outputs.SUMMARY, inputs=[LOCKDOWN], force=True)
-    with pytest.raises(outputs.OutputError, match="longer than this file system allows"):
+    with pytest.raises(outputs.OutputError, match=r"longer than 243 bytes \(this file system"):
         outputs.check_trace(tmp_path / ("x" * 300 + ".mcap"))
+    # a name that fits but leaves no room for its temporary copy is refused before the run
+    with pytest.raises(outputs.OutputError, match="a temporary copy 12 bytes longer"):
+        outputs.check_output(tmp_path / ("x" * 240 + ".json"), outputs.SUMMARY)
+    with pytest.raises(outputs.OutputError, match="longer than this file system allows"):
+        outputs.check_output(tmp_path / ("x" * 300) / "summary.json", outputs.SUMMARY)
     blocker = tmp_path / "file"
     blocker.write_text("")
     with pytest.raises(outputs.OutputError, match="is not a folder"):

@@ -155,20 +155,42 @@ def _writable_folder(folder: Path, what: str) -> None:
         raise OutputError(f"{folder}: cannot write the {what}: {probe} is not writable")
 
 
+#: How much longer than an output's name the names of its temporary copy and lock may be.
+_TMP_ROOM = len(".4194304.tmp")
+
+
+def _exists(path: Path) -> bool:
+    """``path.exists()``, False for a name the system refuses (too long) instead of raising."""
+    try:
+        return path.exists()
+    except OSError:
+        return False
+
+
 def _legal_name(path: Path, what: str) -> None:
     folder = path.parent
-    while not folder.exists() and folder.parent != folder:
+    while not _exists(folder) and folder.parent != folder:
         folder = folder.parent
     try:
         limit = os.pathconf(folder, "PC_NAME_MAX")
     except (OSError, ValueError, AttributeError):
         limit = 255
-    for part in path.parts:
+    *folders, name = path.parts or ("",)
+    for part in folders:
         if len(os.fsencode(part)) > limit:  # the bytes the file system stores
             raise OutputError(
                 f"{path}: cannot write the {what}: the name {part[:40]!r}... is longer than this "
                 f"file system allows ({limit} bytes)"
             )
+    # The file itself is first written as NAME.<pid>.tmp and claimed by .NAME.lock: its name
+    # must leave room for the longer of the two (a 7-digit pid: 12 bytes more).
+    room = limit - _TMP_ROOM
+    if len(os.fsencode(name)) > room:
+        raise OutputError(
+            f"{path}: cannot write the {what}: the name {name[:40]!r}... is longer than "
+            f"{room} bytes (this file system allows {limit}, and minisim writes a file through "
+            f"a temporary copy {_TMP_ROOM} bytes longer): choose a shorter name"
+        )
 
 
 #: A plot of ``minisim plot`` or ``run --plot`` (:func:`_is_minisim_png` recognises its own).
@@ -186,6 +208,7 @@ def check_output(
 ) -> None:
     """Raise :class:`OutputError` unless ``path`` may receive a new ``kind`` output."""
     what = kind
+    _legal_name(path, what)  # first: a name too long is an OSError to every later look
     if busy(path):
         raise _busy(path, option)
     for source in inputs:
@@ -193,7 +216,6 @@ def check_output(
             raise OutputError(
                 f"{path}: this is an input of the run ({source}); choose another {option}"
             )
-    _legal_name(path, what)
     if path.is_symlink() and not path.exists():
         raise OutputError(f"{path}: a broken link; choose another {option}")
     if path.exists():
