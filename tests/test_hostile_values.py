@@ -124,6 +124,9 @@ VALUES = st.one_of(
 @example(path="model.tick", value="1e-300s")
 @example(path="duration", value=10**400)
 @example(path="model.stimuli.user.gain", value=1e-320)
+# found by this test: a person's name names a field of the trace's presence messages
+@example(path="person[0].name", value="\x08")
+@example(path="person[0].name", value='a"b')
 def test_any_value_in_any_key_is_refused_with_its_place_or_runs(tmp_path_factory, path, value):
     overrides = {path: value}
     if path != "duration":

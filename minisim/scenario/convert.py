@@ -129,9 +129,25 @@ def text(raw: object) -> str:
 
 
 def name(raw: object) -> str:
+    """A non-empty name without control characters (they garble a terminal, a file name and
+    the trace)."""
     if not isinstance(raw, str) or not raw.strip():
         raise ValueError(f"expected a non-empty string, found {found(raw)}")
+    if any(ord(c) < 0x20 or ord(c) == 0x7F for c in raw):
+        raise ValueError(f"expected a name without control characters, found {raw!r}")
     return raw
+
+
+def person_name(raw: object) -> str:
+    """A person's name (:func:`name`), which also names a field of the trace's messages:
+    no backslash or double quote either."""
+    text = name(raw)
+    if "\\" in text or '"' in text:
+        raise ValueError(
+            f"expected a name without backslashes or double quotes (it names a field of the "
+            f"trace's presence messages), found {text!r}"
+        )
+    return text
 
 
 def choice(choices: Sequence[str]) -> Convert:

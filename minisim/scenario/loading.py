@@ -64,7 +64,8 @@ def name_people(issues: Sequence[Issue], raw: Mapping[str, object]) -> list[Issu
         if m and isinstance(people, list) and int(m[1]) < len(people):
             entry = people[int(m[1])]
         name = entry.get("name") if isinstance(entry, dict) else None
-        if isinstance(name, str) and name.strip() and m:
+        printable = isinstance(name, str) and name.isprintable()
+        if printable and name.strip() and m:
             shown = f'person "{name}"' + (f": {m[2]}" if m[2] else "")
             issue = attrs.evolve(issue, label=shown)
         out.append(issue)

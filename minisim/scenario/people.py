@@ -173,7 +173,7 @@ def _person(ck: Checker, raw: object, key: str) -> Person:
     ck.unknown(table, key, PERSON_KEYS)
     name = BAD
     if "name" in table:
-        name = ck.value(table["name"], f"{key}.name", cv.name)
+        name = ck.value(table["name"], f"{key}.name", cv.person_name)
     else:
         ck.error(f"{key}.name", "missing: every person needs a non-empty name")
     scripted, poisson = "visits" in table, "arrivals" in table
