@@ -92,10 +92,22 @@ def markdown() -> str:
     return "\n".join(out) + "\n"
 
 
-def main() -> None:
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).with_name("cli.md")
-    out.write_text(markdown(), encoding="utf-8")
+def main() -> int:
+    """Write docs/cli.md (or the path given); ``--check``: exit 1 if it is not up to date."""
+    args = sys.argv[1:]
+    target = Path(__file__).with_name("cli.md")
+    if args == ["--check"]:
+        current = target.read_text(encoding="utf-8") if target.exists() else ""
+        if current != markdown():
+            print(f"{target} is out of date: run python docs/make_cli.py", file=sys.stderr)
+            return 1
+        return 0
+    if len(args) > 1 or (args and args[0].startswith("-")):
+        print("usage: python docs/make_cli.py [OUT.md | --check]", file=sys.stderr)
+        return 2
+    (Path(args[0]) if args else target).write_text(markdown(), encoding="utf-8")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
