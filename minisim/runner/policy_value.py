@@ -37,10 +37,11 @@ from minisim.runner.keys import scenario_digest
 #: Figures a policy evaluation reports per (policy, seed) (:func:`minisim.measure.value.figures`).
 FIGURES = ("wellbeing", "reward_per_step", "reward_per_hour", "failure_share")
 
-#: Policies per task: one twins run of this many robots (~0.02-0.05 s per robot-day). Small,
-#: so that a search's step (the few options of one state on one household) still makes a task
-#: per worker: on 2 cores an oracle took 26 s with 8, 19 s with 4, 18 s with 2 or 1.
-CHUNK = 2
+#: Policies per task: one twins run of this many robots (~0.02-0.05 s per robot-day). One, so
+#: that a search's step (the few options of one state on one household, fewer still as racing
+#: drops them) still makes a task per worker: on 2 cores an oracle took 26 s with 8, 19 s with
+#: 4, 18 s with 2; with successive racing (D-23) 14.7 s with 2 and 14.2 s with 1.
+CHUNK = 1
 
 #: 16 behaviour indices, or :data:`RANDOM`.
 Policy = tuple[int, ...] | str
