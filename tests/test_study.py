@@ -499,3 +499,41 @@ def test_dask_gives_the_same_study_as_the_process_pool(tmp_path):
         assert p.returncode == 0, p.stderr
     for name in (report.CELLS, report.CURVES):
         assert (outs["pool"] / name).read_bytes() == (outs["dask"] / name).read_bytes(), name
+
+
+def test_the_best_constant_and_learner_finals_are_raced_as_the_oracles_options(house):
+    """raced_best (D-23): with a margin nobody falls below it is the exact argmax of the
+    means over the search households; with the study's margin a candidate stops only where
+    it is that far behind the best so far, and the winner is the best of those that went on."""
+    import attrs
+
+    from minisim.model.config import Metrics
+    from minisim.model.spaces import N_ACTIONS, N_STATES
+    from minisim.runner.keys import scenario_digest
+    from minisim.runner.policy_value import run_here
+    from minisim.studies.robustness.values import raced_best, value_all
+
+    scenario = attrs.evolve(house, duration_ms=40 * 60_000)
+    scenario = valuing_scenario(
+        attrs.evolve(scenario, metrics=Metrics(sample_ms=10_000, warmup_ms=300_000))
+    )
+    world, seeds = scenario_digest(scenario), [11, 12, 13, 14]
+    constants = [(a,) * N_STATES for a in range(N_ACTIONS)]
+    exact = Values()
+    value_all(exact, scenario, constants, seeds, run_here)
+    best = max(constants, key=lambda p: exact.mean(world, seeds, p))
+    assert raced_best(Values(), scenario, constants, seeds, run_here, race=1e9) == best
+    raced = Values()
+    winner = raced_best(raced, scenario, constants, seeds, run_here, race=2.0)
+    went_on = [p for p in constants if all(raced.has(world, s, p) for s in seeds)]
+    assert winner == max(went_on, key=lambda p: raced.mean(world, seeds, p))
+    stopped = [p for p in constants if p not in went_on]
+    assert stopped  # the behaviours that fail where nobody is do not go on
+    for p in stopped:
+        k = sum(raced.has(world, s, p) for s in seeds)
+        top = max(
+            raced.mean(world, seeds[:k], q) for q in constants if raced.has(world, seeds[k - 1], q)
+        )
+        assert (
+            raced.mean(world, seeds[:k], p) < top - min(2.0, max(2.0 / 2 ** (k - 1), 0.5)) + 1e-12
+        )

@@ -31,7 +31,13 @@ from minisim.studies.robustness.analysis import analyse_cell
 from minisim.studies.robustness.file import Cell, Study
 from minisim.studies.robustness.households import Households
 from minisim.studies.robustness.learning import LearningTask, policy_of
-from minisim.studies.robustness.values import VALUES, Values, value_all, valuing_scenario
+from minisim.studies.robustness.values import (
+    VALUES,
+    Values,
+    raced_best,
+    value_all,
+    valuing_scenario,
+)
 
 MANIFEST = "study.json"
 RUNS = "runs.jsonl"
@@ -240,8 +246,8 @@ def _cell(
     world = scenario_digest(scenario)
     search, evaluation = households.search, households.evaluation
     # the best constant policy, chosen on the search households
-    value_all(values, scenario, _constants(), search, run)
-    best_constant = max(_constants(), key=lambda p: values.mean(world, search, p))
+    race = oracle_search.RACE
+    best_constant = raced_best(values, scenario, _constants(), search, run, race)
     hand = policies.hand_rule(scenario.model)
     starts: list[tuple[str, Policy]] = [
         ("paper", PAPER_POLICY),
@@ -254,9 +260,8 @@ def _cell(
     finals = {
         lid: [policy_of(r["learners"][lid]["policies"][-1]) for r in rows] for lid in study.learners
     }
-    value_all(values, scenario, [p for ps in finals.values() for p in ps], search, run)
     for lid, ps in finals.items():
-        starts.append((f"{lid} final", max(ps, key=lambda p: values.mean(world, search, p))))
+        starts.append((f"{lid} final", raced_best(values, scenario, ps, search, run, race)))
     climbs = oracle_search.Climbs(
         oracle_search.cache_key(scenario, search), out / ORACLES, oracle_search.user_cache()
     )

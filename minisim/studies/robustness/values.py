@@ -160,3 +160,30 @@ def value_all(
             if row.get("status") != "ok":
                 raise EvaluationFailed(f"a policy value failed: {row.get('error')}")
             values.add_row(row)
+
+
+def raced_best(
+    values: Values,
+    scenario: Scenario,
+    candidates: Iterable[Policy],
+    seeds: Sequence[int],
+    run: Run,
+    race: float,
+) -> Policy:
+    """The candidate with the highest mean value on ``seeds`` (the first of equals), raced
+    household by household as the oracle's options are (D-23): after household k a candidate
+    goes on only while its mean so far is within margin_k of the best one's (``race``, halved
+    after each household, down to ``race / 4``)."""
+    world = scenario_digest(scenario)
+    alive = list(dict.fromkeys(candidates))
+    margin = race
+    for k in range(1, len(seeds)):
+        if len(alive) <= 1:
+            break
+        value_all(values, scenario, alive, seeds[k - 1 : k], run)
+        seen = seeds[:k]
+        top = max(values.mean(world, seen, p) for p in alive)
+        alive = [p for p in alive if values.mean(world, seen, p) >= top - margin]
+        margin = max(margin / 2, race / 4)
+    value_all(values, scenario, alive, seeds, run)
+    return max(alive, key=lambda p: values.mean(world, seeds, p))
