@@ -193,3 +193,24 @@ def test_binned_means_and_counts_by_hand():
     t = [0, 999, 1000, 2500, 3000]
     assert binned_means(t, [1.0, 3.0, None, 4.0, 6.0], 1000, 3000) == [2.0, None, 5.0]
     assert binned_counts(t, [0, 1, 1, 2, 2], 3, 1000, 3000) == [[1, 1, 0], [0, 1, 0], [0, 0, 2]]
+
+
+def test_the_t_quantile_table_is_scipys_bit_for_bit_and_mean_ci_needs_no_scipy_stats():
+    import subprocess
+    import sys
+
+    from scipy import stats
+
+    from minisim.measure.t_quantiles import T975, t975
+
+    assert len(T975) == 100
+    for df in (*range(1, 101), 101, 250, 10_000, 2.5, 37.3):
+        assert t975(df) == float(stats.t.ppf(0.975, df)), df
+    with pytest.raises(ValueError, match="at least 1"):
+        t975(0)
+    code = (
+        "import sys; from minisim.measure.metrics import mean_ci; "
+        "print(mean_ci([1.0, 2.0, 4.0]), 'scipy.stats' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().endswith("False"), out.stdout

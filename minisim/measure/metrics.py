@@ -247,7 +247,7 @@ def mean_ci(values: Sequence[float]) -> tuple[float | None, tuple[float | None, 
     if len(xs) < 2:
         return mean, (None, None)
     sd = math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1))
-    from scipy import stats  # here: importing scipy.stats costs ~0.5 s, the CLI need not pay it
+    from minisim.measure.t_quantiles import t975  # a table: no scipy.stats on a run's path
 
-    half = stats.t.ppf(0.975, len(xs) - 1) * sd / math.sqrt(len(xs))
+    half = t975(len(xs) - 1) * sd / math.sqrt(len(xs))
     return mean, (mean - half, mean + half)

@@ -350,7 +350,7 @@ def unpaired_ci(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, f
     ys = [y for y in b if y is not None]
     if len(xs) < 2 or len(ys) < 2:
         return None, None
-    from scipy import stats
+    from minisim.measure.t_quantiles import t975  # scipy.special, not scipy.stats
 
     mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
     vx = sum((x - mx) ** 2 for x in xs) / (len(xs) - 1) / len(xs)
@@ -359,7 +359,7 @@ def unpaired_ci(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, f
     if se == 0:
         return mx - my, mx - my
     dof = (vx + vy) ** 2 / (vx**2 / (len(xs) - 1) + vy**2 / (len(ys) - 1))
-    half = stats.t.ppf(0.975, dof) * se
+    half = t975(dof) * se
     return mx - my - half, mx - my + half
 
 
