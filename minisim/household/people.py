@@ -31,7 +31,15 @@ def scripted_intervals(
     the previous one ended starts when it ended; one left empty is skipped. The day before the
     start is included so a visit crossing midnight into the start is honoured.
     """
-    prev_end = 0
+    return _one_at_a_time(
+        _jittered(schedule, stream, start_tod_ms, duration_ms, start_weekday), duration_ms
+    )
+
+
+def _jittered(
+    schedule: Scripted, stream: Stream, start_tod_ms: int, duration_ms: int, start_weekday: int
+) -> Iterator[tuple[int, int]]:
+    """Each day's visits on their days, jittered, as drawn (they may overlap or be empty)."""
     day = -1
     j = schedule.jitter_ms
     while True:
@@ -42,15 +50,23 @@ def scripted_intervals(
         for visit in schedule.visits:
             a = base + visit.start_ms + round((2 * stream.uniform() - 1) * j)
             b = base + visit.end_ms + round((2 * stream.uniform() - 1) * j)
-            if weekday not in visit.days:  # drawn all the same: the stream's use is fixed
-                continue
-            a = max(a, prev_end, 0)
-            if b > a:
-                if a >= duration_ms:
-                    return
+            if weekday in visit.days:  # drawn all the same: the stream's use is fixed
                 yield a, b
-                prev_end = b
         day += 1
+
+
+def _one_at_a_time(spans: Iterable[tuple[int, int]], duration_ms: int) -> Iterator[tuple[int, int]]:
+    """``spans`` (in order of start) kept within the run and one after another: a span that
+    would start before the previous one ended starts when it ended, one left empty is skipped,
+    and the first starting at the run's end ends them (nothing more is drawn)."""
+    prev_end = 0
+    for a, b in spans:
+        a = max(a, prev_end, 0)
+        if b > a:
+            if a >= duration_ms:
+                return
+            yield a, b
+            prev_end = b
 
 
 def _rate_at(schedule: Poisson, tod_ms: int, weekday: int = 0) -> float:
@@ -158,11 +174,4 @@ def _joined(
 ) -> Iterator[tuple[int, int]]:
     """Daily and dated visits in one increasing, disjoint sequence within the run: a visit that
     would start before the previous one ended starts when it ended (as a jittered one does)."""
-    prev_end = 0
-    for a, b in heapq.merge(daily, dated):
-        a = max(a, prev_end, 0)
-        if b > a:
-            if a >= duration_ms:
-                return
-            yield a, b
-            prev_end = b
+    return _one_at_a_time(heapq.merge(daily, dated), duration_ms)

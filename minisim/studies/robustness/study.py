@@ -112,6 +112,19 @@ class Progress:
     on_dropped: Callable[[Path, int], None] = lambda path, n: None
 
 
+def _results(path: Path, backend: Backend, progress: Progress) -> ResultsFile:
+    """One of the study's results files, resumed (a half-written last line it cut off is
+    reported); the backend is closed if it cannot be opened."""
+    try:
+        results = ResultsFile.open(path, None, resume=True)
+    except BaseException:
+        backend.close()
+        raise
+    if results.dropped:
+        progress.on_dropped(results.path, results.dropped)
+    return results
+
+
 def run_study(
     study: Study,
     out: Path,
@@ -127,13 +140,7 @@ def run_study(
     progress = progress or Progress()
     households = Households.of(study.seed, study.seeds, study.search_households, study.households)
     tasks = learning_tasks(study, households)
-    try:
-        runs = ResultsFile.open(out / RUNS, None, resume=True)
-    except BaseException:
-        backend.close()
-        raise
-    if runs.dropped:
-        progress.on_dropped(runs.path, runs.dropped)
+    runs = _results(out / RUNS, backend, progress)
     try:
         done = {r["run"] for r in runs.rows}
         already = sum(t.key in done for t in tasks)
@@ -160,13 +167,7 @@ def run_study(
     if failed:
         backend.close()
         raise RuntimeError(f"{len(failed)} learning runs failed; first: {failed[0].get('error')}")
-    try:
-        values_file = ResultsFile.open(out / VALUES, None, resume=True)
-    except BaseException:
-        backend.close()
-        raise
-    if values_file.dropped:
-        progress.on_dropped(values_file.path, values_file.dropped)
+    values_file = _results(out / VALUES, backend, progress)
     try:
         made = [0]
 
