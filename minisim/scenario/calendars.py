@@ -31,7 +31,11 @@ def read(ck: Checker, raw: object, key: str) -> typing.Any:
     try:
         text = read_text(path)
     except TextFileError as exc:
-        ck.error(key, f'cannot read "{raw}" ({path}): {exc}')
+        ck.error(
+            key,
+            f'cannot read "{raw}" ({path}): {exc} (a calendar\'s path is relative to the scenario '
+            "file that names it)",
+        )
         return BAD
     try:
         ical.parse(text)
