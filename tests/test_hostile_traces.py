@@ -32,7 +32,7 @@ from minisim.cli.common import named_in_utf8
 from minisim.report.run_picture import PlotError, from_trace
 from minisim.trace.inspect import InspectError, inspect_trace
 
-#: A 6-hour trace flushed every hour: six chunks, one per simulated hour.
+#: A 6-hour trace flushed every hour: a chunk per simulated hour and lane.
 RUN = ("--duration", "6h", "--set", "trace.flush_every=1h", "--quiet")
 
 
@@ -91,7 +91,9 @@ def _assert_drawn(png: Path) -> None:
 @pytest.mark.slow
 def test_a_damaged_chunk_is_named_and_the_rest_of_the_trace_still_shown(trace, tmp_path):
     data, chunks, t0 = trace
-    index, lost, start = chunks[2]
+    # The third hour's chunk of the lossless topics (the lanes' other chunks are small).
+    third = [c for c in chunks if c[0].message_start_time - t0 == 2 * 3600 * 10**9]
+    index, lost, start = max(third, key=lambda c: c[0].uncompressed_size)
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(_flipped(data, start + index.compressed_size // 2))
     total = sum(c[1] for c in chunks)

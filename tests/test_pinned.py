@@ -19,11 +19,15 @@ SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 #: (scenario, seed, mode, duration) -> (SHA-256 of the trace, SHA-256 of the summary's JSON)
 PINNED = {
     ("lockdown-house.toml", 3, "shared", "12h"): (
-        "f5447afd8ca90f6269685c7dc6efb53ee3e27f55046bfa04bf7042bf77cf9fbb",
+        "73f8573d310b30935314fa137fe5ff058b3de116f39c5e64e9508768cbe393f7",
         "80cf6662da59820181144bbfbc478b51b60804db565d49208b23f7685dc272be",
     ),
+    ("poisson-household.toml", 5, "shared", "12h"): (
+        "a497042351531bfcd456f45b64386a66a6999a1df074a260c284c7a58e1b4fd8",
+        "efa58a97eb9d00186b85813d83c4a1d3efcd702ff6a0c1a890472069f5763acb",
+    ),
     ("noisy-perception.toml", 1, "twins", "6h"): (
-        "58c59ac5bda3278182870ad24efa3ce1ebc0d31e554b5c9ee3a2f117d29958af",
+        "403b8bd7700cc2877e25401b108ffb1e3cebb2d103669edee42b2e0ecc96aee5",
         "ac4a4f9c48b6e528e225a17bba8b6beed183a0104f2b7216fcb1c87a065a3f26",
     ),
 }

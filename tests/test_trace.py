@@ -25,6 +25,7 @@ from minisim.model.spaces import BEHAVIOURS, N_STATES, SHORT_NAMES, state_label
 from minisim.runner.summary import summarize
 from minisim.scenario import load_scenario
 from minisim.sim import simulation
+from minisim.trace import schemas as sc
 from minisim.trace.core import start_ns
 from minisim.trace.inspect import inspect_trace, render
 from minisim.trace.writer import TraceWriter
@@ -46,6 +47,7 @@ HOUSEHOLD_TOPICS = frozenset(
         "/log",
         "/overview/minute",
         "/overview/hour",
+        "/last_hour",
     }
 )
 #: The learners' topics of a shared-mode run.
@@ -56,6 +58,14 @@ def write_trace(path, scenario, seed=0, mode="shared"):
     with TraceWriter(path, scenario, seed=seed, mode=mode) as writer:
         result = simulation.run(scenario, seed, mode=mode, subscribers=[writer], keep_steps=True)
     return result, writer
+
+
+def assert_each_lane_in_time_order(messages):
+    """In file order, each lane's messages (so each topic's) never go back in time: the lanes'
+    chunks overlap (``mcapfile``); a reader that merges them has every message in order."""
+    for lane in (sc.DETAIL_LANE, sc.HOUR_LANE, sc.MINUTE_LANE, sc.WINDOW_LANE):
+        mine = [t for topic, t, *_ in messages if sc.lane(topic) == lane]
+        assert mine and all(a <= b for a, b in zip(mine, mine[1:], strict=False)), lane
 
 
 def read_all(path):
@@ -143,7 +153,11 @@ def test_log_times_are_the_deployment_dates_and_never_decrease(day_trace):
     path, scenario, result, _ = day_trace
     messages, summary, _ = read_all(path)
     times = [t for _, t, *_ in messages]
-    assert all(a <= b for a, b in zip(times, times[1:], strict=False))
+    assert_each_lane_in_time_order(messages)
+    with open(path, "rb") as f:
+        merged = [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=True)]
+    assert merged == sorted(times)
+    times = merged
     t0 = int(dt.datetime(2020, 9, 14, 8, 0, tzinfo=dt.UTC).timestamp()) * 10**9
     assert start_ns(scenario) == t0
     assert times[0] == t0 and times[-1] == t0 + result.sim_ms * 10**6
@@ -318,8 +332,7 @@ def test_twins_trace_prefixes_robot_topics_and_logs_people_once(tmp_path):
     assert presence and presence == [
         (t, m) for topic, t, m, _ in shared if topic == "/household/presence"
     ]
-    times = [t for _, t, *_ in messages]
-    assert all(a <= b for a, b in zip(times, times[1:], strict=False))
+    assert_each_lane_in_time_order(messages)
 
 
 def _processes_mentioning(text: str) -> list[int]:
@@ -359,8 +372,7 @@ def test_a_killed_run_leaves_a_part_file_that_recover_turns_into_a_valid_trace(t
     assert saved > 1000
     messages, summary, _ = read_all(out)
     assert summary.statistics.message_count == saved == len(messages)
-    times = [t for _, t, *_ in messages]
-    assert all(a <= b for a, b in zip(times, times[1:], strict=False))
+    assert_each_lane_in_time_order(messages)
     # Never overwrites what exists.
     again = run_minisim("recover", part, cwd=tmp_path)
     assert again.returncode == 2 and "already exists" in again.stderr

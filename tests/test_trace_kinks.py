@@ -10,6 +10,7 @@ from conftest import LOCKDOWN
 
 from minisim.scenario import load_scenario
 from minisim.trace.core import _Core
+from minisim.trace.last_hour import LastHour
 from minisim.trace.overview import Overview
 from minisim.trace.robot_state import _Robot, _Segment
 
@@ -68,6 +69,7 @@ def test_batched_points_are_the_segment_by_segment_rule(tmp_path, seed, interior
         robot = core._robots["robot"] = _Robot("robot", 0, Overview([], core._ideal, None))
         core._robot_list.append(robot)
         robot.drives, robot.stimuli = 1, 2
+        robot.last_hour = LastHour(3, core._t0, scenario.start)
         rng = np.random.default_rng(seed)
         chain = _chain(rng, core._lo, core._hi, core._ideal, 300)
         for j, (seg, span) in enumerate(chain):

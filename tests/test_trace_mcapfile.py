@@ -68,3 +68,52 @@ def test_every_message_and_index_entry_reads_back(t0):
     assert chunks > 10
     for cid in range(1, channels + 1):
         assert indexed[cid] == [k + 1 for k, (_, c, _) in enumerate(batch) if c == cid]
+
+
+def test_lanes_fill_chunks_of_their_own_and_read_back_in_time_order():
+    """Channels in three lanes: every chunk holds one lane's messages, a reader asked for one
+    lane's topic opens only that lane's chunks, a streaming reader meets each channel (and its
+    schema) before its messages, and every message reads back, in log-time order."""
+    channels, lane_of = 6, {1: 0, 2: 0, 3: 1, 4: 2, 5: 1, 6: 0}
+    batch = _messages(1_585_699_200_000_000_000, 4_000, channels, seed=5)
+    out = io.BytesIO()
+    mcap = McapFile(out, "test", chunk_size=2_048, metadata={}, attachments=[])
+    for cid in range(1, channels + 1):  # one schema shared by all lanes
+        assert mcap.channel(f"/topic{cid}", "Schema", b"{}", lane=lane_of[cid]) == cid
+    for a, b in [(0, 1), (1, 900), (900, 905), (905, 4_000)]:
+        mcap.messages(batch[a:b])
+        if a == 900:
+            mcap.flush()  # every lane's chunk ends
+    mcap.finish()
+    data = out.getvalue()
+
+    reader = make_reader(io.BytesIO(data))
+    read = [(m.sequence, c.id, m.log_time, m.data) for _, c, m in reader.iter_messages()]
+    assert [t for _, _, t, _ in read] == sorted(t for _, _, t, _ in read)
+    assert sorted(read) == [(k + 1, c, t, d) for k, (t, c, d) in enumerate(batch)]
+
+    summary = reader.get_summary()
+    lanes_of_chunks = [
+        {lane_of[cid] for cid in index.message_index_offsets} for index in summary.chunk_indexes
+    ]
+    assert all(len(lanes) == 1 for lanes in lanes_of_chunks)
+    assert {lane for lanes in lanes_of_chunks for lane in lanes} == {0, 1, 2}
+    lane_2 = [i for i, lanes in enumerate(lanes_of_chunks) if lanes == {2}]
+    assert 0 < len(lane_2) < len(lanes_of_chunks) / 2
+    # What an indexed reader opens for /topic4: its lane's chunks and no other.
+    wanted = [
+        i for i, index in enumerate(summary.chunk_indexes) if 4 in index.message_index_offsets
+    ]
+    assert wanted == lane_2
+
+    seen_schema, seen_channels = False, set()
+    for record in StreamReader(io.BytesIO(data)).records:
+        name = type(record).__name__
+        if name == "Schema":
+            seen_schema = True
+        elif name == "Channel":
+            assert seen_schema
+            seen_channels.add(record.id)
+        elif name == "Message":
+            assert record.channel_id in seen_channels
+    assert seen_channels == set(range(1, channels + 1))

@@ -111,6 +111,10 @@ ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
     ),
     "/overview/minute": OVERVIEW,
     "/overview/hour": OVERVIEW,
+    "/last_hour": (
+        "minisim.LastHour",
+        {"start": _S, "end": _S, "drives": "array", "motivations": "array", "stimuli": "array"},
+    ),
 }
 #: The learners' topics, robot topics too (prefixed in twins mode: each twin has one learner).
 LEARNER_ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
@@ -174,6 +178,16 @@ LEARNER_UPDATE = {
 LEARNER_QTABLE = ("minisim.QTable", {"rows": "array"})
 QTABLE_ROW = {"state": _S, **{b: _N for b in BEHAVIOURS}, "greedy": _S, "paper": _S}
 LOG_LINE = {"time": _S, "level": _S, "message": _S}
+#: A /last_hour point of each series: its clock, then its lossless topic's values.
+WINDOW_POINTS = {
+    "drives": {
+        "clock_h": _N,
+        **{d: _N for d in ("tiredness", "boredom", "social", "knowledge")},
+        "wellbeing": _N,
+    },
+    "motivations": {"clock_h": _N, **{m: _N for m in MOTIVATIONS}},
+    "stimuli": {"clock_h": _N, "user": _N, "music": _N},
+}
 # Integer fields that are enums (oneOf {title, const}) and their titles, in const order.
 ENUMS: dict[str, dict[str, tuple[str, ...]]] = {
     "minisim.Motivations": {"dominant": MOTIVATIONS, "state": STATE_LABELS},
@@ -544,6 +558,10 @@ def _check_contract(path: Path, report: dict, expected: dict[str, tuple[str, dic
         if name == "minisim.LogRecent":
             line = props["lines"]["items"]["properties"]
             assert {k: line.get(k, {}).get("type") for k in LOG_LINE} == LOG_LINE
+        if name == "minisim.LastHour":
+            for series, fields in WINDOW_POINTS.items():
+                point = props[series]["items"]["properties"]
+                assert {k: point.get(k, {}).get("type") for k in point} == fields, series
 
 
 @needs_node
@@ -654,7 +672,14 @@ def _scripts(layout: dict) -> dict[str, dict]:
 
 
 def _resolve(message: dict, field_path: str) -> list:
-    """A plain `.a.b` message path on a decoded message ([] where a field is missing)."""
+    """A plain `.a.b` message path on a decoded message ([] where a field is missing); `a[:].b`
+    gives one list: the field of every item of the array."""
+    if "[:]." in field_path:
+        array, _, field = field_path.partition("[:].")
+        items = message.get(array)
+        if not isinstance(items, list) or any(field not in item for item in items):
+            return []
+        return [[item[field] for item in items]]
     value = message
     for name in field_path.split("."):
         if not isinstance(value, dict) or name not in value:
@@ -681,8 +706,15 @@ def test_layout_is_importable_and_matches_the_contract():
         if panel_id.startswith("Plot!"):
             # "top" makes the legend sidebarDimension px high: it hid wellbeing at 1920x1080
             assert config["legendDisplay"] in ("left", "none"), panel_id
-            assert config["xAxisVal"] == "timestamp" and config["isSynced"], panel_id
             assert "followingViewWidth" not in config, f"{panel_id}: stale after a paused seek"
+            if config["xAxisVal"] == "currentCustom":
+                # The latest message's arrays: x and every y in the same array of one topic.
+                x = config["xAxisPath"]["value"]
+                assert x.endswith("[:].clock_h") and not config["isSynced"], panel_id
+                array = x.rpartition(".")[0]
+                assert all(p["value"].rpartition(".")[0] == array for p in config["paths"])
+            else:
+                assert config["xAxisVal"] == "timestamp" and config["isSynced"], panel_id
         if panel_id.startswith("StateTransitions!"):
             assert config["isSynced"], panel_id
 
@@ -694,7 +726,11 @@ def test_layout_is_importable_and_matches_the_contract():
         assert script["row_type"] == list(QTABLE_ROW_ORDER), "the script's Row type"
     for panel_id, ref in _layout_paths(layout):
         topic, _, field_path = ref.partition(".")
-        assert field_path and "[" not in ref and "{" not in ref, f"{panel_id}: {ref}"
+        assert field_path and "{" not in ref, f"{panel_id}: {ref}"
+        if "[" in ref:  # only a /last_hour series' array: series[:].field
+            series, _, field = field_path.partition("[:].")
+            assert topic == "/last_hour" and field in WINDOW_POINTS[series], f"{panel_id}: {ref}"
+            continue
         if topic.startswith(SCRIPT_PREFIX):
             assert field_path in scripts[topic]["fields"], f"{panel_id}: {ref}"
             continue
@@ -723,12 +759,18 @@ def test_layout_is_importable_and_matches_the_contract():
     assert "/overview/hour.with_robot.someone" in overview
     assert {ref for ref in overview if ref.startswith("/household/presence")}
 
+    # The Detail tab: its plots read one /last_hour message at a time (not the whole run's
+    # lossless topics), its bands follow the same hour up to the current time.
     detail = {i: [r for r in _panel_paths(i, configs[i])] for i in tabs["Detail"]}
-    assert detail["Plot!drives"] == [
-        f"/drives.{f}" for f in ("tiredness", "boredom", "social", "knowledge", "wellbeing")
-    ]
-    assert detail["Plot!motivations"] == [f"/motivations.{m}" for m in MOTIVATIONS]
-    assert detail["Plot!stimuli"] == ["/stimuli.user", "/stimuli.music"]
+    for plot_id, series in (
+        ("drives", "drives"),
+        ("motivations", "motivations"),
+        ("stimuli", "stimuli"),
+    ):
+        fields = [f for f in WINDOW_POINTS[series] if f != "clock_h"]
+        assert detail[f"Plot!{plot_id}"] == [f"/last_hour.{series}[:].{f}" for f in fields]
+        assert configs[f"Plot!{plot_id}"]["xAxisVal"] == "currentCustom"
+    assert configs["StateTransitions!behaviour"]["xAxisRange"] == 3600
     assert detail["StateTransitions!behaviour"] == [
         "/behaviour.behaviour_name",
         "/motivations.dominant_name",
@@ -777,7 +819,14 @@ def test_layout_paths_resolve_in_a_real_trace(tmp_path):
         assert messages.get(topic), f"{panel_id}: no messages on {topic}"
         values = [v for _, msg in messages[topic] for v in _resolve(msg, field_path)]
         assert len(values) == len(messages[topic]), f"{panel_id}: {ref} missing in messages"
-        if kind == "Plot":
+        if kind == "Plot" and "[:]" in ref:
+            # Each message's array: as long as its x array, numbers, and seldom empty.
+            x_path = layout["configById"][panel_id]["xAxisPath"]["value"].partition(".")[2]
+            xs = [v for _, msg in messages[topic] for v in _resolve(msg, x_path)]
+            assert [len(v) for v in values] == [len(x) for x in xs], ref
+            assert all(isinstance(y, int | float) for v in values for y in v), ref
+            assert sum(1 for v in values if v) >= 0.9 * len(values), f"{ref}: mostly empty"
+        elif kind == "Plot":
             assert all(isinstance(v, int | float) and not isinstance(v, bool) for v in values), ref
         elif kind == "StateTransitions":
             assert all(isinstance(v, str | bool | int) for v in values), ref

@@ -84,8 +84,8 @@ def plot(
     return cfg
 
 
-def states(title, paths):
-    return {
+def states(title, paths, follow_s=None):
+    cfg = {
         "foxglovePanelTitle": title,
         "lichtblickPanelTitle": title,
         "paths": [
@@ -95,6 +95,31 @@ def states(title, paths):
         "isSynced": True,
         "showPoints": False,
     }
+    if follow_s:
+        cfg["xAxisRange"] = follow_s  # the last follow_s seconds up to the current time
+        cfg["xAxisLabel"] = "seconds since the start of the run"
+    return cfg
+
+
+def window_plot(title, series, fields, *, ymax=None, xlabel=None):
+    """A Plot of the latest /last_hour message's arrays: x its points' clock hours. It reads
+    one message whatever the length of the run (a timestamp Plot loads every message)."""
+    cfg = plot(
+        title,
+        [
+            path(f"/last_hour.{series}[:].{name}", name, color, lineSize=2 if i == 4 else 1)
+            for i, (name, color) in enumerate(fields)
+        ],
+        150,
+        ymin=0,
+        ymax=ymax,
+        values=False,
+        xlabel=xlabel,
+    )
+    cfg["xAxisVal"] = "currentCustom"
+    cfg["xAxisPath"] = {"value": f"/last_hour.{series}[:].clock_h", "enabled": True}
+    cfg["isSynced"] = False  # its x axis is clock hours, not the run's time
+    return cfg
 
 
 def table(title, topic_path):
@@ -115,7 +140,16 @@ def col(*items):
     return split("column", round(100 * w / total, 1), node, col(*rest))
 
 
-XLABEL = "seconds since the start of the run (the timeline below shows the date)"
+XLABEL = (
+    "seconds since the start of the run: 3,600 s is an hour, 86,400 s a day"
+    " (the timeline below shows the date)"
+)
+#: The Detail tab's span: /last_hour's (minisim.trace.last_hour.SPAN_MS).
+WINDOW_S = 3600
+WINDOW_XLABEL = (
+    "clock hours (14.5 is 14:30; past 24 after midnight) of the hour up to the latest ten-minute"
+    " mark before the current time"
+)
 
 Q_SCRIPT = f'''// Splits the {LEARNER} Q table (16 states) into two tables of 8 rows,
 // because the Table panel shows 10 rows per page. To look at another learner,
@@ -242,42 +276,36 @@ def build() -> dict:
     )
 
     # ---------------------------------------------------------------- Detail tab
-    cfg["Plot!drives"] = plot(
-        "Drives and wellbeing",
-        [
-            path(f"/drives.{d}", d, C[i])
-            for i, d in enumerate(("tiredness", "boredom", "social", "knowledge"))
-        ]
-        + [path("/drives.wellbeing", "wellbeing", C[4], lineSize=1.5)],
-        190,
-        ymin=0,
+    # The hour before the current time: plots of the arrays of the latest /last_hour message
+    # (x: its points' clock hours), bands that follow the current time over the same hour.
+    cfg["Plot!drives"] = window_plot(
+        "Drives and wellbeing, the last hour",
+        "drives",
+        [(d, C[i]) for i, d in enumerate(("tiredness", "boredom", "social", "knowledge"))]
+        + [("wellbeing", C[4])],
         ymax=100,
     )
-    cfg["Plot!motivations"] = plot(
-        "Motivations (drive + stimulus effect)",
-        [
-            path(f"/motivations.{m}", m, C[i])
-            for i, m in enumerate(("rest", "play", "socialise", "learn"))
-        ],
-        190,
-        ymin=0,
+    cfg["Plot!motivations"] = window_plot(
+        "Motivations (drive + stimulus effect), the last hour",
+        "motivations",
+        [(m, C[i]) for i, m in enumerate(("rest", "play", "socialise", "learn"))],
     )
-    cfg["Plot!stimuli"] = plot(
-        "Stimuli",
-        [path("/stimuli.user", "user", C[6]), path("/stimuli.music", "music", C[5])],
-        190,
-        ymin=0,
+    cfg["Plot!stimuli"] = window_plot(
+        "Stimuli, the last hour",
+        "stimuli",
+        [("user", C[6]), ("music", C[5])],
         ymax=100,
-        xlabel=XLABEL,
+        xlabel=WINDOW_XLABEL,
     )
     cfg["StateTransitions!behaviour"] = states(
-        "Behaviour, dominant motivation, household, perception",
+        "Behaviour, dominant motivation, household, perception: the hour before now",
         [
             ("/behaviour.behaviour_name", "behaviour"),
             ("/motivations.dominant_name", "dominant motivation"),
             ("/household/presence.someone_with_robot", "someone with the robot"),
             ("/perception.user", "user perceived"),
         ],
+        follow_s=WINDOW_S,
     )
     cfg["Table!log"] = table("Log: the last 10 lines", "/log/recent.lines")
     detail = split(

@@ -170,8 +170,10 @@ def _build_world(
 
 
 def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: ev.Bus):
-    """SimPy process: snapshot every learner's Q table every ``every_ms`` (only when someone
-    listens; it reads the learners and changes nothing, so results do not depend on it)."""
+    """SimPy process: snapshot every learner's Q table at the start and every ``every_ms``
+    (only when someone listens; it reads the learners and changes nothing, so results do not
+    depend on it). The snapshot at t = 0 gives a viewer's Q-table panel a table at the start."""
+    _emit_qtables(world, bus)
     while True:
         yield env.timeout(every_ms)
         _emit_qtables(world, bus)

@@ -27,6 +27,7 @@ import orjson
 from minisim import __version__
 from minisim import events as ev
 from minisim.model.config import Scenario
+from minisim.trace import schemas as sc
 from minisim.trace.drive_points import _DrivePoints
 from minisim.trace.mcapfile import McapFile
 from minisim.trace.record_messages import _RecordMessages
@@ -107,6 +108,7 @@ class _Core(_DrivePoints, _RecordMessages):
         self._robot_list: list[_Robot] = []  # the same, in order
         self._init_record_messages()
         self.messages = 0
+        self._last_ns = self._t0  # the latest message written
         self._closed = False
         self.handlers = {
             ev.RunStarted: self._run_started,
@@ -131,7 +133,7 @@ class _Core(_DrivePoints, _RecordMessages):
         cid = self._channels.get(topic)
         if cid is None:
             cid = self._channels[topic] = self._mcap.channel(
-                topic, schema["title"], orjson.dumps(schema)
+                topic, schema["title"], orjson.dumps(schema), lane=sc.lane(topic)
             )
         return cid
 
@@ -167,14 +169,17 @@ class _Core(_DrivePoints, _RecordMessages):
         self._points_of_deferred()
         buffer = self._buffer
         buffer.sort(key=_TIME)
+        limit = 0
         if everything:
             cut = len(buffer)
         else:
             limit = self._t0 + self._watermark_ms() * 1_000_000
             cut = bisect_right(buffer, limit, key=_TIME)
+        written = buffer[:cut] if cut < len(buffer) else buffer
         if cut:
-            self._mcap.messages(buffer[:cut] if cut < len(buffer) else buffer)
+            self._mcap.messages(written)
         self.messages += cut
+        self._last_hours(written, everything, limit)
         if cut < len(buffer):
             del buffer[:cut]
         else:
@@ -182,6 +187,22 @@ class _Core(_DrivePoints, _RecordMessages):
         # What must wait (an hour's messages before its overview) waits without being sorted
         # again at every message.
         self._drain_at = len(self._buffer) + _DRAIN_EVERY
+
+    def _last_hours(self, written: list, everything: bool, limit_ns: int) -> None:
+        """The ``/last_hour`` windows (:mod:`.last_hour`) that the messages just written
+        complete: those ending before the watermark, or all of them at the end."""
+        windows = self._windows
+        if not windows:
+            return
+        if written:
+            self._last_ns = max(self._last_ns, written[-1][0])
+        due = []
+        for window in windows:
+            due += window.finish(self._last_ns) if everything else window.due(limit_ns)
+        if due:
+            due.sort(key=_TIME)  # the robots' windows of one instant in robot order
+            self._mcap.messages(due)
+            self.messages += len(due)
 
     def _maybe_flush(self, t_ms: int) -> None:
         if t_ms < self._next_flush:

@@ -122,7 +122,10 @@ class _DrivePoints:
         columns = (*drives.T.tolist(), *(deficits_fp / FIXED).T.tolist(), wellbeing.tolist())
         data = msg.json_lines(list(map(msg.DrivePoint, *columns)))
         cids = np.array([rb.drives for rb in self._robot_list])[owner_d]
-        self._buffer += zip(ns[d].tolist(), cids.tolist(), data, strict=True)
+        ns_d = ns[d].tolist()
+        self._buffer += zip(ns_d, cids.tolist(), data, strict=True)
+        window = msg.json_lines(list(map(msg.DrivesWindowPoint, *columns[:4], columns[8])))
+        self._to_last_hour("drives", owner_d, ns_d, window)
         block = np.column_stack((t_ms[d], drives, wellbeing))
         if len(self._robot_list) == 1:
             self._robot_list[0].overview.add_points(block)
@@ -135,7 +138,22 @@ class _DrivePoints:
         user, music = (x[st, 4:] / FIXED).T.tolist()
         data = msg.json_lines(list(map(msg.StimuliPoint, user, music)))
         cids = np.array([rb.stimuli for rb in self._robot_list])[owner[st]]
-        self._buffer += zip(ns[st].tolist(), cids.tolist(), data, strict=True)
+        ns_st = ns[st].tolist()
+        self._buffer += zip(ns_st, cids.tolist(), data, strict=True)
+        self._to_last_hour("stimuli", owner[st], ns_st, data)
+
+    def _to_last_hour(self, series: str, owner: np.ndarray, ns: list[int], data: list) -> None:
+        """A batch of points to their robots' ``/last_hour`` series (:mod:`.last_hour`)."""
+        robots = self._robot_list
+        if len(robots) == 1:
+            getattr(robots[0].last_hour, series).extend(ns, data)
+            return
+        for robot in robots:
+            mine = np.flatnonzero(owner == robot.index).tolist()
+            if mine:
+                getattr(robot.last_hour, series).extend(
+                    [ns[i] for i in mine], [data[i] for i in mine]
+                )
 
     def _close_segment(self, robot: _Robot, seg: _Segment, until: int, last: bool = False) -> None:
         """Log the points of ``seg`` in ticks [seg.tick, until) (and at ``until - 1`` if ``last``:
@@ -231,11 +249,12 @@ class _DrivePoints:
         d2, d3 = abs(x2 - ideal[2]), abs(x3 - ideal[3])
         wellbeing = (_WELL_FP - (d0 + d1 + d2 + d3)) / (4 * FIXED)
         d0, d1, d2, d3 = d0 / FIXED, d1 / FIXED, d2 / FIXED, d3 / FIXED
-        message = msg.DrivePoint(
-            x0 / FIXED, x1 / FIXED, x2 / FIXED, x3 / FIXED, d0, d1, d2, d3, wellbeing
-        )
+        x0, x1, x2, x3 = x0 / FIXED, x1 / FIXED, x2 / FIXED, x3 / FIXED
+        message = msg.DrivePoint(x0, x1, x2, x3, d0, d1, d2, d3, wellbeing)
         buffer = self._buffer
-        buffer.append((self._t0 + t_ms * 1_000_000, robot.drives, msg.encode(message)))
+        ns = self._t0 + t_ms * 1_000_000
+        buffer.append((ns, robot.drives, msg.encode(message)))
+        robot.last_hour.drives.add(ns, msg.encode(msg.DrivesWindowPoint(x0, x1, x2, x3, wellbeing)))
         if kink:  # a breakpoint of the path (regular samples lie on it and add nothing)
             robot.overview.point(t_ms, x, wellbeing)
         if len(buffer) >= self._drain_at:
@@ -250,6 +269,8 @@ class _DrivePoints:
             (lo[5] if music < lo[5] else hi[5] if music > hi[5] else music) / FIXED,
         )
         buffer = self._buffer
-        buffer.append((self._t0 + t_ms * 1_000_000, robot.stimuli, msg.encode(message)))
+        ns, data = self._t0 + t_ms * 1_000_000, msg.encode(message)
+        buffer.append((ns, robot.stimuli, data))
+        robot.last_hour.stimuli.add(ns, data)
         if len(buffer) >= self._drain_at:
             self._drain()

@@ -11,10 +11,19 @@ metadata, attachments, indexes, summary) use ``mcap.records``, so the layout is 
 ``mcap.writer.Writer`` writes: schemas and channels inside the chunk of their first message and
 repeated in the summary, a message index per channel after each chunk, statistics,
 chunk/attachment/metadata indexes and summary offsets.
+
+Lanes: each channel belongs to a lane, and each lane fills chunks of its own, so a chunk holds
+the messages of one lane only. A viewer that reads some topics skips every chunk whose message
+index holds none of them (MCAP's indexed readers do): the hourly overview of a five-day trace
+is a few hundred kB to read instead of the whole file. Chunks of different lanes overlap in
+time; within a lane they follow each other, so a topic's messages are in log-time order in
+the file. A lane's chunk holds the schema and channel records of its channels, before their
+first message (a schema used in two lanes is repeated, as the format allows).
 """
 
 from __future__ import annotations
 
+import operator
 import struct
 import zlib
 from typing import BinaryIO
@@ -70,6 +79,23 @@ def _u64_bytes(pairs: list[np.ndarray]) -> bytes:
     return np.concatenate(pairs).astype("<u8").tobytes()
 
 
+class _Lane:
+    """A lane's chunk in progress: its records, size, message index and time span."""
+
+    __slots__ = ("parts", "size", "index", "start", "end", "schemas")
+
+    def __init__(self) -> None:
+        self.schemas: set[int] = set()  # schema ids whose record this lane has written
+        self.clear()
+
+    def clear(self) -> None:
+        self.parts: list[bytes] = []
+        self.size = 0
+        self.index: dict[int, list[np.ndarray]] = {}  # channel: (log ns, offset) pairs
+        self.start = -1
+        self.end = 0
+
+
 class McapFile:
     """One MCAP file being written: :meth:`channel`, then :meth:`messages` in non-decreasing
     log time, :meth:`flush` to push everything written so far to disk, :meth:`finish`."""
@@ -92,7 +118,8 @@ class McapFile:
         self._chunk_indexes: list[ChunkIndex] = []
         self._attachment_indexes: list[AttachmentIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
-        self._new_chunk()
+        self._lanes: dict[int, _Lane] = {}  # by lane number, in order of first use
+        self._lane_of = np.zeros(1, dtype=np.int64)  # by channel id (0: no channel)
         out = RecordBuilder()
         Header(profile="", library=library).write(out)
         file.write(MAGIC + out.end())
@@ -120,22 +147,25 @@ class McapFile:
             file.write(record)
         self._compressor = zstandard.ZstdCompressor(level=_ZSTD_LEVEL, write_checksum=_CHECKSUM)
 
-    # ------------------------------------------------------------------ the chunk in progress
-    def _new_chunk(self) -> None:
-        self._parts: list[bytes] = []
-        self._size = 0
-        self._index: dict[int, list[np.ndarray]] = {}  # channel: (log ns, offset) pairs
-        self._chunk_start = -1
-        self._chunk_end = 0
+    # ------------------------------------------------------------------ the chunks in progress
+    def _lane(self, lane: int) -> _Lane:
+        known = self._lanes.get(lane)
+        if known is None:
+            known = self._lanes[lane] = _Lane()
+        return known
 
-    def channel(self, topic: str, schema_name: str, schema: bytes) -> int:
-        """Register ``topic`` (its schema the first time it is seen); its channel id."""
+    def channel(self, topic: str, schema_name: str, schema: bytes, lane: int = 0) -> int:
+        """Register ``topic`` in ``lane`` (its schema the first time the lane sees it); its
+        channel id."""
         out = RecordBuilder()
+        chunk = self._lane(lane)
         known = self._schemas.get((schema_name, schema))
         if known is None:
             known = self._schemas[schema_name, schema] = Schema(
                 id=len(self._schemas) + 1, name=schema_name, encoding="jsonschema", data=schema
             )
+        if known.id not in chunk.schemas:
+            chunk.schemas.add(known.id)
             known.write(out)
         cid = len(self._channels) + 1
         channel = Channel(
@@ -144,16 +174,18 @@ class McapFile:
         channel.write(out)
         self._channels.append(channel)
         self._counts.append(0)
+        self._lane_of = np.append(self._lane_of, lane)
         record = out.end()
-        self._parts.append(record)
-        self._size += len(record)
+        chunk.parts.append(record)
+        chunk.size += len(record)
         return cid
 
     def messages(self, batch: list[tuple[int, int, bytes]]) -> None:
         """Append ``(log_ns, channel id, data)`` messages, in non-decreasing time; a message's
-        sequence number is its place in the file. A chunk ends after the message that takes
-        it past ``chunk_size``. The headers and the index entries of a run of messages are
-        computed together (numpy), not one message at a time."""
+        sequence number is its place in the batches. Each message goes to its channel's lane,
+        where a chunk ends after the message that takes it past ``chunk_size``. The headers
+        and the index entries of a run of messages are computed together (numpy), not one
+        message at a time."""
         n = len(batch)
         if not n:
             return
@@ -161,37 +193,61 @@ class McapFile:
         lens = np.fromiter(map(len, datas), dtype=np.int64, count=n)
         ns_a = np.fromiter(ns, dtype=np.int64, count=n)  # fromiter: no type discovery
         cid_a = np.fromiter(cids, dtype=np.int64, count=n)
-        total = _MESSAGE_OVERHEAD + lens
-        i = 0
-        while i < n:
-            after = self._size + np.cumsum(total[i:])  # the chunk's size after each message
-            over = np.flatnonzero(after > self._chunk_size)
-            j = i + int(over[0]) + 1 if over.size else n
-            self._append(ns_a[i:j], cid_a[i:j], lens[i:j], after[: j - i], datas[i:j])
-            if over.size:
-                self._chunk_end = ns[j - 1]
-                self._end_chunk()
-            i = j
-        if self._index:
-            self._chunk_end = ns[-1]
+        seq = np.arange(self._sequence + 1, self._sequence + n + 1)
+        self._sequence += n
+        lanes = self._lane_of[cid_a]
+        if lanes.min() == lanes.max():  # one lane: no need to split the batch
+            self._lane_messages(self._lane(int(lanes[0])), ns_a, cid_a, lens, seq, datas)
+            return
+        for lane in np.unique(lanes).tolist():
+            at = np.flatnonzero(lanes == lane)
+            picked = operator.itemgetter(*at.tolist())(datas) if len(at) > 1 else (datas[at[0]],)
+            self._lane_messages(self._lane(lane), ns_a[at], cid_a[at], lens[at], seq[at], picked)
 
-    def _append(
+    def _lane_messages(
         self,
+        chunk: _Lane,
         ns: np.ndarray,
         cids: np.ndarray,
         lens: np.ndarray,
+        seq: np.ndarray,
+        datas: tuple[bytes, ...],
+    ) -> None:
+        """One lane's messages of a batch, chunk after chunk."""
+        n = len(ns)
+        total = _MESSAGE_OVERHEAD + lens
+        i = 0
+        while i < n:
+            after = chunk.size + np.cumsum(total[i:])  # the chunk's size after each message
+            over = np.flatnonzero(after > self._chunk_size)
+            j = i + int(over[0]) + 1 if over.size else n
+            self._append(chunk, ns[i:j], cids[i:j], lens[i:j], seq[i:j], after[: j - i], datas[i:j])
+            if over.size:
+                chunk.end = int(ns[j - 1])
+                self._end_chunk(chunk)
+            i = j
+        if chunk.index:
+            chunk.end = int(ns[-1])
+
+    def _append(
+        self,
+        chunk: _Lane,
+        ns: np.ndarray,
+        cids: np.ndarray,
+        lens: np.ndarray,
+        seq: np.ndarray,
         after: np.ndarray,
         datas: tuple[bytes, ...],
     ) -> None:
-        """Messages that all go into the chunk in progress; ``after``: its size after each."""
+        """Messages that all go into ``chunk``; ``after``: its size after each."""
         m = len(ns)
-        if not self._index:
-            self._chunk_start = int(ns[0])
+        if not chunk.index:
+            chunk.start = int(ns[0])
         head = np.empty(m, dtype=_HEADER)
         head["opcode"] = Opcode.MESSAGE
         head["length"] = _MESSAGE_OVERHEAD - 9 + lens
         head["channel"] = cids
-        head["sequence"] = np.arange(self._sequence + 1, self._sequence + m + 1)
+        head["sequence"] = seq
         head["log_time"] = ns
         head["publish_time"] = ns
         parts: list[bytes] = [b""] * (2 * m)
@@ -199,7 +255,7 @@ class McapFile:
         # bytes dtype would strip them), a seventh of the time of slicing in Python.
         parts[::2] = head.view(_HEADER_BYTES).tolist()
         parts[1::2] = datas
-        self._parts += parts
+        chunk.parts += parts
         offsets = after - (_MESSAGE_OVERHEAD + lens)  # where each message starts
         # The index entries grouped by channel with one stable sort (a channel's entries keep
         # their order), instead of a mask per channel.
@@ -210,24 +266,24 @@ class McapFile:
         channels = grouped[starts].tolist()
         pairs = np.empty((m, 2), dtype=np.int64)
         pairs[:, 0], pairs[:, 1] = ns[order], offsets[order]
-        index, counts = self._index, self._counts
+        index, counts = chunk.index, self._counts
         for k in np.argsort(order[starts], kind="stable").tolist():  # by first appearance
             cid, a, b = channels[k], bounds[k], bounds[k + 1]
             index.setdefault(cid, []).append(pairs[a:b])
             counts[cid - 1] += b - a
-        self._size = int(after[-1])
-        self._sequence += m
+        chunk.size = int(after[-1])
 
-    def _end_chunk(self) -> None:
-        """Compress and write the chunk in progress (if it holds messages)."""
-        if not self._index:
+    def _end_chunk(self, chunk: _Lane) -> None:
+        """Compress and write ``chunk`` (if it holds messages) and start the lane's next."""
+        if not chunk.index:
             return
-        self._write_chunk(self._parts, self._index, self._chunk_start, self._chunk_end)
-        self._new_chunk()
+        self._write_chunk(chunk.parts, chunk.index, chunk.start, chunk.end)
+        chunk.clear()
 
     def flush(self) -> None:
-        """End the chunk in progress and push everything so far to the file."""
-        self._end_chunk()
+        """End every lane's chunk in progress and push everything so far to the file."""
+        for chunk in self._lanes.values():
+            self._end_chunk(chunk)
         self._file.flush()
 
     def _write_chunk(
@@ -279,9 +335,10 @@ class McapFile:
 
     # ------------------------------------------------------------------ the end
     def finish(self) -> None:
-        """Write the last chunk, the data end, the summary and the footer (not closing the
+        """Write the last chunks, the data end, the summary and the footer (not closing the
         file)."""
-        self._end_chunk()
+        for chunk in self._lanes.values():
+            self._end_chunk(chunk)
         file = self._file
         out = RecordBuilder()
         DataEnd(data_section_crc=0).write(out)

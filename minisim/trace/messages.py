@@ -40,6 +40,9 @@ def struct_of(schema: dict[str, Any], name: str = "") -> type[msgspec.Struct]:
 DrivePoint = struct_of(sc.DRIVES_SCHEMA)
 StimuliPoint = struct_of(sc.STIMULI_SCHEMA)
 Motivations = struct_of(sc.MOTIVATIONS_SCHEMA)
+#: A ``/last_hour`` point without its clock (a stimuli point is a ``/stimuli`` message).
+DrivesWindowPoint = struct_of(sc.LAST_HOUR_POINTS["drives"], "DrivesWindowPoint")
+MotivationsWindowPoint = struct_of(sc.LAST_HOUR_POINTS["motivations"], "MotivationsWindowPoint")
 Behaviour = struct_of(sc.BEHAVIOUR_SCHEMA)
 Perception = struct_of(sc.PERCEPTION_SCHEMA)
 BehaviourEnd = struct_of(sc.BEHAVIOUR_SCHEMA["properties"]["ended"], "BehaviourEnd")

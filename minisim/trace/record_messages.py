@@ -25,6 +25,7 @@ from minisim.events import FAILED, LOST
 from minisim.model.spaces import BEHAVIOURS, MOTIVATIONS, PAPER_POLICY, STATE_LABELS
 from minisim.trace import messages as msg
 from minisim.trace import schemas as sc
+from minisim.trace.last_hour import LastHour
 from minisim.trace.overview import Overview
 from minisim.trace.robot_state import _Robot
 
@@ -63,6 +64,7 @@ class _RecordMessages:
         self._with_robot: dict[str, bool] = {}  # person: truly with the robot
         self._qtables: dict[str, int] = {}  # learner: its Q-table channel
         self._dates: dict[int, str] = {}  # day since the epoch: its date, as the log shows it
+        self._windows: list[LastHour] = []  # each robot's /last_hour, in robot order
 
     # ------------------------------------------------------------------ the log
     def _log(self, t_ms: int, robot: str, level: int, text: str) -> None:
@@ -155,6 +157,12 @@ class _RecordMessages:
             robot.stimuli = channel(topic(name, sc.STIMULI_TOPIC), sc.STIMULI_SCHEMA)
             robot.motivations = channel(topic(name, sc.MOTIVATIONS_TOPIC), sc.MOTIVATIONS_SCHEMA)
             robot.behaviour = channel(topic(name, sc.BEHAVIOUR_TOPIC), sc.BEHAVIOUR_SCHEMA)
+            robot.last_hour = LastHour(
+                channel(topic(name, sc.LAST_HOUR_TOPIC), sc.LAST_HOUR_SCHEMA),
+                self._t0,
+                self.scenario.start,
+            )
+            self._windows.append(robot.last_hour)
             if mine:
                 schema = sc.learners_step_schema(mine)
                 robot.learners = channel(topic(name, sc.LEARNERS_STEP_TOPIC), schema)
@@ -251,12 +259,13 @@ class _RecordMessages:
         # (0.09999999999999432), which a viewer's legend prints in full (msg.nine_decimals).
         nine = msg.nine_decimals
         m0, m1, m2, m3 = r.motivations
+        m0, m1, m2, m3 = nine(m0), nine(m1), nine(m2), nine(m3)
         dominant = r.dominant
         message = msg.Motivations(
-            nine(m0),
-            nine(m1),
-            nine(m2),
-            nine(m3),
+            m0,
+            m1,
+            m2,
+            m3,
             dominant,
             MOTIVATIONS[dominant],
             r.next_state,
@@ -264,6 +273,9 @@ class _RecordMessages:
             nine(r.wellbeing),
         )
         self._put_encoded(r.t_ms, robot.motivations, msg.encode(message))
+        robot.last_hour.motivations.add(
+            self._t0 + r.t_ms * 1_000_000, msg.encode(msg.MotivationsWindowPoint(m0, m1, m2, m3))
+        )
 
     def _behaviour_started(self, r: ev.BehaviourStarted) -> None:
         robot = self._robots[r.robot]

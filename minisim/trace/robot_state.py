@@ -52,6 +52,7 @@ class _Robot:
         "perception",
         "music",
         "recent",
+        "last_hour",
     )
 
     def __init__(self, name: str, index: int, overview: Overview) -> None:
@@ -70,6 +71,7 @@ class _Robot:
         self.step_learners: tuple[str, ...] = ()  # their order in it
         self.acting: int | None = None  # the acting learner's place in a step's updates
         self.log = self.log_recent = self.perception = self.music = 0  # registered when used
+        self.last_hour: Any = None  # its /last_hour windows (last_hour.LastHour)
         self.recent: collections.deque[bytes] = collections.deque(
             maxlen=sc.RECENT_LINES
         )  # /log/recent's lines, newest first, as JSON

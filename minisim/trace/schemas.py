@@ -64,6 +64,38 @@ MOTIVATIONS_SCHEMA = _object(
         "wellbeing": NUMBER,
     },
 )
+
+
+#: A ``/last_hour`` point of each series: the lossless message's values (its first fields).
+LAST_HOUR_POINTS = {
+    kind: _object(f"minisim.LastHour.{kind}", "", {name: NUMBER for name in fields})
+    for kind, fields in (
+        ("drives", (*DRIVES, "wellbeing")),
+        ("motivations", MOTIVATIONS),
+        ("stimuli", ("user", "music")),
+    )
+}
+LAST_HOUR_SCHEMA = _object(
+    "minisim.LastHour",
+    "The lossless drives, motivations and stimuli of the hour before this message (one every "
+    "ten simulated minutes), for a plot of the arrays (Lichtblick's current custom x axis) "
+    "that shows the hour around any time without loading the run. clock_h: the wall-clock "
+    "hour of the window's first day (14.5 is 14:30; past 24 after midnight).",
+    {
+        "start": STRING,
+        "end": STRING,
+        **{
+            kind: {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {"clock_h": NUMBER, **point["properties"]},
+                },
+            }
+            for kind, point in LAST_HOUR_POINTS.items()
+        },
+    },
+)
 PRESENCE_SCHEMA = _object(
     "minisim.Presence",
     "Who is truly with the robot: one message per arrival or departure.",
@@ -277,6 +309,28 @@ LOG_RECENT_TOPIC = "/log/recent"
 OVERVIEW_TOPICS = {"minute": "/overview/minute", "hour": "/overview/hour"}
 LEARNERS_OVERVIEW_TOPICS = {"minute": "/learners/minute", "hour": "/learners/hour"}
 PRESENCE_TOPIC = "/household/presence"
+LAST_HOUR_TOPIC = "/last_hour"
+
+#: The file's lanes (:mod:`.mcapfile`): each fills chunks of its own, so a viewer showing one
+#: zoom level reads that lane's chunks only (the Overview tab: the hour lane, about 1 % of a
+#: five-day trace). Everything not named here is in the detail lane.
+DETAIL_LANE, HOUR_LANE, MINUTE_LANE, WINDOW_LANE = 0, 1, 2, 3
+_LANE_SUFFIXES = (
+    (OVERVIEW_TOPICS["hour"], HOUR_LANE),
+    (LEARNERS_OVERVIEW_TOPICS["hour"], HOUR_LANE),
+    (PRESENCE_TOPIC, HOUR_LANE),
+    (OVERVIEW_TOPICS["minute"], MINUTE_LANE),
+    (LEARNERS_OVERVIEW_TOPICS["minute"], MINUTE_LANE),
+    (LAST_HOUR_TOPIC, WINDOW_LANE),
+)
+
+
+def lane(topic: str) -> int:
+    """The lane of ``topic``, in either mode (a twins topic ends with the shared one)."""
+    for suffix, number in _LANE_SUFFIXES:
+        if topic.endswith(suffix):
+            return number
+    return DETAIL_LANE
 
 
 def robot_topic(mode: str, robot: str, topic: str) -> str:

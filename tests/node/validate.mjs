@@ -14,7 +14,8 @@
 //     is dropped by Lichtblick;
 //   * every message (read in file order with McapStreamReader) is JSON (no NaN/Infinity) and
 //     validates against its channel's schema, its channel appears before it in the file;
-//   * log_time never decreases in file order, each message lies within its chunk's
+//   * log_time never decreases in file order within a channel (a trace's lanes fill chunks of
+//     their own, which overlap in time), each message lies within its chunk's
 //     [message_start_time, message_end_time], and every chunk agrees with its chunk index;
 //   * readMessages() (the indexed path, log-time order) yields non-decreasing times and the same
 //     number of messages per channel, which equals the Statistics record's counts, start and end;
@@ -329,7 +330,7 @@ async function main() {
     const streamCounts = new Map();
     const channelsInStream = new Map();
     const decoder = new TextDecoder("utf-8", { fatal: true });
-    let previousLogTime;
+    const previousLogTimes = new Map(); // by channel id
     let firstLogTime;
     let lastLogTime;
     let chunkNo = -1;
@@ -365,12 +366,16 @@ async function main() {
       streamMessages += 1;
       const info = channelsInStream.get(message.channelId);
       const where = `message ${streamMessages} (channel ${message.channelId}, log_time ${message.logTime})`;
+      const previousLogTime = previousLogTimes.get(message.channelId);
       if (previousLogTime !== undefined && message.logTime < previousLogTime) {
-        failOnce("order", `${where}: log_time decreases in file order (previous ${previousLogTime})`);
+        failOnce(
+          "order",
+          `${where}: log_time decreases in file order on its channel (previous ${previousLogTime})`,
+        );
       }
-      previousLogTime = message.logTime;
-      firstLogTime ??= message.logTime;
-      lastLogTime = message.logTime;
+      previousLogTimes.set(message.channelId, message.logTime);
+      if (firstLogTime === undefined || message.logTime < firstLogTime) firstLogTime = message.logTime;
+      if (lastLogTime === undefined || message.logTime > lastLogTime) lastLogTime = message.logTime;
       if (chunk) {
         chunk.count += 1;
         if (chunk.min === undefined || message.logTime < chunk.min) chunk.min = message.logTime;
