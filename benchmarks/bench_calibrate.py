@@ -6,8 +6,12 @@
 2. ``--full``: the whole shipped calibration (scenarios/calibrations/lockdown-fig8.toml: 48 points
    x 10 households, then 2 x 20 validation runs) once, with N workers: the figure the
    calibration issue asks for (within 15 min on a 2-core machine).
+3. ``--wide``: the six-parameter TPE fit (lockdown-fig8-wide.toml: 200 points x 6 households
+   and 2 x 20 validation runs) once, then the same again on its results file: the time of a
+   fit (issue 29: within 30 min on 2 cores) and of its resumption, and the runs the second
+   pass ran (0: a resumed fit runs no finished point again).
 
-    python benchmarks/bench_calibrate.py [--workers 2] [--points 4] [--repeats 3] [--full]
+    python benchmarks/bench_calibrate.py [--workers 2] [--points 4] [--repeats 3] [--full] [--wide]
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from minisim.studies.calibration.file import load_calibration
 
 ROOT = Path(__file__).resolve().parent.parent
 FILE = ROOT / "scenarios/calibrations/lockdown-fig8.toml"
+WIDE = ROOT / "scenarios/calibrations/lockdown-fig8-wide.toml"
 
 
 def runner(workers: int, folder: Path):
@@ -57,10 +62,10 @@ def design_only(workers: int, points: int) -> float:
             backend.close()
 
 
-def full(workers: int) -> tuple[float, dict]:
-    cal = load_calibration(FILE)
+def full(workers: int, file: Path = FILE, folder: Path | None = None) -> tuple[float, dict]:
+    cal = load_calibration(file)
     with tempfile.TemporaryDirectory() as tmp:
-        run, backend, results = runner(workers, Path(tmp))
+        run, backend, results = runner(workers, folder or Path(tmp))
         try:
             t0 = time.perf_counter()
             found = cb.calibrate(cal, run)
@@ -71,13 +76,31 @@ def full(workers: int) -> tuple[float, dict]:
             backend.close()
 
 
+def wide(workers: int) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        first, found = full(workers, WIDE, folder)
+        lines = len((folder / "evaluations.jsonl").read_text().splitlines())
+        again, replayed = full(workers, WIDE, folder)
+        more = len((folder / "evaluations.jsonl").read_text().splitlines()) - lines
+        assert replayed["points"] == found["points"]
+        print(
+            f"wide calibration ({len(found['points'])} points, {lines} runs), {workers} workers: "
+            f"{first / 60:.1f} min; again from its results file: {again:.1f} s, {more} runs"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=bk.default_workers())
     parser.add_argument("--points", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--full", action="store_true")
+    parser.add_argument("--wide", action="store_true", help="only the six-parameter TPE fit")
     args = parser.parse_args()
+    if args.wide:
+        wide(args.workers)
+        return
     cal = load_calibration(FILE)
     runs = args.points * len(cal.seeds)
     times = {}

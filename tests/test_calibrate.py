@@ -18,6 +18,7 @@ from minisim.cli.calibrate import PRODUCTS
 from minisim.scenario import load_scenario
 from minisim.studies.calibration import fit as cb
 from minisim.studies.calibration.file import CalibrationError, load_calibration, parse_calibration
+from minisim.studies.calibration.frontier import frontier
 
 ROOT = Path(__file__).resolve().parent.parent
 LOCKDOWN = ROOT / "scenarios/lockdown-house.toml"
@@ -255,6 +256,14 @@ budget = 7
             DRIFT + NAIVE + 'bands = { fig8a_naive = "about 30" }\n',
             r"targets\.bands\.fig8a_naive: expected a band",
         ),
+        (
+            DRIFT + NAIVE + '[search]\nmethod = "cma"\n',
+            r"search\.method: expected one of 'nelder-mead', 'tpe', found 'cma'",
+        ),
+        (
+            DRIFT + NAIVE + '[search]\nmethod = "tpe"\nbatch = 0\n',
+            r"search\.batch: expected an integer from 1 to 256",
+        ),
     ],
 )
 def test_a_bad_calibration_file_is_refused_with_its_key(
@@ -304,3 +313,115 @@ def test_a_scenario_given_as_a_calibration_file_is_named_as_such(capsys) -> None
     err = capsys.readouterr().err
     assert "this is a scenario file, not a calibration file" in err
     assert len(err.strip().splitlines()) == 1
+
+
+#: Five of the open parameters at once (issue 29's wide search), on a short house.
+WIDE = """
+[parameters."model.drift_per"]
+low = "0.2s"
+high = "1s"
+[parameters."model.track_hold"]
+low = "0s"
+high = "5s"
+[parameters."model.failure_time"]
+low = "0.5s"
+high = "60s"
+log = true
+[parameters."model.stimulus_scale"]
+low = 50
+high = 400
+log = true
+[parameters."learners.dyna_q_plus.exploration.dr"]
+low = -0.02
+high = -0.0005
+[targets]
+claims = ["fig8b_learnt", "fig8a_naive"]
+bands = { fig8a_naive = "< 45", fig8b_learnt = "40-85" }
+priority = ["fig8b_learnt"]
+[validation]
+seeds = 2
+"""
+
+
+class _Counting:
+    """The in-process runner, counting the runs it is given (a rerun must be given none)."""
+
+    def __init__(self, cache: dict) -> None:
+        self.cache, self.ran = cache, 0
+
+    def __call__(self, tasks):
+        out = []
+        for t in tasks:
+            if t.key not in self.cache:
+                self.ran += 1
+                self.cache[t.key] = t()
+            out.append(self.cache[t.key])
+        return out
+
+
+@pytest.mark.slow
+def test_tpe_searches_five_parameters_deterministically_and_a_rerun_runs_nothing(tmp_path):
+    """TPE after the design: it spends the budget in batches, inside the box, the same points
+    for the same file; replayed on the runs already made (what a resumed calibration does with
+    evaluations.jsonl), it asks the same points and runs nothing."""
+    path = _file(
+        tmp_path,
+        SHORT + WIDE + '[search]\nmethod = "tpe"\nseeds = 2\ninitial = 4\nbudget = 12\nbatch = 4\n',
+    )
+    cal = load_calibration(path)
+    assert (cal.method, cal.batch) == ("tpe", 4)
+    first = _Counting({})
+    a = cb.calibrate(cal, first)
+    assert [p["stage"] for p in a["points"]] == ["design"] * 4 + ["tpe"] * 8
+    assert a["refinement"] == {
+        "ran": True,
+        "method": "tpe",
+        "rounds": 2,
+        "batch": 4,
+        "message": "budget spent",
+    }
+    assert first.ran == 12 * 2
+    for p in a["points"]:
+        for q in cal.parameters:
+            assert q.low <= p["values"][q.key] <= q.high, (q.key, p["values"])
+    again = _Counting(first.cache)
+    b = cb.calibrate(cal, again)
+    assert again.ran == 0
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    # The frontier: one row per level of the priority target's band, each its best point.
+    trade = a["frontier"]
+    assert (trade["x"], trade["y"]) == ("fig8b_learnt", "fig8a_naive")
+    assert [lv["x_from"] for lv in trade["levels"]] == [40, 49, 58, 67, 76]
+
+
+def _scored(index: int, x: float, y: float, band_x=(60.0, 85.0), band_y=(-math.inf, 30.0)):
+    targets = {}
+    for name, mean, band in (("x", x, band_x), ("y", y, band_y)):
+        g = cb.gap(mean, band)
+        targets[name] = {"mean": mean, "ci": [mean - 1, mean + 1], "gap": g, "met": g == 0}
+    return {"index": index, "values": {"k": float(index)}, "targets": targets}
+
+
+def test_the_frontier_by_hand():
+    """For each level of x's band, the point in it with the lowest y (y's band is "< 30");
+    empty levels stay empty; the box is entered only where both means are in their bands."""
+    bands = {"x": (60.0, 85.0), "y": (-math.inf, 30.0)}
+    points = [
+        _scored(0, 62, 50),
+        _scored(1, 63, 41),  # the best of 60-65
+        _scored(2, 71, 55),
+        _scored(3, 84.9, 35),  # 80-85: its upper end belongs to the last level
+        _scored(4, 85, 33),  # the band's end is in the last level too
+        _scored(5, 40, 20),  # below the band: in no level
+    ]
+    trade = frontier(points, "x", "y", bands)
+    best = [None if lv["best"] is None else lv["best"]["index"] for lv in trade["levels"]]
+    assert best == [1, None, 2, None, 4]
+    assert [lv["points"] for lv in trade["levels"]] == [2, 0, 1, 0, 2]
+    assert trade["in_box"] == [] and trade["meets_both"] == []
+    assert trade["closest"]["index"] == 4  # the smallest of the larger relative gaps: 3/30
+    inside = [*points, _scored(6, 70, 25)]
+    trade = frontier(inside, "x", "y", bands)
+    assert trade["in_box"] == [6] and trade["meets_both"] == [6]
+    assert trade["levels"][2]["best"]["index"] == 6
+    assert frontier(points, "y", "x", {"x": bands["x"], "y": bands["y"]}) is None

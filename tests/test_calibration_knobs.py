@@ -231,3 +231,51 @@ def test_duration_scale_multiplies_every_drawn_duration(scale: float) -> None:
     unscaled, scaled = durations
     assert len(set(unscaled)) == 5  # real draws, not a constant
     assert scaled == [max(1, round(d * scale)) for d in unscaled]
+
+
+#: The literal value (MODEL.md's, the base scenario's) of every knob of the wide Fig. 8 search.
+LITERAL = {
+    "model.drift_per": "0.2s",  # D-18: Table 1's drifts per 0.2-s tick
+    "model.track_hold": "0s",  # D-19: any miss ends a behaviour (D-6)
+    "model.failure_time": "2s",  # D-6
+    "model.stimulus_scale": 100,  # D-2
+    "model.duration_scale": 1,  # D-20
+    "learners.dyna_q_plus.exploration.dr": -0.002,  # D-9: the printed cooling rate
+}
+
+
+#: The same, in the parameters' units (durations in ms), as a calibration file's ranges are.
+LITERAL_NUMBERS = {
+    "model.drift_per": 200,
+    "model.track_hold": 0,
+    "model.failure_time": 2_000,
+    "model.stimulus_scale": 100,
+    "model.duration_scale": 1,
+    "learners.dyna_q_plus.exploration.dr": -0.002,
+}
+
+
+def test_the_wide_search_opens_these_knobs_and_each_range_holds_its_literal_value():
+    from minisim.studies.calibration.file import load_calibration
+
+    cal = load_calibration("scenarios/calibrations/lockdown-fig8-wide.toml")
+    assert [p.key for p in cal.parameters] == list(LITERAL) == list(LITERAL_NUMBERS)
+    for p in cal.parameters:
+        assert p.low <= LITERAL_NUMBERS[p.key] <= p.high, p.key
+
+
+@pytest.mark.slow
+def test_each_knob_at_its_literal_value_gives_the_same_trace_bytes(tmp_path) -> None:
+    """Setting any of the six to its literal value changes nothing: the same trace, byte for
+    byte, as the lockdown house as it is (so a fitted reading differs by its fit alone)."""
+    from minisim import runner
+
+    def trace(overrides, name):
+        scenario = load_scenario(LOCKDOWN, {"duration": "2h", **overrides})
+        path = tmp_path / f"{name}.mcap"
+        runner.execute(runner.RunSpec(scenario, 3, trace=path, judge=False))
+        return path.read_bytes()
+
+    base = trace({}, "base")
+    for i, (key, value) in enumerate(LITERAL.items()):
+        assert trace({key: value}, f"knob{i}") == base, key

@@ -41,6 +41,10 @@ MAX_SEEDS = 1_000
 #: Points of the search (the shipped file: 48; Nelder–Mead over a few parameters settles in
 #: hundreds): 10,000 is the most that the run limit below allows at the least seeds (2).
 MAX_POINTS = 10_000
+#: The searches after the design: scipy's Nelder-Mead (a few parameters), or Optuna's TPE
+#: (five or more: docs/model.md §13), asked ``batch`` points at a time.
+METHODS = ("nelder-mead", "tpe")
+MAX_BATCH = 256
 #: A calibration runs ``budget * seeds`` simulations, and keeps every run's row (its summary,
 #: about 90 KB in memory for the five-day house) for the whole search: 20,000 runs are about
 #: 2 GB and three hours on 2 cores, 40 times the shipped file's 480. More is a typo, not a plan.
@@ -110,6 +114,8 @@ class Calibration:
     budget: int
     design_seed: int
     base: Scenario = attrs.field(repr=False, eq=False)
+    method: str = "nelder-mead"
+    batch: int = 8
 
     def overrides(self, values: Mapping[str, float]) -> dict[str, Any]:
         """The scenario overrides of one point (``values`` by parameter key; a parameter left
@@ -318,7 +324,19 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
     first_valid = _int(ck, validation, "validation.first_seed", 1000, 0)
 
     search = tables["search"]
-    ck.unknown(search, "search", ("seeds", "first_seed", "initial", "budget", "design_seed"))
+    ck.unknown(
+        search,
+        "search",
+        ("seeds", "first_seed", "initial", "budget", "design_seed", "method", "batch"),
+    )
+    method = search.get("method", "nelder-mead")
+    if method not in METHODS:
+        ck.error(
+            "search.method",
+            f"expected one of {', '.join(repr(m) for m in METHODS)}, found {method!r}",
+        )
+    out["method"] = method if method in METHODS else "nelder-mead"
+    out["batch"] = _count(ck, search, "search.batch", 8, 1, MAX_BATCH)
     n_seeds = _count(ck, search, "search.seeds", 8, 2, MAX_SEEDS)
     first_seed = _int(ck, search, "search.first_seed", 0, 0)
     initial = _count(ck, search, "search.initial", 16, 1, MAX_POINTS)
@@ -374,6 +392,8 @@ def parse_calibration(text: str, source: str | Path) -> Calibration:
         budget=parsed["budget"],
         design_seed=parsed["design_seed"],
         base=base,
+        method=parsed["method"],
+        batch=parsed["batch"],
     )
 
 

@@ -17,9 +17,11 @@ Method (documented in docs/model.md §13):
   does not settle on a compromise that meets none.
 - The search: a scrambled Sobol design of ``initial`` points over the box (every point batched on
   the executor at once), then Nelder–Mead (scipy, bounded) from the design's best point with the
-  remaining budget. Nelder–Mead needs no gradients (the objective is piecewise constant in the
-  seeds' discrete events) and, on common random numbers, the objective is a deterministic
-  function, so the simplex is not misled by sampling noise. Everything is deterministic for a
+  remaining budget, or, for five or more parameters (``method = "tpe"``), Optuna's TPE, told
+  the design and asked ``batch`` points at a time. Nelder–Mead needs no gradients (the
+  objective is piecewise constant in the seeds' discrete events) and, on common random
+  numbers, the objective is a deterministic function, so the simplex is not misled by
+  sampling noise. Everything is deterministic for a
   given file, and the evaluations are cached by run key: a stopped calibration resumes by
   replaying the same points.
 - The shipped point: among the evaluated points, the lowest loss of those that meet every target;
@@ -43,6 +45,7 @@ import numpy as np
 
 from minisim.model.config import Scenario
 from minisim.studies.calibration.file import Calibration
+from minisim.studies.calibration.frontier import first_window, frontier
 from minisim.studies.reproduction.claims import claims
 
 #: How much more a priority target's squared gap weighs in the search objective.
@@ -173,6 +176,7 @@ class Search:
                 "met": met(row["ours_ci"], row["ours_mean"], cal.bands[t]),
             }
         loss = sum(cal.weights[t] * targets[t]["gap"] ** 2 for t in cal.targets)
+        naive = first_window([r["summary"] for r in rows])
         objective = sum(
             cal.weights[t] * targets[t]["gap"] ** 2 * (PRIORITY_WEIGHT if t in cal.priority else 1)
             for t in cal.targets
@@ -184,6 +188,7 @@ class Search:
             "objective": objective,
             "meets_all": all(targets[t]["met"] for t in cal.targets),
             "meets_priority": all(targets[t]["met"] for t in cal.priority),
+            "first_window": naive,
         }
 
     # ----------------------------------------------------------------- the search
@@ -242,6 +247,53 @@ class Search:
             "converged": bool(result.success),
         }
 
+    def tpe(self) -> dict[str, Any]:
+        """Optuna's TPE over the unit box, told every point so far (the design), then asked
+        ``batch`` points at a time (run together; the "constant liar" keeps a batch's points
+        apart) until the budget is spent. Seeded by the design seed, the sampler asks the same
+        points again when told the same values: a stopped calibration replays them from the run
+        cache, so a finished point is never run twice."""
+        import optuna
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        cal = self.cal
+        names = [f"u{i}" for i in range(len(cal.parameters))]
+        space = {n: optuna.distributions.FloatDistribution(0.0, 1.0) for n in names}
+        sampler = optuna.samplers.TPESampler(
+            seed=cal.design_seed, n_startup_trials=0, multivariate=True, constant_liar=True
+        )
+        study = optuna.create_study(direction="minimize", sampler=sampler)
+        for record in self.points:
+            u = [p.position(record["values"][p.key]) for p in cal.parameters]
+            study.add_trial(
+                optuna.trial.create_trial(
+                    params=dict(zip(names, u, strict=True)),
+                    distributions=space,
+                    value=_finite(record["objective"]),
+                )
+            )
+        rounds = stalled = 0
+        while len(self.points) < cal.budget and stalled < 3:
+            before = len(self.points)
+            trials = [study.ask(space) for _ in range(min(cal.batch, cal.budget - before))]
+            many = [self.values_at([t.params[n] for n in names]) for t in trials]
+            for trial, record in zip(trials, self.evaluate(many, "tpe"), strict=True):
+                study.tell(trial, _finite(record["objective"]))
+            rounds += 1
+            stalled = stalled + 1 if len(self.points) == before else 0  # only points seen before
+        return {
+            "ran": True,
+            "method": "tpe",
+            "rounds": rounds,
+            "batch": cal.batch,
+            "message": "budget spent" if len(self.points) >= cal.budget else "no new points",
+        }
+
+
+def _finite(x: float) -> float:
+    """An objective Optuna can be told (a point with no mean has an infinite gap)."""
+    return x if math.isfinite(x) else 1e12
+
 
 def pareto(points: Sequence[Mapping[str, Any]], targets: Sequence[str]) -> list[int]:
     """Indices of the points no other point dominates on the targets' gaps."""
@@ -282,8 +334,14 @@ def calibrate(calibration: Calibration, run: Runner, on_point=None) -> dict[str,
     validation (:func:`validate`)."""
     search = Search(calibration, run, on_point)
     search.evaluate(search.design(), "design")
-    refinement = search.refine()
+    refinement = search.tpe() if calibration.method == "tpe" else search.refine()
     best, reason = choose(search.points)
+    targets = calibration.targets
+    trade = None
+    if len(targets) == 2:  # the priority target's band is cut into levels (x), the other is y
+        x = calibration.priority[0] if len(calibration.priority) == 1 else targets[0]
+        y = targets[1] if x == targets[0] else targets[0]
+        trade = frontier(search.points, x, y, calibration.bands)
     return {
         "name": calibration.name,
         "parameters": [attrs.asdict(p) for p in calibration.parameters],
@@ -303,6 +361,7 @@ def calibrate(calibration: Calibration, run: Runner, on_point=None) -> dict[str,
         "best": {"index": best["index"], "values": best["values"], "reason": reason},
         "refinement": refinement,
         "pareto": pareto(search.points, calibration.targets),
+        "frontier": trade,
         "points": search.points,
     }
 

@@ -70,10 +70,17 @@ def scenario_text(cal: Calibration, found: Mapping[str, Any], path: Path) -> str
             f"#   validation {row['id']} ({row['role']}): {_num(f['ours_mean'])}, holds "
             f"{'-' if f['holds'] is None else 'yes' if f['holds'] else 'no'}"
         )
+    # A file named for what it holds (lockdown-house-fig8.toml) names the scenario so; the
+    # default output (OUT/calibrated.toml) keeps the base's name with "-calibrated".
+    default = path.name == "calibrated.toml"
+    name = f"{cal.base.name}-calibrated" if default else path.stem
+    reproduce = f"minisim calibrate {source}"
+    if not default:
+        reproduce += f" --scenario-out {os.path.relpath(path.resolve(), Path.cwd())}"
     lines += [
-        f"# Reproduce: minisim calibrate {source}",
+        f"# Reproduce: {reproduce}",
         "",
-        f'name = "{cal.base.name}-calibrated"',
+        f"name = {_toml_value(name)}",
         f"extends = {_toml_value(base)}",
         "",
     ]
@@ -167,7 +174,10 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
         "",
         f"{cal.initial} points of a scrambled Sobol design (design seed {cal.design_seed}), then "
         + (
-            f"Nelder–Mead from point {refinement['from']} ({refinement['calls']} calls: "
+            f"Optuna's TPE, {refinement['rounds']} rounds of {refinement['batch']} points "
+            f"({refinement['message']})"
+            if refinement.get("method") == "tpe"
+            else f"Nelder–Mead from point {refinement['from']} ({refinement['calls']} calls: "
             f"{refinement['message']})"
             if refinement.get("ran")
             else f"no refinement ({refinement['reason']})"
@@ -198,6 +208,7 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
             + " | ".join(_num(p["targets"][t]["mean"]) for t in cal.targets)
             + f" | {p['loss']:.3g} |"
         )
+    lines += _frontier_lines(cal, found)
     validation = found.get("validation", [])
     if validation:
         n = len(cal.validation_seeds)
@@ -232,6 +243,97 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
             f"{len(held)} under the base scenario.",
         ]
     return "\n".join(lines) + "\n"
+
+
+def _frontier_lines(cal: Calibration, found: Mapping[str, Any]) -> list[str]:
+    """The measured frontier between the two targets (fit.frontier), as a table and a sentence."""
+    trade = found.get("frontier")
+    if not trade:
+        return []
+    x, y = trade["x"], trade["y"]
+    lines = [
+        "",
+        f"## The frontier: {y} at each level of {x}",
+        "",
+        f"{x}'s band ({_band(cal.bands[x])}) cut into levels; for each, the evaluated point with "
+        f"its {x} mean in the level whose {y} mean comes closest to {_band(cal.bands[y])} "
+        "(means and 95 % CIs over the search households; `pareto.png` draws every point):",
+        "",
+        f"| {x} level | points | best point | {x} [95 % CI] | {y} [95 % CI] | "
+        + " | ".join(f"`{p.key}`" for p in cal.parameters)
+        + " |",
+        "|---" * (5 + len(cal.parameters)) + "|",
+    ]
+    for level in trade["levels"]:
+        span = f"{level['x_from']:.4g}–{level['x_to']:.4g}"
+        b = level["best"]
+        if b is None:
+            lines.append(f"| {span} | 0 | – | – | – |" + " – |" * len(cal.parameters))
+            continue
+
+        def shown(t: str, b: Mapping[str, Any] = b) -> str:
+            low, high = b[t]["ci"]
+            ci = "" if low is None else f" [{low:.3g}, {high:.3g}]"
+            return f"{_num(b[t]['mean'])}{ci}"
+
+        lines.append(
+            f"| {span} | {level['points']} | {b['index']} | {shown(x)} | {shown(y)} | "
+            + " | ".join(p.text(b["values"][p.key]) for p in cal.parameters)
+            + " |"
+        )
+    c = trade["closest"]
+    lines.append("")
+    if trade["in_box"]:
+        lines.append(
+            f"**{len(trade['in_box'])} points have both means in their bands** (points "
+            + ", ".join(map(str, trade["in_box"][:10]))
+            + f"); {len(trade['meets_both'])} meet both with their whole CIs."
+        )
+    else:
+        lines.append(
+            f"**The frontier never enters the box** ({x} {_band(cal.bands[x])} and {y} "
+            f"{_band(cal.bands[y])}) in {len(found['points'])} points: the closest is point "
+            f"{c['index']}, {x} {_num(c[x])} and {y} {_num(c[y])} ("
+            + ", ".join(f"`{p.key}` = {p.text(c['values'][p.key])}" for p in cal.parameters)
+            + ")."
+        )
+    lines += _first_window_lines(
+        found,
+        [("closest", c["index"])]
+        + [
+            (f"{lv['x_from']:.4g}–{lv['x_to']:.4g}", lv["best"]["index"])
+            for lv in trade["levels"]
+            if lv["best"]
+        ],
+    )
+    return lines
+
+
+def _first_window_lines(found: Mapping[str, Any], rows: list[tuple[str, int]]) -> list[str]:
+    """What the robot did in the first window at some points: its behaviour mix and
+    failures (fit.first_window), the why of the naive band."""
+    by_index = {p["index"]: p for p in found["points"]}
+    shown = [(label, by_index[i]) for label, i in rows if by_index[i].get("first_window")]
+    if not shown:
+        return []
+    names = list(shown[0][1]["first_window"]["shares"])
+    lines = [
+        "",
+        "What the robot does in the first window at those points (mean over the search "
+        "households): each behaviour's share of the time (a failed one's time included) and "
+        "failures per hour:",
+        "",
+        "| point | " + " | ".join(names) + " | failures / h |",
+        "|---" * (len(names) + 2) + "|",
+    ]
+    for label, p in shown:
+        w = p["first_window"]
+        lines.append(
+            f"| {p['index']} ({label}) | "
+            + " | ".join(f"{w['shares'][b]:.2f}" for b in names)
+            + f" | {w['failures_per_hour']:.1f} |"
+        )
+    return lines
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -314,6 +416,18 @@ def draw(cal: Calibration, found: Mapping[str, Any], loss_png: Path, pareto_png:
         ax.scatter(m1, m2, s=14, c="tab:grey", alpha=0.6, label="evaluated points")
         order = sorted(inside, key=lambda i: m1[i])
         ax.plot(m1[order], m2[order], "-o", c="tab:orange", ms=5, label="Pareto front")
+        trade = found.get("frontier")
+        if trade and {trade["x"], trade["y"]} == {t1, t2}:
+            chosen = [lv["best"]["index"] for lv in trade["levels"] if lv["best"]]
+            ax.plot(
+                m1[chosen],
+                m2[chosen],
+                "s--",
+                c="tab:blue",
+                ms=6,
+                mfc="none",
+                label=f"frontier: best {trade['y']} per {trade['x']} level",
+            )
         ax.scatter([m1[best]], [m2[best]], s=140, marker="*", c="tab:red", label="chosen")
         for t, span in ((t1, ax.axvspan), (t2, ax.axhspan)):
             low, high = cal.bands[t]
