@@ -4,6 +4,12 @@ Prints the median wall time of several runs for the exact integrator (D-1's defa
 integrator, their ratio, and a bare SimPy process that only ticks every 0.2 s for the same
 simulated time (the floor any tick-by-tick design pays), all measured in this process.
 
+Then issue 30's ratios, each against that bare clock: the whole ``minisim run`` (a process of
+its own: start-up, the run, judging the greedy policies, the trace), the same with
+``--no-trace``, and the simulation alone; the share of the run that judging takes (the same
+run with ``metrics.judge_households = 0``, in this process) and the trace's cost (with / without,
+whole processes).
+
     python benchmarks/bench_run.py [--repeats 5] [--tick-repeats 3] [--scenario PATH]
 """
 
@@ -11,6 +17,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -74,6 +83,61 @@ def main() -> None:
         print(f"bare SimPy ticks : median {t_bare:.3f} s (a process that only waits 0.2 s)")
         print(f"ratio tick/exact : {t_tick / t_exact:.1f}x")
         print(f"ratio bare-ticks/exact: {t_bare / t_exact:.1f}x")
+        ratios(args, scenario, t_exact, t_bare)
+
+
+def whole_run(path: Path, *extra: str) -> float:
+    """``minisim run`` as a user runs it, in a fresh process: its wall time."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "minisim",
+                "run",
+                str(path),
+                "--quiet",
+                "--out",
+                str(Path(tmp) / "run.mcap"),
+                *extra,
+            ],
+            check=True,
+            capture_output=True,
+        )
+        return time.perf_counter() - t0
+
+
+def judged(path: Path, seed: int, households: int | None) -> float:
+    """The runner's wall time for one run with its judging (or with none: ``0``)."""
+    from minisim import runner
+
+    overrides = {} if households is None else {"metrics.judge_households": households}
+    spec = runner.RunSpec(load_scenario(path, overrides), seed)
+    t0 = time.perf_counter()
+    runner.execute(spec)
+    return time.perf_counter() - t0
+
+
+def ratios(args, scenario, t_sim: float, t_bare: float) -> None:
+    """Issue 30's figures, interleaved so that machine noise hits them alike."""
+    traced, untraced, with_judge, without_judge = [], [], [], []
+    for i in range(args.repeats):
+        traced.append(whole_run(args.scenario))
+        untraced.append(whole_run(args.scenario, "--no-trace"))
+        with_judge.append(judged(args.scenario, i, None))
+        without_judge.append(judged(args.scenario, i, 0))
+    t_run, t_untraced = statistics.median(traced), statistics.median(untraced)
+    t_judge = statistics.median(with_judge) - statistics.median(without_judge)
+    print(f"issue 30's ratios (medians of {args.repeats}; bare clock {t_bare:.3f} s):")
+    print(f"  minisim run, whole process  : {t_run:.3f} s  {t_run / t_bare:.2f}x (target 0.35x)")
+    print(f"  the same with --no-trace    : {t_untraced:.3f} s  {t_untraced / t_bare:.2f}x")
+    print(f"  the simulation alone        : {t_sim:.3f} s  {t_sim / t_bare:.2f}x (target 0.15x)")
+    print(
+        f"  judging the greedy policies : {t_judge:.3f} s, {t_judge / t_run:.0%} of the run"
+        " (target 15%)"
+    )
+    print(f"  the trace, whole processes  : {t_run / t_untraced:.2f}x without it (target 1.3x)")
 
 
 if __name__ == "__main__":
