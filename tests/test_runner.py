@@ -200,3 +200,48 @@ def test_a_scenario_name_never_leads_outside_the_traces_folder(tmp_path):
         "traces/escaped-seed0.mcap",
         "traces/escaped-seed0.mcap.summary.json",
     ]
+
+
+@pytest.mark.slow
+def test_workers_find_the_package_from_a_folder_holding_one_named_minisim(tmp_path):
+    """Run from the folder that holds a clone (a folder named ``minisim`` in the working
+    directory): with an editable install the workers imported that folder as an empty
+    namespace package and every task failed to unpickle. The console script, as a user runs
+    it, with a process pool."""
+    import shutil
+    import subprocess
+    import sys
+
+    # What `git clone .../minisim` leaves beside the user: a folder named minisim, holding a
+    # folder named like one of the package's (the shipped studies/).
+    (tmp_path / "minisim" / "studies").mkdir(parents=True)
+    script = Path(sys.executable).with_name("minisim")
+    command = [str(script)] if script.exists() else [shutil.which("minisim") or "minisim"]
+    cal = tmp_path / "tiny.toml"
+    lockdown = Path(__file__).resolve().parent.parent / "scenarios" / "lockdown-house.toml"
+    cal.write_text(
+        f'scenario = "{lockdown}"\n'
+        '[set]\nduration = "1h"\n"metrics.window" = "30min"\n'
+        '[parameters."model.drift_per"]\nlow = "0.2s"\nhigh = "1s"\n'
+        '[targets]\nclaims = ["fig8a_naive"]\n'
+        "[validation]\nseeds = 2\n[search]\nseeds = 2\ninitial = 2\nbudget = 2\n"
+    )
+    p = subprocess.run(
+        [
+            *command,
+            "calibrate",
+            str(cal),
+            "--out",
+            str(tmp_path / "out"),
+            "--workers",
+            "2",
+            "--quiet",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "Traceback" not in p.stderr and (tmp_path / "out" / "calibration.json").exists()

@@ -148,7 +148,7 @@ XLABEL = (
 WINDOW_S = 3600
 WINDOW_XLABEL = (
     "clock hours (14.5 is 14:30; past 24 after midnight) of the hour up to the latest ten-minute"
-    " mark before the current time"
+    " mark at or before the current time"
 )
 
 Q_SCRIPT = f'''// Splits the {LEARNER} Q table (16 states) into two tables of 8 rows,

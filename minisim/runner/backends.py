@@ -13,6 +13,7 @@ import signal
 import threading
 import time
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import forkserver
 from typing import Any, Protocol
 
 
@@ -101,6 +102,26 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+@contextlib.contextmanager
+def _no_working_directory_on_path():
+    """Start the fork server without the working directory on its ``sys.path``.
+
+    The server is started as ``python -c ...``, which puts the working directory first on its
+    path, and it imports minisim there (the preload) before it sets the parent's path. Run from
+    the folder that holds a clone of minisim (a folder named ``minisim``, with ``studies/``
+    in it), that folder was imported instead, as a namespace package, and every task failed to
+    unpickle in the workers forked from it. ``PYTHONSAFEPATH`` (Python 3.11) leaves it out."""
+    before = os.environ.get("PYTHONSAFEPATH")
+    os.environ["PYTHONSAFEPATH"] = "1"
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ["PYTHONSAFEPATH"]
+        else:
+            os.environ["PYTHONSAFEPATH"] = before
+
+
 class ProcessBackend:
     """Local worker processes: ``workers`` for the runs, one more for retries, when needed.
 
@@ -122,6 +143,8 @@ class ProcessBackend:
                     "minisim.studies.sweep.runs",
                 ]
             )
+            with _no_working_directory_on_path():
+                forkserver.ensure_running()
         else:  # pragma: no cover - not POSIX
             self._ctx = mp.get_context("spawn")
         self._pools: dict[str, cf.ProcessPoolExecutor | None] = {"main": None, "retry": None}

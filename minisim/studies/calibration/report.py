@@ -155,6 +155,9 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
         "",
         f"**Loss**: {found['loss']}. **Search objective**: {found['objective']}.",
         "",
+        "*gap*: how far the mean lies outside the band, relative to the band's largest finite "
+        "end (0: inside); *met*: the whole 95 % CI lies in the band.",
+        "",
         "| target | band | weight | priority | search mean [95 % CI] | gap | met |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -174,8 +177,8 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
         "",
         f"{cal.initial} points of a scrambled Sobol design (design seed {cal.design_seed}), then "
         + (
-            f"Optuna's TPE, {refinement['rounds']} rounds of {refinement['batch']} points "
-            f"({refinement['message']})"
+            f"Optuna's TPE, {refinement['rounds']} round(s) of up to {refinement['batch']} "
+            f"points ({refinement['message']})"
             if refinement.get("method") == "tpe"
             else f"Nelder–Mead from point {refinement['from']} ({refinement['calls']} calls: "
             f"{refinement['message']})"
@@ -218,9 +221,9 @@ def markdown(cal: Calibration, found: Mapping[str, Any]) -> str:
             "",
             f"Seeds {cal.validation_seeds[0]}..{cal.validation_seeds[-1]}, never seen by the "
             "search. *fitted*: the chosen point; *base*: the base scenario with no parameter "
-            "changed (MODEL.md's literal reading when the base is the lockdown house). A target "
-            "holds when its 95 % CI lies in its band; every other claim by the reproduction's "
-            "own rule.",
+            "changed (docs/model.md's literal reading when the base is the lockdown house). "
+            "A target holds when its 95 % CI lies in its band; every other claim by the "
+            "reproduction's own rule.",
             "",
             "| claim | role | paper | fitted [95 % CI] | holds | base | holds |",
             "|---|---|---|---|---|---|---|",
@@ -292,7 +295,8 @@ def _frontier_lines(cal: Calibration, found: Mapping[str, Any]) -> list[str]:
     else:
         lines.append(
             f"**The frontier never enters the box** ({x} {_band(cal.bands[x])} and {y} "
-            f"{_band(cal.bands[y])}) in {len(found['points'])} points: the closest is point "
+            f"{_band(cal.bands[y])}) in {len(found['points'])} points: the closest of them all "
+            "(by the larger of its two relative gaps) is point "
             f"{c['index']}, {x} {_num(c[x])} and {y} {_num(c[y])} ("
             + ", ".join(f"`{p.key}` = {p.text(c['values'][p.key])}" for p in cal.parameters)
             + ")."
