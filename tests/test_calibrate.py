@@ -165,7 +165,7 @@ def test_pareto_front_and_the_choice_by_hand() -> None:
 
 
 @pytest.mark.slow
-def test_the_cli_writes_every_output_and_resumes_without_rerunning(tmp_path: Path) -> None:
+def test_the_cli_writes_every_output_and_resumes_without_rerunning(tmp_path: Path, capsys) -> None:
     path = _file(
         tmp_path,
         SHORT
@@ -218,8 +218,10 @@ budget = 7
         assert pixels.std() > 0.05  # not blank
     runs = (out / "evaluations.jsonl").read_text().splitlines()
     assert len(runs) == len(found["points"]) * 2 + 2 * 3
-    # Again: every run is in the file, nothing runs twice, the same result.
+    # Again: every run is in the file, nothing runs twice, the same result, and it says so.
+    capsys.readouterr()
     assert main(args) == 0
+    assert f"(0 runs made now, {len(runs)} from evaluations.jsonl)" in capsys.readouterr().out
     assert (out / "evaluations.jsonl").read_text().splitlines() == runs
     again = json.loads((out / "calibration.json").read_text())
     assert again["points"] == found["points"] and again["best"] == found["best"]

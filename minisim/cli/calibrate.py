@@ -80,8 +80,14 @@ def _calibrate(
         ) as bar,
     ):
         task = bar.add_task(f"calibrate {cal.name}", total=total, best="–")
+        made = [0]  # runs made now (the rest come from evaluations.jsonl)
+
+        def on_row(_: Any) -> None:
+            made[0] += 1
+            bar.advance(task)
+
         run, backend, results = evaluation_runner(
-            args, out / "evaluations.jsonl", err, stop, on_row=lambda _: bar.advance(task)
+            args, out / "evaluations.jsonl", err, stop, on_row=on_row
         )
         best = [float("inf")]
 
@@ -135,12 +141,14 @@ def _calibrate(
     if not args.quiet:
         console.print(_validation_table(cal, found))
     chosen = found["best"]
+    used = len(found["points"]) * len(cal.seeds) + 2 * len(cal.validation_seeds)
     values = ", ".join(f"{p.key} = {p.text(chosen['values'][p.key])}" for p in cal.parameters)
     point = found["points"][chosen["index"]]
     console.print(
         f"fitted: {values} (loss {point['loss']:.3g}, {chosen['reason']}); "
         f"{len(found['points'])} points × {len(cal.seeds)} seeds; validated on "
-        f"{len(cal.validation_seeds)} fresh households; {escape(str(out))}/, "
+        f"{len(cal.validation_seeds)} fresh households ({made[0]} runs made now, "
+        f"{max(0, used - made[0])} from evaluations.jsonl); {escape(str(out))}/, "
         f"{escape(str(scenario_out))}",
         highlight=False,
     )
