@@ -286,6 +286,14 @@ def _frontier_lines(cal: Calibration, found: Mapping[str, Any]) -> list[str]:
         )
     c = trade["closest"]
     lines.append("")
+    same = [p["targets"][x]["mean"] == p["targets"][y]["mean"] for p in found["points"]]
+    if same and all(same):
+        lines += [
+            f"**{x} and {y} have the same mean at every point**: they measure the same time "
+            "(a run no longer than their windows, `metrics.window`), so this frontier says "
+            "nothing.",
+            "",
+        ]
     if trade["in_box"]:
         lines.append(
             f"**{len(trade['in_box'])} points have both means in their bands** (points "
