@@ -21,6 +21,7 @@ import argparse
 import functools
 import hashlib
 import http.server
+import json
 import shutil
 import statistics
 import tempfile
@@ -29,7 +30,6 @@ import time
 from pathlib import Path
 
 LAYOUT = Path(__file__).resolve().parent.parent / "traces" / "foxglove-layout.json"
-TABS = ("Overview", "Detail")
 _STILL = 6  # unchanged screenshots, half a second apart, that end a measurement
 
 
@@ -77,7 +77,14 @@ def _settle(page, t0: float, limit: float) -> float:
     return changed
 
 
-def _once(pw, args, app: str, data: str, trace: str, tab: int) -> tuple[float, float]:
+def _tabs(layout: Path) -> list[str]:
+    """The layout's tab titles, in order (its Tab panel's)."""
+    configs = json.loads(layout.read_text(encoding="utf-8"))["configById"]
+    (tab_panel,) = [c for k, c in configs.items() if k.startswith("Tab!")]
+    return [t["title"] for t in tab_panel["tabs"]]
+
+
+def _once(pw, args, app: str, data: str, trace: str, tab: int, name: str) -> tuple[float, float]:
     browser = pw.chromium.launch(
         executable_path=args.chromium,
         headless=True,
@@ -109,7 +116,7 @@ def _once(pw, args, app: str, data: str, trace: str, tab: int) -> tuple[float, f
             t0 = time.monotonic()
             page.locator("[data-testid=toolbar-tab]").nth(tab).click()
         opened = _settle(page, t0, args.limit)
-        page.screenshot(path=str(args.shots / f"{TABS[tab].lower()}.png"))
+        page.screenshot(path=str(args.shots / f"{name.lower()}.png"))
         bars = page.evaluate(
             """() => [...document.querySelectorAll('[class*="Scrubber"], [class*="scrubber"]')]
                 .map(e => e.getBoundingClientRect()).map(b => [b.x, b.y, b.width, b.height])"""
@@ -118,7 +125,7 @@ def _once(pw, args, app: str, data: str, trace: str, tab: int) -> tuple[float, f
         t0 = time.monotonic()
         page.mouse.click(x + w * args.seek, y + h / 2)
         jumped = _settle(page, t0, args.limit)
-        page.screenshot(path=str(args.shots / f"{TABS[tab].lower()}-seek.png"))
+        page.screenshot(path=str(args.shots / f"{name.lower()}-seek.png"))
         return opened, jumped
     finally:
         browser.close()
@@ -146,8 +153,10 @@ def main() -> None:
     app, data = _serve(args.app_dir), _serve(data_dir)
     print(f"{args.trace}: {args.trace.stat().st_size / 1e6:.2f} MB, {args.repeats} runs per tab")
     with sync_playwright() as pw:
-        for tab, name in enumerate(TABS):
-            runs = [_once(pw, args, app, data, args.trace.name, tab) for _ in range(args.repeats)]
+        for tab, name in enumerate(_tabs(args.layout)):
+            runs = [
+                _once(pw, args, app, data, args.trace.name, tab, name) for _ in range(args.repeats)
+            ]
             for what, values in (
                 ("opened", [r[0] for r in runs]),
                 ("after a jump", [r[1] for r in runs]),
