@@ -100,8 +100,11 @@ class LastHour:
     def __init__(self, channel: int, t0_ns: int, start: dt.datetime) -> None:
         self.channel = channel
         self.drives, self.motivations, self.stimuli = _Series(), _Series(), _Series()
-        self._named = ((b"drives", self.drives), (b"motivations", self.motivations))
-        self._named += ((b"stimuli", self.stimuli),)
+        self._named = (
+            (b"drives", self.drives),
+            (b"motivations", self.motivations),
+            (b"stimuli", self.stimuli),
+        )
         self._t0 = t0_ns
         self._start = start
         self._start_clock_ms = (
