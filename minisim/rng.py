@@ -63,6 +63,12 @@ class RandomBlocks:
             self._exponentials = iter(self._rng.standard_exponential(self._block).tolist())
             return mean * next(self._exponentials)
 
+    @property
+    def rng(self) -> np.random.Generator:
+        """The Generator the blocks are drawn from: a compiled loop (:mod:`minisim.sim.kernel`)
+        that draws the same blocks, in the same order, continues this stream exactly."""
+        return self._rng
+
     # A hot loop that knows how many variates it may take can skip the method call (~55 ns of
     # ~80 ns per draw): these hand out an iterator to draw from with the builtin ``next()``
     # (cheaper to call than a bound ``__next__``): the current block's own when it still holds

@@ -141,6 +141,8 @@ class ProcessBackend:
                     "minisim.sim.simulation",
                     "minisim.runner.summary",
                     "minisim.studies.sweep.runs",
+                    # The compiled fixed-policy loop, loaded once for every worker.
+                    "minisim.sim.kernel.preload",
                 ]
             )
             with _no_working_directory_on_path():

@@ -32,6 +32,8 @@ import attrs
 from minisim.measure.metrics import mean_ci
 from minisim.model.config import Learner, Scenario
 from minisim.model.spaces import N_STATES
+from minisim.runner import engine
+from minisim.runner.engine import kernel_runs, use_kernel
 from minisim.runner.keys import scenario_digest
 
 #: Figures a policy evaluation reports per (policy, seed) (:func:`minisim.measure.value.figures`).
@@ -168,11 +170,25 @@ def robot_values(
 
 
 def robot_runs(
-    scenario: Scenario, seed: int, warmup_ms: int | None = None
+    scenario: Scenario, seed: int, warmup_ms: int | None = None, engine: str = "auto"
 ) -> tuple[dict[str, dict[str, Any]], dict[str, int | None]]:
     """:func:`robot_values`, and per robot the states its fixed agent was asked to act in, as
     a bit mask (bit ``s`` for state ``s``; None for a learner): a policy differing only in other
-    states lives exactly the same run on this seed."""
+    states lives exactly the same run on this seed.
+
+    ``engine``: ``"kernel"`` runs fixed policies in the compiled loop (:mod:`minisim.sim.kernel`,
+    the same figures to the bit) where it can, ``"simpy"`` never, ``"auto"``
+    (:func:`minisim.runner.engine.use_kernel`) where it pays."""
+    if use_kernel(engine) and (fast := kernel_runs(scenario, seed, warmup_ms)) is not None:
+        return fast
+    return simpy_runs(scenario, seed, warmup_ms)
+
+
+def simpy_runs(
+    scenario: Scenario, seed: int, warmup_ms: int | None = None
+) -> tuple[dict[str, dict[str, Any]], dict[str, int | None]]:
+    """:func:`robot_runs` on the SimPy path (the reference the compiled loop is tested
+    against), whatever the engine."""
     from minisim.measure.value import value_figures
     from minisim.sim.simulation import Simulation
 
@@ -288,6 +304,7 @@ def evaluate_into(
         plan += tasks(scenario, todo, [seed], warmup_ms, chunk)
     if not plan:
         return
+    engine.prepare(len(plan))
     by_key = {t.key: t for t in plan}
     for row in run(plan):
         if row["run"] in by_key:

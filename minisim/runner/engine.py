@@ -1,0 +1,66 @@
+"""Which engine values fixed policies: the SimPy path, or the compiled loop that gives the
+same figures to the bit (:mod:`minisim.sim.kernel`) and costs ~0.4 s to load once."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from minisim.model.config import Scenario
+
+#: Tasks from which an evaluation in this process loads the compiled loop (~0.4 s, saving
+#: ~40 ms per policy-day): an oracle's search or a study's, not one run's judging.
+KERNEL_PAYS = 24
+
+#: What chooses the engine of fixed-policy runs for the whole process (``simpy``, ``kernel`` or
+#: ``auto``), over what the caller asked: to check a result against the reference path.
+ENGINE_VARIABLE = "MINISIM_ENGINE"
+ENGINES = ("auto", "kernel", "simpy")
+
+
+def use_kernel(engine: str = "auto") -> bool:
+    """Whether fixed policies run in the compiled loop. ``auto``: in a worker process of a pool
+    (it runs many) and wherever numba is loaded already, but not for a few runs in a command's
+    own process, where loading the compiled loop (~0.4 s) costs more than it saves (the
+    judging of one ``minisim run``). :data:`ENGINE_VARIABLE` overrides ``engine``."""
+    import multiprocessing
+    import sys
+
+    chosen = os.environ.get(ENGINE_VARIABLE) or engine
+    if chosen not in ENGINES:
+        raise ValueError(f"{ENGINE_VARIABLE}={chosen!r}: expected one of {', '.join(ENGINES)}")
+    if chosen != "auto":
+        return chosen == "kernel"
+    return "numba" in sys.modules or multiprocessing.parent_process() is not None
+
+
+def kernel_runs(
+    scenario: Scenario, seed: int, warmup_ms: int | None
+) -> tuple[dict[str, dict[str, Any]], dict[str, int | None]] | None:
+    """:func:`minisim.runner.policy_value.robot_runs` in the compiled loop, or None if it
+    cannot run this scenario (an agent that is not a fixed policy,
+    :func:`minisim.sim.kernel.unsupported`)."""
+    learners = scenario.learning.learners
+    if scenario.learning.mode != "twins" or any(cfg.kind != "fixed" for _, cfg in learners):
+        return None
+    from minisim.sim import kernel
+
+    if kernel.unsupported(scenario) is not None:
+        return None
+    from minisim.model.policies import resolve
+
+    values, asked = {}, {}
+    try:
+        for name, cfg in learners:
+            policy = resolve(cfg.policy, scenario.model)
+            values[name], asked[name] = kernel.fixed_run(scenario, seed, policy, warmup_ms)
+    except kernel.HeapOverflow:  # more events at once than the loop holds: SimPy's run
+        return None
+    return values, asked
+
+
+def prepare(tasks: int) -> None:
+    """Load the compiled loop before ``tasks`` evaluation tasks run in this process if there
+    are enough of them to pay for it (:data:`KERNEL_PAYS`): ``auto`` then runs them there."""
+    if tasks >= KERNEL_PAYS and os.environ.get(ENGINE_VARIABLE, "auto") == "auto":
+        import minisim.sim.kernel  # noqa: F401

@@ -1,0 +1,69 @@
+"""Where the compiled loop keeps what, and the codes it uses: the slots of its state and
+parameter arrays, the kinds of event and the duration and burst codes (numba functions cannot
+share scalars, so state lives in arrays indexed by these names; numba reads them as
+constants).
+
+- ``s`` (int64): the clock (values at tick ``TICK``, rates, bounds), the sensors, the music
+  player, the behaviour under way, the life's state and action, the tallies' counts;
+- ``f`` (float64): the deficits at the behaviour's start and now, the value's running sums;
+- ``p`` (int64) and ``q`` (float64): the model's parameters, read only;
+- ``heap`` (int64 rows ``time, priority, seq, kind, a, b, c``): the event queue;
+- ``blocks`` (float64, one row per block): the random streams' current blocks.
+"""
+
+FIXED = 1_000_000
+NEVER = 1 << 62
+BLOCK = 1024
+URGENT, NORMAL = 0, 1
+SUCCESS, FAILED, LOST = 0, 1, 2
+
+# Event kinds.
+PERSON, SENSOR, IDLE, END, MUSIC, HELD = 0, 1, 2, 3, 4, 5
+
+# Slots of s.
+NOW, TICK, SEQ, HEAP_N = 0, 1, 2, 3
+V, R, LO, HI = 4, 10, 16, 22  # six each: drives 0-3, stimuli 4-5
+DOM, PRESENT, SEEN = 28, 29, 30
+TRUTH, PERC, TOKEN = 31, 33, 35  # two each: user, music
+B_START, B_END, B_INDEX = 37, 41, 45  # four each: user miss, user false, music miss, music false
+MUSIC_ON, OFF_AT, SLEEPING = 49, 50, 51
+RUNNING, BEHAVIOUR, FEASIBLE, START_MS, LOSING, EXECUTION, WAKE = 52, 53, 54, 55, 56, 57, 58
+LOST_AT, BACK_AT = 59, 61  # two each
+STATE, ACTION, ASKED = 63, 64, 65
+NEXT_SAMPLE, N_SAMPLES, N_REWARDS, N_FAILED = 66, 67, 68, 69
+POS = 70  # seven: the blocks' next index
+OVERFLOW, STACK_N = 77, 78
+N_SLOTS = 79
+
+# Slots of f.
+BEFORE, DEFICIT = 0, 4
+SAMPLE_SUM, SAMPLE_C, REWARD_SUM, REWARD_C = 8, 9, 10, 11
+N_FLOATS = 12
+
+# Slots of p.
+TICK_MS, END_MS, WARMUP_MS, SAMPLE_MS, FAILURE_MS, HOLD_MS = 0, 1, 2, 3, 4, 5
+MUSIC_ON_MS, MUSIC_RESTART, NEED_TRUTH, HYSTERESIS, REWARD_REST, NEUMAIER = 6, 7, 8, 9, 10, 11
+TURN_ON_MUSIC, SCALED = 12, 13
+IDLE_RATE, GAIN, DECAY = 14, 18, 20  # four, two, two
+B_RATE = 22  # 8 x 4
+NEED_USER, NEED_MUSIC, DUR_KIND = 54, 62, 70  # eight each
+POLICY = 78  # sixteen
+SEQ_MODE, SEQ_OFFSET = 94, 98  # four each
+BOOST_USER, BOOST_MUSIC = 102, 106  # four each: 1 if the stimulus boosts the motivation
+N_PARAMS = 110
+
+# Slots of q.
+IDEAL, DIVISOR, THRESHOLD = 0, 4, 8
+DUR_A, DUR_B, DUR_SCALE = 9, 17, 25  # eight each: (median, sigma), (low, span) or (mean, -)
+GAP_MEAN, BURST_MEAN = 26, 30  # four each
+N_FPARAMS = 34
+
+# Duration kinds and burst modes.
+LOGNORMAL, UNIFORM, FIXED_MS, EXPONENTIAL = 0, 1, 2, 3
+NO_BURSTS, RANDOM_BURSTS, TABLE_BURSTS = 0, 1, 2
+# Blocks: the durations' normals, uniforms and exponentials, then each burst sequence's
+# exponentials; and the Generator each is drawn from.
+NORMALS, UNIFORMS, EXPONENTIALS, SEQ_BLOCK = 0, 1, 2, 3
+BLOCK_GEN = (0, 0, 0, 1, 2, 3, 4)
+#: The block each duration kind draws from (LOGNORMAL, UNIFORM, FIXED_MS, EXPONENTIAL).
+DURATION_BLOCK = (NORMALS, UNIFORMS, -1, EXPONENTIALS)

@@ -1,0 +1,412 @@
+"""The compiled loop's small functions: its event queue, random blocks and sums, and the
+model's rules it applies (the drive clock, Eq. 7 and D-3, D-6's needs, D-5's durations, Eq. 9),
+each the arithmetic of the SimPy path's function it names, in the same order."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from minisim.sim.kernel.layout import (
+    B_END,
+    B_INDEX,
+    B_START,
+    BEFORE,
+    BLOCK,
+    BLOCK_GEN,
+    BOOST_MUSIC,
+    BOOST_USER,
+    BURST_MEAN,
+    DEFICIT,
+    DIVISOR,
+    DOM,
+    DUR_A,
+    DUR_B,
+    DUR_KIND,
+    DUR_SCALE,
+    END_MS,
+    EXPONENTIAL,
+    FIXED,
+    GAP_MEAN,
+    HEAP_N,
+    HI,
+    HYSTERESIS,
+    IDEAL,
+    LO,
+    LOGNORMAL,
+    MUSIC_ON,
+    N_SAMPLES,
+    NEED_MUSIC,
+    NEED_TRUTH,
+    NEED_USER,
+    NEUMAIER,
+    NEVER,
+    NEXT_SAMPLE,
+    NORMALS,
+    NOW,
+    OVERFLOW,
+    PERC,
+    POS,
+    PRESENT,
+    RANDOM_BURSTS,
+    SAMPLE_C,
+    SAMPLE_MS,
+    SAMPLE_SUM,
+    SCALED,
+    SEQ,
+    SEQ_BLOCK,
+    SEQ_MODE,
+    SEQ_OFFSET,
+    TABLE_BURSTS,
+    THRESHOLD,
+    TICK,
+    TICK_MS,
+    UNIFORM,
+    UNIFORMS,
+    WARMUP_MS,
+    R,
+    V,
+)
+
+# ------------------------------------------------------------------ the event queue
+
+
+@njit(cache=True)
+def _less(heap, i, j):
+    if heap[i, 0] != heap[j, 0]:
+        return heap[i, 0] < heap[j, 0]
+    if heap[i, 1] != heap[j, 1]:
+        return heap[i, 1] < heap[j, 1]
+    return heap[i, 2] < heap[j, 2]
+
+
+@njit(cache=True)
+def _swap(heap, i, j):
+    for c in range(7):
+        x = heap[i, c]
+        heap[i, c] = heap[j, c]
+        heap[j, c] = x
+
+
+@njit(cache=True)
+def push(s, heap, time, priority, kind, a, b, c):
+    """Queue an event, as SimPy queues one: with the next event id."""
+    n = s[HEAP_N]
+    if n == heap.shape[0]:
+        s[OVERFLOW] = 1
+        return
+    heap[n, 0] = time
+    heap[n, 1] = priority
+    heap[n, 2] = s[SEQ]
+    heap[n, 3] = kind
+    heap[n, 4] = a
+    heap[n, 5] = b
+    heap[n, 6] = c
+    s[SEQ] += 1
+    s[HEAP_N] = n + 1
+    i = n
+    while i > 0:
+        parent = (i - 1) >> 1
+        if _less(heap, i, parent):
+            _swap(heap, i, parent)
+            i = parent
+        else:
+            break
+
+
+@njit(cache=True)
+def pop(s, heap, out):
+    """Take the first event into ``out`` (``heappop``)."""
+    for c in range(7):
+        out[c] = heap[0, c]
+    n = s[HEAP_N] - 1
+    s[HEAP_N] = n
+    if n == 0:
+        return
+    for c in range(7):
+        heap[0, c] = heap[n, c]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= n:
+            break
+        child = left
+        if left + 1 < n and _less(heap, left + 1, left):
+            child = left + 1
+        if _less(heap, child, i):
+            _swap(heap, i, child)
+            i = child
+        else:
+            break
+
+
+# ------------------------------------------------------------------ random blocks
+
+
+@njit(cache=True)
+def refill(s, blocks, gens, b):
+    """Block ``b`` drawn anew from its Generator, when a draw finds it used up (rare: a call
+    of its own, the one that takes the Generators: passing them costs a reference count each,
+    so nothing on the hot path takes them)."""
+    g = BLOCK_GEN[b]
+    gen = (
+        gens[0]
+        if g == 0
+        else gens[1]
+        if g == 1
+        else gens[2]
+        if g == 2
+        else (gens[3] if g == 3 else gens[4])
+    )
+    if b == NORMALS:
+        blocks[b, :] = gen.standard_normal(BLOCK)
+    elif b == UNIFORMS:
+        blocks[b, :] = gen.random(BLOCK)
+    else:
+        blocks[b, :] = gen.standard_exponential(BLOCK)
+    s[POS + b] = 0
+
+
+@njit(cache=True, inline="always")
+def take(s, blocks, b):
+    """The next variate of block ``b``, which holds one (RandomBlocks.uniform/normal/...)."""
+    i = s[POS + b]
+    s[POS + b] = i + 1
+    return blocks[b, i]
+
+
+# ------------------------------------------------------------------ sums as the builtin's
+
+
+@njit(cache=True)
+def add(total, c, x, neumaier):
+    """One addition of ``sum()`` (RunningSum.add): plain, or Neumaier's (Python >= 3.12)."""
+    t = total + x
+    if neumaier:
+        if abs(total) >= abs(x):
+            c += (total - t) + x
+        else:
+            c += (x - t) + total
+    return t, c
+
+
+@njit(cache=True)
+def total_of(total, c):
+    """RunningSum.value: the compensation added if finite and non-zero."""
+    if c != 0.0 and c - c == 0.0:
+        return total + c
+    return total
+
+
+# ------------------------------------------------------------------ the drive clock
+
+
+@njit(cache=True)
+def samples_upto(s, f, p, q, t):
+    """LazySamples.due(t): the wellbeing samples at instants up to ``t``, from the clock as it
+    was last synced (closed form), into the value's sum when in [warm-up, end)."""
+    ts = s[NEXT_SAMPLE]
+    tick_ms, end, warm, every, neumaier = (
+        p[TICK_MS],
+        p[END_MS],
+        p[WARMUP_MS],
+        p[SAMPLE_MS],
+        p[NEUMAIER],
+    )
+    while ts <= t and ts < end:
+        k = ts // tick_ms - s[TICK]
+        total, c = 0.0, 0.0
+        for i in range(4):
+            x = s[V + i] + k * s[R + i]
+            if x <= s[LO + i]:
+                x = s[LO + i]
+            elif x >= s[HI + i]:
+                x = s[HI + i]
+            total, c = add(total, c, abs(x / FIXED - q[IDEAL + i]), neumaier)
+        w = 100.0 - total_of(total, c) / 4
+        if ts >= warm:
+            f[SAMPLE_SUM], f[SAMPLE_C] = add(f[SAMPLE_SUM], f[SAMPLE_C], w, neumaier)
+            s[N_SAMPLES] += 1
+        ts += every
+    s[NEXT_SAMPLE] = ts
+
+
+@njit(cache=True)
+def sync(s, f, p, q):
+    """ExactClock.sync: every tick up to now, in closed form (the samples due first)."""
+    t = s[NOW]
+    if t >= s[NEXT_SAMPLE]:
+        samples_upto(s, f, p, q, t)
+    now_tick = t // p[TICK_MS]
+    k = now_tick - s[TICK]
+    if k:
+        for i in range(6):
+            x = s[V + i] + k * s[R + i]
+            if x < s[LO + i]:
+                x = s[LO + i]
+            elif x > s[HI + i]:
+                x = s[HI + i]
+            s[V + i] = x
+        s[TICK] = now_tick
+
+
+@njit(cache=True)
+def set_rate(s, f, p, q, i, rate):
+    """ExactClock.set_rate: variable i's rate from the next tick on."""
+    sync(s, f, p, q)
+    s[R + i] = rate
+
+
+@njit(cache=True)
+def deficits(s, f, q, into):
+    """Motivation._synced_deficits, into ``f[into:into + 4]`` (the clock synced)."""
+    for i in range(4):
+        f[into + i] = abs(s[V + i] / FIXED - q[IDEAL + i])
+
+
+@njit(cache=True)
+def boosted(p, q, i, d, v4, v5):
+    """Eq. 7 for motivation i (drives.motivation of its stimuli's sum, from 0.0)."""
+    if not (p[BOOST_USER + i] or p[BOOST_MUSIC + i]):
+        return d
+    total = 0.0
+    if p[BOOST_USER + i]:
+        total += v4 / FIXED
+    if p[BOOST_MUSIC + i]:
+        total += v5 / FIXED
+    return d + d * total / q[DIVISOR + i]
+
+
+@njit(cache=True)
+def decide(s, f, p, q):
+    """Motivation._decide_synced: Eq. 7 on the deficits in ``f[DEFICIT:]`` and D-3; the
+    dominant motivation (-1: none yet)."""
+    m0, m1, m2, m3 = f[DEFICIT], f[DEFICIT + 1], f[DEFICIT + 2], f[DEFICIT + 3]
+    v4, v5 = s[V + 4], s[V + 5]
+    if v4 != 0 or v5 != 0:  # else every motivation is its deficit
+        m0 = boosted(p, q, 0, m0, v4, v5)
+        m1 = boosted(p, q, 1, m1, v4, v5)
+        m2 = boosted(p, q, 2, m2, v4, v5)
+        m3 = boosted(p, q, 3, m3, v4, v5)
+    threshold = q[THRESHOLD]
+    previous = s[DOM]
+    if p[HYSTERESIS] and previous >= 0:  # drives.dominant, "hysteresis"
+        best, value = -1, -np.inf
+        for i in range(4):
+            x = m0 if i == 0 else m1 if i == 1 else m2 if i == 2 else m3
+            if i == previous:
+                x = x + threshold
+            if x > value:
+                best, value = i, x
+        s[DOM] = best
+        return best
+    best, value = 0, m0
+    if m1 > value:
+        best, value = 1, m1
+    if m2 > value:
+        best, value = 2, m2
+    if m3 > value:
+        best, value = 3, m3
+    if value > threshold:
+        s[DOM] = best
+    return s[DOM]
+
+
+# ------------------------------------------------------------------ perception
+
+
+@njit(cache=True, inline="always")
+def next_burst(s, p, q, blocks, bursts, k, e1, e2):
+    """RandomBursts._next of the exponentials ``e1`` (gap) and ``e2`` (burst), or the next row
+    of a table of bursts drawn beforehand."""
+    if p[SEQ_MODE + k] == RANDOM_BURSTS:
+        start = s[B_END + k] + round(q[GAP_MEAN + k] * e1)
+        s[B_START + k] = start
+        s[B_END + k] = start + max(1, round(q[BURST_MEAN + k] * e2))
+    elif p[SEQ_MODE + k] == TABLE_BURSTS:
+        j = s[B_INDEX + k] + 1
+        s[B_INDEX + k] = j
+        s[B_START + k] = bursts[p[SEQ_OFFSET + k] + j, 0]
+        s[B_END + k] = bursts[p[SEQ_OFFSET + k] + j, 1]
+
+
+@njit(cache=True)
+def first_bursts(s, p, q, blocks, gens, bursts):
+    """Each sequence's first burst, drawn where the SimPy path draws it (at elaboration)."""
+    for k in range(4):
+        if p[SEQ_MODE + k] == RANDOM_BURSTS:
+            s[B_END + k] = 0
+            b = SEQ_BLOCK + k
+            if s[POS + b] == BLOCK:
+                refill(s, blocks, gens, b)
+            e1 = take(s, blocks, b)
+            if s[POS + b] == BLOCK:
+                refill(s, blocks, gens, b)
+            next_burst(s, p, q, blocks, bursts, k, e1, take(s, blocks, b))
+        elif p[SEQ_MODE + k] == TABLE_BURSTS:
+            s[B_INDEX + k] = -1
+            next_burst(s, p, q, blocks, bursts, k, 0.0, 0.0)
+        else:
+            s[B_START + k] = NEVER
+            s[B_END + k] = NEVER
+
+
+# ------------------------------------------------------------------ needs (D-6, D-19)
+
+
+@njit(cache=True)
+def needs_met(s, p, b):
+    """Robot.needs_met."""
+    truth = p[NEED_TRUTH]
+    if p[NEED_USER + b] and not (s[PERC] and (s[PRESENT] > 0 or not truth)):
+        return False
+    return not (p[NEED_MUSIC + b] and not (s[PERC + 1] and (s[MUSIC_ON] or not truth)))
+
+
+@njit(cache=True)
+def met_but_for(s, p, b, k):
+    """Robot._met_but_for."""
+    truth = p[NEED_TRUTH]
+    user_ok = s[PRESENT] > 0 or not truth
+    music_ok = s[MUSIC_ON] or not truth
+    if p[NEED_USER + b] and not (user_ok and (s[PERC] or k == 0)):
+        return False
+    return not (p[NEED_MUSIC + b] and not (music_ok and (s[PERC + 1] or k == 1)))
+
+
+# ------------------------------------------------------------------ behaviours
+
+
+@njit(cache=True, inline="always")
+def duration_of(p, q, b, x):
+    """Robot._samplers[b]() of the variate ``x`` it draws (DURATION_BLOCK), and D-20's scale."""
+    kind = p[DUR_KIND + b]
+    if kind == LOGNORMAL:
+        d = max(1, round(q[DUR_A + b] * math.exp(q[DUR_B + b] * x)))
+    elif kind == UNIFORM:
+        d = max(1, round(q[DUR_A + b] + q[DUR_B + b] * x))
+    elif kind == EXPONENTIAL:
+        d = max(1, round(q[DUR_A + b] * x))
+    else:
+        d = np.int64(q[DUR_A + b])
+    if p[SCALED]:
+        d = max(1, round(d * q[DUR_SCALE]))
+    return d
+
+
+@njit(cache=True)
+def reward(f, motivation, seconds, rest, neumaier):
+    """Eq. 9 on success (drives.reward), of the deficits at the start and now."""
+    total, c = 0.0, 0.0
+    delta_m = 0.0
+    for i in range(4):
+        x = f[BEFORE + i] - f[DEFICIT + i]
+        if i == motivation:
+            delta_m = x
+        total, c = add(total, c, x, neumaier)
+    total = total_of(total, c)
+    if rest:
+        total -= delta_m
+    return (0.5 * delta_m + 0.5 * total) / seconds
