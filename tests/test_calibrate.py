@@ -266,6 +266,18 @@ budget = 7
             DRIFT + NAIVE + '[search]\nmethod = "tpe"\nbatch = 0\n',
             r"search\.batch: expected an integer from 1 to 256",
         ),
+        (
+            DRIFT + NAIVE + "[search]\ndesign_seed = 4294967296\n",
+            r"search\.design_seed: expected an integer from 0 to 4,294,967,295, found 4294967296",
+        ),
+        (
+            DRIFT + NAIVE + "[search]\nfirst_seed = 9223372036854775807\n",
+            r"search\.first_seed: expected an integer from 0 to 9,223,372,036,854,774,807",
+        ),
+        (
+            DRIFT + NAIVE + "[validation]\nfirst_seed = -1\n",
+            r"validation\.first_seed: expected an integer from 0 to",
+        ),
     ],
 )
 def test_a_bad_calibration_file_is_refused_with_its_key(

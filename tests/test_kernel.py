@@ -128,9 +128,26 @@ def test_what_the_loop_does_not_run_falls_back_to_simpy():
             kernel.fixed_run(world, 0, PAPER_POLICY)
         evaluation = pv.evaluation_scenario(world, [PAPER_POLICY])
         assert pv.robot_runs(evaluation, 0, engine="kernel") == pv.simpy_runs(evaluation, 0)
-    # A random agent is not a fixed policy: SimPy runs it.
-    evaluation = pv.evaluation_scenario(scenario, [pv.RANDOM])
-    assert pv.robot_runs(evaluation, 0, engine="kernel") == pv.simpy_runs(evaluation, 0)
+    # A learner is no fixed agent: SimPy runs it.
+    learning = attrs.evolve(scenario.learning, mode="twins")
+    learners = attrs.evolve(scenario, learning=learning)
+    assert pv.robot_runs(learners, 0, engine="kernel")[1] == {
+        lid: None for lid, _ in scenario.learning.learners
+    }
+
+
+def test_random_agents_bit_for_bit():
+    """D-22's random agent draws from its own learner stream, named by its place in the run:
+    two of them in one run choose differently, each as SimPy's does."""
+    scenario = attrs.evolve(
+        load_scenario(ROOT / "scenarios/noisy-perception.toml"), duration_ms=6 * HOUR
+    )
+    evaluation = pv.evaluation_scenario(scenario, [pv.RANDOM, PAPER_POLICY, pv.RANDOM])
+    for seed in (0, 5):
+        fast = pv.robot_runs(evaluation, seed, engine="kernel")
+        assert fast == pv.simpy_runs(evaluation, seed)
+        assert fast[1]["policy0"] is None and fast[1]["policy1"] is not None
+        assert fast[0]["policy0"] != fast[0]["policy2"]
 
 
 def test_a_full_event_queue_falls_back_to_simpy(monkeypatch):
@@ -180,3 +197,24 @@ def test_asked_states_are_a_mask_of_the_states_met():
     other = list(PAPER_POLICY)
     other[asked_state] = (other[asked_state] + 1) % N_ACTIONS
     assert kernel.fixed_run(scenario, seed, tuple(other), 0)[0] != figures
+
+
+def _worker_choice() -> bool:
+    return engine.use_kernel()
+
+
+def test_auto_uses_the_loop_in_workers_and_where_it_is_loaded(monkeypatch):
+    import concurrent.futures as cf
+    import multiprocessing as mp
+    import subprocess
+    import sys
+
+    monkeypatch.delenv(engine.ENGINE_VARIABLE, raising=False)
+    with cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+        assert pool.submit(_worker_choice).result() is True
+    code = (
+        "from minisim.runner import engine; print(engine.use_kernel()); engine.prepare(100); "
+        "print(engine.use_kernel())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True"]  # a command's own process: not until it pays

@@ -38,10 +38,11 @@ def kernel_runs(
     scenario: Scenario, seed: int, warmup_ms: int | None
 ) -> tuple[dict[str, dict[str, Any]], dict[str, int | None]] | None:
     """:func:`minisim.runner.policy_value.robot_runs` in the compiled loop, or None if it
-    cannot run this scenario (an agent that is not a fixed policy,
+    cannot run this scenario (an agent that is not a fixed policy or the random one,
     :func:`minisim.sim.kernel.unsupported`)."""
     learners = scenario.learning.learners
-    if scenario.learning.mode != "twins" or any(cfg.kind != "fixed" for _, cfg in learners):
+    agents = ("fixed", "random")
+    if scenario.learning.mode != "twins" or any(cfg.kind not in agents for _, cfg in learners):
         return None
     from minisim.sim import kernel
 
@@ -52,8 +53,12 @@ def kernel_runs(
     values, asked = {}, {}
     try:
         for name, cfg in learners:
-            policy = resolve(cfg.policy, scenario.model)
-            values[name], asked[name] = kernel.fixed_run(scenario, seed, policy, warmup_ms)
+            if cfg.kind == "random":  # D-22: its choices from its own stream, no states asked
+                figures, _ = kernel.fixed_run(scenario, seed, kernel.RANDOM, warmup_ms, name)
+                values[name], asked[name] = figures, None
+            else:
+                policy = resolve(cfg.policy, scenario.model)
+                values[name], asked[name] = kernel.fixed_run(scenario, seed, policy, warmup_ms)
     except kernel.HeapOverflow:  # more events at once than the loop holds: SimPy's run
         return None
     return values, asked

@@ -22,13 +22,13 @@ settings that exercise each rule):
   and sums follow the builtin ``sum`` (Neumaier's since Python 3.12) as the tally does.
 
 What it does not run falls back to SimPy (:func:`unsupported` says why): the tick integrator,
-people with misses of their own (D-28), models of another shape, agents other than a fixed
-policy. Numba is imported only here, when a fixed policy is first valued; its compiled code is
-cached on disk (``__pycache__``), so only the first process after an install compiles it.
+people with misses of their own (D-28), models of another shape, learners. Numba is imported
+only here, when a fixed policy is first valued; its compiled code is cached on disk
+(``__pycache__``), so only the first process after an install compiles it (about ten seconds).
 """
 
 from __future__ import annotations
 
-from minisim.sim.kernel.fixed import HeapOverflow, fixed_run, unsupported
+from minisim.sim.kernel.fixed import RANDOM, HeapOverflow, fixed_run, unsupported
 
-__all__ = ["HeapOverflow", "fixed_run", "unsupported"]
+__all__ = ["RANDOM", "HeapOverflow", "fixed_run", "unsupported"]

@@ -8,11 +8,11 @@ import numpy as np
 
 from minisim.model.config import Scenario, for_seed
 from minisim.sim.kernel import layout as k
-from minisim.sim.kernel.inputs import HEAP, household, parameters, state, unsupported
+from minisim.sim.kernel.inputs import HEAP, RANDOM, household, parameters, state, unsupported
 from minisim.sim.kernel.loop import run
 from minisim.sim.kernel.rules import total_of
 
-__all__ = ["fixed_run", "unsupported"]
+__all__ = ["RANDOM", "fixed_run", "unsupported"]
 
 
 class HeapOverflow(RuntimeError):
@@ -20,23 +20,30 @@ class HeapOverflow(RuntimeError):
 
 
 def fixed_run(
-    scenario: Scenario, seed: int, policy: tuple[int, ...], warmup_ms: int | None = None
+    scenario: Scenario,
+    seed: int,
+    policy: tuple[int, ...] | str,
+    warmup_ms: int | None = None,
+    agent: str = "policy0",
 ) -> tuple[dict[str, Any], int]:
     """The value figures (:meth:`minisim.measure.tally.Tally.value`) of one robot acting by
     ``policy`` in household ``seed`` of ``scenario``, and the states it was asked to act in
     (a bit mask): what :func:`minisim.runner.policy_value.robot_runs` gives for it. The
-    scenario must be one the loop runs (:func:`unsupported` is None)."""
+    scenario must be one the loop runs (:func:`unsupported` is None).
+
+    ``policy`` :data:`~minisim.sim.kernel.inputs.RANDOM`: the random agent (D-22), drawing
+    from the stream of the learner named ``agent`` (its name in the run)."""
     why = unsupported(scenario)
     if why is not None:
         raise ValueError(f"the compiled loop does not run {why}")
     scenario = for_seed(scenario, seed)  # D-30, as Simulation does
     warmup = scenario.metrics.warmup_ms if warmup_ms is None else warmup_ms
     p, q = parameters(scenario, policy, warmup)
-    gens, bursts, spans, people = household(scenario, seed, p, q)
+    gens, bursts, spans, people = household(scenario, seed, p, q, agent)
     s = state(scenario.model)
     f = np.zeros(k.N_FLOATS, np.float64)
     heap = np.zeros((HEAP, 7), np.int64)
-    blocks = np.zeros((7, k.BLOCK), np.float64)
+    blocks = np.zeros((k.N_BLOCKS, k.BLOCK), np.float64)
     run(s, f, p, q, heap, blocks, gens, bursts, spans, people)
     if s[k.OVERFLOW]:
         raise HeapOverflow(f"more than {HEAP} events queued at once")

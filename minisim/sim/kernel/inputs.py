@@ -68,11 +68,16 @@ def _durations(model: Model) -> tuple[list[int], list[float], list[float]]:
     return kinds, a, b
 
 
+#: The agent that picks a behaviour at random at every decision (D-22), in place of a policy.
+RANDOM = "random"
+
+
 def parameters(
-    scenario: Scenario, policy: tuple[int, ...], warmup_ms: int
+    scenario: Scenario, policy: tuple[int, ...] | str, warmup_ms: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """``p`` and ``q``: the model's numbers as :class:`minisim.sim.robot.Robot` computes them
-    (the same fixed-point rates, the same divisors), the run's times and the policy."""
+    (the same fixed-point rates, the same divisors), the run's times and the policy (or
+    :data:`RANDOM`)."""
     model = scenario.model
     p = np.zeros(k.N_PARAMS, np.int64)
     q = np.zeros(k.N_FPARAMS, np.float64)
@@ -104,7 +109,10 @@ def parameters(
     q[k.DUR_A : k.DUR_A + 8] = a
     q[k.DUR_B : k.DUR_B + 8] = b
     q[k.DUR_SCALE] = model.duration_scale
-    p[k.POLICY : k.POLICY + N_STATES] = policy
+    if policy == RANDOM:
+        p[k.RANDOM_AGENT] = 1
+    else:
+        p[k.POLICY : k.POLICY + N_STATES] = policy
     user, music = STIMULI.index("user"), STIMULI.index("music")
     for i, d in enumerate(model.drives):
         ks = [STIMULI.index(x) for x in d.stimuli]
@@ -132,7 +140,7 @@ def state(model: Model) -> np.ndarray:
         s[slot] = -1
     s[k.LOST_AT : k.LOST_AT + 2] = -1
     s[k.BACK_AT : k.BACK_AT + 2] = -1
-    s[k.POS : k.POS + 7] = k.BLOCK  # every block empty: drawn at first use
+    s[k.POS : k.POS + k.N_BLOCKS] = k.BLOCK  # every block empty: drawn at first use
     return s
 
 
@@ -151,10 +159,11 @@ def _table(bursts: WindowedBursts, end_ms: int) -> list[tuple[int, int]]:
 
 
 def household(
-    scenario: Scenario, seed: int, p: np.ndarray, q: np.ndarray
+    scenario: Scenario, seed: int, p: np.ndarray, q: np.ndarray, agent: str
 ) -> tuple[tuple[np.random.Generator, ...], np.ndarray, np.ndarray, np.ndarray]:
     """The streams, burst tables and presence spans of household ``seed`` (build_household's),
-    filling in ``p`` and ``q``'s burst parameters."""
+    and the stream of the agent named ``agent``, filling in ``p`` and ``q``'s burst
+    parameters."""
     streams = Streams(seed)
     gens = [streams.durations().rng]
     tables: list[tuple[int, int]] = []
@@ -202,6 +211,7 @@ def household(
             person, streams.person(person.name), scenario.start, scenario.duration_ms
         )
         people[i] = (first, len(spans), first, 0)
+    gens.append(streams.learner(agent))  # a random agent's choices (D-22)
     bursts = np.array(tables or [(k.NEVER, k.NEVER)], np.int64).reshape(-1, 2)
     span_array = np.array(spans or [(0, 0)], np.int64).reshape(-1, 2)
     return tuple(gens), bursts, span_array, people

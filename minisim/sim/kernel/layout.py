@@ -31,9 +31,9 @@ RUNNING, BEHAVIOUR, FEASIBLE, START_MS, LOSING, EXECUTION, WAKE = 52, 53, 54, 55
 LOST_AT, BACK_AT = 59, 61  # two each
 STATE, ACTION, ASKED = 63, 64, 65
 NEXT_SAMPLE, N_SAMPLES, N_REWARDS, N_FAILED = 66, 67, 68, 69
-POS = 70  # seven: the blocks' next index
-OVERFLOW, STACK_N = 77, 78
-N_SLOTS = 79
+POS = 70  # eight: the blocks' next index
+OVERFLOW, STACK_N = 78, 79
+N_SLOTS = 80
 
 # Slots of f.
 BEFORE, DEFICIT = 0, 4
@@ -50,7 +50,8 @@ NEED_USER, NEED_MUSIC, DUR_KIND = 54, 62, 70  # eight each
 POLICY = 78  # sixteen
 SEQ_MODE, SEQ_OFFSET = 94, 98  # four each
 BOOST_USER, BOOST_MUSIC = 102, 106  # four each: 1 if the stimulus boosts the motivation
-N_PARAMS = 110
+RANDOM_AGENT = 110  # 1: no policy, a behaviour drawn at random at every decision (D-22)
+N_PARAMS = 111
 
 # Slots of q.
 IDEAL, DIVISOR, THRESHOLD = 0, 4, 8
@@ -61,9 +62,11 @@ N_FPARAMS = 34
 # Duration kinds and burst modes.
 LOGNORMAL, UNIFORM, FIXED_MS, EXPONENTIAL = 0, 1, 2, 3
 NO_BURSTS, RANDOM_BURSTS, TABLE_BURSTS = 0, 1, 2
-# Blocks: the durations' normals, uniforms and exponentials, then each burst sequence's
-# exponentials; and the Generator each is drawn from.
-NORMALS, UNIFORMS, EXPONENTIALS, SEQ_BLOCK = 0, 1, 2, 3
-BLOCK_GEN = (0, 0, 0, 1, 2, 3, 4)
+# Blocks: the durations' normals, uniforms and exponentials, each burst sequence's
+# exponentials, the random agent's uniforms; and the Generator each is drawn from (the
+# durations', the four sequences', the agent's).
+NORMALS, UNIFORMS, EXPONENTIALS, SEQ_BLOCK, CHOICES = 0, 1, 2, 3, 7
+N_BLOCKS = 8
+BLOCK_GEN = (0, 0, 0, 1, 2, 3, 4, 5)
 #: The block each duration kind draws from (LOGNORMAL, UNIFORM, FIXED_MS, EXPONENTIAL).
 DURATION_BLOCK = (NORMALS, UNIFORMS, -1, EXPONENTIALS)

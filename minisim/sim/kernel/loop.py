@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from minisim.model.spaces import N_ACTIONS
 from minisim.sim.kernel.layout import (
     ACTION,
     ASKED,
@@ -27,6 +28,7 @@ from minisim.sim.kernel.layout import (
     BEFORE,
     BEHAVIOUR,
     BLOCK,
+    CHOICES,
     DECAY,
     DEFICIT,
     DUR_KIND,
@@ -66,6 +68,7 @@ from minisim.sim.kernel.layout import (
     POLICY,
     POS,
     PRESENT,
+    RANDOM_AGENT,
     RANDOM_BURSTS,
     REWARD_C,
     REWARD_REST,
@@ -218,9 +221,14 @@ def run(s, f, p, q, heap, blocks, gens, bursts, spans, people):
             call(ops, s, OP_ACT, s2, 1, 0)
 
         elif op == OP_ACT:
-            # FixedPolicy.select, then Robot.begin; b: inline_failure.
+            # FixedPolicy.select (or the random agent's), then Robot.begin; b: inline_failure.
             state = a
-            action = p[POLICY + state]
+            if p[RANDOM_AGENT]:  # RandomAgent.select
+                if s[POS + CHOICES] == BLOCK:
+                    refill(s, blocks, gens, CHOICES)
+                action = min(int(take(s, blocks, CHOICES) * N_ACTIONS), N_ACTIONS - 1)
+            else:
+                action = p[POLICY + state]
             s[STATE] = state
             s[ACTION] = action
             s[ASKED] |= 1 << state

@@ -19,6 +19,7 @@ from minisim.sim.kernel.layout import (
     BOOST_MUSIC,
     BOOST_USER,
     BURST_MEAN,
+    CHOICES,
     DEFICIT,
     DIVISOR,
     DOM,
@@ -151,18 +152,21 @@ def refill(s, blocks, gens, b):
     of its own, the one that takes the Generators: passing them costs a reference count each,
     so nothing on the hot path takes them)."""
     g = BLOCK_GEN[b]
-    gen = (
-        gens[0]
-        if g == 0
-        else gens[1]
-        if g == 1
-        else gens[2]
-        if g == 2
-        else (gens[3] if g == 3 else gens[4])
-    )
+    if g == 0:
+        gen = gens[0]
+    elif g == 1:
+        gen = gens[1]
+    elif g == 2:
+        gen = gens[2]
+    elif g == 3:
+        gen = gens[3]
+    elif g == 4:
+        gen = gens[4]
+    else:
+        gen = gens[5]
     if b == NORMALS:
         blocks[b, :] = gen.standard_normal(BLOCK)
-    elif b == UNIFORMS:
+    elif b in (UNIFORMS, CHOICES):
         blocks[b, :] = gen.random(BLOCK)
     else:
         blocks[b, :] = gen.standard_exponential(BLOCK)

@@ -157,10 +157,19 @@ def _claim_list(ck: Checker, value: object, key: str) -> list[str]:
     return out
 
 
-def _int(ck: Checker, table: Mapping[str, Any], key: str, default: int, minimum: int) -> int:
+#: The largest first seed: its households' seeds stay 63-bit integers (``minisim run --seed``).
+MAX_FIRST_SEED = 2**63 - 1 - MAX_SEEDS
+#: The largest design seed: the Sobol design's and Optuna's sampler seed a 32-bit generator.
+MAX_DESIGN_SEED = 2**32 - 1
+
+
+def _int(
+    ck: Checker, table: Mapping[str, Any], key: str, default: int, minimum: int, maximum: int
+) -> int:
     value = table.get(key.rsplit(".", 1)[-1], default)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        ck.error(key, f"expected an integer >= {minimum}, found {found(value)}")
+    bad = isinstance(value, bool) or not isinstance(value, int)
+    if bad or not minimum <= value <= maximum:
+        ck.error(key, f"expected an integer from {minimum} to {maximum:,}, found {found(value)}")
         return default
     return value
 
@@ -321,7 +330,7 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
         held = [c for c in CLAIMS if c not in targets]
     out["held_out"] = held
     n_valid = _count(ck, validation, "validation.seeds", 20, 2, MAX_SEEDS)
-    first_valid = _int(ck, validation, "validation.first_seed", 1000, 0)
+    first_valid = _int(ck, validation, "validation.first_seed", 1000, 0, MAX_FIRST_SEED)
 
     search = tables["search"]
     ck.unknown(
@@ -338,7 +347,7 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
     out["method"] = method if method in METHODS else "nelder-mead"
     out["batch"] = _count(ck, search, "search.batch", 8, 1, MAX_BATCH)
     n_seeds = _count(ck, search, "search.seeds", 8, 2, MAX_SEEDS)
-    first_seed = _int(ck, search, "search.first_seed", 0, 0)
+    first_seed = _int(ck, search, "search.first_seed", 0, 0, MAX_FIRST_SEED)
     initial = _count(ck, search, "search.initial", 16, 1, MAX_POINTS)
     budget = _count(ck, search, "search.budget", 48, 1, MAX_POINTS)
     if budget < initial:
@@ -349,7 +358,7 @@ def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any]:
             f"expected at most {MAX_RUNS:,} runs (budget x search.seeds), found {budget:,} "
             f"points x {n_seeds:,} seeds = {budget * n_seeds:,} runs",
         )
-    out["design_seed"] = _int(ck, search, "search.design_seed", 0, 0)
+    out["design_seed"] = _int(ck, search, "search.design_seed", 0, 0, MAX_DESIGN_SEED)
     seeds = tuple(range(first_seed, first_seed + n_seeds))
     valid = tuple(range(first_valid, first_valid + n_valid))
     if set(seeds) & set(valid):
