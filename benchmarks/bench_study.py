@@ -6,8 +6,9 @@ Prints, measured in this process on the process pool (``--workers``, default all
   is also given against, so a slow machine reads as a slow machine);
 - the study's first run (no user cache): its wall time, the learning runs' share, and per cell
   the oracle's time (cold: a world's first cell; warm: later cells) and the checkpoint values';
-- the same learning runs without checkpoints (plain twins runs): the cost the checkpoints add
-  is (learning + checkpoint values) / plain runs;
+- the same learning runs without checkpoints (the same tasks on a fresh pool of the same
+  executor, checkpoints only at t = 0 and the end): the cost the checkpoints add is
+  (learning + checkpoint values) / plain runs;
 - a rerun in the same folder: everything from the cache (should be a small fraction).
 
     python benchmarks/bench_study.py [--study studies/perception-robustness-quick.toml]
@@ -26,9 +27,11 @@ from pathlib import Path
 import simpy
 
 from minisim.runner.backends import ProcessBackend, default_workers
+from minisim.runner.executor import run_all
+from minisim.runner.results import ResultsFile
 from minisim.studies.robustness.file import load_study
 from minisim.studies.robustness.households import Households
-from minisim.studies.robustness.study import prepare, run_study
+from minisim.studies.robustness.study import learning_tasks, prepare, run_study
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICK = ROOT / "studies" / "perception-robustness-quick.toml"
@@ -47,25 +50,35 @@ def bare_clock(duration_ms: int = 86_400_000, tick_ms: int = 200) -> float:
     return time.perf_counter() - t0
 
 
-def _plain_run(job: tuple) -> float:
-    scenario, seed = job
-    from minisim.sim.simulation import Simulation
+class _Nothing:
+    """A task that does nothing (to start the pool's fork server)."""
 
-    t0 = time.perf_counter()
-    Simulation(scenario, seed, mode="twins").run()
-    return time.perf_counter() - t0
+    key = "nothing"
+
+    def identity(self) -> dict:
+        return {"run": self.key}
+
+    def __call__(self) -> dict:
+        return {"run": self.key, "status": "ok"}
 
 
 def plain_runs(study, workers: int) -> float:
-    """The study's learning runs, without checkpoints, on a pool of ``workers``."""
-    from concurrent.futures import ProcessPoolExecutor
+    """The study's learning runs without checkpoints (only t = 0 and the end), as the study
+    runs them: the same tasks on a fresh pool of the same executor (its fork server, its
+    results file), so that the ratio below counts what the checkpoints add, not the pool."""
+    import attrs
 
     households = Households.of(study.seed, study.seeds, study.search_households, study.households)
-    jobs = [(cell.scenario, seed) for seed in households.learning for cell in study.cells]
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(workers) as pool:
-        list(pool.map(_plain_run, jobs))
-    return time.perf_counter() - t0
+    end = max(cell.scenario.duration_ms for cell in study.cells)
+    tasks = [attrs.evolve(t, checkpoint_ms=end) for t in learning_tasks(study, households)]
+    with tempfile.TemporaryDirectory() as tmp:
+        results = ResultsFile.open(Path(tmp) / "plain.jsonl", None, resume=False)
+        try:
+            t0 = time.perf_counter()
+            run_all(tasks, results, ProcessBackend(workers))
+            return time.perf_counter() - t0
+        finally:
+            results.close()
 
 
 def main() -> None:
@@ -79,6 +92,11 @@ def main() -> None:
     clock = statistics.median(bare_clock() for _ in range(5))
     print(f"{study.name}: {len(study.cells)} cells, {study.seeds} seeds, {workers} workers")
     print(f"  bare SimPy clock, 1 simulated day     {clock:8.3f} s (baseline)")
+    # The pools' fork server (and what it preloads: minisim, the compiled loop) started once
+    # before anything is timed, as it is for every stage after a command's first.
+    warm = ProcessBackend(workers)
+    warm.submit("main", _Nothing()).result()
+    warm.close()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out"
         prepare(study, out)

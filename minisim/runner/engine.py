@@ -64,8 +64,21 @@ def kernel_runs(
     return values, asked
 
 
+#: Fixed policies per evaluation task where the compiled loop runs them: a task's own cost
+#: (a worker's round trip, its row) is then shared by several ~1 ms runs.
+KERNEL_CHUNK = 8
+
+
+def chunk_for(scenario: Scenario, chunk: int) -> int:
+    """Policies per task for ``scenario``: :data:`KERNEL_CHUNK` where the compiled loop runs
+    it (:func:`minisim.sim.kernel.unsupported`), else ``chunk`` (the SimPy path's)."""
+    from minisim.sim.kernel import unsupported
+
+    return KERNEL_CHUNK if unsupported(scenario) is None else chunk
+
+
 def prepare(tasks: int) -> None:
     """Load the compiled loop before ``tasks`` evaluation tasks run in this process if there
     are enough of them to pay for it (:data:`KERNEL_PAYS`): ``auto`` then runs them there."""
     if tasks >= KERNEL_PAYS and os.environ.get(ENGINE_VARIABLE, "auto") == "auto":
-        import minisim.sim.kernel  # noqa: F401
+        import minisim.sim.kernel.fixed  # noqa: F401

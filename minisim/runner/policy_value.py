@@ -298,6 +298,8 @@ def evaluate_into(
     their rows (the executor, with a results file, or :func:`run_here`). ``chunk=1`` for
     :data:`RANDOM`, whose draws depend on its place in a task."""
     policies = list(dict.fromkeys(policies))
+    if chunk == CHUNK and RANDOM not in policies:  # several per task where the loop runs them
+        chunk = engine.chunk_for(scenario, chunk)
     plan: list[EvalTask] = []
     for seed in seeds:  # seed-major; per seed only the policies it lacks and cannot infer
         todo = [p for p in policies if not table.has(p, seed) and not table.fill_known(p, seed)]

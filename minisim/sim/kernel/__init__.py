@@ -29,6 +29,17 @@ only here, when a fixed policy is first valued; its compiled code is cached on d
 
 from __future__ import annotations
 
-from minisim.sim.kernel.fixed import RANDOM, HeapOverflow, fixed_run, unsupported
+from typing import Any
+
+from minisim.sim.kernel.inputs import RANDOM, unsupported
 
 __all__ = ["RANDOM", "HeapOverflow", "fixed_run", "unsupported"]
+
+
+def __getattr__(name: str) -> Any:
+    # The loop itself (and numba) only when a run asks for it: asking what it can run is free.
+    if name in ("fixed_run", "HeapOverflow"):
+        from minisim.sim.kernel import fixed
+
+        return getattr(fixed, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -131,7 +131,7 @@ OP_PRESENCE, OP_PERSON, OP_PERSON_NEXT, OP_PERSON_AT, OP_HELD, OP_QUEUE_IDLE = (
 STACK = 64
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def call(ops, s, op, a, b, c):
     n = s[STACK_N]
     if n == STACK:
@@ -144,7 +144,7 @@ def call(ops, s, op, a, b, c):
     s[STACK_N] = n + 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run(s, f, p, q, heap, blocks, gens, bursts, spans, people):
     """Build the household's first events as build_household and RobotLife.start queue them,
     then process every event before the run's end; the samples up to it last."""

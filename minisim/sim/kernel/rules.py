@@ -1,6 +1,12 @@
 """The compiled loop's small functions: its event queue, random blocks and sums, and the
 model's rules it applies (the drive clock, Eq. 7 and D-3, D-6's needs, D-5's durations, Eq. 9),
-each the arithmetic of the SimPy path's function it names, in the same order."""
+each the arithmetic of the SimPy path's function it names, in the same order.
+
+Every function is compiled with ``error_model="numpy"``: no check for a division by zero before
+each division, which took a quarter of the loop's time. None can divide by zero (the tick is at
+least 1 ms, a duration too, the stimulus scale is positive, the other divisors are constants),
+and the check only raised: the results are the same.
+"""
 
 from __future__ import annotations
 
@@ -74,7 +80,7 @@ from minisim.sim.kernel.layout import (
 # ------------------------------------------------------------------ the event queue
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _less(heap, i, j):
     if heap[i, 0] != heap[j, 0]:
         return heap[i, 0] < heap[j, 0]
@@ -83,7 +89,7 @@ def _less(heap, i, j):
     return heap[i, 2] < heap[j, 2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _swap(heap, i, j):
     for c in range(7):
         x = heap[i, c]
@@ -91,7 +97,7 @@ def _swap(heap, i, j):
         heap[j, c] = x
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def push(s, heap, time, priority, kind, a, b, c):
     """Queue an event, as SimPy queues one: with the next event id."""
     n = s[HEAP_N]
@@ -117,7 +123,7 @@ def push(s, heap, time, priority, kind, a, b, c):
             break
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pop(s, heap, out):
     """Take the first event into ``out`` (``heappop``)."""
     for c in range(7):
@@ -146,7 +152,7 @@ def pop(s, heap, out):
 # ------------------------------------------------------------------ random blocks
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def refill(s, blocks, gens, b):
     """Block ``b`` drawn anew from its Generator, when a draw finds it used up (rare: a call
     of its own, the one that takes the Generators: passing them costs a reference count each,
@@ -173,7 +179,7 @@ def refill(s, blocks, gens, b):
     s[POS + b] = 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def take(s, blocks, b):
     """The next variate of block ``b``, which holds one (RandomBlocks.uniform/normal/...)."""
     i = s[POS + b]
@@ -184,7 +190,7 @@ def take(s, blocks, b):
 # ------------------------------------------------------------------ sums as the builtin's
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def add(total, c, x, neumaier):
     """One addition of ``sum()`` (RunningSum.add): plain, or Neumaier's (Python >= 3.12)."""
     t = total + x
@@ -196,7 +202,7 @@ def add(total, c, x, neumaier):
     return t, c
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def total_of(total, c):
     """RunningSum.value: the compensation added if finite and non-zero."""
     if c != 0.0 and c - c == 0.0:
@@ -207,7 +213,7 @@ def total_of(total, c):
 # ------------------------------------------------------------------ the drive clock
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def samples_upto(s, f, p, q, t):
     """LazySamples.due(t): the wellbeing samples at instants up to ``t``, from the clock as it
     was last synced (closed form), into the value's sum when in [warm-up, end)."""
@@ -237,7 +243,7 @@ def samples_upto(s, f, p, q, t):
     s[NEXT_SAMPLE] = ts
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sync(s, f, p, q):
     """ExactClock.sync: every tick up to now, in closed form (the samples due first)."""
     t = s[NOW]
@@ -256,21 +262,21 @@ def sync(s, f, p, q):
         s[TICK] = now_tick
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def set_rate(s, f, p, q, i, rate):
     """ExactClock.set_rate: variable i's rate from the next tick on."""
     sync(s, f, p, q)
     s[R + i] = rate
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def deficits(s, f, q, into):
     """Motivation._synced_deficits, into ``f[into:into + 4]`` (the clock synced)."""
     for i in range(4):
         f[into + i] = abs(s[V + i] / FIXED - q[IDEAL + i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def boosted(p, q, i, d, v4, v5):
     """Eq. 7 for motivation i (drives.motivation of its stimuli's sum, from 0.0)."""
     if not (p[BOOST_USER + i] or p[BOOST_MUSIC + i]):
@@ -283,7 +289,7 @@ def boosted(p, q, i, d, v4, v5):
     return d + d * total / q[DIVISOR + i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def decide(s, f, p, q):
     """Motivation._decide_synced: Eq. 7 on the deficits in ``f[DEFICIT:]`` and D-3; the
     dominant motivation (-1: none yet)."""
@@ -321,7 +327,7 @@ def decide(s, f, p, q):
 # ------------------------------------------------------------------ perception
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def next_burst(s, p, q, blocks, bursts, k, e1, e2):
     """RandomBursts._next of the exponentials ``e1`` (gap) and ``e2`` (burst), or the next row
     of a table of bursts drawn beforehand."""
@@ -336,7 +342,7 @@ def next_burst(s, p, q, blocks, bursts, k, e1, e2):
         s[B_END + k] = bursts[p[SEQ_OFFSET + k] + j, 1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def first_bursts(s, p, q, blocks, gens, bursts):
     """Each sequence's first burst, drawn where the SimPy path draws it (at elaboration)."""
     for k in range(4):
@@ -360,7 +366,7 @@ def first_bursts(s, p, q, blocks, gens, bursts):
 # ------------------------------------------------------------------ needs (D-6, D-19)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def needs_met(s, p, b):
     """Robot.needs_met."""
     truth = p[NEED_TRUTH]
@@ -369,7 +375,7 @@ def needs_met(s, p, b):
     return not (p[NEED_MUSIC + b] and not (s[PERC + 1] and (s[MUSIC_ON] or not truth)))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def met_but_for(s, p, b, k):
     """Robot._met_but_for."""
     truth = p[NEED_TRUTH]
@@ -383,7 +389,7 @@ def met_but_for(s, p, b, k):
 # ------------------------------------------------------------------ behaviours
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def duration_of(p, q, b, x):
     """Robot._samplers[b]() of the variate ``x`` it draws (DURATION_BLOCK), and D-20's scale."""
     kind = p[DUR_KIND + b]
@@ -400,7 +406,7 @@ def duration_of(p, q, b, x):
     return d
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reward(f, motivation, seconds, rest, neumaier):
     """Eq. 9 on success (drives.reward), of the deficits at the start and now."""
     total, c = 0.0, 0.0

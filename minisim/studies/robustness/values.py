@@ -22,6 +22,7 @@ from typing import Any
 import attrs
 
 from minisim.model.config import Learning, Scenario
+from minisim.runner.engine import chunk_for
 from minisim.runner.keys import scenario_digest
 from minisim.runner.policy_value import (
     CHUNK,
@@ -139,8 +140,9 @@ def plan(
             if not values.has(world, seed, p) and not values.fill_known(world, seed, p)
         ]
         fixed = [p for p in missing if p != RANDOM]
-        for group, chunk in ((fixed, CHUNK), ([RANDOM] if RANDOM in missing else [], 1)):
-            for t in tasks(scenario, group, [seed], chunk=chunk):
+        chunk = chunk_for(scenario, CHUNK)
+        for group, size in ((fixed, chunk), ([RANDOM] if RANDOM in missing else [], 1)):
+            for t in tasks(scenario, group, [seed], chunk=size):
                 out.append(ValueTask(t.key, t.seed, t.scenario, t.policies, t.warmup_ms, world))
     return out
 
