@@ -19,7 +19,7 @@ SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 #: (scenario, seed, mode, duration) -> (SHA-256 of the trace, SHA-256 of the summary's JSON)
 PINNED = {
     ("lockdown-house.toml", 3, "shared", "12h"): (
-        "73f8573d310b30935314fa137fe5ff058b3de116f39c5e64e9508768cbe393f7",
+        "2bbfddec27ba58c57ef0379b15e292c82813bd0ee3fb0745e9359968946c6525",
         "80cf6662da59820181144bbfbc478b51b60804db565d49208b23f7685dc272be",
     ),
     ("poisson-household.toml", 5, "shared", "12h"): (
@@ -27,7 +27,7 @@ PINNED = {
         "efa58a97eb9d00186b85813d83c4a1d3efcd702ff6a0c1a890472069f5763acb",
     ),
     ("noisy-perception.toml", 1, "twins", "6h"): (
-        "403b8bd7700cc2877e25401b108ffb1e3cebb2d103669edee42b2e0ecc96aee5",
+        "f7b5a2ce76516435b13efee6c2fcad9f9124e1e43634bdbdab5276d259ca8363",
         "ac4a4f9c48b6e528e225a17bba8b6beed183a0104f2b7216fcb1c87a065a3f26",
     ),
 }

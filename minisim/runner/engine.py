@@ -8,8 +8,9 @@ from typing import Any
 
 from minisim.model.config import Scenario
 
-#: Tasks from which an evaluation in this process loads the compiled loop (~0.4 s, saving
-#: ~40 ms per policy-day): an oracle's search or a study's, not one run's judging.
+#: Policy runs from which an evaluation in this process loads the compiled loop (~0.4 s,
+#: saving ~25 ms per policy-day): an oracle's search or a study's, not one run's judging (at
+#: most four households x (three learners + the oracle)).
 KERNEL_PAYS = 24
 
 #: What chooses the engine of fixed-policy runs for the whole process (``simpy``, ``kernel`` or
@@ -77,8 +78,8 @@ def chunk_for(scenario: Scenario, chunk: int) -> int:
     return KERNEL_CHUNK if unsupported(scenario) is None else chunk
 
 
-def prepare(tasks: int) -> None:
-    """Load the compiled loop before ``tasks`` evaluation tasks run in this process if there
+def prepare(runs: int) -> None:
+    """Load the compiled loop before ``runs`` policy runs are made in this process if there
     are enough of them to pay for it (:data:`KERNEL_PAYS`): ``auto`` then runs them there."""
-    if tasks >= KERNEL_PAYS and os.environ.get(ENGINE_VARIABLE, "auto") == "auto":
+    if runs >= KERNEL_PAYS and os.environ.get(ENGINE_VARIABLE, "auto") == "auto":
         import minisim.sim.kernel.fixed  # noqa: F401

@@ -39,10 +39,12 @@ from minisim.runner.keys import scenario_digest
 #: Figures a policy evaluation reports per (policy, seed) (:func:`minisim.measure.value.figures`).
 FIGURES = ("wellbeing", "reward_per_step", "reward_per_hour", "failure_share")
 
-#: Policies per task: one twins run of this many robots (~0.02-0.05 s per robot-day). One, so
-#: that a search's step (the few options of one state on one household, fewer still as racing
-#: drops them) still makes a task per worker: on 2 cores an oracle took 26 s with 8, 19 s with
-#: 4, 18 s with 2; with successive racing (D-23) 14.7 s with 2 and 14.2 s with 1.
+#: Policies per task on the SimPy path: one twins run of this many robots (~0.02-0.05 s per
+#: robot-day). One, so that a search's step (the few options of one state on one household,
+#: fewer still as racing drops them) still makes a task per worker: on 2 cores an oracle took
+#: 26 s with 8, 19 s with 4, 18 s with 2; with successive racing (D-23) 14.7 s with 2 and
+#: 14.2 s with 1. Where the compiled loop runs the world, tasks hold
+#: :data:`minisim.runner.engine.KERNEL_CHUNK` (1.9 s for the same oracle).
 CHUNK = 1
 
 #: 16 behaviour indices, or :data:`RANDOM`.
@@ -306,7 +308,7 @@ def evaluate_into(
         plan += tasks(scenario, todo, [seed], warmup_ms, chunk)
     if not plan:
         return
-    engine.prepare(len(plan))
+    engine.prepare(sum(len(task.policies) for task in plan))
     by_key = {t.key: t for t in plan}
     for row in run(plan):
         if row["run"] in by_key:

@@ -155,7 +155,7 @@ def _table(bursts: WindowedBursts, end_ms: int) -> list[tuple[int, int]]:
         rows.append((int(start), int(stop)))
         if start >= end_ms:
             return rows
-        bursts._next()
+        bursts.active(stop)  # draws the burst after this one (and only it)
 
 
 def household(

@@ -97,10 +97,10 @@ from minisim.sim.kernel.rules import (
     decide,
     deficits,
     duration_of,
-    first_bursts,
     met_but_for,
     needs_met,
     next_burst,
+    no_burst_yet,
     pop,
     push,
     refill,
@@ -151,11 +151,11 @@ def run(s, f, p, q, heap, blocks, gens, bursts, spans, people):
     ops = np.zeros((STACK, 4), np.int64)
     event = np.empty(7, np.int64)
     end = p[END_MS]
-    # The people's processes start (URGENT, at 0), each burst sequence draws its first burst,
-    # each sensor looks (Sensor.set_noise), then the life's first look (URGENT, at 0).
+    # The people's processes start (URGENT, at 0), each sensor looks (Sensor.set_noise), then
+    # the life's first look (URGENT, at 0).
     for i in range(people.shape[0]):
         push(s, heap, 0, URGENT, PERSON, i, 0, 0)
-    first_bursts(s, p, q, blocks, gens, bursts)
+    no_burst_yet(s, p)
     call(ops, s, OP_QUEUE_IDLE, 0, 0, 0)
     call(ops, s, OP_REFRESH, 1, 0, 0)
     call(ops, s, OP_REFRESH, 0, 0, 0)

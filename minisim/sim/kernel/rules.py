@@ -51,6 +51,7 @@ from minisim.sim.kernel.layout import (
     NEUMAIER,
     NEVER,
     NEXT_SAMPLE,
+    NO_BURSTS,
     NORMALS,
     NOW,
     OVERFLOW,
@@ -63,7 +64,6 @@ from minisim.sim.kernel.layout import (
     SAMPLE_SUM,
     SCALED,
     SEQ,
-    SEQ_BLOCK,
     SEQ_MODE,
     SEQ_OFFSET,
     TABLE_BURSTS,
@@ -343,24 +343,19 @@ def next_burst(s, p, q, blocks, bursts, k, e1, e2):
 
 
 @njit(cache=True, error_model="numpy")
-def first_bursts(s, p, q, blocks, gens, bursts):
-    """Each sequence's first burst, drawn where the SimPy path draws it (at elaboration)."""
+def no_burst_yet(s, p):
+    """Each sequence before its first burst. The SimPy path draws a random sequence's first
+    burst when it is built; here it is drawn at the sequence's first use (a sensor's look
+    finds its end at 0, not after now). Its draws come from its own stream alone, so they are
+    the same draws (and a table's first row is the same row)."""
     for k in range(4):
-        if p[SEQ_MODE + k] == RANDOM_BURSTS:
-            s[B_END + k] = 0
-            b = SEQ_BLOCK + k
-            if s[POS + b] == BLOCK:
-                refill(s, blocks, gens, b)
-            e1 = take(s, blocks, b)
-            if s[POS + b] == BLOCK:
-                refill(s, blocks, gens, b)
-            next_burst(s, p, q, blocks, bursts, k, e1, take(s, blocks, b))
-        elif p[SEQ_MODE + k] == TABLE_BURSTS:
-            s[B_INDEX + k] = -1
-            next_burst(s, p, q, blocks, bursts, k, 0.0, 0.0)
-        else:
+        if p[SEQ_MODE + k] == NO_BURSTS:
             s[B_START + k] = NEVER
             s[B_END + k] = NEVER
+        else:
+            s[B_START + k] = 0
+            s[B_END + k] = 0
+            s[B_INDEX + k] = -1
 
 
 # ------------------------------------------------------------------ needs (D-6, D-19)
