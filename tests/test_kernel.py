@@ -218,3 +218,16 @@ def test_auto_uses_the_loop_in_workers_and_where_it_is_loaded(monkeypatch):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True"]  # a command's own process: not until it pays
+
+
+@pytest.mark.parametrize("command", [["evaluate", "--policy", "paper", "--seeds", "2"], ["run"]])
+def test_a_bad_engine_variable_is_refused_before_any_work(tmp_path, monkeypatch, capsys, command):
+    from minisim.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv(engine.ENGINE_VARIABLE, "fast")
+    argv = [command[0], str(LOCKDOWN), *command[1:], "--duration", "1h"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "MINISIM_ENGINE='fast': expected one of auto, kernel, simpy" in err
+    assert "Traceback" not in err and list(tmp_path.iterdir()) == []  # nothing written

@@ -537,3 +537,23 @@ def test_the_best_constant_and_learner_finals_are_raced_as_the_oracles_options(h
         assert (
             raced.mean(world, seeds[:k], p) < top - min(2.0, max(2.0 / 2 ** (k - 1), 0.5)) + 1e-12
         )
+
+
+def test_trend_notes_say_how_regret_and_value_move_and_why_regret_can_fall():
+    from minisim.studies.robustness.report import trend_notes
+
+    def cell(miss, oracle, regret):
+        return {
+            "world": "w",
+            "settings": {"perception.user.miss_rate": miss},
+            "oracle": {"value": oracle},
+            "learners": {"a": {"final_regret": regret}},
+        }
+
+    falling = [cell(0, 40.0, 10.0), cell(0.1, 37.0, 9.0), cell(0.3, 34.0, 7.0)]
+    notes = trend_notes(falling, "w", ["a"])
+    assert "40.0 → 34.0" in notes[0] and "a 10.0 → 7.0 (30.0 → 27.0)" in notes[0]
+    assert len(notes) == 2 and "each cell's own oracle" in notes[1]
+    rising = [cell(0, 85.0, 0.5), cell(0.3, 85.0, 4.7)]
+    assert len(trend_notes(rising, "w", ["a"])) == 1  # no fall to explain
+    assert trend_notes(rising[:1], "w", ["a"]) == []  # one setting: no trend

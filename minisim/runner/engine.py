@@ -4,9 +4,10 @@ same figures to the bit (:mod:`minisim.sim.kernel`) and costs ~0.4 s to load onc
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from minisim.model.config import Scenario
+if TYPE_CHECKING:  # importing this module stays cheap: the command line checks the variable
+    from minisim.model.config import Scenario
 
 #: Policy runs from which an evaluation in this process loads the compiled loop (~0.4 s,
 #: saving ~25 ms per policy-day): an oracle's search or a study's, not one run's judging (at
@@ -19,6 +20,18 @@ ENGINE_VARIABLE = "MINISIM_ENGINE"
 ENGINES = ("auto", "kernel", "simpy")
 
 
+def variable_error() -> str | None:
+    """What is wrong with :data:`ENGINE_VARIABLE` in this process's environment, or None: the
+    command line checks it before any work (a bad value is bad input, not a failed task)."""
+    chosen = os.environ.get(ENGINE_VARIABLE)
+    if chosen and chosen not in ENGINES:
+        return (
+            f"{ENGINE_VARIABLE}={chosen!r}: expected one of {', '.join(ENGINES)} (the engine of "
+            "fixed-policy runs; unset it for auto)"
+        )
+    return None
+
+
 def use_kernel(engine: str = "auto") -> bool:
     """Whether fixed policies run in the compiled loop. ``auto``: in a worker process of a pool
     (it runs many) and wherever numba is loaded already, but not for a few runs in a command's
@@ -27,9 +40,12 @@ def use_kernel(engine: str = "auto") -> bool:
     import multiprocessing
     import sys
 
+    problem = variable_error()
+    if problem is not None:
+        raise ValueError(problem)
     chosen = os.environ.get(ENGINE_VARIABLE) or engine
     if chosen not in ENGINES:
-        raise ValueError(f"{ENGINE_VARIABLE}={chosen!r}: expected one of {', '.join(ENGINES)}")
+        raise ValueError(f"engine {chosen!r}: expected one of {', '.join(ENGINES)}")
     if chosen != "auto":
         return chosen == "kernel"
     return "numba" in sys.modules or multiprocessing.parent_process() is not None

@@ -197,16 +197,20 @@ def tte_figure(cells, axis: str, worlds: Mapping[str, str], end_h: float):
     """Median time to ε against ``axis``; "never" (censored) as an open marker at the end."""
 
     def draw(ax, world, here, xs) -> None:
-        for lid in _learners(cells):
+        for i, lid in enumerate(_learners(cells)):
             ys = [c["learners"][lid]["time_to_eps_h"] for c in here]
-            ax.plot(xs, [end_h if y is None else y for y in ys], color=colour(lid), label=lid)
+            # A line joins measured times only: a censored one ("never") is no time to join.
+            measured = [float("nan") if y is None else y for y in ys]
+            ax.plot(xs, measured, color=colour(lid), label=lid)
             got = [(x, y) for x, y in zip(xs, ys, strict=True) if y is not None]
             never = [x for x, y in zip(xs, ys, strict=True) if y is None]
             ax.scatter([x for x, _ in got], [y for _, y in got], color=colour(lid), s=22)
-            ax.scatter(never, [end_h] * len(never), facecolors="none", edgecolors=colour(lid), s=40)
+            # Each learner's "never" a little above the last's, so that none hides another.
+            at = end_h * (1 + 0.025 * i)
+            ax.scatter(never, [at] * len(never), facecolors="none", edgecolors=colour(lid), s=40)
         ax.axhline(end_h, color="#999999", lw=0.8, ls="--")
         ax.text(xs[0], end_h, " never (censored)", fontsize=7, va="bottom", color="#666666")
-        ax.set_ylim(0, end_h * 1.12)
+        ax.set_ylim(0, end_h * 1.18)
 
     return _axis_figure(
         cells,

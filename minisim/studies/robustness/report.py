@@ -133,6 +133,42 @@ def headline(
     return header, rows
 
 
+def trend_notes(
+    cells: Sequence[Mapping[str, Any]], world: str, learners: Sequence[str]
+) -> list[str]:
+    """The world's robustness in words: from its first perception setting to its last, the
+    oracle's value and each learner's final regret and greedy value (oracle − regret)."""
+    here = [c for c in cells if c["world"] == world]
+    if len(here) < 2:
+        return []
+    first, last = here[0], here[-1]
+    o0, o1 = first["oracle"]["value"], last["oracle"]["value"]
+    if o0 is None or o1 is None:
+        return []
+    moves, fell = [], False
+    for lid in learners:
+        r0, r1 = first["learners"][lid]["final_regret"], last["learners"][lid]["final_regret"]
+        if r0 is None or r1 is None:
+            continue
+        fell = fell or r1 < r0
+        moves.append(f"{lid} {num(r0)} → {num(r1)} ({num(o0 - r0)} → {num(o1 - r1)})")
+    if not moves:
+        return []
+    notes = [
+        f"From `{cell_label(first)}` to `{cell_label(last)}` the oracle's value goes "
+        f"{num(o0)} → {num(o1)}; each learner's final regret (and its greedy policy's value): "
+        + "; ".join(moves)
+        + "."
+    ]
+    if fell and o1 < o0:
+        notes.append(
+            "Regret is measured against each cell's own oracle: where the perception errors "
+            "cost the best policy more than they cost a learner's, the regret falls even "
+            "though every value falls."
+        )
+    return notes
+
+
 def len_seeds(cell: Mapping[str, Any], lid: str) -> int:
     return int(cell["learners"][lid].get("seeds", 0))
 
@@ -260,6 +296,7 @@ def markdown(
             "",
             _md_table(*headline(cells, world.name, learners, reference)),
             "",
+            *[f"{n}\n" for n in trend_notes(cells, world.name, learners)],
             "### Baselines (value on the evaluation households [95 % CI])",
             "",
         ]
@@ -293,6 +330,10 @@ def markdown(
                     ],
                     paired,
                 ),
+                "",
+                f"P(less regret): how often the learner ends with less regret than {reference}, "
+                "over every pair of their learning households (rliable's probability of "
+                "improvement; a tie counts half), with its stratified bootstrap CI.",
                 "",
             ]
         notes = separation_notes(cells, learners, world.name)
