@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -290,7 +291,10 @@ def markdown(
         out += [
             f"## World `{world.name}`",
             "",
-            f"Scenario `{world.scenario_path}`" + (f", with {sets}" if sets else "") + ".",
+            # normpath: studies/../scenarios/x.toml reads as scenarios/x.toml
+            f"Scenario `{os.path.normpath(world.scenario_path)}`"
+            + (f", with {sets}" if sets else "")
+            + ".",
             "",
             "### Final regret, time to ε and the paired difference",
             "",
