@@ -194,3 +194,28 @@ def test_the_cli_says_what_was_lost_and_refuses_what_cannot_be_saved(trace, tmp_
     p = run_minisim("recover", part, "--out", tmp_path / "salvage.txt", cwd=tmp_path)
     assert p.returncode == 2 and "ends in .mcap" in p.stderr
     assert not (tmp_path / "salvage.txt").exists()
+
+
+def test_the_recovered_trace_keeps_its_lanes(trace, tmp_path):
+    """A recovered trace is written as a finished one is: every chunk holds one lane's topics
+    (so a viewer's Overview reads only its own chunks), and the messages are the original's."""
+    from minisim.trace.schemas import lane
+
+    data, records = trace
+    data_end = next(at for at, _, opcode, _ in records if opcode == Opcode.DATA_END)
+    part = tmp_path / "cut.mcap.part"
+    part.write_bytes(data[:data_end])  # every chunk, no summary: a run killed at its end
+    out = tmp_path / "recovered.mcap"
+    _, saved = recover(part, out)
+    assert saved == sum(count for *_, count in records)
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    topics = {cid: ch.topic for cid, ch in summary.channels.items()}
+    lanes = [
+        {lane(topics[cid]) for cid in index.message_index_offsets}
+        for index in summary.chunk_indexes
+    ]
+    assert len(lanes) > 1 and all(len(one) == 1 for one in lanes)
+    assert len({next(iter(one)) for one in lanes}) > 1  # several lanes, each in its own chunks
+    messages, _ = _messages(out)
+    assert messages == _original(trace, tmp_path)

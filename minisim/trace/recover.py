@@ -34,7 +34,8 @@ from mcap.records import (
 from mcap.writer import CompressionType, Writer
 
 from minisim.trace.core import CHUNK_SIZE
-from minisim.trace.mcapfile import MAGIC
+from minisim.trace.mcapfile import MAGIC, McapFile
+from minisim.trace.schemas import lane
 
 #: Records that carry nothing to copy (indexes and summary): skipped, their framing checked.
 _SKIPPED = frozenset(
@@ -247,10 +248,121 @@ def _header(src: io.BufferedReader, part: Path, size: int) -> Header:
         raise RecoverError(f"{part}: nothing to recover (its MCAP header is damaged)") from None
 
 
+def _minisims_own(src: io.BufferedReader, size: int, header: Header) -> bool:
+    """Whether the intact records are of the kind minisim's writer makes (JSON messages of
+    JSON-schema channels, each schema before its channels, the metadata and attachments
+    first, each metadata name once): then :func:`_copy_in_lanes` keeps the trace's lanes.
+    Reads from where ``src`` is and leaves it there."""
+    at = src.tell()
+    schemas: set[int] = set()
+    names: set[str] = set()
+    started = False
+    try:
+        for group in _records(src, size):
+            for record in group:
+                if isinstance(record, Metadata | Attachment):
+                    if started or (isinstance(record, Metadata) and record.name in names):
+                        return False
+                    if isinstance(record, Metadata):
+                        names.add(record.name)
+                elif isinstance(record, Schema):
+                    started = True
+                    if record.encoding != "jsonschema":
+                        return False
+                    schemas.add(record.id)
+                elif isinstance(record, Channel):
+                    started = True
+                    if record.message_encoding != "json" or record.schema_id not in schemas:
+                        return False
+                elif isinstance(record, Message):
+                    started = True
+    except _Damaged:
+        pass  # what comes before the damage is what is copied
+    finally:
+        src.seek(at)
+    return header.profile == ""
+
+
+def _copy_in_lanes(
+    src: io.BufferedReader, size: int, header: Header, dst: io.BufferedWriter
+) -> tuple[int, str]:
+    """:func:`_copy` by minisim's own writer (:class:`~minisim.trace.mcapfile.McapFile`): each
+    topic in its lane (:func:`minisim.trace.schemas.lane`), so a viewer of the recovered trace
+    reads only the chunks of the topics it shows, as it does in a finished one. Each of the
+    original's chunks becomes one chunk of the copy, so the messages keep their order in the
+    file, their times and their data; their sequence numbers are their order in the copy."""
+    metadata: dict[str, dict[str, str]] = {}
+    attachments: list[tuple[int, str, str, bytes]] = []
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, int] = {}
+    writer: McapFile | None = None
+    batch: list[tuple[int, int, bytes]] = []
+    saved = skipped = 0
+    note = ""
+
+    def started() -> McapFile:
+        nonlocal writer
+        if writer is None:
+            writer = McapFile(
+                dst,
+                header.library,
+                chunk_size=CHUNK_SIZE,
+                metadata=metadata,
+                attachments=attachments,
+            )
+        return writer
+
+    try:
+        for group in _records(src, size):
+            for record in group:
+                if isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Attachment):
+                    attachments.append(
+                        (record.log_time, record.name, record.media_type, record.data)
+                    )
+                elif isinstance(record, Schema):
+                    schemas.setdefault(record.id, record)
+                elif isinstance(record, Channel):
+                    if record.id not in channels:
+                        schema = schemas[record.schema_id]
+                        channels[record.id] = started().channel(
+                            record.topic, schema.name, schema.data, lane(record.topic)
+                        )
+                elif isinstance(record, Message):
+                    cid = channels.get(record.channel_id)
+                    if cid is None:
+                        skipped += 1
+                        continue
+                    batch.append((record.log_time, cid, record.data))
+                    saved += 1
+            if batch:  # the original's chunk ends here: so does the copy's
+                started().messages(batch)
+                batch = []
+                started().flush()
+    except _Damaged as damage:
+        note = _lost(damage, size)
+    out = started()
+    out.messages(batch)
+    if skipped:
+        lost = f"{skipped} messages of channels never declared were dropped"
+        note = f"{note}; {lost}" if note else lost
+    out.finish()
+    return saved, note
+
+
+def _lost(damage: _Damaged, size: int) -> str:
+    rest = size - damage.offset
+    lost = f"the {rest} bytes from there on are lost" if rest else "anything after is lost"
+    return f"{damage.why} at byte {damage.offset}: {lost}"
+
+
 def _copy(
     src: io.BufferedReader, size: int, header: Header, dst: io.BufferedWriter
 ) -> tuple[int, str]:
     """Write every intact record to ``dst``; return (messages saved, what was lost or "")."""
+    if _minisims_own(src, size, header):
+        return _copy_in_lanes(src, size, header, dst)
     writer = Writer(dst, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
     writer.start(profile=header.profile, library=header.library)
     schemas: dict[int, int] = {}
@@ -296,9 +408,7 @@ def _copy(
                         record.data,
                     )
     except _Damaged as damage:
-        rest = size - damage.offset
-        lost = f"the {rest} bytes from there on are lost" if rest else "anything after is lost"
-        note = f"{damage.why} at byte {damage.offset}: {lost}"
+        note = _lost(damage, size)
     if skipped:
         lost = f"{skipped} messages of channels never declared were dropped"
         note = f"{note}; {lost}" if note else lost
