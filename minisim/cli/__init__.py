@@ -105,10 +105,11 @@ def main(argv: list[str] | None = None) -> int:
     console = _Console(soft_wrap=True, width=LOG_WIDTH if wide else None)
     err = Console(stderr=True, soft_wrap=True)
     try:
-        from minisim.runner.engine import variable_error
+        if os.environ.get("MINISIM_ENGINE"):  # checked before any work: nothing is written
+            from minisim.runner.engine import variable_error
 
-        if (problem := variable_error()) is not None:  # before any work: nothing is written
-            raise UsageError(problem)
+            if (problem := variable_error()) is not None:
+                raise UsageError(problem)
         return command(args.command)(args, console, err)
     except BrokenPipeError:
         # `minisim ... | head`: the reader has what it wanted; like any Unix tool, stop quietly
