@@ -335,10 +335,14 @@ def compare(
     labelled: Sequence[tuple[str, Policy]],
     seeds: Sequence[int],
     reference: int = 0,
+    *,
+    unpaired: bool = True,
 ) -> list[dict[str, Any]]:
     """One row per policy: each figure's mean and 95 % CI over the seeds, and the paired
     difference of the value against the ``reference`` policy with its CI (beside the unpaired
-    CI of the same difference, to show what pairing gains)."""
+    CI of the same difference, to show what pairing gains, unless ``unpaired`` is False:
+    Welch's fractional degrees of freedom load ``scipy.special``, a tenth of a second that one
+    run's judging, which reports only the paired figures, does without)."""
     ref_policy = labelled[reference][1]
     ref = table.series(ref_policy, seeds)
     rows = []
@@ -354,8 +358,9 @@ def compare(
             "reference": labelled[reference][0],
             "mean": _float(mean),
             "paired_ci": [_float(x) for x in ci],
-            "unpaired_ci": [_float(x) for x in unpaired_ci(own, ref)],
         }
+        if unpaired:
+            entry["vs_reference"]["unpaired_ci"] = [_float(x) for x in unpaired_ci(own, ref)]
         entry["per_seed"] = own
         rows.append(entry)
     return rows
@@ -427,7 +432,7 @@ def judge(
     evaluate_into(table, world, [p for _, p in labelled], seeds, run, warmup)
     if should_stop is not None and should_stop():
         return None
-    rows = {r["label"]: r for r in compare(table, labelled, seeds)}
+    rows = {r["label"]: r for r in compare(table, labelled, seeds, unpaired=False)}
     out = {}
     for lid, policy in greedy.items():
         row = rows[lid]
