@@ -231,3 +231,56 @@ def test_a_bad_engine_variable_is_refused_before_any_work(tmp_path, monkeypatch,
     err = capsys.readouterr().err
     assert "MINISIM_ENGINE='fast': expected one of auto, kernel, simpy" in err
     assert "Traceback" not in err and list(tmp_path.iterdir()) == []  # nothing written
+
+
+@st.composite
+def crowded_instants(draw):
+    """Worlds where events meet at one instant: fixed behaviour lengths in whole seconds, people
+    arriving and leaving on the second without jitter, failures and the music's end on the
+    second; so a behaviour often ends as someone arrives, the music stops or a tick falls, and
+    only the order of events at an instant tells the two paths apart."""
+    from minisim.model.config import Person, Scripted, Visit
+    from minisim.model.distributions import Fixed
+
+    scenario = load_scenario(LOCKDOWN)
+    seconds = st.integers(1, 40)
+    behaviours = tuple(
+        attrs.evolve(b, duration=Fixed(value_ms=draw(seconds) * 1000))
+        for b in scenario.model.behaviours
+    )
+    model = attrs.evolve(
+        scenario.model,
+        behaviours=behaviours,
+        failure_ms=draw(st.sampled_from([1000, 2000, 5000])),
+        music_on_ms=draw(st.sampled_from([10_000, 20_000, 120_000])),
+        music_restart=draw(st.booleans()),
+        track_hold_ms=draw(st.sampled_from([0, 1000, 3000])),
+        need_rule=draw(st.sampled_from(["present_and_perceived", "perceived"])),
+    )
+    people = []
+    for i in range(draw(st.integers(1, 3))):
+        visits = []
+        t = draw(st.integers(0, 120)) * 60_000  # minutes after the start's midnight-relative hour
+        for _ in range(draw(st.integers(1, 6))):
+            length = draw(st.integers(1, 90)) * 1000 * draw(st.sampled_from([1, 60]))
+            visits.append(Visit(start_ms=8 * HOUR + t, end_ms=8 * HOUR + t + length))
+            t += length + draw(st.integers(1, 120)) * 1000
+        people.append(Person(name=f"p{i}", schedule=Scripted(visits=tuple(visits))))
+    noise = SensorNoise(miss_rate=draw(st.sampled_from([0.0, 0.05])), miss_ms=2000)
+    scenario = attrs.evolve(
+        scenario,
+        model=model,
+        people=tuple(people),
+        perception=attrs.evolve(scenario.perception, user=noise),
+        duration_ms=4 * HOUR,
+    )
+    policy = tuple(draw(st.lists(st.integers(0, N_ACTIONS - 1), min_size=16, max_size=16)))
+    return scenario, draw(st.integers(0, 1000)), policy
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(crowded_instants())
+def test_events_at_one_instant_run_in_the_same_order(world):
+    scenario, seed, policy = world
+    reference, fast = both(scenario, seed, policy, 0)
+    assert fast == reference
