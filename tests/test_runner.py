@@ -245,3 +245,22 @@ def test_workers_find_the_package_from_a_folder_holding_one_named_minisim(tmp_pa
     )
     assert p.returncode == 0, p.stderr[-2000:]
     assert "Traceback" not in p.stderr and (tmp_path / "out" / "calibration.json").exists()
+
+
+def test_leaving_out_the_hourly_series_changes_nothing_else():
+    """A sweep's untraced runs skip the per-hour series (a tenth of a run's time): the summary
+    is the same but for its ``hourly``, in shared and in twins mode."""
+    import attrs
+
+    scenario = load_scenario(LOCKDOWN, {"duration": "3h"})
+    for mode in ("shared", "twins"):
+        spec = runner.RunSpec(scenario, 2, mode=mode)
+        full = runner.execute(spec).summary
+        lean = runner.execute(attrs.evolve(spec, hourly=False)).summary
+        for summary in (full, lean):
+            summary.pop("wall_seconds")
+        entries = [lean] if mode == "shared" else list(lean["learners"].values())
+        assert all(e.pop("hourly") is None for e in entries)
+        kept = [full] if mode == "shared" else list(full["learners"].values())
+        assert all(e.pop("hourly")["wellbeing"] for e in kept)
+        assert lean == full

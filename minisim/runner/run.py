@@ -46,6 +46,8 @@ class RunSpec:
     many runs need only the claims, and judging costs more than the run).
     ``keep_steps``: keep every step of the run in memory (the Gymnasium env's ``trajectory``);
     without it memory does not grow with the run's length.
+    ``hourly``: False to leave the per-hour series out of the summary (``hourly``: None; for
+    ``minisim plot``), a tenth of the run's time: a sweep's untraced runs.
     """
 
     scenario: Scenario
@@ -62,6 +64,7 @@ class RunSpec:
     oracle_source: Mapping[str, Any] | None = None
     judge: bool = True
     keep_steps: bool = False
+    hourly: bool = True
 
     @property
     def effective_mode(self) -> str:
@@ -174,6 +177,7 @@ class Run:
                 external=external,
                 warmup_ms=spec.warmup_ms,
                 keep_steps=spec.keep_steps,
+                hourly=spec.hourly,
             )
             self._tails = None
             if spec.series:

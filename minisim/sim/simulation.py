@@ -122,6 +122,7 @@ def _build_world(
     bus: ev.Bus,
     warmup_ms: int,
     keep_steps: bool,
+    hourly: bool = True,
 ) -> _World:
     """Elaborate one household and robot; all randomness from the run's seed (one stream each).
 
@@ -146,9 +147,10 @@ def _build_world(
         sample_ms=metrics.sample_ms,
         steps=Trajectory(q_after={lid: [] for lid, _ in learners}) if keep_steps else None,
     )
-    tally.hourly = HourlySeries(
-        {lid: getattr(lr.exploration, "temperature", None) for lid, lr in learners}
-    )
+    if hourly:  # the summary's per-hour series: a tenth of a run's time, for those who read it
+        tally.hourly = HourlySeries(
+            {lid: getattr(lr.exploration, "temperature", None) for lid, lr in learners}
+        )
     # The wellbeing samples: a sampler process where someone may look while the run goes (a
     # subscriber takes each Sample record; an external agent reads the tally at its decision
     # points), else computed when the clock next moves (the same samples, without their
@@ -201,7 +203,9 @@ class Simulation:
     Each robot's figures stream into its :class:`~minisim.measure.tally.Tally`, so memory does not
     grow
     with the run; ``warmup_ms`` (default: the scenario's) is where the tally's value starts.
-    ``keep_steps=True`` also keeps every step (:class:`~minisim.sim.results.Trajectory`).
+    ``keep_steps=True`` also keeps every step (:class:`~minisim.sim.results.Trajectory`);
+    ``hourly=False`` leaves out the per-hour series (the summary's ``hourly``: None), which
+    only change what is recorded, never the run.
     """
 
     def __init__(
@@ -215,6 +219,7 @@ class Simulation:
         external: bool = False,
         warmup_ms: int | None = None,
         keep_steps: bool = False,
+        hourly: bool = True,
     ) -> None:
         if seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed}")
@@ -239,7 +244,9 @@ class Simulation:
             bus.emit(ev.RunStarted(0, scenario.name, seed, mode, tuple(plan), tuple(ids)))
         warmup = scenario.metrics.warmup_ms if warmup_ms is None else warmup_ms
         self.worlds = {
-            name: _build_world(scenario, seed, name, learners, acting, bus, warmup, keep_steps)
+            name: _build_world(
+                scenario, seed, name, learners, acting, bus, warmup, keep_steps, hourly
+            )
             for name, (learners, acting) in plan.items()
         }
         if bus:

@@ -127,6 +127,8 @@ def run_task(task: RunTask) -> dict[str, Any]:
         overrides=task.overrides,
         trace=None if task.trace is None else Path(task.trace),
         force=True,  # the sweep's own folder: a rerun replaces its own traces
+        # Rows hold no per-hour series: only a traced run's summary (minisim plot) needs them.
+        hourly=task.trace is not None,
     )
     try:
         output = runner.execute(spec)
