@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:  # importing this module stays cheap: the command line checks the variable
     from minisim.model.config import Scenario
 
-#: Policy runs from which an evaluation in this process loads the compiled loop (~0.4 s,
+#: Policy runs from which an evaluation run in this process (not handed to workers, which
+#: have it preloaded) loads the compiled loop (~0.4 s,
 #: saving ~25 ms per policy-day): an oracle's search or a study's, not one run's judging (at
 #: most four households x (three learners + the oracle)).
 KERNEL_PAYS = 24

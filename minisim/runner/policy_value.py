@@ -308,7 +308,6 @@ def evaluate_into(
         plan += tasks(scenario, todo, [seed], warmup_ms, chunk)
     if not plan:
         return
-    engine.prepare(sum(len(task.policies) for task in plan))
     by_key = {t.key: t for t in plan}
     for row in run(plan):
         if row["run"] in by_key:
@@ -316,12 +315,15 @@ def evaluate_into(
 
 
 def run_here(plan: Sequence[EvalTask]) -> list[dict[str, Any]]:
-    """Run the tasks in this process, in order (tests, small evaluations)."""
+    """Run the tasks in this process, in order (tests, small evaluations), in the compiled
+    loop if there are enough of them to pay for loading it (:func:`engine.prepare`)."""
+    engine.prepare(sum(len(task.policies) for task in plan))
     return [task() for task in plan]
 
 
 def _run_until(plan: Sequence[EvalTask], should_stop: Callable[[], bool]) -> list[dict[str, Any]]:
     """:func:`run_here`, asking ``should_stop()`` before each task (its rows so far)."""
+    engine.prepare(sum(len(task.policies) for task in plan))
     rows = []
     for task in plan:
         if should_stop():

@@ -136,7 +136,7 @@ def state(model: Model) -> np.ndarray:
     drift = [d.drift * model.drift_scale for d in model.drives]
     s[k.R : k.R + 4] = [eq.to_fixed(x) for x in drift]
     s[k.R + 4 : k.R + 6] = [-eq.to_fixed(x.decay) for x in model.stimuli]
-    for slot in (k.DOM, k.RUNNING, k.BEHAVIOUR, k.STATE, k.ACTION):
+    for slot in (k.DOM, k.RUNNING, k.BEHAVIOUR, k.STATE):
         s[slot] = -1
     s[k.LOST_AT : k.LOST_AT + 2] = -1
     s[k.BACK_AT : k.BACK_AT + 2] = -1

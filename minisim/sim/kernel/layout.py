@@ -23,13 +23,13 @@ PERSON, SENSOR, IDLE, END, MUSIC, HELD = 0, 1, 2, 3, 4, 5
 # Slots of s.
 NOW, TICK, SEQ, HEAP_N = 0, 1, 2, 3
 V, R, LO, HI = 4, 10, 16, 22  # six each: drives 0-3, stimuli 4-5
-DOM, PRESENT, SEEN = 28, 29, 30
+DOM, PRESENT = 28, 29  # 30 unused (no person here has misses of their own: seen is present)
 TRUTH, PERC, TOKEN = 31, 33, 35  # two each: user, music
 B_START, B_END, B_INDEX = 37, 41, 45  # four each: user miss, user false, music miss, music false
 MUSIC_ON, OFF_AT, SLEEPING = 49, 50, 51
 RUNNING, BEHAVIOUR, FEASIBLE, START_MS, LOSING, EXECUTION, WAKE = 52, 53, 54, 55, 56, 57, 58
 LOST_AT, BACK_AT = 59, 61  # two each
-STATE, ACTION, ASKED = 63, 64, 65
+STATE, ASKED = 63, 65  # 64 unused (the action is the policy's, read where it is chosen)
 NEXT_SAMPLE, N_SAMPLES, N_REWARDS, N_FAILED = 66, 67, 68, 69
 POS = 70  # eight: the blocks' next index
 OVERFLOW, STACK_N = 78, 79

@@ -19,7 +19,6 @@ from numba import njit
 
 from minisim.model.spaces import N_ACTIONS
 from minisim.sim.kernel.layout import (
-    ACTION,
     ASKED,
     B_END,
     B_RATE,
@@ -74,7 +73,6 @@ from minisim.sim.kernel.layout import (
     REWARD_REST,
     REWARD_SUM,
     RUNNING,
-    SEEN,
     SENSOR,
     SEQ_BLOCK,
     SEQ_MODE,
@@ -230,7 +228,6 @@ def run(s, f, p, q, heap, blocks, gens, bursts, spans, people):
             else:
                 action = p[POLICY + state]
             s[STATE] = state
-            s[ACTION] = action
             s[ASKED] |= 1 << state
             sync(s, f, p, q)
             s[START_MS] = t
@@ -308,10 +305,9 @@ def run(s, f, p, q, heap, blocks, gens, bursts, spans, people):
 
         elif op == OP_PRESENCE:  # Robot.on_presence (no person here has misses of their own)
             d = 1 if a else -1
-            s[PRESENT] += d
-            s[SEEN] += d
+            s[PRESENT] += d  # also who the detector can see: nobody has misses of their own
             call(ops, s, OP_IF_RUNNING, 0, 0, 0)
-            call(ops, s, OP_SET_TRUTH, 0, 1 if s[SEEN] > 0 else 0, 0)
+            call(ops, s, OP_SET_TRUTH, 0, 1 if s[PRESENT] > 0 else 0, 0)
 
         elif op == OP_IF_RUNNING:  # the hooks' last line: a running behaviour's needs
             if s[RUNNING] >= 0:
