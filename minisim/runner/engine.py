@@ -1,5 +1,6 @@
-"""Which engine values fixed policies: the SimPy path, or the compiled loop that gives the
-same figures to the bit (:mod:`minisim.sim.kernel`) and costs ~0.4 s to load once."""
+"""Which engine runs fixed policies and untraced learning runs: the SimPy path, or the
+compiled loop that gives the same figures to the bit (:mod:`minisim.sim.kernel`) and costs
+~0.4 s to load once."""
 
 from __future__ import annotations
 
@@ -34,10 +35,11 @@ def variable_error() -> str | None:
 
 
 def use_kernel(engine: str = "auto") -> bool:
-    """Whether fixed policies run in the compiled loop. ``auto``: in a worker process of a pool
-    (it runs many) and wherever numba is loaded already, but not for a few runs in a command's
-    own process, where loading the compiled loop (~0.4 s) costs more than it saves (the
-    judging of one ``minisim run``). :data:`ENGINE_VARIABLE` overrides ``engine``."""
+    """Whether fixed policies, and learning runs nobody watches (no trace), run in the compiled
+    loop. ``auto``: in a worker process of a pool (it runs many) and wherever numba is loaded
+    already, but not for a few runs in a command's own process, where loading the compiled
+    loop (~0.4 s) costs more than it saves (one ``minisim run`` and its judging).
+    :data:`ENGINE_VARIABLE` overrides ``engine``."""
     import multiprocessing
     import sys
 

@@ -178,6 +178,7 @@ class Run:
                 warmup_ms=spec.warmup_ms,
                 keep_steps=spec.keep_steps,
                 hourly=spec.hourly,
+                engine=_engine(subs, external, spec.series),
             )
             self._tails = None
             if spec.series:
@@ -272,6 +273,18 @@ class Run:
         if exc_type is not None and not self._done:
             self.abort()
         self._claim.release()
+
+
+def _engine(subscribers: list, external: bool, series: bool) -> str:
+    """The engine of a run: the compiled loop where nothing watches the run as it goes (no
+    trace, no outside agent, no figure series' samplers) and :func:`~minisim.runner.engine.
+    use_kernel` says it pays (a pool's worker; numba loaded already), else SimPy. Both give the
+    same run to the bit."""
+    if subscribers or external or series:
+        return "simpy"
+    from minisim.runner.engine import use_kernel
+
+    return "kernel" if use_kernel() else "simpy"
 
 
 def _add_values(summary: dict[str, Any], values: Mapping[str, dict], warmup_ms: int) -> None:

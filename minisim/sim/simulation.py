@@ -101,6 +101,8 @@ class _World:
     learners: list[tuple[str, object]]
     external: ExternalAgent | None = None
     lazy_samples: bool = False  # Robot.sample_lazily: flush them at the end of each slice
+    #: The world in the compiled loop (``engine="kernel"``): then no env and no robot.
+    kernel: object | None = None
 
     @property
     def trajectory(self) -> Trajectory | None:
@@ -123,16 +125,62 @@ def _build_world(
     warmup_ms: int,
     keep_steps: bool,
     hourly: bool = True,
+    kernel: bool = False,
 ) -> _World:
     """Elaborate one household and robot; all randomness from the run's seed (one stream each).
 
     ``acting`` None: the decisions are made outside SimPy, through the world's ``external``.
+    ``kernel``: the household, the robot and its life in the compiled loop
+    (:mod:`minisim.sim.kernel.learning`), with the same learners and tally.
     """
     streams = Streams(seed)
+    configs = dict(scenario.learning.learners)
+    if kernel:
+        from minisim.sim.kernel.learning import LearningWorld
+
+        learners, tally = _learners_and_tally(
+            scenario, streams, learner_ids, configs, warmup_ms, keep_steps, hourly
+        )
+        assert acting is not None
+        world = LearningWorld(scenario, seed, learners, acting, tally, warmup_ms)
+        return _World(None, None, tally, learners, kernel=world)  # type: ignore[arg-type]
     env = simpy.Environment()
     robot = Robot(env, scenario.model, streams.durations(), bus, robot_name)
     build_household(env, scenario, streams, robot)
-    configs = dict(scenario.learning.learners)
+    learners, tally = _learners_and_tally(
+        scenario, streams, learner_ids, configs, warmup_ms, keep_steps, hourly
+    )
+    # The wellbeing samples: a sampler process where someone may look while the run goes (a
+    # subscriber takes each Sample record; an external agent reads the tally at its decision
+    # points), else computed when the clock next moves (the same samples, without their
+    # events). The trace writer ignores samples: a traced run computes them lazily too.
+    metrics = scenario.metrics
+    lazy = not bus.wants(ev.Sample) and acting is not None and scenario.model.integrator == "exact"
+    if lazy:
+        robot.sample_lazily(metrics.sample_ms, tally.sample)
+    else:
+        env.process(robot.sampler(metrics.sample_ms, tally.sample))
+    rule = scenario.model.reward_deficits
+    external = None
+    if acting is None:
+        external = ExternalAgent(env, scenario.duration_ms)
+        life = RobotLife(robot, learners, tally, rule, pause=external.pause)
+    else:
+        life = learner_life(robot, learners, acting, tally, rule)
+    life.start()
+    return _World(env, robot, tally, learners, external, lazy)
+
+
+def _learners_and_tally(
+    scenario: Scenario,
+    streams: Streams,
+    learner_ids: list[str],
+    configs: dict[str, Learner],
+    warmup_ms: int,
+    keep_steps: bool,
+    hourly: bool,
+) -> tuple[list[tuple[str, object]], Tally]:
+    """A world's learners, each from its own stream, and the tally of its robot."""
     learners = [
         (lid, make_learner(configs[lid], streams.learner(lid), scenario.model))
         for lid in learner_ids
@@ -151,24 +199,7 @@ def _build_world(
         tally.hourly = HourlySeries(
             {lid: getattr(lr.exploration, "temperature", None) for lid, lr in learners}
         )
-    # The wellbeing samples: a sampler process where someone may look while the run goes (a
-    # subscriber takes each Sample record; an external agent reads the tally at its decision
-    # points), else computed when the clock next moves (the same samples, without their
-    # events). The trace writer ignores samples: a traced run computes them lazily too.
-    lazy = not bus.wants(ev.Sample) and acting is not None and scenario.model.integrator == "exact"
-    if lazy:
-        robot.sample_lazily(metrics.sample_ms, tally.sample)
-    else:
-        env.process(robot.sampler(metrics.sample_ms, tally.sample))
-    rule = scenario.model.reward_deficits
-    external = None
-    if acting is None:
-        external = ExternalAgent(env, scenario.duration_ms)
-        life = RobotLife(robot, learners, tally, rule, pause=external.pause)
-    else:
-        life = learner_life(robot, learners, acting, tally, rule)
-    life.start()
-    return _World(env, robot, tally, learners, external, lazy)
+    return learners, tally
 
 
 def _qtable_process(env: simpy.Environment, world: _World, every_ms: int, bus: ev.Bus):
@@ -185,6 +216,17 @@ def _emit_qtables(world: _World, bus: ev.Bus) -> None:
     now = world.env.now
     for lid, learner in world.learners:
         bus.emit(ev.QTable(now, world.robot.name, lid, learner.q_rows()))
+
+
+def _compiles(scenario: Scenario, plan: dict[str, tuple[list[str], str | None]]) -> bool:
+    """Whether the compiled loop runs every world of ``plan``."""
+    from minisim.sim.kernel import learning_unsupported
+
+    configs = dict(scenario.learning.learners)
+    return all(
+        learning_unsupported(scenario, [(lid, configs[lid]) for lid in ids]) is None
+        for ids, _ in plan.values()
+    )
 
 
 class Simulation:
@@ -206,6 +248,12 @@ class Simulation:
     ``keep_steps=True`` also keeps every step (:class:`~minisim.sim.results.Trajectory`);
     ``hourly=False`` leaves out the per-hour series (the summary's ``hourly``: None), which
     only change what is recorded, never the run.
+
+    ``engine="kernel"``: run each world in the compiled loop (:mod:`minisim.sim.kernel`), the
+    same run to the bit, where it can: a run that nobody listens to (no subscribers, no outside
+    agent) of a scenario :func:`~minisim.sim.kernel.learning_unsupported` accepts; anything else
+    runs on SimPy, as with the default ``"simpy"``. :attr:`engine` says which ran. A compiled
+    world has no SimPy environment or robot to add processes to.
     """
 
     def __init__(
@@ -220,7 +268,10 @@ class Simulation:
         warmup_ms: int | None = None,
         keep_steps: bool = False,
         hourly: bool = True,
+        engine: str = "simpy",
     ) -> None:
+        if engine not in ("simpy", "kernel"):
+            raise ValueError(f"engine must be 'simpy' or 'kernel', got {engine!r}")
         if seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed}")
         mode = "shared" if external else mode or scenario.learning.mode
@@ -243,9 +294,12 @@ class Simulation:
         if bus:
             bus.emit(ev.RunStarted(0, scenario.name, seed, mode, tuple(plan), tuple(ids)))
         warmup = scenario.metrics.warmup_ms if warmup_ms is None else warmup_ms
+        kernel = engine == "kernel" and not external and not bus and _compiles(scenario, plan)
+        #: The engine the worlds run on: ``"kernel"`` (the compiled loop) or ``"simpy"``.
+        self.engine = "kernel" if kernel else "simpy"
         self.worlds = {
             name: _build_world(
-                scenario, seed, name, learners, acting, bus, warmup, keep_steps, hourly
+                scenario, seed, name, learners, acting, bus, warmup, keep_steps, hourly, kernel
             )
             for name, (learners, acting) in plan.items()
         }
@@ -294,18 +348,26 @@ class Simulation:
                 break
             self.done_ms = min(until, self.done_ms + slice_ms)
             for world in self.worlds.values():
+                if world.kernel is not None:
+                    world.kernel.advance(self.done_ms)
+                    continue
                 run_until(world.env, self.done_ms)
                 if world.lazy_samples:
                     world.robot.flush_samples(self.done_ms)
             bus.slice_ended(self.done_ms)
             if progress is not None:
                 progress(self.done_ms, total)
+        for world in self.worlds.values():
+            if world.kernel is not None:  # the learners as the SimPy path leaves them
+                world.kernel.write_back()
         self.wall_seconds += time.perf_counter() - wall0
 
     def add_process(self, make: Callable[[str, simpy.Environment, Robot], object]) -> None:
         """Start an extra SimPy process in every world, before the run: ``make(name, env,
         robot)`` returns its generator. For observers that only read (a finer wellbeing
         sampler): a process that changes nothing leaves the results as they were."""
+        if self.engine == "kernel":
+            raise RuntimeError("a compiled world has no SimPy process: use engine='simpy'")
         for name, world in self.worlds.items():
             world.env.process(make(name, world.env, world.robot))
 
@@ -373,9 +435,10 @@ def run(
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     keep_steps: bool = False,
+    engine: str = "simpy",
 ) -> RunResult:
     """Run ``scenario`` with ``seed``; ``mode``/``duration_ms`` override the scenario's
-    (``keep_steps``: see :class:`Simulation`).
+    (``keep_steps``, ``engine``: see :class:`Simulation`).
 
     ``progress(done_ms, total_ms)`` is called after each slice; when ``should_stop()`` turns true
     the run ends at the next slice boundary with ``interrupted=True`` (results so far are kept).
@@ -389,5 +452,6 @@ def run(
         duration_ms=duration_ms,
         subscribers=subscribers,
         keep_steps=keep_steps,
+        engine=engine,
     )
     return sim.run(progress=progress, should_stop=should_stop)

@@ -8,8 +8,15 @@ import numpy as np
 
 from minisim.model.config import Scenario, for_seed
 from minisim.sim.kernel import layout as k
-from minisim.sim.kernel.inputs import HEAP, RANDOM, household, parameters, state, unsupported
-from minisim.sim.kernel.loop import run
+from minisim.sim.kernel.inputs import (
+    HEAP,
+    RANDOM,
+    household,
+    parameters,
+    state,
+    unsupported,
+)
+from minisim.sim.kernel.loop import STACK, run
 from minisim.sim.kernel.rules import total_of
 
 __all__ = ["RANDOM", "fixed_run", "unsupported"]
@@ -41,10 +48,26 @@ def fixed_run(
     p, q = parameters(scenario, policy, warmup)
     gens, bursts, spans, people = household(scenario, seed, p, q, agent)
     s = state(scenario.model)
+    p[k.STEP_CAP] = -1  # no learner: nothing recorded
     f = np.zeros(k.N_FLOATS, np.float64)
     heap = np.zeros((HEAP, 7), np.int64)
-    blocks = np.zeros((k.N_BLOCKS, k.BLOCK), np.float64)
-    run(s, f, p, q, heap, blocks, gens, bursts, spans, people)
+    ops = np.zeros((STACK, 4), np.int64)
+    blocks = np.empty((k.N_BLOCKS, k.BLOCK), np.float64)
+    run(
+        s,
+        f,
+        p,
+        q,
+        heap,
+        ops,
+        blocks,
+        gens,
+        bursts,
+        spans,
+        people,
+        scenario.duration_ms,
+        None,
+    )
     if s[k.OVERFLOW]:
         raise HeapOverflow(f"more than {HEAP} events queued at once")
     end = scenario.duration_ms

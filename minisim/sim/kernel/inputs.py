@@ -9,12 +9,14 @@ loop, from the same Generators in the same blocks.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from minisim.household.people import intervals
 from minisim.measure.accumulators import NEUMAIER
 from minisim.model import drives as eq
-from minisim.model.config import Model, Scenario, SensorNoise
+from minisim.model.config import Learner, Model, Scenario, SensorNoise
 from minisim.model.distributions import Exponential, Fixed, LogNormal, Uniform
 from minisim.model.spaces import BEHAVIOURS, N_STATES, STIMULI
 from minisim.rng import Streams
@@ -42,6 +44,23 @@ def unsupported(scenario: Scenario) -> str | None:
     for person in scenario.people:
         if person.perception is not None:
             return f"person {person.name!r} has misses of their own (D-28)"
+    return None
+
+
+def learning_unsupported(scenario: Scenario, learners: Sequence[tuple[str, Learner]]) -> str | None:
+    """Why the compiled loop cannot run a world of ``scenario`` with ``learners``, or None."""
+    why = unsupported(scenario)
+    if why is not None:
+        return why
+    if not learners:
+        return "a world without learners"
+    if len(learners) > k.MAXL:
+        return f"more than {k.MAXL} learners in one world"
+    for lid, cfg in learners:
+        if cfg.kind not in ("q_learning", "q_lambda", "dyna_q_plus"):
+            return f"learner {lid!r} of kind {cfg.kind!r} among learners"
+        if cfg.kind == "dyna_q_plus" and cfg.planning_choice != "uniform":
+            return f"learner {lid!r}'s planning_choice {cfg.planning_choice!r} (D-17)"
     return None
 
 
@@ -159,11 +178,17 @@ def _table(bursts: WindowedBursts, end_ms: int) -> list[tuple[int, int]]:
 
 
 def household(
-    scenario: Scenario, seed: int, p: np.ndarray, q: np.ndarray, agent: str
+    scenario: Scenario,
+    seed: int,
+    p: np.ndarray,
+    q: np.ndarray,
+    agent: str,
+    learners: tuple[np.random.Generator, ...] = (),
 ) -> tuple[tuple[np.random.Generator, ...], np.ndarray, np.ndarray, np.ndarray]:
     """The streams, burst tables and presence spans of household ``seed`` (build_household's),
-    and the stream of the agent named ``agent``, filling in ``p`` and ``q``'s burst
-    parameters."""
+    the stream of the agent named ``agent`` and the ``learners``' own (each learner's
+    Generator, at most :data:`~minisim.sim.kernel.layout.MAXL`), filling in ``p`` and ``q``'s
+    burst parameters."""
     streams = Streams(seed)
     gens = [streams.durations().rng]
     tables: list[tuple[int, int]] = []
@@ -212,6 +237,9 @@ def household(
         )
         people[i] = (first, len(spans), first, 0)
     gens.append(streams.learner(agent))  # a random agent's choices (D-22)
+    # One Generator type for every call, so one compilation: the slots of absent learners
+    # hold one that is never drawn from.
+    gens += [*learners, *[gens[-1]] * (k.MAXL - len(learners))]
     bursts = np.array(tables or [(k.NEVER, k.NEVER)], np.int64).reshape(-1, 2)
     span_array = np.array(spans or [(0, 0)], np.int64).reshape(-1, 2)
     return tuple(gens), bursts, span_array, people

@@ -31,14 +31,16 @@ RUNNING, BEHAVIOUR, FEASIBLE, START_MS, LOSING, EXECUTION, WAKE = 52, 53, 54, 55
 LOST_AT, BACK_AT = 59, 61  # two each
 STATE, ASKED = 63, 65  # 64 unused (the action is the policy's, read where it is chosen)
 NEXT_SAMPLE, N_SAMPLES, N_REWARDS, N_FAILED = 66, 67, 68, 69
-POS = 70  # eight: the blocks' next index
-OVERFLOW, STACK_N = 78, 79
-N_SLOTS = 80
+OVERFLOW, STACK_N = 70, 71
+STARTED, PAUSED = 72, 73  # the first events queued; stopped with a full record (learning)
+N_STEPS, N_SMP = 74, 75  # steps and samples recorded since the last drain (learning)
+POS = 76  # one per block (N_BLOCKS): the blocks' next index
 
 # Slots of f.
 BEFORE, DEFICIT = 0, 4
 SAMPLE_SUM, SAMPLE_C, REWARD_SUM, REWARD_C = 8, 9, 10, 11
 N_FLOATS = 12
+F_SMP = N_FLOATS  # learning: the wellbeing samples recorded since the last drain
 
 # Slots of p.
 TICK_MS, END_MS, WARMUP_MS, SAMPLE_MS, FAILURE_MS, HOLD_MS = 0, 1, 2, 3, 4, 5
@@ -51,7 +53,9 @@ POLICY = 78  # sixteen
 SEQ_MODE, SEQ_OFFSET = 94, 98  # four each
 BOOST_USER, BOOST_MUSIC = 102, 106  # four each: 1 if the stimulus boosts the motivation
 RANDOM_AGENT = 110  # 1: no policy, a behaviour drawn at random at every decision (D-22)
-N_PARAMS = 111
+LEARNERS, ACTING = 111, 112  # learners in the world (0: a fixed policy), the one that acts
+STEP_CAP, SMP_CAP = 113, 114  # the records' capacities
+N_PARAMS = 115
 
 # Slots of q.
 IDEAL, DIVISOR, THRESHOLD = 0, 4, 8
@@ -66,7 +70,35 @@ NO_BURSTS, RANDOM_BURSTS, TABLE_BURSTS = 0, 1, 2
 # exponentials, the random agent's uniforms; and the Generator each is drawn from (the
 # durations', the four sequences', the agent's).
 NORMALS, UNIFORMS, EXPONENTIALS, SEQ_BLOCK, CHOICES = 0, 1, 2, 3, 7
-N_BLOCKS = 8
+#: Learners a learning world holds at most (a run with more in one world falls back to SimPy),
+#: and their blocks: learner j's uniforms at LEARNER_BLOCK + 2j, its normals next, both drawn
+#: from Generator LEARNER_GEN + j.
+MAXL = 8
+LEARNER_BLOCK, LEARNER_GEN = 8, 6
+N_BLOCKS = LEARNER_BLOCK + 2 * MAXL
+N_GENS = LEARNER_GEN + MAXL
 BLOCK_GEN = (0, 0, 0, 1, 2, 3, 4, 5)
+N_SLOTS = POS + N_BLOCKS
 #: The block each duration kind draws from (LOGNORMAL, UNIFORM, FIXED_MS, EXPONENTIAL).
 DURATION_BLOCK = (NORMALS, UNIFORMS, -1, EXPONENTIALS)
+
+# Learners (:mod:`minisim.sim.kernel.learners`): per learner j, rows of
+# ``li`` (int64) and ``lf`` (float64), and tables ``lt`` (float64) and ``lk`` (int64) of one
+# entry per pair k = s * 8 + a (the per-state rows use the first 16).
+L_KIND, L_EXPLORE, L_INVERSE, L_COUNT_PLANNING, L_PLAN_STEPS, L_MIN_SAMPLES = 0, 1, 2, 3, 4, 5
+L_REAL, L_PLANNING, L_LIVE_N, L_PLAN_N, L_MODEL_STEPS = 6, 7, 8, 9, 10
+N_LI = 11
+F_GAMMA, F_DECAY, F_ALPHA, F_T0, F_DR, F_TMIN, F_EPSILON, F_KAPPA = 0, 1, 2, 3, 4, 5, 6, 7
+N_LF = 8
+T_Q, T_ALPHA, T_TRACE, T_MEAN, T_STD, T_M2, T_SAMPLES, T_ROWMAX = 0, 1, 2, 3, 4, 5, 6, 7
+N_LT = 8
+K_COUNT, K_LIVE, K_TRACED, K_SAMPLES, K_OUTS_N, K_LAST, K_PLAN, K_VISITS = 0, 1, 2, 3, 4, 5, 6, 7
+N_LK = 8
+#: Next states a pair can lead to: the 16 states and the terminal one.
+N_OUTCOMES = 17
+Q_LEARNING, Q_LAMBDA, DYNA_Q_PLUS = 0, 1, 2
+BOLTZMANN, EPSILON_GREEDY = 0, 1
+#: A step's record: its end, state, action, outcome, duration, next state, and the samples
+#: recorded before it; its floats: the reward, then Q(s, a) after each learner's update.
+R_T, R_S, R_A, R_OUTCOME, R_DURATION, R_S2, R_SAMPLES = 0, 1, 2, 3, 4, 5, 6
+N_RI = 7

@@ -14,11 +14,15 @@ draws.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from numba import njit
 
 from minisim.model.spaces import N_ACTIONS
+from minisim.sim.kernel.freshness import keep_fresh
 from minisim.sim.kernel.layout import (
+    ACTING,
     ASKED,
     B_END,
     B_RATE,
@@ -45,6 +49,8 @@ from minisim.sim.kernel.layout import (
     HOLD_MS,
     IDLE,
     IDLE_RATE,
+    LEARNER_GEN,
+    LEARNERS,
     LOSING,
     LOST,
     LOST_AT,
@@ -54,6 +60,8 @@ from minisim.sim.kernel.layout import (
     MUSIC_RESTART,
     N_FAILED,
     N_REWARDS,
+    N_SMP,
+    N_STEPS,
     NEED_MUSIC,
     NEED_USER,
     NEUMAIER,
@@ -62,11 +70,19 @@ from minisim.sim.kernel.layout import (
     NOW,
     OFF_AT,
     OVERFLOW,
+    PAUSED,
     PERC,
     PERSON,
     POLICY,
     POS,
     PRESENT,
+    R_A,
+    R_DURATION,
+    R_OUTCOME,
+    R_S,
+    R_S2,
+    R_SAMPLES,
+    R_T,
     RANDOM_AGENT,
     RANDOM_BURSTS,
     REWARD_C,
@@ -79,7 +95,9 @@ from minisim.sim.kernel.layout import (
     SLEEPING,
     STACK_N,
     START_MS,
+    STARTED,
     STATE,
+    STEP_CAP,
     SUCCESS,
     TICK_MS,
     TOKEN,
@@ -90,6 +108,7 @@ from minisim.sim.kernel.layout import (
     WARMUP_MS,
     R,
 )
+from minisim.sim.kernel.learners import select, update
 from minisim.sim.kernel.rules import (
     add,
     decide,
@@ -143,24 +162,36 @@ def call(ops, s, op, a, b, c):
 
 
 @njit(cache=True, error_model="numpy")
-def run(s, f, p, q, heap, blocks, gens, bursts, spans, people):
-    """Build the household's first events as build_household and RobotLife.start queue them,
-    then process every event before the run's end; the samples up to it last."""
-    ops = np.zeros((STACK, 4), np.int64)
+def run(s, f, p, q, heap, ops, blocks, gens, bursts, spans, people, until, learning):
+    """Build the household's first events as build_household and RobotLife.start queue them
+    (on the first call), then process every event before ``until`` (``env.run(until=...)``:
+    no event at ``until`` can be URGENT and queued before, so none runs); the samples up to it
+    last. ``learning``: the learners' tables and the records
+    (:class:`~minisim.sim.kernel.learning.LearningWorld`), or None for a fixed policy: numba
+    then prunes the learners' branches, so a fixed policy's loop is compiled without them.
+
+    With learners, a full record stops the loop between two calls of the stack (``PAUSED``):
+    everything it needs to go on is in the arrays, and the next call goes on from there."""
     event = np.empty(7, np.int64)
     end = p[END_MS]
-    # The people's processes start (URGENT, at 0), each sensor looks (Sensor.set_noise), then
-    # the life's first look (URGENT, at 0).
-    for i in range(people.shape[0]):
-        push(s, heap, 0, URGENT, PERSON, i, 0, 0)
-    no_burst_yet(s, p)
-    call(ops, s, OP_QUEUE_IDLE, 0, 0, 0)
-    call(ops, s, OP_REFRESH, 1, 0, 0)
-    call(ops, s, OP_REFRESH, 0, 0, 0)
+    learners = p[LEARNERS] if learning is not None else 0
+    if not s[STARTED]:
+        s[STARTED] = 1
+        # The people's processes start (URGENT, at 0), each sensor looks (Sensor.set_noise),
+        # then the life's first look (URGENT, at 0).
+        for i in range(people.shape[0]):
+            push(s, heap, 0, URGENT, PERSON, i, 0, 0)
+        no_burst_yet(s, p)
+        call(ops, s, OP_QUEUE_IDLE, 0, 0, 0)
+        call(ops, s, OP_REFRESH, 1, 0, 0)
+        call(ops, s, OP_REFRESH, 0, 0, 0)
     while not s[OVERFLOW]:
+        if s[N_STEPS] == p[STEP_CAP]:  # the record is full: drained, then called again
+            s[PAUSED] = 1
+            return
         if s[STACK_N] == 0:
             # Nothing left of the last event's calls: the next event, if before the end.
-            if s[HEAP_N] == 0 or heap[0, 0] >= end:
+            if s[HEAP_N] == 0 or heap[0, 0] >= until:
                 break
             pop(s, heap, event)
             s[NOW] = event[0]
@@ -206,22 +237,53 @@ def run(s, f, p, q, heap, blocks, gens, bursts, spans, people):
             deficits(s, f, q, DEFICIT)
             dominant = decide(s, f, p, q)
             s2 = dominant * 4 + 2 * s[PERC] + s[PERC + 1]
-            if t >= p[WARMUP_MS]:  # Tally.step
+            if learners or t >= p[WARMUP_MS]:
                 if a == SUCCESS:
                     r = reward(
                         f, s[STATE] >> 2, (t - s[START_MS]) / 1000, p[REWARD_REST], p[NEUMAIER]
                     )
                 else:
                     r = -1.0
-                    s[N_FAILED] += 1
-                f[REWARD_SUM], f[REWARD_C] = add(f[REWARD_SUM], f[REWARD_C], r, p[NEUMAIER])
-                s[N_REWARDS] += 1
+                if t >= p[WARMUP_MS]:  # Tally.step's value
+                    if a != SUCCESS:
+                        s[N_FAILED] += 1
+                    f[REWARD_SUM], f[REWARD_C] = add(f[REWARD_SUM], f[REWARD_C], r, p[NEUMAIER])
+                    s[N_REWARDS] += 1
+                if learning is not None:  # RobotLife._ended: the record, the updates
+                    li, lf, lt, lk, lo, lc, _, fallen, rec_i, rec_f = learning
+                    n = s[N_STEPS]
+                    st, action = s[STATE], s[BEHAVIOUR]
+                    rec_i[n, R_T] = t
+                    rec_i[n, R_S] = st
+                    rec_i[n, R_A] = action
+                    rec_i[n, R_OUTCOME] = a
+                    rec_i[n, R_DURATION] = t - s[START_MS]
+                    rec_i[n, R_S2] = s2
+                    rec_i[n, R_SAMPLES] = s[N_SMP]
+                    rec_f[n, 0] = r
+                    for j in range(learners):
+                        gen = gens[LEARNER_GEN + j]
+                        rec_f[n, 1 + j] = update(
+                            s, blocks, gen, li, lf, lt, lk, lo, lc, fallen, j, st, action, r, s2
+                        )
+                    s[N_STEPS] = n + 1
             call(ops, s, OP_ACT, s2, 1, 0)
 
         elif op == OP_ACT:
             # FixedPolicy.select (or the random agent's), then Robot.begin; b: inline_failure.
             state = a
-            if p[RANDOM_AGENT]:  # RandomAgent.select
+            if learning is not None:  # the acting learner's select
+                li, lf, lt, lk, scratch = (
+                    learning[0],
+                    learning[1],
+                    learning[2],
+                    learning[3],
+                    learning[6],
+                )
+                j = p[ACTING]
+                gen = gens[LEARNER_GEN + j]
+                action = select(s, blocks, gen, li, lf, lt, lk, scratch, j, state)
+            elif p[RANDOM_AGENT]:  # RandomAgent.select
                 if s[POS + CHOICES] == BLOCK:
                     refill(s, blocks, gens, CHOICES)
                 action = min(int(take(s, blocks, CHOICES) * N_ACTIONS), N_ACTIONS - 1)
@@ -412,4 +474,9 @@ def run(s, f, p, q, heap, blocks, gens, bursts, spans, people):
         elif op == OP_PERSON_AT:  # the process's timeout, made after the hook's calls
             push(s, heap, b, NORMAL, PERSON, a, 0, 0)
 
-    samples_upto(s, f, p, q, end - 1)
+    s[PAUSED] = 0
+    samples_upto(s, f, p, q, until - 1)
+
+
+# numba would load run() compiled from earlier rules of another file: see freshness.py.
+keep_fresh(run, Path(__file__).parent)

@@ -35,16 +35,21 @@ from minisim.sim.kernel.layout import (
     DUR_SCALE,
     END_MS,
     EXPONENTIAL,
+    F_SMP,
     FIXED,
     GAP_MEAN,
     HEAP_N,
     HI,
     HYSTERESIS,
     IDEAL,
+    LEARNER_BLOCK,
+    LEARNER_GEN,
+    LEARNERS,
     LO,
     LOGNORMAL,
     MUSIC_ON,
     N_SAMPLES,
+    N_SMP,
     NEED_MUSIC,
     NEED_TRUTH,
     NEED_USER,
@@ -157,25 +162,21 @@ def refill(s, blocks, gens, b):
     """Block ``b`` drawn anew from its Generator, when a draw finds it used up (rare: a call
     of its own, the one that takes the Generators: passing them costs a reference count each,
     so nothing on the hot path takes them)."""
-    g = BLOCK_GEN[b]
-    if g == 0:
-        gen = gens[0]
-    elif g == 1:
-        gen = gens[1]
-    elif g == 2:
-        gen = gens[2]
-    elif g == 3:
-        gen = gens[3]
-    elif g == 4:
-        gen = gens[4]
-    else:
-        gen = gens[5]
-    if b == NORMALS:
-        blocks[b, :] = gen.standard_normal(BLOCK)
-    elif b in (UNIFORMS, CHOICES):
-        blocks[b, :] = gen.random(BLOCK)
-    else:
-        blocks[b, :] = gen.standard_exponential(BLOCK)
+    if b < LEARNER_BLOCK:
+        gen = gens[BLOCK_GEN[b]]
+        if b == NORMALS:
+            blocks[b, :] = gen.standard_normal(BLOCK)
+        elif b in (UNIFORMS, CHOICES):
+            blocks[b, :] = gen.random(BLOCK)
+        else:
+            blocks[b, :] = gen.standard_exponential(BLOCK)
+    else:  # a learner's uniforms or normals (RandomBlocks.uniform/normal)
+        j = (b - LEARNER_BLOCK) >> 1
+        gen = gens[LEARNER_GEN + j]
+        if (b - LEARNER_BLOCK) & 1:
+            blocks[b, :] = gen.standard_normal(BLOCK)
+        else:
+            blocks[b, :] = gen.random(BLOCK)
     s[POS + b] = 0
 
 
@@ -236,6 +237,9 @@ def samples_upto(s, f, p, q, t):
                 x = s[HI + i]
             total, c = add(total, c, abs(x / FIXED - q[IDEAL + i]), neumaier)
         w = 100.0 - total_of(total, c) / 4
+        if p[LEARNERS]:  # into the record, for the tally (its times: every sample_ms from 0)
+            f[F_SMP + s[N_SMP]] = w
+            s[N_SMP] += 1
         if ts >= warm:
             f[SAMPLE_SUM], f[SAMPLE_C] = add(f[SAMPLE_SUM], f[SAMPLE_C], w, neumaier)
             s[N_SAMPLES] += 1

@@ -70,9 +70,11 @@ class LearningTask:
 
 def run_learning(task: LearningTask) -> dict[str, dict[str, Any]]:
     """The run of ``task``: per learner its checkpoints' policies, lived windows, visits."""
+    from minisim.runner.engine import use_kernel
     from minisim.sim.simulation import Simulation
 
-    sim = Simulation(task.scenario, task.seed, mode="twins")
+    engine = "kernel" if use_kernel() else "simpy"  # the same run to the bit
+    sim = Simulation(task.scenario, task.seed, mode="twins", engine=engine)
     end = task.scenario.duration_ms
     # t = 0: the greedy policy before any learning (every state a tie, broken towards sleep)
     checkpoints = list(range(0, end + 1, task.checkpoint_ms))

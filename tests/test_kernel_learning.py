@@ -1,0 +1,289 @@
+"""Learning runs in the compiled loop (minisim/sim/kernel/learning.py) against the SimPy path:
+the same summary, steps, samples, learners' tables, model and random streams, to the bit, on
+every bundled scenario, in both modes, and on learner and world settings drawn at random."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import attrs
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_kernel import crowded_instants, worlds
+
+from minisim.learners import DynaQPlus, QLambda
+from minisim.model.config import DAY, HOUR, MINUTE, Exploration, Learner
+from minisim.runner import RunSpec, execute
+from minisim.runner.summary import summarize
+from minisim.scenario import load_scenario
+from minisim.sim import kernel
+from minisim.sim.kernel import learning
+from minisim.sim.simulation import Simulation
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+LOCKDOWN = ROOT / "scenarios/lockdown-house.toml"
+
+
+def _learner_state(learner) -> dict:
+    """Everything a learner holds, its random stream's next draws included."""
+    out = {
+        "q": learner._q,
+        "n": learner._n,
+        "alpha": learner._alpha,
+        "visits": learner._visits,
+        "rowmax": learner._rowmax,
+        "updates": (learner.real_updates, learner.planning_updates),
+    }
+    if isinstance(learner, QLambda):
+        out["traces"] = list(learner._traces.items())  # the order too
+    if isinstance(learner, DynaQPlus):
+        m = learner.model
+        out["model"] = (m.samples, m._m2, m.outcomes, m.outcome_cdf, m.records, m.plannable)
+        out["plan"] = (m.plan, m.plan_version, m.steps)
+    out["next"] = [learner._random.uniform() for _ in range(3)]
+    out["next"] += [learner._random.normal() for _ in range(3)]
+    return out
+
+
+def _summary(result) -> str:
+    summary = summarize(result)
+    summary.pop("wall_seconds")
+    return json.dumps(summary, sort_keys=True)
+
+
+def both(scenario, seed, mode=None, warmup_ms=None, pieces=None):
+    """Run ``scenario`` on both engines (advancing through ``pieces`` if given, reading the
+    greedy policies at each) and assert that everything is the same."""
+    runs = []
+    for engine in ("simpy", "kernel"):
+        sim = Simulation(
+            scenario, seed, mode=mode, warmup_ms=warmup_ms, keep_steps=True, engine=engine
+        )
+        assert sim.engine == engine
+        seen = []
+        for t in pieces or ():
+            sim.advance(t)
+            seen.append({n: w.learners[0][1].greedy_policy() for n, w in sim.worlds.items()})
+        result = sim.run()
+        runs.append((sim, result, seen))
+    (a, ra, seen_a), (b, rb, seen_b) = runs
+    assert seen_b == seen_a
+    assert _summary(rb) == _summary(ra)
+    for name in a.worlds:
+        wa, wb = a.worlds[name], b.worlds[name]
+        assert attrs.asdict(wb.trajectory) == attrs.asdict(wa.trajectory)
+        for (_, la), (_, lb) in zip(wa.learners, wb.learners, strict=True):
+            assert _learner_state(lb) == _learner_state(la)
+    return ra
+
+
+def test_lockdown_house_bit_for_bit():
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=DAY)
+    result = both(scenario, 3)
+    assert result.robots["robot"].tally.actions > 1000
+
+
+def test_twins_and_checkpoints_bit_for_bit():
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=10 * HOUR)
+    pieces = [0, 37 * MINUTE, 2 * HOUR, 2 * HOUR + 1, 9 * HOUR]
+    result = both(scenario, 1, mode="twins", pieces=pieces)
+    assert len(result.robots) == 3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_every_bundled_scenario_bit_for_bit(path):
+    scenario = load_scenario(path)
+    configs = list(scenario.learning.learners)
+    assert kernel.learning_unsupported(scenario, configs) is None
+    scenario = attrs.evolve(scenario, duration_ms=min(scenario.duration_ms, 2 * DAY))
+    for seed, mode in ((0, "shared"), (1, "twins")):
+        both(scenario, seed, mode)
+
+
+def _exploration(draw) -> Exploration:
+    return Exploration(
+        kind=draw(st.sampled_from(["boltzmann", "epsilon_greedy"])),
+        t0=draw(st.sampled_from([100.0, 1.0, 0.05])),
+        dr=draw(st.sampled_from([-0.002, -0.05, 0.0])),
+        t_min=draw(st.sampled_from([0.1, 0.01])),
+        epsilon=draw(st.sampled_from([0.0, 0.1, 1.0])),
+    )
+
+
+@st.composite
+def learners(draw):
+    """Up to three learners of every compiled kind and setting, one of them acting."""
+    kinds = draw(
+        st.lists(
+            st.sampled_from(["q_learning", "q_lambda", "dyna_q_plus"]),
+            min_size=1,
+            max_size=3,
+            unique=True,
+        )
+    )
+    configs = tuple(
+        (
+            f"my_{kind}",
+            Learner(
+                kind=kind,
+                gamma=draw(st.sampled_from([0.0, 0.8, 0.99])),
+                alpha=draw(st.sampled_from([None, None, 0.1, 1.0])),  # D-10
+                q_init=draw(st.sampled_from([0.0, 0.0, 5.0, -1.0])),  # D-15
+                lam=draw(st.sampled_from([0.0, 0.8, 1.0])),
+                planning_steps=draw(st.sampled_from([0, 1, 10, 30])),
+                min_samples=draw(st.sampled_from([1, 2, 5])),
+                kappa=draw(st.sampled_from([0.0, 0.001, 1.0])),  # D-11
+                count_planning=draw(st.booleans()),  # D-10
+                exploration=_exploration(draw),
+            ),
+        )
+        for kind in kinds
+    )
+    acting = draw(st.sampled_from([lid for lid, _ in configs]))
+    return configs, acting, draw(st.sampled_from(["shared", "twins"]))
+
+
+def _with(scenario, drawn):
+    configs, acting, mode = drawn
+    learning_ = attrs.evolve(scenario.learning, learners=configs, acting=acting, mode=mode)
+    return attrs.evolve(scenario, learning=learning_)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(worlds(), learners())
+def test_every_rule_and_learner_setting_bit_for_bit(world, drawn):
+    scenario, seed, _, warmup = world
+    both(_with(scenario, drawn), seed, warmup_ms=warmup)
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(crowded_instants(), learners())
+def test_events_at_one_instant_bit_for_bit(world, drawn):
+    scenario, seed = world[0], world[1]
+    both(_with(scenario, drawn), seed)
+
+
+def test_a_full_record_pauses_and_goes_on(monkeypatch):
+    """Steps recorded beyond the record's size: the loop stops between two of its calls, the
+    record is replayed, and it goes on where it stopped."""
+    monkeypatch.setattr(learning, "STEP_CAP", 3)
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=4 * HOUR)
+    both(scenario, 5)
+
+
+def test_an_interrupted_run_bit_for_bit():
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=12 * HOUR)
+    summaries = []
+    for engine in ("simpy", "kernel"):
+        calls = []
+        sim = Simulation(scenario, 2, engine=engine)
+        result = sim.run(should_stop=lambda calls=calls: calls.append(0) or len(calls) > 4)
+        assert result.interrupted and result.sim_ms == 4 * HOUR
+        summaries.append(_summary(result))
+    assert summaries[1] == summaries[0]
+
+
+def test_what_the_loop_does_not_run_falls_back_to_simpy():
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=HOUR)
+    configs = dict(scenario.learning.learners)
+    boltzmann = attrs.evolve(configs["dyna_q_plus"], planning_choice="boltzmann")  # D-17
+    cases = {
+        "planning_choice": [("dyna_q_plus", boltzmann)],
+        "of kind 'fixed'": [
+            ("q_learning", configs["q_learning"]),
+            ("p", Learner(kind="fixed", policy="paper")),
+        ],
+        "tick integrator": list(configs.items()),
+    }
+    for why, learners_ in cases.items():
+        world = _with(scenario, (tuple(learners_), learners_[0][0], "shared"))
+        if why == "tick integrator":
+            world = attrs.evolve(world, model=attrs.evolve(world.model, integrator="tick"))
+        assert why in kernel.learning_unsupported(world, learners_)
+        assert Simulation(world, 0, engine="kernel").engine == "simpy"
+    # Someone listening, or an outside agent: SimPy, which makes the records.
+    assert Simulation(scenario, 0, engine="kernel", subscribers=[print]).engine == "simpy"
+    assert Simulation(scenario, 0, engine="kernel", external=True).engine == "simpy"
+    sim = Simulation(scenario, 0, engine="kernel")
+    with pytest.raises(RuntimeError, match="engine='simpy'"):
+        sim.add_process(lambda name, env, robot: None)
+    with pytest.raises(ValueError, match="engine must be"):
+        Simulation(scenario, 0, engine="numba")
+
+
+def test_the_runner_uses_the_loop_where_it_pays(monkeypatch, tmp_path):
+    """``auto`` runs an untraced run in the loop where numba is loaded; a traced one on SimPy.
+    The summaries are the same either way (the judging too)."""
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=6 * HOUR)
+    out = {}
+    for variable in ("simpy", "kernel"):
+        monkeypatch.setenv("MINISIM_ENGINE", variable)
+        summary = execute(RunSpec(scenario, 4, summary=tmp_path / f"{variable}.json")).summary
+        summary.pop("wall_seconds")
+        out[variable] = summary
+    assert out["kernel"] == out["simpy"]
+    monkeypatch.delenv("MINISIM_ENGINE")
+    import minisim.sim.kernel.loop  # noqa: F401  (numba loaded: auto uses it)
+    from minisim.runner.run import Run
+
+    assert Run(RunSpec(scenario, 4)).simulation.engine == "kernel"
+    traced = Run(RunSpec(scenario, 4, trace=tmp_path / "t.mcap"))
+    assert traced.simulation.engine == "simpy"
+    traced.abort()
+    assert Run(RunSpec(scenario, 4, series=True)).simulation.engine == "simpy"
+
+
+@pytest.mark.slow
+def test_a_changed_rule_in_another_file_recompiles_the_loop(tmp_path):
+    """numba checks a cached function against its own file only (a rule changed in another
+    file leaves the cached loop as it was); freshness.keep_fresh compiles it again."""
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    rule = "from numba import njit\n\n@njit(cache=True)\ndef rule(x):\n    return x + {}\n"
+    (pkg / "rule.py").write_text(rule.format(1))
+    (pkg / "loop.py").write_text(
+        textwrap.dedent(
+            """
+            import os
+            from pathlib import Path
+            from numba import njit
+            from pkg.rule import rule
+            from minisim.sim.kernel.freshness import keep_fresh
+
+            @njit(cache=True)
+            def loop(x):
+                return rule(x) * 10
+
+            if os.environ.get("FRESH"):
+                keep_fresh(loop, Path(__file__).parent)
+            """
+        )
+    )
+
+    def answer(fresh: bool) -> int:
+        env = {k: v for k, v in os.environ.items() if k != "FRESH"} | (
+            {"FRESH": "1"} if fresh else {}
+        )
+        done = subprocess.run(
+            [sys.executable, "-c", "from pkg.loop import loop; print(loop(1))"],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        return int(done.stdout)
+
+    assert answer(True) == 20
+    (pkg / "rule.py").write_text(rule.format(2))
+    assert answer(False) == 20  # numba's own check: the loop compiled with the old rule
+    assert answer(True) == 30
