@@ -6,9 +6,11 @@ simulated time (the floor any tick-by-tick design pays), all measured in this pr
 
 Then issue 30's ratios, each against that bare clock: the whole ``minisim run`` (a process of
 its own: start-up, the run, judging the greedy policies, the trace), the same with
-``--no-trace``, and the simulation alone; the share of the run that judging takes (the same
-run with ``metrics.judge_households = 0``, in this process) and the trace's cost (with / without,
-whole processes).
+``--no-trace``, and the simulation alone, on the SimPy path and in the compiled loop (an
+untraced run in a sweep's or a study's worker, ``Simulation(engine="kernel")``; loaded before
+timing, its load given beside); the share of the run that judging takes (the same run with
+``metrics.judge_households = 0``, in this process) and the trace's cost (with / without, whole
+processes).
 
     python benchmarks/bench_run.py [--repeats 5] [--tick-repeats 3] [--scenario PATH]
 """
@@ -45,10 +47,20 @@ def bare_ticks(duration_ms: int, tick_ms: int) -> float:
     return time.perf_counter() - t0
 
 
-def timed(scenario, seed: int) -> tuple[float, int]:
+def timed(scenario, seed: int, engine: str = "simpy") -> tuple[float, int]:
     """The simulation's own wall time (RunResult.wall_seconds) and its number of behaviours."""
-    result = simulation.run(scenario, seed)
+    result = simulation.run(scenario, seed, engine=engine)
     return result.wall_seconds, result.robots["robot"].tally.actions
+
+
+def kernel_times(scenario, repeats: int) -> tuple[float, float]:
+    """The compiled loop's load (numba and the cached loop, the first run's extra) and its
+    median run of the same seeds."""
+    t0 = time.perf_counter()
+    first, _ = timed(scenario, 0, "kernel")
+    load = time.perf_counter() - t0
+    runs = [timed(scenario, i, "kernel")[0] for i in range(repeats)]
+    return load - min(runs), statistics.median(runs)
 
 
 def main() -> None:
@@ -129,10 +141,16 @@ def ratios(args, scenario, t_sim: float, t_bare: float) -> None:
         without_judge.append(judged(args.scenario, i, 0))
     t_run, t_untraced = statistics.median(traced), statistics.median(untraced)
     t_judge = statistics.median(with_judge) - statistics.median(without_judge)
+    exact = attrs.evolve(scenario, model=attrs.evolve(scenario.model, integrator="exact"))
+    t_load, t_kernel = kernel_times(exact, args.repeats)
     print(f"issue 30's ratios (medians of {args.repeats}; bare clock {t_bare:.3f} s):")
     print(f"  minisim run, whole process  : {t_run:.3f} s  {t_run / t_bare:.2f}x (target 0.35x)")
     print(f"  the same with --no-trace    : {t_untraced:.3f} s  {t_untraced / t_bare:.2f}x")
-    print(f"  the simulation alone        : {t_sim:.3f} s  {t_sim / t_bare:.2f}x (target 0.15x)")
+    print(f"  the simulation alone, SimPy : {t_sim:.3f} s  {t_sim / t_bare:.2f}x (target 0.15x)")
+    print(
+        f"  ... in the compiled loop    : {t_kernel:.3f} s  {t_kernel / t_bare:.2f}x "
+        f"(target 0.15x; loading it once: {t_load:.2f} s)"
+    )
     print(
         f"  judging the greedy policies : {t_judge:.3f} s, {t_judge / t_run:.0%} of the run"
         " (target 15%)"

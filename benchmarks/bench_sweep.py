@@ -4,13 +4,16 @@
    of the whole sweep (worker start-up, dispatch and the fsynced results file included), and
    where the time goes per run (in the worker: simulation, summary; outside it: the rest).
 2. The speedup of 2 workers over 1 on a smaller batch (``--batch`` runs, ``--repeats`` times each,
-   interleaved so machine noise hits both alike): median wall times and their ratio. Beside it,
+   interleaved so machine noise hits both alike): median wall times and their ratio. The batch
+   must be long against the pool's start-up, which does not parallelise: 100 five-day runs are
+   about 7 s of work since runs take 0.07 s in the compiled loop (20 runs were 8 s at 0.4 s a
+   run, and are now 1.5 s, a fifth of it the start-up). Beside it,
    the same ratio for a bare busy loop in 1 and 2 processes, measured just before each pair: the
    parallelism the machine actually offered (on a shared VM it is often well below 2).
 
 Targets on a 2-core machine: part 1 under 2 minutes, part 2 at least 1.8x.
 
-    python benchmarks/bench_sweep.py [--runs 200] [--batch 20] [--repeats 3] [--duration 5d]
+    python benchmarks/bench_sweep.py [--runs 200] [--batch 100] [--repeats 3] [--duration 5d]
 """
 
 from __future__ import annotations
@@ -81,7 +84,7 @@ def timed_sweep(path: Path, out: Path, workers: int) -> tuple[float, list[dict]]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
-    parser.add_argument("--batch", type=int, default=20)
+    parser.add_argument("--batch", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--duration", default="5d")
     parser.add_argument("--workers", type=int, default=bk.default_workers())
