@@ -287,3 +287,70 @@ def test_a_changed_rule_in_another_file_recompiles_the_loop(tmp_path):
     (pkg / "rule.py").write_text(rule.format(2))
     assert answer(False) == 20  # numba's own check: the loop compiled with the old rule
     assert answer(True) == 30
+
+
+def test_a_full_event_queue_falls_back_to_simpy(monkeypatch):
+    """More events at once than the loop's queue holds: the run goes on SimPy, from the start,
+    the same run."""
+    from minisim.sim.kernel import inputs
+
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=3 * HOUR)
+    reference = Simulation(scenario, 6).run()
+    monkeypatch.setattr(inputs, "HEAP", 2)  # three people start at once: more than two events
+    sim = Simulation(scenario, 6, engine="kernel")
+    assert sim.engine == "kernel"
+    result = sim.run()
+    assert sim.engine == "simpy"
+    assert _summary(result) == _summary(reference)
+
+
+def _wild(scenario, median_ms, sigma):
+    """The wait behaviour's duration a lognormal of this median and sigma."""
+    from minisim.model.distributions import LogNormal
+    from minisim.model.spaces import BEHAVIOURS
+
+    wait = BEHAVIOURS.index("wait")
+    behaviours = list(scenario.model.behaviours)
+    duration = LogNormal(median_ms=median_ms, sigma=sigma)
+    behaviours[wait] = attrs.evolve(behaviours[wait], duration=duration)
+    model = attrs.evolve(scenario.model, behaviours=tuple(behaviours))
+    return attrs.evolve(scenario, model=model)
+
+
+@pytest.mark.parametrize(("median", "sigma"), [(20_000, 5000.0), (1e307, 10.0)])
+def test_a_duration_the_simpy_path_cannot_draw_raises_the_same(median, sigma):
+    """``math.exp`` out of range (sigma 5000), or a finite exp times a huge median rounded from
+    infinity: the compiled loop raises what the SimPy path raises, learning or acting by a
+    fixed policy."""
+    from minisim.model.spaces import BEHAVIOURS
+    from minisim.runner import policy_value as pv
+
+    scenario = _wild(attrs.evolve(load_scenario(LOCKDOWN), duration_ms=DAY), median, sigma)
+    errors = {}
+    for seed in range(20):  # a household whose first long wait overflows (else it outlasts)
+        for engine in ("simpy", "kernel"):
+            try:
+                Simulation(scenario, seed, engine=engine).run()
+            except OverflowError as exc:
+                errors[engine] = str(exc)
+        if errors:
+            break
+    assert errors["kernel"] == errors["simpy"]
+    errors = [errors["simpy"]]
+    assert errors[0] == (
+        "math range error" if sigma > 1000 else "cannot convert float infinity to integer"
+    )
+    policy = (BEHAVIOURS.index("wait"),) * 16
+    evaluation = pv.evaluation_scenario(scenario, [policy])
+    with pytest.raises(OverflowError, match=errors[0]):
+        pv.simpy_runs(evaluation, 0)
+    with pytest.raises(OverflowError, match=errors[0]):
+        kernel.fixed_run(scenario, 0, policy)
+
+
+def test_a_duration_beyond_int64_ends_after_the_run():
+    """A finite duration too long for int64 (a Python integer on the SimPy path): the behaviour
+    outlasts the run on both paths."""
+    scenario = _wild(attrs.evolve(load_scenario(LOCKDOWN), duration_ms=6 * HOUR), 1e20, 0.1)
+    result = both(scenario, 0)
+    assert result.robots["robot"].tally.actions >= 1

@@ -295,14 +295,19 @@ class Simulation:
             bus.emit(ev.RunStarted(0, scenario.name, seed, mode, tuple(plan), tuple(ids)))
         warmup = scenario.metrics.warmup_ms if warmup_ms is None else warmup_ms
         kernel = engine == "kernel" and not external and not bus and _compiles(scenario, plan)
+
+        def elaborate(kernel: bool) -> dict[str, _World]:
+            return {
+                name: _build_world(
+                    scenario, seed, name, ids, acting, bus, warmup, keep_steps, hourly, kernel
+                )
+                for name, (ids, acting) in plan.items()
+            }
+
+        self._elaborate = elaborate
         #: The engine the worlds run on: ``"kernel"`` (the compiled loop) or ``"simpy"``.
         self.engine = "kernel" if kernel else "simpy"
-        self.worlds = {
-            name: _build_world(
-                scenario, seed, name, learners, acting, bus, warmup, keep_steps, hourly, kernel
-            )
-            for name, (learners, acting) in plan.items()
-        }
+        self.worlds = elaborate(kernel)
         if bus:
             for world in self.worlds.values():
                 world.env.process(
@@ -347,13 +352,7 @@ class Simulation:
                 self.interrupted = True
                 break
             self.done_ms = min(until, self.done_ms + slice_ms)
-            for world in self.worlds.values():
-                if world.kernel is not None:
-                    world.kernel.advance(self.done_ms)
-                    continue
-                run_until(world.env, self.done_ms)
-                if world.lazy_samples:
-                    world.robot.flush_samples(self.done_ms)
+            self._advance_worlds(self.done_ms)
             bus.slice_ended(self.done_ms)
             if progress is not None:
                 progress(self.done_ms, total)
@@ -361,6 +360,27 @@ class Simulation:
             if world.kernel is not None:  # the learners as the SimPy path leaves them
                 world.kernel.write_back()
         self.wall_seconds += time.perf_counter() - wall0
+
+    def _advance_worlds(self, t_ms: int) -> None:
+        if self.engine == "kernel":
+            from minisim.sim.kernel import HeapOverflow
+
+            try:
+                for world in self.worlds.values():
+                    world.kernel.advance(t_ms)  # type: ignore[attr-defined]
+                return
+            except HeapOverflow:  # more events at once than the loop holds: SimPy from 0
+                self.engine = "simpy"
+                self.worlds = self._elaborate(False)
+                done = 0
+                while done < t_ms:  # slices never change the results: any will do
+                    done = min(t_ms, done + SLICE_MS)
+                    self._advance_worlds(done)
+                return
+        for world in self.worlds.values():
+            run_until(world.env, t_ms)
+            if world.lazy_samples:
+                world.robot.flush_samples(t_ms)
 
     def add_process(self, make: Callable[[str, simpy.Environment, Robot], object]) -> None:
         """Start an extra SimPy process in every world, before the run: ``make(name, env,

@@ -43,7 +43,24 @@ from typing import Any
 
 from minisim.sim.kernel.inputs import RANDOM, learning_unsupported, unsupported
 
-__all__ = ["RANDOM", "HeapOverflow", "fixed_run", "learning_unsupported", "unsupported"]
+__all__ = [
+    "RANDOM",
+    "HeapOverflow",
+    "fixed_run",
+    "learning_unsupported",
+    "unsupported",
+    "warm",
+]
+
+
+def warm() -> None:
+    """Load both of the loop's compiled forms, a fixed policy's and a learning run's (from
+    numba's cache, or compiled if there is none yet): what the worker pools' fork server does
+    once before forking, so that no worker pays for it."""
+    from minisim.sim.kernel import fixed, learning
+
+    fixed.warm()
+    learning.warm()
 
 
 def __getattr__(name: str) -> Any:

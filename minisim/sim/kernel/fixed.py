@@ -26,6 +26,16 @@ class HeapOverflow(RuntimeError):
     """The run would queue more than :data:`~minisim.sim.kernel.inputs.HEAP` events at once."""
 
 
+def stopped_short(code: int) -> Exception:
+    """What to raise for a loop that stopped short with ``code`` (its ``OVERFLOW`` slot): a full
+    queue (the caller runs SimPy instead), or what the SimPy path raises drawing that duration."""
+    if code == k.FULL:
+        return HeapOverflow(f"more than {HEAP} events queued at once")
+    if code == k.EXP_RANGE:
+        return OverflowError("math range error")
+    return OverflowError("cannot convert float infinity to integer")
+
+
 def fixed_run(
     scenario: Scenario,
     seed: int,
@@ -69,7 +79,7 @@ def fixed_run(
         None,
     )
     if s[k.OVERFLOW]:
-        raise HeapOverflow(f"more than {HEAP} events queued at once")
+        raise stopped_short(int(s[k.OVERFLOW]))
     end = scenario.duration_ms
     samples, rewards = int(s[k.N_SAMPLES]), int(s[k.N_REWARDS])
     sample_sum = float(total_of(f[k.SAMPLE_SUM], f[k.SAMPLE_C]))

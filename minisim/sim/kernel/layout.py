@@ -13,6 +13,13 @@ constants).
 
 FIXED = 1_000_000
 NEVER = 1 << 62
+#: A behaviour's duration at most (ms): beyond any run's end (a finite duration too long for
+#: int64 is kept as this, to end after the run as the SimPy path's Python integer does).
+LONGEST = 1 << 61
+#: Why the loop stopped short: its queue or stack full (the run falls back to SimPy), or a
+#: duration the SimPy path cannot draw (``math.exp`` out of range, an infinite duration
+#: rounded): the run raises what the SimPy path raises.
+FULL, EXP_RANGE, INFINITE = 1, -1, -2
 BLOCK = 1024
 URGENT, NORMAL = 0, 1
 SUCCESS, FAILED, LOST = 0, 1, 2
@@ -31,7 +38,7 @@ RUNNING, BEHAVIOUR, FEASIBLE, START_MS, LOSING, EXECUTION, WAKE = 52, 53, 54, 55
 LOST_AT, BACK_AT = 59, 61  # two each
 STATE, ASKED = 63, 65  # 64 unused (the action is the policy's, read where it is chosen)
 NEXT_SAMPLE, N_SAMPLES, N_REWARDS, N_FAILED = 66, 67, 68, 69
-OVERFLOW, STACK_N = 70, 71
+OVERFLOW, STACK_N = 70, 71  # OVERFLOW: why the loop stopped short (FULL, EXP_RANGE, INFINITE)
 STARTED, PAUSED = 72, 73  # the first events queued; stopped with a full record (learning)
 N_STEPS, N_SMP = 74, 75  # steps and samples recorded since the last drain (learning)
 POS = 76  # one per block (N_BLOCKS): the blocks' next index

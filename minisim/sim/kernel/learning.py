@@ -22,8 +22,10 @@ from minisim.learners import Boltzmann, Constant, DynaQPlus, InverseCount, QLamb
 from minisim.measure.tally import Tally
 from minisim.model.config import HOUR, Scenario
 from minisim.model.spaces import N_ACTIONS, N_STATES
+from minisim.sim.kernel import inputs
 from minisim.sim.kernel import layout as k
-from minisim.sim.kernel.inputs import HEAP, household, parameters, state
+from minisim.sim.kernel.fixed import stopped_short
+from minisim.sim.kernel.inputs import household, parameters, state
 from minisim.sim.kernel.loop import STACK, run
 
 __all__ = ["LearningWorld"]
@@ -107,7 +109,7 @@ class LearningWorld:
         self._s = state(scenario.model)
         samples = MAX_ADVANCE_MS // self.sample_ms + 2  # one slice's at most
         self._f = np.zeros(k.N_FLOATS + samples, np.float64)
-        self._heap = np.zeros((HEAP, 7), np.int64)
+        self._heap = np.zeros((inputs.HEAP, 7), np.int64)
         self._ops = np.zeros((STACK, 4), np.int64)
         self._blocks = np.empty((k.N_BLOCKS, k.BLOCK), np.float64)
         n = len(learners)
@@ -147,10 +149,8 @@ class LearningWorld:
                 until_ms,
                 self._tables,
             )
-            if s[k.OVERFLOW]:
-                from minisim.sim.kernel.fixed import HeapOverflow
-
-                raise HeapOverflow(f"more than {HEAP} events queued at once")
+            if s[k.OVERFLOW]:  # a full queue: Simulation runs SimPy instead
+                raise stopped_short(int(s[k.OVERFLOW]))
             self._drain()
             if not s[k.PAUSED]:
                 break
@@ -231,3 +231,22 @@ def _model_back(model, j, li, lt, lk, lo, lc) -> None:
     model.plannable = lk[j, k.K_PLAN, : li[j, k.L_PLAN_N]].tolist()
     model.plan = [model.records[key] for key in model.plannable]
     model.plan_version = len(model.plannable)
+
+
+def warm() -> None:
+    """Load the learning loop (one second of a Dyna-Q+ learner in the default household): the
+    first learning run after it costs only itself."""
+    from minisim.model.config import Scenario
+
+    scenario = Scenario(name="warm", duration_ms=1000)
+    metrics = scenario.metrics
+    learner = DynaQPlus(
+        N_STATES,
+        N_ACTIONS,
+        gamma=0.8,
+        step_size=InverseCount(),
+        exploration=Boltzmann(),
+        rng=np.random.default_rng(0),
+    )
+    tally = Tally(["warm"], window_ms=metrics.window_ms, warmup_ms=0, sample_ms=metrics.sample_ms)
+    LearningWorld(scenario, 0, [("warm", learner)], "warm", tally, 0).advance(1000)

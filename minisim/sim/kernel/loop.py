@@ -43,6 +43,7 @@ from minisim.sim.kernel.layout import (
     FAILURE_MS,
     FEASIBLE,
     FIXED_MS,
+    FULL,
     GAIN,
     HEAP_N,
     HELD,
@@ -152,7 +153,7 @@ STACK = 64
 def call(ops, s, op, a, b, c):
     n = s[STACK_N]
     if n == STACK:
-        s[OVERFLOW] = 1
+        s[OVERFLOW] = FULL
         return
     ops[n, 0] = op
     ops[n, 1] = a
@@ -316,6 +317,9 @@ def run(s, f, p, q, heap, ops, blocks, gens, bursts, spans, people, until, learn
                         refill(s, blocks, gens, blk)
                     x = take(s, blocks, blk)
                 d = duration_of(p, q, action, x)
+                if d < 0:  # the SimPy path raises here: the error's code, and stop
+                    s[OVERFLOW] = d
+                    continue
                 s[EXECUTION] += 1
                 s[LOSING] = 0
                 s[RUNNING] = action

@@ -34,19 +34,23 @@ from minisim.sim.kernel.layout import (
     DUR_KIND,
     DUR_SCALE,
     END_MS,
+    EXP_RANGE,
     EXPONENTIAL,
     F_SMP,
     FIXED,
+    FULL,
     GAP_MEAN,
     HEAP_N,
     HI,
     HYSTERESIS,
     IDEAL,
+    INFINITE,
     LEARNER_BLOCK,
     LEARNER_GEN,
     LEARNERS,
     LO,
     LOGNORMAL,
+    LONGEST,
     MUSIC_ON,
     N_SAMPLES,
     N_SMP,
@@ -107,7 +111,7 @@ def push(s, heap, time, priority, kind, a, b, c):
     """Queue an event, as SimPy queues one: with the next event id."""
     n = s[HEAP_N]
     if n == heap.shape[0]:
-        s[OVERFLOW] = 1
+        s[OVERFLOW] = FULL
         return
     heap[n, 0] = time
     heap[n, 1] = priority
@@ -390,19 +394,32 @@ def met_but_for(s, p, b, k):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def duration_of(p, q, b, x):
-    """Robot._samplers[b]() of the variate ``x`` it draws (DURATION_BLOCK), and D-20's scale."""
+    """Robot._samplers[b]() of the variate ``x`` it draws (DURATION_BLOCK), and D-20's scale;
+    or where the SimPy path raises, the error's code (EXP_RANGE: ``math.exp`` out of range;
+    INFINITE: an infinite duration rounded). Rounded as ``round`` rounds (half to even),
+    in floats, so a finite duration beyond the int64 range is kept as LONGEST: it ends after
+    any run's end, as the SimPy path's Python integer does."""
     kind = p[DUR_KIND + b]
     if kind == LOGNORMAL:
-        d = max(1, round(q[DUR_A + b] * math.exp(q[DUR_B + b] * x)))
+        e = math.exp(q[DUR_B + b] * x)
+        if e == math.inf:
+            return EXP_RANGE
+        v = q[DUR_A + b] * e
     elif kind == UNIFORM:
-        d = max(1, round(q[DUR_A + b] + q[DUR_B + b] * x))
+        v = q[DUR_A + b] + q[DUR_B + b] * x
     elif kind == EXPONENTIAL:
-        d = max(1, round(q[DUR_A + b] * x))
+        v = q[DUR_A + b] * x
     else:
-        d = np.int64(q[DUR_A + b])
+        v = q[DUR_A + b]
+    if v == math.inf:
+        return INFINITE
+    d = max(1.0, np.rint(v))
     if p[SCALED]:
-        d = max(1, round(d * q[DUR_SCALE]))
-    return d
+        v = d * q[DUR_SCALE]
+        if v == math.inf:
+            return INFINITE
+        d = max(1.0, np.rint(v))
+    return np.int64(d) if d < LONGEST else LONGEST
 
 
 @njit(cache=True, error_model="numpy")
