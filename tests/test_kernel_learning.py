@@ -238,24 +238,47 @@ def test_the_runner_uses_the_loop_where_it_pays(monkeypatch, tmp_path):
     traced = Run(RunSpec(scenario, 4, trace=tmp_path / "t.mcap"))
     assert traced.simulation.engine == "simpy"
     traced.abort()
-    assert Run(RunSpec(scenario, 4, series=True)).simulation.engine == "simpy"
+    assert Run(RunSpec(scenario, 4, series=True)).simulation.engine == "kernel"
+
+
+@pytest.mark.parametrize("hours", [3, 0.05])
+def test_figure_series_bit_for_bit(monkeypatch, hours):
+    """The reproduction's figure series (its per-step figures and the extra sampler of the last
+    five minutes, or of a whole run shorter than that) are the same on both engines."""
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=int(hours * HOUR))
+    out = {}
+    for variable in ("simpy", "kernel"):
+        monkeypatch.setenv("MINISIM_ENGINE", variable)
+        output = execute(RunSpec(scenario, 7, series=True, judge=False))
+        summary = output.summary
+        summary.pop("wall_seconds")
+        out[variable] = (summary, output.series)
+    assert out["kernel"] == out["simpy"]
+    tail = out["kernel"][1]["robots"]["robot"]["wellbeing_tail"]["t_s"]
+    assert len(tail) == min(300, int(hours * 3600)) and tail == sorted(tail)
 
 
 @pytest.mark.slow
-def test_a_changed_rule_in_another_file_recompiles_the_loop(tmp_path):
-    """numba checks a cached function against its own file only (a rule changed in another
-    file leaves the cached loop as it was); freshness.keep_fresh compiles it again."""
+def test_a_change_in_another_file_recompiles_the_loop(tmp_path):
+    """numba checks a cached function against its own file only: a constant changed in a third
+    file leaves the cached rule and loop as they were; freshness.keep_fresh compiles them
+    again."""
     pkg = tmp_path / "pkg"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    rule = "from numba import njit\n\n@njit(cache=True)\ndef rule(x):\n    return x + {}\n"
-    (pkg / "rule.py").write_text(rule.format(1))
+    (pkg / "const.py").write_text("K = 1\n")
+    (pkg / "rule.py").write_text(
+        "from numba import njit\nfrom pkg.const import K\n\n"
+        "@njit(cache=True)\ndef rule(x):\n    return x + K\n"
+    )
     (pkg / "loop.py").write_text(
         textwrap.dedent(
             """
             import os
+            import sys
             from pathlib import Path
             from numba import njit
+            from pkg import rule as rules
             from pkg.rule import rule
             from minisim.sim.kernel.freshness import keep_fresh
 
@@ -264,15 +287,15 @@ def test_a_changed_rule_in_another_file_recompiles_the_loop(tmp_path):
                 return rule(x) * 10
 
             if os.environ.get("FRESH"):
-                keep_fresh(loop, Path(__file__).parent)
+                keep_fresh([sys.modules[__name__], rules], Path(__file__).parent)
             """
         )
     )
 
     def answer(fresh: bool) -> int:
-        env = {k: v for k, v in os.environ.items() if k != "FRESH"} | (
-            {"FRESH": "1"} if fresh else {}
-        )
+        env = {k: v for k, v in os.environ.items() if k != "FRESH"}
+        if fresh:
+            env["FRESH"] = "1"
         done = subprocess.run(
             [sys.executable, "-c", "from pkg.loop import loop; print(loop(1))"],
             cwd=tmp_path,
@@ -284,8 +307,8 @@ def test_a_changed_rule_in_another_file_recompiles_the_loop(tmp_path):
         return int(done.stdout)
 
     assert answer(True) == 20
-    (pkg / "rule.py").write_text(rule.format(2))
-    assert answer(False) == 20  # numba's own check: the loop compiled with the old rule
+    (pkg / "const.py").write_text("K = 2\n")
+    assert answer(False) == 20  # numba's own check: both compiled with the old constant
     assert answer(True) == 30
 
 

@@ -21,12 +21,10 @@ from __future__ import annotations
 from typing import Any
 
 import attrs
-import simpy
 
 from minisim.model.config import HOUR, MINUTE, SECOND
 from minisim.model.spaces import PAPER_POLICY
 from minisim.sim.results import RunResult
-from minisim.sim.robot import Robot
 from minisim.sim.simulation import Simulation
 
 Q_STAR_EXECUTIONS = 400
@@ -44,27 +42,22 @@ class RunOutput:
     series: dict[str, Any]
 
 
-def _after(env: simpy.Environment, delay_ms: int, process):
-    yield env.timeout(delay_ms)
-    yield from process
-
-
 def add_tail_samplers(sim: Simulation) -> dict[str, tuple[list[int], list[float]]]:
     """Sample every robot's wellbeing finely over the run's last :data:`TAIL_MS` (before running);
     returns the (times, values) lists the samplers fill, per robot."""
     start = max(0, sim.scenario.duration_ms - TAIL_MS)
     tails: dict[str, tuple[list[int], list[float]]] = {}
 
-    def sampler(name: str, env: simpy.Environment, robot: Robot):
+    def recorder(name: str):
         times, values = tails[name] = ([], [])
 
         def record(t_ms: int, w: float) -> None:
             times.append(t_ms)
             values.append(w)
 
-        return _after(env, start, robot.sampler(TAIL_SAMPLE_MS, record))
+        return record
 
-    sim.add_process(sampler)
+    sim.add_sampler(start, TAIL_SAMPLE_MS, recorder)
     return tails
 
 

@@ -178,7 +178,7 @@ class Run:
                 warmup_ms=spec.warmup_ms,
                 keep_steps=spec.keep_steps,
                 hourly=spec.hourly,
-                engine=_engine(subs, external, spec.series),
+                engine=_engine(subs, external),
             )
             self._tails = None
             if spec.series:
@@ -275,12 +275,11 @@ class Run:
         self._claim.release()
 
 
-def _engine(subscribers: list, external: bool, series: bool) -> str:
+def _engine(subscribers: list, external: bool) -> str:
     """The engine of a run: the compiled loop where nothing watches the run as it goes (no
-    trace, no outside agent, no figure series' samplers) and :func:`~minisim.runner.engine.
-    use_kernel` says it pays (a pool's worker; numba loaded already), else SimPy. Both give the
-    same run to the bit."""
-    if subscribers or external or series:
+    trace, no outside agent) and :func:`~minisim.runner.engine.use_kernel` says it pays (a
+    pool's worker; numba loaded already), else SimPy. Both give the same run to the bit."""
+    if subscribers or external:
         return "simpy"
     from minisim.runner.engine import use_kernel
 

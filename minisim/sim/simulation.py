@@ -229,6 +229,12 @@ def _compiles(scenario: Scenario, plan: dict[str, tuple[list[str], str | None]])
     )
 
 
+def _after(env: simpy.Environment, delay_ms: int, process):
+    """SimPy process: ``process``, started ``delay_ms`` from now."""
+    yield env.timeout(delay_ms)
+    yield from process
+
+
 class Simulation:
     """One run, elaborated: the worlds (one in shared mode, one per learner in twins mode) with
     their SimPy environments, robots and learners, ready to advance.
@@ -316,6 +322,7 @@ class Simulation:
         self.done_ms = 0
         self.wall_seconds = 0.0
         self.interrupted = False
+        self._samplers: list[tuple[int, int, Callable[[str], Callable[[int, float], None]]]] = []
 
     def run(
         self,
@@ -372,6 +379,9 @@ class Simulation:
             except HeapOverflow:  # more events at once than the loop holds: SimPy from 0
                 self.engine = "simpy"
                 self.worlds = self._elaborate(False)
+                samplers, self._samplers = self._samplers, []
+                for start, every, make in samplers:
+                    self.add_sampler(start, every, make)
                 done = 0
                 while done < t_ms:  # slices never change the results: any will do
                     done = min(t_ms, done + SLICE_MS)
@@ -381,6 +391,21 @@ class Simulation:
             run_until(world.env, t_ms)
             if world.lazy_samples:
                 world.robot.flush_samples(t_ms)
+
+    def add_sampler(
+        self, start_ms: int, every_ms: int, make: Callable[[str], Callable[[int, float], None]]
+    ) -> None:
+        """Sample every robot's wellbeing every ``every_ms`` from ``start_ms`` (before the run),
+        handing ``(t_ms, wellbeing)`` to ``make(name)``'s recorder: a finer sampler for a figure
+        (it only reads the drives: the results stay as they were). On either engine."""
+        for name, world in self.worlds.items():
+            record = make(name)
+            if world.kernel is not None:
+                world.kernel.add_sampler(start_ms, every_ms, record)  # type: ignore[attr-defined]
+            else:
+                robot = world.robot
+                world.env.process(_after(world.env, start_ms, robot.sampler(every_ms, record)))
+        self._samplers.append((start_ms, every_ms, make))
 
     def add_process(self, make: Callable[[str, simpy.Environment, Robot], object]) -> None:
         """Start an extra SimPy process in every world, before the run: ``make(name, env,

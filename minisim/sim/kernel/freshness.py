@@ -1,18 +1,21 @@
 """Keeping numba's on-disk cache of the compiled loop true to the source.
 
 numba checks a cached function against its own file only: the loop (``loop.py``) compiled
-with an earlier ``rules.py`` or ``learners.py`` inlined would load unchanged after a change of
-those files alone (a ``git pull`` that touches only them), and run the old rules. So the
-digest of every source file of the package, with numba's version, is kept beside the cache;
-when it differs, the loop's cache index is emptied (``FunctionCache.flush``) and the next call
-compiles it again.
+with an earlier ``rules.py`` or ``learners.py`` inlined, or a rule compiled with an earlier
+constant of ``layout.py``, would load unchanged after a change of those files alone (a ``git
+pull`` that touches only them), and run the old rules (or, with an old slot number, write
+where it should not). So the digest of every source file of the package, with numba's
+version, is kept beside the cache; when it differs, the cache index of every compiled function
+of the package is emptied (``FunctionCache.flush``) and the next call compiles them again.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+from collections.abc import Iterable
 from pathlib import Path
+from types import ModuleType
 
 #: The file beside numba's cache that holds the digest its entries were compiled from.
 STAMP = "minisim-kernel.digest"
@@ -29,21 +32,27 @@ def source_digest(folder: Path) -> str:
     return h.hexdigest()
 
 
-def keep_fresh(dispatcher: object, folder: Path) -> bool:
-    """Empty ``dispatcher``'s cache if it may have been compiled from other sources than
-    ``folder``'s; True if it did. A cache that cannot be read or written is left to numba."""
-    cache = getattr(dispatcher, "_cache", None)
-    path = getattr(cache, "cache_path", None)
-    if path is None:  # no cache (cache=False, or a numba without this attribute)
+def keep_fresh(modules: Iterable[ModuleType], folder: Path) -> bool:
+    """Empty the cache of every numba function of ``modules`` if any may have been compiled
+    from other sources than ``folder``'s; True if it did. A cache that cannot be read or
+    written is left to numba."""
+    caches = [
+        obj._cache
+        for module in modules
+        for obj in vars(module).values()
+        if hasattr(obj, "py_func") and getattr(getattr(obj, "_cache", None), "cache_path", None)
+    ]
+    if not caches:  # no cache (cache=False, or a numba without these attributes)
         return False
-    stamp = Path(path) / STAMP
+    stamp = Path(caches[0].cache_path) / STAMP
     digest = source_digest(folder)
     try:
         if stamp.read_text(encoding="ascii") == digest:
             return False
     except OSError:
         pass
-    cache.flush()  # type: ignore[union-attr]
+    for cache in caches:
+        cache.flush()
     with contextlib.suppress(OSError):
         stamp.write_text(digest, encoding="ascii")
     return True

@@ -160,6 +160,7 @@ def state(model: Model) -> np.ndarray:
     s[k.LOST_AT : k.LOST_AT + 2] = -1
     s[k.BACK_AT : k.BACK_AT + 2] = -1
     s[k.POS : k.POS + k.N_BLOCKS] = k.BLOCK  # every block empty: drawn at first use
+    s[k.NEXT_TAIL] = k.NEVER  # no extra sampler
     return s
 
 

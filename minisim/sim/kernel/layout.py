@@ -41,7 +41,8 @@ NEXT_SAMPLE, N_SAMPLES, N_REWARDS, N_FAILED = 66, 67, 68, 69
 OVERFLOW, STACK_N = 70, 71  # OVERFLOW: why the loop stopped short (FULL, EXP_RANGE, INFINITE)
 STARTED, PAUSED = 72, 73  # the first events queued; stopped with a full record (learning)
 N_STEPS, N_SMP = 74, 75  # steps and samples recorded since the last drain (learning)
-POS = 76  # one per block (N_BLOCKS): the blocks' next index
+NEXT_TAIL, N_TAIL = 76, 77  # an extra sampler's next instant (NEVER: none), its records
+POS = 78  # one per block (N_BLOCKS): the blocks' next index
 
 # Slots of f.
 BEFORE, DEFICIT = 0, 4
@@ -62,7 +63,8 @@ BOOST_USER, BOOST_MUSIC = 102, 106  # four each: 1 if the stimulus boosts the mo
 RANDOM_AGENT = 110  # 1: no policy, a behaviour drawn at random at every decision (D-22)
 LEARNERS, ACTING = 111, 112  # learners in the world (0: a fixed policy), the one that acts
 STEP_CAP, SMP_CAP = 113, 114  # the records' capacities
-N_PARAMS = 115
+TAIL_EVERY, TAIL_AT = 115, 116  # an extra sampler's period, where in f its samples go
+N_PARAMS = 117
 
 # Slots of q.
 IDEAL, DIVISOR, THRESHOLD = 0, 4, 8

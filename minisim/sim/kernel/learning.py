@@ -13,7 +13,7 @@ checkpoints and any reader then read as usual.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -125,7 +125,20 @@ class LearningWorld:
         )
         self._sinks = [tally.learner_sink(lid) for lid in names]
         self._samples_done = 0  # samples replayed into the tally so far
+        self._tail: tuple[int, int, Callable[[int, float], None]] | None = None
+        self._tail_done = 0
         self.done_ms = 0
+
+    def add_sampler(self, start_ms: int, every_ms: int, record: Callable[[int, float], None]):
+        """Also hand ``record`` the wellbeing every ``every_ms`` from ``start_ms`` (before the
+        run; one such sampler): what a sampler process started then records."""
+        if self._tail is not None or self.done_ms:
+            raise RuntimeError("one extra sampler, added before the run")
+        s, p = self._s, self._p
+        p[k.TAIL_EVERY], p[k.TAIL_AT] = every_ms, len(self._f)
+        s[k.NEXT_TAIL] = start_ms
+        self._f = np.concatenate([self._f, np.zeros(MAX_ADVANCE_MS // every_ms + 2)])
+        self._tail = (start_ms, every_ms, record)
 
     def advance(self, until_ms: int) -> None:
         """Run every event before ``until_ms`` (at most :data:`MAX_ADVANCE_MS` on), the
@@ -181,6 +194,13 @@ class LearningWorld:
         self._samples_done = first + samples
         s[k.N_STEPS] = 0
         s[k.N_SMP] = 0
+        if self._tail is not None:
+            start, every, keep = self._tail
+            at, n, done = int(self._p[k.TAIL_AT]), int(s[k.N_TAIL]), self._tail_done
+            for i, w in enumerate(self._f[at : at + n].tolist()):
+                keep(start + (done + i) * every, w)
+            self._tail_done = done + n
+            s[k.N_TAIL] = 0
 
     def write_back(self) -> None:
         """The loop's tables into the Python learners: Q, the counts, α, t_A, the row maxima,

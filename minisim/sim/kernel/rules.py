@@ -54,12 +54,14 @@ from minisim.sim.kernel.layout import (
     MUSIC_ON,
     N_SAMPLES,
     N_SMP,
+    N_TAIL,
     NEED_MUSIC,
     NEED_TRUTH,
     NEED_USER,
     NEUMAIER,
     NEVER,
     NEXT_SAMPLE,
+    NEXT_TAIL,
     NO_BURSTS,
     NORMALS,
     NOW,
@@ -76,6 +78,8 @@ from minisim.sim.kernel.layout import (
     SEQ_MODE,
     SEQ_OFFSET,
     TABLE_BURSTS,
+    TAIL_AT,
+    TAIL_EVERY,
     THRESHOLD,
     TICK,
     TICK_MS,
@@ -218,10 +222,26 @@ def total_of(total, c):
 # ------------------------------------------------------------------ the drive clock
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def wellbeing_at(s, q, ts, tick_ms, neumaier):
+    """Eq. 10 at instant ``ts``, from the clock as it was last synced (closed form)."""
+    k = ts // tick_ms - s[TICK]
+    total, c = 0.0, 0.0
+    for i in range(4):
+        x = s[V + i] + k * s[R + i]
+        if x <= s[LO + i]:
+            x = s[LO + i]
+        elif x >= s[HI + i]:
+            x = s[HI + i]
+        total, c = add(total, c, abs(x / FIXED - q[IDEAL + i]), neumaier)
+    return 100.0 - total_of(total, c) / 4
+
+
 @njit(cache=True, error_model="numpy")
 def samples_upto(s, f, p, q, t):
     """LazySamples.due(t): the wellbeing samples at instants up to ``t``, from the clock as it
-    was last synced (closed form), into the value's sum when in [warm-up, end)."""
+    was last synced (closed form), into the value's sum when in [warm-up, end); and an extra
+    sampler's (Simulation.add_sampler), into its record."""
     ts = s[NEXT_SAMPLE]
     tick_ms, end, warm, every, neumaier = (
         p[TICK_MS],
@@ -231,16 +251,7 @@ def samples_upto(s, f, p, q, t):
         p[NEUMAIER],
     )
     while ts <= t and ts < end:
-        k = ts // tick_ms - s[TICK]
-        total, c = 0.0, 0.0
-        for i in range(4):
-            x = s[V + i] + k * s[R + i]
-            if x <= s[LO + i]:
-                x = s[LO + i]
-            elif x >= s[HI + i]:
-                x = s[HI + i]
-            total, c = add(total, c, abs(x / FIXED - q[IDEAL + i]), neumaier)
-        w = 100.0 - total_of(total, c) / 4
+        w = wellbeing_at(s, q, ts, tick_ms, neumaier)
         if p[LEARNERS]:  # into the record, for the tally (its times: every sample_ms from 0)
             f[F_SMP + s[N_SMP]] = w
             s[N_SMP] += 1
@@ -249,13 +260,19 @@ def samples_upto(s, f, p, q, t):
             s[N_SAMPLES] += 1
         ts += every
     s[NEXT_SAMPLE] = ts
+    ts = s[NEXT_TAIL]
+    while ts <= t and ts < end:
+        f[p[TAIL_AT] + s[N_TAIL]] = wellbeing_at(s, q, ts, tick_ms, neumaier)
+        s[N_TAIL] += 1
+        ts += p[TAIL_EVERY]
+    s[NEXT_TAIL] = ts
 
 
 @njit(cache=True, error_model="numpy")
 def sync(s, f, p, q):
     """ExactClock.sync: every tick up to now, in closed form (the samples due first)."""
     t = s[NOW]
-    if t >= s[NEXT_SAMPLE]:
+    if t >= s[NEXT_SAMPLE] or t >= s[NEXT_TAIL]:
         samples_upto(s, f, p, q, t)
     now_tick = t // p[TICK_MS]
     k = now_tick - s[TICK]
