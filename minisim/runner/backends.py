@@ -122,6 +122,31 @@ def _no_working_directory_on_path():
             os.environ["PYTHONSAFEPATH"] = before
 
 
+@contextlib.contextmanager
+def _sigint_blocked():
+    """The processes started meanwhile (the fork server) ignore SIGINT from their first
+    instruction: an ignored signal stays ignored through exec, and Python keeps it so. Else a
+    Ctrl-C to the process group while the server's interpreter starts, before any of
+    minisim's code runs, kills it with a traceback. This process holds its own SIGINT back
+    meanwhile (blocked, so not lost) and takes it when the block ends: its handler asks the
+    run to stop."""
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: signals are the main thread's business
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 class ProcessBackend:
     """Local worker processes: ``workers`` for the runs, one more for retries, when needed.
 
@@ -135,17 +160,9 @@ class ProcessBackend:
         self.workers = workers
         if "forkserver" in mp.get_all_start_methods():
             self._ctx = mp.get_context("forkserver")
-            self._ctx.set_forkserver_preload(
-                [
-                    "minisim.runner",
-                    "minisim.sim.simulation",
-                    "minisim.runner.summary",
-                    "minisim.studies.sweep.runs",
-                    # The compiled fixed-policy loop, loaded once for every worker.
-                    "minisim.sim.kernel.preload",
-                ]
-            )
-            with _no_working_directory_on_path():
+            # minisim and the compiled loop, loaded once for every worker, deaf to Ctrl-C.
+            self._ctx.set_forkserver_preload(["minisim.runner.worker_preload"])
+            with _no_working_directory_on_path(), _sigint_blocked():
                 forkserver.ensure_running()
         else:  # pragma: no cover - not POSIX
             self._ctx = mp.get_context("spawn")
@@ -170,7 +187,9 @@ class ProcessBackend:
     def submit(self, lane: str, task: Task) -> cf.Future:
         try:
             return self._pool(lane).submit(_call, task)
-        except BrokenProcessPool:  # broke before its futures told us
+        except (BrokenProcessPool, EOFError, ConnectionError):
+            # Broke before its futures told us, or the fork server died (a signal to the
+            # process group while it started): a new pool (and server) for the next task.
             self.died(lane, self._generation[lane])
             return self._pool(lane).submit(_call, task)
 
