@@ -4,6 +4,7 @@ every bundled scenario, in both modes, and on learner and world settings drawn a
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import subprocess
@@ -32,7 +33,7 @@ LOCKDOWN = ROOT / "scenarios/lockdown-house.toml"
 
 
 def _learner_state(learner) -> dict:
-    """Everything a learner holds, its random stream's next draws included."""
+    """Everything a learner holds (its random blocks are checked by using it: :func:`_go_on`)."""
     out = {
         "q": learner._q,
         "n": learner._n,
@@ -47,9 +48,35 @@ def _learner_state(learner) -> dict:
         m = learner.model
         out["model"] = (m.samples, m._m2, m.outcomes, m.outcome_cdf, m.records, m.plannable)
         out["plan"] = (m.plan, m.plan_version, m.steps)
-    out["next"] = [learner._random.uniform() for _ in range(3)]
-    out["next"] += [learner._random.normal() for _ in range(3)]
     return out
+
+
+def _go_on(learner) -> list:
+    """Use a learner after its run (selections, updates with planning, raw draws): a learner
+    written back from the loop must go on exactly as the SimPy path's."""
+    out = []
+    for i in range(40):
+        s = (7 * i) % 16
+        a = learner.select(s)
+        out.append((a, tuple(learner.update(s, a, 0.25 * (i % 5) - 0.5, (s + a) % 16))))
+    out += [learner._random.uniform() for _ in range(3)]
+    return out + [learner._random.normal() for _ in range(3)]
+
+
+def _watched(sim) -> dict:
+    """What a reader can see of a run between two advances (a copy: the SimPy path's learners
+    change their lists in place as the run goes on)."""
+    return copy.deepcopy(
+        {
+            name: (
+                w.tally.actions,
+                dict(w.tally.outcomes),
+                w.tally.value(w.tally.warmup_ms, sim.done_ms),
+                [_learner_state(lr) for _, lr in w.learners],
+            )
+            for name, w in sim.worlds.items()
+        }
+    )
 
 
 def _summary(result) -> str:
@@ -58,36 +85,76 @@ def _summary(result) -> str:
     return json.dumps(summary, sort_keys=True)
 
 
-def both(scenario, seed, mode=None, warmup_ms=None, pieces=None):
-    """Run ``scenario`` on both engines (advancing through ``pieces`` if given, reading the
-    greedy policies at each) and assert that everything is the same."""
+def both(scenario, seed, mode=None, warmup_ms=None, pieces=(), keep_steps=True):
+    """Run ``scenario`` on both engines (advancing through ``pieces``, looking at what a
+    reader sees at each) and assert that everything is the same, then that the learners go
+    on the same."""
     runs = []
     for engine in ("simpy", "kernel"):
         sim = Simulation(
-            scenario, seed, mode=mode, warmup_ms=warmup_ms, keep_steps=True, engine=engine
+            scenario, seed, mode=mode, warmup_ms=warmup_ms, keep_steps=keep_steps, engine=engine
         )
-        assert sim.engine == engine
         seen = []
-        for t in pieces or ():
+        for t in pieces:
             sim.advance(t)
-            seen.append({n: w.learners[0][1].greedy_policy() for n, w in sim.worlds.items()})
+            seen.append(_watched(sim))
         result = sim.run()
+        assert sim.engine == engine  # no fallback: the loop ran it all
         runs.append((sim, result, seen))
     (a, ra, seen_a), (b, rb, seen_b) = runs
     assert seen_b == seen_a
     assert _summary(rb) == _summary(ra)
     for name in a.worlds:
         wa, wb = a.worlds[name], b.worlds[name]
-        assert attrs.asdict(wb.trajectory) == attrs.asdict(wa.trajectory)
+        if keep_steps:
+            assert attrs.asdict(wb.trajectory) == attrs.asdict(wa.trajectory)
         for (_, la), (_, lb) in zip(wa.learners, wb.learners, strict=True):
             assert _learner_state(lb) == _learner_state(la)
+            assert _go_on(lb) == _go_on(la)
     return ra
 
 
-def test_lockdown_house_bit_for_bit():
+@pytest.mark.parametrize("keep_steps", [True, False])
+def test_lockdown_house_bit_for_bit(keep_steps):
     scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=DAY)
-    result = both(scenario, 3)
+    result = both(scenario, 3, keep_steps=keep_steps)
     assert result.robots["robot"].tally.actions > 1000
+
+
+def test_what_a_reader_sees_at_every_slice_end_bit_for_bit():
+    """Advanced every 30 s, so that failed attempts straddle many ends of an advance: the loop
+    ends them in the advance SimPy ends them in (run_until's stop, not the run's end)."""
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=6 * HOUR)
+    both(scenario, 3, pieces=range(0, 6 * HOUR, 30_000), keep_steps=False)
+
+
+def test_a_fine_sample_period_bit_for_bit():
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=8 * HOUR)
+    scenario = attrs.evolve(scenario, metrics=attrs.evolve(scenario.metrics, sample_ms=100))
+    both(scenario, 2, pieces=(HOUR + 1, 3 * HOUR), keep_steps=False)
+
+
+def test_eight_learners_in_one_world_and_nine():
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=2 * HOUR)
+    kinds = ["q_learning", "q_lambda", "dyna_q_plus"]
+    configs = tuple((f"l{i}", Learner(kind=kinds[i % 3], lam=0.3)) for i in range(9))
+    both(_with(scenario, (configs[:8], "l2", "shared")), 1, keep_steps=False)
+    nine = _with(scenario, (configs, "l2", "shared"))
+    assert "more than 8" in kernel.learning_unsupported(nine, configs)
+    assert Simulation(nine, 1, engine="kernel").engine == "simpy"
+
+
+def test_greedy_learners_whose_traces_reach_zero_bit_for_bit():
+    """ε = 0 and γλ = 0.24: traces live long enough to underflow to 0.0, where the dict still
+    visits them (a signed zero each) until the sweep every 1,024 updates drops them."""
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=2 * DAY)
+    greedy = Exploration(kind="epsilon_greedy", epsilon=0.0)
+    configs = tuple(
+        (kind, Learner(kind=kind, gamma=0.8, lam=0.3, exploration=greedy))
+        for kind in ("q_lambda", "dyna_q_plus")
+    )
+    result = both(_with(scenario, (configs, "q_lambda", "shared")), 4, keep_steps=False)
+    assert result.robots["robot"].learners["q_lambda"].real_updates > 2 * 1024
 
 
 def test_twins_and_checkpoints_bit_for_bit():
@@ -137,7 +204,7 @@ def learners(draw):
                 gamma=draw(st.sampled_from([0.0, 0.8, 0.99])),
                 alpha=draw(st.sampled_from([None, None, 0.1, 1.0])),  # D-10
                 q_init=draw(st.sampled_from([0.0, 0.0, 5.0, -1.0])),  # D-15
-                lam=draw(st.sampled_from([0.0, 0.8, 1.0])),
+                lam=draw(st.sampled_from([0.0, 0.3, 0.8, 1.0])),
                 planning_steps=draw(st.sampled_from([0, 1, 10, 30])),
                 min_samples=draw(st.sampled_from([1, 2, 5])),
                 kappa=draw(st.sampled_from([0.0, 0.001, 1.0])),  # D-11
@@ -179,14 +246,15 @@ def test_a_full_record_pauses_and_goes_on(monkeypatch):
     both(scenario, 5)
 
 
-def test_an_interrupted_run_bit_for_bit():
+@pytest.mark.parametrize("stop_after", [1, 2, 5, 8, 11])
+def test_an_interrupted_run_bit_for_bit(stop_after):
     scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=12 * HOUR)
     summaries = []
     for engine in ("simpy", "kernel"):
         calls = []
-        sim = Simulation(scenario, 2, engine=engine)
-        result = sim.run(should_stop=lambda calls=calls: calls.append(0) or len(calls) > 4)
-        assert result.interrupted and result.sim_ms == 4 * HOUR
+        sim = Simulation(scenario, 3, engine=engine)
+        result = sim.run(should_stop=lambda c=calls: c.append(0) or len(c) > stop_after)
+        assert result.interrupted and result.sim_ms == stop_after * HOUR
         summaries.append(_summary(result))
     assert summaries[1] == summaries[0]
 
@@ -222,23 +290,29 @@ def test_what_the_loop_does_not_run_falls_back_to_simpy():
 def test_the_runner_uses_the_loop_where_it_pays(monkeypatch, tmp_path):
     """``auto`` runs an untraced run in the loop where numba is loaded; a traced one on SimPy.
     The summaries are the same either way (the judging too)."""
+    import minisim.sim.kernel.loop  # noqa: F401  (numba loaded: auto uses it)
+    from minisim.runner.run import Run
+
     scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=6 * HOUR)
     out = {}
     for variable in ("simpy", "kernel"):
         monkeypatch.setenv("MINISIM_ENGINE", variable)
-        summary = execute(RunSpec(scenario, 4, summary=tmp_path / f"{variable}.json")).summary
+        with Run(RunSpec(scenario, 4, summary=tmp_path / f"{variable}.json")) as run:
+            assert run.simulation.engine == variable
+            run.advance()
+            summary = run.finish().summary
         summary.pop("wall_seconds")
         out[variable] = summary
     assert out["kernel"] == out["simpy"]
     monkeypatch.delenv("MINISIM_ENGINE")
-    import minisim.sim.kernel.loop  # noqa: F401  (numba loaded: auto uses it)
-    from minisim.runner.run import Run
-
-    assert Run(RunSpec(scenario, 4)).simulation.engine == "kernel"
-    traced = Run(RunSpec(scenario, 4, trace=tmp_path / "t.mcap"))
-    assert traced.simulation.engine == "simpy"
-    traced.abort()
-    assert Run(RunSpec(scenario, 4, series=True)).simulation.engine == "kernel"
+    for spec, engine in (
+        (RunSpec(scenario, 4), "kernel"),
+        (RunSpec(scenario, 4, series=True), "kernel"),
+        (RunSpec(scenario, 4, trace=tmp_path / "t.mcap"), "simpy"),
+    ):
+        run = Run(spec)
+        assert run.simulation.engine == engine
+        run.abort()
 
 
 @pytest.mark.parametrize("hours", [3, 0.05])
@@ -312,16 +386,22 @@ def test_a_change_in_another_file_recompiles_the_loop(tmp_path):
     assert answer(True) == 30
 
 
-def test_a_full_event_queue_falls_back_to_simpy(monkeypatch):
-    """More events at once than the loop's queue holds: the run goes on SimPy, from the start,
-    the same run."""
+@pytest.mark.parametrize(("heap", "falls_at_0"), [(2, True), (12, False)])
+def test_a_full_event_queue_falls_back_to_simpy(monkeypatch, heap, falls_at_0):
+    """More events at once than the loop's queue holds, at the start or hours in: the run goes
+    on SimPy, from the start, the same run."""
     from minisim.sim.kernel import inputs
 
-    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=3 * HOUR)
-    reference = Simulation(scenario, 6).run()
-    monkeypatch.setattr(inputs, "HEAP", 2)  # three people start at once: more than two events
+    scenario = attrs.evolve(load_scenario(LOCKDOWN), duration_ms=DAY)
+    reference = Simulation(scenario, 6)
+    reference.advance(2 * HOUR)
+    seen = _watched(reference)
+    reference = reference.run()
+    monkeypatch.setattr(inputs, "HEAP", heap)  # 2: three people start at once; 12: hours in
     sim = Simulation(scenario, 6, engine="kernel")
-    assert sim.engine == "kernel"
+    sim.advance(2 * HOUR)
+    assert (sim.engine == "simpy") == falls_at_0
+    assert _watched(sim) == seen
     result = sim.run()
     assert sim.engine == "simpy"
     assert _summary(result) == _summary(reference)

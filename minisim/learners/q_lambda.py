@@ -10,7 +10,7 @@ from .step_size import StepSize
 
 # Traces shrink by γλ per step and only reach exactly 0.0 by underflow (~1 660 steps at γλ = 0.64),
 # so dropping zero entries every this many updates only bounds the dict; it never changes Q.
-_SWEEP_EVERY = 1024
+SWEEP_EVERY = 1024
 
 
 class QLambda(TabularLearner):
@@ -118,7 +118,7 @@ class QLambda(TabularLearner):
                 self._rescan(sj)
         if terminal or decay == 0.0:
             traces.clear()
-        elif self.real_updates % _SWEEP_EVERY == 0:
+        elif self.real_updates % SWEEP_EVERY == 0:
             self._traces = {j: e for j, e in traces.items() if e != 0.0}
         return k, before, alpha, delta
 

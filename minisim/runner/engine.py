@@ -16,8 +16,9 @@ if TYPE_CHECKING:  # importing this module stays cheap: the command line checks 
 #: most four households x (three learners + the oracle)).
 KERNEL_PAYS = 24
 
-#: What chooses the engine of fixed-policy runs for the whole process (``simpy``, ``kernel`` or
-#: ``auto``), over what the caller asked: to check a result against the reference path.
+#: What chooses the engine of fixed-policy runs and untraced learning runs for the whole
+#: process (``simpy``, ``kernel`` or ``auto``), over what the caller asked: to check a result
+#: against the reference path.
 ENGINE_VARIABLE = "MINISIM_ENGINE"
 ENGINES = ("auto", "kernel", "simpy")
 
@@ -29,7 +30,7 @@ def variable_error() -> str | None:
     if chosen and chosen not in ENGINES:
         return (
             f"{ENGINE_VARIABLE}={chosen!r}: expected one of {', '.join(ENGINES)} (the engine of "
-            "fixed-policy runs; unset it for auto)"
+            "fixed-policy and untraced learning runs; unset it for auto)"
         )
     return None
 

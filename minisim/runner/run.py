@@ -17,7 +17,7 @@ simulation itself), so they share one set of rules:
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -275,7 +275,7 @@ class Run:
         self._claim.release()
 
 
-def _engine(subscribers: list, external: bool) -> str:
+def _engine(subscribers: Sequence[object], external: bool) -> str:
     """The engine of a run: the compiled loop where nothing watches the run as it goes (no
     trace, no outside agent) and :func:`~minisim.runner.engine.use_kernel` says it pays (a
     pool's worker; numba loaded already), else SimPy. Both give the same run to the bit."""

@@ -183,7 +183,7 @@ class Simulation:
 
             try:
                 for world in self.worlds.values():
-                    world.kernel.advance(t_ms)  # type: ignore[attr-defined]
+                    world.kernel.advance(t_ms)  # type: ignore[union-attr]
                 return
             except HeapOverflow:  # more events at once than the loop holds: SimPy from 0
                 self.engine = "simpy"
@@ -210,7 +210,7 @@ class Simulation:
         for name, world in self.worlds.items():
             record = make(name)
             if world.kernel is not None:
-                world.kernel.add_sampler(start_ms, every_ms, record)  # type: ignore[attr-defined]
+                world.kernel.add_sampler(start_ms, every_ms, record)
             else:
                 robot = world.robot
                 world.env.process(after(world.env, start_ms, robot.sampler(every_ms, record)))

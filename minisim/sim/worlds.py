@@ -7,6 +7,8 @@ learner in twins mode) and advances them.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import attrs
 import numpy as np
 import simpy
@@ -31,6 +33,9 @@ from minisim.sim.people import build_household
 from minisim.sim.results import Trajectory
 from minisim.sim.robot import Robot
 from minisim.units import time_of_day_ms
+
+if TYPE_CHECKING:  # numba is loaded only where the loop runs
+    from minisim.sim.kernel.learning import LearningWorld
 
 
 def learner_rng(seed: int, lid: str) -> np.random.Generator:
@@ -89,7 +94,7 @@ class World:
     external: ExternalAgent | None = None
     lazy_samples: bool = False  # Robot.sample_lazily: flush them at the end of each slice
     #: The world in the compiled loop (``engine="kernel"``): then no env and no robot.
-    kernel: object | None = None
+    kernel: LearningWorld | None = None
 
     @property
     def trajectory(self) -> Trajectory | None:

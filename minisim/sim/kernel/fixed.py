@@ -30,7 +30,7 @@ def stopped_short(code: int) -> Exception:
     """What to raise for a loop that stopped short with ``code`` (its ``OVERFLOW`` slot): a full
     queue (the caller runs SimPy instead), or what the SimPy path raises drawing that duration."""
     if code == k.FULL:
-        return HeapOverflow(f"more than {HEAP} events queued at once")
+        return HeapOverflow(f"the compiled loop's queue ({HEAP} events) or call stack is full")
     if code == k.EXP_RANGE:
         return OverflowError("math range error")
     return OverflowError("cannot convert float infinity to integer")

@@ -21,21 +21,26 @@ from types import ModuleType
 STAMP = "minisim-kernel.digest"
 
 
-def source_digest(folder: Path) -> str:
-    """The digest of every ``.py`` file in ``folder`` and of numba's version."""
+def source_digest(folder: Path, *extra: Path) -> str:
+    """The digest of every ``.py`` file in ``folder``, of the ``extra`` files (constants the
+    compiled code reads from elsewhere) and of numba's version."""
     import numba
 
     h = hashlib.sha256(numba.__version__.encode())
-    for path in sorted(folder.glob("*.py")):
+    for path in [*sorted(folder.glob("*.py")), *extra]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()
 
 
-def keep_fresh(modules: Iterable[ModuleType], folder: Path) -> bool:
+def keep_fresh(modules: Iterable[ModuleType], folder: Path, *extra: Path) -> bool:
     """Empty the cache of every numba function of ``modules`` if any may have been compiled
-    from other sources than ``folder``'s; True if it did. A cache that cannot be read or
-    written is left to numba."""
+    from other sources than ``folder``'s and ``extra``'s; True if it did. A cache that cannot
+    be read or written is left to numba.
+
+    One stamp per cache folder: call it once, for every module compiled there. A process
+    still running older sources may yet save its compilations under the new stamp; the next
+    change of the sources empties them again."""
     caches = [
         obj._cache
         for module in modules
@@ -45,14 +50,15 @@ def keep_fresh(modules: Iterable[ModuleType], folder: Path) -> bool:
     if not caches:  # no cache (cache=False, or a numba without these attributes)
         return False
     stamp = Path(caches[0].cache_path) / STAMP
-    digest = source_digest(folder)
+    digest = source_digest(folder, *extra)
     try:
         if stamp.read_text(encoding="ascii") == digest:
             return False
     except OSError:
         pass
     for cache in caches:
-        cache.flush()
+        with contextlib.suppress(OSError):  # a read-only cache: numba's own checks then
+            cache.flush()
     with contextlib.suppress(OSError):
         stamp.write_text(digest, encoding="ascii")
     return True

@@ -63,8 +63,8 @@ BOOST_USER, BOOST_MUSIC = 102, 106  # four each: 1 if the stimulus boosts the mo
 RANDOM_AGENT = 110  # 1: no policy, a behaviour drawn at random at every decision (D-22)
 LEARNERS, ACTING = 111, 112  # learners in the world (0: a fixed policy), the one that acts
 STEP_CAP, SMP_CAP = 113, 114  # the records' capacities
-TAIL_EVERY, TAIL_AT = 115, 116  # an extra sampler's period, where in f its samples go
-N_PARAMS = 117
+TAIL_EVERY, TAIL_AT, TAIL_CAP = 115, 116, 117  # an extra sampler: period, where in f, room
+N_PARAMS = 118
 
 # Slots of q.
 IDEAL, DIVISOR, THRESHOLD = 0, 4, 8
@@ -85,7 +85,6 @@ NORMALS, UNIFORMS, EXPONENTIALS, SEQ_BLOCK, CHOICES = 0, 1, 2, 3, 7
 MAXL = 8
 LEARNER_BLOCK, LEARNER_GEN = 8, 6
 N_BLOCKS = LEARNER_BLOCK + 2 * MAXL
-N_GENS = LEARNER_GEN + MAXL
 BLOCK_GEN = (0, 0, 0, 1, 2, 3, 4, 5)
 N_SLOTS = POS + N_BLOCKS
 #: The block each duration kind draws from (LOGNORMAL, UNIFORM, FIXED_MS, EXPONENTIAL).

@@ -17,6 +17,8 @@ import math
 
 from numba import njit
 
+from minisim.learners.q_lambda import SWEEP_EVERY
+from minisim.model.spaces import N_ACTIONS, N_STATES
 from minisim.sim.kernel.layout import (
     BLOCK,
     BOLTZMANN,
@@ -62,9 +64,7 @@ from minisim.sim.kernel.layout import (
 )
 from minisim.sim.kernel.rules import take
 
-#: Q(λ)'s traces are swept of zeros every this many real updates (learners.q_lambda).
-SWEEP_EVERY = 1024
-N_A = 8
+N_A = N_ACTIONS
 
 
 @njit(cache=True, error_model="numpy")
@@ -131,8 +131,11 @@ def select(s, blocks, gen, li, lf, lt, lk, cdf, j, state):
         for i in range(N_A):  # only through rounding: bisect_left(cdf, cdf[-1])
             if cdf[i] >= cdf[N_A - 1]:
                 return i
+        return 0  # a NaN total (a NaN or infinite Q): bisect_left finds nothing less, 0
     if _uniform(s, blocks, gen, j) < lf[j, F_EPSILON]:
         return int(_uniform(s, blocks, gen, j) * N_A)
+    if m != m:  # max() kept a NaN first entry; row.count finds it by identity: index 0
+        return 0
     ties = 0
     first = -1
     for i in range(N_A):
@@ -225,7 +228,7 @@ def q_lambda(li, lf, lt, lk, fallen, j, st, a, r, s2):
                 fallen[sx] = 1
                 any_fallen = True
         if any_fallen:
-            for sx in range(16):
+            for sx in range(N_STATES):
                 if fallen[sx]:
                     fallen[sx] = 0
                     rescan(lt, j, sx)

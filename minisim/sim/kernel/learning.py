@@ -14,6 +14,7 @@ checkpoints and any reader then read as usual.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from operator import length_hint
 
 import numpy as np
 
@@ -49,8 +50,17 @@ def _tables(learners: Sequence[tuple[str, object]]) -> tuple[np.ndarray, ...]:
     lc = np.zeros((n, size, k.N_OUTCOMES), np.float64)
     for j, (lid, learner) in enumerate(learners):
         kind = type(learner)
-        if kind not in (QLearning, QLambda, DynaQPlus) or learner.real_updates:
+        if kind not in (QLearning, QLambda, DynaQPlus):
+            raise ValueError(f"learner {lid!r}: {kind.__name__} is not compiled")
+        drawn = length_hint(learner._random._uniforms) + length_hint(learner._random._normals)
+        if learner.real_updates or learner.planning_updates or drawn:
             raise ValueError(f"learner {lid!r}: the compiled loop starts from a fresh learner")
+        if isinstance(learner, DynaQPlus) and (
+            learner.planning_choice != "uniform"
+            or learner.model.plan_untried
+            or learner.planning_hook is not None
+        ):
+            raise ValueError(f"learner {lid!r}: only D-17's uniform planning is compiled")
         li[j, k.L_KIND] = {QLearning: k.Q_LEARNING, QLambda: k.Q_LAMBDA}.get(kind, k.DYNA_Q_PLUS)
         step = learner.step_size
         if isinstance(step, InverseCount):
@@ -107,7 +117,8 @@ class LearningWorld:
         )
         self._p, self._q = p, q
         self._s = state(scenario.model)
-        samples = MAX_ADVANCE_MS // self.sample_ms + 2  # one slice's at most
+        samples = MAX_ADVANCE_MS // self.sample_ms + 2  # one advance's at most
+        p[k.SMP_CAP] = samples
         self._f = np.zeros(k.N_FLOATS + samples, np.float64)
         self._heap = np.zeros((inputs.HEAP, 7), np.int64)
         self._ops = np.zeros((STACK, 4), np.int64)
@@ -135,9 +146,10 @@ class LearningWorld:
         if self._tail is not None or self.done_ms:
             raise RuntimeError("one extra sampler, added before the run")
         s, p = self._s, self._p
-        p[k.TAIL_EVERY], p[k.TAIL_AT] = every_ms, len(self._f)
+        room = MAX_ADVANCE_MS // every_ms + 2
+        p[k.TAIL_EVERY], p[k.TAIL_AT], p[k.TAIL_CAP] = every_ms, len(self._f), room
         s[k.NEXT_TAIL] = start_ms
-        self._f = np.concatenate([self._f, np.zeros(MAX_ADVANCE_MS // every_ms + 2)])
+        self._f = np.concatenate([self._f, np.zeros(room)])
         self._tail = (start_ms, every_ms, record)
 
     def advance(self, until_ms: int) -> None:
@@ -256,8 +268,6 @@ def _model_back(model, j, li, lt, lk, lo, lc) -> None:
 def warm() -> None:
     """Load the learning loop (one second of a Dyna-Q+ learner in the default household): the
     first learning run after it costs only itself."""
-    from minisim.model.config import Scenario
-
     scenario = Scenario(name="warm", duration_ms=1000)
     metrics = scenario.metrics
     learner = DynaQPlus(

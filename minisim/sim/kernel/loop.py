@@ -39,7 +39,6 @@ from minisim.sim.kernel.layout import (
     DUR_KIND,
     DURATION_BLOCK,
     END,
-    END_MS,
     EXECUTION,
     FAILED,
     FAILURE_MS,
@@ -176,7 +175,6 @@ def run(s, f, p, q, heap, ops, blocks, gens, bursts, spans, people, until, learn
     With learners, a full record stops the loop between two calls of the stack (``PAUSED``):
     everything it needs to go on is in the arrays, and the next call goes on from there."""
     event = np.empty(7, np.int64)
-    end = p[END_MS]
     learners = p[LEARNERS] if learning is not None else 0
     if not s[STARTED]:
         s[STARTED] = 1
@@ -303,8 +301,9 @@ def run(s, f, p, q, heap, ops, blocks, gens, bursts, spans, people, until, learn
             s[FEASIBLE] = 1 if feasible else 0
             if not feasible:
                 over = t + p[FAILURE_MS]
-                if b and over < end and (s[HEAP_N] == 0 or heap[0, 0] > over):
-                    # comes_next: its end is the run's very next event; end it now.
+                if b and over < until and (s[HEAP_N] == 0 or heap[0, 0] > over):
+                    # comes_next: its end is the run's very next event before this advance's
+                    # end (run_until's stop); end it now.
                     s[NOW] = over
                     call(ops, s, OP_ENDED, 0, 0, 0)
                 else:
@@ -485,4 +484,5 @@ def run(s, f, p, q, heap, ops, blocks, gens, bursts, spans, people, until, learn
 
 
 # numba would load run() compiled from earlier rules of another file: see freshness.py.
-keep_fresh([sys.modules[__name__], learners, rules], Path(__file__).parent)
+_SPACES = Path(__file__).parents[2] / "model" / "spaces.py"  # N_ACTIONS, N_STATES
+keep_fresh([sys.modules[__name__], learners, rules], Path(__file__).parent, _SPACES)

@@ -77,8 +77,10 @@ from minisim.sim.kernel.layout import (
     SEQ,
     SEQ_MODE,
     SEQ_OFFSET,
+    SMP_CAP,
     TABLE_BURSTS,
     TAIL_AT,
+    TAIL_CAP,
     TAIL_EVERY,
     THRESHOLD,
     TICK,
@@ -253,6 +255,9 @@ def samples_upto(s, f, p, q, t):
     while ts <= t and ts < end:
         w = wellbeing_at(s, q, ts, tick_ms, neumaier)
         if p[LEARNERS]:  # into the record, for the tally (its times: every sample_ms from 0)
+            if s[N_SMP] == p[SMP_CAP]:  # cannot happen within one advance: never write past
+                s[OVERFLOW] = FULL
+                return
             f[F_SMP + s[N_SMP]] = w
             s[N_SMP] += 1
         if ts >= warm:
@@ -262,6 +267,9 @@ def samples_upto(s, f, p, q, t):
     s[NEXT_SAMPLE] = ts
     ts = s[NEXT_TAIL]
     while ts <= t and ts < end:
+        if s[N_TAIL] == p[TAIL_CAP]:  # as above
+            s[OVERFLOW] = FULL
+            return
         f[p[TAIL_AT] + s[N_TAIL]] = wellbeing_at(s, q, ts, tick_ms, neumaier)
         s[N_TAIL] += 1
         ts += p[TAIL_EVERY]
