@@ -457,3 +457,38 @@ def test_a_duration_beyond_int64_ends_after_the_run():
     scenario = _wild(attrs.evolve(load_scenario(LOCKDOWN), duration_ms=6 * HOUR), 1e20, 0.1)
     result = both(scenario, 0)
     assert result.robots["robot"].tally.actions >= 1
+
+
+def test_compiled_reads_the_stamp_beside_the_cache(tmp_path, monkeypatch):
+    from minisim.sim.kernel import freshness
+
+    folder = tmp_path / "kernel"
+    (folder / "__pycache__").mkdir(parents=True)
+    (folder / "loop.py").write_text("X = 1\n")
+    monkeypatch.setattr(freshness, "FOLDER", folder)
+    monkeypatch.setattr(freshness, "EXTRA", ())
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    assert freshness.compiled() is False  # no stamp
+    (folder / "__pycache__" / freshness.STAMP).write_text(freshness.source_digest(folder))
+    assert freshness.compiled() is False  # no compiled loop
+    (folder / "__pycache__" / "loop.run-160.py311.nbi").write_bytes(b"")
+    assert freshness.compiled() is True
+    (folder / "loop.py").write_text("X = 2\n")
+    assert freshness.compiled() is False  # compiled from other sources
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert freshness.compiled() is None
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_a_pool_that_will_compile_says_so(tmp_path, monkeypatch, capsys, quiet):
+    """The first pool after an install compiles the loop for half a minute: the command says
+    so first (not with --quiet), rather than seem to hang."""
+    from minisim.cli import main
+    from minisim.sim.kernel import freshness
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(freshness, "compiled", lambda: False)
+    argv = ["evaluate", str(LOCKDOWN), "--seeds", "1", "--duration", "2h", "--workers", "1"]
+    assert main([*argv, *(["--quiet"] if quiet else [])]) == 0
+    err = capsys.readouterr().err
+    assert ("compiling the simulation loop" in err) != quiet

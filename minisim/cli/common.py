@@ -260,10 +260,21 @@ def run_plan(
     return outcome, rows
 
 
-def make_backend(args: argparse.Namespace, todo: int) -> Any:
+def make_backend(args: argparse.Namespace, todo: int, err: Console | None = None) -> Any:
+    """The executor's backend the options choose; ``err`` hears, unless ``--quiet``, that the
+    first pool after an install or an update compiles the simulation loop (half a minute in
+    which nothing else moves)."""
     from minisim.runner import backends as bk
 
     if args.dask is None or todo == 0:  # a pool starts no process until it has work
+        if err is not None and todo and not getattr(args, "quiet", False):
+            from minisim.sim.kernel.freshness import compiled
+
+            if compiled() is False:
+                err.print(
+                    "[dim]compiling the simulation loop (once after an install or an update, "
+                    "about half a minute)…[/dim]"
+                )
         return bk.ProcessBackend(max(1, min(args.workers or bk.default_workers(), todo)))
     try:
         backend = bk.DaskBackend(None if args.dask == "local" else args.dask, args.workers)
@@ -329,7 +340,7 @@ def plan_with_progress(
                 bar.update(task, description=f"{title}: stopping (Ctrl-C again: abandon)")
             return stop.requested
 
-        backend = make_backend(args, todo)  # before the file: a cluster error writes nothing
+        backend = make_backend(args, todo, err)  # before the file: a cluster error writes nothing
         try:
             results = rf.ResultsFile.open(path, keys, resume=args.resume)
         except (rf.ResultsError, OSError) as exc:
@@ -404,7 +415,7 @@ def evaluation_runner(
     from minisim.runner import executor as ex
     from minisim.runner import results as rf
 
-    backend = make_backend(args, 2)
+    backend = make_backend(args, 2, err)
     try:
         results = rf.ResultsFile.open(path, None, resume=True)
     except (rf.ResultsError, OSError) as exc:

@@ -68,7 +68,7 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
     out = args.out or default_out(
         DEFAULT_ROOT / outputs.safe_component(study.name), args.file, study.name
     )
-    backend = make_backend(args, 2)  # before the folder: an unreachable cluster writes nothing
+    backend = make_backend(args, 2, err)  # before the folder: an unreachable cluster writes nothing
     try:
         prepare(study, out)
     except (StudyFolderError, OSError) as exc:

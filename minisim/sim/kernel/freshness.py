@@ -13,20 +13,23 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import os
 from collections.abc import Iterable
+from importlib.metadata import version
 from pathlib import Path
 from types import ModuleType
 
 #: The file beside numba's cache that holds the digest its entries were compiled from.
 STAMP = "minisim-kernel.digest"
+#: The compiled code's sources: this package's files, and the constants it reads elsewhere.
+FOLDER = Path(__file__).parent
+EXTRA = (FOLDER.parents[1] / "model" / "spaces.py",)  # N_ACTIONS, N_STATES
 
 
 def source_digest(folder: Path, *extra: Path) -> str:
     """The digest of every ``.py`` file in ``folder``, of the ``extra`` files (constants the
     compiled code reads from elsewhere) and of numba's version."""
-    import numba
-
-    h = hashlib.sha256(numba.__version__.encode())
+    h = hashlib.sha256(version("numba").encode())  # without importing numba (0.1 s)
     for path in [*sorted(folder.glob("*.py")), *extra]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
@@ -62,3 +65,17 @@ def keep_fresh(modules: Iterable[ModuleType], folder: Path, *extra: Path) -> boo
     with contextlib.suppress(OSError):
         stamp.write_text(digest, encoding="ascii")
     return True
+
+
+def compiled() -> bool | None:
+    """Whether numba's cache beside the sources holds the loop compiled from them (False: the
+    next process that runs it compiles it, about half a minute); None if numba caches it
+    elsewhere (``NUMBA_CACHE_DIR``, or a package folder it cannot write), so nobody knows."""
+    cache = FOLDER / "__pycache__"
+    if os.environ.get("NUMBA_CACHE_DIR") or not os.access(FOLDER, os.W_OK):
+        return None
+    try:
+        fresh = (cache / STAMP).read_text(encoding="ascii") == source_digest(FOLDER, *EXTRA)
+    except OSError:
+        return False
+    return fresh and any(cache.glob("loop.run-*.nbi"))

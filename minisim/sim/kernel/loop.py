@@ -15,14 +15,13 @@ draws.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import numpy as np
 from numba import njit
 
 from minisim.model.spaces import N_ACTIONS
 from minisim.sim.kernel import learners, rules
-from minisim.sim.kernel.freshness import keep_fresh
+from minisim.sim.kernel.freshness import EXTRA, FOLDER, keep_fresh
 from minisim.sim.kernel.layout import (
     ACTING,
     ASKED,
@@ -484,5 +483,4 @@ def run(s, f, p, q, heap, ops, blocks, gens, bursts, spans, people, until, learn
 
 
 # numba would load run() compiled from earlier rules of another file: see freshness.py.
-_SPACES = Path(__file__).parents[2] / "model" / "spaces.py"  # N_ACTIONS, N_STATES
-keep_fresh([sys.modules[__name__], learners, rules], Path(__file__).parent, _SPACES)
+keep_fresh([sys.modules[__name__], learners, rules], FOLDER, *EXTRA)
