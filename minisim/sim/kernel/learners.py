@@ -108,6 +108,18 @@ def rescan(lt, j, state):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _set_q(lt, j, st, k, old, new):
+    """Q(s, a) from ``old`` to ``new``, the row's max kept exact as every Python writer keeps
+    it: ``new >= max`` is the max; ``old == max`` (and new below it) rescans; else unchanged."""
+    lt[j, T_Q, k] = new
+    m = lt[j, T_ROWMAX, st]
+    if new >= m:
+        lt[j, T_ROWMAX, st] = new
+    elif old == m:
+        rescan(lt, j, st)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def select(s, blocks, gen, li, lf, lt, lk, cdf, j, state):
     """TabularLearner.select: Boltzmann.select or EpsilonGreedy.select on the row of
     ``state`` (``cdf``: eight floats of scratch)."""
@@ -173,13 +185,7 @@ def q_learning(li, lf, lt, lk, j, st, a, r, s2):
     li[j, L_REAL] += 1
     before = lt[j, T_Q, k]
     delta = (r + lf[j, F_GAMMA] * lt[j, T_ROWMAX, s2]) - before
-    after = before + alpha * delta
-    lt[j, T_Q, k] = after
-    m = lt[j, T_ROWMAX, st]
-    if after >= m:
-        lt[j, T_ROWMAX, st] = after
-    elif before == m:
-        rescan(lt, j, st)
+    _set_q(lt, j, st, k, before, before + alpha * delta)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -315,13 +321,7 @@ def plan(s, blocks, gen, li, lf, lt, lk, lo, lc, j):
         target = r + bonus if s2 < 0 else r + bonus + gamma * lt[j, T_ROWMAX, s2]
         alpha = _count(li, lf, lt, lk, j, k) if counting else lt[j, T_ALPHA, k]
         old = lt[j, T_Q, k]
-        new = old + alpha * (target - old)
-        lt[j, T_Q, k] = new
-        m = lt[j, T_ROWMAX, st]
-        if new >= m:
-            lt[j, T_ROWMAX, st] = new
-        elif old == m:
-            rescan(lt, j, st)
+        _set_q(lt, j, st, k, old, old + alpha * (target - old))
     li[j, L_PLANNING] += steps
 
 

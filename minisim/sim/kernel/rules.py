@@ -45,8 +45,6 @@ from minisim.sim.kernel.layout import (
     HYSTERESIS,
     IDEAL,
     INFINITE,
-    LEARNER_BLOCK,
-    LEARNER_GEN,
     LEARNERS,
     LO,
     LOGNORMAL,
@@ -171,22 +169,15 @@ def pop(s, heap, out):
 def refill(s, blocks, gens, b):
     """Block ``b`` drawn anew from its Generator, when a draw finds it used up (rare: a call
     of its own, the one that takes the Generators: passing them costs a reference count each,
-    so nothing on the hot path takes them)."""
-    if b < LEARNER_BLOCK:
-        gen = gens[BLOCK_GEN[b]]
-        if b == NORMALS:
-            blocks[b, :] = gen.standard_normal(BLOCK)
-        elif b in (UNIFORMS, CHOICES):
-            blocks[b, :] = gen.random(BLOCK)
-        else:
-            blocks[b, :] = gen.standard_exponential(BLOCK)
-    else:  # a learner's uniforms or normals (RandomBlocks.uniform/normal)
-        j = (b - LEARNER_BLOCK) >> 1
-        gen = gens[LEARNER_GEN + j]
-        if (b - LEARNER_BLOCK) & 1:
-            blocks[b, :] = gen.standard_normal(BLOCK)
-        else:
-            blocks[b, :] = gen.random(BLOCK)
+    so nothing on the hot path takes them). The learners' blocks are drawn by
+    ``learners._refill``, from their own Generator alone."""
+    gen = gens[BLOCK_GEN[b]]
+    if b == NORMALS:
+        blocks[b, :] = gen.standard_normal(BLOCK)
+    elif b in (UNIFORMS, CHOICES):
+        blocks[b, :] = gen.random(BLOCK)
+    else:
+        blocks[b, :] = gen.standard_exponential(BLOCK)
     s[POS + b] = 0
 
 
