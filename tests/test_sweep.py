@@ -172,7 +172,7 @@ BAD_FILES = [
     ('seeds = 2\nmode = "twin"\n', "mode", '"shared", "twins"'),
     (
         'seeds = 2\n[grid]\n"perception.user.miss_rat" = [0, 0.1]\n',
-        'grid."perception.user.miss_rat"[0]',
+        'grid."perception.user.miss_rat": the scenario rejects every value',
         'did you mean "miss_rate"',
     ),
     (

@@ -37,6 +37,18 @@ def test_an_override_problem_is_blamed_on_the_sweep_key_without_the_loaders_note
     assert "(from override" not in issue.message
 
 
+def test_a_grid_key_every_value_fails_is_named_once_a_bad_value_by_its_index() -> None:
+    (issue,) = sweep_error('seeds = 2\n[grid]\n"person[0].jiter" = ["5min", "20min"]\n').issues
+    assert issue.key == 'grid."person[0].jiter"'
+    assert "rejects every value" in issue.message and 'did you mean "jitter"' in issue.message
+    issues = sweep_error('seeds = 2\n[grid]\n"perception.user.miss_rate" = [0.1, 2, 3]\n').issues
+    assert [i.key for i in issues] == [
+        'grid."perception.user.miss_rate"[1]',
+        'grid."perception.user.miss_rate"[2]',
+    ]
+    assert all("rejects this value" in i.message for i in issues)
+
+
 def test_a_base_scenario_that_extends_another() -> None:
     sweep = parse_sweep(
         f'scenario = "{NOISY}"\nseeds = 1\n[set]\nduration = "1h"\n'

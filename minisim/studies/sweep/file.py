@@ -363,12 +363,19 @@ def _check_scenarios(ck: Checker, parsed: dict[str, Any]) -> list[Cell]:
         return []
     axes: list[tuple[Axis, str]] = parsed["axes"]
     for axis, key in axes:
-        for j, value in enumerate(axis.values):
-            _, issues = _load(path, {**fixed, axis.path: value})
-            for issue in issues:
-                ck.error(
-                    f"{key}[{j}]", f"the scenario rejects this value: {_without_note(issue)[1]}"
-                )
+        texts = [
+            [_without_note(issue)[1] for issue in _load(path, {**fixed, axis.path: value})[1]]
+            for value in axis.values
+        ]
+        # What every value gets is the key's fault (an unknown key): said once, for the key.
+        common = set(texts[0]).intersection(*texts[1:]) if len(texts) > 1 else set()
+        for text in dict.fromkeys(texts[0]):
+            if text in common:
+                ck.error(key, f"the scenario rejects every value: {text}")
+        for j, value_texts in enumerate(texts):
+            for text in value_texts:
+                if text not in common:
+                    ck.error(f"{key}[{j}]", f"the scenario rejects this value: {text}")
     if ck.issues:
         return []
     cells: list[Cell] = []
