@@ -83,7 +83,8 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
 
         def units_text() -> str:
             failed = f", {counts['failed']} failed" if counts["failed"] else ""
-            reused = f", {counts['reused']:,} reused" if counts["reused"] else ""
+            # units a plan asked for that were made already (this folder, or earlier in this run)
+            reused = f", {counts['reused']:,} already made" if counts["reused"] else ""
             return f"· {counts['run']:,} units run{reused}{failed}"
 
         def on_stage(name: str, total: int, done: int) -> None:
@@ -118,7 +119,7 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
                 err.print(
                     f"cell {cells_done[0]}/{len(study.cells)}: world {escape(cell.world)}, "
                     f"{escape(cell.label)}: oracle {summary['oracle']['value']:.1f} "
-                    f"({time.perf_counter() - started:.0f} s, {units_text()[2:]})",
+                    f"(so far: {time.perf_counter() - started:.0f} s, {units_text()[2:]})",
                     highlight=False,
                 )
 

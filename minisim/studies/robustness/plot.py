@@ -209,7 +209,17 @@ def tte_figure(cells, axis: str, worlds: Mapping[str, str], end_h: float):
             at = end_h * (1 + 0.025 * i)
             ax.scatter(never, [at] * len(never), facecolors="none", edgecolors=colour(lid), s=40)
         ax.axhline(end_h, color="#999999", lw=0.8, ls="--")
-        ax.text(xs[0], end_h, " never (censored)", fontsize=7, va="bottom", color="#666666")
+        # Above the open markers (at most 1.05 x the end), so that it covers none of them.
+        ax.text(
+            0.99,
+            end_h * 1.09,
+            "never (censored)",
+            transform=ax.get_yaxis_transform(),
+            fontsize=7,
+            ha="right",
+            va="bottom",
+            color="#666666",
+        )
         ax.set_ylim(0, end_h * 1.18)
 
     return _axis_figure(
