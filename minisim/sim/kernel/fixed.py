@@ -58,7 +58,6 @@ def fixed_run(
     p, q = parameters(scenario, policy, warmup)
     gens, bursts, spans, people = household(scenario, seed, p, q, agent)
     s = state(scenario.model)
-    p[k.STEP_CAP] = -1  # no learner: nothing recorded
     f = np.zeros(k.N_FLOATS, np.float64)
     heap = np.zeros((HEAP, 7), np.int64)
     ops = np.zeros((STACK, 4), np.int64)

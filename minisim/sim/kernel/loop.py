@@ -186,7 +186,7 @@ def run(s, f, p, q, heap, ops, blocks, gens, bursts, spans, people, until, learn
         call(ops, s, OP_REFRESH, 1, 0, 0)
         call(ops, s, OP_REFRESH, 0, 0, 0)
     while not s[OVERFLOW]:
-        if s[N_STEPS] == p[STEP_CAP]:  # the record is full: drained, then called again
+        if learning is not None and s[N_STEPS] == p[STEP_CAP]:  # full: drained, called again
             s[PAUSED] = 1
             return
         if s[STACK_N] == 0:
