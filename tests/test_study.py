@@ -367,6 +367,17 @@ def test_the_user_cache_gives_a_later_study_the_climbs_already_made(tmp_path, mo
             r["start"] for r in cb["oracle"]["restarts"]
         }
         assert reused
+    # the first study again in a third folder: every climb comes from the cache, and the folder
+    # keeps them all the same (it reruns from its own files, whatever becomes of the cache)
+    prepare(first, tmp_path / "c")
+    c = run_study(first, tmp_path / "c", InlineBackend())
+    kept = {}
+    for path in (tmp_path / "c" / "oracles").glob("*.json"):
+        kept.update(json.loads(path.read_text())["climbs"])
+    for cell in c["cells"]:
+        starts = {r["start"] for r in cell["oracle"]["restarts"]}
+        assert cell["oracle"]["climbs_from_cache"] == len(starts)
+        assert starts <= set(kept)
 
 
 def test_plot_draws_a_finished_study_again_and_refuses_other_folders(finished, tmp_path):

@@ -60,15 +60,30 @@ class Climbs:
         if cache is not None:
             self.paths.append(cache / "oracles" / f"{key}.json")
         self.by_start: dict[str, dict[str, Any]] = {}
-        self.from_cache = 0
+        self.cached: set[str] = set()  # starts whose climbs only the user cache held
         for i, path in enumerate(self.paths):
             for start, record in _read(path).items():
                 if start not in self.by_start:
                     self.by_start[start] = record
-                    self.from_cache += i > 0
+                    if i > 0:
+                        self.cached.add(start)
+        self._in_folder = set(self.by_start) - self.cached
+        self.used: set[str] = set()  # the starts asked for (:func:`find`)
+
+    @property
+    def from_cache(self) -> int:
+        """How many of the climbs asked for came from the user cache."""
+        return len(self.used & self.cached)
+
+    def keep(self) -> None:
+        """Write the climbs to the study's folder if it lacks some (read from the user cache):
+        a study reruns from its own folder, whatever becomes of the cache."""
+        if not self._in_folder.issuperset(self.by_start):
+            self.save()
 
     def save(self) -> None:
         data = {"version": VERSION, "key": self.key, "climbs": self.by_start}
+        self._in_folder = set(self.by_start)
         for path in self.paths:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -113,6 +128,7 @@ def find(
             continue
         seen.add(policy)
         start = policy_digest(policy)
+        climbs.used.add(start)
         record = climbs.by_start.get(start)
         known = record is not None
         if record is None:
@@ -123,6 +139,7 @@ def find(
         if on_climb is not None:
             on_climb(label, known)
         records.append({**record, "label": label})
+    climbs.keep()
     best = max(records, key=lambda r: (r["score"], [-a for a in r["end"]]))
     return {
         "policy": tuple(best["end"]),
