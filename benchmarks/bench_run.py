@@ -10,7 +10,9 @@ its own: start-up, the run, judging the greedy policies, the trace), the same wi
 untraced run in a sweep's or a study's worker, ``Simulation(engine="kernel")``; loaded before
 timing, its load given beside); the share of the run that judging takes (the same run with
 ``metrics.judge_households = 0``, in this process) and the trace's cost (with / without, whole
-processes).
+processes). Last, the floor of a traced run: the trace's writing alone (what the writing process
+does for one run's records, decoding them included, here in this process), which a traced
+``minisim run`` waits for whatever the simulation costs.
 
     python benchmarks/bench_run.py [--repeats 5] [--tick-repeats 3] [--scenario PATH]
 """
@@ -131,6 +133,42 @@ def judged(path: Path, seed: int, households: int | None) -> float:
     return time.perf_counter() - t0
 
 
+def writing_alone(scenario, repeats: int) -> tuple[float, int]:
+    """The trace writer's own work for one run's records: the writing process's loop (decode,
+    handle, finish the file) with its garbage-collector setting, fed one run's batches."""
+    import gc
+
+    import msgspec
+
+    from minisim import events as ev
+    from minisim.trace.core import _Core
+
+    records: list = []
+    simulation.Simulation(scenario, 0, subscribers=[records.append]).run()
+    records = [r for r in records if type(r) is not ev.Sample]  # the writer ignores them
+    encode = msgspec.msgpack.Encoder().encode
+    batches = [encode(records[i : i + 2048]) for i in range(0, len(records), 2048)]
+    decode = msgspec.msgpack.Decoder(list[ev.Record]).decode
+    times, messages = [], 0
+    threshold = gc.get_threshold()
+    gc.set_threshold(50_000, 50, 100)  # the writing process's (minisim.trace.writing_process)
+    try:
+        for _ in range(repeats):
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                core = _Core(Path(tmp) / "run.mcap", scenario, seed=0, mode="shared")
+                handlers = core.handlers
+                for data in batches:
+                    for record in decode(data):
+                        handlers[type(record)](record)
+                core.finish()
+                times.append(time.perf_counter() - t0)
+                messages = core.messages
+    finally:
+        gc.set_threshold(*threshold)
+    return statistics.median(times), messages
+
+
 def ratios(args, scenario, t_sim: float, t_bare: float) -> None:
     """Issue 30's figures, interleaved so that machine noise hits them alike."""
     traced, untraced, with_judge, without_judge = [], [], [], []
@@ -156,6 +194,11 @@ def ratios(args, scenario, t_sim: float, t_bare: float) -> None:
         " (target 15%)"
     )
     print(f"  the trace, whole processes  : {t_run / t_untraced:.2f}x without it (target 1.3x)")
+    t_write, messages = writing_alone(exact, args.repeats)
+    print(
+        f"  floor of a traced run: the trace's writing alone, {messages} messages: "
+        f"{t_write:.3f} s  {t_write / t_bare:.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -84,7 +84,9 @@ def markdown() -> str:
             default = action.default
             shown = (
                 ""
-                if default in (None, False, [], argparse.SUPPRESS) or action.nargs == 0
+                if default in (None, False, [], argparse.SUPPRESS)
+                or action.nargs == 0
+                or "(default" in (action.help or "")  # the help says it already
                 else f" (default: `{default}`)"
             )
             rows.append(f"| {_cell(what)} | {_cell(action.help or '')}{shown} |")
