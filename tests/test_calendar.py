@@ -220,6 +220,23 @@ def test_the_calendar_is_part_of_the_runs_identity_not_its_path(tmp_path):
             'arrivals = [{ between = "08:00-09:00", per_hour = 1 }]\n',
             "not arrivals",
         ),
+        (  # the expander would swap them
+            ics(WEEKDAY_EVENINGS.replace("DTEND:20200914T220000", "DTEND:20200914T100000")),
+            "",
+            r'line 8: "Evening": DTEND 20200914T100000 is before DTSTART 20200914T180000',
+        ),
+        (  # the parser would read it as floating
+            ics(WEEKDAY_EVENINGS.replace("DTSTART:", "DTSTART;TZID=Europe/Madird:")),
+            "",
+            r'line 7: "Evening": DTSTART\'s time zone "Europe/Madird" is neither an IANA time '
+            r'zone nor defined in the calendar \(a VTIMEZONE\).*did you mean "Europe/Madrid"',
+        ),
+        (  # refused after 200 a day, not expanded to millions first
+            ics(WEEKDAY_EVENINGS.replace("FREQ=WEEKLY;BYDAY=MO,TU,WE,TH,FR", "FREQ=SECONDLY")),
+            "",
+            r'"Evening" and the rest: more than 1,800 occurrences from 2020-09-13 to '
+            r"2020-09-22 \(at most 200 a day\): a rule repeats too often",
+        ),
     ],
 )
 def test_bad_calendars_are_named_by_person_and_key(tmp_path, calendar, extra, message):

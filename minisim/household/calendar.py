@@ -26,6 +26,10 @@ from minisim.model.config import Calendar
 __all__ = ["CalendarError", "Event", "Expanded", "expand", "parse", "zone"]
 
 _MS = dt.timedelta(milliseconds=1)
+#: Occurrences a calendar may have per day of the span it is expanded over: a household's day
+#: has a few dozen visits at most, and a rule that repeats every second would otherwise be
+#: expanded to millions (gigabytes) before any check could refuse it.
+PER_DAY = 200
 
 
 class CalendarError(ValueError):
@@ -87,9 +91,66 @@ def parse(text: str):  # -> icalendar.Calendar
         for prop, message in getattr(component, "errors", ()):
             where = f"{component.name} {prop}: " if prop else f"{component.name}: "
             raise CalendarError(_located(text, where + str(message), prop))
-        if component.name == "VEVENT" and "DTSTART" not in component:
-            raise CalendarError(f"{_label(component)}: expected a DTSTART")
+        if component.name == "VEVENT":
+            if "DTSTART" not in component:
+                raise CalendarError(f"{_label(component)}: expected a DTSTART")
+            _check_times(text, component)
     return calendar
+
+
+def _check_times(text: str, event) -> None:
+    """Refuse what the expander would quietly reinterpret: a TZID that names no zone (the
+    time would be read as floating) and an end before the start (it would be swapped)."""
+    label = _label(event)
+    times = {}
+    for prop in ("DTSTART", "DTEND"):
+        if prop not in event:
+            continue
+        value = event[prop]
+        tzid = value.params.get("TZID")
+        if tzid and isinstance(value.dt, dt.datetime) and value.dt.tzinfo is None:
+            try:
+                zone(tzid)
+                hint = ""
+            except ValueError as exc:
+                hint = f" ({str(exc).split(', found ', 1)[0]}{_close(str(exc))})"
+            message = (
+                f'{label}: {prop}\'s time zone "{tzid}" is neither an IANA time zone nor defined '
+                f"in the calendar (a VTIMEZONE){hint}"
+            )
+            raise CalendarError(_at_line(text, f"TZID={tzid}", message))
+        times[prop] = value
+    if "DTEND" not in times:
+        return
+    start, end = times["DTSTART"].dt, times["DTEND"].dt
+    comparable = type(start) is type(end) and (
+        not isinstance(start, dt.datetime) or (start.tzinfo is None) == (end.tzinfo is None)
+    )
+    if comparable and end < start:
+        written = times["DTEND"].to_ical().decode()
+        raise CalendarError(
+            _at_line(
+                text,
+                f":{written}",
+                f"{label}: DTEND {written} is before DTSTART "
+                f"{times['DTSTART'].to_ical().decode()}: expected an end after its start",
+                prop="DTEND",
+            )
+        )
+
+
+def _close(message: str) -> str:
+    """The "did you mean" of :func:`zone`'s message, if it has one."""
+    return message[message.index(": did you mean") :] if ": did you mean" in message else ""
+
+
+def _at_line(text: str, needle: str, message: str, prop: str | None = None) -> str:
+    """``message`` with the number of the first line holding ``needle`` (and starting with
+    ``prop``, when given)."""
+    for number, line in enumerate(text.splitlines(), 1):
+        if needle in line and (prop is None or line.upper().startswith(prop)):
+            return f"line {number}: {message}"
+    return message
 
 
 def _located(text: str, message: str, prop: str | None = None) -> str:
@@ -134,14 +195,12 @@ def expand(calendar: Calendar, first: dt.datetime, last: dt.datetime) -> Expande
     """The occurrences of ``calendar`` that meet ``[first, last)`` (wall times, the scenario's
     clock). Raises :class:`CalendarError` for an event that ends before it starts, lasts more
     than a day, or is zoned in a scenario without a time zone."""
-    import recurring_ical_events
 
     parsed = parse(calendar.text)
+    # a day either side: a zone's offset may move an occurrence across the span's edge
+    low, high = first - dt.timedelta(days=1), last + dt.timedelta(days=1)
     try:
-        # a day either side: a zone's offset may move an occurrence across the span's edge
-        found = recurring_ical_events.of(parsed).between(
-            first - dt.timedelta(days=1), last + dt.timedelta(days=1)
-        )
+        found = _occurrences(parsed, low, high)
     except CalendarError:
         raise
     except Exception as exc:  # the expander's errors have no common base class
@@ -189,6 +248,33 @@ def expand(calendar: Calendar, first: dt.datetime, last: dt.datetime) -> Expande
         if "RECURRENCE-ID" not in c and str(c.get("UID", _label(c))) not in met
     ]
     return Expanded(tuple(events), tuple(sorted(set(away))), tuple(unused))
+
+
+def _occurrences(parsed, low: dt.datetime, high: dt.datetime) -> list:
+    """The occurrences that meet ``[low, high]``, drawn in order of start (lazily, so that a
+    rule repeating every second is refused after :data:`PER_DAY` a day, not expanded first)."""
+    import recurring_ical_events
+
+    limit = PER_DAY * max(1, (high - low).days)
+    found = []
+    for component in recurring_ical_events.of(parsed).after(low):
+        # as ``between`` reads ``high``: the start's wall time in its own zone
+        start = component["DTSTART"].dt
+        if not isinstance(start, dt.datetime):
+            start = dt.datetime.combine(start, dt.time())
+        start = start.replace(tzinfo=None)
+        if start > high:
+            if start > high + dt.timedelta(days=2):  # drawn in absolute time: zones differ
+                break
+            continue
+        found.append(component)
+        if len(found) > limit:
+            raise CalendarError(
+                f"{_label(component)} and the rest: more than {limit:,} occurrences from "
+                f"{low:%Y-%m-%d} to {high:%Y-%m-%d} (at most {PER_DAY} a day): a rule repeats "
+                "too often (its RRULE's FREQ or INTERVAL)"
+            )
+    return found
 
 
 def run_spans(expanded: Expanded, start: dt.datetime) -> list[tuple[int, int]]:
