@@ -267,3 +267,31 @@ def test_ctrl_c_while_the_command_line_starts_is_exit_130_without_a_traceback(mo
     assert capsys.readouterr().err == "interrupted\n"
     monkeypatch.undo()
     importlib.import_module("minisim.cli")
+
+
+def test_a_ctrl_c_that_python_swallows_still_ends_the_command_with_130(monkeypatch, capsys):
+    """Python swallows an exception raised in a finalizer ("Exception ignored in ..."): a
+    Ctrl-C landing there once let `minisim reproduce` run on to the end and exit 0."""
+    from minisim import cli
+    from minisim.cli import schedule
+
+    load = schedule.load_checked
+
+    class Dropped:
+        def __del__(self):
+            signal.raise_signal(signal.SIGINT)  # its KeyboardInterrupt is raised in here
+
+    def loading(*args, **kwargs):
+        Dropped()
+        return load(*args, **kwargs)
+
+    swallowed = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: swallowed.append(u.exc_type))
+    monkeypatch.setattr(schedule, "load_checked", loading)
+    try:
+        status = cli.main(["schedule", "scenarios/lockdown-house.toml", "--days", "1", "--quiet"])
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    assert swallowed == [KeyboardInterrupt]  # Python swallowed it, as in the report
+    assert status == 130
+    assert "interrupted" in capsys.readouterr().err

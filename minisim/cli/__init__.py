@@ -12,7 +12,14 @@ from __future__ import annotations
 import os
 import sys
 
-from minisim.cli.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE, UsageError
+from minisim.cli.common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    UsageError,
+    interrupted,
+    watch_interrupts,
+)
 from minisim.cli.parser import build_parser
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_USAGE", "UsageError", "build_parser", "main"]
@@ -84,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("stdout", "stderr"):  # started with a stream closed (>&-): write nowhere
         if getattr(sys, name) is None:
             setattr(sys, name, open(os.devnull, "w"))  # noqa: SIM115
+    watch_interrupts()
     try:
         # argparse first: --help and a bad option need neither rich nor any command module
         args = build_parser().parse_args(argv)
@@ -110,7 +118,10 @@ def main(argv: list[str] | None = None) -> int:
 
             if (problem := variable_error()) is not None:
                 raise UsageError(problem)
-        return command(args.command)(args, console, err)
+        status = command(args.command)(args, console, err)
+        if status == 0 and interrupted():  # a Ctrl-C that Python swallowed (watch_interrupts)
+            raise KeyboardInterrupt
+        return status
     except BrokenPipeError:
         # `minisim ... | head`: the reader has what it wanted; like any Unix tool, stop quietly
         _quiet_stdout()

@@ -5,6 +5,7 @@ policy values."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 from pathlib import Path
@@ -119,12 +120,37 @@ def count_arg(low: int, high: int):
     return parse
 
 
+class _CtrlC:
+    seen = False  # since the command started (watch_interrupts)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    _CtrlC.seen = True
+    raise KeyboardInterrupt
+
+
+def watch_interrupts() -> None:
+    """Ctrl-C raises KeyboardInterrupt, as Python's own handler does, and is remembered.
+    Python swallows an exception raised in a finalizer or a weakref callback ("Exception
+    ignored in ..."): a Ctrl-C landing there would let the command go on and exit 0.
+    Remembered, it still stops the next :class:`StopFlag` at once and makes the exit 130."""
+    _CtrlC.seen = False
+    with contextlib.suppress(ValueError):  # not the main thread: signals are its business
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, _interrupt)
+
+
+def interrupted() -> bool:
+    """Whether Ctrl-C was pressed since :func:`watch_interrupts` (handled or swallowed)."""
+    return _CtrlC.seen
+
+
 class StopFlag:
     """Turns SIGINT/SIGTERM into a request the run checks between slices."""
 
     def __init__(self) -> None:
-        self.requested = False
-        self.count = 0  # how many requests: a sweep abandons its runs in flight on the second
+        self.requested = _CtrlC.seen  # a Ctrl-C swallowed before: stop at the first check
+        self.count = int(self.requested)  # a sweep abandons its runs in flight on the second
         self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> StopFlag:
@@ -135,6 +161,8 @@ class StopFlag:
     def _handle(self, signum: int, frame: object) -> None:
         self.requested = True
         self.count += 1
+        if signum == signal.SIGINT:
+            _CtrlC.seen = True
 
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
