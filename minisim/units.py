@@ -75,6 +75,8 @@ def _parse_duration_text(text: str) -> int:
     shown = f'"{text}"'
     pos, total, last_rank = 0, Fraction(0), -1
     stripped = text.rstrip().lower()  # "2 Days", "10 MIN": units in any case
+    if stripped.lstrip().startswith("-"):
+        raise ValueError(f"expected a duration that is not negative, found {shown}")
     while pos < len(stripped):
         match = _COMPONENT.match(stripped, pos)
         if match is None:

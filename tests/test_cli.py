@@ -295,3 +295,23 @@ def test_a_ctrl_c_that_python_swallows_still_ends_the_command_with_130(monkeypat
     assert swallowed == [KeyboardInterrupt]  # Python swallowed it, as in the report
     assert status == 130
     assert "interrupted" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("text", "says"),
+    [
+        ("0", "expected a positive duration, got '0'"),  # not '"0s"?', which is refused too
+        ("90", 'a duration needs a unit: "90s"'),
+        ("5x", 'found "5x"'),
+        ("-5d", 'expected a duration that is not negative, found "-5d"'),
+    ],
+)
+def test_the_duration_option_says_what_an_option_accepts(text, says):
+    import argparse
+
+    from minisim.cli.common import duration_arg
+
+    with pytest.raises(argparse.ArgumentTypeError) as caught:
+        duration_arg(text)
+    assert says in str(caught.value)
+    assert "a number of seconds" not in str(caught.value)  # TOML's, not an option's

@@ -45,6 +45,8 @@ def duration_arg(text: str) -> str:
     """Checked here for a clear option error; applied as the scenario override ``duration``.
     An option's value is always text, so a bare number has no unit (in TOML and ``--set`` a
     number counts seconds)."""
+    if is_bare_number(text) and float(text) == 0:
+        raise argparse.ArgumentTypeError(f"expected a positive duration, got {text!r}")
     if is_bare_number(text):
         n = text.strip()
         raise argparse.ArgumentTypeError(
@@ -53,7 +55,9 @@ def duration_arg(text: str) -> str:
     try:
         value = parse_duration(text)
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+        # an option's value is text: "or a number of seconds" (TOML's) does not apply here
+        message = str(exc).replace(", or a number of seconds", "")
+        raise argparse.ArgumentTypeError(message) from None
     if value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive duration, got {text!r}")
     return text

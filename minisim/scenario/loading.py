@@ -45,9 +45,30 @@ def parse_scenario(
     # the default name is the file's, read as UTF-8 whatever the locale (not its surrogates)
     stem = os.fsencode(Path(source).stem).decode("utf-8", "replace")
     built = scenario(ck, resolved.raw, stem)
+    if overrides:
+        ck.issues += _replaced(text, source, stem, ck)
     if ck.issues:
         raise error_from_issues(name_people(ck.issues, resolved.raw))
     return attrs.evolve(built, source_path=source, source_text=text, extends_sources=resolved.files)
+
+
+def _replaced(text: str, source: str, stem: str, overridden: Checker) -> list[Issue]:
+    """The problems of the file's own values at the keys the overrides replace: a mistake in
+    the file is named even on a command line that sets the key (it would surface on the next
+    run without the option)."""
+    resolved = resolve_extends(read_toml(text, source), source)
+    ck = Checker(source, None, sources=resolved.sources)
+    scenario(ck, resolved.raw, stem)
+    paths = list(overridden.overrides.items())
+    out = []
+    for issue in name_people(ck.issues, resolved.raw):
+        for path, value in paths:
+            if issue.key == path or issue.key.startswith((f"{path}.", f"{path}[")):
+                origin = overridden.note(path, value).strip().removeprefix("(").removesuffix(")")
+                message = f"{issue.message} (the file's own value; this run takes it {origin})"
+                out.append(attrs.evolve(issue, message=message))
+                break
+    return out
 
 
 _PERSON = re.compile(r"person\[(\d+)\](?:\.(.*))?$")
