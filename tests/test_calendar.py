@@ -278,3 +278,16 @@ def test_odd_but_runnable_dates_are_warnings(tmp_path):
     assert any("away 2021-01-01 is outside the run" in w for w in scenario.warnings)
     done = run_minisim("schedule", path, "--days", "1", cwd=tmp_path)
     assert done.returncode == 0 and 'warning: person "Ana": away 2021-01-01' in done.stderr
+
+
+def test_a_run_cut_short_warns_only_of_what_the_file_itself_has(tmp_path):
+    """--duration 6h leaves the routine's later days away outside the run, as meant: no
+    warning; a day away outside the file's own span is still one."""
+    path = house(tmp_path, ics(WEEKDAY_EVENINGS), 'away = ["2020-09-18"]\n')
+    assert load_scenario(path).warnings == ()
+    assert load_scenario(path, {"duration": "6h"}).warnings == ()
+    assert load_scenario(path, {"duration": "6h", "start": "2020-09-20T08:00:00"}).warnings
+    odd = house(tmp_path, ics(WEEKDAY_EVENINGS), 'away = ["2021-01-01"]\n')
+    for overrides in ({}, {"duration": "6h"}, {"duration": "30d"}):
+        (warning,) = load_scenario(odd, overrides).warnings
+        assert warning.startswith('person "Ana": away 2021-01-01 is outside the run')

@@ -46,22 +46,44 @@ def parse_scenario(
     stem = os.fsencode(Path(source).stem).decode("utf-8", "replace")
     built = scenario(ck, resolved.raw, stem)
     if overrides:
-        ck.issues += _replaced(text, source, stem, ck)
+        own_issues, own_warnings = _file_alone(text, source, stem)
+        ck.issues += _replaced(own_issues, ck)
+        if "duration" in overrides and "start" not in overrides and not ck.issues:
+            # A run cut shorter (--duration 6h) leaves a routine's later days away outside
+            # it, as meant: keep a warning about the run's span only if the file's own span
+            # has it too (D-29's warnings are all about the span).
+            own = {_complaint(w) for w in own_warnings}
+            kept = tuple(w for w in built.warnings if _complaint(w) in own)
+            built = attrs.evolve(built, warnings=kept)
     if ck.issues:
         raise error_from_issues(name_people(ck.issues, resolved.raw))
     return attrs.evolve(built, source_path=source, source_text=text, extends_sources=resolved.files)
 
 
-def _replaced(text: str, source: str, stem: str, overridden: Checker) -> list[Issue]:
+def _file_alone(text: str, source: str, stem: str) -> tuple[list[Issue], tuple[str, ...]]:
+    """The file's problems and warnings without the overrides."""
+    resolved = resolve_extends(read_toml(text, source), source)
+    ck = Checker(source, None, sources=resolved.sources)
+    built = scenario(ck, resolved.raw, stem)
+    warnings = () if ck.issues else built.warnings
+    return name_people(ck.issues, resolved.raw), warnings
+
+
+_SPAN = re.compile(r" (is outside the run|has no event|ha(s|ve) no occurrence) .*$")
+
+
+def _complaint(warning: str) -> str:
+    """A warning without the span it names: the same complaint over another span."""
+    return _SPAN.sub(r" \1", warning)
+
+
+def _replaced(own: list[Issue], overridden: Checker) -> list[Issue]:
     """The problems of the file's own values at the keys the overrides replace: a mistake in
     the file is named even on a command line that sets the key (it would surface on the next
     run without the option)."""
-    resolved = resolve_extends(read_toml(text, source), source)
-    ck = Checker(source, None, sources=resolved.sources)
-    scenario(ck, resolved.raw, stem)
     paths = list(overridden.overrides.items())
     out = []
-    for issue in name_people(ck.issues, resolved.raw):
+    for issue in own:
         for path, value in paths:
             if issue.key == path or issue.key.startswith((f"{path}.", f"{path}[")):
                 origin = overridden.note(path, value).strip().removeprefix("(").removesuffix(")")
