@@ -486,3 +486,15 @@ cp "$D/sw/results.jsonl" resumed.jsonl
     assert (tmp_path / "resumed.rc").read_text().strip() == "0", resumed
     after = _lines(tmp_path / "resumed.jsonl")
     assert after[: len(kept)] == kept and len(after) == 6
+
+
+def test_the_oracle_refuses_a_folder_of_the_users_files(tmp_path, capsys):
+    """As a study and a reproduction do: its evaluations file and oracle would sit among them."""
+    d = tmp_path / "mine"
+    d.mkdir()
+    (d / "notes.txt").write_text("my notes")
+    args = ["oracle", str(LOCKDOWN), "--duration", "2h", "--out", str(d), "--quiet"]
+    assert main(args) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert f"--out {d}: a folder that holds files minisim oracle did not write" in line
+    assert _names(d) == {"notes.txt"}

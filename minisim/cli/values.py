@@ -147,6 +147,17 @@ def cmd_oracle(args: argparse.Namespace, console: Console, err: Console) -> int:
     )
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
+    own = ("oracle-*.json", "evaluations.jsonl")
+    if (
+        out.is_dir()
+        and not args.force
+        and any(not outputs.is_lock_file(p) for p in out.iterdir())
+        and not any(next(out.glob(pattern), None) for pattern in own)
+    ):
+        raise UsageError(
+            f"--out {out}: a folder that holds files minisim oracle did not write; choose "
+            "another --out (by default the oracle goes to oracles/<scenario>/)"
+        )
     target = out / f"oracle-{args.objective}.json"
     try:
         inputs = [*input_files(scenario), *_policy_files(args.start or [])]

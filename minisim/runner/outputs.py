@@ -337,6 +337,11 @@ def lock_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.lock")
 
 
+def is_lock_file(path: Path) -> bool:
+    """Whether ``path`` is named as a claim's lock file (:func:`lock_path`)."""
+    return path.name.startswith(".") and path.name.endswith(".lock")
+
+
 #: The claims this process holds: lock file -> [descriptor, holders]. A claim taken again in
 #: the same process (the command, then its run) is the same claim: flock would refuse it.
 _HELD: dict[str, list[int]] = {}
