@@ -58,7 +58,7 @@ def markdown() -> str:
         "with `--help`. Bad input is one located message and exit status 2, nothing written; "
         "a file that cannot be written (a full disk) is one message naming it and exit status "
         "1, every complete piece kept; Ctrl-C (or SIGTERM) stops with every finished piece kept "
-        "and exits 130.",
+        "and exits 130. `minisim --version` prints the version.",
         "",
         "| command | what |",
         "|---|---|",

@@ -315,3 +315,13 @@ def test_the_duration_option_says_what_an_option_accepts(text, says):
         duration_arg(text)
     assert says in str(caught.value)
     assert "a number of seconds" not in str(caught.value)  # TOML's, not an option's
+
+
+def test_version_prints_the_packages_version(capsys):
+    from minisim import __version__
+    from minisim.cli import main
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out == f"minisim {__version__}\n"

@@ -22,6 +22,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="minisim", description="Simulate the social robot Mini living in a home."
     )
+    from minisim import __version__
+
+    parser.add_argument("--version", action="version", version=f"minisim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one scenario file")
     run.add_argument("scenario", type=Path, help="scenario file (TOML, see scenarios/README.md)")
