@@ -220,6 +220,12 @@ def test_the_calendar_is_part_of_the_runs_identity_not_its_path(tmp_path):
             'arrivals = [{ between = "08:00-09:00", per_hour = 1 }]\n',
             "not arrivals",
         ),
+        (  # icalendar's own message quotes the whole file
+            ics(WEEKDAY_EVENINGS).replace("END:VCALENDAR\n", ""),
+            "",
+            r"ana.ics: expected one calendar, BEGIN:VCALENDAR ... END:VCALENDAR, each BEGIN: "
+            r"line closed by its END: line \(is one missing\?\)$",
+        ),
         (  # the expander would swap them
             ics(WEEKDAY_EVENINGS.replace("DTEND:20200914T220000", "DTEND:20200914T100000")),
             "",

@@ -26,8 +26,10 @@ def workspace(tmp_path):
     (tmp_path / "sc.toml").write_text(LOCKDOWN.read_text())
     (tmp_path / "notes.mcap").write_text("my notes, not a trace")
     (tmp_path / "folder").mkdir()
+    (tmp_path / "empty.mcap").write_bytes(b"")  # a run killed before it wrote a byte
     (tmp_path / "empty.json").write_text("{}")
     (tmp_path / "summary.json").write_text('{"scenario": "x", "learners": {}}')
+    (tmp_path / "run.summary.json").write_text('{"learners": {"q_learning": {"policy": 1}}}')
     from minisim.model import policies
     from minisim.model.spaces import PAPER_POLICY
 
@@ -56,7 +58,8 @@ CASES = [
     (["run", "sc.toml", "--oracle", "none.json"], "no such file"),
     (["run", "sc.toml", "--oracle", "."], "--oracle .: not a regular file (a folder or a device)"),
     (["run", "sc.toml", "--oracle", "/dev/zero"], "not a regular file"),
-    (["evaluate", "sc.toml", "--policy", "papr"], "named policies are paper, hand_rule"),
+    (["evaluate", "sc.toml", "--policy", "papr"], 'did you mean "paper"? named policies are'),
+    (["evaluate", "sc.toml", "--policy", "run.summary.json"], "learner: run.summary.json#q_"),
     (["oracle", "sc.toml", "--start", "papr"], "--start papr"),
     (["oracle", "sc.toml", "--random-starts", "-1"], "expected an integer from 0 to 100"),
     (["evaluate", "sc.toml", "--duration", "30m"], "must be longer"),
@@ -76,6 +79,10 @@ CASES = [
     (["recover", "/dev/zero"], "/dev/zero: not a regular file (a folder or a device)"),
     (["recover", "folder"], "folder: not a regular file (a folder or a device)"),
     (["recover", "none.part"], "none.part: no such file"),
+    (["recover", "empty.mcap"], "empty.mcap: an empty file: nothing to recover"),
+    (["inspect", "empty.mcap"], "empty.mcap: an empty file, not an MCAP trace"),
+    (["plot", "empty.mcap"], "empty.mcap: an empty file; plot takes"),
+    (["plot", "folder", "--out", "x.png"], "folder: a folder, not a study's"),
     (["sweep", str(SWEEP), "--out", "notes.mcap"], "--out notes.mcap: not a folder"),
 ]
 

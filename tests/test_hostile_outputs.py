@@ -400,7 +400,7 @@ def test_a_planted_partial_line_is_ignored_and_reported_on_resume(tmp_path):
     )
     assert resumed.returncode == 0, resumed.stderr
     assert _one_line(resumed.stderr) == f"{results}: dropped a half-written last line (100 bytes)"
-    assert "4 run now, 2 already there" in resumed.stdout
+    assert "4 new, 2 already there" in resumed.stdout
     after = _lines(results)
     assert after[:2] == lines[:2] and len(after) == 6
     assert len({json.loads(r)["run"] for r in after}) == 6

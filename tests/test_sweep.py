@@ -352,7 +352,7 @@ def test_stopped_by_ctrl_c_then_resumed_has_every_run_exactly_once(medium, tmp_p
         f.write('{"run": "0123')
     p = run_minisim("sweep", path, "--out", out, "--resume", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    assert f"{len(clean) - len(kept)} run now, {len(kept)} already there" in _flat(p.stdout)
+    assert f"{len(clean) - len(kept)} new, {len(kept)} already there" in _flat(p.stdout)
     rows = _rows(results)
     assert sorted(r["run"] for r in rows) == sorted(r["run"] for r in clean)
     assert rows[: len(kept)] == kept
@@ -421,7 +421,7 @@ def test_plot_draws_robustness_curves_and_prints_the_table(small, tmp_path):
     (out / sw.RESULTS).write_bytes((pool / sw.RESULTS).read_bytes())
     p = run_minisim("sweep", path, "--out", out, "--resume", "--plot", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    assert "0 run now, 6 already there" in _flat(p.stdout)
+    assert "0 new, 6 already there" in _flat(p.stdout)
     assert "perception.user.miss_rate" in p.stdout and "dyna_q_plus" in p.stdout
     png = out / "robustness-perception-user-miss_rate.png"
     from PIL import Image

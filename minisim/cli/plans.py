@@ -216,7 +216,7 @@ def cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
         return EXIT_INTERRUPTED
     errors = sum(r["status"] != "ok" for r in rows)
     console.print(
-        f"{outcome.planned} runs in {escape(str(path))} ({outcome.ran} run now, "
+        f"{outcome.planned} runs in {escape(str(path))} ({outcome.ran} new, "
         f"{outcome.already} already there; {outcome.retried} retried after their worker died)"
         + (f'; [red]{errors} failed[/] (see their "error")' if errors else "")
     )

@@ -47,6 +47,10 @@ def cmd_plot(args: argparse.Namespace, console: Console, err: Console) -> int:
         from minisim.cli.study import cmd_replot
 
         if args.out is not None:
+            from minisim.studies.robustness import plot
+
+            if not plot.is_study(args.source):  # what the folder is comes first
+                raise UsageError(f"{args.source}: {plot.NOT_A_STUDY}")
             raise UsageError("--out: a study's figures go into its folder's figures/")
         return cmd_replot(args.source, console, err, args.quiet)
     out = args.out or outputs.plot_path(args.source)

@@ -84,7 +84,13 @@ def parse(text: str):  # -> icalendar.Calendar
     try:
         calendar = icalendar.Calendar.from_ical(text)
     except (ValueError, KeyError, IndexError) as exc:
-        raise CalendarError(_located(text, str(exc))) from None
+        message = str(exc)
+        if "components where exactly one is required" in message:  # it quotes the whole file
+            message = (
+                "expected one calendar, BEGIN:VCALENDAR ... END:VCALENDAR, each BEGIN: line "
+                "closed by its END: line (is one missing?)"
+            )
+        raise CalendarError(_located(text, message.splitlines()[0][:300])) from None
     if getattr(calendar, "name", "") != "VCALENDAR":
         raise CalendarError("expected an iCalendar file (BEGIN:VCALENDAR ... END:VCALENDAR)")
     for component in calendar.walk():  # the parser is lenient: it keeps what it refused

@@ -128,7 +128,12 @@ def from_file(spec: str) -> tuple[tuple[int, ...], str]:
     except TextFileError as exc:
         hint = ""
         if not path.suffix and len(path.parts) == 1:  # a word, not a path: a misspelt name?
-            hint = f"; named policies are {', '.join(NAMED)}"
+            import difflib
+
+            close = difflib.get_close_matches(text, list(NAMED), n=1)
+            hint = (f'; did you mean "{close[0]}"?' if close else "") + (
+                f" named policies are {', '.join(NAMED)}"
+            )
         where = path if path.is_absolute() else f"{path} (from {Path.cwd()})"
         raise PolicyError(f"{where}: cannot read the policy: {exc}{hint}") from None
     if path.suffix == ".toml":
@@ -154,7 +159,13 @@ def from_file(spec: str) -> tuple[tuple[int, ...], str]:
         data, label = learners[fragment], f"{label}#{fragment}"
     table = data.get("policy")
     if not isinstance(table, dict):
-        raise PolicyError(f'{spec}: expected a "policy" table of the 16 states')
+        learners = data.get("learners") if not fragment else None
+        hint = (
+            f"; a run's summary holds one per learner: {spec}#{next(iter(learners))}"
+            if isinstance(learners, dict) and learners
+            else ""
+        )
+        raise PolicyError(f'{spec}: expected a "policy" table of the 16 states{hint}')
     return from_table(table, f"{spec}: policy"), label
 
 

@@ -79,6 +79,10 @@ def load(path: Path) -> Picture:
         raise PlotError(f"{path}: cannot read it: {exc.strerror}") from None
     if head == outputs.MCAP_MAGIC:
         return from_trace(path)
+    if not head:
+        raise PlotError(
+            f"{path}: an empty file; plot takes a run's summary (.json) or trace (.mcap)"
+        )
     try:
         data = json.loads(path.read_bytes())
     except (UnicodeDecodeError, RecursionError):

@@ -166,6 +166,8 @@ class Trace:
 
     def _read_summary(self) -> None:
         f, size = self._file, self._size
+        if size == 0:
+            raise TraceError(f"{self.path}: an empty file, not an MCAP trace")
         if f.read(len(MAGIC)) != MAGIC:
             raise TraceError(f"{self.path}: not an MCAP trace (it does not start with the magic)")
         footer_at = size - len(MAGIC) - _FOOTER.size

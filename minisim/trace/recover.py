@@ -233,6 +233,8 @@ def _records(src: io.BufferedReader, size: int) -> Iterator[list[McapRecord]]:
 
 
 def _header(src: io.BufferedReader, part: Path, size: int) -> Header:
+    if size == 0:
+        raise RecoverError(f"{part}: an empty file: nothing to recover")
     if src.read(len(MAGIC)) != MAGIC:
         raise RecoverError(f"{part}: not an MCAP file (it does not start with the MCAP magic)")
     head = src.read(9)

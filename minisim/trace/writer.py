@@ -162,7 +162,8 @@ class TraceWriter:
             self._conn.close()
             self._process.join()
             if isinstance(reply, tuple) and reply[:1] == ("error",):
-                raise OSError(f"cannot write the trace {self.part}: {reply[1]}")
+                why = str(reply[1]).removeprefix(f"{self.part}: ")  # named once
+                raise OSError(f"cannot write the trace {self.part}: {why}")
             if isinstance(reply, int):
                 self.messages = reply
             if self._process.exitcode != 0:

@@ -34,6 +34,17 @@ class PlotError(Exception):
     """A folder that holds no study's outputs (a usage error)."""
 
 
+#: What a folder that is no study's is told (``minisim plot`` takes either kind of source).
+NOT_A_STUDY = (
+    "a folder, not a study's: minisim plot draws a run's summary (.summary.json) or trace "
+    "(.mcap), or the folder of a finished study"
+)
+
+
+def is_study(folder: Path) -> bool:
+    return (folder / "study.json").exists()
+
+
 def load(folder: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The cells and curve rows of a study folder, checked enough to draw."""
     try:
@@ -41,11 +52,8 @@ def load(folder: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
         with open(folder / CURVES, newline="", encoding="utf-8") as f:
             curves = list(csv.DictReader(f))
     except FileNotFoundError as err:
-        if not (folder / "study.json").exists():
-            raise PlotError(
-                f"{folder}: a folder, not a study's: minisim plot draws a run's summary "
-                "(.summary.json) or trace (.mcap), or the folder of a finished study"
-            ) from None
+        if not is_study(folder):
+            raise PlotError(f"{folder}: {NOT_A_STUDY}") from None
         raise PlotError(
             f"{folder}: no {Path(err.filename).name}: not a finished study's folder yet "
             "(rerun its minisim study command to finish it)"
