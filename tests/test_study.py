@@ -88,6 +88,21 @@ def test_a_bad_study_file_names_the_key_and_what_was_expected(changes, extra, ke
     assert "bad.toml" in message and key in message and says in message, message
 
 
+def test_a_key_every_value_fails_and_a_missing_world_are_each_one_line():
+    text = tiny_text()
+    text = text[: text.index("[grid]")] + '[grid]\n"perception.user.mis_rate" = [0, 0.3]\n'
+    with pytest.raises(StudyError) as caught:
+        parse_study(text, "bad.toml")
+    (line,) = str(caught.value).splitlines()
+    assert line.startswith('bad.toml: grid."perception.user.mis_rate": the scenario rejects every')
+    assert 'did you mean "miss_rate"?' in line
+    text = tiny_text().replace(LOCKDOWN.as_posix(), "nope.toml")
+    with pytest.raises(StudyError) as caught:
+        parse_study(text, "bad.toml")
+    (line,) = str(caught.value).splitlines()
+    assert line.startswith("bad.toml: world[0].scenario: cannot use nope.toml: cannot read the")
+
+
 def test_a_scenario_given_as_a_study_gets_a_hint():
     with pytest.raises(
         StudyError, match="is a scenario file, not a study: run it with minisim run"

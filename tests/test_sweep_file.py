@@ -30,6 +30,15 @@ def test_unknown_keys_are_worded_as_in_scenario_files() -> None:
     assert issue.message.startswith('unknown key "sedes" (did you mean "seeds"?); expected one of ')
 
 
+def test_a_scenario_key_at_the_top_is_told_where_it_goes() -> None:
+    (issue,) = sweep_error('seeds = 2\nduraton = "2h"\n').issues
+    assert issue.message.endswith(
+        'a scenario\'s key ("duration"?) goes under [set] (every run) or [grid]'
+    )
+    (issue,) = sweep_error("seeds = 2\nsedes = 3\n").issues  # a sweep's own key: no such hint
+    assert "[set]" not in issue.message
+
+
 def test_an_override_problem_is_blamed_on_the_sweep_key_without_the_loaders_note() -> None:
     (issue,) = sweep_error('seeds = 2\n[set]\n"perception.user.miss_rate" = 2\n').issues
     assert (issue.source, issue.key) == ("sweep.toml", 'set."perception.user.miss_rate"')

@@ -278,8 +278,26 @@ def _blame(ck: Checker, issues: tuple[Issue, ...], owner: Mapping[str, str], def
     """Report the loader's issues on the study key whose override caused each."""
     for issue in issues:
         key = owner.get(issue.override, default) if issue.override else default
-        text = str(issue.without_note()) if issue.override else str(issue)
-        ck.error(key, f"the scenario rejects this: {text}")
+        ck.error(key, f"the scenario rejects this: {_text(issue)}")
+
+
+def _grid_key(ck: Checker, path: Path, fixed: dict[str, Any], axis: Axis, where: str) -> None:
+    """Each value of a grid key alone against the scenario; what every value gets is the
+    key's fault (an unknown key, say): said once, for the key, as a sweep does."""
+    key = f'grid."{axis.path}"'
+    per_value = [_load(path, {**fixed, axis.path: value})[1] for value in axis.values]
+    texts = [[_text(x) for x in issues] for issues in per_value]
+    common = set(texts[0]).intersection(*texts[1:]) if len(texts) > 1 else set()
+    for text in dict.fromkeys(texts[0]):
+        if text in common:
+            ck.error(key, f"the scenario rejects every value: {text}")
+    for j, issues in enumerate(per_value):
+        own = tuple(x for x in issues if _text(x) not in common)
+        _blame(ck, own, {axis.path: f"{key}[{j}]"}, where)
+
+
+def _text(issue: Issue) -> str:
+    return str(issue.without_note()) if issue.override else str(issue)
 
 
 def _cells(ck: Checker, parsed: dict[str, Any]) -> list[Cell]:
@@ -306,14 +324,14 @@ def _cells(ck: Checker, parsed: dict[str, Any]) -> list[Cell]:
             continue
         scenario, issues = _load(world.scenario_path, fixed)
         if issues:
-            if any(x.message.startswith("cannot read") for x in issues):
-                ck.error(f"world[{i}].scenario", f"cannot use {world.scenario_path}")
-            _blame(ck, issues, owner, f"world[{i}].scenario")
+            unread = [x for x in issues if x.message.startswith("cannot read")]
+            for x in unread:  # one line: the file, and why
+                ck.error(f"world[{i}].scenario", f"cannot use {world.scenario_path}: {x.message}")
+            rest = tuple(x for x in issues if x not in unread)
+            _blame(ck, rest, owner, f"world[{i}].scenario")
             continue
         for axis in axes:
-            for j, value in enumerate(axis.values):
-                _, issues = _load(world.scenario_path, {**fixed, axis.path: value})
-                _blame(ck, issues, {axis.path: f'grid."{axis.path}"[{j}]'}, f"world[{i}]")
+            _grid_key(ck, world.scenario_path, fixed, axis, f"world[{i}]")
         if ck.issues:
             continue
         for index, values in enumerate(itertools.product(*(a.values for a in axes))):

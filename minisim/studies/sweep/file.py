@@ -190,9 +190,26 @@ def named(ck: Checker, raw: Mapping[str, Any], path: Path) -> dict[str, Any]:
     return {"name": name, "description": description}
 
 
+def _scenario_key_hints(ck: Checker, raw: dict[str, Any], first: int) -> None:
+    """An unknown top-level key that is (or nearly is) a scenario's: say where it goes."""
+    import difflib
+
+    from minisim.scenario.top import SECTIONS, TOP_FIELDS
+
+    theirs = [k for k in (*TOP_FIELDS, *SECTIONS) if k not in _TOP_KEYS]
+    for i in range(first, len(ck.issues)):
+        issue = ck.issues[i]
+        close = difflib.get_close_matches(issue.key, theirs, n=1)
+        if issue.key in raw and close:
+            hint = f'; a scenario\'s key ("{close[0]}"?) goes under [set] (every run) or [grid]'
+            ck.issues[i] = attrs.evolve(issue, message=issue.message + hint)
+
+
 def _parse(ck: Checker, raw: dict[str, Any], path: Path) -> dict[str, Any] | None:
     """The file's own keys, checked; ``None`` when something is wrong (already reported)."""
+    before = len(ck.issues)
     ck.unknown(raw, "", (*_TOP_KEYS, *_TABLES))
+    _scenario_key_hints(ck, raw, before)
     out: dict[str, Any] = named(ck, raw, path)
     if "scenario" not in raw:
         ck.error("scenario", "missing: the base scenario file, relative to this sweep file")
