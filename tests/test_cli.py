@@ -168,6 +168,18 @@ def test_ctrl_c_writes_an_interrupted_summary_and_a_finished_trace_and_exits_130
         logs = [orjson.loads(m.data)["message"] for _, _, m in reader.iter_messages(["/log"])]
     assert logs[-1] == "run interrupted"
     assert stats.message_end_time - stats.message_start_time == summary["sim_seconds"] * 1e9
+    # and inspect says so (a finished run's trace is checked in the next test)
+    shown = run_minisim("inspect", out, cwd=tmp_path).stdout
+    assert "stopped early: " in shown and " of the 2000d the run was to live" in shown
+
+
+def test_inspect_says_nothing_of_stopping_for_a_finished_run(tmp_path):
+    out = tmp_path / "short.mcap"
+    assert (
+        run_minisim("run", LOCKDOWN, "--duration", "1h", "--out", out, cwd=tmp_path).returncode == 0
+    )
+    shown = run_minisim("inspect", out, cwd=tmp_path).stdout
+    assert "(1:00:00)" in shown.splitlines()[1] and "stopped early" not in shown
 
 
 def _signal_when(proc, ready, *, timeout=60.0):

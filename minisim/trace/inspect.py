@@ -13,6 +13,7 @@ from rich.table import Table
 
 from minisim.model.spaces import BEHAVIOURS, SHORT_NAMES
 from minisim.trace.reading import Trace, TraceError
+from minisim.units import format_duration
 
 
 class InspectError(Exception):
@@ -145,6 +146,15 @@ def render(info: dict[str, Any], console: Console) -> None:
         f"({info['end'] - info['start']}), {info['messages']} messages"
         + (f" read, {sum(info['unread'].values())} unread (damaged)" if info["unread"] else "")
     )
+    planned = meta.get("duration_ms", "")
+    lived = info["end"] - info["start"]
+    if planned.isdigit() and lived < dt.timedelta(milliseconds=int(planned)):
+        lived_ms = lived // dt.timedelta(milliseconds=1)
+        console.print(
+            f"[yellow]stopped early[/]: {format_duration(lived_ms)} of the "
+            f"{format_duration(int(planned))} the run was to live (interrupted, or killed and "
+            "recovered)"
+        )
     console.print(f"attachments: {', '.join(info['attachments']) or 'none'}")
     topics = Table(title="Topics")
     topics.add_column("topic", no_wrap=True)
