@@ -12,15 +12,9 @@ from __future__ import annotations
 import os
 import sys
 
-from minisim.cli.common import (
-    EXIT_FAILED,
-    EXIT_INTERRUPTED,
-    EXIT_USAGE,
-    UsageError,
-    interrupted,
-    watch_interrupts,
-)
+from minisim.cli.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE, UsageError
 from minisim.cli.parser import build_parser
+from minisim.cli.stopping import interrupted, watch_interrupts
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_USAGE", "UsageError", "build_parser", "main"]
 

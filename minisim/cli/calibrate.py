@@ -16,7 +16,6 @@ from rich.table import Table
 from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
-    StopFlag,
     UsageError,
     check_executor,
     claim_outputs,
@@ -24,6 +23,7 @@ from minisim.cli.common import (
     evaluation_runner,
     write_failed,
 )
+from minisim.cli.stopping import StopFlag
 from minisim.runner.executor import Stopped
 from minisim.runner.results import ResultsWriteError
 

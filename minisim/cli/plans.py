@@ -14,7 +14,6 @@ from rich.table import Table
 from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
-    StopFlag,
     UsageError,
     check_executor,
     default_out,
@@ -23,6 +22,7 @@ from minisim.cli.common import (
     option_overrides,
     run_plan,
 )
+from minisim.cli.stopping import StopFlag
 from minisim.runner.executor import Stopped
 from minisim.scenario import ScenarioError
 from minisim.studies.reproduction.readings import DEFAULT_READINGS, READINGS

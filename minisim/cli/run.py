@@ -23,7 +23,6 @@ from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     LEGEND,
-    StopFlag,
     UsageError,
     claim_outputs,
     load_checked,
@@ -32,6 +31,7 @@ from minisim.cli.common import (
     option_overrides,
     os_message,
 )
+from minisim.cli.stopping import StopFlag
 from minisim.model.spaces import SHORT_NAMES
 from minisim.units import format_duration
 

@@ -17,7 +17,6 @@ from rich.table import Table
 from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
-    StopFlag,
     UsageError,
     check_executor,
     default_out,
@@ -26,6 +25,7 @@ from minisim.cli.common import (
     progress_bar,
     write_failed,
 )
+from minisim.cli.stopping import StopFlag
 from minisim.scenario import ScenarioError
 
 #: Where a study writes when no --out is given: results/<study name>/.

@@ -14,7 +14,6 @@ from rich.table import Table
 from minisim.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
-    StopFlag,
     UsageError,
     check_executor,
     ci_text,
@@ -29,6 +28,7 @@ from minisim.cli.common import (
     value_table,
     write_failed,
 )
+from minisim.cli.stopping import StopFlag
 from minisim.model.spaces import SHORT_NAMES
 from minisim.runner.executor import Stopped
 from minisim.runner.results import ResultsWriteError
