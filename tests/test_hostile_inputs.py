@@ -49,6 +49,7 @@ CASES = [
     (["run", "sc.toml", "--out", "sc.toml"], "ends in .mcap"),
     (["run", "sc.toml", "--out", "notes.mcap"], "not a trace written by minisim"),
     (["run", "sc.toml", "--out", "folder"], "ends in .mcap"),
+    (["run", "sc.toml", "--no-trace", "--out", "r.summary.json"], "--out r.mcap writes r.summary"),
     (["run", "sc.toml", "--out", "notes.mcap/x.mcap"], "not a folder"),
     (["run", "sc.toml", "--set", "model.effects"], "expected KEY=VALUE"),
     (["run", "sc.toml", "--duration", "5"], 'needs a unit: "5s", "5h" or "5d"?'),

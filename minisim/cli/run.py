@@ -189,7 +189,11 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
     )
     try:
         if args.out is not None and args.out.suffix != ".mcap":
-            raise runner.OutputError(f"--out {args.out}: a trace's name ends in .mcap")
+            hint = ""
+            if args.no_trace and args.out.name.endswith(".summary.json"):
+                named = args.out.with_name(args.out.name.removesuffix(".summary.json") + ".mcap")
+                hint = f" (with --no-trace, --out {named} writes {args.out})"
+            raise runner.OutputError(f"--out {args.out}: a trace's name ends in .mcap{hint}")
         runner.check(spec)
     except runner.OutputError as exc:
         raise UsageError(str(exc)) from None
