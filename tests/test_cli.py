@@ -203,9 +203,19 @@ def test_ctrl_c_while_judging_ends_the_judging_exit_130_without_its_figures(tmp_
         stderr=subprocess.PIPE,
         text=True,
     )
-    # The trace is renamed from .part when the simulation has ended; the judging (1000
-    # held-out households, about 10 s) comes next, and then the summary.
-    _signal_when(proc, out.exists)
+    # When the simulation has ended the run judges (1000 held-out households, about 10 s)
+    # while the writing process finishes the trace: its .part ends with MCAP's closing magic.
+    part = Path(f"{out}.part")
+
+    def judging() -> bool:
+        try:
+            with part.open("rb") as f:
+                f.seek(-8, 2)  # (the same magic opens the file: a finished one is bigger)
+                return f.tell() > 4096 and f.read() == b"\x89MCAP0\r\n"
+        except OSError:  # not there yet, or shorter than the magic
+            return False
+
+    _signal_when(proc, judging)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
     assert stderr == ""  # no traceback
@@ -214,6 +224,7 @@ def test_ctrl_c_while_judging_ends_the_judging_exit_130_without_its_figures(tmp_
     assert summary["interrupted"] is True and summary["sim_seconds"] == 6 * 3600
     for entry in summary["learners"].values():
         assert "greedy_value" not in entry and len(entry["policy"]) == 16
+    assert out.exists() and not part.exists()  # the trace is whole, and renamed
 
 
 @pytest.mark.slow

@@ -214,7 +214,6 @@ class Run:
     def _finish(
         self, interrupted: bool | None, should_stop: Callable[[], bool] | None
     ) -> RunOutput:
-        from minisim.runner.summary import summarize
 
         sim = self.simulation
         if sim.external:
@@ -222,7 +221,35 @@ class Run:
         self._done = True
         trace, messages = None, 0
         if self.writer is not None:
-            trace, messages = self.writer.close(success=True), self.writer.messages
+            # The writing process finishes the file while the run is summarized and judged: a
+            # traced run waits for it anyway (docs/trace-speed.md, the eighth round).
+            self.writer.end()
+        try:
+            summary, values, result = self._summarize(should_stop)
+        finally:
+            if self.writer is not None:  # closed, and renamed, also if summarizing failed
+                trace, messages = self.writer.close(success=True), self.writer.messages
+        if self.spec.summarize:
+            summary["trace"] = None if trace is None else trace.name
+        series = None
+        if self._tails is not None:
+            from minisim.runner import figure_series
+
+            series = figure_series.extract(result, self._tails)
+        for robot in result.robots.values():
+            robot.tally.close()  # its series' temporary files: everything is read
+        path = self.spec.summary_path
+        if path is not None:
+            outputs.write_json(path, summary)
+        return RunOutput(summary, series, trace, path, messages, values)
+
+    def _summarize(
+        self, should_stop: Callable[[], bool] | None
+    ) -> tuple[dict[str, Any], dict[str, Any], Any]:
+        """The summary (without its ``trace``), the value figures and the result."""
+        from minisim.runner.summary import summarize
+
+        sim = self.simulation
         result = sim.result()
         warmup = self.spec.warmup_ms
         if warmup is None:
@@ -243,18 +270,7 @@ class Run:
                 # Which oracle the regret is against: a reader can trace every number back.
                 summary["oracle"] = dict(self.spec.oracle_source or {})
             summary["overrides"] = {k: _plain(v) for k, v in self.spec.overrides.items()}
-            summary["trace"] = None if trace is None else trace.name
-        series = None
-        if self._tails is not None:
-            from minisim.runner import figure_series
-
-            series = figure_series.extract(result, self._tails)
-        for robot in result.robots.values():
-            robot.tally.close()  # its series' temporary files: everything is read
-        path = self.spec.summary_path
-        if path is not None:
-            outputs.write_json(path, summary)
-        return RunOutput(summary, series, trace, path, messages, values)
+        return summary, values, result
 
     def abort(self) -> None:
         """The run failed: keep what the trace holds as a readable ``.part``."""

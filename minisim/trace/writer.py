@@ -71,6 +71,7 @@ class TraceWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.messages = 0
         self._closed = False
+        self._ended = False
         self._core: _Core | None = None
         self._start(scenario, seed, mode)
 
@@ -139,6 +140,19 @@ class TraceWriter:
         every = self._flush_every
         self._next_send = (t_ms // every + 1) * every
 
+    def end(self) -> None:
+        """Hand over the run's last records and the end of them: the writing process finishes
+        the file while this one goes on (the run judges its greedy policies meanwhile, on the
+        other core); :meth:`close` then waits for it. Nothing to do in this process's own
+        writer (:class:`_InProcessTraceWriter`), which writes at :meth:`close`."""
+        if self._ended or self._core is not None:  # close() ends it first, then itself
+            return
+        self._ended = True
+        self._send(0)
+        if self._send_error is None:
+            with contextlib.suppress(OSError):  # gone: the exit code says how
+                self._conn.send_bytes(b"")  # the end of the records
+
     def close(self, success: bool = True) -> Path:
         """Write what is buffered, finish the file and, on success, rename it from ``.part``.
 
@@ -151,10 +165,7 @@ class TraceWriter:
             self._core.finish()
             self.messages = self._core.messages
         else:
-            self._send(0)
-            if self._send_error is None:
-                with contextlib.suppress(OSError):  # gone: the exit code says how
-                    self._conn.send_bytes(b"")  # the end of the records
+            self.end()
             reply: object = None
             with contextlib.suppress(OSError, EOFError):  # gone: the exit code says how
                 reply = self._conn.recv()
