@@ -30,6 +30,7 @@ from pathlib import Path
 import attrs
 import simpy
 
+from minisim.model.config import Scenario
 from minisim.scenario import load_scenario
 from minisim.sim import simulation
 
@@ -133,7 +134,7 @@ def judged(path: Path, seed: int, households: int | None) -> float:
     return time.perf_counter() - t0
 
 
-def writing_alone(scenario, repeats: int) -> tuple[float, int]:
+def writing_alone(scenario: Scenario, repeats: int) -> tuple[float, int]:
     """The trace writer's own work for one run's records: the writing process's loop (decode,
     handle, finish the file) with its garbage-collector setting, fed one run's batches."""
     import gc

@@ -237,11 +237,23 @@ def test_the_calendar_is_part_of_the_runs_identity_not_its_path(tmp_path):
             r'line 7: "Evening": DTSTART\'s time zone "Europe/Madird" is neither an IANA time '
             r'zone nor defined in the calendar \(a VTIMEZONE\).*did you mean "Europe/Madrid"',
         ),
-        (  # refused after 200 a day, not expanded to millions first
+        (  # refused before the expander walks it (a minute per million occurrences)
             ics(WEEKDAY_EVENINGS.replace("FREQ=WEEKLY;BYDAY=MO,TU,WE,TH,FR", "FREQ=SECONDLY")),
             "",
-            r'"Evening" and the rest: more than 1,800 occurrences from 2020-09-13 to '
-            r"2020-09-22 \(at most 200 a day\): a rule repeats too often",
+            r'"Evening": RRULE FREQ=SECONDLY;INTERVAL=1 repeats every 1 s, more than 200 times a '
+            r"day",
+        ),
+        (  # refused after 200 a day of the span, not expanded to the end first
+            ics(
+                "UID:m\nSUMMARY:Many\nDTSTART:20200914T080000\nDURATION:PT1M\nRDATE:"
+                + ",".join(
+                    f"202009{14 + i // 288:02d}T{i % 288 // 12:02d}{i % 12 * 5:02d}00"
+                    for i in range(2016)
+                )
+            ),
+            "",
+            r'"Many" and the rest: more than 1,800 occurrences from 2020-09-13 to 2020-09-22 '
+            r"\(at most 200 a day\): a rule repeats too often",
         ),
     ],
 )
@@ -286,14 +298,37 @@ def test_odd_but_runnable_dates_are_warnings(tmp_path):
     assert done.returncode == 0 and 'warning: person "Ana": away 2021-01-01' in done.stderr
 
 
+def test_an_occurrence_where_the_expanded_span_ends_is_left_out_as_between_does(tmp_path):
+    """The span is the run's and a day either side (2020-09-13 08:00 to 2020-09-22 08:00): an
+    instant starting exactly at its end is not one of the run's (it would be refused as a visit
+    that does not end after its start)."""
+    late = ics(WEEKDAY_EVENINGS, "UID:r\nSUMMARY:Reminder\nDTSTART:20200922T080000")
+    (warning,) = load_scenario(house(tmp_path, late)).warnings
+    assert '"Reminder" has no occurrence between 2020-09-14 08:00' in warning
+
+
 def test_a_run_cut_short_warns_only_of_what_the_file_itself_has(tmp_path):
-    """--duration 6h leaves the routine's later days away outside the run, as meant: no
-    warning; a day away outside the file's own span is still one."""
-    path = house(tmp_path, ics(WEEKDAY_EVENINGS), 'away = ["2020-09-18"]\n')
-    assert load_scenario(path).warnings == ()
-    assert load_scenario(path, {"duration": "6h"}).warnings == ()
-    assert load_scenario(path, {"duration": "6h", "start": "2020-09-20T08:00:00"}).warnings
+    """--duration 6h leaves the routine's later days away and events outside the run, as
+    meant: no warning; what lies outside the file's own run still warns, and so does what
+    another option sets."""
+
+    def warnings(path, overrides):
+        return load_scenario(path, overrides, own_values=True).warnings
+
+    once = "UID:o\nSUMMARY:Once\nDTSTART:20190101T100000\nDTEND:20190101T110000"
+    path = house(tmp_path, ics(WEEKDAY_EVENINGS, once), 'away = ["2020-09-18"]\n')
+    (own,) = warnings(path, {})
+    assert '"Once" has no occurrence' in own
+    (short,) = warnings(path, {"duration": "6h"})  # not the evenings, not the day away
+    assert '"Once" has no occurrence between 2020-09-14 08:00 and 2020-09-14 14:00' in short
+    assert warnings(path, {"duration": "6h", "person[0].away": ["2030-01-01"]})[0].startswith(
+        'person "Ana": away 2030-01-01 is outside the run'
+    )
+    moved = warnings(path, {"duration": "6h", "start": "2020-09-20T08:00:00"})
+    assert any("away 2020-09-18 is outside the run" in w for w in moved)
+    # without own_values (a sweep's or a study's cells) every warning is the run's
+    assert len(load_scenario(path, {"duration": "6h"}).warnings) == 2
     odd = house(tmp_path, ics(WEEKDAY_EVENINGS), 'away = ["2021-01-01"]\n')
     for overrides in ({}, {"duration": "6h"}, {"duration": "30d"}):
-        (warning,) = load_scenario(odd, overrides).warnings
+        (warning,) = warnings(odd, overrides)
         assert warning.startswith('person "Ana": away 2021-01-01 is outside the run')

@@ -311,12 +311,10 @@ def test_a_ctrl_c_that_python_swallows_still_ends_the_command_with_130(monkeypat
     swallowed = []
     monkeypatch.setattr(sys, "unraisablehook", lambda u: swallowed.append(u.exc_type))
     monkeypatch.setattr(schedule, "load_checked", loading)
-    try:
-        status = cli.main(["schedule", "scenarios/lockdown-house.toml", "--days", "1", "--quiet"])
-    finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+    status = cli.main(["schedule", "scenarios/lockdown-house.toml", "--days", "1", "--quiet"])
     assert swallowed == [KeyboardInterrupt]  # Python swallowed it, as in the report
     assert status == 130
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
     assert "interrupted" in capsys.readouterr().err
 
 

@@ -768,14 +768,20 @@ def test_bad_override_names_the_override(path: str, value: object, key: str, exp
 
 def test_a_bad_value_in_the_file_is_named_though_an_override_replaces_it() -> None:
     text = 'duration = "-5d"\n' + PERSON.replace('"08:00-09:00"', '"09:00-08:00x"')
-    found = issues(text, {"duration": "1h", "person[0].visits": ["08:00-09:00"]})
+    overrides = {"duration": "1h", "person[0].visits": ["08:00-09:00"]}
+    with pytest.raises(ScenarioError) as caught:
+        parse_scenario(text, "test.toml", overrides, own_values=True)
+    found = {i.key: i.message for i in caught.value.issues}
     assert found["duration"] == (
         'expected a duration that is not negative, found "-5d" '
         "(the file's own value; this run takes it from override duration = '1h')"
     )
     assert "the file's own value" in found["person[0].visits[0]"], found
-    # a file whose values are right loads as before, overridden or not
-    assert parse(PERSON, {"duration": "1h"}).duration_ms == HOUR
+    # a file whose values are right loads as before, overridden or not; without own_values (a
+    # sweep's or a study's cells, which name their own keys) the file's replaced value is not
+    # checked
+    assert parse_scenario(PERSON, "t.toml", {"duration": "1h"}, own_values=True).duration_ms == HOUR
+    assert parse(text, overrides).duration_ms == HOUR
 
 
 # --- round trip -------------------------------------------------------------------------------

@@ -35,8 +35,9 @@ def test_a_scenario_key_at_the_top_is_told_where_it_goes() -> None:
     assert issue.message.endswith(
         'a scenario\'s key ("duration"?) goes under [set] (every run) or [grid]'
     )
-    (issue,) = sweep_error("seeds = 2\nsedes = 3\n").issues  # a sweep's own key: no such hint
-    assert "[set]" not in issue.message
+    for slip in ("sedes = 3", 'mdoe = "twins"', 'learner = ["q_learning"]', 'descripton = "x"'):
+        (issue,) = sweep_error(f"seeds = 2\n{slip}\n").issues  # a sweep's own key: its own hint
+        assert "[set]" not in issue.message and "did you mean" in issue.message, issue.message
 
 
 def test_an_override_problem_is_blamed_on_the_sweep_key_without_the_loaders_note() -> None:

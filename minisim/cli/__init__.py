@@ -82,10 +82,14 @@ def _matplotlib_config() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``minisim`` console script; returns the exit status."""
+    with watch_interrupts():
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     for name in ("stdout", "stderr"):  # started with a stream closed (>&-): write nowhere
         if getattr(sys, name) is None:
             setattr(sys, name, open(os.devnull, "w"))  # noqa: SIM115
-    watch_interrupts()
     try:
         # argparse first: --help and a bad option need neither rich nor any command module
         args = build_parser().parse_args(argv)

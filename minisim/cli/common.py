@@ -158,7 +158,7 @@ def load_checked(path: Path, overrides: Overrides) -> Any:
     from minisim.scenario import ScenarioError, load_scenario
 
     try:
-        scenario = load_scenario(path, overrides, origin=dict(overrides.origin))
+        scenario = load_scenario(path, overrides, origin=dict(overrides.origin), own_values=True)
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     except OSError as exc:

@@ -288,7 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     orc.add_argument("--seed", type=seed_arg, default=0, help="seed of the random starts")
     orc.add_argument("--out", type=Path, help="output folder (default oracles/<scenario>/)")
     orc.add_argument(
-        "--force", action="store_true", help="replace DIR/oracle-*.json even if not minisim's"
+        "--force",
+        action="store_true",
+        help="replace DIR/oracle-*.json even if not minisim's; write into a folder of other files",
     )
     add_executor(orc)
     add_set(orc)

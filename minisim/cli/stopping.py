@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+from collections.abc import Iterator
 from typing import Any
 
 
@@ -17,15 +18,24 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def watch_interrupts() -> None:
-    """Ctrl-C raises KeyboardInterrupt, as Python's own handler does, and is remembered.
-    Python swallows an exception raised in a finalizer or a weakref callback ("Exception
-    ignored in ..."): a Ctrl-C landing there would let the command go on and exit 0.
-    Remembered, it still stops the next :class:`StopFlag` at once and makes the exit 130."""
+@contextlib.contextmanager
+def watch_interrupts() -> Iterator[None]:
+    """While a command runs, Ctrl-C raises KeyboardInterrupt, as Python's own handler does,
+    and is remembered. Python swallows an exception raised in a finalizer or a weakref
+    callback ("Exception ignored in ..."): a Ctrl-C landing there would let the command go on
+    and exit 0. Remembered, it still stops the next :class:`StopFlag` at once and makes the
+    exit 130. The handler before is put back at the end (a caller of ``cli.main``'s own)."""
     _CtrlC.seen = False
+    previous = None
     with contextlib.suppress(ValueError):  # not the main thread: signals are its business
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            signal.signal(signal.SIGINT, _interrupt)
+            previous = signal.signal(signal.SIGINT, _interrupt)
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+        _CtrlC.seen = False
 
 
 def interrupted() -> bool:

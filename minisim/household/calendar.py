@@ -68,7 +68,9 @@ def zone(name: str) -> zoneinfo.ZoneInfo:
     except (zoneinfo.ZoneInfoNotFoundError, ValueError, TypeError):
         import difflib
 
-        close = difflib.get_close_matches(name, sorted(zoneinfo.available_timezones()), n=1)
+        names = sorted(zoneinfo.available_timezones())
+        same = [z for z in names if z.lower() == str(name).lower()]  # "utc", "europe/madrid"
+        close = same or difflib.get_close_matches(name, names, n=1)
         hint = f': did you mean "{close[0]}"?' if close else ""
         raise ValueError(
             f'expected an IANA time zone name such as "Europe/Madrid", found "{name}"{hint}'
@@ -124,8 +126,9 @@ def _check_times(text: str, event) -> None:
                 f'{label}: {prop}\'s time zone "{tzid}" is neither an IANA time zone nor defined '
                 f"in the calendar (a VTIMEZONE){hint}"
             )
-            raise CalendarError(_at_line(text, f"TZID={tzid}", message))
+            raise CalendarError(_at_line(text, f"TZID={tzid}", message, prop=prop))
         times[prop] = value
+    _check_frequency(label, event)
     if "DTEND" not in times:
         return
     start, end = times["DTSTART"].dt, times["DTEND"].dt
@@ -143,6 +146,34 @@ def _check_times(text: str, event) -> None:
                 prop="DTEND",
             )
         )
+
+
+#: The seconds between a rule's occurrences, by FREQ, for the rules that can repeat faster
+#: than :data:`PER_DAY` a day.
+_STEP = {"SECONDLY": 1, "MINUTELY": 60, "HOURLY": 3600}
+
+
+def _check_frequency(label: str, event) -> None:
+    """Refuse a rule repeating more often than :data:`PER_DAY` a day, unless a small COUNT
+    bounds it: the expander walks every occurrence from DTSTART on, so such a rule started
+    long before a run would take minutes to reach it, before :func:`_occurrences` could
+    count."""
+    rule = event.get("RRULE")
+    if rule is None:
+        return
+    for one in rule if isinstance(rule, list) else [rule]:
+        freq = (one.get("FREQ") or [""])[0]
+        step = _STEP.get(str(freq).upper())
+        if step is None:
+            continue
+        step *= int((one.get("INTERVAL") or [1])[0])
+        count = (one.get("COUNT") or [None])[0]
+        if step * PER_DAY < 86_400 and (count is None or int(count) > PER_DAY):
+            raise CalendarError(
+                f"{label}: RRULE FREQ={freq};INTERVAL={step // _STEP[str(freq).upper()]} "
+                f"repeats every {step} s, more than {PER_DAY} times a day: a household's "
+                "visits do not (a COUNT of at most 200 would bound it)"
+            )
 
 
 def _close(message: str) -> str:
@@ -269,7 +300,7 @@ def _occurrences(parsed, low: dt.datetime, high: dt.datetime) -> list:
         if not isinstance(start, dt.datetime):
             start = dt.datetime.combine(start, dt.time())
         start = start.replace(tzinfo=None)
-        if start > high:
+        if start >= high:  # between() leaves out what starts at its end
             if start > high + dt.timedelta(days=2):  # drawn in absolute time: zones differ
                 break
             continue

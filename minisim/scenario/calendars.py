@@ -45,16 +45,41 @@ def read(ck: Checker, raw: object, key: str) -> typing.Any:
     return Calendar(text=text, path=raw)
 
 
+def _in_own_run(
+    calendar: Calendar, expanded: ical.Expanded, own: tuple[dt.datetime, dt.datetime] | None
+) -> tuple[bool, list[str]]:
+    """Whether the calendar is empty over the file's own run (``own``) as over this one, and
+    the events with no occurrence in either: a run made shorter than the file's warns only of
+    what the file's own run has too (the run's alone when there is no ``own``)."""
+    empty = not expanded.events and not expanded.away
+    if own is None:
+        return empty, list(expanded.unused)
+    try:
+        theirs = ical.expand(calendar, *own)
+    except ical.CalendarError:
+        return empty, list(expanded.unused)
+    return (
+        empty and not theirs.events and not theirs.away,
+        [name for name in expanded.unused if name in theirs.unused],
+    )
+
+
 def check(ck: Checker, scenario: Scenario) -> Scenario:
     """``scenario`` with each calendar given the scenario's time zone and checked over the run's
     span (errors to ``ck``), and the warnings of its people's dates."""
     start = scenario.start
     end = start + dt.timedelta(milliseconds=scenario.duration_ms)
+    own = ck.own_span  # the file's own run, when an option only shortened or lengthened it
+
+    def outside(first: dt.date, last: dt.date) -> bool:
+        spans = [(start, end)] + ([own] if own is not None else [])
+        return all(last < a.date() or first > b.date() for a, b in spans)
+
     people, warnings = [], list(scenario.warnings)
     for i, person in enumerate(scenario.people):
         who = f'person "{person.name}"'
         for first, last in person.away:
-            if last < start.date() or first > end.date():
+            if outside(first, last):
                 span = str(first) if first == last else f"{first}..{last}"
                 warnings.append(
                     f"{who}: away {span} is outside the run ({start:%Y-%m-%d} to {end:%Y-%m-%d})"
@@ -68,13 +93,14 @@ def check(ck: Checker, scenario: Scenario) -> Scenario:
                 ck.error(f"person[{i}].calendar", f"{zoned.path}: {exc}")
             else:
                 span = f"between {start:%Y-%m-%d %H:%M} and {end:%Y-%m-%d %H:%M}"
-                if not expanded.events and not expanded.away:
+                empty, unused = _in_own_run(zoned, expanded, own)
+                if empty:
                     warnings.append(f"{who}: calendar {zoned.path} has no event {span}")
-                elif expanded.unused:
-                    names = ", ".join(expanded.unused)
+                elif unused:
+                    names = ", ".join(unused)
                     warnings.append(
                         f"{who}: calendar {zoned.path}: {names} "
-                        f"{'has' if len(expanded.unused) == 1 else 'have'} no occurrence {span}"
+                        f"{'has' if len(unused) == 1 else 'have'} no occurrence {span}"
                     )
                 _overlaps(ck, f"person[{i}].calendar", zoned.path, person, expanded, start, end)
         people.append(person)

@@ -159,6 +159,9 @@ class Checker:
         self.note = note or (lambda path, value: f" (from override {path} = {value!r})")
         self.sources = dict(sources or {})
         self.issues: list[Issue] = []
+        #: The file's own run (start, end) when an override changed only its length: what
+        #: lies outside the shorter run but inside this one warns of nothing (calendars.check).
+        self.own_span: tuple[dt.datetime, dt.datetime] | None = None
 
     def source_of(self, key: str) -> str:
         """The file holding ``key`` (see :func:`holder`)."""

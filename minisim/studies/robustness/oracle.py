@@ -78,7 +78,7 @@ class Climbs:
     def keep(self) -> None:
         """Write the climbs to the study's folder if it lacks some (read from the user cache):
         a study reruns from its own folder, whatever becomes of the cache."""
-        if not self._in_folder.issuperset(self.by_start):
+        if not self._in_folder.issuperset(self.used & set(self.by_start)):
             self.save()
 
     def save(self) -> None:

@@ -197,10 +197,12 @@ def _scenario_key_hints(ck: Checker, raw: dict[str, Any], first: int) -> None:
     from minisim.scenario.top import SECTIONS, TOP_FIELDS
 
     theirs = [k for k in (*TOP_FIELDS, *SECTIONS) if k not in _TOP_KEYS]
+    ours = (*_TOP_KEYS, *_TABLES)
     for i in range(first, len(ck.issues)):
         issue = ck.issues[i]
         close = difflib.get_close_matches(issue.key, theirs, n=1)
-        if issue.key in raw and close:
+        own = difflib.get_close_matches(issue.key, ours, n=1)  # a slip of the sweep's own key
+        if issue.key in raw and close and not own:
             hint = f'; a scenario\'s key ("{close[0]}"?) goes under [set] (every run) or [grid]'
             ck.issues[i] = attrs.evolve(issue, message=issue.message + hint)
 
