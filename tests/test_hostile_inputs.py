@@ -82,6 +82,7 @@ CASES = [
     (["recover", "none.part"], "none.part: no such file"),
     (["recover", "empty.mcap"], "empty.mcap: an empty file: nothing to recover"),
     (["inspect", "empty.mcap"], "empty.mcap: an empty file, not an MCAP trace"),
+    (["inspect", "summary.json"], "summary.json: a JSON file, not an MCAP trace (a run's summary?"),
     (["plot", "empty.mcap"], "empty.mcap: an empty file; plot takes"),
     (["plot", "folder", "--out", "x.png"], "folder: a folder, not a study's"),
     (["sweep", str(SWEEP), "--out", "notes.mcap"], "--out notes.mcap: not a folder"),

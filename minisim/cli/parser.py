@@ -99,7 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     ins = sub.add_parser("inspect", help="summarize a trace: time, topics, behaviours, policy")
     ins.add_argument("trace", type=Path, help="an .mcap trace written by minisim run")
     rep = sub.add_parser(
-        "reproduce", help="check the paper's claims over many seeds and readings of the model"
+        "reproduce",
+        help="check the paper's claims over many seeds and readings of the model",
+        description="Run the scenario over many seeds under each reading of the model "
+        "(docs/reproduction.md) and check the paper's claims of Section VI against the runs: "
+        "claims.json, report.md and the figures in --out.",
     )
     rep.add_argument(
         "scenario",

@@ -84,7 +84,12 @@ def _learner_table(summary: dict[str, Any]) -> Table:
             + (" / oracle" if regret else "")
             + ": states agreeing with that policy; value: the greedy policy's mean wellbeing on "
             "held-out households"
-            + ("; regret: oracle value − value" if regret else "")
+            + (
+                "; regret: the oracle's policy's value on the same households − value; oracle: "
+                f"{escape(str(summary.get('oracle', {}).get('path', '?')))}"
+                if regret
+                else ""
+            )
             + " (docs/model.md §10a)"
         )
     return table
@@ -92,7 +97,7 @@ def _learner_table(summary: dict[str, Any]) -> Table:
 
 def _robot_table(summary: dict[str, Any]) -> Table:
     """Twins mode: what each learner's own robot lived."""
-    window = format_duration(round(summary["window_seconds"] * 1000))
+    window = format_duration(round(min(summary["window_seconds"], summary["sim_seconds"]) * 1000))
     table = Table(title="Robots (twins mode: one per learner)", box=box.SIMPLE_HEAD, pad_edge=False)
     columns = ("robot", "actions", "failures", f"wellbeing first {window}", f"last {window}")
     for col in columns:
@@ -117,7 +122,7 @@ def _report(console: Console, output: Any, duration_ms: int) -> None:
     if summary["mode"] == "twins":
         console.print(_robot_table(summary))
     (k1, first), (k2, last) = summary["wellbeing"].items()
-    window = format_duration(round(summary["window_seconds"] * 1000))
+    window = format_duration(round(min(summary["window_seconds"], summary["sim_seconds"]) * 1000))
     sim = format_duration(round(summary["sim_seconds"] * 1000))
     if summary["mode"] == "twins":
         n = len(summary["learners"])

@@ -190,7 +190,8 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
             console.print(headline_table(result["cells"], world.name, study))
     console.print(
         f"{len(study.cells)} cells, {study.seeds} learning households, "
-        f"{counts['run']:,} units run now in {wall:.0f} s; report: "
+        f"{counts['run']:,} unit{'' if counts['run'] == 1 else 's'} run now in {wall:.0f} s; "
+        "report: "
         f"{escape(str(out / report.REPORT))}"
         + (f", {len(figures)} figures in {escape(str(out / 'figures'))}" if figures else "")
     )

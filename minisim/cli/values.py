@@ -192,7 +192,8 @@ def _oracle(
         if not args.quiet:
             err.print(
                 f"{escape(record['restart'])}: sweep {record['sweep']}, search value "
-                f"{record['score']:.2f} ({len(record['changed'])} states changed)",
+                f"{record['score']:.2f} ({len(record['changed'])} "
+                f"state{'' if len(record['changed']) == 1 else 's'} changed)",
                 highlight=False,
             )
 

@@ -31,6 +31,7 @@ from minisim.report.run_picture import (
 )
 from minisim.report.style import COLOURS
 from minisim.runner import outputs
+from minisim.units import format_duration
 
 if TYPE_CHECKING:  # matplotlib is imported when drawing: a refused input does not wait for it
     from matplotlib.axes import Axes
@@ -305,7 +306,7 @@ def figure(picture: Picture) -> Figure:
     if n > 1:
         fx.legend(fontsize=7, loc="upper right")
     _draw_policy(fig.add_subplot(grid[:, n]), picture)
-    end = f"{picture.end_s / unit_s:g} {unit}"
+    end = format_duration(round(picture.end_s * 1000))  # "4d 13h", not "4.54167 days"
     fig.suptitle(
         f"{picture.scenario}, seed {picture.seed}, {picture.mode} mode, {end}"
         + (" (interrupted)" if picture.interrupted else "")

@@ -168,7 +168,13 @@ class Trace:
         f, size = self._file, self._size
         if size == 0:
             raise TraceError(f"{self.path}: an empty file, not an MCAP trace")
-        if f.read(len(MAGIC)) != MAGIC:
+        head = f.read(len(MAGIC))
+        if head != MAGIC:
+            if head.lstrip()[:1] == b"{":  # a run's summary, most likely
+                raise TraceError(
+                    f"{self.path}: a JSON file, not an MCAP trace (a run's summary? minisim "
+                    "plot draws one; the trace is the .mcap beside it)"
+                )
             raise TraceError(f"{self.path}: not an MCAP trace (it does not start with the magic)")
         footer_at = size - len(MAGIC) - _FOOTER.size
         if footer_at < len(MAGIC):
