@@ -5,10 +5,10 @@ integrator, their ratio, and a bare SimPy process that only ticks every 0.2 s fo
 simulated time (the floor any tick-by-tick design pays), all measured in this process.
 
 Then issue 30's ratios, each against that bare clock: the whole ``minisim run`` (a process of
-its own: start-up, the run, judging the greedy policies, the trace), the same with
-``--no-trace``, and the simulation alone, on the SimPy path and in the compiled loop (an
-untraced run in a sweep's or a study's worker, ``Simulation(engine="kernel")``; loaded before
-timing, its load given beside); the share of the run that judging takes (the same run with
+its own: start-up with the package's bytecode cached, the run, judging the greedy policies,
+the trace), the same with ``--no-trace``, and the simulation alone, on the SimPy path and in
+the compiled loop (an untraced run in a sweep's or a study's worker,
+``Simulation(engine="kernel")``; loaded before timing, its load given beside); the share of the run that judging takes (the same run with
 ``metrics.judge_households = 0``, in this process) and the trace's cost (with / without, whole
 processes). Last, the floor of a traced run: the trace's writing alone (what the writing process
 does for one run's records, decoding them included, here in this process), which a traced
@@ -20,6 +20,7 @@ does for one run's records, decoding them included, here in this process), which
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -101,6 +102,12 @@ def main() -> None:
         ratios(args, scenario, t_exact, t_bare)
 
 
+#: The processes' environment: a user's Python caches the package's bytecode, so the start-up
+#: measured is theirs even where PYTHONDONTWRITEBYTECODE is set (then every start would
+#: compile every module of the package again: about 0.1 s more here).
+_USER_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def whole_run(path: Path, *extra: str) -> float:
     """``minisim run`` as a user runs it, in a fresh process: its wall time."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -119,6 +126,7 @@ def whole_run(path: Path, *extra: str) -> float:
             ],
             check=True,
             capture_output=True,
+            env=_USER_ENV,
         )
         return time.perf_counter() - t0
 
@@ -173,6 +181,7 @@ def writing_alone(scenario: Scenario, repeats: int) -> tuple[float, int]:
 def ratios(args, scenario, t_sim: float, t_bare: float) -> None:
     """Issue 30's figures, interleaved so that machine noise hits them alike."""
     traced, untraced, with_judge, without_judge = [], [], [], []
+    whole_run(args.scenario, "--no-trace")  # the bytecode cached, as after a user's first run
     for i in range(args.repeats):
         traced.append(whole_run(args.scenario))
         untraced.append(whole_run(args.scenario, "--no-trace"))
