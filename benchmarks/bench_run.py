@@ -5,14 +5,14 @@ integrator, their ratio, and a bare SimPy process that only ticks every 0.2 s fo
 simulated time (the floor any tick-by-tick design pays), all measured in this process.
 
 Then issue 30's ratios, each against that bare clock: the whole ``minisim run`` (a process of
-its own: start-up with the package's bytecode cached, the run, judging the greedy policies,
-the trace), the same with ``--no-trace``, and the simulation alone, on the SimPy path and in
-the compiled loop (an untraced run in a sweep's or a study's worker,
-``Simulation(engine="kernel")``; loaded before timing, its load given beside); the share of the run that judging takes (the same run with
-``metrics.judge_households = 0``, in this process) and the trace's cost (with / without, whole
-processes). Last, the floor of a traced run: the trace's writing alone (what the writing process
-does for one run's records, decoding them included, here in this process), which a traced
-``minisim run`` waits for whatever the simulation costs.
+its own: start-up with the package's bytecode cached, the run, judging the greedy policies, the
+trace), the same with ``--no-trace``, and the simulation alone, on the SimPy path and in the
+compiled loop (an untraced run in a sweep's or a study's worker,
+``Simulation(engine="kernel")``; loaded before timing, its load given beside); the share of the
+run that judging takes (the same run with ``metrics.judge_households = 0``, in this process) and
+the trace's cost (with / without, whole processes). Last, the floor of a traced run: the trace's
+writing alone (what the writing process does for one run's records, decoding them included, here
+in this process), which a traced ``minisim run`` waits for whatever the simulation costs.
 
     python benchmarks/bench_run.py [--repeats 5] [--tick-repeats 3] [--scenario PATH]
 """
