@@ -190,15 +190,17 @@ def _draw_policy(ax: Axes, picture: Picture) -> None:
     )
     table.auto_set_font_size(False)
     table.set_fontsize(7.5)
+    import textwrap
+
     legend = ", ".join(f"{s} = {b}" for b, s in SHORT_NAMES.items())
     ax.text(
         0.0,
         0.06,
+        # wrapped here: matplotlib's own wrap=True let the line run past the figure's edge
         "✓ (green): the paper's action; red: another; tie (yellow): no single best action.\n"
-        + legend,
+        + textwrap.fill(legend, 80),
         fontsize=7,
         va="top",
-        wrap=True,
         transform=ax.transAxes,
     )
 

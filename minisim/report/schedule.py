@@ -140,10 +140,14 @@ def _shade_perception(ax, scenario: Scenario, n_dates: int) -> None:
             )
             labelled = True
     if user.miss_rate > 0:
-        ax.text(
+        # "elsewhere" only beside shaded hours: alone it read as a sentence cut off
+        where = "elsewhere the" if labelled else "the person"
+        ax.text(  # above the axes, left, where no bar or legend is
             0.0,
-            n_dates - 0.35,
-            f"elsewhere the detector misses {user.miss_rate:.0%}",
+            1.02,
+            f"{where} detector misses {user.miss_rate:.0%} of presence",
+            transform=ax.transAxes,
+            va="bottom",
             fontsize=7,
             color="#555555",
         )
