@@ -59,7 +59,7 @@ def test_rows_show_each_date_and_who_is_home():
 
 def test_the_command_prints_the_table_and_draws_the_picture(tmp_path):
     p = run_minisim("schedule", LOCKDOWN, "--days", "2", "--plot", "s.png", cwd=tmp_path)
-    assert p.returncode == 0, p.stderr
+    assert p.returncode == 0 and p.stderr == "", p.stderr  # two days of the run's five
     assert "Mon 2020-09-14" in p.stdout and "Wed 2020-09-16" in p.stdout and "Ana" in p.stdout
     assert (tmp_path / "s.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     (tmp_path / "notes.png").write_text("mine")
@@ -68,6 +68,8 @@ def test_the_command_prints_the_table_and_draws_the_picture(tmp_path):
     assert (tmp_path / "notes.png").read_text() == "mine"
     p = run_minisim("schedule", LOCKDOWN, "--days", "0", cwd=tmp_path)
     assert p.returncode == 2 and "from 1 to 366" in p.stderr
+    p = run_minisim("schedule", LOCKDOWN, "--days", "7", cwd=tmp_path)
+    assert p.returncode == 0 and "note: a run of this scenario lives 5d; the days after" in p.stderr
 
 
 def test_the_picture_shades_the_hours_the_detector_sees_worse():

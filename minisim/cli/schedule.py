@@ -11,6 +11,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from minisim.cli.common import EXIT_FAILED, load_checked, option_overrides, os_message
+from minisim.units import format_duration
 
 
 def cmd_schedule(args: argparse.Namespace, console: Console, err: Console) -> int:
@@ -23,6 +24,13 @@ def cmd_schedule(args: argparse.Namespace, console: Console, err: Console) -> in
     if args.plot is not None:
         check_plot(args.plot, inputs=[args.scenario], force=args.force, option="--plot")
     found = schedule.presence(scenario, args.seed, args.days)
+    run_days = scenario.duration_ms / 86_400_000
+    if args.days > run_days and not args.quiet:  # drawn as the routine goes on, but not lived
+        err.print(
+            f"note: a run of this scenario lives {format_duration(scenario.duration_ms)}; the "
+            f"days after that are the routine going on, not part of the run",
+            highlight=False,
+        )
     if not args.quiet:
         table = Table(
             title=f"{escape(scenario.name or str(args.scenario))}: who is home (seed {args.seed}, "

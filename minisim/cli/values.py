@@ -243,7 +243,13 @@ def _oracle(
     outputs.write_json(target, found)
     if not args.quiet:
         console.print(_oracle_table(found))
-        console.print(value_table(found["fresh"], "On fresh households (not used by the search)"))
+        table = value_table(found["fresh"], "On fresh households (not used by the search)")
+        table.caption = (
+            "the oracle is the best policy on the search households; here each is valued on "
+            "households the search never saw, where another restart's end can read higher "
+            "(the search's choice is not refitted to them)"
+        )
+        console.print(table)
     value = found["value"]
     shown = " ".join(filter(None, (num_text(value["mean"]), ci_text(value["ci"]))))
     households = f"{len(fresh)} fresh household" + ("" if len(fresh) == 1 else "s")
