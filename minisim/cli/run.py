@@ -57,6 +57,11 @@ def _policy_table(summary: dict[str, Any]) -> Table:
     return table
 
 
+def _window(summary: dict[str, Any]) -> str:
+    """The span of the first and last means: the window, or the whole run if shorter."""
+    return format_duration(round(min(summary["window_seconds"], summary["sim_seconds"]) * 1000))
+
+
 def _learner_table(summary: dict[str, Any]) -> Table:
     table = Table(title=f"Learners ({summary['mode']} mode)", box=box.SIMPLE_HEAD, pad_edge=False)
     judged = any("greedy_value" in e for e in summary["learners"].values())
@@ -97,7 +102,7 @@ def _learner_table(summary: dict[str, Any]) -> Table:
 
 def _robot_table(summary: dict[str, Any]) -> Table:
     """Twins mode: what each learner's own robot lived."""
-    window = format_duration(round(min(summary["window_seconds"], summary["sim_seconds"]) * 1000))
+    window = _window(summary)
     table = Table(title="Robots (twins mode: one per learner)", box=box.SIMPLE_HEAD, pad_edge=False)
     columns = ("robot", "actions", "failures", f"wellbeing first {window}", f"last {window}")
     for col in columns:
@@ -122,7 +127,7 @@ def _report(console: Console, output: Any, duration_ms: int) -> None:
     if summary["mode"] == "twins":
         console.print(_robot_table(summary))
     (k1, first), (k2, last) = summary["wellbeing"].items()
-    window = format_duration(round(min(summary["window_seconds"], summary["sim_seconds"]) * 1000))
+    window = _window(summary)
     sim = format_duration(round(summary["sim_seconds"] * 1000))
     if summary["mode"] == "twins":
         n = len(summary["learners"])

@@ -18,6 +18,7 @@ import datetime as dt
 import functools
 import re
 import zoneinfo
+from collections.abc import Callable
 
 import attrs
 
@@ -166,13 +167,14 @@ def _check_frequency(label: str, event) -> None:
         step = _STEP.get(str(freq).upper())
         if step is None:
             continue
-        step *= int((one.get("INTERVAL") or [1])[0])
+        interval = int((one.get("INTERVAL") or [1])[0])
+        step *= interval
         count = (one.get("COUNT") or [None])[0]
         if step * PER_DAY < 86_400 and (count is None or int(count) > PER_DAY):
             raise CalendarError(
-                f"{label}: RRULE FREQ={freq};INTERVAL={step // _STEP[str(freq).upper()]} "
-                f"repeats every {step} s, more than {PER_DAY} times a day: a household's "
-                "visits do not (a COUNT of at most 200 would bound it)"
+                f"{label}: RRULE FREQ={freq};INTERVAL={interval} repeats every {step} s, more "
+                f"than {PER_DAY} times a day: a household's visits do not (a COUNT of at most "
+                f"{PER_DAY} would bound it)"
             )
 
 
@@ -184,8 +186,17 @@ def _close(message: str) -> str:
 def _at_line(text: str, needle: str, message: str, prop: str | None = None) -> str:
     """``message`` with the number of the first line holding ``needle`` (and starting with
     ``prop``, when given)."""
+    return _at_first(
+        text,
+        message,
+        lambda line: needle in line and (prop is None or line.upper().startswith(prop)),
+    )
+
+
+def _at_first(text: str, message: str, holds: Callable[[str], bool]) -> str:
+    """``message`` prefixed with the number of the first line of ``text`` that ``holds``."""
     for number, line in enumerate(text.splitlines(), 1):
-        if needle in line and (prop is None or line.upper().startswith(prop)):
+        if holds(line):
             return f"line {number}: {message}"
     return message
 
@@ -194,12 +205,14 @@ def _located(text: str, message: str, prop: str | None = None) -> str:
     """The parser's message, with the number of the line it quotes, or of the first line of
     property ``prop`` (when there is one)."""
     quoted = re.search(r"'([^']+)'", message)
-    for number, line in enumerate(text.splitlines(), 1):
-        if (quoted and quoted[1] in line) or (
-            prop and line.upper().startswith((f"{prop}:", f"{prop};"))
-        ):
-            return f"line {number}: {message}"
-    return message
+    return _at_first(
+        text,
+        message,
+        lambda line: (
+            bool(quoted and quoted[1] in line)
+            or bool(prop and line.upper().startswith((f"{prop}:", f"{prop};")))
+        ),
+    )
 
 
 def _label(component) -> str:

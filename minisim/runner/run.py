@@ -214,7 +214,6 @@ class Run:
     def _finish(
         self, interrupted: bool | None, should_stop: Callable[[], bool] | None
     ) -> RunOutput:
-
         sim = self.simulation
         if sim.external:
             sim.end(bool(interrupted))

@@ -29,7 +29,7 @@ from minisim.scenario.checker import Checker, found, suggest
 from minisim.scenario.errors import error_from_issues
 from minisim.scenario.overrides import path_tokens
 from minisim.scenario.toml_text import read_file, read_table
-from minisim.studies.sweep.file import Axis, flatten_keys, label
+from minisim.studies.sweep.file import Axis, every_value_gets, flatten_keys, label
 from minisim.units import format_duration, parse_duration
 
 _TOP_KEYS = (
@@ -286,11 +286,9 @@ def _grid_key(ck: Checker, path: Path, fixed: dict[str, Any], axis: Axis, where:
     key's fault (an unknown key, say): said once, for the key, as a sweep does."""
     key = f'grid."{axis.path}"'
     per_value = [_load(path, {**fixed, axis.path: value})[1] for value in axis.values]
-    texts = [[_text(x) for x in issues] for issues in per_value]
-    common = set(texts[0]).intersection(*texts[1:]) if len(texts) > 1 else set()
-    for text in dict.fromkeys(texts[0]):
-        if text in common:
-            ck.error(key, f"the scenario rejects every value: {text}")
+    common = every_value_gets([[_text(x) for x in issues] for issues in per_value])
+    for text in common:
+        ck.error(key, f"the scenario rejects every value: {text}")
     for j, issues in enumerate(per_value):
         own = tuple(x for x in issues if _text(x) not in common)
         _blame(ck, own, {axis.path: f"{key}[{j}]"}, where)

@@ -190,6 +190,13 @@ def named(ck: Checker, raw: Mapping[str, Any], path: Path) -> dict[str, Any]:
     return {"name": name, "description": description}
 
 
+def every_value_gets(texts: list[list[str]]) -> list[str]:
+    """The messages that every value of a grid key gets, in order: the key's fault (an unknown
+    key), said once for the key (a sweep's and a study's grid)."""
+    common = set(texts[0]).intersection(*texts[1:]) if len(texts) > 1 else set()
+    return [text for text in dict.fromkeys(texts[0]) if text in common]
+
+
 def _scenario_key_hints(ck: Checker, raw: dict[str, Any], first: int) -> None:
     """An unknown top-level key that is (or nearly is) a scenario's: say where it goes."""
     import difflib
@@ -386,11 +393,9 @@ def _check_scenarios(ck: Checker, parsed: dict[str, Any]) -> list[Cell]:
             [_without_note(issue)[1] for issue in _load(path, {**fixed, axis.path: value})[1]]
             for value in axis.values
         ]
-        # What every value gets is the key's fault (an unknown key): said once, for the key.
-        common = set(texts[0]).intersection(*texts[1:]) if len(texts) > 1 else set()
-        for text in dict.fromkeys(texts[0]):
-            if text in common:
-                ck.error(key, f"the scenario rejects every value: {text}")
+        common = every_value_gets(texts)
+        for text in common:
+            ck.error(key, f"the scenario rejects every value: {text}")
         for j, value_texts in enumerate(texts):
             for text in value_texts:
                 if text not in common:
