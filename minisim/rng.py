@@ -3,7 +3,9 @@ run's single ``SeedSequence``, each serving its draws from blocks.
 
 Each source has a fixed spawn key (below), so adding a person, changing a learner or a perception
 setting never shifts the numbers any other source sees (common random numbers across twins and
-across sweeps).
+across sweeps). A person's or a learner's key comes from its name (:func:`name_key`, a CRC32):
+two names with the same key would share a stream, so the scenario refuses them
+(:func:`same_key`).
 
 Blocks (:class:`RandomBlocks`): a scalar ``Generator.random()`` costs ~0.5 µs, most of it call
 overhead; drawing 1024 at a time and handing them out from a Python list costs ~70 ns each. The
@@ -15,7 +17,7 @@ without depending on each other.
 from __future__ import annotations
 
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from operator import length_hint
 
 import numpy as np
@@ -126,8 +128,22 @@ def stream(seq: np.random.SeedSequence) -> Stream:
 
 
 def name_key(name: str) -> int:
-    """A stable spawn key for a named component (a person, a learner)."""
+    """A stable spawn key for a named component (a person, a learner). A CRC32: every stream
+    of every earlier result keeps its numbers, and two names with the same key (about one pair
+    in four billion, e.g. "plumless" and "buckeroo") are refused by :func:`same_key`."""
     return zlib.crc32(name.encode())
+
+
+def same_key(names: Iterable[str]) -> tuple[str, str] | None:
+    """The first two distinct names, in order, whose :func:`name_key` is the same: they would
+    draw the same random numbers, so neither's stream would be its own."""
+    first: dict[int, str] = {}
+    for name in names:
+        key = name_key(name)
+        other = first.setdefault(key, name)
+        if other != name:
+            return other, name
+    return None
 
 
 #: The sensors and their two noise processes, in spawn-key order.

@@ -10,6 +10,7 @@ from pathlib import Path
 import attrs
 
 from minisim.model.config import Exploration, Learner, Learning
+from minisim.rng import same_key
 from minisim.scenario import convert as cv
 from minisim.scenario.checker import BAD, Checker, alternatives, found, join, suggest
 from minisim.trace.schemas import STEP_KEYS
@@ -212,6 +213,13 @@ def learning(
         if ids is BAD or not ids:
             ids = ()
     changes["learners"] = tuple((lid, defined[lid]) for lid in ids if lid in defined)
+    if pair := same_key(lid for lid, _ in changes["learners"]):
+        ck.error(
+            f"learners.{pair[1]}",
+            f'expected an id of its own random stream, found "{pair[1]}", whose stream key '
+            f'(a CRC32 of the id) is that of "{pair[0]}": the two would explore alike; '
+            "rename one",
+        )
     acting = _acting(ck, table, known, ids, changes.get("mode", base.mode), base.acting)
     if acting is not BAD:
         changes["acting"] = acting

@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 
 from minisim import units
 from minisim.model.config import Person, Poisson, RateWindow, Scripted, Visit
+from minisim.rng import same_key
 from minisim.scenario import calendars
 from minisim.scenario import convert as cv
 from minisim.scenario.checker import BAD, Checker, found
@@ -290,4 +291,11 @@ def people(ck: Checker, raw: object) -> tuple[Person, ...]:
             continue
         first_with[person.name] = i
         household.append(person)
+    if pair := same_key(p.name for p in household):
+        ck.error(
+            f"person[{first_with[pair[1]]}].name",
+            f'expected a name of its own random stream, found "{pair[1]}", whose stream key '
+            f'(a CRC32 of the name) is that of "{pair[0]}": the two would come and go alike; '
+            "rename one",
+        )
     return tuple(household)
