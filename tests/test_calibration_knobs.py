@@ -177,6 +177,70 @@ def test_the_hold_applies_to_the_music_too() -> None:
     assert o.outcome == LOST and o.start_ms + o.duration_ms == 17_000
 
 
+def _needs_both(model: Model, behaviour: int) -> Model:
+    """``model`` with ``behaviour`` needing the user and the music (Table 2 has none such)."""
+    bs = list(model.behaviours)
+    bs[behaviour] = attrs.evolve(bs[behaviour], needs=frozenset({"user", "music"}))
+    return attrs.evolve(model, behaviours=tuple(bs))
+
+
+def _dance_with_both(robot_noise, hold_ms: int = 2_000):
+    """Dance (made to need the user too) from 1 s with Ana home and the music on."""
+    env, robot = build(_needs_both(fixed_model(30_000, track_hold_ms=hold_ms), DANCE))
+    robot_noise(robot)
+    out = []
+
+    def proc():
+        robot.music.turn_on()
+        yield env.timeout(1_000)
+        out.append((yield from robot.execute(DANCE)))
+
+    at(env, 0, robot.on_presence, "ana", True)
+    env.process(proc())
+    env.run()
+    return out[0]
+
+
+def test_two_sensors_lost_in_each_others_hold_each_judged_on_its_own_length() -> None:
+    """The user missed 20–21.5 s, the music 20.5–22 s: neither miss lasts the 2-s hold."""
+
+    def noise(robot):
+        robot.user.set_noise(ScriptedBursts([(20_000, 21_500)]), NO_BURSTS)
+        robot.music_sensor.set_noise(ScriptedBursts([(20_500, 22_000)]), NO_BURSTS)
+
+    assert _dance_with_both(noise).outcome == SUCCESS
+
+
+def test_the_second_sensors_long_loss_ends_the_behaviour_at_its_own_hold() -> None:
+    """The music lost at 20.5 s for good, during the user's short miss: lost at 22.5 s."""
+
+    def noise(robot):
+        robot.user.set_noise(ScriptedBursts([(20_000, 21_500)]), NO_BURSTS)
+        robot.music_sensor.set_noise(ScriptedBursts([(20_500, 60_000)]), NO_BURSTS)
+
+    o = _dance_with_both(noise)
+    assert o.outcome == LOST and o.start_ms + o.duration_ms == 22_500
+
+
+def test_an_unneeded_sensors_loss_within_the_hold_does_not_end_the_behaviour() -> None:
+    """play_game needs the user only: the music sensor's flicker during the user's short miss
+    is not a loss of what it needs."""
+    env, robot = build(fixed_model(60_000, track_hold_ms=2_000))
+    _miss(robot, 20_000, 21_500)
+    robot.music.turn_on()
+    robot.music_sensor.set_noise(ScriptedBursts([(20_500, 20_600)]), NO_BURSTS)
+    assert play_once(env, robot).outcome == SUCCESS
+
+
+def test_a_person_coming_within_the_hold_does_not_end_the_behaviour() -> None:
+    """Luis comes (and Ana stays) during the detector's short miss: nothing is lost."""
+    env, robot = build(fixed_model(60_000, track_hold_ms=2_000))
+    _miss(robot, 20_000, 21_500)
+    at(env, 20_500, robot.on_presence, "luis", True)
+    at(env, 20_700, robot.on_presence, "luis", False)
+    assert play_once(env, robot).outcome == SUCCESS
+
+
 @pytest.mark.parametrize(
     "knobs",
     [
@@ -279,3 +343,21 @@ def test_each_knob_at_its_literal_value_gives_the_same_trace_bytes(tmp_path) -> 
     base = trace({}, "base")
     for i, (key, value) in enumerate(LITERAL.items()):
         assert trace({key: value}, f"knob{i}") == base, key
+
+
+def test_the_d19_fix_gives_held_scenarios_new_identities_and_keeps_the_others() -> None:
+    """A scenario whose runs the fix changed gets a new digest (its cached runs are made again);
+    one without a hold keeps its digest, and so its caches."""
+    from minisim.runner import keys
+
+    held = load_scenario(LOCKDOWN, {"model.track_hold": "3s"})
+    plain = load_scenario(LOCKDOWN)
+    saved = keys.REVISIONS
+    try:
+        now = keys.scenario_digest(held), keys.scenario_digest(plain), keys.world_digest(held)
+        keys.REVISIONS = ()
+        before = keys.scenario_digest(held), keys.scenario_digest(plain), keys.world_digest(held)
+    finally:
+        keys.REVISIONS = saved
+    assert now[0] != before[0] and now[2] != before[2]  # the held scenario: new identity
+    assert now[1] == before[1]  # the plain one: the same

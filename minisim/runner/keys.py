@@ -9,21 +9,33 @@ or commenting a file keeps its runs, while changing any value the run depends on
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 
 import attrs
 
 from minisim.model.config import Scenario
 
+#: Fixes that changed the results of some scenarios, each with a test of the scenarios it
+#: changed: their digests change with it, so every cache of their runs (results files, study
+#: units, oracles, calibration evaluations) is made again instead of mixing two models' results,
+#: while every other scenario keeps its identity and its caches.
+REVISIONS: tuple[tuple[str, Callable[[Scenario], bool]], ...] = (
+    # D-19: a sensor within its hold no longer makes another sensor's loss, or a person's
+    # coming and going, end the behaviour at once (each loss judged on its own length).
+    ("D-19 each loss on its own (2026-12-24)", lambda s: s.model.track_hold_ms > 0),
+)
+
 
 def _calendars(scenario: Scenario) -> str:
-    """The people's calendars (D-29) and a start day by seed (D-30), which the scenario's repr
-    leaves out so that a scenario without them keeps the identity it had before they existed."""
+    """The people's calendars (D-29), a start day by seed (D-30) and the :data:`REVISIONS` the
+    scenario's runs have lived through, which the scenario's repr leaves out so that a scenario
+    without them keeps the identity it had before they existed."""
     extra = "".join(
         f"|calendar {p.name}: {p.calendar!r}" for p in scenario.people if p.calendar is not None
     )
     if scenario.start_day != "fixed":  # D-30, left out of repr for the same reason
         extra += f"|start_day={scenario.start_day}"
-    return extra
+    return extra + "".join(f"|revision {name}" for name, applies in REVISIONS if applies(scenario))
 
 
 def scenario_digest(scenario: Scenario) -> str:

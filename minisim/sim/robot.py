@@ -210,9 +210,11 @@ class Robot(Motivation):
     def _check_needs(self, lost: int | None = None) -> None:
         """D-6: a behaviour that loses what it needs stops there and fails.
 
-        D-19: when ``lost`` (a sensor that just stopped perceiving) is the only reason and the
-        hold time is positive, the loss counts only if the sensor stays lost for the whole hold:
-        the verdict is deferred to ``lost_at + hold``."""
+        D-19: with a positive hold, a sensor that stops perceiving ends the behaviour only if it
+        stays lost for the whole hold (``lost``: the sensor that just did; its verdict is
+        deferred to ``lost_at + hold``). Each loss is judged on its own length: while one sensor
+        is within its hold, another's loss, or a person coming or going, ends the behaviour only
+        if what it needs is truly gone."""
         running = self.running
         if running is None or self._losing:
             return
@@ -220,30 +222,25 @@ class Robot(Motivation):
         if not (need_user or need_music):
             return
         truth = self._need_truth  # needs_met(running), inlined
+        if self._hold:
+            # A needed sensor that does not perceive lost it during this behaviour (its start
+            # needed it perceived), so it is within its hold: its own check is pending.
+            if truth and ((need_user and self.present <= 0) or (need_music and not self.music.on)):
+                self._lose()
+            elif lost is not None and (need_user if lost == USER else need_music):
+                deadline = self.env.now + self._hold
+                check = self.env.timeout(self._hold)
+                check.callbacks.append(
+                    lambda _, k=lost, at=self.env.now, run=self._execution: self._held_check(
+                        k, at, run, deadline
+                    )
+                )
+            return
         if (not need_user or (self.user.perceived and (self.present > 0 or not truth))) and (
             not need_music or (self.music_sensor.perceived and (self.music.on or not truth))
         ):
             return
-        if lost is not None and self._met_but_for(running, lost):
-            deadline = self.env.now + self._hold
-            check = self.env.timeout(self._hold)
-            check.callbacks.append(
-                lambda _, k=lost, at=self.env.now, run=self._execution: self._held_check(
-                    k, at, run, deadline
-                )
-            )
-            return
         self._lose()
-
-    def _met_but_for(self, behaviour: int, k: int) -> bool:
-        """Whether ``behaviour``'s needs would be met if sensor ``k`` still perceived."""
-        need_user, need_music = self._needs[behaviour]
-        truth = self._need_truth
-        user_ok = self.present > 0 or not truth
-        music_ok = self.music.on or not truth
-        if need_user and not (user_ok and (self.user.perceived or k == USER)):
-            return False
-        return not (need_music and not (music_ok and (self.music_sensor.perceived or k == MUSIC)))
 
     def _held_check(self, k: int, lost_at: int, execution: int, deadline: int) -> None:
         # The hold of sensor k's loss at ``lost_at`` is over: the loss counts if the sensor did

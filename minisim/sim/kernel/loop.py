@@ -115,7 +115,6 @@ from minisim.sim.kernel.rules import (
     decide,
     deficits,
     duration_of,
-    met_but_for,
     needs_met,
     next_burst,
     no_burst_yet,
@@ -127,6 +126,7 @@ from minisim.sim.kernel.rules import (
     set_rate,
     sync,
     take,
+    truly_gone,
 )
 
 # ------------------------------------------------------------------ the run, in one function
@@ -425,12 +425,15 @@ def run(s, f, p, q, heap, ops, blocks, gens, bursts, spans, people, until, learn
             running = s[RUNNING]
             if running < 0 or s[LOSING]:
                 continue
-            if not (p[NEED_USER + running] or p[NEED_MUSIC + running]):
+            need_user, need_music = p[NEED_USER + running], p[NEED_MUSIC + running]
+            if not (need_user or need_music):
                 continue
-            if needs_met(s, p, running):
-                continue
-            if a >= 0 and met_but_for(s, p, running, a):
-                push(s, heap, t + p[HOLD_MS], NORMAL, HELD, a, t, s[EXECUTION])
+            if p[HOLD_MS]:  # a needed sensor not perceiving is within its hold
+                if not truly_gone(s, p, running):
+                    if a >= 0 and (need_user if a == 0 else need_music):
+                        push(s, heap, t + p[HOLD_MS], NORMAL, HELD, a, t, s[EXECUTION])
+                    continue
+            elif needs_met(s, p, running):
                 continue
             s[LOSING] = 1  # Robot._lose: its end now (URGENT); its own wake-up does nothing
             s[WAKE] += 1

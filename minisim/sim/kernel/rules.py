@@ -395,14 +395,12 @@ def needs_met(s, p, b):
 
 
 @njit(cache=True, error_model="numpy")
-def met_but_for(s, p, b, k):
-    """Robot._met_but_for."""
-    truth = p[NEED_TRUTH]
-    user_ok = s[PRESENT] > 0 or not truth
-    music_ok = s[MUSIC_ON] or not truth
-    if p[NEED_USER + b] and not (user_ok and (s[PERC] or k == 0)):
+def truly_gone(s, p, b):
+    """The thing behaviour ``b`` needs truly gone (the person, the music), under
+    ``present_and_perceived``: Robot._check_needs's verdict while a sensor is within its hold."""
+    if not p[NEED_TRUTH]:
         return False
-    return not (p[NEED_MUSIC + b] and not (music_ok and (s[PERC + 1] or k == 1)))
+    return (p[NEED_USER + b] and s[PRESENT] <= 0) or (p[NEED_MUSIC + b] and not s[MUSIC_ON])
 
 
 # ------------------------------------------------------------------ behaviours
