@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,8 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
         study = load_study(args.file)
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
+    for warning in study.warnings:  # runnable, but probably not what was meant
+        print(f"{args.file}: warning: {warning}", file=sys.stderr)
     out = args.out or default_out(
         DEFAULT_ROOT / outputs.safe_component(study.name), args.file, study.name
     )
@@ -84,7 +87,11 @@ def cmd_study(args: argparse.Namespace, console: Console, err: Console) -> int:
         def units_text() -> str:
             failed = f", {counts['failed']} failed" if counts["failed"] else ""
             # units a plan asked for that were made already (this folder, or earlier in this run)
-            reused = f", {counts['reused']:,} already made" if counts["reused"] else ""
+            reused = (
+                f", {counts['reused']:,} reused (from the folder, or made earlier in this run)"
+                if counts["reused"]
+                else ""
+            )
             return f"· {counts['run']:,} units run{reused}{failed}"
 
         def on_stage(name: str, total: int, done: int) -> None:

@@ -8,6 +8,7 @@ milliseconds of simulated time (D-1), rates are per tick unless the field says o
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Sequence
 from typing import Literal
 
 import attrs
@@ -338,6 +339,35 @@ def for_seed(scenario: Scenario, seed: int) -> Scenario:
     return attrs.evolve(scenario, start=start, start_day="fixed")
 
 
+def weekly_routine(scenario: Scenario) -> bool:
+    """Whether someone's visits or arrivals depend on the weekday, or come from a calendar
+    (D-26, D-29): a day of such a household is not any other day."""
+    for person in scenario.people:
+        if person.calendar is not None:
+            return True
+        schedule = person.schedule
+        spans = schedule.visits if isinstance(schedule, Scripted) else schedule.arrivals
+        if any(span.days != ALL_DAYS for span in spans):
+            return True
+    return False
+
+
+def spread_over_week(seeds: Sequence[int]) -> tuple[int, ...]:
+    """D-31: the same set of households with their start days (D-30's seed mod 7) spread over
+    the week: the first seed is kept, and seed ``i`` moved to the nearest seed below it that
+    starts ``i`` days after the first (mod 7). Seven consecutive households of a set then meet
+    every weekday, where spawned seeds met them at random (six might all miss the weekend).
+    Each stays a 63-bit seed of its own: a run with it replays the household (``--seed``)."""
+    if not seeds:
+        return ()
+    first = seeds[0] % 7
+    out = []
+    for i, seed in enumerate(seeds):
+        moved = seed - seed % 7 + (first + i) % 7
+        out.append(moved if moved < 2**63 else moved - 7)
+    return tuple(out)
+
+
 __all__ = [
     "DAY",
     "HOUR",
@@ -366,6 +396,8 @@ __all__ = [
     "Trace",
     "Uniform",
     "for_seed",
+    "spread_over_week",
+    "weekly_routine",
     "Visit",
     "DRIVES",
 ]

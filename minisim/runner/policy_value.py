@@ -395,14 +395,18 @@ def unpaired_ci(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, f
 # Judging a run's learners: the value of their greedy policies, and regret against an oracle
 
 
-def heldout_seeds(seed: int, n: int) -> list[int]:
+def heldout_seeds(seed: int, n: int, weekly: bool = False) -> list[int]:
     """The households a run with ``seed`` judges its learners on: ``n`` 63-bit seeds spawned
     from ``SeedSequence([seed, 0x4E1D])``, so they are never the run's own household and never
-    the small seeds ``0..K-1`` that ``evaluate`` and the oracle's search use."""
+    the small seeds ``0..K-1`` that ``evaluate`` and the oracle's search use. ``weekly`` (a
+    household starting by seed, D-30): their start days spread over the week (D-31)."""
     import numpy as np
 
+    from minisim.model.config import spread_over_week
+
     children = np.random.SeedSequence([seed, 0x4E1D]).spawn(n)
-    return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+    seeds = [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+    return list(spread_over_week(seeds)) if weekly else seeds
 
 
 def judge(
@@ -425,7 +429,7 @@ def judge(
     duration = min(scenario.duration_ms, metrics.judge_ms)
     warmup = min(metrics.warmup_ms, duration // 2)
     world = attrs.evolve(scenario, duration_ms=duration)
-    seeds = heldout_seeds(seed, metrics.judge_households)
+    seeds = heldout_seeds(seed, metrics.judge_households, scenario.start_day == "by_seed")
     labelled = [(lid, tuple(p)) for lid, p in greedy.items()]
     if oracle_policy is not None:
         labelled.insert(0, ("oracle", tuple(oracle_policy)))

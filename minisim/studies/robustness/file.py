@@ -21,7 +21,7 @@ from typing import Any
 
 import attrs
 
-from minisim.model.config import HOUR, Scenario
+from minisim.model.config import DAY, HOUR, Scenario, weekly_routine
 from minisim.model.spaces import LEARNER_IDS
 from minisim.runner.keys import scenario_digest, world_digest
 from minisim.scenario import Issue, ScenarioError, load_scenario
@@ -109,6 +109,9 @@ class Study:
     worlds: tuple[World, ...]
     axes: tuple[Axis, ...]
     cells: tuple[Cell, ...] = attrs.field(repr=False)
+    #: What the worlds' scenarios warn of, and a weekly household that starts on one day for
+    #: every seed: runnable, but probably not what was meant (the command prints them).
+    warnings: tuple[str, ...] = attrs.field(default=(), repr=False, eq=False)
 
     def checkpoints_h(self, cell: Cell) -> list[float]:
         """The checkpoint times of a cell's runs, in hours: 0 (before learning), then every
@@ -378,6 +381,7 @@ def parse_study(text: str, source: str | Path) -> Study:
     if ck.issues:
         raise error_from_issues(ck.issues, StudyError)
     return Study(
+        warnings=_warnings(cells),
         name=parsed["name"],
         description=parsed["description"],
         source=str(source),
@@ -395,6 +399,26 @@ def parse_study(text: str, source: str | Path) -> Study:
         axes=tuple(parsed["grid"]),
         cells=tuple(cells),
     )
+
+
+def _warnings(cells: list[Cell]) -> tuple[str, ...]:
+    """Each world's scenario warnings once, and D-31's: a weekly routine met on one weekday."""
+    out: dict[str, None] = {}
+    for cell in cells:
+        scenario = cell.scenario
+        for warning in scenario.warnings:
+            out[f"world {cell.world}: {warning}"] = None
+        span = min(scenario.duration_ms, scenario.metrics.judge_ms)
+        if scenario.start_day == "fixed" and span < 7 * DAY and weekly_routine(scenario):
+            day = scenario.start.strftime("%A")
+            out[
+                f"world {cell.world}: its household's days differ (a weekly routine or a "
+                f"calendar), but every household starts on {day} {scenario.start:%Y-%m-%d} and "
+                f"each value lives {format_duration(span)} from there, so the study meets its "
+                f'week on {day}s only; set start_day = "by_seed" in the world\'s set to spread '
+                "the households over the week (D-30, D-31)"
+            ] = None
+    return tuple(out)
 
 
 def _check_checkpoints(ck: Checker, parsed: dict[str, Any], cells: list[Cell]) -> None:

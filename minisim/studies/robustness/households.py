@@ -8,6 +8,8 @@ reports is measured: the oracle's, each baseline's and every checkpoint's greedy
 Each set is spawned from its own ``SeedSequence([study seed, set tag])``: no seed of one set can
 come from another's sequence, and the small seeds ``0..K-1`` that ``minisim evaluate`` and
 ``minisim oracle`` use are never drawn (63-bit seeds; a collision is checked, not assumed).
+Within a set the start days are spread over the week (D-31): in a world whose household starts
+by seed (D-30), seven households of a set meet every weekday.
 """
 
 from __future__ import annotations
@@ -15,13 +17,16 @@ from __future__ import annotations
 import attrs
 import numpy as np
 
+from minisim.model.config import spread_over_week
+
 #: One tag per set: the sets' sequences differ in their entropy, not only in a spawn key.
 _TAGS = {"learning": 0x1EA2, "search": 0x5EA2, "evaluation": 0xE7A1}
 
 
 def _seeds(seed: int, tag: int, n: int) -> tuple[int, ...]:
     children = np.random.SeedSequence([seed, tag]).spawn(n)
-    return tuple(int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children)
+    spawned = [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+    return spread_over_week(spawned)  # D-31: a world starting by seed meets every weekday
 
 
 @attrs.frozen

@@ -7,10 +7,13 @@ columns of ``curves.csv`` are a promise to other tools, kept exactly.
 
 from __future__ import annotations
 
+import calendar
 import csv
+import datetime as dt
 import io
 import math
 import os
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -253,6 +256,26 @@ def oracle_notes(cells: Sequence[Mapping[str, Any]], world: str) -> list[str]:
     return notes
 
 
+def _start_days(study: Study, world: str, households: Households) -> list[str]:
+    """The weekdays a world's households start on, where they start by seed (D-30, D-31)."""
+    cell = next((c for c in study.cells if c.world == world), None)
+    if cell is None or cell.scenario.start_day != "by_seed":
+        return []
+    start = cell.scenario.start
+
+    def days(seeds: Sequence[int]) -> str:
+        counts = Counter((start + dt.timedelta(days=s % 7)).weekday() for s in seeds)
+        return ", ".join(f"{calendar.day_abbr[d]} {counts[d]}" for d in sorted(counts))
+
+    return [
+        "Its households start by seed (D-30), spread over the week (D-31): the learning "
+        f"households on {days(households.learning)}; the search households on "
+        f"{days(households.search)}; the evaluation households on "
+        f"{days(households.evaluation)}.",
+        "",
+    ]
+
+
 def markdown(
     study: Study,
     cells: Sequence[Mapping[str, Any]],
@@ -296,6 +319,7 @@ def markdown(
             + (f", with {sets}" if sets else "")
             + ".",
             "",
+            *_start_days(study, world.name, households),
             "### Final regret, time to ε and the paired difference",
             "",
             _md_table(*headline(cells, world.name, learners, reference)),
