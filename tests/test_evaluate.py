@@ -262,6 +262,10 @@ def test_policy_tables_and_files_are_checked_with_located_messages(tmp_path):
     assert policies.from_file(f"{summary}#dyna_q_plus") == (PAPER_POLICY, "run#dyna_q_plus")
     with pytest.raises(policies.PolicyError, match="no learner 'q_x'"):
         policies.from_file(f"{summary}#q_x")
+    odd = tmp_path / "odd.summary.json"  # a learner that is not an object: no traceback
+    odd.write_text(json.dumps({"learners": {"x": [1, 2]}}))
+    with pytest.raises(policies.PolicyError, match="expected learner 'x' to be an object"):
+        policies.from_file(f"{odd}#x")
     toml = tmp_path / "mine.toml"
     toml.write_text("[policy]\n" + "\n".join(f'"{k}" = "{v}"' for k, v in table.items()))
     assert policies.from_file(str(toml))[0] == PAPER_POLICY

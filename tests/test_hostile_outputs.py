@@ -498,3 +498,19 @@ def test_the_oracle_refuses_a_folder_of_the_users_files(tmp_path, capsys):
     line = _one_line(capsys.readouterr().err)
     assert f"--out {d}: a folder that holds files minisim oracle did not write" in line
     assert _names(d) == {"notes.txt"}
+
+
+@pytest.mark.parametrize(
+    "edited",
+    [
+        {"run": "r1"},  # no status
+        {"run": "r1", "status": "done"},
+        {"run": "r1", "status": "ok", "summary": [1, 2]},
+    ],
+)
+def test_a_hand_edited_row_is_refused_on_resume_with_its_line(tmp_path, edited):
+    """Rows as minisim writes them, or a message naming the line: not a KeyError later on."""
+    path = tmp_path / "results.jsonl"
+    path.write_text(json.dumps(_row(0)) + "\n" + json.dumps(edited) + "\n")
+    with pytest.raises(rf.ResultsError, match=r"results\.jsonl:2: not a row as minisim writes"):
+        rf.ResultsFile.open(path, None, resume=True)

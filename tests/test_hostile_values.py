@@ -30,14 +30,13 @@ RUN_MS = 20 * 60_000
 
 def _paths() -> list[str]:
     out = [k for k in top.TOP_FIELDS]
+    out += ["extends", "learning.mode", "learning.acting", "learning.learners"]
     out += [f"model.{k}" for k in model.MODEL_SCALARS]
     out += [f"model.drives.{d}.{k}" for d in DRIVES for k in model.DRIVE_FIELDS]
     out += [f"model.drives.{DRIVES[0]}.range"]
     out += [f"model.stimuli.{s}.{k}" for s in ("user", "music") for k in model.STIMULUS_FIELDS]
     out += [
-        f"model.behaviours.{b}.{k}"
-        for b in BEHAVIOURS[:3]
-        for k in ("duration", "effects", "needs")
+        f"model.behaviours.{b}.{k}" for b in BEHAVIOURS for k in ("duration", "effects", "needs")
     ]
     out += [f"learners.{lid}.{k}" for lid in LEARNER_IDS for k in learning.LEARNER_FIELDS]
     out += [

@@ -53,6 +53,10 @@ def test_noise_raises_the_mse():
 
 
 def test_an_unsettled_end_counts_the_full_length_and_empty_is_none():
+    # q∞ is the mean of the last two values (5): the last value, 10, is outside 5 ± 0.25, so
+    # the series never settled and counts all 20 executions
+    assert convergence_step([0.0] * 19 + [10.0]) == 20
+    # a last tenth of one value is q∞ itself: it settled at the last value
     assert convergence_step([1.0] * 9 + [5.0]) == 10
     assert convergence_step([]) is None and stability_mse([]) is None
 

@@ -183,6 +183,9 @@ def workspace(tmp_path, shared_run):
     nan = json.loads(json.dumps(summary))
     nan["hourly"]["wellbeing"]["mean"][2] = float("nan")
     (tmp_path / "nan.summary.json").write_text(json.dumps(nan))
+    huge = json.loads(json.dumps(summary))
+    huge["sim_seconds"] = 1e308  # finite, and past every hour of its series
+    (tmp_path / "huge.summary.json").write_text(json.dumps(huge))
     (tmp_path / "other.json").write_text('{"scenario": "x", "seed": 0}')
     (tmp_path / "broken.json").write_text('{"scenario": "x",\n "seed": }')
     (tmp_path / "notes.png").write_text("my notes, not a plot")
@@ -202,6 +205,7 @@ BAD = [
     (["plot", "old.summary.json"], "no per-hour series (written by an older minisim?"),
     (["plot", "short.summary.json"], "hourly.failures: expected 24 values (one per hour), not 3"),
     (["plot", "nan.summary.json"], "hourly.wellbeing.mean[2]: expected a number or null"),
+    (["plot", "huge.summary.json"], "sim_seconds: expected at most the 86400 s its hourly"),
     (["plot", "cut.mcap"], "cut.mcap: cannot read the trace"),
     (["plot", "run.summary.json", "--out", "picture.jpg"], "a plot's name ends in .png"),
     (["plot", "run.summary.json", "--out", "notes.png"], "not a plot written by minisim"),

@@ -264,3 +264,24 @@ def test_leaving_out_the_hourly_series_changes_nothing_else():
         kept = [full] if mode == "shared" else list(full["learners"].values())
         assert all(e.pop("hourly")["wellbeing"] for e in kept)
         assert lean == full
+
+
+def test_the_oracle_file_and_the_calendars_are_inputs_no_output_replaces(tmp_path):
+    """--oracle's file and a person's calendar are read by the run: --force or not, no output
+    of the run may be one of them."""
+    oracle = tmp_path / "o.summary.json"
+    oracle.write_text("{}")
+    spec = runner.RunSpec(
+        load_scenario(LOCKDOWN, {"duration": "1h"}),
+        0,
+        trace=None,
+        summary=oracle,
+        force=True,
+        oracle=tuple([0] * 16),
+        oracle_source={"path": str(oracle)},
+    )
+    with pytest.raises(outputs.OutputError, match="an input of the run"):
+        runner.check(spec)
+    family = load_scenario("scenarios/shift-worker.toml")
+    calendars = [Path(p.calendar.path) for p in family.people if p.calendar is not None]
+    assert calendars and set(calendars) <= set(runner.run.input_files(family))

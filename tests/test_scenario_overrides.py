@@ -143,3 +143,25 @@ def test_parsed_options_run_as_overrides() -> None:
     overrides = dict(parse_set(t) for t in ("duration=1d", "model.effects=replace"))
     loaded = load_scenario(HOUSE, overrides, origin="--set")
     assert loaded.duration_ms == DAY and loaded.model.effects == "replace"
+
+
+def test_a_quoted_segment_is_one_key_as_in_toml() -> None:
+    """``learners."a b".kind`` names the learner ``a b`` (a dot inside quotes too), as the
+    scenario file's ``[learners."a b"]`` does; a path with an empty or stray part is refused."""
+    from minisim.scenario.overrides import path_tokens
+
+    assert path_tokens('learners."a b".kind') == ["learners", "a b", "kind"]
+    assert path_tokens('learners."v1.2".kind') == ["learners", "v1.2", "kind"]
+    assert path_tokens("person[0].visits[1]") == ["person", 0, "visits", 1]
+    for bad in ("a..b", "a.", ".a", '""', 'a"b', "a[x]"):
+        with pytest.raises(ValueError, match="dotted key path"):
+            path_tokens(bad)
+    by_option = load_scenario(
+        "scenarios/lockdown-house.toml",
+        {
+            'learners."a b".kind': "q_learning",
+            "learning.learners": ["a b"],
+            "learning.mode": "twins",
+        },
+    )
+    assert [lid for lid, _ in by_option.learning.learners] == ["a b"]

@@ -14,6 +14,8 @@ from minisim.units import is_bare_number, parse_duration
 
 if TYPE_CHECKING:  # the scenario loader and rich: imported when used, so ``minisim --help``
     # and a refused option never wait for them
+    from collections.abc import Callable
+
     from rich.console import Console
     from rich.table import Table
 
@@ -106,7 +108,7 @@ def add_set(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def count_arg(low: int, high: int):
+def count_arg(low: int, high: int) -> Callable[[str], int]:
     """An option's type: an integer from ``low`` to ``high`` (ASCII digits only; a number of
     thousands of digits is refused like any other, not left to int()'s conversion limit)."""
 
@@ -387,7 +389,7 @@ def policy_specs(
 
 def evaluation_runner(
     args: argparse.Namespace, path: Path, err: Console, stop: StopFlag, on_row: Any = None
-):
+) -> tuple[Callable[[list], list], Any, Any]:
     """``run(tasks) -> rows`` on the executor the options choose, appending to ``path`` (the
     caller closes the returned backend and results file); ``on_row`` is told each row written
     (a progress bar)."""

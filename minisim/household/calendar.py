@@ -19,10 +19,14 @@ import functools
 import re
 import zoneinfo
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import attrs
 
 from minisim.model.config import Calendar
+
+if TYPE_CHECKING:  # imported where a calendar is read
+    import icalendar
 
 __all__ = ["CalendarError", "Event", "Expanded", "expand", "parse", "zone"]
 
@@ -78,7 +82,7 @@ def zone(name: str) -> zoneinfo.ZoneInfo:
         ) from None
 
 
-def parse(text: str):  # -> icalendar.Calendar
+def parse(text: str) -> icalendar.Calendar:
     """The calendar in ``text``; a :class:`CalendarError` names the line the parser refused."""
     import icalendar
 

@@ -20,7 +20,8 @@ from minisim.units import ALL_DAYS, DAY, HOUR, MINUTE, SECOND  # times re-export
 
 @attrs.frozen
 class Drive:
-    """One biological variable (Table 1). ``drift`` is per tick, or per second (D-16)."""
+    """One biological variable (Table 1). ``drift`` is per tick, or per ``[model] drift_per``
+    (D-16, D-18)."""
 
     initial: float
     ideal: float

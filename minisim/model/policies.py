@@ -157,6 +157,11 @@ def from_file(spec: str) -> tuple[tuple[int, ...], str]:
                 f"{path}#{fragment}: no learner {fragment!r} in this summary (learners: {known})"
             )
         data, label = learners[fragment], f"{label}#{fragment}"
+        if not isinstance(data, dict):
+            raise PolicyError(
+                f'{spec}: expected learner {fragment!r} to be an object with a "policy" table, '
+                f"found {type(data).__name__}"
+            )
     table = data.get("policy")
     if not isinstance(table, dict):
         learners = data.get("learners") if not fragment else None

@@ -191,8 +191,14 @@ def from_summary(data: object, where: str) -> Picture:
     }
     first = next(iter(robots.values()))
     end_s = data.get("sim_seconds")
+    span = first["bin_seconds"] * hours.pop()  # the hourly series end with the run
     if not (_is_number(end_s) and end_s > 0):
-        end_s = first["bin_seconds"] * hours.pop()
+        end_s = span
+    _need(
+        end_s <= span,
+        f"{where}: sim_seconds",
+        f"expected at most the {span:g} s its hourly series cover, found {end_s:g}",
+    )
     acting = data.get("acting") if mode == "shared" else None
     return Picture(
         source=Path(where).name,

@@ -71,6 +71,11 @@ def read_rows(path: Path) -> tuple[list[dict[str, Any]], int]:
                 f"{path}:{number}: not a row of a minisim results file (a JSON object with "
                 "'run'): choose another --out"
             )
+        if row.get("status") not in ("ok", "error") or not isinstance(row.get("summary", {}), dict):
+            raise ResultsError(
+                f"{path}:{number}: not a row as minisim writes it ('status' \"ok\" or "
+                "\"error\", a 'summary' object): was it edited? Choose another --out"
+            )
         rows.append(row)
     return rows, end
 

@@ -111,10 +111,11 @@ def execute_row(
 
 
 def input_files(scenario: Scenario) -> list[Path]:
-    """Every file a run reads: the scenario, the files it extends, its fixed policies' files.
-    None of them may ever be an output, ``--force`` or not."""
+    """Every file a run reads: the scenario, the files it extends, its fixed policies' files,
+    the people's calendars. None of them may ever be an output, ``--force`` or not."""
     files = [scenario.source_path, *(path for path, _ in scenario.extends_sources)]
     files += [cfg.policy_source for _, cfg in scenario.learning.learners]
+    files += [p.calendar.path for p in scenario.people if p.calendar is not None]
     return [Path(f) for f in files if f]
 
 
@@ -122,6 +123,8 @@ def check(spec: RunSpec) -> None:
     """Raise :class:`~minisim.runner.outputs.OutputError` if the run's outputs may not be
     written; writes nothing."""
     inputs = input_files(spec.scenario)
+    if spec.oracle_source and spec.oracle_source.get("path"):  # --oracle: read, never written
+        inputs.append(Path(spec.oracle_source["path"]))
     if spec.trace is not None:
         outputs.check_trace(spec.trace, inputs=inputs, force=spec.force)
     path = spec.summary_path

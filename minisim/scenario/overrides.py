@@ -36,7 +36,7 @@ __all__ = [
 #: (``{"duration": "--duration 1d"}``; a path not in it gets the default wording).
 Origin = str | Mapping[str, str] | None
 
-_SEGMENT = re.compile(r"([^.\[\]]+)((?:\[\d+\])*)")
+_SEGMENT = re.compile(r'(?:"([^"]+)"|([^."\[\]]+))((?:\[\d+\])*)')
 _PATH_HELP = 'expected a dotted key path such as "perception.user.miss_rate" or "person[0].jitter"'
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 #: A value that is not TOML is read as a string unless it starts like a TOML string, array or
@@ -45,15 +45,23 @@ _NOT_BARE = ('"', "'", "[", "{")
 
 
 def path_tokens(path: str) -> list[str | int]:
-    """``"person[0].jitter"`` -> ``["person", 0, "jitter"]``; ``ValueError`` if malformed."""
+    """``"person[0].jitter"`` -> ``["person", 0, "jitter"]``, and a quoted segment as TOML
+    spells a key that is not bare (``learners."a b".kind``); ``ValueError`` if malformed."""
     tokens: list[str | int] = []
-    for part in path.split("."):
-        match = _SEGMENT.fullmatch(part)
+    at = 0
+    while True:
+        match = _SEGMENT.match(path, at)
         if match is None:
             raise ValueError(_PATH_HELP)
-        tokens.append(match.group(1))
-        tokens.extend(int(i) for i in re.findall(r"\[(\d+)\]", match.group(2)))
-    return tokens
+        quoted, bare, indices = match.groups()
+        tokens.append(quoted if quoted is not None else bare)
+        tokens.extend(int(i) for i in re.findall(r"\[(\d+)\]", indices))
+        at = match.end()
+        if at == len(path):
+            return tokens
+        if path[at] != "." or at + 1 == len(path):
+            raise ValueError(_PATH_HELP)
+        at += 1
 
 
 def set_path(raw: dict[str, object], path: str, value: object) -> None:

@@ -5,7 +5,7 @@ fixed policy's, the Gymnasium environment's)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from functools import partial
 from typing import TYPE_CHECKING
 
@@ -107,7 +107,7 @@ def person_process(
     env: simpy.Environment,
     spans: Iterator[tuple[int, int]],
     on_change: Callable[[bool], None],
-):
+) -> Generator[simpy.Event, object, None]:
     """SimPy process: arrive and leave along ``spans`` (``on_change(True)`` on arrival)."""
     for arrive, leave in spans:
         if arrive > env.now:

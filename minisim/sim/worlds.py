@@ -35,6 +35,8 @@ from minisim.sim.robot import Robot
 from minisim.units import time_of_day_ms
 
 if TYPE_CHECKING:  # numba is loaded only where the loop runs
+    from minisim.learners.base import TabularLearner
+    from minisim.model.policies import FixedPolicy, RandomAgent
     from minisim.sim.kernel.learning import LearningWorld
 
 
@@ -43,7 +45,9 @@ def learner_rng(seed: int, lid: str) -> np.random.Generator:
     return Streams(seed).learner(lid)
 
 
-def make_learner(cfg: Learner, rng: np.random.Generator, model: Model | None = None):
+def make_learner(
+    cfg: Learner, rng: np.random.Generator, model: Model | None = None
+) -> TabularLearner | FixedPolicy | RandomAgent:
     """A learner from its configuration (docs/model.md §7); ``kind = "fixed"``: an agent acting by
     its policy (a named one is resolved against ``model``, the default model if None);
     ``kind = "random"``: an agent acting at random from ``rng`` (D-22)."""

@@ -26,6 +26,7 @@ from minisim.studies.robustness.report import CELLS, CURVES, cell_label
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 FIGURES = "figures"
 
@@ -179,7 +180,12 @@ def _axis_figure(cells, axis: str, worlds: Mapping[str, str], ylabel: str, title
     return fig
 
 
-def regret_figure(cells, curves, axis: str, worlds: Mapping[str, str]):
+def regret_figure(
+    cells: Sequence[Mapping[str, Any]],
+    curves: Sequence[Mapping[str, Any]],
+    axis: str,
+    worlds: Mapping[str, str],
+) -> Figure:
     """Final policy regret against ``axis``, one panel per world and other axes' values."""
 
     def draw(ax, world, here, xs) -> None:
@@ -201,7 +207,9 @@ def regret_figure(cells, curves, axis: str, worlds: Mapping[str, str]):
     )
 
 
-def tte_figure(cells, axis: str, worlds: Mapping[str, str], end_h: float):
+def tte_figure(
+    cells: Sequence[Mapping[str, Any]], axis: str, worlds: Mapping[str, str], end_h: float
+) -> Figure:
     """Median time to ε against ``axis``; "never" (censored) as an open marker at the end."""
 
     def draw(ax, world, here, xs) -> None:
@@ -240,7 +248,12 @@ def tte_figure(cells, axis: str, worlds: Mapping[str, str], end_h: float):
     )
 
 
-def curves_figure(cells, curves, world: str, worlds: Mapping[str, str]):
+def curves_figure(
+    cells: Sequence[Mapping[str, Any]],
+    curves: Sequence[Mapping[str, Any]],
+    world: str,
+    worlds: Mapping[str, str],
+) -> Figure:
     """Policy regret (solid) and lived regret (dotted) over simulated time, a panel per cell."""
     from matplotlib.figure import Figure
 
