@@ -50,6 +50,11 @@ def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
         assert entry["convergence_steps_mean"] >= 1 and entry["mse_mean"] >= 0
         assert len(entry["wrong_states"]) == 16 - entry["policy_agreement"]
     assert "Greedy policy per state" in p.stdout
+    # what the figures are: the acting learner, the judging's households, the scale, failures
+    flat = " ".join(p.stdout.split())
+    assert "shared mode: dyna_q_plus acts, every learner learns from it" in flat
+    assert "mean wellbeing (0–100) on 4 held-out households of 12h, after a 1h warm-up" in flat
+    assert "failures " + str(summary["failures"]) + " (attempts whose needs were missing" in flat
     assert out.exists() and not Path(f"{out}.part").exists()  # the trace, finished and renamed
     assert "trace: " in p.stdout
     # Into a pipe (a log file) no progress bar is drawn, and none leaves an empty line behind.
@@ -346,3 +351,19 @@ def test_version_prints_the_packages_version(capsys):
         main(["--version"])
     assert done.value.code == 0
     assert capsys.readouterr().out == f"minisim {__version__}\n"
+
+
+def test_learners_of_the_very_same_value_are_named_together():
+    """With common random numbers an equal value means the same runs: the caption says why."""
+    from minisim.cli.run import _alike
+
+    value = {"mean": 26.3, "ci": [25.9, 26.7]}
+    learners = {
+        "q_learning": {"greedy_value": value},
+        "q_lambda": {"greedy_value": {"mean": 27.0, "ci": [26.5, 27.5]}},
+        "dyna_q_plus": {"greedy_value": dict(value)},
+    }
+    note = _alike({"learners": learners})
+    assert note.startswith("; q_learning and dyna_q_plus have the same value")
+    learners["dyna_q_plus"]["greedy_value"]["ci"] = [25.8, 26.7]  # the same mean is not enough
+    assert _alike({"learners": learners}) == ""

@@ -57,13 +57,20 @@ def _policy_table(summary: dict[str, Any]) -> Table:
     return table
 
 
+#: What the run's failures count (D-6), where the run prints them.
+FAILURES = "attempts whose needs were missing at their start, D-6"
+
+
 def _window(summary: dict[str, Any]) -> str:
     """The span of the first and last means: the window, or the whole run if shorter."""
     return format_duration(round(min(summary["window_seconds"], summary["sim_seconds"]) * 1000))
 
 
 def _learner_table(summary: dict[str, Any]) -> Table:
-    table = Table(title=f"Learners ({summary['mode']} mode)", box=box.SIMPLE_HEAD, pad_edge=False)
+    title = f"Learners ({summary['mode']} mode)"
+    if summary["mode"] == "shared" and summary.get("acting"):
+        title = f"Learners (shared mode: {summary['acting']} acts, every learner learns from it)"
+    table = Table(title=escape(title), box=box.SIMPLE_HEAD, pad_edge=False)
     judged = any("greedy_value" in e for e in summary["learners"].values())
     regret = any("regret" in e for e in summary["learners"].values())
     columns = ["learner", "Fig. 7", "real upd.", "plan upd."]
@@ -87,8 +94,9 @@ def _learner_table(summary: dict[str, Any]) -> Table:
         table.caption = (
             "Fig. 7"
             + (" / oracle" if regret else "")
-            + ": states agreeing with that policy; value: the greedy policy's mean wellbeing on "
-            "held-out households"
+            + ": states agreeing with that policy; value: the greedy policy's mean wellbeing "
+            f"(0–100) on {_judged_on(summary)}"
+            + _alike(summary)
             + (
                 "; regret: the oracle's policy's value on the same households − value; oracle: "
                 f"{escape(str(summary.get('oracle', {}).get('path', '?')))}"
@@ -98,6 +106,33 @@ def _learner_table(summary: dict[str, Any]) -> Table:
             + " (docs/model.md §10a)"
         )
     return table
+
+
+def _judged_on(summary: dict[str, Any]) -> str:
+    """``4 held-out households of 1d, after a 1h warm-up``, from the first judged learner."""
+    on = next((e["judged_on"] for e in summary["learners"].values() if "judged_on" in e), None)
+    if not on:
+        return "held-out households"
+    return (
+        f"{on['households']} held-out households of {format_duration(round(on['seconds'] * 1000))}"
+        f", after a {format_duration(round(on['warmup_seconds'] * 1000))} warm-up"
+    )
+
+
+def _alike(summary: dict[str, Any]) -> str:
+    """A caption's note on learners whose greedy policies have the very same value: with common
+    random numbers that means they acted alike wherever those households asked them to act."""
+    by_value: dict[str, list[str]] = {}
+    for lid, entry in summary["learners"].items():
+        value = entry.get("greedy_value")
+        if value and value.get("mean") is not None:
+            by_value.setdefault(repr((value["mean"], value.get("ci"))), []).append(lid)
+    groups = [ids for ids in by_value.values() if len(ids) > 1]
+    return "".join(
+        f"; {escape(', '.join(ids[:-1]))} and {escape(ids[-1])} have the same value: on those "
+        "households their greedy policies act alike wherever they are asked to act"
+        for ids in groups
+    )
 
 
 def _robot_table(summary: dict[str, Any]) -> Table:
@@ -132,15 +167,16 @@ def _report(console: Console, output: Any, duration_ms: int) -> None:
     if summary["mode"] == "twins":
         n = len(summary["learners"])
         console.print(
-            f"wellbeing, mean of the {n} robots: first {window} [bold]{num_text(first)}[/], last "
-            f"{window} [bold]{num_text(last)}[/]; totals over the {n} robots: actions "
-            f"{summary['actions']}, failures {summary['failures']}"
+            f"wellbeing (0–100), mean of the {n} robots: first {window} "
+            f"[bold]{num_text(first)}[/], last {window} [bold]{num_text(last)}[/]; totals over "
+            f"the {n} robots: actions {summary['actions']}, failures {summary['failures']} "
+            f"({FAILURES})"
         )
     else:
         console.print(
-            f"wellbeing: first {window} mean [bold]{num_text(first)}[/], last {window} mean "
-            f"[bold]{num_text(last)}[/]; actions {summary['actions']}, failures "
-            f"{summary['failures']}"
+            f"wellbeing (0–100): first {window} mean [bold]{num_text(first)}[/], last {window} "
+            f"mean [bold]{num_text(last)}[/]; actions {summary['actions']}, failures "
+            f"{summary['failures']} ({FAILURES})"
         )
     console.print(f"{sim} simulated in {summary['wall_seconds']:.2f} s")
     if summary["interrupted"] and summary["sim_seconds"] * 1000 >= duration_ms:
