@@ -580,6 +580,10 @@ def test_trend_notes_say_how_regret_and_value_move_and_why_regret_can_fall():
     notes = trend_notes(falling, "w", ["a"])
     assert "40.0 → 34.0" in notes[0] and "a 10.0 → 7.0 (30.0 → 27.0)" in notes[0]
     assert len(notes) == 2 and "each cell's own oracle" in notes[1]
+    assert notes[1].endswith("the oracle's value fell, a's value fell less.")
+    # a learner whose value rose as the oracle's fell (a new user's Q(lambda)): said so
+    gaining = [cell(0, 39.0, 7.1), cell(0.3, 34.0, 1.7)]  # value 31.9 -> 32.3
+    assert trend_notes(gaining, "w", ["a"])[1].endswith("fell, a's value rose.")
     rising = [cell(0, 85.0, 0.5), cell(0.3, 85.0, 4.7)]
     assert len(trend_notes(rising, "w", ["a"])) == 1  # no fall to explain
     assert trend_notes(rising[:1], "w", ["a"]) == []  # one setting: no trend

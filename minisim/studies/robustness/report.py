@@ -149,12 +149,14 @@ def trend_notes(
     o0, o1 = first["oracle"]["value"], last["oracle"]["value"]
     if o0 is None or o1 is None:
         return []
-    moves, fell = [], False
+    moves, fell = [], []
     for lid in learners:
         r0, r1 = first["learners"][lid]["final_regret"], last["learners"][lid]["final_regret"]
         if r0 is None or r1 is None:
             continue
-        fell = fell or r1 < r0
+        if r1 < r0:  # its value fell less than the oracle's, or rose
+            rose = o1 - r1 >= o0 - r0
+            fell.append(f"{lid}'s value {'rose' if rose else 'fell less'}")
         moves.append(f"{lid} {num(r0)} → {num(r1)} ({num(o0 - r0)} → {num(o1 - r1)})")
     if not moves:
         return []
@@ -166,9 +168,9 @@ def trend_notes(
     ]
     if fell and o1 < o0:
         notes.append(
-            "Regret is measured against each cell's own oracle: where the perception errors "
-            "cost the best policy more than they cost a learner's, the regret falls even "
-            "though every value falls."
+            "Regret is measured against each cell's own oracle, so it falls where the "
+            "perception errors cost the best policy more than a learner's: the oracle's value "
+            f"fell, {', '.join(fell)}."
         )
     return notes
 
@@ -292,7 +294,7 @@ def markdown(
         out += [study.description.strip(), ""]
     out += [
         f"Command: `{command}`  ",
-        f"Study file: `{study.source}` (digest `{digest}`)",
+        f"Study file: `{study.source}` (digest of what it runs: `{digest}`)",
         "",
         "Regret is the oracle's value minus the learner's greedy policy's value, in wellbeing "
         "points, both measured on the evaluation households with common random numbers; the "

@@ -49,14 +49,34 @@ class StudyFolderError(Exception):
 
 
 def study_digest(study: Study) -> str:
-    """The study file's text, as run (a report names it)."""
+    """What the study's results depend on (a report names it): its settings and every cell's
+    resolved scenario, calendars and model revisions included (``Cell.run_digest``,
+    ``world_digest``), not the file's comments, layout or description. An edited world's
+    scenario is a new study; a new comment is not."""
+    what = {
+        "learners": study.learners,
+        "reference": study.reference,
+        "households": [study.seeds, study.search_households, study.households, study.seed],
+        "timing": [study.duration_ms, study.checkpoint_ms, study.epsilon],
+        "cells": [
+            [c.world, c.index, c.run_digest, c.world_digest, repr(sorted(c.settings.items()))]
+            for c in study.cells
+        ],
+    }
+    return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _text_digest(study: Study) -> str:
+    """The digest a folder's manifest held before :func:`study_digest` read the scenarios: the
+    study file's text. Such a folder is resumed while that text is unchanged."""
     return hashlib.sha256(study.text.encode()).hexdigest()[:16]
 
 
 def prepare(study: Study, out: Path) -> None:
     """Claim ``out`` for ``study``: a new or empty folder, or one holding this study, the same
-    file text (resume). Another study's folder, one of this study's name from a changed file
-    (its report would be replaced, not resumed), or a folder of other files is refused."""
+    :func:`study_digest` (resume). Another study's folder, one of this study's name that ran
+    something else (a changed setting, an edited scenario or calendar of a world: its report
+    would be replaced, not resumed), or a folder of other files is refused."""
     manifest = out / MANIFEST
     if manifest.exists():
         try:
@@ -68,12 +88,13 @@ def prepare(study: Study, out: Path) -> None:
             raise StudyFolderError(
                 f"{out} holds another study ({other}): choose another --out, or remove it"
             )
-        if held.get("digest") != study_digest(study):
-            # the same name, another text: its report would be replaced by a different study's
+        if held.get("digest") not in (study_digest(study), _text_digest(study)):
+            # the same name, another study: its report would be replaced by a different one's
             raise StudyFolderError(
-                f"{out} holds study {study.name} from another version of its file (digest "
-                f"{held.get('digest')}, this one {study_digest(study)}): choose another --out "
-                "(the oracles it searched are reused from the user cache)"
+                f"{out} holds study {study.name} from another version of its file or of its "
+                f"worlds' scenarios (digest {held.get('digest')}, this one "
+                f"{study_digest(study)}): choose another --out (the oracles it searched are "
+                "reused from the user cache)"
             )
     elif out.exists() and (not out.is_dir() or any(out.iterdir())):
         what = "is not a folder" if not out.is_dir() else "holds files that are not a study's"
