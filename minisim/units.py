@@ -22,10 +22,11 @@ HOUR = 60 * MINUTE
 DAY = 24 * HOUR
 
 #: Units of a duration string, largest first (the order compound strings must follow).
-UNITS: dict[str, int] = {"d": DAY, "h": HOUR, "m": MINUTE, "s": SECOND, "ms": 1}
+UNITS: dict[str, int] = {"w": 7 * DAY, "d": DAY, "h": HOUR, "m": MINUTE, "s": SECOND, "ms": 1}
 
 #: Every accepted spelling of each unit (lower case only: "M" could be read as months).
 UNIT_SPELLINGS: dict[str, tuple[str, ...]] = {
+    "w": ("w", "wk", "wks", "week", "weeks"),
     "d": ("d", "day", "days"),
     "h": ("h", "hr", "hrs", "hour", "hours"),
     "m": ("m", "min", "mins", "minute", "minutes"),
@@ -35,7 +36,8 @@ UNIT_SPELLINGS: dict[str, tuple[str, ...]] = {
 
 DURATION_HELP = (
     'a duration: a string such as "250ms", "0.2s", "10 min", "1h30m" or "2 days" (units ms, '
-    "s/sec/second, m/min/minute, h/hr/hour, d/day, or their plurals), or a number of seconds"
+    "s/sec/second, m/min/minute, h/hr/hour, d/day, w/week, or their plurals), or a number of "
+    "seconds"
 )
 TIME_OF_DAY_HELP = 'a time of day "HH:MM" (or "HH:MM:SS"), 00:00 to 23:59'
 INTERVAL_HELP = 'a daily interval "HH:MM-HH:MM" such as "08:15-09:00" or "22:30-06:45"'
@@ -215,7 +217,11 @@ def _weekday(word: str, text: str) -> int:
         return WEEKDAYS.index(name)
     if name in _DAY_NAMES:
         return _DAY_NAMES.index(name)
-    raise ValueError(f'expected {DAYS_HELP}, found "{text}" ("{word.strip()}" is no day)')
+    import difflib
+
+    close = difflib.get_close_matches(name, [*_DAY_SETS, *_DAY_NAMES, *WEEKDAYS], n=1)
+    hint = f': did you mean "{close[0]}"?' if close else ""
+    raise ValueError(f'expected {DAYS_HELP}, found "{text}" ("{word.strip()}" is no day{hint})')
 
 
 def parse_days(text: object) -> frozenset[int]:

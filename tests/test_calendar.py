@@ -194,7 +194,12 @@ def test_the_calendar_is_part_of_the_runs_identity_not_its_path(tmp_path):
         (
             ics("UID:x\nSUMMARY:No start\nDTEND:20200914T180000"),
             "",
-            '"No start": expected a DTSTART',
+            'line 6: "No start": expected a DTSTART',
+        ),
+        (  # the parser keeps a misspelled name as an extension property
+            ics(WEEKDAY_EVENINGS.replace("DTSTART:", "DTSTRAT:")),
+            "",
+            'line 7: "Evening": expected a DTSTART, found DTSTRAT: did you mean DTSTART?',
         ),
         (
             ics(WEEKDAY_EVENINGS.replace("DTEND:20200914T220000", "DTEND:20200915T230000")),

@@ -397,6 +397,6 @@ def test_the_calibrated_reading_has_its_own_report_section(tmp_path):
     assert summary["overrides"] == {
         "duration": "6h",
         "model.drift_per": "528ms",
-        "model.track_hold": "4071ms",
+        "model.track_hold": "4497ms",
     }
     assert (out / "runs" / "perfect_sensors").is_dir()

@@ -378,6 +378,11 @@ def test_people_by_weekday_and_date() -> None:
             "person[0].visits[0].days",
             "no day",
         ),
+        (
+            'visits = [{ at = "18:00-19:00", days = "weekday" }]',
+            "person[0].visits[0].days",
+            'no day: did you mean "weekdays"?',
+        ),
         ('visits = [{ days = "mon" }]', "person[0].visits[0]", "missing at"),
         ('visits = [{ at = "18:00-19:00", when = "mon" }]', "person[0].visits[0].when", "unknown"),
         ('visits = ["08:00-09:00"]\naway = ["2020-13-01"]', "person[0].away[0]", "a date"),

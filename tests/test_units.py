@@ -111,6 +111,10 @@ def test_parse_duration_rejects(value: object, expected: str) -> None:
         ("1 hour 30 minutes", 90 * MINUTE),
         ("2 days 3 hours 4 minutes 5 seconds 6 ms", 2 * DAY + 3 * HOUR + 4 * MINUTE + 5006),
         ("1h 30min 15sec", HOUR + 30 * MINUTE + 15 * SECOND),
+        ("2w", 14 * DAY),
+        ("1 week", 7 * DAY),
+        ("2 weeks 3 days", 17 * DAY),
+        ("1wk2d", 9 * DAY),
     ],
 )
 def test_parse_duration_common_spellings(text: str, ms: int) -> None:

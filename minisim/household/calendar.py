@@ -106,7 +106,7 @@ def parse(text: str) -> icalendar.Calendar:
             raise CalendarError(_located(text, where + str(message), prop))
         if component.name == "VEVENT":
             if "DTSTART" not in component:
-                raise CalendarError(f"{_label(component)}: expected a DTSTART")
+                raise CalendarError(_no_start(text, component))
             _check_times(text, component)
     return calendar
 
@@ -216,6 +216,27 @@ def _located(text: str, message: str, prop: str | None = None) -> str:
             bool(quoted and quoted[1] in line)
             or bool(prop and line.upper().startswith((f"{prop}:", f"{prop};")))
         ),
+    )
+
+
+def _no_start(text: str, component) -> str:
+    """An event without DTSTART, located: at a property that looks like a misspelled one (the
+    parser keeps any name as an extension property), else at the event's SUMMARY."""
+    import difflib
+
+    names = [str(k) for k in component]
+    close = difflib.get_close_matches("DTSTART", names, n=1, cutoff=0.7)
+    if close:
+        return _at_first(
+            text,
+            f"{_label(component)}: expected a DTSTART, found {close[0]}: did you mean DTSTART?",
+            lambda line: line.upper().startswith((f"{close[0]}:", f"{close[0]};")),
+        )
+    summary = str(component.get("SUMMARY", ""))
+    return _at_first(
+        text,
+        f"{_label(component)}: expected a DTSTART (the event's first time)",
+        lambda line: bool(summary) and line.upper().startswith("SUMMARY") and summary in line,
     )
 
 

@@ -17,7 +17,7 @@ _BOLTZMANN_FAST = {"kind": "boltzmann", "dr": -0.0069}
 #: parameter values, not a fit.
 CALIBRATED: dict[str, object] = {
     "model.drift_per": "528ms",
-    "model.track_hold": "4071ms",
+    "model.track_hold": "4497ms",
 }
 #: What the calibrated reading was fitted on and how (the report's section says it).
 CALIBRATION = {
