@@ -439,3 +439,29 @@ def test_the_frontier_by_hand():
     assert trade["in_box"] == [6] and trade["meets_both"] == [6]
     assert trade["levels"][2]["best"]["index"] == 6
     assert frontier(points, "y", "x", {"x": bands["x"], "y": bands["y"]}) is None
+
+
+def test_the_folder_holds_one_calibration_and_scenario_out_is_none_of_its_files(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--scenario-out OUT/evaluations.jsonl replaced the resume cache with TOML; another
+    calibration's folder had its results replaced. Both are refused before anything runs."""
+    path = _file(
+        tmp_path,
+        '[parameters."model.drift_per"]\nlow = "0.2s"\nhigh = "1s"\n'
+        '[targets]\nclaims = ["fig8a_naive"]\n',
+    )
+    out = tmp_path / "out"
+    out.mkdir()
+    rows = out / "evaluations.jsonl"
+    rows.write_text('{"run": "r0", "status": "ok"}\n')
+    for own in ("evaluations.jsonl", "calibration.json", "report.md"):
+        args = ["calibrate", str(path), "--out", str(out), "--scenario-out", str(out / own)]
+        assert main(args) == 2
+        assert "one of the calibration's own files in --out" in capsys.readouterr().err
+    assert rows.read_text() == '{"run": "r0", "status": "ok"}\n'
+    other = {"name": "another", "parameters": [], "targets": [], "points": [], "validation": []}
+    (out / "calibration.json").write_text(json.dumps(other))
+    assert main(["calibrate", str(path), "--out", str(out)]) == 2
+    assert "holds calibration 'another'" in capsys.readouterr().err
+    assert json.loads((out / "calibration.json").read_text()) == other

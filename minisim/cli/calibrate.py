@@ -47,6 +47,7 @@ def cmd_calibrate(args: argparse.Namespace, console: Console, err: Console) -> i
         raise UsageError(f"--out {out}: not a folder")
     inputs = [Path(args.calibration), *_scenario_files(cal)]
     scenario_out = args.scenario_out or out / "calibrated.toml"
+    _check_folder(out, cal.name, scenario_out, args.force)
     _check_outputs(out, scenario_out, inputs, args.force)
     # One writer per output: a second calibration into the same folder is refused at its start.
     with claim_outputs([out / PRODUCTS[0], scenario_out]):
@@ -159,6 +160,28 @@ def _scenario_files(cal: Any) -> list[Path]:
     from minisim.runner.run import input_files
 
     return [Path(p) for p in input_files(cal.base)]
+
+
+def _check_folder(out: Path, name: str, scenario_out: Path, force: bool) -> None:
+    """The folder holds this calibration or none (another's results would be replaced and its
+    evaluations taken for this one's), and ``--scenario-out`` is none of its other files."""
+    import json
+
+    own = [out / n for n in (*PRODUCTS[:-1], "evaluations.jsonl")]
+    if any(os.path.abspath(scenario_out) == os.path.abspath(p) for p in own):
+        raise UsageError(
+            f"--scenario-out {scenario_out}: one of the calibration's own files in --out "
+            f"({', '.join(p.name for p in own)}); choose another path"
+        )
+    try:
+        held = json.loads((out / "calibration.json").read_text(encoding="utf-8")).get("name")
+    except (OSError, ValueError, AttributeError):
+        return  # none, or not minisim's: _check_outputs says so
+    if held != name and not force:
+        raise UsageError(
+            f"--out {out}: holds calibration {held!r}, not {name!r}: its results would be "
+            "replaced; choose another --out (or pass --force)"
+        )
 
 
 def _check_outputs(out: Path, scenario_out: Path, inputs: list[Path], force: bool) -> None:

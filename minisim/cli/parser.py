@@ -223,6 +223,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="draw the robustness curves (DIR/robustness-*.png) once every run is in",
     )
+    swp.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the figures' files (--plot) even if minisim did not write them",
+    )
     swp.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
     evl = sub.add_parser(
         "evaluate",

@@ -201,6 +201,15 @@ def cmd_sweep(args: argparse.Namespace, console: Console, err: Console) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder (a sweep writes a folder of results)")
     path = out / sw.RESULTS
+    if args.plot:  # the figures' files: refused before the runs if they are not minisim's
+        from minisim.studies.sweep.plot import planned_outputs
+
+        try:
+            for figure in planned_outputs(sweep, out):
+                kind = outputs.SWEEP_NUMBERS if figure.suffix == ".json" else outputs.PLOT
+                outputs.check_output(figure, kind, force=args.force)
+        except outputs.OutputError as exc:
+            raise UsageError(str(exc)) from None
     trace_dir = path.parent / "traces" if args.trace else None
     tasks = sw.tasks(sweep, sweep.runs(), trace_dir)
     outcome, rows = run_plan(args, escape(sweep.name), tasks, path, err)

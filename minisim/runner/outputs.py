@@ -110,7 +110,24 @@ def _json_with(keys: set[str]):
     return test
 
 
+def _json_list_of(keys: set[str]):
+    """A test for a JSON array of objects each holding ``keys``."""
+
+    def test(path: Path) -> bool:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError, UnicodeDecodeError):
+            return False
+        return isinstance(data, list) and all(
+            isinstance(x, dict) and keys <= x.keys() for x in data
+        )
+
+    return test
+
+
 EVALUATION, ORACLE = "evaluation", "oracle"
+#: A sweep's ``robustness.json`` (the numbers of its figures).
+SWEEP_NUMBERS = "sweep's figure numbers"
 CALIBRATION, CALIBRATED = "calibration", "calibrated scenario"
 _OWN = {
     TRACE: _is_minisim_trace,
@@ -119,6 +136,7 @@ _OWN = {
     ORACLE: _json_with({"scenario", "objective", "policy", "restarts"}),
     CALIBRATION: _json_with({"name", "parameters", "targets", "points", "validation"}),
     CALIBRATED: lambda path: _starts_with(path, CALIBRATED_MARK),
+    SWEEP_NUMBERS: _json_list_of({"parameter", "curves"}),
 }
 
 #: The first line of a calibrated scenario minisim wrote (how it recognises its own).
@@ -305,9 +323,14 @@ def write_figure(
     fig: Any, path: Path, *, dpi: int, metadata: Mapping[str, str] | None = None
 ) -> None:
     """Write a matplotlib figure as a PNG atomically (as :func:`write_text`; drawn in memory
-    first): a command interrupted while drawing leaves no half-written picture."""
+    first): a command interrupted while drawing leaves no half-written picture. Tagged
+    ``Software: minisim`` unless ``metadata`` says otherwise, so that a later command knows it
+    may replace it (:data:`PLOT`)."""
+    from minisim import __version__
+
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=dpi, metadata=metadata)
+    tags = {"Software": f"minisim {__version__}", **(metadata or {})}
+    fig.savefig(buffer, format="png", dpi=dpi, metadata=tags)
     write_bytes(path, buffer.getvalue())
 
 

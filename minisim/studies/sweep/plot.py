@@ -93,15 +93,27 @@ def shown(curves: Sequence[AxisCurves]) -> list[str]:
     return [m for m in METRICS if m in ALWAYS or m in have]
 
 
+def _plotted(sweep: Sweep) -> list[Axis]:
+    """The axes a sweep's figures are drawn against (none swept: one pseudo-axis, all runs)."""
+    return list(swept(sweep)) or [Axis("all runs", (0,), ("",))]
+
+
+def planned_outputs(sweep: Sweep, out: Path) -> list[Path]:
+    """Every file :func:`plot` writes into ``out``, known before the runs (so that a file of
+    the user's there is refused first): ``robustness.json`` and a PNG per plotted axis."""
+    return [
+        out / "robustness.json",
+        *(out / f"robustness-{_slug(a.path)}.png" for a in _plotted(sweep)),
+    ]
+
+
 def robustness(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[AxisCurves]:
     """The curves of every swept parameter (an empty grid gives one pseudo-axis, all runs)."""
     by_key = {}
     for row in rows:
         by_key.setdefault(row["run"], row)  # a duplicate (never written by a sweep) counts once
     runs = [(spec, by_key.get(spec.key)) for spec in sweep.runs()]
-    axes = [(sweep.axes.index(a), a) for a in swept(sweep)] or [
-        (None, Axis("all runs", (0,), ("",)))
-    ]
+    axes = [(sweep.axes.index(a) if a in sweep.axes else None, a) for a in _plotted(sweep)]
     out = []
     for position, axis in axes:
         # value index -> seed index -> (metric, series) -> values over the cells
