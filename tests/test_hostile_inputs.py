@@ -72,6 +72,9 @@ CASES = [
     (["oracle", "sc.toml", "--out", "notes.mcap"], "not a folder"),
     (["reproduce", "sc.toml", "--out", "folder", "--readings", "D-99"], "unknown reading"),
     (["sweep", "sc.toml", "--dask", "nowhere"], "--dask"),
+    # an address distributed would refuse with a traceback (no port), or wait 30 s for
+    (["oracle", "sc.toml", "--out", "o", "--dask", "tcp://myhost"], 'expected "local" or a'),
+    (["calibrate", "cal.toml", "--out", "c", "--dask", "tcp://h:99999"], "tcp://host:8786"),
     # class 8: an --oracle file of the wrong shape (an empty object, a run's summary)
     (["run", "sc.toml", "--oracle", "empty.json"], "not a usable oracle of minisim oracle"),
     (["run", "sc.toml", "--oracle", "summary.json"], "no oracle 'policy' table"),

@@ -162,3 +162,17 @@ def test_the_report_says_which_weekdays_each_household_set_starts_on():
     evaluation = line.partition("the evaluation households on ")[2]
     assert evaluation == "Mon 1, Tue 1, Wed 1, Thu 1, Fri 1, Sat 1, Sun 1." and blank == ""
     assert _start_days(_study(""), "family", sets) == []  # a fixed start: nothing to say
+
+
+def test_a_household_starting_by_seed_is_checked_over_every_seeds_run():
+    """The family's holiday week (26-30 Oct) lies past a 2-day run from Monday 19 Oct, but the
+    run of a seed starting on Sunday 25 Oct lives 26 and 27 Oct: no warning then."""
+    from minisim.scenario import load_scenario
+
+    fixed = load_scenario("scenarios/family-of-four.toml", {"duration": "2d"})
+    assert any("is outside the run (2020-10-19 to 2020-10-21)" in w for w in fixed.warnings)
+    by_seed = {"duration": "2d", "start_day": "by_seed"}
+    assert load_scenario("scenarios/family-of-four.toml", by_seed).warnings == ()
+    early = {"duration": "2d", "start_day": "by_seed", "start": "2020-10-05T08:00"}
+    warned = load_scenario("scenarios/family-of-four.toml", early).warnings
+    assert any("outside every seed's run (2020-10-05 to 2020-10-13)" in w for w in warned)

@@ -200,11 +200,23 @@ def claim_outputs(paths: list[Path | None], option: str = "--out") -> Any:
 def check_executor(args: argparse.Namespace) -> None:
     if args.dask not in (None, "local") and args.workers is not None:
         raise UsageError("--workers sets local workers; a running Dask cluster has its own")
-    if args.dask not in (None, "local") and "://" not in args.dask:
+    if args.dask not in (None, "local") and not _scheduler_address(args.dask):
         raise UsageError(
             f'--dask: expected "local" or a scheduler address such as '
             f"tcp://host:8786, got {args.dask!r}"
         )
+
+
+def _scheduler_address(text: str) -> bool:
+    """Whether ``text`` reads as a Dask scheduler's address, ``tcp://host:port`` (or tls://,
+    ucx://, ws://, wss://; a host name, an IPv4 address or a bracketed IPv6 one; a port from 1 to
+    65535): anything else would fail inside distributed, with its traceback, or wait 30 s."""
+    import re
+
+    match = re.fullmatch(
+        r"(?:tcp|tls|ucx|ws|wss)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})", text
+    )
+    return match is not None and 1 <= int(match[2]) <= 65535
 
 
 def run_plan(

@@ -409,13 +409,18 @@ class Claim:
     """Outputs claimed by :func:`claim`, held until :meth:`release` (or the end of a ``with``
     block, or of the process: a killed command's claims end with it)."""
 
-    def __init__(self, keys: list[str]) -> None:
+    def __init__(self, keys: list[str], made: Iterable[Path] = ()) -> None:
         self._keys = keys
+        self._made = sorted(made, key=lambda p: len(p.parts), reverse=True)  # deepest first
 
     def release(self) -> None:
         keys, self._keys = self._keys, []
         for key in reversed(keys):
             _release(key)
+        made, self._made = self._made, []
+        for folder in made:  # made for the lock files and left empty: the command wrote nothing
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
     def __enter__(self) -> Claim:
         return self
@@ -435,14 +440,19 @@ def claim(paths: Iterable[Path | None], *, option: str = "--out") -> Claim:
     fresh one.
     """
     taken: list[str] = []
+    made: set[Path] = set()  # the folders that did not exist: removed again if left empty
     try:
         for path in paths:
             if path is not None:
+                folder = Path(path).absolute().parent
+                while not folder.exists() and folder != folder.parent:
+                    made.add(folder)
+                    folder = folder.parent
                 taken.append(_acquire(Path(path), option))
     except BaseException:
-        Claim(taken).release()
+        Claim(taken, made).release()
         raise
-    return Claim(taken)
+    return Claim(taken, made)
 
 
 def _acquire(path: Path, option: str) -> str:

@@ -66,9 +66,13 @@ def _in_own_run(
 
 def check(ck: Checker, scenario: Scenario) -> Scenario:
     """``scenario`` with each calendar given the scenario's time zone and checked over the run's
-    span (errors to ``ck``), and the warnings of its people's dates."""
+    span (errors to ``ck``), and the warnings of its people's dates. A household that starts
+    by seed (D-30) lives any of seven spans: they are checked together, from the first start
+    to the last end."""
     start = scenario.start
-    end = start + dt.timedelta(milliseconds=scenario.duration_ms)
+    later = dt.timedelta(days=6 if scenario.start_day == "by_seed" else 0)
+    end = start + later + dt.timedelta(milliseconds=scenario.duration_ms)
+    runs = "every seed's run" if later else "the run"
     own = ck.own_span  # the file's own run, when an option only shortened or lengthened it
 
     def outside(first: dt.date, last: dt.date) -> bool:
@@ -82,7 +86,7 @@ def check(ck: Checker, scenario: Scenario) -> Scenario:
             if outside(first, last):
                 span = str(first) if first == last else f"{first}..{last}"
                 warnings.append(
-                    f"{who}: away {span} is outside the run ({start:%Y-%m-%d} to {end:%Y-%m-%d})"
+                    f"{who}: away {span} is outside {runs} ({start:%Y-%m-%d} to {end:%Y-%m-%d})"
                 )
         if person.calendar is not None:
             zoned = attrs.evolve(person.calendar, timezone=scenario.timezone)
