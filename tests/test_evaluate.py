@@ -262,6 +262,16 @@ def test_policy_tables_and_files_are_checked_with_located_messages(tmp_path):
     assert policies.from_file(f"{summary}#dyna_q_plus") == (PAPER_POLICY, "run#dyna_q_plus")
     with pytest.raises(policies.PolicyError, match="no learner 'q_x'"):
         policies.from_file(f"{summary}#q_x")
+    hashed = tmp_path / "d#1 ü"  # a '#' in a folder's name is not a learner's
+    hashed.mkdir()
+    (hashed / "s.json").write_text(summary.read_text())
+    assert policies.from_file(f"{hashed}/s.json#dyna_q_plus")[0] == PAPER_POLICY
+    (hashed / "whole#name.json").write_text(json.dumps({"policy": table}))
+    assert policies.from_file(f"{hashed}/whole#name.json")[0] == PAPER_POLICY
+    with pytest.raises(policies.PolicyError, match="expected a policy: paper, hand_rule"):
+        policies.from_file("")
+    with pytest.raises(policies.PolicyError, match='did you mean "paper"'):
+        policies.from_file("PAPER")
     odd = tmp_path / "odd.summary.json"  # a learner that is not an object: no traceback
     odd.write_text(json.dumps({"learners": {"x": [1, 2]}}))
     with pytest.raises(policies.PolicyError, match="expected learner 'x' to be an object"):

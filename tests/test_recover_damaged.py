@@ -219,3 +219,18 @@ def test_the_recovered_trace_keeps_its_lanes(trace, tmp_path):
     assert len({next(iter(one)) for one in lanes}) > 1  # several lanes, each in its own chunks
     messages, _ = _messages(out)
     assert messages == _original(trace, tmp_path)
+
+
+def test_a_link_to_nothing_at_the_output_is_the_users_and_is_refused(trace, tmp_path):
+    """A dangling link or a loop at --out was replaced by the recovered file."""
+    data, _ = trace
+    part = tmp_path / "day.mcap.part"
+    part.write_bytes(data)
+    dangling, loop = tmp_path / "dangling.mcap", tmp_path / "loop1.mcap"
+    dangling.symlink_to(tmp_path / "nowhere.mcap")
+    loop.symlink_to(tmp_path / "loop2.mcap")
+    (tmp_path / "loop2.mcap").symlink_to(loop)
+    for target in (dangling, loop):
+        with pytest.raises(RecoverError, match="a broken link; choose another path"):
+            recover(part, target)
+        assert target.is_symlink()

@@ -146,7 +146,15 @@ def _main(argv: list[str] | None) -> int:
     except KeyboardInterrupt:
         # Outside a command's own stop handling: before its runs, or while it draws its
         # figures after them. Every output is written whole or not at all (runner.outputs).
-        err.print("[yellow]interrupted[/]: every file written so far is whole, none half-written")
+        again = {
+            "reproduce": "; the same command with --resume finishes it",
+            "sweep": "; the same command with --resume finishes it",
+            "study": "; the same command finishes it",
+            "calibrate": "; the same command finishes it",
+        }.get(getattr(args, "command", None) or "", "")
+        err.print(
+            "[yellow]interrupted[/]: every file written so far is whole, none half-written" + again
+        )
         return EXIT_INTERRUPTED
 
 

@@ -157,7 +157,10 @@ def _reading_oracles(
                     by_world[digest] = tuple(result["policy_indices"])
                 found[reading] = by_world[digest]
         except Stopped:
-            console.print("[yellow]stopped[/] while searching the oracles: run again to continue")
+            console.print(
+                "[yellow]stopped[/] while searching the oracles: the same command with --resume "
+                "continues"
+            )
             return None
         finally:
             results.close()

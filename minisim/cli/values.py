@@ -51,7 +51,7 @@ def _policy_files(specs: list[str]) -> list[Path]:
     """The files behind ``--policy``/``--start`` values (inputs: never outputs)."""
     from minisim.model import policies
 
-    return [Path(spec.partition("#")[0]) for spec in specs if spec not in policies.NAMED]
+    return [Path(policies.split_spec(spec)[0]) for spec in specs if spec not in policies.NAMED]
 
 
 def cmd_evaluate(args: argparse.Namespace, console: Console, err: Console) -> int:

@@ -119,9 +119,23 @@ def to_table(policy: Sequence[int]) -> dict[str, str]:
     return {STATE_LABELS[s]: BEHAVIOURS[a] for s, a in enumerate(policy)}
 
 
+def split_spec(spec: str) -> tuple[str, str]:
+    """``FILE#LEARNER`` as (file, learner): the whole of ``spec`` when it names a file (a ``#``
+    in a folder's or a file's name), else split at its last ``#``."""
+    if "#" not in spec or Path(spec).is_file():
+        return spec, ""
+    text, _, fragment = spec.rpartition("#")
+    return text, fragment
+
+
 def from_file(spec: str) -> tuple[tuple[int, ...], str]:
     """A policy from a file (see the module docstring) and a short label for it."""
-    text, _, fragment = spec.partition("#")
+    text, fragment = split_spec(spec)
+    if not text.strip():
+        raise PolicyError(
+            f"expected a policy: {', '.join(NAMED)}, a policy file or SUMMARY.json#LEARNER, "
+            f"found {spec!r}"
+        )
     path = Path(text)
     try:
         raw = read_text(path).encode("utf-8")
@@ -130,8 +144,9 @@ def from_file(spec: str) -> tuple[tuple[int, ...], str]:
         if not path.suffix and len(path.parts) == 1:  # a word, not a path: a misspelt name?
             import difflib
 
-            close = difflib.get_close_matches(text, list(NAMED), n=1)
-            hint = (f'; did you mean "{close[0]}"?' if close else "") + (
+            same = [name for name in NAMED if name.lower() == text.lower()]  # "PAPER"
+            close = same or difflib.get_close_matches(text, list(NAMED), n=1)
+            hint = (f'; did you mean "{close[0]}"?' if close else ";") + (
                 f" named policies are {', '.join(NAMED)}"
             )
         where = path if path.is_absolute() else f"{path} (from {Path.cwd()})"

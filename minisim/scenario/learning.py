@@ -170,7 +170,7 @@ def _fixed(ck: Checker, table: Mapping[str, object], key: str, base: Learner) ->
             if not path.is_absolute():
                 path = Path(ck.source_of(where)).parent / path
             policy = policies.from_file(str(path))[0]
-            base = attrs.evolve(base, policy_source=str(path).partition("#")[0])
+            base = attrs.evolve(base, policy_source=policies.split_spec(str(path))[0])
         elif isinstance(raw, Mapping):
             policy = policies.from_table(raw, "")
         else:

@@ -433,6 +433,8 @@ def recover(part: Path | str, out: Path | str | None = None) -> Recovered:
         raise RecoverError(f"{part}: {what}: expected the .part trace a killed run left")
     if target.exists():
         raise RecoverError(f"{target}: already exists; choose another path with --out")
+    if target.is_symlink():  # a link to nothing (or a loop): a file of the user's all the same
+        raise RecoverError(f"{target}: a broken link; choose another path with --out")
     tmp = target.with_name(target.name + ".tmp")
     writing = False
     try:
