@@ -24,22 +24,44 @@ import io
 import json
 import os
 import re
-import struct
 import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from minisim.runner.own_files import (  # re-exported: the kinds are the output policy's words
+    CALIBRATED,
+    CALIBRATED_MARK,
+    CALIBRATION,
+    EVALUATION,
+    MCAP_MAGIC,
+    ORACLE,
+    PLOT,
+    PNG_MAGIC,
+    SUMMARY,
+    SWEEP_NUMBERS,
+    TRACE,
+    is_own,
+)
+
+__all__ = [
+    "CALIBRATED",
+    "CALIBRATED_MARK",
+    "CALIBRATION",
+    "EVALUATION",
+    "MCAP_MAGIC",
+    "ORACLE",
+    "PLOT",
+    "PNG_MAGIC",
+    "SUMMARY",
+    "SWEEP_NUMBERS",
+    "TRACE",
+]
+
 try:  # POSIX: one writer per output
     import fcntl
 except ImportError:  # pragma: no cover - Windows: no claims
     fcntl = None  # type: ignore[assignment]
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_HEADER_OPCODE = 0x01
-
-#: The kinds of output minisim writes, for the checks and the messages.
-TRACE, SUMMARY = "trace", "summary"
 
 
 class OutputError(Exception):
@@ -58,97 +80,6 @@ def safe_component(name: str, fallback: str = "run") -> str:
     text = "_".join(p for p in parts if p.strip(". "))
     text = text.lstrip(". ")[:100].rstrip(" .")
     return text or fallback
-
-
-def _is_minisim_trace(path: Path) -> bool:
-    """Whether ``path`` starts as an MCAP file whose header names minisim as its library."""
-    try:
-        with path.open("rb") as f:
-            head = f.read(4096)
-    except OSError:
-        return False
-    if not head.startswith(MCAP_MAGIC) or len(head) < len(MCAP_MAGIC) + 9:
-        return False
-    at = len(MCAP_MAGIC)
-    if head[at] != _HEADER_OPCODE:
-        return False
-    try:
-        at += 9
-        (n,) = struct.unpack_from("<I", head, at)
-        at += 4 + n  # profile
-        (n,) = struct.unpack_from("<I", head, at)
-        library = head[at + 4 : at + 4 + n].decode("utf-8", "replace")
-    except struct.error:
-        return False
-    return library.startswith("minisim")
-
-
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def _is_minisim_png(path: Path) -> bool:
-    """Whether ``path`` is a PNG whose ``Software`` text chunk (before the image data, where
-    :func:`minisim.report.run_plot.save` puts it) names minisim."""
-    try:
-        with path.open("rb") as f:
-            head = f.read(4096)
-    except OSError:
-        return False
-    return head.startswith(PNG_MAGIC) and b"tEXtSoftware\x00minisim" in head
-
-
-def _json_with(keys: set[str]):
-    """A test for a JSON object holding ``keys`` (how minisim recognises its own JSON files)."""
-
-    def test(path: Path) -> bool:
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError, UnicodeDecodeError):
-            return False
-        return isinstance(data, dict) and keys <= data.keys()
-
-    return test
-
-
-def _json_list_of(keys: set[str]):
-    """A test for a JSON array of objects each holding ``keys``."""
-
-    def test(path: Path) -> bool:
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError, UnicodeDecodeError):
-            return False
-        return isinstance(data, list) and all(
-            isinstance(x, dict) and keys <= x.keys() for x in data
-        )
-
-    return test
-
-
-EVALUATION, ORACLE = "evaluation", "oracle"
-#: A sweep's ``robustness.json`` (the numbers of its figures).
-SWEEP_NUMBERS = "sweep's figure numbers"
-CALIBRATION, CALIBRATED = "calibration", "calibrated scenario"
-_OWN = {
-    TRACE: _is_minisim_trace,
-    SUMMARY: _json_with({"scenario", "seed", "mode", "learners"}),
-    EVALUATION: _json_with({"scenario", "definition", "policies"}),
-    ORACLE: _json_with({"scenario", "objective", "policy", "restarts"}),
-    CALIBRATION: _json_with({"name", "parameters", "targets", "points", "validation"}),
-    CALIBRATED: lambda path: _starts_with(path, CALIBRATED_MARK),
-    SWEEP_NUMBERS: _json_list_of({"parameter", "curves"}),
-}
-
-#: The first line of a calibrated scenario minisim wrote (how it recognises its own).
-CALIBRATED_MARK = "# Written by `minisim calibrate`"
-
-
-def _starts_with(path: Path, mark: str) -> bool:
-    try:
-        with path.open("rb") as f:
-            return f.read(len(mark.encode())) == mark.encode()
-    except OSError:
-        return False
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -211,11 +142,6 @@ def _legal_name(path: Path, what: str) -> None:
         )
 
 
-#: A plot of ``minisim plot`` or ``run --plot`` (:func:`_is_minisim_png` recognises its own).
-PLOT = "plot"
-_OWN[PLOT] = _is_minisim_png
-
-
 def check_output(
     path: Path,
     kind: str,
@@ -241,7 +167,7 @@ def check_output(
             raise OutputError(f"{path}: is a folder; {option} takes a file path")
         if not path.is_file():
             raise OutputError(f"{path}: not a regular file; choose another {option}")
-        if not force and not _OWN[kind](path):
+        if not force and not is_own(kind, path):
             article = "an" if what[0] in "aeiou" else "a"
             raise OutputError(
                 f"{path}: exists and is not {article} {what} written by minisim; refusing to "
