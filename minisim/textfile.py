@@ -16,6 +16,12 @@ class TextFileError(Exception):
     """Why a file could not be read, in words (``str(err)``: "not a regular file", ...)."""
 
 
+def missing(path: str | Path) -> str:
+    """Why a path that does not exist is not there, in words: a link to nothing (or to itself,
+    a loop) is not a missing file to the user who made it."""
+    return "a broken link (to nothing, or a loop)" if Path(path).is_symlink() else "no such file"
+
+
 def read_text(path: str | Path, limit: int = MAX_BYTES) -> str:
     """The UTF-8 text of the regular file at ``path``, at most ``limit`` bytes; a byte-order
     mark is kept (the TOML reader skips it). Raises :class:`TextFileError`."""

@@ -23,3 +23,38 @@ def test_a_folder_that_holds_an_output_or_was_there_before_stays(tmp_path):
     with outputs.claim([mine / "out.json"]):
         pass
     assert mine.is_dir()  # the user's (empty) folder is never removed
+
+
+def test_inspect_of_a_part_a_run_is_writing_says_so_not_recover(tmp_path, capsys):
+    """Another process holds the trace's claim (as a run does while it writes): inspect says a
+    run is writing it, where it suggested ``minisim recover``, which refuses such a file."""
+    import subprocess
+    import sys
+    import time
+
+    from minisim.cli import main
+
+    trace = tmp_path / "run.mcap"
+    part = tmp_path / "run.mcap.part"
+    part.write_bytes(b"\x89MCAP0\r\n")
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from minisim.runner import outputs; "
+            f"c = outputs.claim([outputs.Path({str(trace)!r})]); print('held', flush=True); "
+            "time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        deadline = time.monotonic() + 10
+        while not outputs.busy(trace) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert main(["inspect", str(part)]) == 2
+    finally:
+        holder.kill()
+        holder.wait()
+    assert "a minisim run is writing it" in capsys.readouterr().err

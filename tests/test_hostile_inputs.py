@@ -25,6 +25,15 @@ def _tree(root: Path) -> dict[str, str]:
 def workspace(tmp_path):
     (tmp_path / "sc.toml").write_text(LOCKDOWN.read_text())
     (tmp_path / "notes.mcap").write_text("my notes, not a trace")
+    (tmp_path / "loop1.mcap").symlink_to("loop2.mcap")  # a link loop, as a careless user makes
+    from mcap.writer import Writer
+
+    for name, library in (("foreign.mcap", "another tool 1.0"), ("hollow.mcap", "minisim 0")):
+        with (tmp_path / name).open("wb") as f:
+            writer = Writer(f)
+            writer.start(profile="", library=library)
+            writer.finish()
+    (tmp_path / "loop2.mcap").symlink_to("loop1.mcap")
     (tmp_path / "folder").mkdir()
     (tmp_path / "empty.mcap").write_bytes(b"")  # a run killed before it wrote a byte
     (tmp_path / "empty.json").write_text("{}")
@@ -71,6 +80,7 @@ CASES = [
     (["evaluate", "sc.toml", "--out", "notes.mcap"], "not an evaluation written by minisim"),
     (["oracle", "sc.toml", "--out", "notes.mcap"], "not a folder"),
     (["reproduce", "sc.toml", "--out", "folder", "--readings", "D-99"], "unknown reading"),
+    (["reproduce", "sc.toml", "--readings", "default", "default"], "'default' listed twice"),
     (["sweep", "sc.toml", "--dask", "nowhere"], "--dask"),
     # an address distributed would refuse with a traceback (no port), or wait 30 s for
     (["oracle", "sc.toml", "--out", "o", "--dask", "tcp://myhost"], 'expected "local" or a'),
@@ -83,6 +93,10 @@ CASES = [
     (["recover", "/dev/zero"], "/dev/zero: not a regular file (a folder or a device)"),
     (["recover", "folder"], "folder: not a regular file (a folder or a device)"),
     (["recover", "none.part"], "none.part: no such file"),
+    (["inspect", "loop1.mcap"], "loop1.mcap: a broken link (to nothing, or a loop)"),
+    (["plot", "loop1.mcap"], "loop1.mcap: a broken link (to nothing, or a loop)"),
+    (["inspect", "foreign.mcap"], "foreign.mcap: an MCAP file that minisim did not write"),
+    (["inspect", "hollow.mcap"], "hollow.mcap: an MCAP file with no messages and no run's"),
     (["recover", "empty.mcap"], "empty.mcap: an empty file: nothing to recover"),
     (["inspect", "empty.mcap"], "empty.mcap: an empty file, not an MCAP trace"),
     (["inspect", "summary.json"], "summary.json: a JSON file, not an MCAP trace (a run's summary?"),

@@ -55,6 +55,9 @@ def cmd_reproduce(args: argparse.Namespace, console: Console, err: Console) -> i
     unknown = [r for r in readings if r not in READINGS]
     if unknown:
         raise UsageError(f"unknown reading {unknown[0]!r}; expected one of {', '.join(READINGS)}")
+    twice = sorted({r for r in readings if readings.count(r) > 1})
+    if twice:
+        raise UsageError(f"--readings: {', '.join(map(repr, twice))} listed twice; give each once")
     base = option_overrides(args)
     scenario = load_checked(args.scenario, base)
     overrides = {r: {**base, **READINGS[r]} for r in readings}

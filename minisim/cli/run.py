@@ -33,6 +33,7 @@ from minisim.cli.common import (
 )
 from minisim.cli.stopping import StopFlag
 from minisim.model.spaces import SHORT_NAMES
+from minisim.textfile import missing
 from minisim.units import format_duration
 
 
@@ -308,7 +309,7 @@ def _oracle_fields(path: Path | None, scenario: Any, err: Console) -> dict[str, 
         if not path.is_file():
             return {}
     if explicit and not path.is_file():
-        what = "not a regular file (a folder or a device)" if path.exists() else "no such file"
+        what = "not a regular file (a folder or a device)" if path.exists() else missing(path)
         raise UsageError(f"--oracle {path}: {what}: expected the oracle JSON minisim oracle writes")
     from minisim.textfile import TextFileError, read_text
 
@@ -410,9 +411,33 @@ def cmd_recover(args: argparse.Namespace, console: Console, err: Console) -> int
     return 0
 
 
+def _foreign_mcap(path: Path) -> bool:
+    """An MCAP file (its magic) whose header does not name minisim as its writer."""
+    from minisim.runner import outputs
+
+    try:
+        with path.open("rb") as f:
+            magic = f.read(len(outputs.MCAP_MAGIC))
+    except OSError:
+        return False  # inspect says why it cannot read it
+    return magic == outputs.MCAP_MAGIC and not outputs.is_own(outputs.TRACE, path)
+
+
 def cmd_inspect(args: argparse.Namespace, console: Console, err: Console) -> int:
+    from minisim.runner import outputs
     from minisim.trace.inspect import InspectError, inspect_trace, render
 
+    name = args.trace.name
+    if name.endswith(".part") and outputs.busy(args.trace.with_name(name[: -len(".part")])):
+        raise UsageError(
+            f"{args.trace}: a minisim run is writing it: inspect the trace once that run has "
+            "ended (or recover it once the run has been killed)"
+        )
+    if args.trace.is_file() and _foreign_mcap(args.trace):
+        raise UsageError(
+            f"{args.trace}: an MCAP file that minisim did not write; inspect reads minisim's "
+            "traces (other MCAP files: the mcap CLI, Foxglove)"
+        )
     try:
         info = inspect_trace(args.trace)
     except InspectError as exc:

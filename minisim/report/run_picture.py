@@ -27,6 +27,7 @@ import orjson
 from minisim.measure import hourly
 from minisim.model.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
 from minisim.runner import outputs
+from minisim.textfile import missing
 
 #: The trace's wellbeing is read on this grid (its drives are exact between messages).
 TRACE_SAMPLE_MS = 60_000
@@ -69,7 +70,7 @@ def load(path: Path) -> Picture:
     if path.is_dir():
         raise PlotError(f"{path}: a folder; plot takes a run's summary (.json) or trace (.mcap)")
     if not path.exists():
-        raise PlotError(f"{path}: no such file")
+        raise PlotError(f"{path}: {missing(path)}")
     if not path.is_file():
         raise PlotError(f"{path}: not a regular file; plot takes a summary or a trace")
     try:

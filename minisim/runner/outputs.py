@@ -56,6 +56,7 @@ __all__ = [
     "SUMMARY",
     "SWEEP_NUMBERS",
     "TRACE",
+    "is_own",
 ]
 
 try:  # POSIX: one writer per output

@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from minisim.model.spaces import BEHAVIOURS, SHORT_NAMES
+from minisim.textfile import missing
 from minisim.trace.reading import Trace, TraceError
 from minisim.units import format_duration
 
@@ -40,7 +41,7 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
     if path.is_dir():
         raise InspectError(f"{path}: a folder; inspect takes one .mcap trace")
     if not path.exists():
-        raise InspectError(f"{path}: no such file")
+        raise InspectError(f"{path}: {missing(path)}")
     if not path.is_file():
         raise InspectError(f"{path}: not a regular file; inspect takes one .mcap trace")
     try:
@@ -76,6 +77,8 @@ def inspect_trace(path: Path | str) -> dict[str, Any]:
         raise InspectError(str(exc)) from None
     except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
         raise InspectError(f"{path}: cannot read the trace ({exc})") from None
+    if not topics and not trace.metadata:  # every trace minisim writes has its run's metadata
+        raise InspectError(f"{path}: an MCAP file with no messages and no run's metadata")
     return {
         "path": str(path),
         "start": _utc(stats.message_start_time),

@@ -33,6 +33,7 @@ from mcap.records import (
 )
 from mcap.writer import CompressionType, Writer
 
+from minisim.textfile import missing
 from minisim.trace.core import CHUNK_SIZE
 from minisim.trace.mcapfile import MAGIC, McapFile
 from minisim.trace.schemas import lane
@@ -429,7 +430,7 @@ def recover(part: Path | str, out: Path | str | None = None) -> Recovered:
     part = Path(part)
     target = Path(out) if out is not None else default_output(part)
     if not part.is_file():
-        what = "not a regular file (a folder or a device)" if part.exists() else "no such file"
+        what = "not a regular file (a folder or a device)" if part.exists() else missing(part)
         raise RecoverError(f"{part}: {what}: expected the .part trace a killed run left")
     if target.exists():
         raise RecoverError(f"{target}: already exists; choose another path with --out")
