@@ -90,6 +90,7 @@ def test_the_summary_and_the_trace_give_the_same_hourly_numbers(shared_run):
     a = run_plot.load(shared_run / "run.mcap.summary.json")
     b = run_plot.load(shared_run / "run.mcap")
     assert a.end_s == b.end_s == 86400 and a.mode == b.mode == "shared"
+    assert a.acting == b.acting == "dyna_q_plus"  # the trace names it in /learners/hour
     ha, hb = a.robots["robot"], b.robots["robot"]
     assert len(ha["failures"]) == 24 and ha["failures"] == hb["failures"]
     assert (

@@ -348,7 +348,10 @@ def from_trace(path: Path) -> Picture:
             steps: dict[str, _Steps] = defaultdict(_Steps)
             temps: dict[str, tuple[list[int], list[float | None]]] = defaultdict(lambda: ([], []))
             tables: dict[str, list] = {_learner_of(t, "qtable") or "": [] for t in qtable_topics}
-            wanted = [*of_topic, *steps_topics, *qtable_topics]
+            # the shared robot's acting learner: named by every hourly learner message
+            hourly_learners = ["/learners/hour"] if mode == "shared" else []
+            acting = None
+            wanted = [*of_topic, *steps_topics, *qtable_topics, *hourly_learners]
             for channel, message in trace.messages(topics=wanted):
                 try:
                     m = orjson.loads(message.data)
@@ -366,6 +369,9 @@ def from_trace(path: Path) -> Picture:
                     steps[robot].add(t_ms, m)
                 elif topic in qtable_topics and isinstance(m.get("rows"), list):
                     tables[_learner_of(topic, "qtable") or ""] = m["rows"]
+                elif topic == "/learners/hour":
+                    learner = m.get("learner")
+                    acting = acting or (learner if isinstance(learner, str) else None)
                 elif topic in steps_topics:
                     for lid, temp in _step_temperatures(topic, m):
                         temps[lid][0].append(t_ms)
@@ -425,4 +431,5 @@ def from_trace(path: Path) -> Picture:
         paper=paper,
         gaps=gaps,
         warning=warning,
+        acting=acting,
     )

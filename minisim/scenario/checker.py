@@ -215,9 +215,16 @@ class Checker:
         """Report every key of ``table`` not in ``allowed``, with a did-you-mean."""
         for name in table:
             if name not in allowed:
+                head = name.partition(".")[0]
+                hint = (  # '"model.tick" = 1' in TOML, or --set '"model.tick"=1s'
+                    f"; a quoted key is one key: write {name} unquoted for key "
+                    f'"{name.partition(".")[2]}" of "{head}"'
+                    if "." in name and head in allowed
+                    else ""
+                )
                 self.error(
                     join(key, name),
-                    f'unknown {what} "{name}"{suggest(name, allowed)}; '
+                    f'unknown {what} "{name}"{"" if hint else suggest(name, allowed)}{hint}; '
                     f"expected one of {', '.join(allowed)}",
                 )
 
