@@ -7,6 +7,7 @@ simulated time) and few.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -357,6 +358,34 @@ def test_stopped_by_ctrl_c_then_resumed_has_every_run_exactly_once(medium, tmp_p
     assert sorted(r["run"] for r in rows) == sorted(r["run"] for r in clean)
     assert rows[: len(kept)] == kept
     assert _comparable(rows) == _comparable(clean)
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_stops_a_dask_sweep_without_a_workers_traceback(
+    medium, tmp_path
+):
+    """A terminal's Ctrl-C reaches every process of the group: the LocalCluster's workers too.
+    They ignore it (minisim.console); the command stops, 130, and no worker prints its own."""
+    path, _ = medium
+    out = tmp_path / "out"
+    results = out / sw.RESULTS
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "minisim", "sweep", str(path), "--out", str(out), "--dask", "local"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a shell gives a command
+    )
+    deadline = time.monotonic() + 120
+    while not (results.exists() and results.read_text().count("\n") >= 1):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    assert "--resume" in stdout
 
 
 @pytest.mark.slow

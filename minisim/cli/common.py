@@ -269,12 +269,20 @@ def make_backend(args: argparse.Namespace, todo: int, err: Console | None = None
                     "about half a minute)…[/dim]"
                 )
         return bk.ProcessBackend(max(1, min(args.workers or bk.default_workers(), todo)))
+    from minisim.cli.stopping import interrupted
+
     try:
         backend = bk.DaskBackend(None if args.dask == "local" else args.dask, args.workers)
     except ImportError:
         raise UsageError("--dask needs Dask: pip install 'minisim[dask]'") from None
     except (OSError, TimeoutError) as exc:
+        if interrupted():
+            raise KeyboardInterrupt from None
         raise UsageError(f"--dask {args.dask}: cannot reach the cluster: {exc}") from None
+    except Exception:
+        if interrupted():  # a Ctrl-C while the cluster started, reworded by distributed
+            raise KeyboardInterrupt from None
+        raise
     return backend
 
 

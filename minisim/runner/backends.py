@@ -247,6 +247,7 @@ class DaskBackend:
                 host="127.0.0.1",
                 dashboard_address=None,
                 silence_logs=40,  # logging.ERROR
+                preload=["minisim.runner.dask_preload"],  # a Ctrl-C is the command's to take
             )
             self.client = Client(self._cluster)
         else:
