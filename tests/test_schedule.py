@@ -53,7 +53,7 @@ def test_rows_show_each_date_and_who_is_home():
     assert [r[1] for r in rows] == ["–"] * 5 + ["10:00–12:00"] * 2
     # Sunday night's visit runs into the start; Tuesday's into Wednesday, cut by the away date
     assert rows[0][2] == rows[1][2] == "00:00–01:00, 23:00–24:00"
-    assert rows[2][2] == "–"  # away on the 16th: the 15th's night ends at midnight
+    assert rows[2][2] == "away"  # away on the 16th: the 15th's night ends at midnight
     assert schedule.hours_home(found)["Eva"] == 4.0
 
 
@@ -79,3 +79,14 @@ def test_the_picture_shades_the_hours_the_detector_sees_worse():
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "detector misses 15% of presence" in labels
     assert {"Carmen", "carer", "family"} <= set(labels)
+
+
+def test_a_partial_last_date_says_where_it_ends_and_a_day_away_says_away():
+    scenario = parse_scenario(
+        'start = "2020-09-14T06:00"\n'
+        '[[person]]\nname = "Eva"\nvisits = ["18:00-19:00"]\nuntil = "2020-09-14"\n',
+        "s.toml",
+    )
+    rows = schedule.rows(scenario, schedule.presence(scenario, 0, 1), 1)
+    assert [r[0] for r in rows] == ["Mon 2020-09-14", "Tue 2020-09-15 (to 06:00)"]
+    assert [r[1] for r in rows] == ["18:00–19:00", "away"]  # no longer of the household

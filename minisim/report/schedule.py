@@ -59,14 +59,43 @@ def _hhmm(t: dt.datetime, day: dt.date) -> str:
     return "24:00" if t.date() > day else t.strftime("%H:%M")
 
 
+def away_dates(scenario: Scenario, days: int) -> dict[str, set[dt.date]]:
+    """Per person, the dates of the first ``days`` days they are not home at all (``away``,
+    before ``from`` or after ``until``, their calendar's all-day events: D-26, D-29)."""
+    from minisim.household import calendar
+
+    all_dates = dates(scenario, days)
+    end = scenario.start + dt.timedelta(days=days)
+    out: dict[str, set[dt.date]] = {}
+    for person in scenario.people:
+        spans = list(person.away)
+        if person.calendar is not None:
+            spans += calendar.expand(person.calendar, scenario.start, end).away
+        out[person.name] = {
+            day
+            for day in all_dates
+            if any(a <= day <= b for a, b in spans)
+            or (person.from_date is not None and day < person.from_date)
+            or (person.until_date is not None and day > person.until_date)
+        }
+    return out
+
+
 def rows(scenario: Scenario, found: Mapping[str, Spans], days: int) -> list[list[str]]:
-    """The table: one row per date, a column per person with the times they are home."""
+    """The table: one row per date, a column per person with the times they are home ("away":
+    not home at all that day, D-26). A date the schedule ends on before midnight says so."""
     out = []
+    away = away_dates(scenario, days)
+    end = scenario.start + dt.timedelta(days=days)
     for day in dates(scenario, days):
-        row = [day.strftime("%a %Y-%m-%d")]
+        label = day.strftime("%a %Y-%m-%d")
+        if day == end.date() and end.time() != dt.time():
+            label += f" (to {end:%H:%M})"
+        row = [label]
         for name in found:
             parts = on_date(found[name], day)
-            row.append(", ".join(f"{_hhmm(a, day)}–{_hhmm(b, day)}" for a, b in parts) or "–")
+            shown = ", ".join(f"{_hhmm(a, day)}–{_hhmm(b, day)}" for a, b in parts)
+            row.append(shown or ("away" if day in away.get(name, ()) else "–"))
         out.append(row)
     return out
 
