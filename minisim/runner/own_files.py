@@ -52,14 +52,19 @@ def _is_minisim_png(path: Path) -> bool:
     return head.startswith(PNG_MAGIC) and b"tEXtSoftware\x00minisim" in head
 
 
+def _json(path: Path) -> object:
+    """The JSON value in ``path``, or None when it holds none."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+
+
 def _json_with(keys: set[str]):
     """A test for a JSON object holding ``keys`` (how minisim recognises its own JSON files)."""
 
     def test(path: Path) -> bool:
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError, UnicodeDecodeError):
-            return False
+        data = _json(path)
         return isinstance(data, dict) and keys <= data.keys()
 
     return test
@@ -69,10 +74,7 @@ def _json_list_of(keys: set[str]):
     """A test for a JSON array of objects each holding ``keys``."""
 
     def test(path: Path) -> bool:
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError, UnicodeDecodeError):
-            return False
+        data = _json(path)
         return isinstance(data, list) and all(
             isinstance(x, dict) and keys <= x.keys() for x in data
         )
