@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import sys
 
-if "__mp_main__" in sys.modules:  # a spawned child, running the command's script again
+# multiprocessing names __main__ __mp_main__ too; a spawned child runs the script again under
+# that name, beside its own __main__
+if sys.modules.get("__mp_main__", sys.modules.get("__main__")) is not sys.modules.get("__main__"):
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -58,3 +58,18 @@ def test_inspect_of_a_part_a_run_is_writing_says_so_not_recover(tmp_path, capsys
         holder.kill()
         holder.wait()
     assert "a minisim run is writing it" in capsys.readouterr().err
+
+
+def test_the_command_itself_keeps_its_sigint_wherever_multiprocessing_was_imported():
+    """minisim.console ignores SIGINT only in a child spawned from the command (one that runs
+    the script again as ``__mp_main__``): a process that imported multiprocessing first (this
+    one, a test runner) keeps its handler."""
+    import importlib
+    import multiprocessing  # noqa: F401  (names __main__ __mp_main__ too)
+    import signal
+
+    import minisim.console
+
+    before = signal.getsignal(signal.SIGINT)
+    importlib.reload(minisim.console)
+    assert signal.getsignal(signal.SIGINT) is before
