@@ -70,6 +70,14 @@ def _unit_hint(text: str) -> str:
     # "90" in quotes is the commonest slip: say so rather than only repeating the format.
     if is_bare_number(text):
         return f' (a unit is missing: "{text.strip()}s"? a bare number of seconds has no quotes)'
+    import difflib
+
+    words = re.findall(r"[a-z]+", text.lower())
+    for word in words:  # "1 wek", "2 hrz": the closest spelling of a unit
+        if word not in _CANONICAL:
+            close = difflib.get_close_matches(word, list(_CANONICAL), n=1, cutoff=0.6)
+            if close:
+                return f' ("{word}" is no unit: did you mean "{close[0]}"?)'
     return ""
 
 

@@ -202,6 +202,11 @@ def test_the_calendar_is_part_of_the_runs_identity_not_its_path(tmp_path):
             'line 7: "Evening": expected a DTSTART, found DTSTRAT: did you mean DTSTART?',
         ),
         (
+            ics(WEEKDAY_EVENINGS.replace("DTEND:", "DTEDN:")),
+            "",
+            'line 8: "Evening": expected a DTEND, found DTEDN: did you mean DTEND?',
+        ),
+        (
             ics(WEEKDAY_EVENINGS.replace("DTEND:20200914T220000", "DTEND:20200915T230000")),
             "",
             r'"Evening" Mon 2020-09-14 18:00-Tue 23:00: lasts more than a day',

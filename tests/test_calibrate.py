@@ -460,6 +460,9 @@ def test_the_folder_holds_one_calibration_and_scenario_out_is_none_of_its_files(
         assert main(args) == 2
         assert "one of the calibration's own files in --out" in capsys.readouterr().err
     assert rows.read_text() == '{"run": "r0", "status": "ok"}\n'
+    new = tmp_path / "new"  # the --out folder itself, not made yet: refused before the run
+    assert main(["calibrate", str(path), "--out", str(new), "--scenario-out", str(new)]) == 2
+    assert "this is the --out folder" in capsys.readouterr().err and not new.exists()
     other = {"name": "another", "parameters": [], "targets": [], "points": [], "validation": []}
     (out / "calibration.json").write_text(json.dumps(other))
     assert main(["calibrate", str(path), "--out", str(out)]) == 2

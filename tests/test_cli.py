@@ -54,7 +54,8 @@ def test_run_writes_the_summary_with_the_documented_keys(tmp_path):
     flat = " ".join(p.stdout.split())
     assert "shared mode: dyna_q_plus acts, every learner learns from it" in flat
     assert "mean wellbeing (0–100) on 4 held-out households of 12h, after a 1h warm-up" in flat
-    assert "failures " + str(summary["failures"]) + " (attempts whose needs were missing" in flat
+    assert f"failures {summary['failures']} (behaviours that failed at their start or lost" in flat
+    assert summary["failures"] == summary["outcomes"]["failed"] + summary["outcomes"]["lost"]
     assert out.exists() and not Path(f"{out}.part").exists()  # the trace, finished and renamed
     assert "trace: " in p.stdout
     # Into a pipe (a log file) no progress bar is drawn, and none leaves an empty line behind.
@@ -367,3 +368,25 @@ def test_learners_of_the_very_same_value_are_named_together():
     assert note.startswith("; q_learning and dyna_q_plus have the same value")
     learners["dyna_q_plus"]["greedy_value"]["ci"] = [25.8, 26.7]  # the same mean is not enough
     assert _alike({"learners": learners}) == ""
+
+
+def test_the_judging_caption_names_the_weekdays_of_a_weekly_household():
+    """A household whose days differ is judged on the weekdays its households start on: one
+    weekday from a fixed start (said so), spread over the week by seed (D-30, D-31)."""
+    import datetime as dt
+
+    from minisim.cli.run import _judged_days
+    from minisim.runner.policy_value import heldout_seeds
+    from minisim.scenario import load_scenario
+
+    summary = {"seed": 5, "learners": {"q_learning": {"judged_on": {"households": 4}}}}
+    fixed = load_scenario("scenarios/family-of-four.toml")
+    assert 'each starting Mon 06:00 (start_day = "fixed"' in _judged_days(summary, fixed)
+    by_seed = load_scenario("scenarios/family-of-four.toml", {"start_day": "by_seed"})
+    days = [
+        (by_seed.start + dt.timedelta(days=s % 7)).strftime("%a")
+        for s in heldout_seeds(5, 4, weekly=True)
+    ]
+    assert _judged_days(summary, by_seed) == f", starting on {', '.join(days)}"
+    assert len(set(days)) == 4  # four households, four weekdays
+    assert _judged_days(summary, load_scenario(LOCKDOWN)) == ""  # every day alike: nothing

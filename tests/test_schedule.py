@@ -90,3 +90,11 @@ def test_a_partial_last_date_says_where_it_ends_and_a_day_away_says_away():
     rows = schedule.rows(scenario, schedule.presence(scenario, 0, 1), 1)
     assert [r[0] for r in rows] == ["Mon 2020-09-14", "Tue 2020-09-15 (to 06:00)"]
     assert [r[1] for r in rows] == ["18:00–19:00", "away"]  # no longer of the household
+    # a visit running past the schedule's end is cut there, and so are the hours home
+    early = parse_scenario(
+        'start = "2020-09-14T06:00"\n[[person]]\nname = "Eva"\nvisits = ["05:00-07:00"]\n',
+        "s.toml",
+    )
+    found = schedule.presence(early, 0, 1)
+    assert schedule.rows(early, found, 1)[1][1] == "05:00–06:00"
+    assert schedule.hours_home(found)["Eva"] == 2.0  # 06:00-07:00 and 05:00-06:00

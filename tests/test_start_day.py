@@ -151,6 +151,12 @@ def test_a_study_warns_once_of_a_weekly_world_that_starts_on_one_weekday():
     assert not [w for w in by_seed.warnings if "D-31" in w]
     # the scenario's own warnings reach the study too, named by world
     assert any(w.startswith('world family: person "Lucia": away') for w in fixed.warnings)
+    # and the report keeps them with the results
+    from minisim.studies.robustness import report
+    from minisim.studies.robustness.households import Households
+
+    text = report.markdown(fixed, [], Households.of(0, 2, 2, 2), command="cmd", digest="d")
+    assert f"- {weekly[0]}" in text
 
 
 def test_the_report_says_which_weekdays_each_household_set_starts_on():

@@ -33,6 +33,9 @@ def test_a_users_file_where_a_figure_goes_is_refused_before_any_run(tmp_path, ca
     assert "robustness.json: exists and is not a sweep's figure numbers written by minisim" in err
     assert sorted(p.name for p in out.iterdir()) == ["robustness.json"]  # no run was made
     assert (out / "robustness.json").read_text() == "my notes"
+    (out / "robustness.json").write_text("[]")  # JSON, but no figure's numbers: still theirs
+    assert main(["sweep", str(sweep), "--out", str(out), "--plot", "--quiet"]) == 2
+    assert (out / "robustness.json").read_text() == "[]"
 
 
 def test_the_planned_figures_are_the_ones_written_and_a_rerun_may_replace_them(tmp_path):

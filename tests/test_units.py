@@ -65,6 +65,8 @@ def test_parse_duration(text: object, ms: int) -> None:
         ("abc", "expected a duration"),
         ("5 fortnights", "expected a duration"),
         ("10 minn", "expected a duration"),
+        ("1 wek", 'is no unit: did you mean "week"'),
+        ("5 minuts", 'is no unit: did you mean "minutes"'),
         ("1 h, 30 min", "expected a duration"),  # no commas
         ("1 hour and 30 minutes", "expected a duration"),
         ("30 min 1 h", "largest first"),

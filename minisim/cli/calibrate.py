@@ -168,6 +168,11 @@ def _check_folder(out: Path, name: str, scenario_out: Path, force: bool) -> None
     import json
 
     own = [out / n for n in (*PRODUCTS[:-1], "evaluations.jsonl")]
+    if os.path.abspath(scenario_out) == os.path.abspath(out):  # a folder, made by the run
+        raise UsageError(
+            f"--scenario-out {scenario_out}: this is the --out folder; --scenario-out takes a "
+            "file path (default: OUT/calibrated.toml)"
+        )
     if any(os.path.abspath(scenario_out) == os.path.abspath(p) for p in own):
         raise UsageError(
             f"--scenario-out {scenario_out}: one of the calibration's own files in --out "

@@ -59,7 +59,7 @@ def _policy_table(summary: dict[str, Any]) -> Table:
 
 
 #: What the run's failures count (D-6), where the run prints them.
-FAILURES = "attempts whose needs were missing at their start, D-6"
+FAILURES = "behaviours that failed at their start or lost what they needed, D-6"
 
 
 def _window(summary: dict[str, Any]) -> str:
@@ -67,7 +67,7 @@ def _window(summary: dict[str, Any]) -> str:
     return format_duration(round(min(summary["window_seconds"], summary["sim_seconds"]) * 1000))
 
 
-def _learner_table(summary: dict[str, Any]) -> Table:
+def _learner_table(summary: dict[str, Any], scenario: Any = None) -> Table:
     title = f"Learners ({summary['mode']} mode)"
     if summary["mode"] == "shared" and summary.get("acting"):
         title = f"Learners (shared mode: {summary['acting']} acts, every learner learns from it)"
@@ -96,7 +96,7 @@ def _learner_table(summary: dict[str, Any]) -> Table:
             "Fig. 7"
             + (" / oracle" if regret else "")
             + ": states agreeing with that policy; value: the greedy policy's mean wellbeing "
-            f"(0–100) on {_judged_on(summary)}"
+            f"(0–100) on {_judged_on(summary)}{_judged_days(summary, scenario)}"
             + _alike(summary)
             + (
                 "; regret: the oracle's policy's value on the same households − value; oracle: "
@@ -118,6 +118,28 @@ def _judged_on(summary: dict[str, Any]) -> str:
         f"{on['households']} held-out households of {format_duration(round(on['seconds'] * 1000))}"
         f", after a {format_duration(round(on['warmup_seconds'] * 1000))} warm-up"
     )
+
+
+def _judged_days(summary: dict[str, Any], scenario: Any) -> str:
+    """For a household whose days differ (D-26, D-29): the weekdays its judging households
+    start on (D-30, D-31); all on one weekday when it starts on a fixed date."""
+    from minisim.model.config import weekly_routine
+
+    on = next((e["judged_on"] for e in summary["learners"].values() if "judged_on" in e), None)
+    if scenario is None or not on or not weekly_routine(scenario):
+        return ""
+    if scenario.start_day != "by_seed":
+        return (
+            f', each starting {scenario.start:%a %H:%M} (start_day = "fixed": a day of judging '
+            "meets this household's week on that weekday only)"
+        )
+    import datetime as dt
+
+    from minisim.runner.policy_value import heldout_seeds
+
+    seeds = heldout_seeds(int(summary["seed"]), on["households"], weekly=True)
+    days = [(scenario.start + dt.timedelta(days=s % 7)).strftime("%a") for s in seeds]
+    return f", starting on {', '.join(days)}"
 
 
 def _alike(summary: dict[str, Any]) -> str:
@@ -155,11 +177,11 @@ def _robot_table(summary: dict[str, Any]) -> Table:
     return table
 
 
-def _report(console: Console, output: Any, duration_ms: int) -> None:
+def _report(console: Console, output: Any, duration_ms: int, scenario: Any = None) -> None:
     summary = output.summary
     console.print(_policy_table(summary))
     console.print(LEGEND, style="dim")
-    console.print(_learner_table(summary))
+    console.print(_learner_table(summary, scenario))
     if summary["mode"] == "twins":
         console.print(_robot_table(summary))
     (k1, first), (k2, last) = summary["wellbeing"].items()
@@ -274,7 +296,7 @@ def cmd_run(args: argparse.Namespace, console: Console, err: Console) -> int:
             return EXIT_FAILED
         stopped_before = stop.requested
         if not args.quiet:
-            _report(console, output, spec.scenario.duration_ms)
+            _report(console, output, spec.scenario.duration_ms, spec.scenario)
         if plot is not None:
             from minisim.cli.plot import write_plot
             from minisim.report import run_plot

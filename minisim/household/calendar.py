@@ -107,6 +107,9 @@ def parse(text: str) -> icalendar.Calendar:
         if component.name == "VEVENT":
             if "DTSTART" not in component:
                 raise CalendarError(_no_start(text, component))
+            no_end = "DTEND" not in component and "DURATION" not in component
+            if no_end and (slip := _misspelt(component, ("DTEND", "DURATION"))) is not None:
+                raise CalendarError(_slip_at(text, component, slip))
             _check_times(text, component)
     return calendar
 
@@ -219,19 +222,34 @@ def _located(text: str, message: str, prop: str | None = None) -> str:
     )
 
 
-def _no_start(text: str, component) -> str:
-    """An event without DTSTART, located: at a property that looks like a misspelled one (the
-    parser keeps any name as an extension property), else at the event's SUMMARY."""
+def _misspelt(component, wanted: tuple[str, ...]) -> tuple[str, str] | None:
+    """(property found, the one of ``wanted`` it looks like): the parser keeps any name as an
+    extension property, so a slip in DTSTART or DTEND is no error to it."""
     import difflib
 
-    names = [str(k) for k in component]
-    close = difflib.get_close_matches("DTSTART", names, n=1, cutoff=0.7)
-    if close:
-        return _at_first(
-            text,
-            f"{_label(component)}: expected a DTSTART, found {close[0]}: did you mean DTSTART?",
-            lambda line: line.upper().startswith((f"{close[0]}:", f"{close[0]};")),
-        )
+    names = [str(k) for k in component if str(k) not in wanted]
+    for want in wanted:
+        close = difflib.get_close_matches(want, names, n=1, cutoff=0.7)
+        if close:
+            return close[0], want
+    return None
+
+
+def _slip_at(text: str, component, slip: tuple[str, str]) -> str:
+    """The message of a misspelt property, at its line."""
+    found, want = slip
+    return _at_first(
+        text,
+        f"{_label(component)}: expected a {want}, found {found}: did you mean {want}?",
+        lambda line: line.upper().startswith((f"{found}:", f"{found};")),
+    )
+
+
+def _no_start(text: str, component) -> str:
+    """An event without DTSTART, located: at a property that looks like a misspelled one,
+    else at the event's SUMMARY."""
+    if (slip := _misspelt(component, ("DTSTART",))) is not None:
+        return _slip_at(text, component, slip)
     summary = str(component.get("SUMMARY", ""))
     return _at_first(
         text,

@@ -31,11 +31,13 @@ def presence(scenario: Scenario, seed: int, days: int) -> dict[str, Spans]:
     streams = Streams(seed)
     start = scenario.start
     out: dict[str, Spans] = {}
+    end = days * DAY
     for person in scenario.people:
-        spans = intervals(person, streams.person(person.name), start, days * DAY)
-        out[person.name] = [
-            (start + dt.timedelta(milliseconds=a), start + dt.timedelta(milliseconds=b))
+        spans = intervals(person, streams.person(person.name), start, end)
+        out[person.name] = [  # a visit still running at the end is cut there, as a run ends
+            (start + dt.timedelta(milliseconds=a), start + dt.timedelta(milliseconds=min(b, end)))
             for a, b in spans
+            if a < end
         ]
     return out
 

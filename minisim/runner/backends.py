@@ -246,7 +246,7 @@ class DaskBackend:
                 processes=True,
                 host="127.0.0.1",
                 dashboard_address=None,
-                silence_logs=40,  # logging.ERROR
+                silence_logs=50,  # CRITICAL: a worker losing the scheduler at a stop is none
                 preload=["minisim.runner.dask_preload"],  # a Ctrl-C is the command's to take
             )
             self.client = Client(self._cluster)

@@ -75,8 +75,10 @@ def _json_list_of(keys: set[str]):
 
     def test(path: Path) -> bool:
         data = _json(path)
-        return isinstance(data, list) and all(
-            isinstance(x, dict) and keys <= x.keys() for x in data
+        return (
+            isinstance(data, list)
+            and bool(data)
+            and all(isinstance(x, dict) and keys <= x.keys() for x in data)
         )
 
     return test

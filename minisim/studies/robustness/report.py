@@ -308,6 +308,9 @@ def markdown(
         "evaluation (every value reported); their seeds are in cells.json.",
         "",
     ]
+    if study.warnings:  # what the command printed when it read the file, kept with the results
+        out += ["Warnings (runnable, but perhaps not what was meant):", ""]
+        out += [f"- {w}" for w in study.warnings] + [""]
     for world in study.worlds:
         here = [c for c in cells if c["world"] == world.name]
         if not here:
