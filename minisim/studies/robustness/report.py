@@ -11,7 +11,6 @@ import calendar
 import csv
 import datetime as dt
 import io
-import math
 import os
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -21,6 +20,7 @@ from typing import Any
 from minisim.runner import outputs
 from minisim.studies.robustness.file import Study
 from minisim.studies.robustness.households import Households
+from minisim.studies.robustness.text import cell_label, ci, md_table, num, setting_text
 
 CELLS = "cells.json"
 CURVES = "curves.csv"
@@ -38,30 +38,6 @@ CURVE_COLUMNS = (
     "lived_regret",
 )
 BASELINES = ("random", "best_constant", "paper", "oracle")
-
-
-def num(x: float | None, digits: int = 1) -> str:
-    """A figure as the report prints it ("–" for none)."""
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "–"
-    text = f"{x:.{digits}f}"
-    return "0.0" if text in ("-0.0", "-0") else text.replace("-", "−")
-
-
-def ci(pair: Sequence[float | None] | None) -> str:
-    if not pair or pair[0] is None or pair[1] is None:
-        return ""
-    return f"[{num(pair[0])}, {num(pair[1])}]"
-
-
-def cell_label(cell: Mapping[str, Any]) -> str:
-    """A cell's settings by their last key part (``miss_rate=0.1, false_rate=0``)."""
-    parts = [f"{k.rpartition('.')[2]}={_value(v)}" for k, v in cell["settings"].items()]
-    return ", ".join(parts) or "(no grid)"
-
-
-def _value(v: object) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def cells_json(study: Study, cells: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -187,12 +163,6 @@ def tte_text(entry: Mapping[str, Any]) -> str:
     return ("never" if t is None else num(t, 0)) + of
 
 
-def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def separation_notes(
     cells: Sequence[Mapping[str, Any]], learners: Sequence[str], world: str
 ) -> list[str]:
@@ -287,7 +257,12 @@ def markdown(
     digest: str,
     figures: Sequence[str] = (),
     wall_seconds: float | None = None,
+    curves: Sequence[Mapping[str, Any]] = (),
 ) -> str:
+    """The report (``curves``: the study's curve rows, for each learner's loss and the pairs
+    beside the reference's)."""
+    from minisim.studies.robustness import degradation
+
     learners, reference = study.learners, study.reference
     out = [f"# Study: {study.name}", ""]
     if study.description.strip():
@@ -315,7 +290,7 @@ def markdown(
         here = [c for c in cells if c["world"] == world.name]
         if not here:
             continue
-        sets = ", ".join(f"{k}={_value(v)}" for k, v in world.overrides.items())
+        sets = ", ".join(f"{k}={setting_text(v)}" for k, v in world.overrides.items())
         out += [
             f"## World `{world.name}`",
             "",
@@ -327,7 +302,7 @@ def markdown(
             *_start_days(study, world.name, households),
             "### Final regret, time to ε and the paired difference",
             "",
-            _md_table(*headline(cells, world.name, learners, reference)),
+            md_table(*headline(cells, world.name, learners, reference)),
             "",
             *[f"{n}\n" for n in trend_notes(cells, world.name, learners)],
             "### Baselines (value on the evaluation households [95 % CI])",
@@ -345,14 +320,14 @@ def markdown(
             ]
             for c in here
         ]
-        out += [_md_table(header, rows), ""]
+        out += [md_table(header, rows), ""]
         paired = _paired_rows(here, learners, reference)
         if paired:
             out += [
                 f"### Paired against {reference} (learner − {reference}; 95 % paired bootstrap "
                 "CIs)",
                 "",
-                _md_table(
+                md_table(
                     [
                         "perception",
                         "learner",
@@ -369,6 +344,7 @@ def markdown(
                 "improvement; a tie counts half), with its stratified bootstrap CI.",
                 "",
             ]
+        out += degradation.markdown(cells, curves, world.name, learners, reference)
         notes = separation_notes(cells, learners, world.name)
         out += ["### Can the learners be told apart here?", ""]
         out += [f"- {n}" for n in notes] or [
@@ -446,5 +422,6 @@ def write(
             digest=digest,
             figures=figures,
             wall_seconds=wall_seconds,
+            curves=result["curves"],
         ),
     )
