@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_trace_node import _layout_paths, _panel_paths, _resolve, _tabs
+from layout_helpers import _layout_paths, _panel_paths, _resolve, _tabs
 
 from minisim.model.spaces import BEHAVIOURS, PAPER_POLICY, STATE_LABELS
 

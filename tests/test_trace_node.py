@@ -1,13 +1,13 @@
-"""The MCAP trace, checked by an independent reader, and the Foxglove layout that views it.
+"""The MCAP trace, checked by an independent reader.
 
 ``tests/node/validate.mjs`` opens a trace with Foxglove's own TypeScript MCAP libraries
 (``@mcap/core``, ``@mcap/nodejs``, ``@mcap/support``) and ajv, the reader Foxglove and Lichtblick
 use, rather than the Python ``mcap`` library the writer is built on. Its tests need ``node`` and
 ``npm ci --prefix tests/node``; they skip without them (set ``MINISIM_REQUIRE_NODE=1`` to make that
-a failure instead). The layout test needs neither.
+a failure instead).
 
-CONTRACT below is the trace's topic contract (traces/README.md): what the writer must produce and
-what the layout may reference.
+Small files written here pass, or fail for their own reasons; real simulator traces are checked
+against the trace's topic contract (tests/trace_contract.py, traces/README.md).
 """
 
 from __future__ import annotations
@@ -16,22 +16,29 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
 from mcap.writer import CompressionType, Writer
-
-from minisim.model.spaces import BEHAVIOURS, MOTIVATIONS, STATE_LABELS
+from trace_contract import (
+    ENUMS,
+    LEARNER_UPDATE,
+    LEARNERS,
+    LOG_LINE,
+    NESTED,
+    QTABLE_ROW,
+    REPO,
+    WINDOW_POINTS,
+    _run_minisim,
+    contract,
+)
 
 # Every test here runs Node.js (a process of its own) on a trace.
 pytestmark = [pytest.mark.node, pytest.mark.slow]
 
-REPO = Path(__file__).resolve().parents[1]
 NODE_DIR = REPO / "tests" / "node"
 VALIDATOR = NODE_DIR / "validate.mjs"
-LAYOUT = REPO / "traces" / "foxglove-layout.json"
 
 NODE = shutil.which("node")
 _node_missing = NODE is None or not (NODE_DIR / "node_modules").is_dir()
@@ -40,177 +47,6 @@ if _node_missing and os.environ.get("MINISIM_REQUIRE_NODE") == "1":
 needs_node = pytest.mark.skipif(
     _node_missing, reason="node or tests/node/node_modules missing (npm ci --prefix tests/node)"
 )
-
-LEARNERS = ("q_learning", "q_lambda", "dyna_q_plus")
-
-# -- The topic contract ---------------------------------------------------------------------------
-# topic -> (schema name, {field: JSON Schema type}). Robot topics (/log included) are prefixed by
-# the robot id in twins mode (/dyna_q_plus/drives); the household and learner topics are not.
-_N = "number"
-_I = "integer"
-_S = "string"
-_B = "boolean"
-OVERVIEW = (
-    "minisim.Overview",
-    {
-        **{k: "object" for k in ("tiredness", "boredom", "social", "knowledge", "wellbeing")},
-        **{k: "object" for k in ("share", "with_robot", "people", "perception")},
-        "period_s": _N,
-        "behaviours": _I,
-        "failures": _I,
-        "losses": _I,
-        "reward": _N,
-    },
-)
-LEARNER_OVERVIEW = (
-    "minisim.LearnerOverview",
-    {"learner": _S, "period_s": _N, "updates": _I, "temperature": _N, "reward": _N},
-)
-ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
-    "/drives": (
-        "minisim.Drives",
-        {
-            **{d: _N for d in ("tiredness", "boredom", "social", "knowledge")},
-            **{f"deficit_{d}": _N for d in ("tiredness", "boredom", "social", "knowledge")},
-            "wellbeing": _N,
-        },
-    ),
-    "/stimuli": ("minisim.Stimuli", {"user": _N, "music": _N}),
-    "/motivations": (
-        "minisim.Motivations",
-        {
-            **{m: _N for m in MOTIVATIONS},
-            "dominant": _I,
-            "dominant_name": _S,
-            "state": _I,
-            "state_name": _S,
-            "wellbeing": _N,
-        },
-    ),
-    "/perception": (
-        "minisim.Perception",
-        {"sensor": _S, "perceived": _B, "truth": _B, "error": _S, "user": _B, "music": _B},
-    ),
-    "/music_player": ("minisim.MusicPlayer", {"on": _B}),
-    "/log": (
-        "foxglove.Log",
-        {"timestamp": "object", "level": _I, "message": _S, "name": _S, "file": _S, "line": _I},
-    ),
-    "/log/recent": ("minisim.LogRecent", {"lines": "array"}),
-    "/behaviour": (
-        "minisim.Behaviour",
-        {
-            "behaviour": _I,
-            "behaviour_name": _S,
-            "state": _I,
-            "state_name": _S,
-            "feasible": _B,
-            "running": _B,
-            "ended": "object",
-        },
-    ),
-    "/overview/minute": OVERVIEW,
-    "/overview/hour": OVERVIEW,
-    "/last_hour": (
-        "minisim.LastHour",
-        {"start": _S, "end": _S, "drives": "array", "motivations": "array", "stimuli": "array"},
-    ),
-}
-#: The learners' topics, robot topics too (prefixed in twins mode: each twin has one learner).
-LEARNER_ROBOT_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
-    "/learners/step": (
-        "minisim.LearnersStep",
-        {
-            "state": _I,
-            "state_name": _S,
-            "action": _I,
-            "action_name": _S,
-            "reward": _N,
-            "next_state": _I,
-        },
-    ),
-    "/learners/minute": LEARNER_OVERVIEW,
-    "/learners/hour": LEARNER_OVERVIEW,
-}
-HOUSEHOLD_TOPICS: dict[str, tuple[str, dict[str, str]]] = {
-    "/household/presence": (
-        "minisim.Presence",
-        {
-            "person": _S,
-            "present": _B,
-            "count": _I,
-            "someone_with_robot": _B,
-            "people_with_robot": _S,
-        },
-    ),
-}
-#: Nested objects: (schema, field) -> {field: type}.
-NESTED: dict[tuple[str, str], dict[str, str]] = {
-    ("minisim.Behaviour", "ended"): {
-        "behaviour": _I,
-        "behaviour_name": _S,
-        "state": _I,
-        "state_name": _S,
-        "next_state": _I,
-        "outcome": _S,
-        "duration_s": _N,
-        "reward": _N,
-    },
-    **{
-        ("minisim.Overview", k): {"mean": _N, "min": _N, "max": _N}
-        for k in ("tiredness", "boredom", "social", "knowledge", "wellbeing")
-    },
-    ("minisim.Overview", "share"): {b: _N for b in (*BEHAVIOURS, "idle")},
-    ("minisim.Overview", "with_robot"): {"someone": _N, "count": _N},
-    ("minisim.Overview", "perception"): {
-        **{k: _N for k in ("user_miss", "user_false", "music_miss", "music_false")},
-        "misses": _I,
-        "false_detections": _I,
-    },
-}
-LEARNER_UPDATE = {
-    "q_before": _N,
-    "q_after": _N,
-    "alpha": _N,
-    "temperature": _N,
-    "planning_updates": _I,
-}
-LEARNER_QTABLE = ("minisim.QTable", {"rows": "array"})
-QTABLE_ROW = {"state": _S, **{b: _N for b in BEHAVIOURS}, "greedy": _S, "paper": _S}
-LOG_LINE = {"time": _S, "level": _S, "message": _S}
-#: A /last_hour point of each series: its clock, then its lossless topic's values.
-WINDOW_POINTS = {
-    "drives": {
-        "clock_h": _N,
-        **{d: _N for d in ("tiredness", "boredom", "social", "knowledge")},
-        "wellbeing": _N,
-    },
-    "motivations": {"clock_h": _N, **{m: _N for m in MOTIVATIONS}},
-    "stimuli": {"clock_h": _N, "user": _N, "music": _N},
-}
-# Integer fields that are enums (oneOf {title, const}) and their titles, in const order.
-ENUMS: dict[str, dict[str, tuple[str, ...]]] = {
-    "minisim.Motivations": {"dominant": MOTIVATIONS, "state": STATE_LABELS},
-    "minisim.Behaviour": {"behaviour": BEHAVIOURS, "state": STATE_LABELS},
-    "minisim.LearnersStep": {
-        "state": STATE_LABELS,
-        "action": BEHAVIOURS,
-        "next_state": STATE_LABELS,
-    },
-}
-
-
-def contract(mode: str = "shared") -> dict[str, tuple[str, dict[str, str]]]:
-    """Every topic of a trace and its schema; in twins mode robot topics per learner id."""
-    topics: dict[str, tuple[str, dict[str, str]]] = {}
-    prefixes = [""] if mode == "shared" else [f"/{learner}" for learner in LEARNERS]
-    for prefix in prefixes:
-        for topic, spec in (ROBOT_TOPICS | LEARNER_ROBOT_TOPICS).items():
-            topics[prefix + topic] = spec
-    topics.update(HOUSEHOLD_TOPICS)
-    for learner in LEARNERS:
-        topics[f"/learner/{learner}/qtable"] = LEARNER_QTABLE
-    return topics
 
 
 # -- Helpers --------------------------------------------------------------------------------------
@@ -502,14 +338,6 @@ def test_errors_are_capped(tmp_path):
 
 
 # -- The real simulator trace --------------------------------------------------------------------
-def _run_minisim(tmp_path: Path, *args: str) -> Path:
-    out = tmp_path / "t.mcap"
-    cmd = [sys.executable, "-m", "minisim", "run", "scenarios/lockdown-house.toml"]
-    cmd += ["--duration", "6h", "--seed", "1", "--quiet", *args, "--out", str(out)]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600, check=False)
-    assert proc.returncode == 0, proc.stderr
-    assert out.exists(), "minisim run wrote no trace"
-    return out
 
 
 def _schemas_by_topic(path: Path) -> dict[str, tuple[str, dict]]:
@@ -584,256 +412,3 @@ def test_simulator_twins_trace_is_valid_and_complete(tmp_path):
     rc, report = validate(path)
     assert rc == 0, report["errors"]
     _check_contract(path, report, contract("twins"))
-
-
-# -- The layout ----------------------------------------------------------------------------------
-# traces/foxglove-layout.json: one Tab panel, "Overview" (whole run, from the overview topics) and
-# "Detail" (the lossless topics, to zoom in). A user script splits a Q table in two Tables.
-SCRIPT_PREFIX = "/studio_script/"
-PANEL_KINDS = {"Plot", "StateTransitions", "Table", "Tab"}
-#: What the Overview tab may read: the coarse topics (and the household's ~100 messages in five
-#: days), so it fills in seconds even on a five-day trace.
-OVERVIEW_TOPICS = {"/overview/hour", "/learners/hour", "/household/presence"}
-TABLE_PAGE = 10  # Lichtblick's Table shows 10 rows per page (a React state, not a setting)
-
-
-def _layout() -> dict:
-    return json.loads(LAYOUT.read_text(encoding="utf-8"))
-
-
-def test_the_shipped_layout_is_the_one_its_script_writes():
-    """traces/make_layout.py is the layout's source: the shipped JSON must be its output."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("make_layout", REPO / "traces" / "make_layout.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    assert json.dumps(module.build(), indent=2) + "\n" == LAYOUT.read_text(encoding="utf-8")
-
-
-def _leaves(node) -> list[str]:
-    if isinstance(node, str):
-        return [node]
-    assert isinstance(node, dict), node
-    assert node.get("direction") in ("row", "column"), node
-    split = node.get("splitPercentage", 50)
-    assert isinstance(split, int | float) and 0 < split < 100, node
-    return _leaves(node["first"]) + _leaves(node["second"])
-
-
-def _tabs(layout: dict) -> dict[str, list[str]]:
-    """Tab title -> the panel ids in it (the layout is one Tab panel)."""
-    assert isinstance(layout["layout"], str) and layout["layout"].startswith("Tab!")
-    tab = layout["configById"][layout["layout"]]
-    return {t["title"]: _leaves(t["layout"]) for t in tab["tabs"]}
-
-
-def _panel_paths(panel_id: str, config: dict) -> list[str]:
-    """The message paths (or topics) a panel reads."""
-    kind = panel_id.split("!")[0]
-    if kind in ("Plot", "StateTransitions"):
-        assert config["paths"], panel_id
-        for path in config["paths"]:
-            assert path["timestampMethod"] == "receiveTime", panel_id
-            assert path.get("enabled", True) is True, panel_id
-        return [path["value"] for path in config["paths"]]
-    if kind == "Table":
-        return [config["topicPath"]]
-    return []
-
-
-def _layout_paths(layout: dict) -> list[tuple[str, str]]:
-    return [
-        (panel_id, ref)
-        for panel_id, config in layout["configById"].items()
-        for ref in _panel_paths(panel_id, config)
-    ]
-
-
-def _scripts(layout: dict) -> dict[str, dict]:
-    """User-script output topic -> {inputs, fields: {name: (start, end)}, row_type: [fields]}."""
-    import re
-
-    out = {}
-    for script in layout["userNodes"].values():
-        src = script["sourceCode"]
-        output = re.search(r'export const output = "([^"]+)";', src).group(1)
-        inputs = re.search(r"export const inputs = \[([^\]]*)\];", src).group(1)
-        row = re.search(r"type Row = \{([^}]*)\};", src).group(1)
-        out[output] = {
-            "inputs": re.findall(r'"([^"]+)"', inputs),
-            "fields": {
-                name: (int(a), int(b))
-                for name, a, b in re.findall(r"(\w+): rows\.slice\((\d+), (\d+)\)", src)
-            },
-            "row_type": re.findall(r"(\w+): (?:string|number);", row),
-        }
-    return out
-
-
-def _resolve(message: dict, field_path: str) -> list:
-    """A plain `.a.b` message path on a decoded message ([] where a field is missing); `a[:].b`
-    gives one list: the field of every item of the array."""
-    if "[:]." in field_path:
-        array, _, field = field_path.partition("[:].")
-        items = message.get(array)
-        if not isinstance(items, list) or any(field not in item for item in items):
-            return []
-        return [[item[field] for item in items]]
-    value = message
-    for name in field_path.split("."):
-        if not isinstance(value, dict) or name not in value:
-            return []
-        value = value[name]
-    return [value]
-
-
-def test_layout_is_importable_and_matches_the_contract():
-    layout = _layout()
-    assert set(layout) >= {"configById", "layout", "globalVariables", "userNodes", "playbackConfig"}
-    tabs = _tabs(layout)
-    assert list(tabs) == ["Overview", "Detail"], "the Overview tab is the one open on import"
-    assert layout["configById"][layout["layout"]]["activeTabIdx"] == 0
-    leaves = [leaf for ids in tabs.values() for leaf in ids]
-    assert len(leaves) == len(set(leaves)), "a panel appears twice"
-    assert sorted([layout["layout"], *leaves]) == sorted(layout["configById"]), "unused configs"
-    assert {leaf.split("!")[0] for leaf in leaves} == PANEL_KINDS - {"Tab"}
-    for panel_id, config in layout["configById"].items():
-        assert panel_id.split("!")[0] in PANEL_KINDS, panel_id
-        if not panel_id.startswith("Tab!"):
-            title = config["lichtblickPanelTitle"]
-            assert title and config["foxglovePanelTitle"] == title, panel_id
-        if panel_id.startswith("Plot!"):
-            # "top" makes the legend sidebarDimension px high: it hid wellbeing at 1920x1080
-            assert config["legendDisplay"] in ("left", "none"), panel_id
-            assert "followingViewWidth" not in config, f"{panel_id}: stale after a paused seek"
-            if config["xAxisVal"] == "currentCustom":
-                # The latest message's arrays: x and every y in the same array of one topic.
-                x = config["xAxisPath"]["value"]
-                assert x.endswith("[:].clock_h") and not config["isSynced"], panel_id
-                array = x.rpartition(".")[0]
-                assert all(p["value"].rpartition(".")[0] == array for p in config["paths"])
-            else:
-                assert config["xAxisVal"] == "timestamp" and config["isSynced"], panel_id
-        if panel_id.startswith("StateTransitions!"):
-            assert config["isSynced"], panel_id
-
-    topics = contract("shared")
-    scripts = _scripts(layout)
-    for output, script in scripts.items():
-        assert output.startswith(SCRIPT_PREFIX), output
-        assert all(t in topics for t in script["inputs"]), script["inputs"]
-        assert script["row_type"] == list(QTABLE_ROW_ORDER), "the script's Row type"
-    for panel_id, ref in _layout_paths(layout):
-        topic, _, field_path = ref.partition(".")
-        assert field_path and "{" not in ref, f"{panel_id}: {ref}"
-        if "[" in ref:  # only a /last_hour series' array: series[:].field
-            series, _, field = field_path.partition("[:].")
-            assert topic == "/last_hour" and field in WINDOW_POINTS[series], f"{panel_id}: {ref}"
-            continue
-        if topic.startswith(SCRIPT_PREFIX):
-            assert field_path in scripts[topic]["fields"], f"{panel_id}: {ref}"
-            continue
-        assert topic in topics, f"{panel_id}: {topic} is not a contract topic"
-        name, fields = topics[topic]
-        first, _, rest = field_path.partition(".")
-        assert first in fields, f"{panel_id}: {ref} is not a contract field"
-        if rest:
-            nested = NESTED.get((name, first), {})
-            assert rest.split(".")[0] in nested, f"{panel_id}: {ref} is not a contract field"
-
-    # The Overview tab reads only the coarse topics; the Detail tab has the lossless ones.
-    configs = layout["configById"]
-    overview_reads = {
-        ref.partition(".")[0] for i in tabs["Overview"] for ref in _panel_paths(i, configs[i])
-    }
-    script_inputs = {t for s in scripts.values() for t in s["inputs"]}
-    assert overview_reads - set(scripts) <= OVERVIEW_TOPICS
-    assert overview_reads & set(scripts), "the Q table is on the Overview tab"
-    assert script_inputs == {"/learner/dyna_q_plus/qtable"}
-    overview = {ref for i in tabs["Overview"] for ref in _panel_paths(i, configs[i])}
-    assert {"/overview/hour.wellbeing.mean", "/overview/hour.wellbeing.min"} <= overview
-    assert {"/overview/hour.wellbeing.max", "/learners/hour.temperature"} <= overview
-    assert {f"/overview/hour.share.{b}" for b in (*BEHAVIOURS, "idle")} <= overview
-    assert {"/overview/hour.failures", "/overview/hour.losses"} <= overview
-    assert "/overview/hour.with_robot.someone" in overview
-    assert {ref for ref in overview if ref.startswith("/household/presence")}
-
-    # The Detail tab: its plots read one /last_hour message at a time (not the whole run's
-    # lossless topics), its bands follow the same hour up to the current time.
-    detail = {i: [r for r in _panel_paths(i, configs[i])] for i in tabs["Detail"]}
-    for plot_id, series in (
-        ("drives", "drives"),
-        ("motivations", "motivations"),
-        ("stimuli", "stimuli"),
-    ):
-        fields = [f for f in WINDOW_POINTS[series] if f != "clock_h"]
-        assert detail[f"Plot!{plot_id}"] == [f"/last_hour.{series}[:].{f}" for f in fields]
-        assert configs[f"Plot!{plot_id}"]["xAxisVal"] == "currentCustom"
-    assert configs["StateTransitions!behaviour"]["xAxisRange"] == 3600
-    assert detail["StateTransitions!behaviour"] == [
-        "/behaviour.behaviour_name",
-        "/motivations.dominant_name",
-        "/household/presence.someone_with_robot",
-        "/perception.user",
-    ]
-    assert detail["Table!log"] == ["/log/recent.lines"]
-
-
-#: The Q table's row fields in the order the writer puts them (the Table's column order).
-QTABLE_ROW_ORDER = ("state", "greedy", "paper", *BEHAVIOURS)
-
-
-def test_layout_paths_resolve_in_a_real_trace(tmp_path):
-    """Every panel of the layout finds data of the right kind in a real trace, the Tables fit one
-    page, and the state bands reach the end of the run."""
-    from mcap.reader import make_reader
-
-    path = _run_minisim(tmp_path)
-    messages: dict[str, list[tuple[int, dict]]] = {}
-    with path.open("rb") as f:
-        reader = make_reader(f)
-        end_ns = reader.get_summary().statistics.message_end_time
-        for _, channel, message in reader.iter_messages():
-            messages.setdefault(channel.topic, []).append(
-                (message.log_time, json.loads(message.data))
-            )
-    layout = _layout()
-    scripts = _scripts(layout)
-    # The user script's output, computed as the script does
-    for output, script in scripts.items():
-        (source,) = script["inputs"]
-        messages[output] = [
-            (t, {name: msg["rows"][a:b] for name, (a, b) in script["fields"].items()})
-            for t, msg in messages[source]
-        ]
-        rows = messages[source][-1][1]["rows"]
-        assert [r["state"] for r in rows] == list(STATE_LABELS)
-        assert all(tuple(r) == QTABLE_ROW_ORDER for r in rows), "state, greedy, paper first"
-        halves = [rows[a:b] for a, b in script["fields"].values()]
-        assert [r for half in halves for r in half] == rows, "the halves hold all 16 states"
-
-    for panel_id, ref in _layout_paths(layout):
-        kind = panel_id.split("!")[0]
-        topic, _, field_path = ref.partition(".")
-        assert messages.get(topic), f"{panel_id}: no messages on {topic}"
-        values = [v for _, msg in messages[topic] for v in _resolve(msg, field_path)]
-        assert len(values) == len(messages[topic]), f"{panel_id}: {ref} missing in messages"
-        if kind == "Plot" and "[:]" in ref:
-            # Each message's array: as long as its x array, numbers, and seldom empty.
-            x_path = layout["configById"][panel_id]["xAxisPath"]["value"].partition(".")[2]
-            xs = [v for _, msg in messages[topic] for v in _resolve(msg, x_path)]
-            assert [len(v) for v in values] == [len(x) for x in xs], ref
-            assert all(isinstance(y, int | float) for v in values for y in v), ref
-            assert sum(1 for v in values if v) >= 0.9 * len(values), f"{ref}: mostly empty"
-        elif kind == "Plot":
-            assert all(isinstance(v, int | float) and not isinstance(v, bool) for v in values), ref
-        elif kind == "StateTransitions":
-            assert all(isinstance(v, str | bool | int) for v in values), ref
-            assert len(set(values)) >= 2, f"{panel_id}: {ref} never changes in 6 h"
-            if topic in ("/household/presence", "/perception"):
-                assert messages[topic][-1][0] == end_ns, f"{ref}: band stops before the end"
-        elif kind == "Table":
-            assert all(isinstance(v, list) and v for v in values), ref
-            assert max(len(v) for v in values) <= TABLE_PAGE, f"{ref}: more than one page"
-            assert all(isinstance(row, dict) for v in values for row in v), ref

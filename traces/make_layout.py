@@ -4,7 +4,7 @@
     python traces/make_layout.py [OUT.json]   (default: traces/foxglove-layout.json beside it)
 
 The layout is generated so that panel geometry, colours and the user script stay consistent;
-the JSON is what is shipped (and what tests/test_trace_node.py checks).
+the JSON is what is shipped (and what tests/test_trace_layout.py checks).
 """
 
 from __future__ import annotations
