@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import LOCKDOWN, fixed_durations, household_scenario
 from gymnasium.utils.env_checker import check_env
-from test_trace import HOUSEHOLD_TOPICS, read_all
+from trace_helpers import HOUSEHOLD_TOPICS, read_all
 
 import minisim.faces.gym
 from minisim import events as ev

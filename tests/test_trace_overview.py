@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from test_trace import LOCKDOWN, read_all, write_trace
+from trace_helpers import LOCKDOWN, read_all, write_trace
 
 from minisim.model.spaces import BEHAVIOURS
 from minisim.scenario import load_scenario
