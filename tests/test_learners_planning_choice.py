@@ -1,9 +1,9 @@
 """D-17: which pair a Dyna-Q+ planning step backs up (``planning_choice``, docs/model.md §7).
 
 ``uniform`` (default): a pair drawn uniformly among the eligible ones (its statistics are in
-test_learners.py). ``boltzmann``: a state drawn uniformly among those with an eligible pair, then
-its action by the learner's exploration rule over that state's eligible actions only.
-Statistical checks use fixed seeds and chi-square tests at p > 1e-3, as in test_learners.py.
+test_learners_dyna.py). ``boltzmann``: a state drawn uniformly among those with an eligible pair,
+then its action by the learner's exploration rule over that state's eligible actions only.
+Statistical checks use fixed seeds and chi-square tests at p > 1e-3, as in test_learners_dyna.py.
 """
 
 from __future__ import annotations
