@@ -70,6 +70,13 @@ def house() -> Scenario:
     return household_scenario()
 
 
+@pytest.fixture
+def no_user_cache(monkeypatch):
+    """A test's oracles stay in its own folder (the user cache is tested on its own): the study
+    tests' ``pytestmark = pytest.mark.usefixtures("no_user_cache")``."""
+    monkeypatch.setenv("MINISIM_CACHE", "off")
+
+
 LOCKDOWN = Path(__file__).resolve().parent.parent / "scenarios" / "lockdown-house.toml"
 
 
