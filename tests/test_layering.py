@@ -1,6 +1,7 @@
 """The package's layering (docs/architecture.md), read from the source: no import circle (a
 package's ``__init__`` importing its submodules counts), every import points down the floors
-of docs/architecture.md, no private name crosses a package, and no module is over 500 lines."""
+of docs/architecture.md, no private name crosses a package, and no module of the package or of
+its tests (tests/*.py) is over 500 lines."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 PACKAGE = REPO / "minisim"
+TESTS = REPO / "tests"
 ARCHITECTURE = REPO / "docs" / "architecture.md"
 MAX_LINES = 500
 
@@ -220,12 +222,17 @@ def test_no_private_name_is_imported_from_another_package():
 
 
 def test_no_module_is_over_500_lines():
+    # The package's modules and the test modules (tests/*.py; tests/node is the Node.js reader's).
+    # A test module past the limit is split by what its tests cover, the helpers its parts share
+    # moved to a helper module of tests/ (such as tests/trace_helpers.py).
+    modules = [*PACKAGE.rglob("*.py"), *TESTS.glob("*.py")]
     long = {
-        str(p.relative_to(REPO))
-        for p in PACKAGE.rglob("*.py")
-        if len(p.read_text().splitlines()) > MAX_LINES
+        str(p.relative_to(REPO)): n
+        for p in modules
+        if (n := len(p.read_text().splitlines())) > MAX_LINES
     }
-    assert long == set(), f"over {MAX_LINES} lines: {sorted(long)}"
+    listed = ", ".join(f"{path} ({n} lines)" for path, n in sorted(long.items()))
+    assert long == {}, f"over {MAX_LINES} lines: {listed}"
 
 
 @pytest.mark.parametrize(
