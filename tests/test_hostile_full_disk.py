@@ -16,23 +16,10 @@ from pathlib import Path
 import pytest
 from conftest import LOCKDOWN, run_minisim
 from hostile_helpers import _names, _one_line
+from sweep_helpers import SMALL  # two cells x three seeds of 6 h: rows of 2.5-3 kB
 
 from minisim.cli import main
 from minisim.runner import results as rf
-
-#: Two cells x three seeds of a 6-hour twins run (about 0.1 s each): rows of 2.5-3 kB.
-SMALL = f"""
-name = "small"
-scenario = "{LOCKDOWN}"
-seeds = 3
-mode = "twins"
-
-[set]
-duration = "6h"
-
-[grid]
-"perception.user.miss_rate" = [0, 0.3]
-"""
 
 
 def _sweep(folder: Path) -> Path:
