@@ -9,13 +9,13 @@ is on it, vanish with the namespace).
 from __future__ import annotations
 
 import shlex
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from conftest import LOCKDOWN
+from fs_helpers import mount_refused
 
 ROOT = Path(__file__).resolve().parent.parent
 MINISIM = f"{shlex.quote(sys.executable)} -m minisim"
@@ -29,23 +29,9 @@ FILL = (
 )
 
 
-def _can_mount(tmp: Path) -> str | None:
-    """None if a private tmpfs can be mounted here, else why not."""
-    if shutil.which("unshare") is None:
-        return "no unshare(1)"
-    probe = tmp / "probe"
-    probe.mkdir()
-    done = subprocess.run(
-        ["unshare", "-m", "sh", "-c", f"mount -t tmpfs -o size=4k tmpfs {shlex.quote(str(probe))}"],
-        capture_output=True,
-        text=True,
-    )
-    return None if done.returncode == 0 else f"cannot mount a tmpfs: {done.stderr.strip()}"
-
-
 @pytest.fixture(scope="module")
 def mountable(tmp_path_factory):
-    reason = _can_mount(tmp_path_factory.mktemp("mount"))
+    reason = mount_refused(tmp_path_factory.mktemp("mount"))
     if reason is not None:
         pytest.skip(f"{reason} (needs root or a user namespace)")
 

@@ -8,13 +8,13 @@ import errno
 import json
 import os
 import shlex
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from conftest import LOCKDOWN, run_minisim
+from fs_helpers import mount_refused
 from hostile_helpers import _names, _one_line
 from sweep_helpers import SMALL  # two cells x three seeds of 6 h: rows of 2.5-3 kB
 
@@ -192,28 +192,9 @@ def test_a_sweep_whose_runs_all_failed_exits_1_and_keeps_its_rows(tmp_path):
 # A disk really full: a small tmpfs in a private mount namespace (root or a user namespace)
 
 
-def _mount_refused(tmp: Path) -> str | None:
-    if shutil.which("unshare") is None:
-        return "no unshare(1)"
-    probe = tmp / "probe"
-    probe.mkdir()
-    done = subprocess.run(
-        [
-            "unshare",
-            "-m",
-            "sh",
-            "-c",
-            f"mount -t tmpfs -o size=64k tmpfs {shlex.quote(str(probe))}",
-        ],
-        capture_output=True,
-        text=True,
-    )
-    return None if done.returncode == 0 else f"cannot mount a tmpfs: {done.stderr.strip()}"
-
-
 @pytest.mark.slow
 def test_a_sweep_on_a_really_full_tmpfs_keeps_whole_rows_and_resumes(tmp_path):
-    reason = _mount_refused(tmp_path)
+    reason = mount_refused(tmp_path, "64k")
     if reason is not None:
         pytest.skip(f"{reason} (needs root or a user namespace)")
     sweep = _sweep(tmp_path)
